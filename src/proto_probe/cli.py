@@ -1,0 +1,76 @@
+"""Command line entry point: parses options, runs one command, maps errors to exit codes.
+
+Exit codes (INTERFACE.md): 0 success / conformant, 1 not conformant or invalid, 2 usage error,
+unreadable file or unreachable target, always with one line on stderr and no traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import os
+import sys
+from collections.abc import Sequence
+from typing import NoReturn
+
+from . import __version__
+from .errors import UsageError
+
+#: the subcommands, each a module in proto_probe.commands with HELP, configure() and run()
+COMMANDS = ("catalog", "encode", "decode", "validate", "sim", "proxy", "check", "certify", "replay")
+EXIT_USAGE = 2
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> NoReturn:
+        self.exit(EXIT_USAGE, f"{self.prog}: error: {message} (see --help)\n")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="proto-probe",
+                     description="Conformance test harness and recorder for the NRC conveyor-tracking "
+                                 "protocol (command words 0x4801-0x483F).")
+    parser.add_argument("--version", action="version", version=f"proto-probe {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    for name in COMMANDS:
+        try:
+            module = importlib.import_module(f"proto_probe.commands.{name}")
+        except ModuleNotFoundError as exc:
+            if exc.name != f"proto_probe.commands.{name}":
+                raise
+            continue
+        p = sub.add_parser(name, help=module.HELP, description=module.HELP)
+        module.configure(p)
+        p.set_defaults(run=module.run)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if getattr(args, "run", None) is None:
+        parser.print_help(sys.stderr)
+        return EXIT_USAGE
+    try:
+        return int(args.run(args))
+    except UsageError as exc:
+        print(f"proto-probe {args.command}: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        print(f"proto-probe {args.command}: interrupted", file=sys.stderr)
+        return 130
+    except BrokenPipeError:
+        # the reader went away (| head): not an error of ours
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        return 0
+    except Exception as exc:  # a bug of ours: one line, the traceback only on request
+        if os.environ.get("PROTO_PROBE_DEBUG"):
+            raise
+        print(f"proto-probe {args.command}: internal error: {type(exc).__name__}: {exc} "
+              "(set PROTO_PROBE_DEBUG=1 for the traceback)", file=sys.stderr)
+        return EXIT_USAGE
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,64 @@
+"""Small helpers shared by the subcommands."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+from ..catalog import DEFAULT_PROFILE, Profile, load_profile
+from ..errors import UsageError
+
+
+def add_profile_option(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--profile", default=DEFAULT_PROFILE, metavar="P",
+                        help=f"firmware profile (default {DEFAULT_PROFILE})")
+
+
+def profile_of(args: argparse.Namespace) -> Profile:
+    return load_profile(args.profile)
+
+
+def read_text_arg(value: str, *, what: str) -> str:
+    """A JSON argument: ``-`` reads stdin, an existing file path is read, else the text itself."""
+    if value == "-":
+        return sys.stdin.read()
+    path = Path(value)
+    if not value.lstrip().startswith(("{", "[", '"')) and _is_file(path):
+        try:
+            return path.read_text(encoding="utf-8")
+        except (OSError, UnicodeDecodeError) as exc:
+            raise UsageError(f"cannot read {what} file {value}: {exc}") from exc
+    return value
+
+
+def _is_file(path: Path) -> bool:
+    try:
+        return path.is_file()
+    except OSError:
+        return False
+
+
+def parse_json_arg(text: str, *, what: str) -> Any:
+    try:
+        return json.loads(text, parse_constant=_no_constant)
+    except ValueError as exc:
+        raise UsageError(f"invalid JSON in {what}: {exc}") from None
+
+
+def _no_constant(name: str) -> Any:
+    raise ValueError(f"{name} is not JSON")
+
+
+def parse_hex(text: str) -> bytes:
+    cleaned = "".join(text.split()).replace(":", "")
+    if cleaned[:2].lower() == "0x":
+        cleaned = cleaned[2:]
+    try:
+        return bytes.fromhex(cleaned)
+    except ValueError:
+        bad = next((c for c in cleaned if c not in "0123456789abcdefABCDEF"), None)
+        why = f"non-hex character {bad!r}" if bad else "odd number of hex digits"
+        raise UsageError(f"malformed hex: {why}") from None

@@ -1,0 +1,51 @@
+"""proto-probe decode: frames and decode errors of recordings, captures or one hex string."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from collections.abc import Iterable
+
+from ..catalog import Profile
+from ..errors import UsageError
+from ..trace import Record, decode_stream, record_json, record_text
+from ._common import add_profile_option, parse_hex, profile_of
+
+HELP = "decode .mcap, .pcap and .pcapng files, or one hex string with --hex"
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("files", metavar="FILE", nargs="*", help=".mcap, .pcap or .pcapng files")
+    parser.add_argument("--hex", metavar="HEX", help="decode one hex string (spaces and colons allowed)")
+    parser.add_argument("--format", choices=("text", "jsonl"), default="text", help="output format")
+    parser.add_argument("--dir", choices=("c2s", "s2c"), default="c2s",
+                        help="direction to label --hex bytes with (default c2s)")
+    add_profile_option(parser)
+
+
+def emit(records: Iterable[Record], profile: Profile, fmt: str) -> None:
+    for record in records:
+        if fmt == "jsonl":
+            print(json.dumps(record_json(record, profile), ensure_ascii=False, separators=(",", ":")))
+        else:
+            print(record_text(record, profile))
+
+
+def run(args: argparse.Namespace) -> int:
+    profile = profile_of(args)
+    if args.hex is not None and args.files:
+        raise UsageError("give either --hex HEX or FILE..., not both")
+    if args.hex is not None:
+        from ..trace import Direction
+
+        data = parse_hex(args.hex)
+        records = decode_stream(data, direction=Direction(args.dir), max_payload=profile.max_payload)
+        emit(records, profile, args.format)
+        return 0 if all(r.frame is not None for r in records) else 1
+    if not args.files:
+        raise UsageError("nothing to decode: give FILE... or --hex HEX")
+    from ..sources import read_records
+
+    for path in args.files:
+        emit(read_records(path, profile), profile, args.format)
+    return 0

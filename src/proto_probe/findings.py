@@ -1,0 +1,114 @@
+"""Conformance findings and the report they roll up into (pure data, no IO).
+
+The report's JSON shape is fixed by INTERFACE.md; `Report.to_json()` produces it and every
+output (terminal, JSON, Markdown, JUnit, HTML) renders a `Report`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+from . import __version__
+
+Severity = Literal["error", "warning"]
+
+
+@dataclass(frozen=True, slots=True)
+class Finding:
+    rule: str  #: rule id from the profile, e.g. REPLY-SCHEMA
+    severity: Severity
+    command: str | None  #: "0x4808": the request when a reply is missing or wrong, the reply for its own content
+    message: str  #: what was expected and what arrived
+    frames: tuple[int, ...] = ()  #: seq numbers of the records behind the finding
+    recording: str | None = None  #: the recording those seq numbers refer to
+
+    def to_json(self) -> dict[str, Any]:
+        evidence: dict[str, Any] = {"frames": list(self.frames)}
+        if self.recording is not None:
+            evidence = {"recording": self.recording, **evidence}
+        return {"rule": self.rule, "severity": self.severity, "command": self.command,
+                "message": self.message, "evidence": evidence}
+
+
+@dataclass
+class Coverage:
+    """How much of the protocol and of the rules a run exercised."""
+
+    #: command word -> {"sent": n, "answered": n} (requests) or {"seen": n} (replies/pushes)
+    commands: dict[str, dict[str, int]] = field(default_factory=dict)
+    #: rule id -> {"checked": n, "failed": n}
+    rules: dict[str, dict[str, int]] = field(default_factory=dict)
+
+    def count_command(self, command: str, key: str, n: int = 1) -> None:
+        entry = self.commands.setdefault(command, {})
+        entry[key] = entry.get(key, 0) + n
+
+    def count_rule(self, rule: str, *, failed: bool = False, n: int = 1) -> None:
+        entry = self.rules.setdefault(rule, {"checked": 0, "failed": 0})
+        entry["checked"] += n
+        if failed:
+            entry["failed"] += n
+
+    def merge(self, other: Coverage) -> None:
+        for cmd, counts in other.commands.items():
+            for key, n in counts.items():
+                self.count_command(cmd, key, n)
+        for rule, counts in other.rules.items():
+            entry = self.rules.setdefault(rule, {"checked": 0, "failed": 0})
+            entry["checked"] += counts.get("checked", 0)
+            entry["failed"] += counts.get("failed", 0)
+
+    def to_json(self) -> dict[str, Any]:
+        return {"commands": dict(sorted(self.commands.items())), "rules": dict(sorted(self.rules.items()))}
+
+
+@dataclass
+class Report:
+    command: str  #: check | certify | replay
+    target: str  #: HOST:PORT, or the files checked
+    profile: str
+    findings: list[Finding] = field(default_factory=list)
+    coverage: Coverage = field(default_factory=Coverage)
+    seed: int | None = None
+    strict: bool = False
+    #: extra top-level keys (recording path, phases, reproduction file, ...)
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def failing(self) -> list[Finding]:
+        """Findings that make the verdict fail (errors; with strict, warnings too)."""
+        return [f for f in self.findings if self.strict or f.severity == "error"]
+
+    @property
+    def verdict(self) -> Literal["pass", "fail"]:
+        return "fail" if self.failing else "pass"
+
+    @property
+    def exit_code(self) -> int:
+        return 1 if self.failing else 0
+
+    def add(self, findings: Iterable[Finding]) -> None:
+        self.findings.extend(findings)
+
+    def to_json(self) -> dict[str, Any]:
+        doc: dict[str, Any] = {
+            "tool": "proto-probe", "version": __version__, "command": self.command,
+            "target": self.target, "profile": self.profile, "seed": self.seed,
+            "verdict": self.verdict,
+            "findings": [f.to_json() for f in self.findings],
+            "coverage": self.coverage.to_json(),
+        }
+        if self.strict:
+            doc["strict"] = True
+        doc.update(self.extra)
+        return doc
+
+
+def count_by(findings: Iterable[Finding], key: str) -> Mapping[str, int]:
+    counts: dict[str, int] = {}
+    for f in findings:
+        value = str(getattr(f, key))
+        counts[value] = counts.get(value, 0) + 1
+    return counts

@@ -1,0 +1,324 @@
+"""Frame codec of the controller protocol: pure, no sockets, no clocks.
+
+Byte layout of one frame (all integers big-endian)::
+
+    offset  size  field
+    0       2     sync      0x4E 0x66 ("Nf")
+    2       2     length    N, the number of PAYLOAD bytes only
+    4       2     command   command word, e.g. 0x4802
+    6       N     payload   UTF-8 JSON text, may be empty; a trailing "\\n" counts in N
+    6+N     4     crc       CRC-32 (zlib.crc32) over bytes 2 .. 6+N-1 (length, command, payload)
+
+`FrameDecoder` is fed bytes in any chunking and returns `Frame` objects and typed
+`DecodeError` values.  Every input byte ends up in exactly one of them: a frame covers
+``[offset, offset + size)``, an error covers ``[offset, offset + len(raw))``.  The result does
+not depend on how the input was chunked.
+
+On a failed frame candidate (length over the limit, CRC mismatch, truncated at end of
+stream) the decoder drops the sync byte and rescans; the failed candidate and any bytes up to
+the next sync are reported as one error, so a corrupted frame yields one finding, not two.
+"""
+
+from __future__ import annotations
+
+import json
+import struct
+import zlib
+from dataclasses import dataclass, field
+from typing import Any, ClassVar, Final
+
+SYNC: Final = b"Nf"
+HEADER_SIZE: Final = 6  #: sync + length + command
+OVERHEAD: Final = 10  #: header + CRC
+MAX_PAYLOAD: Final = 65535  #: the format's own limit (16-bit length)
+MAX_RUN: Final = 65536 + OVERHEAD  #: longest error span reported before it is split
+
+_HEAD = struct.Struct(">2sHH")
+_LEN_CMD = struct.Struct(">HH")
+_CRC = struct.Struct(">I")
+_SYNC0: Final = SYNC[0]
+_SYNC1: Final = SYNC[1]
+
+
+@dataclass(frozen=True, slots=True)
+class Frame:
+    """One well-formed frame: its command word and raw payload bytes."""
+
+    command: int
+    payload: bytes = b""
+    #: absolute stream offset where the frame started (-1 when not decoded from a stream)
+    offset: int = field(default=-1, compare=False)
+
+    @property
+    def size(self) -> int:
+        return OVERHEAD + len(self.payload)
+
+    @property
+    def raw(self) -> bytes:
+        """The exact bytes of the frame on the wire (encoding is deterministic)."""
+        return encode(self.command, self.payload)
+
+
+def encode(command: int, payload: bytes | str = b"") -> bytes:
+    """Return the wire bytes of one frame."""
+    if isinstance(payload, str):
+        payload = payload.encode("utf-8")
+    if not 0 <= command <= 0xFFFF:
+        raise ValueError(f"command word out of range: expected 0x0000-0xFFFF, got {command:#x}")
+    if len(payload) > MAX_PAYLOAD:
+        raise ValueError(f"payload too long: expected at most {MAX_PAYLOAD} bytes, got {len(payload)}")
+    body = _LEN_CMD.pack(len(payload), command) + payload
+    return SYNC + body + _CRC.pack(zlib.crc32(body))
+
+
+@dataclass(frozen=True, slots=True)
+class DecodeError:
+    """Bytes that did not form a valid frame.  Covers ``raw`` at stream ``offset``."""
+
+    offset: int
+    raw: bytes
+    expected: str
+    actual: str
+    kind: ClassVar[str] = "error"
+    title: ClassVar[str] = "decode error"
+
+    @property
+    def size(self) -> int:
+        return len(self.raw)
+
+    @property
+    def message(self) -> str:
+        return f"{self.title}: expected {self.expected}, got {self.actual}"
+
+    def __str__(self) -> str:
+        return f"{self.message} at offset {self.offset} ({len(self.raw)} bytes)"
+
+
+@dataclass(frozen=True, slots=True)
+class GarbageSkipped(DecodeError):
+    """Bytes skipped while hunting for the sync bytes."""
+
+    kind: ClassVar[str] = "garbage"
+    title: ClassVar[str] = "no sync"
+
+
+@dataclass(frozen=True, slots=True)
+class LengthExceeded(DecodeError):
+    """A header declaring more payload than the configured limit."""
+
+    kind: ClassVar[str] = "length"
+    title: ClassVar[str] = "length over limit"
+
+
+@dataclass(frozen=True, slots=True)
+class CrcMismatch(DecodeError):
+    """A complete frame whose CRC does not match its contents."""
+
+    kind: ClassVar[str] = "crc"
+    title: ClassVar[str] = "CRC mismatch"
+
+
+@dataclass(frozen=True, slots=True)
+class Truncated(DecodeError):
+    """A frame cut off by the end of the stream."""
+
+    kind: ClassVar[str] = "truncated"
+    title: ClassVar[str] = "truncated frame"
+
+
+@dataclass(frozen=True, slots=True)
+class PayloadError(DecodeError):
+    """A frame with a valid envelope whose payload is not UTF-8 JSON text."""
+
+    command: int = 0
+    kind: ClassVar[str] = "payload"
+    title: ClassVar[str] = "invalid payload"
+
+    @property
+    def frame(self) -> Frame:
+        return Frame(self.command, self.raw[HEADER_SIZE:-4], self.offset)
+
+
+@dataclass(frozen=True, slots=True)
+class PayloadNotUtf8(PayloadError):
+    kind: ClassVar[str] = "utf8"
+    title: ClassVar[str] = "payload not UTF-8"
+
+
+@dataclass(frozen=True, slots=True)
+class PayloadNotJson(PayloadError):
+    kind: ClassVar[str] = "json"
+    title: ClassVar[str] = "payload not JSON"
+
+
+def _reject_constant(name: str) -> Any:
+    raise ValueError(f"{name} is not JSON")
+
+
+def parse_payload(frame: Frame) -> tuple[Any, PayloadError | None]:
+    """Parse a frame's payload as strict JSON (no NaN/Infinity).
+
+    Returns ``(value, None)`` or ``(None, error)``; an empty payload is ``(None, None)``.
+    """
+    if not frame.payload:
+        return None, None
+    try:
+        text = frame.payload.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        return None, PayloadNotUtf8(
+            frame.offset, frame.raw, "UTF-8 text", f"byte {frame.payload[exc.start]:#04x} at {exc.start}",
+            frame.command,
+        )
+    try:
+        return json.loads(text, parse_constant=_reject_constant), None
+    except ValueError as exc:
+        return None, PayloadNotJson(frame.offset, frame.raw, "JSON text", _json_problem(exc), frame.command)
+
+
+def _json_problem(exc: ValueError) -> str:
+    if isinstance(exc, json.JSONDecodeError):
+        return f"{exc.msg} at char {exc.pos}"
+    return str(exc)
+
+
+@dataclass(slots=True)
+class _Run:
+    """An open error span starting at the decoder's current position."""
+
+    cls: type[DecodeError]
+    expected: str
+    actual: str
+    #: where to look for the next sync: 1 past a failed sync, 0 for plain garbage
+    skip: int = 1
+
+
+_CONTINUED = _Run(GarbageSkipped, "sync 4E66", "no sync within the span limit", 0)
+
+
+Event = Frame | DecodeError
+
+
+class FrameDecoder:
+    """Streaming decoder: ``feed(bytes)`` and ``close()`` return frames and decode errors.
+
+    ``max_payload`` is the length limit (the format's own 65535 by default; one vendor page
+    says 2000).  With ``check_payload`` a frame whose payload is not UTF-8 JSON comes out as a
+    `PayloadError` (carrying the frame) instead of a `Frame`.
+    """
+
+    __slots__ = ("_base", "_buf", "_check_payload", "_closed", "_max_payload", "_max_run", "_run")
+
+    def __init__(self, max_payload: int = MAX_PAYLOAD, *, check_payload: bool = False,
+                 max_run: int = MAX_RUN) -> None:
+        if not 0 <= max_payload <= MAX_PAYLOAD:
+            raise ValueError(f"max_payload must be 0..{MAX_PAYLOAD}, got {max_payload}")
+        if max_run < 2:
+            raise ValueError(f"max_run must be at least 2, got {max_run}")
+        self._max_payload = max_payload
+        self._check_payload = check_payload
+        self._max_run = max_run
+        self._buf = bytearray()
+        self._base = 0
+        self._run: _Run | None = None
+        self._closed = False
+
+    @property
+    def offset(self) -> int:
+        """Absolute offset of the first byte not yet reported."""
+        return self._base
+
+    @property
+    def pending(self) -> int:
+        """Bytes buffered and not yet reported in a frame or an error."""
+        return len(self._buf)
+
+    def feed(self, data: bytes | bytearray | memoryview) -> list[Event]:
+        if self._closed:
+            raise RuntimeError("feed() after close()")
+        if not data:
+            return []
+        if self._buf:
+            self._buf += data
+            buf: bytes | bytearray = self._buf
+        else:
+            buf = bytes(data)
+        out: list[Event] = []
+        pos = self._scan(buf, False, out)
+        if buf is self._buf:
+            del self._buf[:pos]
+        else:
+            self._buf = bytearray(buf[pos:])
+        self._base += pos
+        return out
+
+    def close(self) -> list[Event]:
+        """End of stream: report whatever is still buffered."""
+        if self._closed:
+            return []
+        self._closed = True
+        out: list[Event] = []
+        pos = self._scan(self._buf, True, out)
+        self._base += pos
+        self._buf = bytearray()
+        return out
+
+    def _scan(self, buf: bytes | bytearray, eof: bool, out: list[Event]) -> int:
+        n = len(buf)
+        pos = 0
+        base = self._base
+        max_payload = self._max_payload
+        max_run = self._max_run
+        crc32 = zlib.crc32
+        view = memoryview(buf)
+        try:
+            while pos < n:
+                run = self._run
+                if run is not None:
+                    nxt = buf.find(SYNC, pos + run.skip)
+                    if 0 <= nxt < pos + max_run:
+                        end = nxt
+                    elif nxt >= 0 or eof or n - pos > max_run:
+                        # no sync within max_run bytes (known for sure), or end of stream
+                        end = min(n, pos + max_run)
+                    else:
+                        break
+                    if end == pos:  # a continued span that ended exactly at the cap
+                        self._run = None
+                        continue
+                    out.append(run.cls(base + pos, bytes(buf[pos:end]), run.expected, run.actual))
+                    self._run = None if end == nxt or (end == n and eof) else _CONTINUED
+                    pos = end
+                    continue
+                if buf[pos] != _SYNC0 or (pos + 1 < n and buf[pos + 1] != _SYNC1):
+                    self._run = _Run(GarbageSkipped, "sync 4E66", f"byte {buf[pos]:02X}", 0)
+                    continue
+                if n - pos < HEADER_SIZE:
+                    if not eof:
+                        break
+                    self._run = _Run(Truncated, "a 6-byte header", f"{n - pos} bytes before end of stream")
+                    continue
+                length, command = _LEN_CMD.unpack_from(buf, pos + 2)
+                if length > max_payload:
+                    self._run = _Run(LengthExceeded, f"length <= {max_payload}", str(length))
+                    continue
+                end = pos + OVERHEAD + length
+                if end > n:
+                    if not eof:
+                        break
+                    self._run = _Run(Truncated, f"{OVERHEAD + length} bytes", f"{n - pos} before end of stream")
+                    continue
+                crc = _CRC.unpack_from(buf, end - 4)[0]
+                calc = crc32(view[pos + 2:end - 4])
+                if calc != crc:
+                    self._run = _Run(CrcMismatch, f"{calc:#010x}", f"{crc:#010x}")
+                    continue
+                frame = Frame(command, bytes(buf[pos + HEADER_SIZE:end - 4]), base + pos)
+                if self._check_payload and frame.payload:
+                    _, err = parse_payload(frame)
+                    out.append(err if err is not None else frame)
+                else:
+                    out.append(frame)
+                pos = end
+        finally:
+            view.release()
+        return pos
