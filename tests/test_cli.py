@@ -1,0 +1,133 @@
+"""The foundation's CLI as a user runs it: exit codes 0/1/2, one-line errors, never a traceback."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from conftest import CliRunner
+
+V4802 = "4e66001a48027b22726f626f74223a312c22636f6e7665796f724944223a317dbc32da21"
+
+
+def no_traceback(proc: object) -> None:
+    assert "Traceback" not in getattr(proc, "stderr", "")
+
+
+def test_catalog_table_lists_every_message(cli: CliRunner) -> None:
+    proc = cli("catalog")
+    assert proc.returncode == 0, proc.stderr
+    lines = proc.stdout.splitlines()
+    assert lines[0].split() == ["command", "name", "kind", "replies", "schema"]
+    assert "47 messages in profile rtl-22.07" in lines[-1]
+    row = next(line for line in lines if line.startswith("0x4820"))
+    assert "0x4819 if type=0, 0x481D if type=1" in row
+    assert next(line for line in lines if line.startswith("0x4812")).split()[1] == "RACK_CONVEYOR_CALIBRATION_INQUIRE"
+
+
+def test_catalog_json(cli: CliRunner) -> None:
+    doc = json.loads(cli("catalog", "--json").stdout)
+    by = {m["command"]: m for m in doc["messages"]}
+    assert by["0x4810"]["replies"] == ["0x3C02"]
+    assert by["0x4822"]["replies"] == [] and by["0x4822"]["kind"] == "request"
+    assert by["0x4820"]["replies_by"] == {"field": "type", "map": {"0": "0x4819", "1": "0x481D"}}
+    assert by["0x4837"]["moves_robot"] is True
+    assert by["0x7267"]["kind"] == "reply" and by["0x2B03"]["kind"] == "push"
+    for m in doc["messages"]:
+        assert (Path(__file__).resolve().parents[1] / m["schema"]).is_file()
+
+
+def test_unknown_profile_is_a_usage_error(cli: CliRunner) -> None:
+    proc = cli("catalog", "--profile", "rtl-99.99")
+    assert proc.returncode == 2
+    assert proc.stderr.count("\n") == 1 and "unknown profile 'rtl-99.99'" in proc.stderr
+
+
+@pytest.mark.parametrize(("args", "expected"), [
+    (("0x4802", '{"robot":1,"conveyorID":1}'), V4802),
+    (("TRACK_CONVEYOR_CONVEYORPARAM_INQUIRE", '{"robot":1,"conveyorID":1}'), V4802),
+    (("4815",), "4e66000048157439fefa"),
+    (("0x3c02", '{"result":true}'), "4e66000f3c027b22726573756c74223a747275657d28881408"),
+])
+def test_encode_prints_the_vector(cli: CliRunner, args: tuple[str, ...], expected: str) -> None:
+    proc = cli("encode", *args)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.strip() == expected
+
+
+def test_encode_from_stdin_keeps_the_newline(cli: CliRunner) -> None:
+    proc = cli("encode", "0x2001", "-", input='{"robot":1,"status":0}\n')
+    # 0x2001 is not in the conveyor profile: unknown command is a usage error
+    assert proc.returncode == 2
+    proc = cli("encode", "0x4802", "-", input='{"robot":1,"conveyorID":1}\n')
+    assert proc.returncode == 0
+    assert bytes.fromhex(proc.stdout.strip())[2:4] == b"\x00\x1b"
+
+
+@pytest.mark.parametrize(("args", "needle"), [
+    (("encode", "NOT_A_COMMAND"), "unknown command 'NOT_A_COMMAND'"),
+    (("encode", "0x4802", "{robot: 1}"), "invalid JSON in payload"),
+    (("validate", "0x9999", "{}"), "unknown command '0x9999'"),
+    (("validate", "0x4802", "{oops"), "invalid JSON in payload"),
+    (("decode", "--hex", "4e6g"), "malformed hex: non-hex character 'g'"),
+    (("decode", "--hex", "4e6"), "malformed hex: odd number of hex digits"),
+    (("decode",), "nothing to decode"),
+    (("catalog", "--bogus"), "unrecognized arguments: --bogus"),
+])
+def test_bad_input_is_one_line_and_exit_2(cli: CliRunner, args: tuple[str, ...], needle: str) -> None:
+    proc = cli(*args)
+    assert proc.returncode == 2, (proc.stdout, proc.stderr)
+    assert needle in proc.stderr
+    assert proc.stderr.count("\n") == 1
+    no_traceback(proc)
+
+
+def test_encode_raw_allows_invalid_payloads(cli: CliRunner) -> None:
+    proc = cli("encode", "0x4802", "{robot", "--raw")
+    assert proc.returncode == 0
+    assert bytes.fromhex(proc.stdout.strip())[6:-4] == b"{robot"
+
+
+def test_validate_valid_and_invalid(cli: CliRunner, tmp_path: Path) -> None:
+    ok = cli("validate", "0x4802", '{"robot":1,"conveyorID":1}')
+    assert ok.returncode == 0 and ok.stdout.startswith("valid: 0x4802")
+    bad = cli("validate", "0x4802", '{"robot":0,"conveyorID":"1","extra":true}')
+    assert bad.returncode == 1
+    lines = bad.stdout.splitlines()
+    assert lines[0] == "invalid: 0x4802 TRACK_CONVEYOR_CONVEYORPARAM_INQUIRE: 3 error(s)"
+    assert any(line.strip().startswith("robot: 0 is less than the minimum of 1") for line in lines)
+    assert any("conveyorID: '1' is not of type 'integer'" in line for line in lines)
+    assert any("'extra' was unexpected" in line for line in lines)
+    path = tmp_path / "p.json"
+    path.write_text('{"robot":1,"conveyorID":1}')
+    assert cli("validate", "0x4802", str(path)).returncode == 0
+    missing = cli("validate", "0x4802", str(tmp_path / "nope.json"))
+    assert missing.returncode == 2 and "invalid JSON" in missing.stderr
+
+
+def test_decode_hex_text_and_jsonl(cli: CliRunner) -> None:
+    text = cli("decode", "--hex", V4802)
+    assert text.returncode == 0
+    assert "0x4802 TRACK_CONVEYOR_CONVEYORPARAM_INQUIRE {\"robot\":1,\"conveyorID\":1}" in text.stdout
+    jl = cli("decode", "--hex", "ff " + V4802 + " 4e66", "--format", "jsonl")
+    assert jl.returncode == 1  # the input held bytes that form no frame
+    rows = [json.loads(line) for line in jl.stdout.splitlines()]
+    assert [r["command"] for r in rows] == [None, "0x4802", None]
+    assert rows[0]["raw"] == "ff" and rows[0]["error"].startswith("no sync")
+    assert rows[1]["payload"] == {"robot": 1, "conveyorID": 1} and rows[1]["error"] is None
+    assert rows[2]["raw"] == "4e66" and rows[2]["error"].startswith("truncated frame")
+    assert all(set(r) >= {"t", "conn", "dir", "command", "name", "payload", "error"} for r in rows)
+
+
+def test_decode_hex_reports_invalid_json_with_the_command(cli: CliRunner) -> None:
+    frame = cli("encode", "0x4802", "{oops", "--raw").stdout.strip()
+    row = json.loads(cli("decode", "--hex", frame, "--format", "jsonl").stdout)
+    assert row["command"] == "0x4802" and row["payload"] is None
+    assert row["error"].startswith("payload not JSON")
+
+
+def test_no_command_prints_help_and_exits_2(cli: CliRunner) -> None:
+    proc = cli()
+    assert proc.returncode == 2 and "COMMAND" in proc.stderr
