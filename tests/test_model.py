@@ -131,7 +131,8 @@ def test_calculation_result_is_true_exactly_with_three_points() -> None:
     [m] = s.send(0x4810, reply_command=0x3C02, reply={"result": True})
     assert (m.rule, m.command) == ("MODEL-CALC", 0x4810)
     assert "result true with points [1, 2] recorded, expected false" in m.message
-    assert s.send(0x4810, reply_command=0x3C02, reply={"result": False, "status": {"O": True, "X": True, "Y": False}}) == []
+    status = {"O": True, "X": True, "Y": False}
+    assert s.send(0x4810, reply_command=0x3C02, reply={"result": False, "status": status}) == []
     [m] = s.send(0x4810, reply_command=0x3C02, reply={"result": False, "status": {"O": True, "X": False, "Y": False}})
     assert "status.X false but point 2 is recorded" in m.message
     s.send(0x4811, posNum=3)
