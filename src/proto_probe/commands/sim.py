@@ -1,0 +1,84 @@
+"""proto-probe sim: run the reference controller until interrupted."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+from typing import TYPE_CHECKING
+
+from ..errors import UsageError
+from ._common import add_profile_option
+
+if TYPE_CHECKING:
+    from ..sim.state import Controller
+
+HELP = ("run the reference controller simulator (default 127.0.0.1:6001) until interrupted; "
+        "--fault injects a named firmware defect, --list-faults names them")
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1)")
+    parser.add_argument("--port", type=int, default=6001, help="port to listen on (default 6001; 0 picks one)")
+    parser.add_argument("--fault", action="append", default=[], metavar="NAME",
+                        help="inject a named firmware defect (repeatable); see --list-faults")
+    parser.add_argument("--list-faults", action="store_true", help="print the known faults, one per line")
+    parser.add_argument("--idle-timeout", type=float, default=6.0, metavar="S",
+                        help="drop a connection silent for S seconds (default 6, like the controller; 0 never)")
+    parser.add_argument("--reply-delay", type=float, default=3.0, metavar="S",
+                        help="delay of the slow-reply fault, in seconds (default 3)")
+    parser.add_argument("--poses", metavar="FILE",
+                        help="YAML or JSON scenario of the poses the operator jogs to before each sample")
+    parser.add_argument("--verbose", "-v", action="store_true",
+                        help="log every frame received and sent, and every ignored input, on stderr")
+    add_profile_option(parser)
+
+
+def run(args: argparse.Namespace) -> int:
+    from ..sim.faults import FAULTS, FaultSet, fault_line
+
+    if args.list_faults:
+        for fault in FAULTS:
+            print(fault_line(fault))
+        return 0
+    faults = FaultSet(args.fault)
+    if args.idle_timeout < 0:
+        raise UsageError(f"--idle-timeout must be >= 0 seconds, got {args.idle_timeout:g}")
+    if args.reply_delay < 0:
+        raise UsageError(f"--reply-delay must be >= 0 seconds, got {args.reply_delay:g}")
+    if not 0 <= args.port <= 65535:
+        raise UsageError(f"--port must be 0-65535, got {args.port}")
+
+    import asyncio
+
+    from ..sim.poses import DEFAULT_JOG, load_scenario
+    from ..sim.server import make_controller
+
+    jog = load_scenario(args.poses) if args.poses else DEFAULT_JOG
+    controller = make_controller(faults, jog, args.profile)
+    handler = logging.StreamHandler(sys.stderr)
+    handler.setFormatter(logging.Formatter("%(asctime)s sim %(message)s"))
+    logger = logging.getLogger("proto_probe.sim")
+    logger.addHandler(handler)
+    logger.setLevel(logging.DEBUG if args.verbose else logging.WARNING)
+    return asyncio.run(_serve(controller, args))
+
+
+async def _serve(controller: Controller, args: argparse.Namespace) -> int:
+    import asyncio
+    import signal
+
+    from ..sim.server import SimServer
+
+    server = SimServer(controller, idle_timeout=args.idle_timeout, reply_delay=args.reply_delay)
+    host, port = await server.start(args.host, args.port)
+    stop = asyncio.Event()
+    loop = asyncio.get_running_loop()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        loop.add_signal_handler(sig, stop.set)
+    print(f"sim listening on {host}:{port}", flush=True)
+    try:
+        await stop.wait()
+    finally:
+        await server.close()
+    return 0

@@ -1,0 +1,349 @@
+"""The sim's IO shell: an asyncio TCP server around the pure `state.Controller`.
+
+One `FrameDecoder` per connection (payload JSON checked); every frame goes to the one
+controller shared by all connections, with ``time.time()`` as its clock.  Anything malformed
+or invalid is logged and ignored; the decoder resynchronises and the connection goes on.
+A connection from which nothing arrived for ``idle_timeout`` seconds is closed, like the real
+controller does after about 6 s.
+
+Wire-level faults live here: a corrupted CRC, a delayed reply, replies split into single
+bytes or coalesced, a connection closed on a malformed frame.
+
+`running_sim()` runs a server in a background thread (its own event loop) for tests and for
+the certifier's built-in target.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+import socket
+import threading
+import time
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass, field
+
+from ..catalog import DEFAULT_PROFILE, hexword, load_profile
+from ..errors import UsageError
+from ..frame import DecodeError, Frame, FrameDecoder, encode, parse_payload
+from .faults import FaultSet
+from .poses import DEFAULT_JOG, JogScript
+from .reply import Reply
+from .state import Controller
+
+log = logging.getLogger("proto_probe.sim")
+
+#: a split reply waits this long after each byte, so that each byte is its own TCP segment
+SPLIT_GAP = 0.001
+#: coalesced replies are held back this long, then written together in one write
+COALESCE_WINDOW = 0.05
+_READ_SIZE = 65536
+_LOG_PAYLOAD = 400  #: payload characters shown per frame in the log
+
+
+def _shown(payload: bytes) -> str:
+    text = payload.decode("utf-8", "replace")
+    return text if len(text) <= _LOG_PAYLOAD else text[:_LOG_PAYLOAD] + "..."
+
+
+def corrupt_crc(frame: bytes) -> bytes:
+    """The frame with its CRC's lowest bit flipped (the bad-reply-crc fault)."""
+    return frame[:-1] + bytes([frame[-1] ^ 0x01])
+
+
+@dataclass(slots=True)
+class _Outbox:
+    """Serialises one connection's writes (a split reply is never interleaved with another)."""
+
+    writer: asyncio.StreamWriter
+    split: bool
+    coalesce: bool
+    queue: asyncio.Queue[bytes | None] = field(default_factory=asyncio.Queue)
+    timers: set[asyncio.TimerHandle] = field(default_factory=set)
+
+    def put(self, data: bytes) -> None:
+        self.queue.put_nowait(data)
+
+    def put_later(self, delay: float, data: bytes) -> None:
+        loop = asyncio.get_running_loop()
+
+        def fire() -> None:
+            self.timers.discard(handle)
+            self.queue.put_nowait(data)
+
+        handle = loop.call_later(delay, fire)
+        self.timers.add(handle)
+
+    def cancel_timers(self) -> None:
+        for handle in self.timers:
+            handle.cancel()
+        self.timers.clear()
+
+    async def pump(self) -> None:
+        """Write queued replies until a None arrives (the end of the connection)."""
+        while True:
+            data = await self.queue.get()
+            if data is None:
+                return
+            stop = False
+            if self.coalesce:
+                await asyncio.sleep(COALESCE_WINDOW)
+                while not self.queue.empty():
+                    more = self.queue.get_nowait()
+                    if more is None:
+                        stop = True
+                        break
+                    data += more
+            if self.split:
+                for i in range(len(data)):
+                    self.writer.write(data[i:i + 1])
+                    await self.writer.drain()
+                    await asyncio.sleep(SPLIT_GAP)
+            else:
+                self.writer.write(data)
+                await self.writer.drain()
+            if stop:
+                return
+
+
+class SimServer:
+    """The simulated controller's TCP server (asyncio); state shared by all connections."""
+
+    def __init__(self, controller: Controller, *, idle_timeout: float = 6.0, reply_delay: float = 3.0,
+                 clock: Callable[[], float] = time.time) -> None:
+        self.controller = controller
+        self.faults: FaultSet = controller.faults
+        self.idle_timeout = idle_timeout
+        self.reply_delay = reply_delay
+        self.clock = clock
+        self._server: asyncio.Server | None = None
+        self._tasks: set[asyncio.Task[None]] = set()
+        self._next_conn = 1
+
+    @property
+    def address(self) -> tuple[str, int]:
+        if self._server is None or not self._server.sockets:
+            raise RuntimeError("the sim is not listening")
+        host, port = self._server.sockets[0].getsockname()[:2]
+        return str(host), int(port)
+
+    async def start(self, host: str = "127.0.0.1", port: int = 6001) -> tuple[str, int]:
+        """Listen on host:port (port 0 picks a free one); UsageError when that is impossible."""
+        try:
+            self._server = await asyncio.start_server(self._accept, host, port, reuse_address=True)
+        except (OSError, OverflowError) as exc:
+            raise UsageError(f"cannot listen on {host}:{port}: {exc.strerror or exc}"
+                             if isinstance(exc, OSError) else f"cannot listen on {host}:{port}: {exc}") from None
+        log.info("listening on %s:%d, faults: %s", *self.address, ", ".join(self.faults.names) or "none")
+        return self.address
+
+    async def close(self) -> None:
+        """Stop listening, close every connection and wait for their handlers to finish."""
+        if self._server is not None:
+            self._server.close()
+        for task in list(self._tasks):
+            task.cancel()
+        if self._tasks:
+            await asyncio.gather(*self._tasks, return_exceptions=True)
+        if self._server is not None:
+            await self._server.wait_closed()
+            self._server = None
+
+    async def _accept(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
+        task = asyncio.current_task()
+        assert task is not None
+        self._tasks.add(task)
+        conn = self._next_conn
+        self._next_conn += 1
+        try:
+            await _Connection(self, conn, reader, writer).run()
+        except asyncio.CancelledError:
+            pass
+        finally:
+            self._tasks.discard(task)
+
+
+class _Connection:
+    def __init__(self, server: SimServer, conn: int, reader: asyncio.StreamReader,
+                 writer: asyncio.StreamWriter) -> None:
+        self.server = server
+        self.conn = conn
+        self.reader = reader
+        self.writer = writer
+        self.faults = server.faults
+        self.decoder = FrameDecoder(server.controller.profile.max_payload, check_payload=True)
+        self.outbox = _Outbox(writer, "split-replies" in self.faults, "coalesce-replies" in self.faults)
+        peer = writer.get_extra_info("peername")
+        self.peer = f"{peer[0]}:{peer[1]}" if isinstance(peer, tuple) else str(peer)
+        sock = writer.get_extra_info("socket")
+        if sock is not None:
+            with contextlib.suppress(OSError):
+                sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+
+    async def run(self) -> None:
+        log.info("conn %d: open from %s", self.conn, self.peer)
+        pump = asyncio.create_task(self.outbox.pump())
+        why = "closed by the client"
+        try:
+            why = await self._read_loop()
+        except (ConnectionError, OSError) as exc:
+            why = f"connection error: {exc}"
+        finally:
+            self.outbox.cancel_timers()
+            self.outbox.queue.put_nowait(None)
+            try:
+                await asyncio.wait_for(pump, 5.0)
+            except (TimeoutError, ConnectionError, OSError, asyncio.CancelledError):
+                pump.cancel()
+            self.writer.close()
+            with contextlib.suppress(ConnectionError, OSError, TimeoutError, asyncio.CancelledError):
+                await asyncio.wait_for(self.writer.wait_closed(), 1.0)
+            log.info("conn %d: %s", self.conn, why)
+
+    async def _read_loop(self) -> str:
+        timeout = self.server.idle_timeout if self.server.idle_timeout > 0 else None
+        while True:
+            try:
+                data = await asyncio.wait_for(self.reader.read(_READ_SIZE), timeout)
+            except TimeoutError:
+                return f"nothing received for {self.server.idle_timeout:g} s: dropped"
+            items = self.decoder.feed(data) if data else self.decoder.close()
+            for item in items:
+                if isinstance(item, Frame):
+                    self._on_frame(item)
+                else:
+                    self._ignore_error(item)
+                    if "close-on-malformed" in self.faults:
+                        return f"closed on a malformed frame ({item.kind}), fault close-on-malformed"
+            if not data:
+                return "closed by the client"
+
+    def _ignore_error(self, error: DecodeError) -> None:
+        log.info("conn %d: ignored %s", self.conn, error)
+
+    def _on_frame(self, frame: Frame) -> None:
+        log.debug("conn %d: recv %s %s", self.conn, hexword(frame.command), _shown(frame.payload))
+        payload, problem = parse_payload(frame)
+        if problem is not None:  # cannot happen with check_payload, kept for safety
+            self._ignore_error(problem)
+            return
+        outcome = self.server.controller.receive(frame.command, payload, self.server.clock())
+        if outcome.ignored is not None:
+            log.info("conn %d: ignored %s", self.conn, outcome.ignored)
+        for reply in outcome.replies:
+            self._send(frame.command, reply)
+
+    def _send(self, request: int, reply: Reply) -> None:
+        body = reply.text()
+        data = encode(reply.command, body)
+        notes = []
+        if "bad-reply-crc" in self.faults and reply.command == 0x4832:
+            data = corrupt_crc(data)
+            notes.append("CRC corrupted")
+        if "slow-reply" in self.faults and request == 0x4831:
+            notes.append(f"delayed {self.server.reply_delay:g} s")
+            self.outbox.put_later(self.server.reply_delay, data)
+        else:
+            self.outbox.put(data)
+        log.debug("conn %d: send %s %s%s", self.conn, hexword(reply.command), _shown(body),
+                  f" ({', '.join(notes)})" if notes else "")
+
+
+@dataclass(frozen=True, slots=True)
+class RunningSim:
+    """A sim running in a background thread: where it listens, and its (shared) controller."""
+
+    host: str
+    port: int
+    controller: Controller
+
+    @property
+    def address(self) -> str:
+        return f"{self.host}:{self.port}"
+
+
+class _SimThread(threading.Thread):
+    def __init__(self, server: SimServer, host: str, port: int) -> None:
+        super().__init__(name=f"proto-probe-sim-{host}:{port}", daemon=True)
+        self.server = server
+        self.host, self.port = host, port
+        self.ready = threading.Event()
+        self.error: BaseException | None = None
+        self.bound: tuple[str, int] | None = None
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self._stop: asyncio.Event | None = None
+
+    def run(self) -> None:
+        try:
+            asyncio.run(self._main())
+        except BaseException as exc:  # reported to the starting thread
+            self.error = exc
+        finally:
+            self.ready.set()
+
+    async def _main(self) -> None:
+        self._loop = asyncio.get_running_loop()
+        self._stop = asyncio.Event()
+        try:
+            self.bound = await self.server.start(self.host, self.port)
+        finally:
+            self.ready.set()
+        try:
+            await self._stop.wait()
+        finally:
+            await self.server.close()
+
+    def stop(self, timeout: float = 10.0) -> None:
+        loop, stop = self._loop, self._stop
+        if loop is not None and stop is not None and self.is_alive():
+            with contextlib.suppress(RuntimeError):  # the loop already ended
+                loop.call_soon_threadsafe(stop.set)
+        self.join(timeout)
+        if self.is_alive():
+            raise RuntimeError("the sim thread did not stop in time")
+
+
+def make_controller(faults: Sequence[str] | FaultSet = (), poses: Sequence[Sequence[float]] | JogScript | None = None,
+                    profile: str = DEFAULT_PROFILE) -> Controller:
+    """A controller with these faults and this jog scenario; UsageError on unknown names."""
+    fault_set = faults if isinstance(faults, FaultSet) else FaultSet(faults)
+    if poses is None:
+        jog = DEFAULT_JOG
+    elif isinstance(poses, JogScript):
+        jog = poses
+    else:
+        try:
+            jog = JogScript.of(poses)
+        except ValueError as exc:
+            raise UsageError(f"bad poses: {exc}") from None
+    return Controller(load_profile(profile), jog=jog, faults=fault_set)
+
+
+@contextlib.contextmanager
+def running_sim(faults: Sequence[str] | FaultSet = (), host: str = "127.0.0.1", port: int = 0,
+                idle_timeout: float = 6.0, reply_delay: float = 3.0,
+                poses: Sequence[Sequence[float]] | JogScript | None = None,
+                profile: str = DEFAULT_PROFILE) -> Iterator[RunningSim]:
+    """Run a sim in a background thread for the duration of the ``with`` block.
+
+    Start-up waits until the server listens (a bind failure is a UsageError); leaving the
+    block closes every connection and joins the thread.
+    """
+    controller = make_controller(faults, poses, profile)
+    server = SimServer(controller, idle_timeout=idle_timeout, reply_delay=reply_delay)
+    thread = _SimThread(server, host, port)
+    thread.start()
+    if not thread.ready.wait(30.0):
+        thread.stop()
+        raise RuntimeError("the sim did not start in time")
+    if thread.bound is None:
+        thread.join(10.0)
+        error = thread.error
+        if isinstance(error, UsageError):
+            raise UsageError(str(error)) from None
+        raise RuntimeError(f"the sim failed to start: {error!r}")
+    try:
+        yield RunningSim(thread.bound[0], thread.bound[1], controller)
+    finally:
+        thread.stop()
