@@ -35,7 +35,9 @@ class ConnEvent:
     """Something that happened to a connection rather than inside its byte stream.
 
     ``gap`` (with ``dir`` set on the record) says ``missing`` bytes of that direction were
-    never seen (a capture lost segments); decoding resumes at the next sync after it.
+    never seen (a capture lost segments); decoding resumes at the next sync after it.  A gap
+    with ``missing`` 0 marks a direction whose capture started mid-stream (what came before
+    is unknown; the bytes up to the first sync belong to a frame not captured).
     """
 
     kind: ConnKind
@@ -97,7 +99,9 @@ def record_json(record: Record, profile: Profile) -> dict[str, Any]:
         if item.detail:
             out["detail"] = item.detail
         if item.kind == "gap":
-            out["error"] = f"gap: {item.missing} bytes missing from the capture"
+            # missing 0: the capture started mid-stream, how much came before is unknown
+            if item.missing:
+                out["error"] = f"gap: {item.missing} bytes missing from the capture"
             out["missing"] = item.missing
     out["seq"] = record.seq
     return out

@@ -11,7 +11,8 @@ from ..errors import UsageError
 from ..trace import Record, decode_stream, record_json, record_text
 from ._common import add_profile_option, parse_hex, profile_of
 
-HELP = "decode .mcap, .pcap and .pcapng files, or one hex string with --hex"
+HELP = ("decode .mcap, .pcap and .pcapng files, or one hex string with --hex; exit 1 when the input "
+        "held bytes that form no frame or missing data")
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -23,12 +24,18 @@ def configure(parser: argparse.ArgumentParser) -> None:
     add_profile_option(parser)
 
 
-def emit(records: Iterable[Record], profile: Profile, fmt: str) -> None:
+def emit(records: Iterable[Record], profile: Profile, fmt: str) -> bool:
+    """Print the records; true when every one was clean (no decode error, no gap)."""
+    clean = True
     for record in records:
+        doc = record_json(record, profile)
+        if doc["error"] is not None:
+            clean = False
         if fmt == "jsonl":
-            print(json.dumps(record_json(record, profile), ensure_ascii=False, separators=(",", ":")))
+            print(json.dumps(doc, ensure_ascii=False, separators=(",", ":")))
         else:
             print(record_text(record, profile))
+    return clean
 
 
 def run(args: argparse.Namespace) -> int:
@@ -40,12 +47,14 @@ def run(args: argparse.Namespace) -> int:
 
         data = parse_hex(args.hex)
         records = decode_stream(data, direction=Direction(args.dir), max_payload=profile.max_payload)
-        emit(records, profile, args.format)
-        return 0 if all(r.frame is not None for r in records) else 1
+        return 0 if emit(records, profile, args.format) else 1
     if not args.files:
         raise UsageError("nothing to decode: give FILE... or --hex HEX")
-    from ..sources import read_records
+    from ..sources import file_kind, read_records
 
+    for path in args.files:  # every file is checked before anything is printed
+        file_kind(path)
+    clean = True
     for path in args.files:
-        emit(read_records(path, profile), profile, args.format)
-    return 0
+        clean &= emit(read_records(path, profile), profile, args.format)
+    return 0 if clean else 1

@@ -1,0 +1,334 @@
+"""MCAP recordings of sessions: written by the proxy and by certify, read back by decode and check.
+
+Layout (every message's ``sequence`` is the record's seq, ``log_time`` = ``publish_time`` =
+the time the bytes were received, in ns since the epoch)::
+
+    topic           encoding                  schema                 one message per
+    /c2s, /s2c      json                      the command's catalog  frame: its JSON payload as sent
+                                              JSON Schema            (an empty payload as {})
+    /raw/c2s,       application/octet-stream  none                   frame or decode error: its exact
+    /raw/s2c                                                         wire bytes
+    /errors         json                      proto-probe.DecodeError  decode error: kind, message,
+                                                                     offset, expected, actual, raw hex
+    /connections    json                      proto-probe.ConnEvent  connection event
+
+/c2s and /s2c have one channel per command word (its schema and spec name in the channel's
+metadata); the raw topics have one channel per connection and direction (``conn`` in the
+metadata), so that a raw channel's messages, concatenated, are that direction's byte stream:
+a recording re-decodes exactly.  The ``proto-probe`` metadata record holds the tool version,
+profile, start time and what the writer adds (listen and upstream addresses).
+
+Crash safety: the chunk in progress is closed and written at least every ``flush_interval``
+seconds (`add()` checks, and a caller with idle periods calls `flush_if_due()` on a timer), so
+a process killed with SIGKILL loses at most that much traffic.  `read_mcap` reads a file
+without summary (killed while recording) up to its last whole record and warns.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import time
+from collections.abc import Iterator, Mapping
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import IO, Any, Final
+
+from mcap.exceptions import McapError
+from mcap.reader import make_reader
+from mcap.records import Channel, Message, Metadata
+from mcap.stream_reader import StreamReader
+from mcap.writer import CompressionType, Writer
+
+from . import __version__
+from .catalog import Profile, hexword
+from .errors import UsageError
+from .frame import (
+    HEADER_SIZE,
+    CrcMismatch,
+    DecodeError,
+    Frame,
+    GarbageSkipped,
+    LengthExceeded,
+    PayloadError,
+    PayloadNotJson,
+    PayloadNotUtf8,
+    Truncated,
+)
+from .trace import ConnEvent, Direction, Record
+
+log = logging.getLogger("proto_probe")
+
+METADATA_NAME: Final = "proto-probe"
+RAW_ENCODING: Final = "application/octet-stream"
+ERRORS_TOPIC: Final = "/errors"
+CONNECTIONS_TOPIC: Final = "/connections"
+RAW_PREFIX: Final = "/raw/"
+MCAP_MAGIC: Final = b"\x89MCAP0\r\n"
+
+#: DecodeError subclasses by their ``kind``, to rebuild the exact error on reading
+ERROR_KINDS: Final[Mapping[str, type[DecodeError]]] = {
+    cls.kind: cls for cls in (DecodeError, GarbageSkipped, LengthExceeded, CrcMismatch, Truncated,
+                              PayloadError, PayloadNotUtf8, PayloadNotJson)}
+
+ERROR_SCHEMA: Final = {
+    "$schema": "https://json-schema.org/draft/2020-12/schema", "title": "proto-probe decode error",
+    "type": "object",
+    "properties": {"seq": {"type": "integer"}, "conn": {"type": "integer"}, "dir": {"enum": ["c2s", "s2c"]},
+                   "kind": {"enum": sorted(ERROR_KINDS)}, "error": {"type": "string"},
+                   "offset": {"type": "integer"}, "expected": {"type": "string"}, "actual": {"type": "string"},
+                   "command": {"type": ["string", "null"]}, "raw": {"type": "string"}},
+    "required": ["seq", "conn", "dir", "kind", "error", "offset", "expected", "actual", "raw"]}
+EVENT_SCHEMA: Final = {
+    "$schema": "https://json-schema.org/draft/2020-12/schema", "title": "proto-probe connection event",
+    "type": "object",
+    "properties": {"seq": {"type": "integer"}, "conn": {"type": "integer"},
+                   "dir": {"enum": ["c2s", "s2c", None]},
+                   "event": {"enum": ["open", "close", "half_close", "refused", "gap"]},
+                   "detail": {"type": "string"}, "missing": {"type": "integer"}},
+    "required": ["seq", "conn", "dir", "event", "detail", "missing"]}
+
+
+def _json(value: Any) -> bytes:
+    return json.dumps(value, separators=(",", ":"), ensure_ascii=False).encode("utf-8")
+
+
+class McapWriter:
+    """Records in, an MCAP file out; ``.add(record)``, ``.close()``, or use it as a context manager."""
+
+    def __init__(self, path: str | Path, profile: Profile, metadata: Mapping[str, str] | None = None, *,
+                 flush_interval: float = 0.5, chunk_size: int = 1 << 20) -> None:
+        self.path = Path(path)
+        self.profile = profile
+        self.flush_interval = flush_interval
+        try:
+            self._file: IO[bytes] = self.path.open("wb")
+        except OSError as exc:
+            raise UsageError(f"cannot write recording {path}: {exc.strerror or exc}") from None
+        self._writer = Writer(self._file, chunk_size=chunk_size, compression=CompressionType.ZSTD)
+        self._writer.start(profile="", library=f"proto-probe {__version__}")
+        self.started = time.time()
+        self.metadata = {"tool": "proto-probe", "version": __version__, "profile": profile.name,
+                         "start_time": datetime.fromtimestamp(self.started, UTC).isoformat(),
+                         "start_time_ns": str(time.time_ns()), **(metadata or {})}
+        self._writer.add_metadata(METADATA_NAME, dict(self.metadata))
+        w = self._writer
+        self._errors = w.register_channel(ERRORS_TOPIC, "json", w.register_schema(
+            "proto-probe.DecodeError", "jsonschema", _json(ERROR_SCHEMA)))
+        self._events = w.register_channel(CONNECTIONS_TOPIC, "json", w.register_schema(
+            "proto-probe.ConnEvent", "jsonschema", _json(EVENT_SCHEMA)))
+        self._schemas: dict[int, int] = {}
+        self._frames: dict[tuple[Direction, int], int] = {}
+        self._raw: dict[tuple[int, Direction], int] = {}
+        self._dirty = False
+        self._last_flush = time.monotonic()
+        self.count = 0
+        self._closed = False
+        self.flush()
+
+    def __enter__(self) -> McapWriter:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def add(self, record: Record) -> None:
+        ns = round(record.t * 1e9)
+        seq = record.seq & 0xFFFFFFFF
+        item = record.item
+        w = self._writer
+        if isinstance(item, ConnEvent):
+            w.add_message(self._events, ns, _json({
+                "seq": record.seq, "conn": record.conn, "dir": None if record.dir is None else str(record.dir),
+                "event": item.kind, "detail": item.detail, "missing": item.missing}), ns, seq)
+        else:
+            assert record.dir is not None, "frames and decode errors belong to a direction"
+            if isinstance(item, Frame):
+                w.add_message(self._frame_channel(record.dir, item.command), ns, item.payload or b"{}", ns, seq)
+            else:
+                command = item.command if isinstance(item, PayloadError) else None
+                w.add_message(self._errors, ns, _json({
+                    "seq": record.seq, "conn": record.conn, "dir": str(record.dir), "kind": item.kind,
+                    "error": item.message, "offset": item.offset, "expected": item.expected,
+                    "actual": item.actual, "command": None if command is None else hexword(command),
+                    "raw": item.raw.hex()}), ns, seq)
+            w.add_message(self._raw_channel(record.conn, record.dir), ns, item.raw, ns, seq)
+        self.count += 1
+        self._dirty = True
+        self.flush_if_due()
+
+    def flush_if_due(self) -> None:
+        """Write the chunk in progress when the flush interval has passed (call it on a timer)."""
+        if self._dirty and time.monotonic() - self._last_flush >= self.flush_interval:
+            self.flush()
+
+    def flush(self) -> None:
+        if self._closed:
+            return
+        flush = getattr(self._writer, "flush", None)
+        if flush is not None:
+            flush()
+        else:  # mcap before Writer.flush(): close the chunk the way the writer does at its size limit
+            self._writer._Writer__finalize_chunk()
+            self._file.flush()
+        self._dirty = False
+        self._last_flush = time.monotonic()
+
+    def close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        self._writer.finish()
+        self._file.close()
+
+    def _frame_channel(self, direction: Direction, command: int) -> int:
+        key = (direction, command)
+        channel = self._frames.get(key)
+        if channel is None:
+            spec = self.profile.get(command)
+            schema = 0
+            if spec is not None:
+                schema = self._schemas.get(command, 0)
+                if not schema:
+                    schema = self._schemas[command] = self._writer.register_schema(
+                        spec.name, "jsonschema", _json(spec.schema))
+            meta = {"command": hexword(command), "name": "" if spec is None else spec.name, "dir": str(direction)}
+            channel = self._frames[key] = self._writer.register_channel(f"/{direction}", "json", schema, meta)
+        return channel
+
+    def _raw_channel(self, conn: int, direction: Direction) -> int:
+        key = (conn, direction)
+        channel = self._raw.get(key)
+        if channel is None:
+            channel = self._raw[key] = self._writer.register_channel(
+                f"{RAW_PREFIX}{direction}", RAW_ENCODING, 0, {"conn": str(conn), "dir": str(direction)})
+        return channel
+
+
+# -- reading ---------------------------------------------------------------------------------
+
+
+def read_mcap(path: str | Path) -> Iterator[Record]:
+    """The records of a recording, exactly as written (same seq numbers, items and offsets)."""
+    rebuild = _Rebuild()
+    for channel, message in _messages(Path(path)):
+        record = rebuild.record(channel, message)
+        if record is not None:
+            yield record
+
+
+def mcap_metadata(path: str | Path) -> dict[str, str]:
+    """The ``proto-probe`` metadata record of a recording ({} when it has none)."""
+    path = Path(path)
+    with _open(path) as f:
+        try:
+            records: Iterator[Any] = StreamReader(f, skip_magic=False).records
+            for rec in records:
+                if isinstance(rec, Metadata) and rec.name == METADATA_NAME:
+                    return dict(rec.metadata)
+                if isinstance(rec, Message):  # our writer puts the metadata before any message
+                    break
+        except Exception:  # a damaged file: no metadata, the reader of the records will warn
+            pass
+    return {}
+
+
+def _open(path: Path) -> IO[bytes]:
+    try:
+        return path.open("rb")
+    except OSError as exc:
+        raise UsageError(f"cannot read {path}: {exc.strerror or exc}") from None
+
+
+def _messages(path: Path) -> Iterator[tuple[Channel, Message]]:
+    with _open(path) as f:
+        summary = None
+        if _ends_with_magic(f):
+            try:
+                reader = make_reader(f)
+                summary = reader.get_summary()
+            except Exception:  # a damaged summary: read the file front to back instead
+                summary = None
+        if summary is not None and summary.chunk_indexes:
+            count = 0
+            try:
+                for _, channel, message in reader.iter_messages(log_time_order=False):
+                    count += 1
+                    yield channel, message
+            except Exception as exc:
+                log.warning("warning: %s is damaged (%s): read %d messages up to there", path, exc, count)
+            return
+        f.seek(0)
+        yield from _linear(path, f)
+
+
+def _ends_with_magic(f: IO[bytes]) -> bool:
+    """A finished recording ends with the MCAP magic; one killed while recording does not."""
+    f.seek(0, 2)
+    if f.tell() < 2 * len(MCAP_MAGIC):
+        return False
+    f.seek(-len(MCAP_MAGIC), 2)
+    magic = f.read(len(MCAP_MAGIC))
+    f.seek(0)
+    return magic == MCAP_MAGIC
+
+
+def _linear(path: Path, f: IO[bytes]) -> Iterator[tuple[Channel, Message]]:
+    """Every whole message of a file read front to back; stops with a warning where it is cut."""
+    channels: dict[int, Channel] = {}
+    count = 0
+    started = False
+    try:
+        for rec in StreamReader(f, skip_magic=False).records:
+            started = True
+            if isinstance(rec, Channel):
+                channels[rec.id] = rec
+            elif isinstance(rec, Message) and rec.channel_id in channels:
+                count += 1
+                yield channels[rec.channel_id], rec
+    except Exception as exc:  # cut off or damaged: keep what was read, never a traceback
+        if not started:
+            raise UsageError(f"cannot read {path}: not a readable MCAP recording ({exc})") from None
+        log.warning("warning: %s is truncated (recording killed?): read %d messages up to the last whole "
+                    "chunk", path, count)
+
+
+class _Rebuild:
+    """Turns messages back into records: errors from /errors, frames from the raw channels."""
+
+    def __init__(self) -> None:
+        self._last_error_seq: int | None = None
+        self._offsets: dict[tuple[int, Direction], int] = {}
+
+    def record(self, channel: Channel, message: Message) -> Record | None:
+        t = message.log_time / 1e9
+        topic = channel.topic
+        if topic.startswith(RAW_PREFIX):
+            if self._last_error_seq is not None and message.sequence == self._last_error_seq & 0xFFFFFFFF:
+                return None  # the bytes of the error just read from /errors
+            conn, direction = int(channel.metadata["conn"]), Direction(channel.metadata["dir"])
+            data = message.data
+            key = (conn, direction)
+            offset = self._offsets.get(key, 0)
+            self._offsets[key] = offset + len(data)
+            command = int.from_bytes(data[4:6], "big")
+            return Record(message.sequence, t, conn, direction, Frame(command, bytes(data[HEADER_SIZE:-4]), offset))
+        if topic == ERRORS_TOPIC:
+            doc = json.loads(message.data)
+            cls = ERROR_KINDS.get(doc["kind"], DecodeError)
+            raw = bytes.fromhex(doc["raw"])
+            args: list[Any] = [doc["offset"], raw, doc["expected"], doc["actual"]]
+            if issubclass(cls, PayloadError):
+                args.append(int(doc["command"], 16) if doc.get("command") else 0)
+            direction = Direction(doc["dir"])
+            self._offsets[(doc["conn"], direction)] = doc["offset"] + len(raw)
+            self._last_error_seq = doc["seq"]
+            return Record(doc["seq"], t, doc["conn"], direction, cls(*args))
+        if topic == CONNECTIONS_TOPIC:
+            doc = json.loads(message.data)
+            direction = None if doc["dir"] is None else Direction(doc["dir"])
+            if doc["event"] == "gap" and direction is not None:
+                key = (doc["conn"], direction)
+                self._offsets[key] = self._offsets.get(key, 0) + doc["missing"]
+            return Record(doc["seq"], t, doc["conn"], direction, ConnEvent(doc["event"], doc["detail"], doc["missing"]))
+        return None
