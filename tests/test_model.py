@@ -75,11 +75,11 @@ def test_live_fields_are_masked_and_numbers_compared_with_tolerance() -> None:
     reply = reply_of(0x4803, compensation={"encoderVal": 66.0000000001, "time": 10},
                      conveyor={**sent["conveyor"], "encoderValue": 72361}, track=sent["track"])
     assert s.send(0x4802, reply_command=0x4803, reply=reply) == []
-    reply["conveyor"] = {**reply["conveyor"], "encoderValue": 99}
+    reply["conveyor"] = {**reply["conveyor"], "encoderValue": 99, "speed": 3.5}
     assert s.send(0x4802, reply_command=0x4803, reply=reply) == []
-    reply["conveyor"] = {**reply["conveyor"], "speed": 9.1}
+    reply["conveyor"] = {**reply["conveyor"], "encoderResolution": 44.4}
     [m] = s.send(0x4802, reply_command=0x4803, reply=reply)
-    assert m.rule == "MODEL-STABLE" and m.command == 0x4803 and "conveyor.speed" in m.message
+    assert m.rule == "MODEL-STABLE" and m.command == 0x4803 and "conveyor.encoderResolution" in m.message
 
 
 def test_wrong_types_and_missing_fields_are_left_to_the_schema_rules() -> None:
@@ -143,6 +143,23 @@ def test_calculation_result_is_true_exactly_with_three_points() -> None:
     assert s.send(0x4810, reply_command=0x3C02, reply={"result": True}) == []
     s.send(0x4815)  # cancel discards them all
     assert s.send(0x4810, reply_command=0x3C02, reply={"result": True})[0].rule == "MODEL-CALC"
+
+
+def test_three_points_give_true_when_they_span_a_plane() -> None:
+    s = Session()
+    s.reset()
+    for n in (1, 2, 3):
+        s.send(0x4811, posNum=n)
+    # not read back: a false result may be a degenerate frame, nothing asserted
+    assert s.send(0x4810, reply_command=0x3C02, reply={"result": False}) == []
+    for n, (x, y) in zip((1, 2, 3), ((0.0, 0.0), (100.0, 0.0), (100.0, 100.0)), strict=True):
+        s.send(0x4812, reply_command=0x4813, reply={"posNum": n, "posX": x, "posY": y, "encodorValue": 0}, posNum=n)
+    [m] = s.send(0x4810, reply_command=0x3C02, reply={"result": False})
+    assert m.rule == "MODEL-CALC" and "expected true" in m.message
+    s.send(0x4811, posNum=3)  # re-recorded where point 2 is: on one line, false is fine
+    s.send(0x4812, reply_command=0x4813, reply={"posNum": 3, "posX": 200.0, "posY": 0.0, "encodorValue": 0},
+           posNum=3)
+    assert s.send(0x4810, reply_command=0x3C02, reply={"result": False}) == []
 
 
 def range_reply(position: dict[str, Any], poses: list[list[float]]) -> dict[str, Any]:

@@ -52,8 +52,9 @@ model:
   # command writes it, the reply fields that hold it, live fields never compared, and whether it is
   # one of the conveyor's "parameters" that 0x4835 copies and 0x4836 resets
   groups:
+    # live: the encoder counts on its own; real controllers measure the belt speed in encoder mode
     conveyor: {set: 0x4801, inquire: 0x4802, reply: 0x4803, fields: [compensation, conveyor, track],
-               live: [conveyor.encoderValue], parameter: true}
+               live: [conveyor.encoderValue, conveyor.speed], parameter: true}
     identification: {set: 0x4804, inquire: 0x4805, reply: 0x4806, fields: [detectSrc, identification],
                      parameter: true}
     sensor: {set: 0x4823, inquire: 0x4816, reply: 0x4817, fields: [sensorPos, sensorPosDeg], parameter: true}
@@ -85,9 +86,11 @@ model:
   copy: {command: 0x4835, src: srcConveyorID, dst: dstConveyorID}
   clear: 0x4836
   # user-frame calibration: the points 0x4811 records, 0x4814 clears one, 0x4815 discards all
-  # (inferred); 0x4810's 0x3C02 result is true exactly when every point is recorded, status says which
+  # (inferred); 0x4810's 0x3C02 result is false unless every point is recorded, and true when they
+  # are and do span a plane (their x, y as 0x4812 read them back are not on one line: a robot that
+  # did not move between the points gives no frame); status says which points are recorded
   calibration: {record: 0x4811, clear: 0x4814, cancel: 0x4815, calculate: 0x4810, field: posNum,
-                points: [1, 2, 3], status: {O: 1, X: 2, Y: 3}}
+                points: [1, 2, 3], status: {O: 1, X: 2, Y: 3}, readback: calpoint, xy: [posX, posY]}
   # tracking-range teaching: 0x4833 type t answers the taught coordinate (`value`: x for types 1, 2
   # and 7, y for 3 and 4, z for 5 and 6); 0x4830 persists it into posToMove[t-1]
   teach: {command: 0x4833, persist: 0x4830, group: range, poses: position.posToMove, field: type,
@@ -146,9 +149,10 @@ scenarios:
       - {send: 0x4811, payload: {posNum: 2}}
       - {send: 0x4810, expect: {reply: 0x3C02, payload: {result: false}}}
       - {send: 0x4811, payload: {posNum: 3}}
+      - {send: 0x4812, payload: {posNum: 2}}
+      - {send: 0x4812, payload: {posNum: 3}}
       - {send: 0x4810, expect: {reply: 0x3C02, payload: {result: true}}}
       - {send: 0x480E}
-      - {send: 0x4812, payload: {posNum: 3}}
 
   - id: calibration-clear-cancel
     title: clear one point, record it again, cancel

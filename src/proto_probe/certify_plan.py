@@ -65,6 +65,8 @@ class Calibration:
     field: str  #: the request field naming the point (posNum)
     points: frozenset[int]
     status: Mapping[str, int]  #: 0x3C02 status key -> the point it reports
+    readback: str  #: the group whose inquiry reads a point back
+    xy: tuple[str, str]  #: the read-back fields holding the point's x and y
 
 
 @dataclass(frozen=True, slots=True)
@@ -347,7 +349,8 @@ def _group(name: str, g: Mapping[str, Any]) -> Group:
 
 def _calibration(c: Mapping[str, Any]) -> Calibration:
     return Calibration(int(c["record"]), int(c["clear"]), int(c["cancel"]), int(c["calculate"]), c["field"],
-                       frozenset(int(p) for p in c["points"]), {k: int(v) for k, v in c["status"].items()})
+                       frozenset(int(p) for p in c["points"]), {k: int(v) for k, v in c["status"].items()},
+                       c["readback"], (c["xy"][0], c["xy"][1]))
 
 
 def _teach(t: Mapping[str, Any], groups: Mapping[str, Group]) -> Teach:

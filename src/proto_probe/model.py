@@ -197,6 +197,9 @@ class ControllerModel:
             why = _Expectation("MODEL-COPY", ex.command, f"copied from conveyor {src} by {hexword(ex.command)}",
                                _cap(slot.because.frames + ex.frames))
             target.slots[(group.name, None)] = _Slot(_without(slot.pattern, group.uncertain), why)
+        for group in self.plan.groups.values():  # whatever else the copy carried: learnt again
+            if not group.parameter:
+                self._forget(target, group, Exchange(ex.command, {}))
         target.taught, target.taught_exact = {}, False
 
     def _clear(self, conveyor: int, state: _Conveyor, ex: Exchange) -> None:
@@ -232,11 +235,14 @@ class ControllerModel:
         cal = self.plan.calibration
         assert state.points is not None
         recorded = sorted(state.points)
-        expected = state.points >= cal.points
+        complete = state.points >= cal.points
         problems = []
         result = ex.reply.get("result")
-        if isinstance(result, bool) and result != expected:
-            problems.append(f"result {_js(result)} with points {recorded or 'none'} recorded, expected {_js(expected)}")
+        if isinstance(result, bool) and result and not complete:
+            problems.append(f"result true with points {recorded or 'none'} recorded, expected false")
+        elif result is False and complete and self._spans_plane(state):
+            problems.append(f"result false with points {recorded} recorded, read back not on one line, "
+                            "expected true")
         status = ex.reply.get("status")
         if isinstance(status, dict):
             for key, point in sorted(cal.status.items()):
@@ -249,6 +255,21 @@ class ControllerModel:
         reply = hexword(ex.reply_command or 0)
         return [Mismatch("MODEL-CALC", ex.command, f"{reply} answering {hexword(ex.command)}: " + "; ".join(problems),
                          _cap(state.points_frames + ex.frames))]
+
+    def _spans_plane(self, state: _Conveyor) -> bool:
+        """Whether the recorded points, as read back, are known and not on one line."""
+        cal = self.plan.calibration
+        xy = []
+        for point in sorted(cal.points):
+            slot = state.slots.get((cal.readback, point))
+            pattern = None if slot is None else slot.pattern
+            if not isinstance(pattern, dict) or not all(_is_number(pattern.get(k)) for k in cal.xy):
+                return False
+            xy.append((float(pattern[cal.xy[0]]), float(pattern[cal.xy[1]])))
+        (ax, ay), (bx, by), (cx, cy) = xy[:3]
+        area2 = abs((bx - ax) * (cy - ay) - (by - ay) * (cx - ax))
+        scale = max(abs(v) for p in xy for v in p) or 1.0
+        return area2 > 1e-6 * scale * scale
 
     # -- tracking-range teaching ----------------------------------------------------------------
 
