@@ -1,0 +1,403 @@
+"""A blocking TCP client of one controller: the certifier's IO shell.
+
+Everything it writes and reads becomes `trace.Record`s handed, in order, to the observers of a
+`TraceSink` (the MCAP recorder, the rule engine): what is sent is decoded by a c2s
+`FrameDecoder` exactly as written, so a deliberately broken frame is recorded as the decode
+error it is.  A background reader thread decodes the controller's bytes and sends the heartbeat
+(0x7266 with the epoch-ms time) whenever nothing was written for the heartbeat interval, so a
+connection stays open across idle periods longer than the controller's timeout.
+
+`Client.request()` sends a request and waits, with a per-request timeout, for the reply the
+catalog pairs with it.  Waiting ends early on a wrong reply (another reply command), a reply that
+is not a valid frame (bad CRC, bad JSON), or the connection closing.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import select
+import socket
+import threading
+import time
+from collections import Counter
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass
+from typing import Any, Literal
+
+from .catalog import Profile
+from .frame import SYNC, DecodeError, Frame, FrameDecoder, PayloadError, encode, parse_payload
+from .trace import ConnEvent, Direction, Item, Record
+
+Observer = Callable[[Record], None]
+Outcome = Literal["answered", "wrong", "corrupt", "timeout", "closed", "sent"]
+_READ_SIZE = 65536
+_POLL = 0.1  #: longest uninterrupted wait (Ctrl-C and heartbeats are looked at this often)
+
+
+class Interrupted(KeyboardInterrupt):
+    """The user asked to stop (the stop event was set); raised at the next safe point."""
+
+
+class TargetUnreachable(ConnectionError):
+    """The controller did not accept the connection."""
+
+
+class NotConnected(ConnectionError):
+    """A request while no connection is open (the controller closed it)."""
+
+
+def json_bytes(payload: Any) -> bytes:
+    """The wire form of a payload: compact JSON, UTF-8, keys in the order given."""
+    if payload is None:
+        return b""
+    return json.dumps(payload, separators=(",", ":"), ensure_ascii=False, allow_nan=False).encode("utf-8")
+
+
+class TraceSink:
+    """Numbers records and hands them to every observer in order (thread-safe).
+
+    Records emitted before `attach` are held and replayed to the observers it attaches.
+    """
+
+    def __init__(self, clock: Callable[[], float] = time.time) -> None:
+        self.clock = clock
+        self._lock = threading.Lock()
+        self._observers: list[Observer] = []
+        self._held: list[Record] | None = []
+        self._seq = 0
+        self._conn = 0
+
+    def attach(self, observers: Iterable[Observer]) -> None:
+        with self._lock:
+            self._observers.extend(observers)
+            held, self._held = self._held or [], None
+            for record in held:
+                for observer in self._observers:
+                    observer(record)
+
+    def next_conn(self) -> int:
+        with self._lock:
+            self._conn += 1
+            return self._conn
+
+    @property
+    def count(self) -> int:
+        return self._seq
+
+    def emit(self, conn: int, direction: Direction | None, item: Item) -> Record:
+        with self._lock:
+            record = Record(self._seq, self.clock(), conn, direction, item)
+            self._seq += 1
+            if self._held is not None:
+                self._held.append(record)
+            for observer in self._observers:
+                observer(record)
+            return record
+
+
+@dataclass(frozen=True, slots=True)
+class Answer:
+    """How one request went."""
+
+    request: Record  #: the request's c2s record
+    outcome: Outcome
+    reply: Record | None = None  #: the reply (or what was meant to be it: a corrupt frame)
+    payload: Any = None  #: the reply's parsed payload, when answered
+    seen: tuple[Record, ...] = ()  #: every s2c record and connection event seen while waiting
+    waited: float = 0.0
+
+    @property
+    def frames(self) -> tuple[int, ...]:
+        return (self.request.seq,) if self.reply is None else (self.request.seq, self.reply.seq)
+
+
+@dataclass(slots=True)
+class Heartbeat:
+    """One automatic heartbeat: when it went out and what answered it."""
+
+    time_ms: int
+    sent: Record
+    sent_at: float
+    answer: Record | None = None
+    wrong: list[Record] | None = None  #: 0x7267s carrying another time
+
+
+def header_command(item: DecodeError) -> int | None:
+    """The command word in the header of a failed frame candidate, if it has one."""
+    raw = item.raw
+    if len(raw) >= 6 and raw[:2] == SYNC:
+        return int.from_bytes(raw[4:6], "big")
+    return None
+
+
+class Client:
+    def __init__(self, host: str, port: int, profile: Profile, sink: TraceSink, *, timeout: float | None = None,
+                 rate: float | None = None, heartbeat_interval: float | None = None,
+                 connect_timeout: float = 5.0, guard: Callable[[int, bytes], None] | None = None,
+                 stop: threading.Event | None = None) -> None:
+        hb = profile.heartbeat
+        self.host, self.port = host, port
+        self.profile = profile
+        self.sink = sink
+        self.timeout = profile.reply_timeout if timeout is None else timeout
+        self.min_gap = 0.0 if not rate else 1.0 / rate
+        self.heartbeat_interval = float(heartbeat_interval if heartbeat_interval is not None
+                                        else hb.get("client_interval_s", 1.5))
+        self.heartbeat_request = int(hb.get("request", 0x7266))
+        self.heartbeat_reply = int(hb.get("reply", 0x7267))
+        self.heartbeat_field = str(hb.get("field", "time"))
+        self.connect_timeout = connect_timeout
+        self.guard = guard
+        self.stop = stop
+        self.conn = 0
+        self.heartbeats: list[Heartbeat] = []
+        self._sock: socket.socket | None = None
+        self._reader: threading.Thread | None = None
+        self._send_lock = threading.Lock()
+        self._cond = threading.Condition()
+        self._inbox: list[Record] = []
+        self._ended = True
+        self._closing = False
+        self._c2s = FrameDecoder(profile.max_payload, check_payload=True)
+        self._s2c = FrameDecoder(profile.max_payload, check_payload=True)
+        self._last_write = 0.0
+        self._last_request = 0.0
+        self._overdue: Counter[int] = Counter()
+        self._kinds = {m.command: m.kind for m in profile}
+
+    # -- connection -------------------------------------------------------------------------------
+
+    @property
+    def connected(self) -> bool:
+        return not self._ended
+
+    @property
+    def address(self) -> str:
+        return f"{self.host}:{self.port}"
+
+    def connect(self) -> None:
+        """Open a (new) connection; `TargetUnreachable` when the controller does not accept it."""
+        self.close()
+        try:
+            sock = socket.create_connection((self.host, self.port), timeout=self.connect_timeout)
+        except OSError as exc:
+            raise TargetUnreachable(f"cannot connect to {self.address}: {exc.strerror or exc}") from None
+        sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        sock.settimeout(max(self.timeout, 5.0))  # bounds a blocked write; reads wait in select()
+        self.conn = self.sink.next_conn()
+        self._c2s = FrameDecoder(self.profile.max_payload, check_payload=True)
+        self._s2c = FrameDecoder(self.profile.max_payload, check_payload=True)
+        self._sock, self._ended, self._closing = sock, False, False
+        self._overdue.clear()
+        self.sink.emit(self.conn, None, ConnEvent("open", self.address))
+        self._last_write = time.monotonic()
+        self._reader = threading.Thread(target=self._read_loop, name=f"proto-probe-client-{self.conn}", daemon=True)
+        self._reader.start()
+
+    def close(self) -> None:
+        """Close our side (a no-op when not connected); the reader thread is joined."""
+        sock, reader = self._sock, self._reader
+        if sock is None:
+            return
+        self._closing = True
+        with contextlib.suppress(OSError):
+            sock.shutdown(socket.SHUT_RDWR)
+        if reader is not None and reader is not threading.current_thread():
+            reader.join(5.0)
+        sock.close()
+        self._sock = self._reader = None
+        self._end("closed by certify")
+
+    def _end(self, why: str) -> None:
+        with self._send_lock, self._cond:
+            if self._ended:
+                return
+            self._ended = True
+            for item in self._c2s.close():
+                self.sink.emit(self.conn, Direction.C2S, item)
+            for item in self._s2c.close():
+                self._inbox.append(self.sink.emit(self.conn, Direction.S2C, item))
+            self._inbox.append(self.sink.emit(self.conn, None, ConnEvent("close", why)))
+            self._cond.notify_all()
+
+    # -- sending ----------------------------------------------------------------------------------
+
+    def send(self, command: int, payload: Any = None, *, raw: bytes | None = None) -> list[Record]:
+        """Send one frame (``raw``: these payload bytes as they are); the c2s records it made."""
+        body = json_bytes(payload) if raw is None else raw
+        if self.guard is not None:
+            self.guard(command, body)
+        self._pace()
+        records = self._write(encode(command, body))
+        if command == self.heartbeat_request and records and isinstance(payload, dict):
+            value = payload.get(self.heartbeat_field)
+            if isinstance(value, int):
+                self.heartbeats.append(Heartbeat(value, records[-1], time.monotonic()))
+        return records
+
+    def send_bytes(self, data: bytes) -> list[Record]:
+        """Send arbitrary bytes (a broken frame, garbage): the caller vouches they are safe."""
+        self._pace()
+        return self._write(data)
+
+    def _pace(self) -> None:
+        self._check_stop()
+        if self.min_gap:
+            wait = self._last_request + self.min_gap - time.monotonic()
+            if wait > 0:
+                self._sleep(wait)
+            self._last_request = time.monotonic()
+
+    def _write(self, data: bytes, *, blocking: bool = True) -> list[Record]:
+        if not self._send_lock.acquire(blocking=blocking):
+            return []
+        try:
+            sock = self._sock
+            if sock is None or self._ended:
+                return []
+            # records before the bytes leave: a reply can never be numbered before its request
+            records = [self.sink.emit(self.conn, Direction.C2S, item) for item in self._c2s.feed(data)]
+            self._last_write = time.monotonic()
+            with contextlib.suppress(OSError):  # the reader sees the connection end and records it
+                sock.sendall(data)
+            return records
+        finally:
+            self._send_lock.release()
+
+    # -- requests ---------------------------------------------------------------------------------
+
+    def request(self, command: int, payload: Any = None, replies: Sequence[int] | None = None, *,
+                timeout: float | None = None, raw: bytes | None = None) -> Answer:
+        """Send a request and wait for its reply (``replies``: default the catalog's pairing)."""
+        if replies is None:
+            spec = self.profile.get(command)
+            replies = () if spec is None else spec.replies_for(payload)
+        if not self.connected:
+            raise NotConnected(f"not connected to {self.address}")
+        with self._cond:
+            for record in self._inbox:  # late replies that came between two requests
+                if record.command is not None and self._overdue[record.command] > 0:
+                    self._overdue[record.command] -= 1
+            self._inbox.clear()
+        records = self.send(command, payload, raw=raw)
+        request = next((r for r in records if r.command == command), records[-1] if records else None)
+        if request is None:
+            raise NotConnected(f"not connected to {self.address}")
+        if not replies:
+            return Answer(request, "sent")
+        return self._wait(request, frozenset(replies), self.timeout if timeout is None else timeout)
+
+    def _wait(self, request: Record, replies: frozenset[int], timeout: float) -> Answer:
+        start = time.monotonic()
+        deadline = start + timeout
+        seen: list[Record] = []
+        index = 0
+        while True:
+            with self._cond:
+                while index < len(self._inbox):
+                    record = self._inbox[index]
+                    index += 1
+                    seen.append(record)
+                    outcome = self._judge(record, replies)
+                    if outcome is not None:
+                        payload = parse_payload(record.item)[0] if outcome == "answered" and \
+                            isinstance(record.item, Frame) else None
+                        return Answer(request, outcome, None if outcome == "closed" else record, payload,
+                                      tuple(seen), time.monotonic() - start)
+                remaining = deadline - time.monotonic()
+                if remaining <= 0:
+                    self._overdue.update(replies)
+                    return Answer(request, "timeout", None, None, tuple(seen), time.monotonic() - start)
+                self._cond.wait(min(remaining, _POLL))
+            self._check_stop()
+
+    def _judge(self, record: Record, replies: frozenset[int]) -> Outcome | None:
+        item = record.item
+        if isinstance(item, ConnEvent):
+            return "closed" if item.kind in ("close", "half_close") else None
+        if isinstance(item, Frame):
+            if item.command in replies:
+                return "answered"
+            if self._overdue[item.command] > 0:  # the late reply of a request that timed out
+                self._overdue[item.command] -= 1
+                return None
+            if item.command != self.heartbeat_reply and self._kinds.get(item.command) == "reply":
+                return "wrong"
+            return None
+        command = item.command if isinstance(item, PayloadError) else header_command(item)
+        return "corrupt" if command in replies else None
+
+    # -- idling and the heartbeat -----------------------------------------------------------------
+
+    def idle(self, seconds: float) -> None:
+        """Stay connected and quiet (but for heartbeats) for ``seconds``."""
+        self._sleep(seconds)
+
+    def _sleep(self, seconds: float) -> None:
+        end = time.monotonic() + seconds
+        while (left := end - time.monotonic()) > 0:
+            self._check_stop()
+            if self.stop is not None:
+                self.stop.wait(min(left, _POLL))
+            else:
+                time.sleep(min(left, _POLL))
+        self._check_stop()
+
+    def _check_stop(self) -> None:
+        if self.stop is not None and self.stop.is_set():
+            raise Interrupted("stopped")
+
+    def _read_loop(self) -> None:
+        sock = self._sock
+        assert sock is not None
+        why = "closed by the controller"
+        while not self._closing:
+            due = self._last_write + self.heartbeat_interval - time.monotonic()
+            try:
+                readable, _, _ = select.select([sock], [], [], max(0.01, min(due, _POLL)))
+                data = sock.recv(_READ_SIZE) if readable else None
+            except (OSError, ValueError) as exc:
+                data, why = b"", f"connection error: {exc}"
+            if data == b"":
+                if not self._closing:
+                    self._end(why)
+                return
+            if data:
+                self._received(data)
+            if self._last_write + self.heartbeat_interval <= time.monotonic():
+                self._heartbeat()
+
+    def _received(self, data: bytes) -> None:
+        for item in self._s2c.feed(data):
+            record = self.sink.emit(self.conn, Direction.S2C, item)
+            if isinstance(item, Frame) and item.command == self.heartbeat_reply:
+                self._heartbeat_answered(record, item)
+            with self._cond:
+                self._inbox.append(record)
+                self._cond.notify_all()
+
+    def _heartbeat(self) -> None:
+        now_ms = int(time.time() * 1000)
+        if self.heartbeats and self.heartbeats[-1].time_ms >= now_ms:
+            now_ms = self.heartbeats[-1].time_ms + 1  # distinct times, so answers match one heartbeat
+        records = self._write(encode(self.heartbeat_request, json_bytes({self.heartbeat_field: now_ms})),
+                              blocking=False)
+        if records:
+            self.heartbeats.append(Heartbeat(now_ms, records[-1], time.monotonic()))
+
+    def _heartbeat_answered(self, record: Record, frame: Frame) -> None:
+        payload, _ = parse_payload(frame)
+        value = payload.get(self.heartbeat_field) if isinstance(payload, dict) else None
+        for hb in reversed(self.heartbeats):
+            if hb.answer is None and hb.time_ms == value:
+                hb.answer = record
+                return
+        pending = next((hb for hb in self.heartbeats if hb.answer is None), None)
+        if pending is not None:
+            pending.wrong = [*(pending.wrong or []), record]
+
+    def unanswered_heartbeats(self, older_than: float | None = None) -> list[Heartbeat]:
+        """Heartbeats sent at least ``older_than`` (default the reply timeout) ago and not answered."""
+        limit = time.monotonic() - (self.timeout if older_than is None else older_than)
+        return [hb for hb in self.heartbeats if hb.answer is None and hb.sent_at <= limit]
