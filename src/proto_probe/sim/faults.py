@@ -98,18 +98,18 @@ def _time_off(reply: Reply) -> Reply:
     return Reply(reply.command, {**reply.payload, "time": int(reply.payload["time"]) + 1000})
 
 
-#: reply-layer faults: (reply command it alters, how); a None "how" drops the reply
-_REPLY_EDITS: dict[str, tuple[int, Callable[[Reply], Reply] | None]] = {
-    "reply-wrong-type": (0x4808, _encoder_as_string),
-    "reply-missing-field": (0x4803, _without_user_coord),
-    "reply-wrong-command": (0x4806, lambda r: Reply(0x4803, r.payload)),
-    "no-reply": (0x4808, None),
-    "calc-early": (0x3C02, _success_anyway),
-    "wrong-conveyor-id": (0x4817, _other_conveyor),
-    "no-heartbeat": (0x7267, None),
-    "deg-mismatch": (0x480F, _degrees_off),
-    "wrong-robot": (0x4806, _other_robot),
-    "heartbeat-wrong-time": (0x7267, _time_off),
+#: reply-layer faults: (the request, the reply of it they alter, how); a None "how" drops the reply
+_REPLY_EDITS: dict[str, tuple[int, int, Callable[[Reply], Reply] | None]] = {
+    "reply-wrong-type": (0x4807, 0x4808, _encoder_as_string),
+    "reply-missing-field": (0x4802, 0x4803, _without_user_coord),
+    "reply-wrong-command": (0x4805, 0x4806, lambda r: Reply(0x4803, r.payload)),
+    "no-reply": (0x4807, 0x4808, None),
+    "calc-early": (0x4810, 0x3C02, _success_anyway),
+    "wrong-conveyor-id": (0x4816, 0x4817, _other_conveyor),
+    "no-heartbeat": (0x7266, 0x7267, None),
+    "deg-mismatch": (0x480E, 0x480F, _degrees_off),
+    "wrong-robot": (0x4805, 0x4806, _other_robot),
+    "heartbeat-wrong-time": (0x7266, 0x7267, _time_off),
 }
 
 
@@ -152,8 +152,8 @@ class FaultSet:
             for name in self.names:
                 if current is None or name not in _REPLY_EDITS:
                     continue
-                target, edit = _REPLY_EDITS[name]
-                if current.command != target or (BY_NAME[name].command not in (None, request)):
+                on_request, on_reply, edit = _REPLY_EDITS[name]
+                if (request, reply.command) != (on_request, on_reply):
                     continue
                 if name == "calc-early" and all(current.payload.get("status", {}).values()):
                     continue

@@ -1,6 +1,6 @@
 """The sim's IO shell: an asyncio TCP server around the pure `state.Controller`.
 
-One `FrameDecoder` per connection (payload JSON checked); every frame goes to the one
+One `ResyncDecoder` per connection (payload JSON checked, never stalled by a bogus header); every frame goes to the one
 controller shared by all connections, with ``time.time()`` as its clock.  Anything malformed
 or invalid is logged and ignored; the decoder resynchronises and the connection goes on.
 A connection from which nothing arrived for ``idle_timeout`` seconds is closed, like the real
@@ -26,11 +26,12 @@ from dataclasses import dataclass, field
 
 from ..catalog import DEFAULT_PROFILE, hexword, load_profile
 from ..errors import UsageError
-from ..frame import DecodeError, Frame, FrameDecoder, encode, parse_payload
+from ..frame import DecodeError, Frame, encode, parse_payload
 from .faults import FaultSet
 from .poses import DEFAULT_JOG, JogScript
 from .reply import Reply
 from .state import Controller
+from .wire import ResyncDecoder
 
 log = logging.getLogger("proto_probe.sim")
 
@@ -172,7 +173,7 @@ class _Connection:
         self.reader = reader
         self.writer = writer
         self.faults = server.faults
-        self.decoder = FrameDecoder(server.controller.profile.max_payload, check_payload=True)
+        self.decoder = ResyncDecoder(server.controller.profile.max_payload, check_payload=True)
         self.outbox = _Outbox(writer, "split-replies" in self.faults, "coalesce-replies" in self.faults)
         peer = writer.get_extra_info("peername")
         self.peer = f"{peer[0]}:{peer[1]}" if isinstance(peer, tuple) else str(peer)
@@ -231,6 +232,8 @@ class _Connection:
         outcome = self.server.controller.receive(frame.command, payload, self.server.clock())
         if outcome.ignored is not None:
             log.info("conn %d: ignored %s", self.conn, outcome.ignored)
+        if outcome.note is not None:
+            log.info("conn %d: %s", self.conn, outcome.note)
         for reply in outcome.replies:
             self._send(frame.command, reply)
 
@@ -271,8 +274,8 @@ class _SimThread(threading.Thread):
         self.ready = threading.Event()
         self.error: BaseException | None = None
         self.bound: tuple[str, int] | None = None
-        self._loop: asyncio.AbstractEventLoop | None = None
-        self._stop: asyncio.Event | None = None
+        self._event_loop: asyncio.AbstractEventLoop | None = None
+        self._stop_event: asyncio.Event | None = None
 
     def run(self) -> None:
         try:
@@ -283,19 +286,19 @@ class _SimThread(threading.Thread):
             self.ready.set()
 
     async def _main(self) -> None:
-        self._loop = asyncio.get_running_loop()
-        self._stop = asyncio.Event()
+        self._event_loop = asyncio.get_running_loop()
+        self._stop_event = asyncio.Event()
         try:
             self.bound = await self.server.start(self.host, self.port)
         finally:
             self.ready.set()
         try:
-            await self._stop.wait()
+            await self._stop_event.wait()
         finally:
             await self.server.close()
 
     def stop(self, timeout: float = 10.0) -> None:
-        loop, stop = self._loop, self._stop
+        loop, stop = self._event_loop, self._stop_event
         if loop is not None and stop is not None and self.is_alive():
             with contextlib.suppress(RuntimeError):  # the loop already ended
                 loop.call_soon_threadsafe(stop.set)

@@ -58,10 +58,15 @@ def handles(name: str) -> Callable[[Handler], Handler]:
 
 @dataclass(frozen=True, slots=True)
 class Outcome:
-    """What one request did: the replies to send, or why it was ignored."""
+    """What one request did: the replies to send, or why it was ignored.
+
+    ``ignored`` says why an invalid request was dropped; ``note`` why a valid one changed
+    nothing (e.g. 0x4822 without samples).
+    """
 
     replies: tuple[Reply, ...] = ()
     ignored: str | None = None
+    note: str | None = None
 
 
 @dataclass(slots=True)
@@ -135,12 +140,12 @@ class Controller:
         if reason is not None:
             return Outcome(ignored=reason)
         if self.faults.swallows(command):
-            return Outcome(ignored=f"{hexword(command)} swallowed by an injected fault")
+            return Outcome(note=f"{hexword(command)} swallowed by an injected fault")
         spec = self.profile.messages[command]
         try:
             payloads = _HANDLERS[spec.name](self, payload, now)
         except _Refused as exc:
-            return Outcome(ignored=f"{spec.hex} {exc}")
+            return Outcome(note=f"{spec.hex} did nothing: {exc}")
         commands = spec.replies_for(payload)
         if len(commands) != len(payloads):  # a bug of the sim, not of the client
             raise AssertionError(f"{spec.hex}: handler made {len(payloads)} replies, "
