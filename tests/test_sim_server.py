@@ -259,6 +259,16 @@ def test_many_clients_at_once(sim: RunningSim) -> None:
     assert not failures, failures[0]
 
 
+def test_a_client_that_does_not_read_holds_up_nobody(sim: RunningSim) -> None:
+    flood = SimClient(sim.address)
+    flood.send_raw(GOOD * 3000)  # ~1 MB of replies the client does not read for now
+    with SimClient(sim.address) as other:
+        other.request(0x4802, R1C1, 0x4803)
+    assert all(flood.read().command == 0x4803 for _ in range(3000))
+    flood.probe()
+    flood.close()
+
+
 # -- heartbeat and idle drop ----------------------------------------------------------------
 
 def test_a_silent_connection_is_dropped() -> None:
@@ -456,6 +466,11 @@ def test_bad_options_are_one_line_and_exit_2(cli: CliRunner, args: tuple[str, ..
     proc = cli("sim", *args)
     assert proc.returncode == 2
     assert proc.stderr.count("\n") == 1 and needle in proc.stderr and "Traceback" not in proc.stderr
+
+
+def test_busy_port_is_a_usage_error(cli: CliRunner, sim: RunningSim) -> None:
+    proc = cli("sim", "--port", str(sim.port))
+    assert proc.returncode == 2 and "cannot listen on 127.0.0.1:" in proc.stderr and proc.stderr.count("\n") == 1
 
 
 def test_bad_poses_file_is_a_usage_error(cli: CliRunner, tmp_path: Path) -> None:

@@ -35,11 +35,15 @@ from .wire import ResyncDecoder
 
 log = logging.getLogger("proto_probe.sim")
 
-#: a split reply waits this long after each byte, so that each byte is its own TCP segment
+#: a split reply pauses this long after its first byte and then every `SPLIT_BURST` bytes, so that
+#: a reader sees the pieces (every byte is its own write, hence its own TCP segment, anyway)
 SPLIT_GAP = 0.001
+SPLIT_BURST = 64
 #: coalesced replies are held back this long, then written together in one write
 COALESCE_WINDOW = 0.05
 _READ_SIZE = 65536
+#: replies queued for a client that does not read; beyond this the sim stops reading from it
+_MAX_QUEUED = 256
 _LOG_PAYLOAD = 400  #: payload characters shown per frame in the log
 
 
@@ -92,6 +96,7 @@ class _Outbox:
                 await asyncio.sleep(COALESCE_WINDOW)
                 while not self.queue.empty():
                     more = self.queue.get_nowait()
+                    self.queue.task_done()
                     if more is None:
                         stop = True
                         break
@@ -100,10 +105,11 @@ class _Outbox:
                 for i in range(len(data)):
                     self.writer.write(data[i:i + 1])
                     await self.writer.drain()
-                    await asyncio.sleep(SPLIT_GAP)
+                    await asyncio.sleep(SPLIT_GAP if i % SPLIT_BURST == 0 else 0)
             else:
                 self.writer.write(data)
                 await self.writer.drain()
+            self.queue.task_done()
             if stop:
                 return
 
@@ -175,6 +181,7 @@ class _Connection:
         self.faults = server.faults
         self.decoder = ResyncDecoder(server.controller.profile.max_payload, check_payload=True)
         self.outbox = _Outbox(writer, "split-replies" in self.faults, "coalesce-replies" in self.faults)
+        self.pump: asyncio.Task[None] | None = None
         peer = writer.get_extra_info("peername")
         self.peer = f"{peer[0]}:{peer[1]}" if isinstance(peer, tuple) else str(peer)
         sock = writer.get_extra_info("socket")
@@ -184,7 +191,7 @@ class _Connection:
 
     async def run(self) -> None:
         log.info("conn %d: open from %s", self.conn, self.peer)
-        pump = asyncio.create_task(self.outbox.pump())
+        self.pump = pump = asyncio.create_task(self.outbox.pump())
         why = "closed by the client"
         try:
             why = await self._read_loop()
@@ -212,13 +219,22 @@ class _Connection:
             items = self.decoder.feed(data) if data else self.decoder.close()
             for item in items:
                 if isinstance(item, Frame):
-                    self._on_frame(item)
+                    try:
+                        self._on_frame(item)
+                    except Exception:  # a bug of the sim must not end the connection
+                        log.exception("conn %d: internal error on %s", self.conn, hexword(item.command))
                 else:
                     self._ignore_error(item)
                     if "close-on-malformed" in self.faults:
                         return f"closed on a malformed frame ({item.kind}), fault close-on-malformed"
             if not data:
                 return "closed by the client"
+            if self.outbox.queue.qsize() > _MAX_QUEUED and self.pump is not None and not self.pump.done():
+                # the client does not read its replies: stop reading its requests until it does
+                try:
+                    await asyncio.wait_for(self.outbox.queue.join(), timeout)
+                except TimeoutError:
+                    return f"replies not read for {self.server.idle_timeout:g} s: dropped"
 
     def _ignore_error(self, error: DecodeError) -> None:
         log.info("conn %d: ignored %s", self.conn, error)
