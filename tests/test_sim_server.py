@@ -209,6 +209,7 @@ BAD_INPUT = {
     "empty payload": encode(0x4801, b""),
     "wrong types": encode(0x4801, json.dumps({**example(0x4801), "robot": "1"}).encode()),
     "out of range": encode(0x4801, json.dumps({**example(0x4801), "conveyorID": 10}).encode()),
+    "beyond a double": encode(0x483A, json.dumps(example(0x483A)).replace("0.5", "1e999").encode()),
     "unknown field": encode(0x4801, json.dumps({**example(0x4801), "extra": True}).encode()),
 }
 

@@ -167,8 +167,10 @@ def test_changing_parameters_continues_the_count() -> None:
     assert one(ctl, 0x4807, R1C1, now=50.0)["conveyor"]["encoderValue"] == 50.0
 
 
-@given(st.floats(allow_nan=False), st.floats(allow_nan=False), st.floats(allow_nan=False),
-       st.floats(allow_nan=False), st.floats(min_value=-1e12, max_value=1e12))
+FINITE = st.floats(allow_nan=False, allow_infinity=False)
+
+
+@given(FINITE, FINITE, FINITE, FINITE, st.floats(min_value=-1e12, max_value=1e12))
 def test_any_belt_parameters_give_a_schema_valid_count(speed: float, resolution: float, lo: float, hi: float,
                                                        t: float) -> None:
     ctl = Controller()
@@ -402,6 +404,9 @@ BAD = [
     (0x4811, {**R1C1, "posNum": 4}, "posNum out of range"),
     (0x483A, {**PROFILE.messages[0x483A].schema["examples"][0], "pos": [1, 2, 3]}, "short pose"),
     (0x4802, {**R1C1, "extra": 1}, "undocumented field"),
+    (0x483A, {**PROFILE.messages[0x483A].schema["examples"][0], "pos": [0, 0, 0, math.inf, 0, 0]}, "1e999"),
+    (0x4823, {**R1C1, "sensorPos": {"X": 10**400, "Y": 0, "Z": 0, "A": 0, "B": 0, "C": 0}}, "huge integer"),
+    (0x4801, conveyor_param(speed=-math.inf), "infinite speed"),
     (0x9999, R1C1, "unknown command"),
     (0x4803, R1C1, "a reply word"),
     (0x2B03, {}, "a push word"),
@@ -434,7 +439,7 @@ def test_arbitrary_payloads_never_crash_and_replies_stay_valid(command: int, pay
 def test_mutated_examples_never_crash_and_replies_stay_valid(spec: Any, data: st.DataObject) -> None:
     payload = copy.deepcopy(spec.schema["examples"][0])
     key = data.draw(st.sampled_from(sorted(payload)))
-    payload[key] = data.draw(JSON | st.floats(allow_nan=False) | st.integers(-(2**70), 2**70))
+    payload[key] = data.draw(JSON | st.floats(allow_nan=False) | st.integers(-(10**400), 10**400))
     ctl = Controller()
     for reply in ctl.receive(spec.command, payload, 0.0).replies:
         valid(reply)

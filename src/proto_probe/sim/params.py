@@ -1,7 +1,7 @@
-"""What the reference controller stores per (robot, conveyorID), and its defaults.
+"""What the reference controller stores per (robot, conveyorID) and per robot, and the defaults.
 
 `Params` is everything an inquiry returns (copied by 0x4835, reset by 0x4836); the belt's
-motion and the calibration steps in progress live beside it in `state.Conveyor`.
+motion and the poses taught but not yet persisted live beside it in `Conveyor`.
 """
 
 from __future__ import annotations
@@ -10,7 +10,8 @@ import copy
 from dataclasses import dataclass, field
 from typing import Any
 
-from .calibration import IDENTITY_FRAME, Pose
+from .belt import Belt
+from .calibration import HOME_POSE, IDENTITY_FRAME, Pose
 
 Json = dict[str, Any]
 
@@ -101,3 +102,25 @@ class Params:
 
     def copy(self) -> Params:
         return copy.deepcopy(self)
+
+
+@dataclass(slots=True)
+class Conveyor:
+    params: Params
+    belt: Belt
+    #: poses taught by 0x4833 since the last 0x4830, by limit type 1..7
+    taught: dict[int, Pose] = field(default_factory=dict)
+
+
+@dataclass(slots=True)
+class Robot:
+    pose: Pose = HOME_POSE
+    jogs: int = 0  #: how many scripted jogs this robot has done
+
+
+def belt_for(params: Params, now: float, belt: Belt | None = None) -> Belt:
+    """The belt that the conveyor parameters describe, continuing ``belt``'s count from ``now``."""
+    c = params.conveyor["conveyor"]
+    return (belt or Belt(0.0, now)).retuned(
+        now, speed=c["speed"], resolution=c["encoderResolution"], direction=c["encoderDirection"],
+        minimum=c["minEncoderVal"], maximum=c["maxEncoderVal"])

@@ -14,17 +14,16 @@ The choices where the spec is silent (behavior.md, "Not documented") are listed 
 
 from __future__ import annotations
 
-import copy
 import math
-from collections.abc import Callable
-from dataclasses import dataclass, field
+import sys
+from dataclasses import dataclass
 from typing import Any
 
 from ..catalog import Profile, hexword, load_profile
-from .belt import Belt
-from .calibration import HOME_POSE, Pose, degrees_of, pose_of, three_point_frame, to_frame
+from .calibration import Pose
 from .faults import FaultSet
-from .params import LIMIT_AXIS, POSITION_FIELDS, SENSOR_KEYS, CalibPoint, Json, Params, SensorRecord
+from .handlers import HANDLERS, Refused
+from .params import Conveyor, Json, Params, Robot, belt_for
 from .poses import DEFAULT_JOG, JogScript
 from .reply import Reply
 
@@ -43,17 +42,33 @@ CHOICES = """\
   the previous 0x4830 (types not taught since keep their pose), even when the values differ.
 - 0x4835 copies everything an inquiry returns (not the live encoder count, not the poses taught
   and not yet persisted); 0x4836 resets the same to the defaults and drops the taught poses.
+- A number beyond the range of a double (``1e999``, a 400-digit integer) is an out-of-range
+  value like any other: the request is ignored.
 """
 
-Handler = Callable[["Controller", Json, float], list[Json]]
-_HANDLERS: dict[str, Handler] = {}
+
+def _outsized(value: Any, path: str = "") -> str | None:
+    """The path of the first number that is no finite double, if any."""
+    if isinstance(value, bool):
+        return None
+    if isinstance(value, float):
+        return None if math.isfinite(value) else path or "(payload)"
+    if isinstance(value, int):
+        return None if abs(value) <= _DOUBLE_MAX else path or "(payload)"
+    if isinstance(value, dict):
+        items: Any = value.items()
+    elif isinstance(value, list):
+        items = enumerate(value)
+    else:
+        return None
+    for key, item in items:
+        found = _outsized(item, f"{path}.{key}" if path else str(key))
+        if found is not None:
+            return found
+    return None
 
 
-def handles(name: str) -> Callable[[Handler], Handler]:
-    def register(fn: Handler) -> Handler:
-        _HANDLERS[name] = fn
-        return fn
-    return register
+_DOUBLE_MAX = int(sys.float_info.max)
 
 
 @dataclass(frozen=True, slots=True)
@@ -67,27 +82,6 @@ class Outcome:
     replies: tuple[Reply, ...] = ()
     ignored: str | None = None
     note: str | None = None
-
-
-@dataclass(slots=True)
-class Conveyor:
-    params: Params
-    belt: Belt
-    #: poses taught by 0x4833 since the last 0x4830, by limit type 1..7
-    taught: dict[int, Pose] = field(default_factory=dict)
-
-
-@dataclass(slots=True)
-class Robot:
-    pose: Pose = HOME_POSE
-    jogs: int = 0  #: how many scripted jogs this robot has done
-
-
-def _belt_for(params: Params, now: float, belt: Belt | None = None) -> Belt:
-    c = params.conveyor["conveyor"]
-    return (belt or Belt(0.0, now)).retuned(
-        now, speed=c["speed"], resolution=c["encoderResolution"], direction=c["encoderDirection"],
-        minimum=c["minEncoderVal"], maximum=c["maxEncoderVal"])
 
 
 class Controller:
@@ -108,7 +102,7 @@ class Controller:
         conv = self._conveyors.get(key)
         if conv is None:
             params = Params()
-            conv = self._conveyors[key] = Conveyor(params, _belt_for(params, now))
+            conv = self._conveyors[key] = Conveyor(params, belt_for(params, now))
         return conv
 
     def robot(self, robot: int) -> Robot:
@@ -126,12 +120,15 @@ class Controller:
             return f"unknown command {hexword(command)}"
         if spec.kind != "request":
             return f"{spec.hex} {spec.name} is a {spec.kind}, not a request"
-        if spec.name not in _HANDLERS:
+        if spec.name not in HANDLERS:
             return f"{spec.hex} {spec.name} is not simulated"
         issues = spec.validate(payload)
         if issues:
             more = f" (+{len(issues) - 1} more)" if len(issues) > 1 else ""
             return f"{spec.hex} schema violation: {issues[0]}{more}"
+        outsized = _outsized(payload)
+        if outsized is not None:
+            return f"{spec.hex} out of range: {outsized} is beyond the range of a double"
         return None
 
     def receive(self, command: int, payload: Any, now: float) -> Outcome:
@@ -143,8 +140,8 @@ class Controller:
             return Outcome(note=f"{hexword(command)} swallowed by an injected fault")
         spec = self.profile.messages[command]
         try:
-            payloads = _HANDLERS[spec.name](self, payload, now)
-        except _Refused as exc:
+            payloads = HANDLERS[spec.name](self, payload, now)
+        except Refused as exc:
             return Outcome(note=f"{spec.hex} did nothing: {exc}")
         commands = spec.replies_for(payload)
         if len(commands) != len(payloads):  # a bug of the sim, not of the client
@@ -155,10 +152,11 @@ class Controller:
 
     # -- helpers of the handlers -----------------------------------------------------------
 
-    def _conv(self, req: Json, now: float) -> Conveyor:
+    def conv(self, req: Json, now: float) -> Conveyor:
+        """The state a request's robot and conveyorID name."""
         return self.conveyor(req["robot"], req["conveyorID"], now)
 
-    def _sample_pose(self, robot: int) -> Pose:
+    def sample_pose(self, robot: int) -> Pose:
         """The operator jogs to the scenario's next pose (if any), then the sample is taken."""
         r = self.robot(robot)
         scripted = self.jog.pose_at(r.jogs)
@@ -166,298 +164,3 @@ class Controller:
             r.pose = scripted
             r.jogs += 1
         return r.pose
-
-
-class _Refused(Exception):
-    """A valid request the controller can do nothing with (it is logged and ignored)."""
-
-
-def _ids(req: Json) -> Json:
-    return {"robot": int(req["robot"]), "conveyorID": int(req["conveyorID"])}
-
-
-# -- conveyor and identification parameters (0x4801-0x4808) ---------------------------------
-
-@handles("TRACK_CONVEYOR_CONVEYORPARAM_SET")
-def _conveyor_set(ctl: Controller, req: Json, now: float) -> list[Json]:
-    conv = ctl._conv(req, now)
-    conv.params.conveyor = {k: copy.deepcopy(req[k]) for k in ("compensation", "conveyor", "track")}
-    conv.belt = _belt_for(conv.params, now, conv.belt)
-    return []
-
-
-@handles("TRACK_CONVEYOR_CONVEYORPARAM_INQUIRE")
-def _conveyor_inquire(ctl: Controller, req: Json, now: float) -> list[Json]:
-    conv = ctl._conv(req, now)
-    stored = copy.deepcopy(conv.params.conveyor)
-    stored["conveyor"]["encoderValue"] = float(conv.belt.reading(now).value)
-    return [{"compensation": stored["compensation"], "conveyor": stored["conveyor"], **_ids(req),
-             "track": stored["track"]}]
-
-
-@handles("TRACK_CONVEYOR_POSCHECKPARAM_SET")
-def _poscheck_set(ctl: Controller, req: Json, now: float) -> list[Json]:
-    ctl._conv(req, now).params.poscheck = {k: copy.deepcopy(req[k]) for k in ("detectSrc", "identification")}
-    return []
-
-
-@handles("TRACK_CONVEYOR_POSCHECKPARAM_INQUIRE")
-def _poscheck_inquire(ctl: Controller, req: Json, now: float) -> list[Json]:
-    stored = copy.deepcopy(ctl._conv(req, now).params.poscheck)
-    return [{"conveyorID": int(req["conveyorID"]), **stored, "robot": int(req["robot"])}]
-
-
-@handles("TRACK_CONVEYOR_REALTIME_INQUIRE")
-def _realtime(ctl: Controller, req: Json, now: float) -> list[Json]:
-    conv = ctl._conv(req, now)
-    speed = float(conv.params.conveyor["conveyor"]["speed"])
-    return [{"conveyor": {"encoderValue": float(conv.belt.reading(now).value), "speed": speed},
-             "conveyorID": int(req["conveyorID"]), "robot": int(req["robot"])}]
-
-
-# -- user frame calibration (0x480E-0x4815) -------------------------------------------------
-
-def _user_frame_reply(req: Json, conv: Conveyor) -> Json:
-    frame = list(conv.params.user_frame)
-    return {**_ids(req), "userCoord": int(conv.params.conveyor["conveyor"]["userCoord"]),
-            "userFrame": frame, "userFrameDeg": degrees_of(frame)}
-
-
-@handles("TRACK_CONVEYOR_USERCOORD_INQUIRE")
-def _user_frame(ctl: Controller, req: Json, now: float) -> list[Json]:
-    return [_user_frame_reply(req, ctl._conv(req, now))]
-
-
-@handles("TRACK_CONVEYOR_USERCOORD_CALIBRATION")
-def _record_point(ctl: Controller, req: Json, now: float) -> list[Json]:
-    """Point posNum from the robot's current position and the encoder; a repeat overwrites."""
-    conv = ctl._conv(req, now)
-    pose = ctl._sample_pose(req["robot"])
-    conv.params.points[int(req["posNum"])] = CalibPoint(pose[0], pose[1], pose[2], conv.belt.reading(now).value)
-    return []
-
-
-@handles("TRACK_CONVEYOR_USERCOORD_CALCULATE")
-def _calculate_frame(ctl: Controller, req: Json, now: float) -> list[Json]:
-    """The frame from points 1, 2, 3: result false (frame unchanged) if one is missing or
-    the points are degenerate (1 and 2 together, or 3 on the line through them)."""
-    conv = ctl._conv(req, now)
-    pts = conv.params.points
-    status = {"O": 1 in pts, "X": 2 in pts, "Y": 3 in pts}
-    frame = None
-    if all(status.values()):
-        p1, p2, p3 = (pts[n] for n in (1, 2, 3))
-        frame = three_point_frame((p1.x, p1.y, p1.z), (p2.x, p2.y, p2.z), (p3.x, p3.y, p3.z))
-    if frame is not None:
-        conv.params.user_frame = frame
-    return [{"result": frame is not None, "status": status}]
-
-
-def _point_reply(num: int, point: CalibPoint | None) -> Json:
-    if point is None:
-        return {"posNum": num, "posX": 0.0, "posY": 0.0, "encodorValue": 0.0}
-    return {"posNum": num, "posX": point.x, "posY": point.y, "encodorValue": float(point.encoder)}
-
-
-@handles("RACK_CONVEYOR_CALIBRATION_INQUIRE")
-def _point_inquire(ctl: Controller, req: Json, now: float) -> list[Json]:
-    num = int(req["posNum"])
-    return [_point_reply(num, ctl._conv(req, now).params.points.get(num))]
-
-
-@handles("TRACK_CONVEYOR_CALIBRATION_CLEAR")
-def _point_clear(ctl: Controller, req: Json, now: float) -> list[Json]:
-    num = int(req["posNum"])
-    ctl._conv(req, now).params.points.pop(num, None)
-    return [_point_reply(num, None)]
-
-
-@handles("TRACK_CONVEYOR_CALIBRATION_CANCEL")
-def _points_cancel(ctl: Controller, req: Json, now: float) -> list[Json]:
-    ctl._conv(req, now).params.points.clear()
-    return []
-
-
-# -- sensor position calibration (0x4816-0x4823) --------------------------------------------
-
-def _sensor_reply(req: Json, conv: Conveyor) -> Json:
-    pos = dict(conv.params.sensor_pos)
-    deg = {k: (math.degrees(v) if k in "ABC" else v) for k, v in pos.items()}
-    return {**_ids(req), "sensorPos": pos, "sensorPosDeg": deg}
-
-
-def _grab_reply(req: Json, conv: Conveyor) -> Json:
-    grab = dict(conv.params.grab)
-    deg = {k: (math.degrees(v) if k in "ABC" else v) for k, v in grab.items()}
-    return {**_ids(req), "grabGesture": grab, "grabGestureDeg": deg}
-
-
-@handles("TRACK_CONVEYOR_SENSORPOS_INQUIRE")
-def _sensor_inquire(ctl: Controller, req: Json, now: float) -> list[Json]:
-    return [_sensor_reply(req, ctl._conv(req, now))]
-
-
-@handles("TRACK_CONVEYOR_SENSORPOS_CALIBRATION_INQUIRE")
-def _sensor_record(ctl: Controller, req: Json, now: float) -> list[Json]:
-    return [ctl._conv(req, now).params.sensor_record.payload()]
-
-
-@handles("TRACK_CONVEYOR_SENSORPOS_CALIBRATE")
-def _sensor_sample(ctl: Controller, req: Json, now: float) -> list[Json]:
-    conv = ctl._conv(req, now)
-    pose = ctl._sample_pose(req["robot"])
-    reading = conv.belt.reading(now)
-    rec = conv.params.sensor_record
-    stamp = int(now * 1000)
-    if not rec.io_taken:
-        rec.io_taken, rec.io_value, rec.io_circles, rec.io_time = True, reading.value, reading.circles, stamp
-        rec.io_count = math.floor(conv.belt.raw(now))
-    else:
-        ux, uy, _ = to_frame(conv.params.user_frame, pose[:3])
-        rec.calib_taken, rec.calib_x, rec.calib_y = True, ux, uy
-        rec.calib_value, rec.calib_circles, rec.calib_time = reading.value, reading.circles, stamp
-        rec.calib_count = math.floor(conv.belt.raw(now))
-    return [rec.payload()]
-
-
-@handles("TRACK_CONVEYOR_SENSOR_GRABGESTURE_INQUIRE")
-def _grab_inquire(ctl: Controller, req: Json, now: float) -> list[Json]:
-    return [_grab_reply(req, ctl._conv(req, now))]
-
-
-@handles("TRACK_CONVEYOR_SENSOR_GRABGESTURE_CALIBRATE")
-def _grab_calibrate(ctl: Controller, req: Json, now: float) -> list[Json]:
-    conv = ctl._conv(req, now)
-    pose = ctl._sample_pose(req["robot"])
-    conv.params.grab = {"Z": pose[2], "A": pose[3], "B": pose[4], "C": pose[5]}
-    return [_grab_reply(req, conv)]
-
-
-@handles("TRACK_CONVEYOR_SENSORPOS_CALIBRATION_CLEAR")
-def _sensor_clear(ctl: Controller, req: Json, now: float) -> list[Json]:
-    conv = ctl._conv(req, now)
-    if int(req["type"]) == 0:
-        conv.params.sensor_record = SensorRecord()
-        return [conv.params.sensor_record.payload()]
-    conv.params.grab = dict.fromkeys(conv.params.grab, 0.0)
-    return [_grab_reply(req, conv)]
-
-
-@handles("TRACK_CONVEYOR_SENSORPOS_CALIBRATION_CANCEL")
-def _sensor_cancel(ctl: Controller, req: Json, now: float) -> list[Json]:
-    ctl._conv(req, now).params.sensor_record = SensorRecord()
-    return []
-
-
-@handles("TRACK_CONVEYOR_SENSORPOS_CALCULATE")
-def _sensor_calculate(ctl: Controller, req: Json, now: float) -> list[Json]:
-    """X = calib_X minus the belt travel (mm) from the trigger to the touch; Y = calib_Y."""
-    conv = ctl._conv(req, now)
-    rec = conv.params.sensor_record
-    if not (rec.io_taken and rec.calib_taken):
-        raise _Refused("needs a sensor trigger and a touch sample (0x481A twice) first")
-    c = conv.params.conveyor["conveyor"]
-    counts_per_mm = float(c["encoderResolution"]) * (1 if c["encoderDirection"] >= 0 else -1)
-    if counts_per_mm == 0:
-        raise _Refused("encoderResolution is 0: the belt travel cannot be computed")
-    travel = (rec.calib_count - rec.io_count) / counts_per_mm
-    conv.params.sensor_pos = {**conv.params.sensor_pos, "X": rec.calib_x - travel, "Y": rec.calib_y}
-    return []
-
-
-@handles("TRACK_CONVEYOR_SENSORPOS_SET")
-def _sensor_set(ctl: Controller, req: Json, now: float) -> list[Json]:
-    ctl._conv(req, now).params.sensor_pos = {k: req["sensorPos"][k] for k in SENSOR_KEYS}
-    return []
-
-
-# -- tracking range (0x4830-0x4837) ---------------------------------------------------------
-
-@handles("TRACK_CONVEYOR_POSITION_SET")
-def _position_set(ctl: Controller, req: Json, now: float) -> list[Json]:
-    conv = ctl._conv(req, now)
-    conv.params.position = {k: req["position"][k] for k in POSITION_FIELDS}
-    for limit_type, pose in conv.taught.items():
-        conv.params.pos_to_move[limit_type - 1] = pose
-    conv.taught.clear()
-    return []
-
-
-@handles("TRACK_CONVEYOR_POSITION_INQUIRE")
-def _position_inquire(ctl: Controller, req: Json, now: float) -> list[Json]:
-    p = ctl._conv(req, now).params
-    return [{"conveyorID": int(req["conveyorID"]),
-             "position": {"posToMove": [list(pose) for pose in p.pos_to_move], **p.position},
-             "robot": int(req["robot"])}]
-
-
-@handles("TRACK_CONVEYOR_POSITION_CALIBRATION")
-def _position_teach(ctl: Controller, req: Json, now: float) -> list[Json]:
-    conv = ctl._conv(req, now)
-    limit_type = int(req["type"])
-    pose = ctl._sample_pose(req["robot"])
-    conv.taught[limit_type] = pose
-    return [{**_ids(req), "type": limit_type, "value": pose[LIMIT_AXIS[limit_type - 1]]}]
-
-
-@handles("TRACK_CONVEYOR_POSITION_TO_MOVE")
-def _position_move(ctl: Controller, req: Json, now: float) -> list[Json]:
-    ctl.robot(req["robot"]).pose = ctl._conv(req, now).params.pos_to_move[int(req["type"]) - 1]
-    return []
-
-
-# -- parameter management (0x4835, 0x4836) --------------------------------------------------
-
-@handles("TRACK_CONVEYOR_PARAM_COPY")
-def _copy(ctl: Controller, req: Json, now: float) -> list[Json]:
-    robot, src, dst = int(req["robot"]), int(req["srcConveyorID"]), int(req["dstConveyorID"])
-    if src != dst:
-        target = ctl.conveyor(robot, dst, now)
-        target.params = ctl.conveyor(robot, src, now).params.copy()
-        target.belt = _belt_for(target.params, now, target.belt)
-    return []
-
-
-@handles("TRACK_CONVEYOR_PARAM_CLEAR")
-def _clear(ctl: Controller, req: Json, now: float) -> list[Json]:
-    conv = ctl._conv(req, now)
-    conv.params = Params()
-    conv.taught.clear()
-    conv.belt = _belt_for(conv.params, now, conv.belt)
-    return []
-
-
-# -- wait point (0x483A-0x483F) -------------------------------------------------------------
-
-@handles("TRACK_CONVEYOR_WAITPOINT_SET")
-def _wait_set(ctl: Controller, req: Json, now: float) -> list[Json]:
-    p = ctl._conv(req, now).params
-    p.wait_delay, p.wait_is_wait, p.wait_pos = req["delayDetectTime"], bool(req["isWait"]), pose_of(req["pos"])
-    return []
-
-
-@handles("TRACK_CONVEYOR_WAITPOINT_INQUIRE")
-def _wait_inquire(ctl: Controller, req: Json, now: float) -> list[Json]:
-    p = ctl._conv(req, now).params
-    return [{"conveyorID": int(req["conveyorID"]), "delayDetectTime": p.wait_delay, "isWait": p.wait_is_wait,
-             "pos": [*p.wait_pos, None], "posDeg": [*degrees_of(p.wait_pos), 0.0], "robot": int(req["robot"])}]
-
-
-@handles("TRACK_CONVEYOR_WAITPOINT_CALIBRATE")
-def _wait_calibrate(ctl: Controller, req: Json, now: float) -> list[Json]:
-    p = ctl._conv(req, now).params
-    p.wait_pos = ctl._sample_pose(req["robot"])
-    return [{**_ids(req), "pos": [*p.wait_pos, 0.0], "posDeg": [*degrees_of(p.wait_pos), 0.0]}]
-
-
-@handles("TRACK_CONVEYOR_WAITPOINT_CALIBRATE_MOVE")
-def _wait_move(ctl: Controller, req: Json, now: float) -> list[Json]:
-    ctl.robot(req["robot"]).pose = ctl._conv(req, now).params.wait_pos
-    return []
-
-
-# -- heartbeat ------------------------------------------------------------------------------
-
-@handles("HEARTBEAT")
-def _heartbeat(ctl: Controller, req: Json, now: float) -> list[Json]:
-    return [{"time": int(req["time"])}]
