@@ -13,6 +13,7 @@ import re
 import select
 import signal
 import socket
+import struct
 import subprocess
 import sys
 import threading
@@ -268,6 +269,23 @@ def test_a_client_that_does_not_read_holds_up_nobody(sim: RunningSim) -> None:
     assert all(flood.read().command == 0x4803 for _ in range(3000))
     flood.probe()
     flood.close()
+
+
+def test_a_client_vanishing_mid_reply_leaves_no_error(caplog: pytest.LogCaptureFixture) -> None:
+    with caplog.at_level("DEBUG", logger="proto_probe.sim"), faulty("split-replies", "slow-reply",
+                                                                    reply_delay=0.05) as sim:
+        for _ in range(3):
+            c = SimClient(sim.address)
+            c.send(0x4831, R1C1)  # delayed 0.05 s, then written byte by byte
+            c.send(0x4802, R1C1)
+            assert c.read().command == 0x4803
+            c.sock.setsockopt(socket.SOL_SOCKET, socket.SO_LINGER, struct.pack("ii", 1, 0))
+            c.close()  # a reset while the 0x4832 is pending or half written
+        with SimClient(sim.address) as c:
+            c.request(0x4802, R1C1, 0x4803)
+    assert sim.faults == ("slow-reply", "split-replies")
+    assert not [r for r in caplog.records if r.levelname in ("WARNING", "ERROR", "CRITICAL")]
+    assert sum("open from" in r.getMessage() for r in caplog.records) == 4
 
 
 # -- heartbeat and idle drop ----------------------------------------------------------------

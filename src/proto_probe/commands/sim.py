@@ -23,8 +23,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--fault", action="append", default=[], metavar="NAME",
                         help="inject a named firmware defect (repeatable); see --list-faults")
     parser.add_argument("--list-faults", action="store_true", help="print the known faults, one per line")
-    parser.add_argument("--idle-timeout", type=float, default=6.0, metavar="S",
-                        help="drop a connection silent for S seconds (default 6, like the controller; 0 never)")
+    parser.add_argument("--idle-timeout", type=float, default=None, metavar="S",
+                        help="drop a connection silent for S seconds (default: the profile's, 6 s like the "
+                             "controller; 0 never)")
     parser.add_argument("--reply-delay", type=float, default=3.0, metavar="S",
                         help="delay of the slow-reply fault, in seconds (default 3)")
     parser.add_argument("--poses", metavar="FILE",
@@ -42,7 +43,7 @@ def run(args: argparse.Namespace) -> int:
             print(fault_line(fault))
         return 0
     faults = FaultSet(args.fault)
-    if args.idle_timeout < 0:
+    if args.idle_timeout is not None and args.idle_timeout < 0:
         raise UsageError(f"--idle-timeout must be >= 0 seconds, got {args.idle_timeout:g}")
     if args.reply_delay < 0:
         raise UsageError(f"--reply-delay must be >= 0 seconds, got {args.reply_delay:g}")
@@ -56,6 +57,8 @@ def run(args: argparse.Namespace) -> int:
 
     jog = load_scenario(args.poses) if args.poses else DEFAULT_JOG
     controller = make_controller(faults, jog, args.profile)
+    if args.idle_timeout is None:
+        args.idle_timeout = float(controller.profile.heartbeat.get("idle_timeout_s", 6.0))
     handler = logging.StreamHandler(sys.stderr)
     handler.setFormatter(logging.Formatter("%(asctime)s sim %(message)s"))
     logger = logging.getLogger("proto_probe.sim")

@@ -281,6 +281,10 @@ class RunningSim:
     def address(self) -> str:
         return f"{self.host}:{self.port}"
 
+    @property
+    def faults(self) -> tuple[str, ...]:
+        return self.controller.faults.names
+
 
 class _SimThread(threading.Thread):
     def __init__(self, server: SimServer, host: str, port: int) -> None:
