@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import copy
 import math
+from pathlib import Path
 from typing import Any
 
 import pytest
@@ -533,3 +534,13 @@ def test_a_bogus_header_is_skipped_as_garbage() -> None:
     events = decode_all(b"\x4e\x66\x4e\x66\x00\x16" + GOOD_FRAME, 1000)
     assert isinstance(events[0], GarbageSkipped) and events[0].raw == b"\x4e\x66\x4e\x66\x00\x16"
     assert isinstance(events[1], Frame) and events[1].offset == 6
+
+
+def test_the_sim_documentation_lists_every_fault_with_its_command() -> None:
+    doc = (Path(__file__).resolve().parents[1] / "docs" / "sim.md").read_text(encoding="utf-8")
+    rows = {line.split("|")[1].strip(): line.split("|")[2].strip() for line in doc.splitlines()
+            if line.startswith("| ") and line.count("|") == 4}
+    for fault in FAULTS:
+        word = f"0x{fault.command:04X}" if fault.command is not None else None
+        assert fault.name in rows, fault.name
+        assert rows[fault.name] == word or (word is None and rows[fault.name] in ("(any)", "(all)"))
