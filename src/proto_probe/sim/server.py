@@ -27,7 +27,7 @@ from dataclasses import dataclass, field
 from ..catalog import DEFAULT_PROFILE, hexword, load_profile
 from ..errors import UsageError
 from ..frame import DecodeError, Frame, encode, parse_payload
-from .faults import FaultSet
+from .faults import BY_NAME, FaultSet
 from .poses import DEFAULT_JOG, JogScript
 from .reply import Reply
 from .state import Controller
@@ -257,10 +257,10 @@ class _Connection:
         body = reply.text()
         data = encode(reply.command, body)
         notes = []
-        if "bad-reply-crc" in self.faults and reply.command == 0x4832:
+        if "bad-reply-crc" in self.faults and reply.command == BY_NAME["bad-reply-crc"].command:
             data = corrupt_crc(data)
             notes.append("CRC corrupted")
-        if "slow-reply" in self.faults and request == 0x4831:
+        if "slow-reply" in self.faults and request == BY_NAME["slow-reply"].command:
             notes.append(f"delayed {self.server.reply_delay:g} s")
             self.outbox.put_later(self.server.reply_delay, data)
         else:
