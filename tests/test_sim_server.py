@@ -176,9 +176,14 @@ def test_copy_then_clear(client: SimClient) -> None:
     for inquiry, reply in ((0x4802, 0x4803), (0x483B, 0x483C)):
         src = client.request(inquiry, ids(1, 1), reply)
         dst = client.request(inquiry, ids(1, 2), reply)
+        for got in (src, dst):  # the live count is not a parameter: each belt keeps its own
+            got.get("conveyor", {}).pop("encoderValue", None)
         assert {**src, "conveyorID": 2} == dst
     client.send(0x4836, ids(1, 2))
-    assert client.request(0x4802, ids(1, 2), 0x4803) == client.request(0x4802, ids(1, 5), 0x4803) | {"conveyorID": 2}
+    cleared, fresh = client.request(0x4802, ids(1, 2), 0x4803), client.request(0x4802, ids(1, 5), 0x4803)
+    for got in (cleared, fresh):  # the belt stops at the default speed 0, where it got to meanwhile
+        got["conveyor"].pop("encoderValue")
+    assert cleared == fresh | {"conveyorID": 2}
 
 
 def test_the_belt_moves_live(client: SimClient) -> None:
