@@ -108,9 +108,6 @@ class Controller:
     def robot(self, robot: int) -> Robot:
         return self._robots.setdefault(int(robot), Robot())
 
-    def encoder(self, robot: int, conveyor_id: int, now: float) -> int:
-        return self.conveyor(robot, conveyor_id, now).belt.reading(now).value
-
     # -- the one entry point ---------------------------------------------------------------
 
     def check(self, command: int, payload: Any) -> str | None:
