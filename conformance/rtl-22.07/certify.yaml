@@ -41,11 +41,18 @@ rules:
   - {id: ROBUST-ACCEPTED, severity: warning, section: wire-format/replies-and-errors,
      description: "a frame with a bad CRC or a request breaking its schema is not answered as if it were valid"}
 
-# Before every scenario and every exploration example, on every touched conveyor: a known state.
+# Before every scenario and every exploration example, on every touched conveyor: a known state
+# (cleared parameters, no calibration in progress), read back so that every unit of work shows
+# the defaults it starts from and a reproduction file needs nothing before it.
 reset:
   - {send: 0x4836}
   - {send: 0x4815}
   - {send: 0x4821}
+  - {send: 0x4802}
+  - {send: 0x4805}
+  - {send: 0x4816}
+  - {send: 0x4831}
+  - {send: 0x483B}
 
 model:
   # the stored state the model tracks per (robot, conveyor): which inquiry returns it, which set

@@ -22,7 +22,7 @@ import threading
 import time
 from collections import Counter
 from collections.abc import Callable, Iterable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any, Literal
 
 from .catalog import Profile
@@ -106,6 +106,7 @@ class Answer:
     payload: Any = None  #: the reply's parsed payload, when answered
     seen: tuple[Record, ...] = ()  #: every s2c record and connection event seen while waiting
     waited: float = 0.0
+    sent: tuple[Record, ...] = ()  #: every c2s record the request's bytes made (a broken frame before it)
 
     @property
     def frames(self) -> tuple[int, ...]:
@@ -285,8 +286,9 @@ class Client:
         if request is None:
             raise NotConnected(f"not connected to {self.address}")
         if not replies:
-            return Answer(request, "sent")
-        return self._wait(request, frozenset(replies), self.timeout if timeout is None else timeout)
+            return Answer(request, "sent", sent=tuple(records))
+        answer = self._wait(request, frozenset(replies), self.timeout if timeout is None else timeout)
+        return replace(answer, sent=tuple(records))
 
     def _wait(self, request: Record, replies: frozenset[int], timeout: float) -> Answer:
         start = time.monotonic()

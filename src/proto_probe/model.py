@@ -18,6 +18,7 @@ what is documented, and that stored data reads the same twice (a warning: inferr
 from __future__ import annotations
 
 import math
+from collections import Counter
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -91,6 +92,8 @@ class ControllerModel:
         self.robot = robot
         self.conveyors = {c: _Conveyor() for c in conveyors}
         self.defaults: dict[tuple[int, str], Any] = {}
+        #: rule -> comparisons made (the coverage of the model's rules)
+        self.checks: Counter[str] = Counter()
         self._by_set = plan.by_set
         self._by_inquire = plan.by_inquire
 
@@ -162,9 +165,11 @@ class ControllerModel:
             return []
         diffs = differences(slot.pattern, observed, self.plan.rel_tol, self.plan.abs_tol)
         state.slots[(group.name, key)] = _Slot(observed, learnt)
-        if not diffs:
-            return []
-        return _report(hexword(group.reply), slot, diffs, ex.frames)
+        found = _report(hexword(group.reply), slot, diffs, ex.frames) if diffs else []
+        failed = {m.rule for m in found}
+        for rule in {slot.because.rule, *(p.rule for p in slot.parts.values())} - failed:
+            self.checks[rule] += 1
+        return found
 
     def _forget(self, state: _Conveyor, group: Group, ex: Exchange) -> None:
         key = ex.payload.get(group.key) if group.key else None
@@ -251,6 +256,7 @@ class ControllerModel:
                     problems.append(f"status.{key} {_js(got)} but point {point} is "
                                     f"{'recorded' if point in state.points else 'not recorded'}")
         if not problems:
+            self.checks["MODEL-CALC"] += 1
             return []
         reply = hexword(ex.reply_command or 0)
         return [Mismatch("MODEL-CALC", ex.command, f"{reply} answering {hexword(ex.command)}: " + "; ".join(problems),

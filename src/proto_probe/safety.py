@@ -21,7 +21,7 @@ from typing import Any
 
 from .catalog import Profile, hexword
 from .errors import UsageError
-from .frame import SYNC
+from .frame import HEADER_SIZE, SYNC
 
 
 class UnsafeRequest(UsageError):
@@ -77,6 +77,20 @@ class Gate:
     def check_garbage(self, data: bytes) -> None:
         if SYNC[0] in data:
             raise UnsafeRequest("refusing to send garbage containing the sync byte 0x4E: it could form a frame")
+
+    def check_bytes(self, data: bytes) -> None:
+        """Raw bytes (a broken frame, garbage): every frame they could start passes `check`.
+
+        A peer that ignores CRCs or resynchronises its own way acts on any header it finds, so
+        each sync in the bytes is read as a frame header with the payload its length declares.
+        """
+        start = data.find(SYNC)
+        while start >= 0:
+            if len(data) - start >= HEADER_SIZE:
+                length = int.from_bytes(data[start + 2:start + 4], "big")
+                command = int.from_bytes(data[start + 4:start + 6], "big")
+                self.check(command, data[start + HEADER_SIZE:start + HEADER_SIZE + length])
+            start = data.find(SYNC, start + 1)
 
     def _check_spelled_ids(self, name: str, payload: bytes) -> None:
         text = payload.decode("utf-8", errors="replace")

@@ -205,7 +205,7 @@ class Violation:
 
 
 @dataclass(frozen=True)
-class _Site:
+class Site:
     """One way to break a schema: replace (or drop) the value at ``path``."""
 
     violation: Violation
@@ -228,14 +228,15 @@ def invalid_from_schema(schema: Mapping[str, Any],
     if not sites:
         return st.nothing()
     valid = from_schema(schema)
-
-    def build(site: _Site) -> st.SearchStrategy[tuple[Any, Violation]]:
-        return valid.flatmap(lambda doc: _broken(doc, site))
-
-    return st.sampled_from(sites).flatmap(build)
+    return st.sampled_from(sites).flatmap(lambda site: broken_at(site, valid))
 
 
-def _broken(doc: Any, site: _Site) -> st.SearchStrategy[tuple[Any, Violation]]:
+def broken_at(site: Site, valid: st.SearchStrategy[Any]) -> st.SearchStrategy[tuple[Any, Violation]]:
+    """Values of ``valid`` broken at one site (one of `mutation_sites`)."""
+    return valid.flatmap(lambda doc: _broken(doc, site))
+
+
+def _broken(doc: Any, site: Site) -> st.SearchStrategy[tuple[Any, Violation]]:
     path = site.violation.path
     target = _lookup(doc, path)
     if target is _DROP:  # an optional branch the valid value left out
@@ -269,31 +270,31 @@ def _replace(doc: Any, path: Path, value: Any) -> Any:
     return out
 
 
-def mutation_sites(schema: Mapping[str, Any], protected: Collection[str] = ()) -> list[_Site]:
+def mutation_sites(schema: Mapping[str, Any], protected: Collection[str] = ()) -> list[Site]:
     """Every single-location way to break ``schema`` (in schema order, simplest first)."""
-    sites: list[_Site] = []
+    sites: list[Site] = []
     _collect(schema, (), frozenset(protected), sites)
     return sites
 
 
-def _collect(schema: Mapping[str, Any] | bool, path: Path, protected: frozenset[str], out: list[_Site]) -> None:
+def _collect(schema: Mapping[str, Any] | bool, path: Path, protected: frozenset[str], out: list[Site]) -> None:
     if isinstance(schema, bool):
         return
     types = _types(schema)
     if "enum" in schema or "const" in schema:
         allowed = list(schema["enum"]) if "enum" in schema else [schema["const"]]
         if len(types) == 1 and types[0] in ("integer", "number"):
-            out.append(_Site(Violation(path, "enum", f"not one of {allowed}"), partial(_not_in, allowed)))
+            out.append(Site(Violation(path, "enum", f"not one of {allowed}"), partial(_not_in, allowed)))
         return
     if len(types) == 1 and (path or not protected):  # a whole-payload swap would drop the ids
-        out.append(_Site(Violation(path, "type", f"not of type {types[0]}"), partial(_wrong_type, types[0])))
+        out.append(Site(Violation(path, "type", f"not of type {types[0]}"), partial(_wrong_type, types[0])))
     if types == ["integer"]:
         lo, hi = integer_bounds(schema)
         if lo > INT64_MIN:
-            out.append(_Site(Violation(path, "minimum", f"below the minimum {lo}"),
+            out.append(Site(Violation(path, "minimum", f"below the minimum {lo}"),
                              partial(_int_range, INT64_MIN, lo - 1)))
         if hi < INT64_MAX:
-            out.append(_Site(Violation(path, "maximum", f"above the maximum {hi}"),
+            out.append(Site(Violation(path, "maximum", f"above the maximum {hi}"),
                              partial(_int_range, hi + 1, INT64_MAX)))
     if types == ["object"]:
         _collect_object(schema, path, protected, out)
@@ -301,31 +302,31 @@ def _collect(schema: Mapping[str, Any] | bool, path: Path, protected: frozenset[
         _collect_array(schema, path, protected, out)
 
 
-def _collect_object(schema: Mapping[str, Any], path: Path, protected: frozenset[str], out: list[_Site]) -> None:
+def _collect_object(schema: Mapping[str, Any], path: Path, protected: frozenset[str], out: list[Site]) -> None:
     props: Mapping[str, Any] = schema.get("properties", {})
     guarded = protected if not path else frozenset()
     for name in props:
         if name in guarded:
             continue
         if name in schema.get("required", ()):
-            out.append(_Site(Violation(path, "required", f"required property {name!r} left out"),
+            out.append(Site(Violation(path, "required", f"required property {name!r} left out"),
                              partial(_without, name)))
         _collect(props[name], (*path, name), protected, out)
     if schema.get("additionalProperties") is False and EXTRA_KEY not in props:
-        out.append(_Site(Violation(path, "additionalProperties", f"undocumented property {EXTRA_KEY!r} added"),
+        out.append(Site(Violation(path, "additionalProperties", f"undocumented property {EXTRA_KEY!r} added"),
                          _with_extra))
 
 
-def _collect_array(schema: Mapping[str, Any], path: Path, protected: frozenset[str], out: list[_Site]) -> None:
+def _collect_array(schema: Mapping[str, Any], path: Path, protected: frozenset[str], out: list[Site]) -> None:
     prefix = list(schema.get("prefixItems", []))
     lo = int(schema.get("minItems", 0))
     if lo > 0:
-        out.append(_Site(Violation(path, "minItems", f"fewer than {lo} items"), partial(_shorter, lo)))
+        out.append(Site(Violation(path, "minItems", f"fewer than {lo} items"), partial(_shorter, lo)))
     if "maxItems" in schema:
         hi = int(schema["maxItems"])
         items = schema.get("items", True)
         filler = from_schema(prefix[-1] if items is False and prefix else items)
-        out.append(_Site(Violation(path, "maxItems", f"more than {hi} items"), partial(_longer, hi, filler)))
+        out.append(Site(Violation(path, "maxItems", f"more than {hi} items"), partial(_longer, hi, filler)))
     for i, element in enumerate(prefix):
         _collect(element, (*path, i), protected, out)
 

@@ -1,0 +1,198 @@
+"""Exploration: a Hypothesis state machine whose rules are the profile's requests.
+
+Each example starts from a known controller state (the plan's reset sequence on every touched
+conveyor), draws a swarm (the subset of request kinds it may use, so that deep workflows are
+reached instead of being drowned by every other request), then runs requests whose payloads
+come from the catalog's schemas (`strategies`), with the touched ids only.  Preconditions follow
+behavior.md's workflows: sensor calibration only with sensor identification, a calibration point
+recorded at most once per attempt, 0x4837 right after a 0x4831, robot motion only when allowed.
+
+The model and the shared rules check every exchange; a new error finding (any finding with
+--strict) fails the example, Hypothesis shrinks it to a minimal sequence, and the requests of the
+last failing run, reset included, become the reproduction.  Shrinking re-runs examples against
+the live target, so it has a time budget; after it, only the final replay talks to the target.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+from hypothesis import HealthCheck, Phase, Verbosity, reject, seed, settings
+from hypothesis import strategies as st
+from hypothesis.control import current_build_context
+from hypothesis.errors import Flaky
+from hypothesis.stateful import RuleBasedStateMachine, initialize, precondition, rule, run_state_machine_as_test
+
+from .catalog import hexword
+from .certify_driver import Driver, Sent
+from .certify_findings import finding_key
+from .certify_plan import Plan, Request, ordered
+from .findings import Finding
+from .strategies import from_schema, pinned
+
+
+class ConformanceFailure(AssertionError):
+    """An example showed a defect (Hypothesis shrinks the example that raised it)."""
+
+    def __init__(self, findings: list[Finding]) -> None:
+        super().__init__("; ".join(f"{f.rule} {f.command}: {f.message}" for f in findings))
+        self.findings = findings
+
+
+@dataclass
+class ExplorationResult:
+    examples: int = 0
+    failing: list[Finding] = field(default_factory=list)
+    reproduction: list[Sent] | None = None
+    note: str = ""
+
+
+class Explorer:
+    def __init__(self, driver: Driver, plan: Plan, *, examples: int, steps: int, seed: int,
+                 allow_motion: bool, strict: bool, shrink_time: float,
+                 progress: Callable[[str], None] = lambda message: None) -> None:
+        self.driver = driver
+        self.plan = plan
+        self.ids = driver.ids
+        self.examples = examples
+        self.steps = steps
+        self.seed = seed
+        self.strict = strict
+        self.shrink_time = shrink_time
+        self.progress = progress
+        profile = plan.profile
+        copy_command = plan.model.copy[0]
+        self.kinds = [m.command for m in profile if m.kind == "request"
+                      and (allow_motion or not m.moves_robot)
+                      and (m.command != copy_command or len(self.ids.conveyors) > 1)]
+        ids = self.ids
+        pins: dict[str, list[int]] = {"robot": [ids.robot]}
+        for m in profile:
+            for name in m.conveyor_fields:
+                pins[name] = list(ids.conveyors)
+        self.strategies = {k: from_schema(pinned(profile.messages[k].schema, pins)) for k in self.kinds}
+        self.result = ExplorationResult()
+        self._known: set[Any] = set()
+        self._triggers: set[Any] = set()
+        self._first_failure: float | None = None
+
+    # -- what a step may do -----------------------------------------------------------------------
+
+    def eligible(self, kind: int) -> list[int]:
+        """The conveyors a request of this kind may go to now (none: the rule is not enabled)."""
+        if kind in self.driver.quarantined:
+            return []
+        model = self.driver.model
+        cal = self.plan.model.calibration
+        conveyors = list(self.ids.conveyors)
+        if kind in self.plan.sensor_calibration:
+            return [c for c in conveyors if model.identification_type(c) == 1]
+        if kind == cal.record:
+            return [c for c in conveyors if (pts := model.points(c)) is not None and cal.points - pts]
+        return conveyors
+
+    def _payload(self, kind: int, conveyor: int, data: st.DataObject) -> Any:
+        payload = dict(data.draw(self.strategies[kind], label=hexword(kind)))
+        schema = self.plan.profile.messages[kind].schema
+        if "conveyorID" in payload:
+            payload["conveyorID"] = conveyor
+        copy_command, src, dst = self.plan.model.copy
+        if kind == copy_command:
+            pairs = [(a, b) for a in self.ids.conveyors for b in self.ids.conveyors if a != b]
+            payload[src], payload[dst] = data.draw(st.sampled_from(pairs), label="copy")
+        cal = self.plan.model.calibration
+        if kind == cal.record:
+            free = sorted(cal.points - (self.driver.model.points(conveyor) or frozenset()))
+            payload[cal.field] = data.draw(st.sampled_from(free), label="point")
+        return ordered(payload, schema)
+
+    def step(self, kind: int, data: st.DataObject) -> None:
+        conveyor = data.draw(st.sampled_from(self.eligible(kind)), label="conveyor")
+        payload = self._payload(kind, conveyor, data)
+        mark = self.driver.log.mark()
+        before = self.plan.inquire_before_move.get(kind)
+        if before is not None:
+            self.driver.request(Request(before, {"robot": self.ids.robot, "conveyorID": conveyor}))
+        self.driver.request(Request(kind, payload))
+        self._judge(mark)
+
+    def begin_example(self, data: st.DataObject) -> set[int]:
+        ctx = current_build_context()
+        if self._first_failure is not None and not ctx.is_final and \
+                time.monotonic() - self._first_failure > self.shrink_time:
+            reject()  # the shrinking budget is spent: only the final replay talks to the target
+        self.result.examples += 1
+        if self.result.examples % 10 == 0:
+            self.progress(f"exploration: example {self.result.examples}, {self.driver.steps} requests")
+        self.driver.begin_unit("exploration")
+        mark = self.driver.log.mark()
+        self.driver.reset()
+        self._judge(mark)
+        # swarm: each kind is switched off with probability 1/2 (shrinks towards all switched on)
+        enabled = {k for k in self.kinds if not data.draw(st.booleans(), label=f"off {hexword(k)}")}
+        return enabled or set(self.kinds)
+
+    def _judge(self, mark: int) -> None:
+        fresh = self.driver.log.since(mark)
+        failing = []
+        for f in fresh:
+            key = finding_key(f)
+            if key in self._triggers:
+                failing.append(f)
+            elif key not in self._known and (self.strict or f.severity == "error"):
+                self._triggers.add(key)
+                failing.append(f)
+        if failing:
+            if self._first_failure is None:
+                self._first_failure = time.monotonic()
+                self.progress(f"exploration: {failing[0].rule} {failing[0].command}: shrinking the example")
+            self.result.failing = failing
+            self.result.reproduction = list(self.driver.sent)
+            raise ConformanceFailure(failing)
+
+    # -- the run ----------------------------------------------------------------------------------
+
+    def machine(self) -> type[RuleBasedStateMachine]:
+        explorer = self
+        namespace: dict[str, Any] = {}
+
+        @initialize(data=st.data())
+        def start(self: Any, data: st.DataObject) -> None:
+            self.enabled = explorer.begin_example(data)
+
+        namespace["start"] = start
+        for kind in self.kinds:
+            namespace[f"send_{kind:04X}"] = _rule_for(explorer, kind)
+        return type("ControllerMachine", (RuleBasedStateMachine,), namespace)
+
+    def run(self) -> ExplorationResult:
+        self._known = self.driver.log.keys()
+        machine = self.machine()
+        seeded = seed(self.seed)(machine)
+        config = settings(max_examples=self.examples, stateful_step_count=self.steps, database=None, deadline=None,
+                          derandomize=False, phases=[Phase.generate, Phase.shrink], print_blob=False,
+                          suppress_health_check=list(HealthCheck), verbosity=Verbosity.quiet,
+                          report_multiple_bugs=False)
+        try:
+            run_state_machine_as_test(seeded, settings=config)  # type: ignore[no-untyped-call]
+        except ConformanceFailure as exc:
+            self.result.failing = exc.findings
+        except Flaky:
+            self.result.note = ("the failing example did not fail again when replayed: the reproduction is the "
+                                "smallest sequence that failed")
+        return self.result
+
+
+def _rule_for(explorer: Explorer, kind: int) -> Any:
+    def send(self: Any, data: st.DataObject) -> None:
+        explorer.step(kind, data)
+
+    send.__name__ = f"send_{kind:04X}"
+
+    def allowed(self: Any) -> bool:
+        return kind in getattr(self, "enabled", ()) and bool(explorer.eligible(kind))
+
+    return rule(data=st.data())(precondition(allowed)(send))

@@ -1,0 +1,282 @@
+"""The robustness phase: malformed frames and invalid requests, and what the controller does.
+
+What is sent (every case built from the plan, through the safety gate):
+
+- framing cases from certify.yaml: a bad CRC, garbage without a sync byte, a frame cut short,
+  unknown command words, invalid JSON, a payload that is not UTF-8, an empty payload, each
+  built from a read-only inquiry of the touched ids;
+- value cases: for every non-moving request, requests breaking one location of its schema
+  (wrong type, out of range, not in the enum, a required field left out, an undocumented field,
+  too few or too many items), never the robot or conveyor ids, drawn from ``--seed``.
+
+Before the cases every stored group of every touched conveyor is set to valid values and read
+back; after each case a probe shows the controller still answers (a second probe tells a lost
+request from a deaf controller), the groups the case's command could change are read again, and
+at the end everything is read again.  The controller staying connected, answering, and
+unchanged is the expectation; each case's reaction is logged for the report.
+"""
+
+from __future__ import annotations
+
+import random
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+from hypothesis import HealthCheck, Phase, Verbosity, given, seed, settings
+from hypothesis import strategies as st
+
+from .catalog import hexword
+from .certify_driver import Blame, Driver
+from .certify_plan import FramingCase, Group, Ids, Plan, Request, Step, build_request, fill, ordered
+from .client import json_bytes
+from .findings import Finding
+from .frame import SYNC, Frame, encode
+from .safety import Gate
+from .strategies import broken_at, from_schema, mutation_sites, pinned
+from .trace import ConnEvent, Direction, Record
+
+_NO_SYNC = bytes(b for b in range(256) if b != SYNC[0])
+
+
+@dataclass(frozen=True, slots=True)
+class Case:
+    name: str  #: what was sent, in words
+    command: int | None
+    conveyor: int
+    data: bytes | None = None  #: raw bytes (framing cases)
+    payload: Any = None  #: an invalid request payload (value cases)
+    replies: tuple[int, ...] = ()  #: what answering the case as if valid looks like
+
+
+@dataclass
+class CaseLog:
+    case: str
+    command: str | None
+    frames: list[int] = field(default_factory=list)
+    reaction: str = ""
+    findings: list[str] = field(default_factory=list)
+
+    def to_json(self) -> dict[str, Any]:
+        return {"case": self.case, "command": self.command, "frames": self.frames, "reaction": self.reaction,
+                "findings": self.findings}
+
+
+def _pins(plan: Plan, ids: Ids) -> dict[str, list[int]]:
+    pins: dict[str, list[int]] = {"robot": [ids.robot]}
+    for m in plan.profile:
+        for name in m.conveyor_fields:
+            pins[name] = list(ids.conveyors)
+    return pins
+
+
+def framing_cases(plan: Plan, ids: Ids, gate: Gate, rng: random.Random) -> list[Case]:
+    return [_framing(plan, ids, gate, fc, rng) for fc in plan.robustness.framing]
+
+
+def _framing(plan: Plan, ids: Ids, gate: Gate, fc: FramingCase, rng: random.Random) -> Case:
+    if fc.case == "garbage":
+        data = bytes(rng.choice(_NO_SYNC) for _ in range(fc.length))
+        gate.check_garbage(data)
+        return Case(f"{fc.length} bytes of garbage (no sync byte)", None, ids.conveyor, data)
+    assert fc.command is not None
+    request = build_request(Step(fc.command, fc.payload), ids, plan.profile)
+    assert request is not None
+    name = hexword(fc.command)
+    if fc.text is not None:
+        body, what = fill(fc.text, ids.placeholders()).encode("utf-8"), f"{name} with invalid JSON"
+    elif fc.hex is not None:
+        body, what = bytes.fromhex(fc.hex), f"{name} with a payload that is not UTF-8"
+    elif fc.case == "empty-payload":
+        body, what = b"", f"{name} with an empty payload"
+    else:
+        body = json_bytes(request.payload)
+        what = {"bad-crc": f"a {name} frame with a bad CRC", "truncated": f"a {name} frame cut short by {fc.cut} bytes",
+                "unknown-command": f"the unknown command word {name}"}.get(fc.case, f"{fc.case} {name}")
+    gate.check(fc.command, body)
+    frame = encode(fc.command, body)
+    if fc.case == "bad-crc":
+        frame = frame[:-1] + bytes([frame[-1] ^ 0xFF])
+    elif fc.case == "truncated":
+        frame = frame[:-fc.cut]
+    spec = plan.profile.get(fc.command)
+    replies = spec.replies_for(request.payload) if spec is not None else ()
+    return Case(what, fc.command, ids.conveyor, frame, replies=tuple(replies))
+
+
+def drawn_values(plan: Plan, ids: Ids, gate: Gate, seed_value: int) -> tuple[list[Case], list[Request]]:
+    """The value cases and the valid setup requests, drawn once from the seed."""
+    profile = plan.profile
+    pins = _pins(plan, ids)
+    protected = set(pins)
+    targets = [m for m in profile if m.kind == "request" and not m.moves_robot and "robot" in m.properties]
+    cases: list[Case] = []
+    setup: list[Request] = []
+    rob = plan.robustness
+
+    @settings(max_examples=1, database=None, phases=[Phase.generate], derandomize=False, deadline=None,
+              suppress_health_check=list(HealthCheck), verbosity=Verbosity.quiet)
+    @given(st.data())
+    def draw(data: st.DataObject) -> None:
+        cases.clear()
+        setup.clear()
+        for m in targets:
+            schema = pinned(m.schema, pins)
+            sites = mutation_sites(schema, protected)
+            valid = from_schema(schema)
+            order = data.draw(st.permutations(range(len(sites)))) if sites else []
+            for i in order[:rob.per_command]:
+                doc, violation = data.draw(broken_at(sites[i], valid))
+                doc = ordered(doc, m.schema)
+                gate.check(m.command, json_bytes(doc))
+                conveyor = doc.get("conveyorID", ids.conveyor) if isinstance(doc, dict) else ids.conveyor
+                cases.append(Case(f"{m.hex} with {violation}", m.command, conveyor, payload=doc,
+                                  replies=tuple(m.all_replies)))
+        if len(cases) > rob.max_cases:
+            keep = sorted(data.draw(st.permutations(range(len(cases))))[:rob.max_cases])
+            cases[:] = [cases[i] for i in keep]
+        for group in plan.model.groups.values():
+            if group.set is None:
+                continue
+            spec = profile.messages[group.set]
+            for conveyor in ids.conveyors:
+                doc = data.draw(from_schema(pinned(spec.schema, {**pins, "conveyorID": [conveyor]})))
+                setup.append(Request(group.set, ordered(doc, spec.schema)))
+
+    seed(seed_value)(draw)()
+    return cases, setup
+
+
+class Robustness:
+    def __init__(self, driver: Driver, plan: Plan, gate: Gate, seed_value: int,
+                 progress: Callable[[str], None] = lambda message: None) -> None:
+        self.driver = driver
+        self.plan = plan
+        self.ids = driver.ids
+        self.gate = gate
+        self.seed = seed_value
+        self.progress = progress
+        self.log: list[CaseLog] = []
+
+    def run(self) -> list[CaseLog]:
+        d = self.driver
+        d.begin_unit("robustness")
+        cases, setup = drawn_values(self.plan, self.ids, self.gate, self.seed)
+        cases = framing_cases(self.plan, self.ids, self.gate, random.Random(self.seed)) + cases
+        d.reset()
+        for request in setup:
+            d.request(request)
+        self._read_back(self.plan.model.groups.values(), None)
+        for i, case in enumerate(cases, 1):
+            if i % 10 == 0:
+                self.progress(f"robustness: case {i} of {len(cases)}")
+            self.log.append(self._run(case))
+        self._read_back(self.plan.model.groups.values(),
+                        Blame("ROBUST-STATE", None, "stored state changed during the robustness phase"))
+        d.reset()  # leave the touched conveyors cleared
+        return self.log
+
+    def _read_back(self, groups: Any, blame: Blame | None) -> list[Finding]:
+        out: list[Finding] = []
+        for group in groups:
+            for conveyor in self.ids.conveyors:
+                for payload in self._inquiries(group, conveyor):
+                    out += self.driver.request(Request(group.inquire, payload), blame=blame).findings
+        return out
+
+    def _inquiries(self, group: Group, conveyor: int) -> list[dict[str, Any]]:
+        spec = self.plan.profile.messages[group.inquire]
+        base = {"robot": self.ids.robot, "conveyorID": conveyor}
+        if group.key is None:
+            return [ordered(base, spec.schema)]
+        prop = spec.schema["properties"][group.key]
+        return [ordered({**base, group.key: k}, spec.schema) for k in range(prop["minimum"], prop["maximum"] + 1)]
+
+    def _affected(self, command: int | None) -> list[Group]:
+        m = self.plan.model
+        if command is None:
+            return []
+        names = {g.name for g in m.groups.values() if g.set == command}
+        for effect in m.effects.get(command, ()):
+            names |= set(effect.forget) | ({effect.learn[0]} if effect.learn else set())
+        cal = m.calibration
+        if command == m.teach.command:
+            names.add(m.teach.group)
+        if command in (cal.record, cal.clear, cal.cancel):
+            names.add(cal.readback)
+        if command in (m.clear, m.copy[0]):
+            names |= {g.name for g in m.groups.values() if g.parameter}
+        return [g for g in m.groups.values() if g.name in names]
+
+    def _run(self, case: Case) -> CaseLog:
+        d = self.driver
+        entry = CaseLog(case.name, None if case.command is None else hexword(case.command))
+        d.ensure_connected()
+        conn = d.client.conn
+        if case.data is not None:
+            sent = d.send_raw(case.data, case.name)
+        else:
+            assert case.command is not None
+            sent = d.send_invalid(case.command, case.payload)
+        entry.frames = [r.seq for r in sent]
+        findings: list[Finding] = []
+        probe = next(p for p in self._probes() if p.command not in case.replies and
+                     not set(self.plan.profile.messages[p.command].all_replies) & set(case.replies))
+        reaction: list[Record] = []
+        outcomes = []
+        for _ in range(2):
+            if not d.client.connected or d.client.conn != conn:
+                break
+            result = d.request(probe)
+            answer = result.answer
+            if answer is None:
+                break
+            d.deliberate.update(r.seq for r in answer.sent if not isinstance(r.item, Frame))
+            entry.frames += [r.seq for r in answer.sent if not isinstance(r.item, Frame)]
+            before_reply = [r for r in answer.seen if r is not answer.reply]
+            reaction += before_reply
+            d.deliberate.update(r.seq for r in before_reply if r.dir == Direction.S2C)
+            outcomes.append(answer.outcome)
+            if answer.outcome == "answered":
+                break
+        command = case.command
+        own: list[Finding] = []
+        closed = any(isinstance(r.item, ConnEvent) and r.item.kind == "close" for r in reaction) or \
+            d.client.conn != conn or not d.client.connected
+        answers = [r for r in reaction if isinstance(r.item, Frame) and r.command != d.client.heartbeat_reply]
+        frames = tuple(entry.frames) + tuple(r.seq for r in reaction)
+        if closed:
+            entry.reaction = "closed the connection"
+            own.append(d.finding("ROBUST-DISCONNECT", command,
+                                      f"the controller closed the connection after {case.name}", frames))
+        elif outcomes == ["timeout", "answered"]:
+            entry.reaction = "lost the request after it"
+            own.append(d.finding("ROBUST-RESYNC", command,
+                                      f"the request right after {case.name} was lost (a second one was answered)",
+                                      frames))
+        elif outcomes and outcomes[-1] != "answered":
+            entry.reaction = "stopped answering"
+            own.append(d.finding("ROBUST-UNRESPONSIVE", command,
+                                      f"no answer to {hexword(probe.command)} after {case.name}, twice", frames))
+        accepted = [r for r in answers if r.command in case.replies]
+        if accepted:
+            own.append(d.finding("ROBUST-ACCEPTED", command,
+                                      f"{case.name} was answered with {hexword(accepted[0].command or 0)} "
+                                      "as if it were valid", frames))
+        if not entry.reaction:
+            shown = ", ".join(dict.fromkeys(hexword(r.command or 0) for r in answers))
+            entry.reaction = f"answered {shown}" if answers else "ignored it"
+        d.report(own)
+        if d.client.connected:
+            findings += self._read_back(self._affected(command),
+                                        Blame("ROBUST-STATE", command, f"after {case.name}"))
+        entry.findings = sorted({f.rule for f in own + findings})
+        return entry
+
+    def _probes(self) -> list[Request]:
+        out = []
+        for step in self.plan.robustness.probes:
+            request = build_request(step, self.ids, self.plan.profile)
+            if request is not None:
+                out.append(request)
+        return out
