@@ -224,11 +224,12 @@ def test_other_robots_conveyors_and_unanswered_inquiries_are_ignored() -> None:
 
 def test_identification_type_follows_sets_and_copies() -> None:
     s = Session()
-    assert s.model.identification_type(8) is None
+    path = ("identification", "type")
+    assert s.model.value_of(8, "identification", path) is None
     s.set(0x4804, identification={"communication": 0, "sensorTrg": 1, "type": 1})
-    assert s.model.identification_type(8) == 1
+    assert s.model.value_of(8, "identification", path) == 1
     s.send(0x4835, srcConveyorID=8, dstConveyorID=9)
-    assert s.model.identification_type(9) == 1
+    assert s.model.value_of(9, "identification", path) == 1
 
 
 @pytest.mark.parametrize(("expected", "actual", "diffs"), [

@@ -107,7 +107,9 @@ model:
 
 # Exploration: which requests a workflow allows when (behavior.md "Workflows the spec names").
 workflow:
-  sensor_calibration: [0x4818, 0x481A, 0x481E, 0x4820, 0x4822]  # only with identification.type 1
+  # sensor position calibration only while workpieces are identified by a sensor
+  sensor_calibration: [0x4818, 0x481A, 0x481E, 0x4820, 0x4822, 0x4823]
+  sensor_identification: {group: identification, path: identification.type, value: 1}
   inquire_before_move: {0x4837: 0x4831}  # 0x4837 is sent right after a 0x4831 of the same conveyor
 
 scenarios:
@@ -140,12 +142,13 @@ scenarios:
       - {send: 0x4831}
       - {send: 0x4833, payload: {type: 1}}
       - {send: 0x4837, payload: {type: 1}}
-      - {send: 0x4835, payload: {srcConveyorID: "{conveyor}", dstConveyorID: "{conveyor2}"}}
-      - {send: 0x4836}
       - {send: 0x483A, example: true}
       - {send: 0x483B}
       - {send: 0x483D}
       - {send: 0x483F}
+      # copy once every group holds set values (a copy of defaults would prove nothing)
+      - {send: 0x4835, payload: {srcConveyorID: "{conveyor}", dstConveyorID: "{conveyor2}"}}
+      - {send: 0x4836}
       - {send: 0x7266, payload: {time: 1765600000000}, expect: {reply: 0x7267, payload: {time: 1765600000000}}}
 
   - id: user-frame-calibration
@@ -239,7 +242,7 @@ scenarios:
       - {send: 0x4831, on: conveyor2}
       - {send: 0x483B, on: conveyor2}
       - {send: 0x4801, example: true}
-      - {send: 0x4804, example: true}
+      - {send: 0x4804, example: true, payload: {identification: {type: 1, sensorTrg: 1}}}
       - {send: 0x4823, example: true}
       - {send: 0x4830, example: true}
       - {send: 0x483A, example: true}

@@ -208,6 +208,10 @@ class Certification:
         self._emit("start", f"certify {self.target} profile {self.profile.name} seed {self.seed} "
                             f"recording {self.record}")
 
+    @property
+    def _shared_ids(self) -> set[str]:
+        return {r.id for r in self.engine.rules}
+
     def rules_info(self) -> list[Any]:
         """Every rule that judged this run (id, severity, section, description), for the reports."""
         return [*self.engine.rules, *self.plan.rules.values()]
@@ -228,6 +232,8 @@ class Certification:
         """Announce the findings new since the last call, then the message."""
         for f in self.log.since(self._seen_mark):
             key = finding_key(f)
+            if self._ours(f):
+                continue  # a shared rule judging our own broken bytes: listed with the case, not announced
             if key not in self._announced:
                 self._announced.add(key)
                 self._emit("finding", f"{f.severity} {f.rule} {f.command or '-'}: {f.message}")
@@ -358,10 +364,17 @@ class Certification:
         self.phase_status[name] = "running"
         self._emit("phase", name)
 
+    def _ours(self, f: Finding) -> bool:
+        """A shared rule's finding about bytes certify broke on purpose (not the controller's)."""
+        return (f.rule in self._shared_ids and f.rule not in self.plan.robustness.shared_rules_kept
+                and bool(self.driver.deliberate.intersection(f.frames)))
+
     def _failing(self, findings: list[Finding]) -> list[Finding]:
         out, seen = [], set()
         for f in findings:
             key = finding_key(f)
+            if self._ours(f):
+                continue
             if (self.options.strict or f.severity == "error") and key not in seen:
                 seen.add(key)
                 out.append(f)

@@ -268,7 +268,7 @@ class Driver:
                 continue
             wrong = hb.wrong or []
             got = "; got " + ", ".join(f"{hexword(r.command or 0)} {_payload(r)}" for r in wrong) if wrong else ""
-            frames = (hb.sent.seq, *(r.seq for r in wrong))
+            frames = tuple(r.seq for r in (hb.sent, *wrong) if r is not None)
             out.append(self.finding("MODEL-HEARTBEAT", self.client.heartbeat_request,
                                     f"{hexword(self.client.heartbeat_request)} time {hb.time_ms} not answered by "
                                     f"{hexword(self.client.heartbeat_reply)} with the same time within "

@@ -89,7 +89,8 @@ class Explorer:
         cal = self.plan.model.calibration
         conveyors = list(self.ids.conveyors)
         if kind in self.plan.sensor_calibration:
-            return [c for c in conveyors if model.identification_type(c) == 1]
+            group, path, value = self.plan.sensor_identification
+            return [c for c in conveyors if model.value_of(c, group, path) == value]
         if kind == cal.record:
             return [c for c in conveyors if (pts := model.points(c)) is not None and cal.points - pts]
         return conveyors
@@ -125,7 +126,7 @@ class Explorer:
                 time.monotonic() - self._first_failure > self.shrink_time:
             reject()  # the shrinking budget is spent: only the final replay talks to the target
         self.result.examples += 1
-        if self.result.examples % 10 == 0:
+        if self._first_failure is None and self.result.examples % 10 == 0:
             self.progress(f"exploration: example {self.result.examples}, {self.driver.steps} requests")
         self.driver.begin_unit("exploration")
         mark = self.driver.log.mark()

@@ -158,12 +158,23 @@ class Plan:
     reset: tuple[Step, ...]
     model: ModelPlan
     sensor_calibration: frozenset[int]
+    #: (group, path in its reply, value) that must hold for the sensor calibration commands
+    sensor_identification: tuple[str, DottedPath, Any]
     inquire_before_move: Mapping[int, int]
     scenarios: tuple[Scenario, ...]
     robustness: RobustnessPlan
 
     def rule(self, rule_id: str) -> CertifyRule:
         return self.rules[rule_id]
+
+    @property
+    def sensor_setting(self) -> tuple[int | None, dict[str, Any]]:
+        """The set command and the payload part that switch sensor identification on."""
+        group, path, value = self.sensor_identification
+        part: Any = value
+        for key in reversed(path):
+            part = {key: part}
+        return self.model.groups[group].set, part
 
 
 @dataclass(frozen=True, slots=True)
@@ -316,6 +327,9 @@ def _plan(profile: Profile, data: Mapping[str, Any]) -> Plan:
                         int(model["clear"]), _calibration(model["calibration"]), _teach(model["teach"], groups),
                         float(tol.get("rel", 1e-6)), float(tol.get("abs", 1e-6))),
         sensor_calibration=frozenset(int(c) for c in workflow.get("sensor_calibration", ())),
+        sensor_identification=(workflow["sensor_identification"]["group"],
+                               tuple(workflow["sensor_identification"]["path"].split(".")),
+                               workflow["sensor_identification"]["value"]),
         inquire_before_move={int(k): int(v) for k, v in workflow.get("inquire_before_move", {}).items()},
         scenarios=tuple(Scenario(s["id"], s.get("title", s["id"]), tuple(_step(x) for x in s["steps"]),
                                  bool(s.get("motion", False)), int(s.get("conveyors", 1)))

@@ -28,7 +28,7 @@ from hypothesis import strategies as st
 
 from .catalog import hexword
 from .certify_driver import Blame, Driver
-from .certify_plan import FramingCase, Group, Ids, Plan, Request, Step, build_request, fill, ordered
+from .certify_plan import FramingCase, Group, Ids, Plan, Request, Step, build_request, fill, merged, ordered
 from .client import json_bytes
 from .findings import Finding
 from .frame import SYNC, Frame, encode
@@ -47,6 +47,8 @@ class Case:
     data: bytes | None = None  #: raw bytes (framing cases)
     payload: Any = None  #: an invalid request payload (value cases)
     replies: tuple[int, ...] = ()  #: what answering the case as if valid looks like
+    #: a whole frame of a request with a documented reply: a passive observer waits for that reply
+    owes_reply: bool = False
 
 
 @dataclass
@@ -101,7 +103,8 @@ def _framing(plan: Plan, ids: Ids, gate: Gate, fc: FramingCase, rng: random.Rand
         frame = frame[:-fc.cut]
     spec = plan.profile.get(fc.command)
     replies = spec.replies_for(request.payload) if spec is not None else ()
-    return Case(what, fc.command, ids.conveyor, frame, replies=tuple(replies))
+    whole = fc.case in ("empty-payload", "unknown-command")
+    return Case(what, fc.command, ids.conveyor, frame, replies=tuple(replies), owes_reply=whole and bool(replies))
 
 
 def drawn_values(plan: Plan, ids: Ids, gate: Gate, seed_value: int) -> tuple[list[Case], list[Request]]:
@@ -113,6 +116,7 @@ def drawn_values(plan: Plan, ids: Ids, gate: Gate, seed_value: int) -> tuple[lis
     cases: list[Case] = []
     setup: list[Request] = []
     rob = plan.robustness
+    sensor_set, sensor_on = plan.sensor_setting
 
     @settings(max_examples=1, database=None, phases=[Phase.generate], derandomize=False, deadline=None,
               suppress_health_check=list(HealthCheck), verbosity=Verbosity.quiet)
@@ -131,7 +135,7 @@ def drawn_values(plan: Plan, ids: Ids, gate: Gate, seed_value: int) -> tuple[lis
                 gate.check(m.command, json_bytes(doc))
                 conveyor = doc.get("conveyorID", ids.conveyor) if isinstance(doc, dict) else ids.conveyor
                 cases.append(Case(f"{m.hex} with {violation}", m.command, conveyor, payload=doc,
-                                  replies=tuple(m.all_replies)))
+                                  replies=tuple(m.all_replies), owes_reply=m.answered))
         if len(cases) > rob.max_cases:
             keep = sorted(data.draw(st.permutations(range(len(cases))))[:rob.max_cases])
             cases[:] = [cases[i] for i in keep]
@@ -141,6 +145,8 @@ def drawn_values(plan: Plan, ids: Ids, gate: Gate, seed_value: int) -> tuple[lis
             spec = profile.messages[group.set]
             for conveyor in ids.conveyors:
                 doc = data.draw(from_schema(pinned(spec.schema, {**pins, "conveyorID": [conveyor]})))
+                if group.set == sensor_set:  # so that the sensor position set after it is in order
+                    doc = merged(doc, sensor_on)
                 setup.append(Request(group.set, ordered(doc, spec.schema)))
 
     seed(seed_value)(draw)()
@@ -267,6 +273,11 @@ class Robustness:
             shown = ", ".join(dict.fromkeys(hexword(r.command or 0) for r in answers))
             entry.reaction = f"answered {shown}" if answers else "ignored it"
         d.report(own)
+        if case.owes_reply and not accepted and d.client.connected and d.client.conn == conn:
+            # an unanswered request leaves a passive observer waiting for its reply, which would pair
+            # the next reply of that command with it: a new connection ends that wait
+            d.client.close()
+            d.ensure_connected()
         if d.client.connected:
             findings += self._read_back(self._affected(command),
                                         Blame("ROBUST-STATE", command, f"after {case.name}"))

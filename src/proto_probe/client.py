@@ -118,7 +118,7 @@ class Heartbeat:
     """One automatic heartbeat: when it went out and what answered it."""
 
     time_ms: int
-    sent: Record
+    sent: Record | None
     sent_at: float
     answer: Record | None = None
     wrong: list[Record] | None = None  #: 0x7267s carrying another time
@@ -202,6 +202,9 @@ class Client:
         if sock is None:
             return
         self._closing = True
+        if not self._ended:  # our side ends first: an observer must not take it for the controller's doing
+            with self._send_lock:
+                self.sink.emit(self.conn, Direction.C2S, ConnEvent("half_close", "certify closed its side"))
         with contextlib.suppress(OSError):
             sock.shutdown(socket.SHUT_RDWR)
         if reader is not None and reader is not threading.current_thread():
@@ -230,11 +233,20 @@ class Client:
         if self.guard is not None:
             self.guard(command, body)
         self._pace()
-        records = self._write(encode(command, body))
-        if command == self.heartbeat_request and records and isinstance(payload, dict):
-            value = payload.get(self.heartbeat_field)
-            if isinstance(value, int):
-                self.heartbeats.append(Heartbeat(value, records[-1], time.monotonic()))
+        value = payload.get(self.heartbeat_field) if isinstance(payload, dict) else None
+        if command == self.heartbeat_request and isinstance(value, int):
+            return self._write_heartbeat(value, encode(command, body), blocking=True)
+        return self._write(encode(command, body))
+
+    def _write_heartbeat(self, time_ms: int, data: bytes, *, blocking: bool) -> list[Record]:
+        # listed before the bytes leave: the answer may arrive before _write returns
+        hb = Heartbeat(time_ms, None, time.monotonic())
+        self.heartbeats.append(hb)
+        records = self._write(data, blocking=blocking)
+        if records:
+            hb.sent = records[-1]
+        else:
+            self.heartbeats.remove(hb)
         return records
 
     def send_bytes(self, data: bytes) -> list[Record]:
@@ -383,10 +395,8 @@ class Client:
         now_ms = int(time.time() * 1000)
         if self.heartbeats and self.heartbeats[-1].time_ms >= now_ms:
             now_ms = self.heartbeats[-1].time_ms + 1  # distinct times, so answers match one heartbeat
-        records = self._write(encode(self.heartbeat_request, json_bytes({self.heartbeat_field: now_ms})),
+        self._write_heartbeat(now_ms, encode(self.heartbeat_request, json_bytes({self.heartbeat_field: now_ms})),
                               blocking=False)
-        if records:
-            self.heartbeats.append(Heartbeat(now_ms, records[-1], time.monotonic()))
 
     def _heartbeat_answered(self, record: Record, frame: Frame) -> None:
         payload, _ = parse_payload(frame)
@@ -402,4 +412,5 @@ class Client:
     def unanswered_heartbeats(self, older_than: float | None = None) -> list[Heartbeat]:
         """Heartbeats sent at least ``older_than`` (default the reply timeout) ago and not answered."""
         limit = time.monotonic() - (self.timeout if older_than is None else older_than)
-        return [hb for hb in self.heartbeats if hb.answer is None and hb.sent_at <= limit]
+        return [hb for hb in list(self.heartbeats) if hb.answer is None and hb.sent is not None
+                and hb.sent_at <= limit]

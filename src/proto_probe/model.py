@@ -103,12 +103,10 @@ class ControllerModel:
         pts = self.conveyors[conveyor].points
         return None if pts is None else frozenset(pts)
 
-    def identification_type(self, conveyor: int) -> Any:
-        slot = self.conveyors[conveyor].slots.get(("identification", None))
-        pattern = None if slot is None else slot.pattern
-        if isinstance(pattern, dict) and isinstance(pattern.get("identification"), dict):
-            return pattern["identification"].get("type")
-        return None
+    def value_of(self, conveyor: int, group: str, path: DottedPath) -> Any:
+        """What the model expects at ``path`` of a group's reply (None when unknown)."""
+        slot = self.conveyors[conveyor].slots.get((group, None))
+        return None if slot is None else _at(slot.pattern, path)
 
     # -- the one entry point ----------------------------------------------------------------------
 
@@ -206,6 +204,7 @@ class ControllerModel:
             if not group.parameter:
                 self._forget(target, group, Exchange(ex.command, {}))
         target.taught, target.taught_exact = {}, False
+        target.points = None  # whether the calibration points are copied is not documented
 
     def _clear(self, conveyor: int, state: _Conveyor, ex: Exchange) -> None:
         for group in self.plan.groups.values():

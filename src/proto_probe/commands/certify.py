@@ -67,7 +67,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--reproduce", metavar="FILE", help="re-send exactly the requests of a reproduction file")
     parser.add_argument("--save-reproduction", metavar="FILE",
                         help="where a failure's reproduction file goes (default beside the recording)")
-    parser.add_argument("--timeout", type=seconds, metavar="S", help="per-request reply timeout (default the profile's)")
+    parser.add_argument("--timeout", type=seconds, metavar="S",
+                        help="per-request reply timeout (default the profile's)")
     parser.add_argument("--rate", type=_number(float, 0.001, "requests per second"), metavar="R",
                         help="send at most R requests per second")
     parser.add_argument("--idle", type=seconds, metavar="S",
