@@ -29,12 +29,13 @@ rules:
      description: "every heartbeat is answered by 0x7267 with the same time, and keeps an idle connection open"}
   - {id: SCENARIO-EXPECT, severity: error, section: behavior/workflows,
      description: "a step of a named scenario gets the answer the spec documents for it"}
-  # the robustness phase's checks (what the controller does with malformed or invalid input)
-  - {id: ROBUST-DISCONNECT, severity: error, section: wire-format/receiving, same_as: CONN-CLOSED-ON-MALFORMED,
+  # the robustness phase's checks: what a controller does with malformed or invalid input is not
+  # documented (behavior.md: observe and report, never assume), hence warnings (errors with --strict)
+  - {id: ROBUST-DISCONNECT, severity: warning, section: wire-format/receiving, same_as: CONN-CLOSED-ON-MALFORMED,
      description: "the controller keeps the connection open after malformed or invalid input"}
-  - {id: ROBUST-UNRESPONSIVE, severity: error, section: wire-format/receiving,
+  - {id: ROBUST-UNRESPONSIVE, severity: warning, section: wire-format/receiving,
      description: "the controller still answers requests after malformed or invalid input"}
-  - {id: ROBUST-STATE, severity: error, section: wire-format/replies-and-errors,
+  - {id: ROBUST-STATE, severity: warning, section: wire-format/replies-and-errors,
      description: "malformed or invalid input changes none of the controller's stored state"}
   - {id: ROBUST-RESYNC, severity: warning, section: wire-format/receiving,
      description: "the valid request right after malformed bytes is not lost (the receiver resynchronises)"}
@@ -236,28 +237,28 @@ scenarios:
     title: copy every parameter to the second conveyor, then clear it
     conveyors: 2
     steps:
-      - {send: 0x4802, on: conveyor2}
-      - {send: 0x4805, on: conveyor2}
-      - {send: 0x4816, on: conveyor2}
-      - {send: 0x4831, on: conveyor2}
-      - {send: 0x483B, on: conveyor2}
+      - {send: 0x4802, at: conveyor2}
+      - {send: 0x4805, at: conveyor2}
+      - {send: 0x4816, at: conveyor2}
+      - {send: 0x4831, at: conveyor2}
+      - {send: 0x483B, at: conveyor2}
       - {send: 0x4801, example: true}
       - {send: 0x4804, example: true, payload: {identification: {type: 1, sensorTrg: 1}}}
       - {send: 0x4823, example: true}
       - {send: 0x4830, example: true}
       - {send: 0x483A, example: true}
       - {send: 0x4835, payload: {srcConveyorID: "{conveyor}", dstConveyorID: "{conveyor2}"}}
-      - {send: 0x4802, on: conveyor2}
-      - {send: 0x4805, on: conveyor2}
-      - {send: 0x4816, on: conveyor2}
-      - {send: 0x4831, on: conveyor2}
-      - {send: 0x483B, on: conveyor2}
-      - {send: 0x4836, on: conveyor2}
-      - {send: 0x4802, on: conveyor2}
-      - {send: 0x4805, on: conveyor2}
-      - {send: 0x4816, on: conveyor2}
-      - {send: 0x4831, on: conveyor2}
-      - {send: 0x483B, on: conveyor2}
+      - {send: 0x4802, at: conveyor2}
+      - {send: 0x4805, at: conveyor2}
+      - {send: 0x4816, at: conveyor2}
+      - {send: 0x4831, at: conveyor2}
+      - {send: 0x483B, at: conveyor2}
+      - {send: 0x4836, at: conveyor2}
+      - {send: 0x4802, at: conveyor2}
+      - {send: 0x4805, at: conveyor2}
+      - {send: 0x4816, at: conveyor2}
+      - {send: 0x4831, at: conveyor2}
+      - {send: 0x483B, at: conveyor2}
       - {send: 0x4802}
       - {send: 0x483B}
 

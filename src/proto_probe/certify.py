@@ -28,7 +28,7 @@ from typing import Any, Literal
 
 from .catalog import DEFAULT_PROFILE, Profile, load_profile
 from .certify_driver import Driver, Sent, TargetLost
-from .certify_findings import FindingLog, finding_key
+from .certify_findings import FindingLog
 from .certify_machine import ExplorationResult, Explorer
 from .certify_plan import Ids, Plan, Request, Scenario, build_request, load_plan
 from .certify_repro import ReproCase, Reproduction, case_of, read_reproduction, write_reproduction
@@ -41,7 +41,7 @@ from .safety import Gate
 
 PHASES = ("scenarios", "exploration", "robustness")
 DEFAULT_CONVEYORS = (8, 9)
-DEFAULT_EXAMPLES = 25
+DEFAULT_EXAMPLES = 100
 DEFAULT_STEPS = 30
 DEFAULT_SHRINK_TIME = 10.0
 #: the built-in sim drops idle connections sooner than a controller (6 s), so the keep-alive
@@ -118,6 +118,8 @@ class Certification:
         self.exploration: ExplorationResult | None = None
         self.robustness: list[CaseLog] = []
         self.phase_status: dict[str, str] = {}
+        self.phase_times: dict[str, dict[str, float]] = {}
+        self._phase_start: tuple[float, int] | None = None
         self.interrupted = False
         self.lost = ""
         self.reproduction_path: Path | None = None
@@ -231,7 +233,7 @@ class Certification:
     def _progress(self, message: str) -> None:
         """Announce the findings new since the last call, then the message."""
         for f in self.log.since(self._seen_mark):
-            key = finding_key(f)
+            key = self.log.key(f)
             if self._ours(f):
                 continue  # a shared rule judging our own broken bytes: listed with the case, not announced
             if key not in self._announced:
@@ -360,9 +362,18 @@ class Certification:
             d.request(Request(step.command, step.payload), expect=step.expect)
 
     def _start_phase(self, name: str) -> None:
+        self._end_phase()
         self._phase = name
         self.phase_status[name] = "running"
+        self._phase_start = (time.monotonic(), self.driver.steps)
         self._emit("phase", name)
+
+    def _end_phase(self) -> None:
+        if self._phase_start is not None and self._phase in self.phase_status:
+            t0, n0 = self._phase_start
+            self.phase_times[self._phase] = {"seconds": round(time.monotonic() - t0, 3),
+                                             "requests": self.driver.steps - n0}
+        self._phase_start = None
 
     def _ours(self, f: Finding) -> bool:
         """A shared rule's finding about bytes certify broke on purpose (not the controller's)."""
@@ -372,7 +383,7 @@ class Certification:
     def _failing(self, findings: list[Finding]) -> list[Finding]:
         out, seen = [], set()
         for f in findings:
-            key = finding_key(f)
+            key = self.log.key(f)
             if self._ours(f):
                 continue
             if (self.options.strict or f.severity == "error") and key not in seen:
@@ -408,6 +419,7 @@ class Certification:
     def report(self) -> Report:
         if self._report is not None:
             return self._report
+        self._end_phase()
         self.log.add(self.driver.check_heartbeats(), "certify")
         self.log.add(self.engine.finish(), "engine")
         findings, aside = self.log.roll_up(frozenset(self.driver.deliberate), self.plan.robustness.shared_rules_kept)
@@ -445,7 +457,8 @@ class Certification:
             "options": {"robot": o.robot, "conveyors": list(o.conveyors), "allow_motion": o.allow_motion,
                         "examples": o.examples, "steps": o.steps, "timeout": self.client.timeout,
                         "rate": o.rate, "idle": self.ids.idle},
-            "phases": self.phase_status,
+            "phases": {name: {"status": status, **self.phase_times.get(name, {})}
+                       for name, status in self.phase_status.items()},
             "units": [u.to_json() for u in self.units],
             "requests": self.driver.steps,
         }

@@ -24,7 +24,7 @@ from .model import ControllerModel, Exchange, differences
 from .safety import Gate
 from .trace import Record
 
-MAX_TIMEOUTS = 2  #: unanswered requests of one command before it is quarantined
+MAX_FAILURES = 2  #: requests of one command left unanswered (or answered broken) before it is quarantined
 
 
 class TargetLost(ConnectionError):
@@ -154,7 +154,9 @@ class Driver:
 
     # -- requests ---------------------------------------------------------------------------------
 
-    def request(self, request: Request, *, expect: Expect | None = None, blame: Blame | None = None) -> StepResult:
+    def request(self, request: Request, *, expect: Expect | None = None, blame: Blame | None = None,
+                probe: bool = False) -> StepResult:
+        """Send a request, check its reply and feed the model (``probe``: the caller judges the reply)."""
         command = request.command
         if command in self.quarantined:
             return StepResult(None, skipped=self.quarantined[command])
@@ -166,7 +168,7 @@ class Driver:
             answer = self.client.request(command, request.payload)
         self.sent.append(Sent(command, request.payload, expect=expect))
         self.steps += 1
-        findings = self._reply_findings(request, answer)
+        findings = self._reply_findings(request, answer) if not probe else []
         reply_command = answer.reply.command if answer.outcome == "answered" and answer.reply else None
         exchange = Exchange(command, request.payload, reply_command, answer.payload, answer.frames)
         for m in self.model.apply(exchange):
@@ -181,19 +183,19 @@ class Driver:
     def _reply_findings(self, request: Request, answer: Answer) -> list[Finding]:
         if answer.outcome in ("answered", "sent"):
             if answer.outcome == "answered":
-                self.timeouts[request.command] = 0
                 self.coverage.count_rule("MODEL-REPLY")
             return []
         name = hexword(request.command)
-        spec = self.profile.get(request.command)
-        wanted = " or ".join(hexword(r) for r in (spec.replies_for(request.payload) if spec else ()))
-        if answer.outcome == "timeout":
+        if answer.outcome in ("timeout", "corrupt"):
             self.timeouts[request.command] += 1
-            if self.timeouts[request.command] >= MAX_TIMEOUTS:
-                why = (f"{name} quarantined: {MAX_TIMEOUTS} requests in a row not answered "
+            if self.timeouts[request.command] >= MAX_FAILURES:
+                why = (f"{name} quarantined: {MAX_FAILURES} requests not answered by a valid reply "
                        f"within {self.client.timeout:g} s")
                 self.quarantined[request.command] = why
                 self.progress(why)
+        spec = self.profile.get(request.command)
+        wanted = " or ".join(hexword(r) for r in (spec.replies_for(request.payload) if spec else ()))
+        if answer.outcome == "timeout":
             return [self.finding("MODEL-REPLY", request.command,
                                  f"{name} not answered by {wanted} within {self.client.timeout:g} s", answer.frames)]
         if answer.outcome == "wrong" and answer.reply is not None:

@@ -38,6 +38,11 @@ def finding_key(finding: Finding) -> Key:
     return finding.rule, finding.command, _VARIABLE.sub("#", finding.message)
 
 
+def own_key(finding: Finding) -> Key:
+    """The same for certify's own findings, whose messages say what differs before the details."""
+    return finding.rule, finding.command, _VARIABLE.sub("#", finding.message.split(": ", 1)[0])
+
+
 @dataclass(frozen=True, slots=True)
 class Occurrence:
     finding: Finding
@@ -57,12 +62,15 @@ class FindingLog:
         self._all: list[Finding] = []
         self.unit = ""
 
+    def key(self, finding: Finding) -> Key:
+        return own_key(finding) if finding.rule in self.rules else finding_key(finding)
+
     def add(self, findings: Iterable[Finding], source: Source) -> list[Finding]:
         """Record findings; returns those whose key is new (not seen before in this run)."""
         new = []
         with self._lock:
             for f in findings:
-                key = finding_key(f)
+                key = self.key(f)
                 seen = self._by_key.get(key)
                 if seen is None:
                     seen = self._by_key[key] = []
@@ -110,7 +118,7 @@ class FindingLog:
             if o.source == "engine" and f.rule not in kept_rules and deliberate.intersection(f.frames):
                 aside.append(f)
                 continue
-            (engine if o.source == "engine" else ours).setdefault(finding_key(f), []).append(f)
+            (engine if o.source == "engine" else ours).setdefault(self.key(f), []).append(f)
         shared = [_merge(fs) for fs in engine.values()]
         own = [_merge(fs) for fs in ours.values()]
         own = _fold(own, shared, self.rules)

@@ -28,7 +28,6 @@ from hypothesis.stateful import RuleBasedStateMachine, initialize, precondition,
 
 from .catalog import hexword
 from .certify_driver import Driver, Sent
-from .certify_findings import finding_key
 from .certify_plan import Plan, Request, ordered
 from .findings import Finding
 from .strategies import from_schema, pinned
@@ -140,7 +139,7 @@ class Explorer:
         fresh = self.driver.log.since(mark)
         failing = []
         for f in fresh:
-            key = finding_key(f)
+            key = self.driver.log.key(f)
             if key in self._triggers:
                 failing.append(f)
             elif key not in self._known and (self.strict or f.severity == "error"):

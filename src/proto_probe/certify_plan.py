@@ -116,7 +116,7 @@ class Step:
     command: int | None = None
     payload: Mapping[str, Any] = field(default_factory=dict)
     example: bool = False
-    on: Literal["conveyor", "conveyor2"] = "conveyor"
+    at: Literal["conveyor", "conveyor2"] = "conveyor"
     expect: Expect | None = None
     idle: Any = None  #: seconds, or the "{idle}" placeholder
 
@@ -250,7 +250,7 @@ def build_request(step: Step, ids: Ids, profile: Profile, conveyor: int | None =
     assert step.command is not None
     spec = profile.get(step.command)
     if conveyor is None:
-        conveyor = ids.conveyor2 if step.on == "conveyor2" else ids.conveyor
+        conveyor = ids.conveyor2 if step.at == "conveyor2" else ids.conveyor
     if conveyor is None:
         return None
     values = ids.placeholders(conveyor)
@@ -374,7 +374,16 @@ def _teach(t: Mapping[str, Any], groups: Mapping[str, Group]) -> Teach:
                  t["value"], {int(k): int(v) for k, v in t["coordinate"].items()})
 
 
+_STEP_KEYS = frozenset({"send", "payload", "example", "at", "expect", "idle"})
+_EXPECT_KEYS = frozenset({"reply", "payload", "severity"})
+
+
 def _step(s: Mapping[str, Any]) -> Step:
+    unknown = sorted(map(str, set(s) - _STEP_KEYS)) + sorted(map(str, set(s.get("expect", {})) - _EXPECT_KEYS))
+    if unknown:
+        raise ValueError(f"step {dict(s)!r}: unknown key(s) {', '.join(unknown)}")
+    if s.get("at", "conveyor") not in ("conveyor", "conveyor2"):
+        raise ValueError(f"step {dict(s)!r}: at must be conveyor or conveyor2")
     if "idle" in s:
         return Step(idle=s["idle"])
     expect = None
@@ -382,7 +391,7 @@ def _step(s: Mapping[str, Any]) -> Step:
         e = s["expect"]
         expect = Expect(_opt_int(e.get("reply")), e.get("payload"), e.get("severity"))
     return Step(int(s["send"]), dict(s.get("payload", {})), bool(s.get("example", False)),
-                s.get("on", "conveyor"), expect)
+                s.get("at", "conveyor"), expect)
 
 
 def _check_commands(plan: Plan) -> None:

@@ -233,10 +233,12 @@ class Robustness:
         for _ in range(2):
             if not d.client.connected or d.client.conn != conn:
                 break
-            result = d.request(probe)
+            result = d.request(probe, probe=True)
             answer = result.answer
             if answer is None:
                 break
+            if answer.outcome != "answered":  # judged here (ROBUST-*), not as the probe's own defect
+                d.deliberate.add(answer.request.seq)
             d.deliberate.update(r.seq for r in answer.sent if not isinstance(r.item, Frame))
             entry.frames += [r.seq for r in answer.sent if not isinstance(r.item, Frame)]
             before_reply = [r for r in answer.seen if r is not answer.reply]

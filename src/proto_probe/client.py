@@ -20,7 +20,6 @@ import select
 import socket
 import threading
 import time
-from collections import Counter
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, replace
 from typing import Any, Literal
@@ -33,6 +32,7 @@ Observer = Callable[[Record], None]
 Outcome = Literal["answered", "wrong", "corrupt", "timeout", "closed", "sent"]
 _READ_SIZE = 65536
 _POLL = 0.1  #: longest uninterrupted wait (Ctrl-C and heartbeats are looked at this often)
+_LATE_FOR = 3.0  #: a timed-out request's reply is taken for a late one this many timeouts after
 
 
 class Interrupted(KeyboardInterrupt):
@@ -164,7 +164,8 @@ class Client:
         self._s2c = FrameDecoder(profile.max_payload, check_payload=True)
         self._last_write = 0.0
         self._last_request = 0.0
-        self._overdue: Counter[int] = Counter()
+        #: reply command -> when each late reply stops being expected (requests that timed out)
+        self._overdue: dict[int, list[float]] = {}
         self._kinds = {m.command: m.kind for m in profile}
 
     # -- connection -------------------------------------------------------------------------------
@@ -290,8 +291,8 @@ class Client:
             raise NotConnected(f"not connected to {self.address}")
         with self._cond:
             for record in self._inbox:  # late replies that came between two requests
-                if record.command is not None and self._overdue[record.command] > 0:
-                    self._overdue[record.command] -= 1
+                if isinstance(record.item, Frame):
+                    self._late(record.item.command)
             self._inbox.clear()
         records = self.send(command, payload, raw=raw)
         request = next((r for r in records if r.command == command), records[-1] if records else None)
@@ -321,7 +322,8 @@ class Client:
                                       tuple(seen), time.monotonic() - start)
                 remaining = deadline - time.monotonic()
                 if remaining <= 0:
-                    self._overdue.update(replies)
+                    for reply in replies:  # its reply may still come: not an answer to the next request
+                        self._overdue.setdefault(reply, []).append(time.monotonic() + _LATE_FOR * self.timeout)
                     return Answer(request, "timeout", None, None, tuple(seen), time.monotonic() - start)
                 self._cond.wait(min(remaining, _POLL))
             self._check_stop()
@@ -331,16 +333,26 @@ class Client:
         if isinstance(item, ConnEvent):
             return "closed" if item.kind in ("close", "half_close") else None
         if isinstance(item, Frame):
+            if self._late(item.command):  # the late reply of a request that timed out, not this one's
+                return None
             if item.command in replies:
                 return "answered"
-            if self._overdue[item.command] > 0:  # the late reply of a request that timed out
-                self._overdue[item.command] -= 1
-                return None
             if item.command != self.heartbeat_reply and self._kinds.get(item.command) == "reply":
                 return "wrong"
             return None
         command = item.command if isinstance(item, PayloadError) else header_command(item)
         return "corrupt" if command in replies else None
+
+    def _late(self, command: int) -> bool:
+        """Whether a frame of this command is the late reply of an earlier request (consumes it)."""
+        waiting = self._overdue.get(command)
+        now = time.monotonic()
+        while waiting and waiting[0] < now:
+            waiting.pop(0)
+        if waiting:
+            waiting.pop(0)
+            return True
+        return False
 
     # -- idling and the heartbeat -----------------------------------------------------------------
 
