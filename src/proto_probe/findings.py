@@ -38,30 +38,41 @@ class Coverage:
 
     #: command word -> {"sent": n, "answered": n} (requests) or {"seen": n} (replies/pushes)
     commands: dict[str, dict[str, int]] = field(default_factory=dict)
-    #: rule id -> {"checked": n, "failed": n}
+    #: rule id -> {"checked": n, "failed": n, "not_checked": n}; checked counts decided checks
+    #: (passed or failed), not_checked the cases the rule applied to but could not decide (a
+    #: capture starting mid-session); failed <= checked
     rules: dict[str, dict[str, int]] = field(default_factory=dict)
 
     def count_command(self, command: str, key: str, n: int = 1) -> None:
         entry = self.commands.setdefault(command, {})
         entry[key] = entry.get(key, 0) + n
 
+    def _rule(self, rule: str) -> dict[str, int]:
+        return self.rules.setdefault(rule, {"checked": 0, "failed": 0, "not_checked": 0})
+
     def count_rule(self, rule: str, *, failed: bool = False, n: int = 1) -> None:
-        entry = self.rules.setdefault(rule, {"checked": 0, "failed": 0})
+        entry = self._rule(rule)
         entry["checked"] += n
         if failed:
             entry["failed"] += n
 
+    def count_not_checked(self, rule: str, n: int = 1) -> None:
+        entry = self._rule(rule)
+        entry["not_checked"] = entry.get("not_checked", 0) + n
+
     def merge(self, other: Coverage) -> None:
         for cmd, counts in other.commands.items():
+            entry = self.commands.setdefault(cmd, {})
             for key, n in counts.items():
-                self.count_command(cmd, key, n)
+                entry[key] = entry.get(key, 0) + n
         for rule, counts in other.rules.items():
-            entry = self.rules.setdefault(rule, {"checked": 0, "failed": 0})
-            entry["checked"] += counts.get("checked", 0)
-            entry["failed"] += counts.get("failed", 0)
+            entry = self._rule(rule)
+            for key, n in counts.items():
+                entry[key] = entry.get(key, 0) + n
 
     def to_json(self) -> dict[str, Any]:
-        return {"commands": dict(sorted(self.commands.items())), "rules": dict(sorted(self.rules.items()))}
+        return {"commands": {k: dict(v) for k, v in sorted(self.commands.items())},
+                "rules": {k: dict(v) for k, v in sorted(self.rules.items())}}
 
 
 @dataclass

@@ -1,0 +1,341 @@
+# Conformance rules of firmware profile RTL-22.07, as data.
+#
+# Each rule instantiates a rule kind (code: src/proto_probe/rules/, `@rule_kind("...")`) with:
+#   id           stable name (reports, tests and the certifier rely on it)
+#   kind         the rule kind
+#   severity     error: what the spec documents; warning: what is inferred or only observed
+#   section      where the rule comes from: a heading of spec/conveyor-tracking-protocol.txt,
+#                or the project's notes (wire-format.md / behavior.md) and their section
+#   messages     the command words the rule concerns ('all' = every message); the engine shows
+#                the rule only these, and a kind refuses parameters naming a word not listed
+#   description  what is checked, and the exact criterion of "not checked" for state rules
+#   params       the kind's parameters
+#
+# "Not checked" (coverage `not_checked`) is never a failure: it counts cases a rule applies to
+# but cannot decide from the capture, typically because the capture starts mid-session.
+# Findings about what the client sent say "client sent ...": the client's fault, not the
+# controller's, so a capture of an HMI can be checked too.
+
+profile: rtl-22.07
+
+# What the controller stores per (robot, conveyorID), for the STATE-* rules.
+parameters:
+  copy: {command: 0x4835, src: srcConveyorID, dst: dstConveyorID}
+  clear: 0x4836
+  # numbers read back equal what was written within max(abs, rel * magnitude): controllers may
+  # store doubles as floats
+  tolerance: {abs: 1.0e-6, rel: 1.0e-6}
+  groups:
+    conveyor:
+      set: 0x4801
+      inquire: 0x4802
+      reply: 0x4803
+      fields: [compensation, conveyor, track]
+      # live values: the encoder counts on its own; the belt speed is measured while
+      # posRecordMode is 0 (encoder) on real controllers
+      masked: [conveyor.encoderValue, conveyor.speed]
+    workpiece_identification:
+      set: 0x4804
+      inquire: 0x4805
+      reply: 0x4806
+      fields: [detectSrc, identification]
+    sensor_position:
+      set: 0x4823
+      inquire: 0x4816
+      reply: 0x4817
+      fields: [sensorPos]
+      # calculated from the calibration samples, or cleared: values not predictable
+      changed_by: [0x4822, 0x4820]
+    tracking_range:
+      set: 0x4830
+      inquire: 0x4831
+      reply: 0x4832
+      fields: [position]
+      # the taught poses are WF-POSITION-PERSIST's
+      masked: [position.posToMove]
+    wait_point:
+      set: 0x483A
+      inquire: 0x483B
+      reply: 0x483C
+      fields: [delayDetectTime, isWait, pos]
+      # recorded from the robot's current pose
+      changed_by: [0x483D]
+
+rules:
+  # -- frame level ------------------------------------------------------------------------------
+  - id: FRAME-SYNC
+    kind: decode-error
+    severity: error
+    section: wire-format.md/Frame (sync 4E 66)
+    messages: all
+    description: >
+      Every byte of both streams belongs to a frame starting with the sync bytes 4E 66; bytes
+      skipped while hunting for sync are reported. Bytes before the first whole frame of a stream
+      the capture joined mid-way (after a gap, or a connection whose opening is not in the
+      capture) are not checked.
+    params: {errors: [garbage]}
+
+  - id: FRAME-LENGTH
+    kind: decode-error
+    severity: error
+    section: wire-format.md/Frame (length)
+    messages: all
+    description: >
+      A frame's length is within the profile's limit (65535) and the stream holds the whole
+      frame. A frame cut off by the end of its stream fails once the stream is known to have
+      ended (a close); cut off by the end of the capture, it is not checked.
+    params: {errors: [length, truncated]}
+
+  - id: FRAME-CRC
+    kind: decode-error
+    severity: error
+    section: wire-format.md/Frame (crc)
+    messages: all
+    description: >
+      Every frame's CRC-32 over length, command and payload matches. A reply arriving with a
+      bad CRC also fails PAIR-REPLY for its request.
+    params: {errors: [crc]}
+
+  - id: FRAME-JSON
+    kind: decode-error
+    severity: error
+    section: wire-format.md/Frame (payload)
+    messages: all
+    description: >
+      Every non-empty payload is UTF-8 JSON text (strict JSON, no NaN or Infinity).
+    params: {errors: [json, utf8]}
+
+  - id: CONN-CLOSED-ON-MALFORMED
+    kind: closed-on-malformed
+    severity: warning
+    section: wire-format.md/Replies and errors (reaction to a bad frame not documented)
+    messages: all
+    description: >
+      After a malformed frame from the client (any decode error), the controller keeps the
+      connection open: a close by the controller within window_s of it, before the client ended
+      its side, is reported. The reaction is undocumented, so this is an observation.
+    params: {window_s: 1.0}
+
+  # -- schemas ----------------------------------------------------------------------------------
+  - id: REQUEST-SCHEMA
+    kind: request-schema
+    severity: error
+    section: every request's spec section (schemas/rtl-22.07/0xNNNN.json)
+    messages: all
+    description: >
+      Every request the client sent matches its schema (closed: only documented fields). A
+      failure is the client's fault.
+  - id: REQUEST-UNKNOWN
+    kind: unknown-request
+    severity: warning
+    section: conveyor-tracking-protocol.txt (the command words of the profile)
+    messages: all
+    description: >
+      The client sends only the profile's requests: no unknown command words, no reply or push
+      command words. A failure is the client's fault.
+
+  - id: REPLY-SCHEMA
+    kind: reply-schema
+    severity: error
+    section: every reply's spec section (schemas/rtl-22.07/0xNNNN.json)
+    messages: all
+    description: >
+      Every reply and push from the controller matches its schema (open: extra fields allowed).
+
+  - id: REPLY-EXTRA-FIELD
+    kind: extra-fields
+    severity: warning
+    section: every reply's spec section (schemas/rtl-22.07/0xNNNN.json)
+    messages: all
+    description: >
+      Replies carry only documented fields. One finding per command word and set of
+      undocumented fields; every such reply counts as failed in the coverage.
+    params: {once: true}
+
+  # -- pairing ----------------------------------------------------------------------------------
+  - id: PAIR-REPLY
+    kind: reply-pairing
+    severity: error
+    section: behavior.md/Request -> reply
+    messages: all
+    description: >
+      Every request the profile says is answered gets exactly its paired reply command (0x4820
+      by its type) within the reply timeout (profile reply_timeout_s, --timeout). A wrong reply
+      command, no reply, a reply with a bad CRC, or the controller closing the connection
+      first fail. No reply to a request documented without one is fine. Not checked: the capture
+      ends (or the client closes) within the timeout, or the request broke its schema (no reply
+      is owed to it). The heartbeat is HEARTBEAT-ECHO's.
+    params: {exclude: [0x7266]}
+
+  - id: PAIR-ECHO
+    kind: echo
+    severity: error
+    section: behavior.md/Identity and ranges
+    messages: all
+    description: >
+      A reply carries back the request's robot and conveyorID where it has them (0x4813 and
+      0x4819 may omit them), and the point number or limit type it answers for.
+    params:
+      exclude: [0x7266]
+      fields: [robot, conveyorID]
+      also: {0x4812: [posNum], 0x4814: [posNum], 0x4833: [type]}
+
+  - id: PAIR-UNSOLICITED
+    kind: unsolicited
+    severity: warning
+    section: wire-format.md/Replies and errors
+    messages: all
+    description: >
+      The controller sends replies only while a request they answer is pending (pushes
+      0x2B03/0x2B04 excepted). A reply matching no request right after a gap in the client's
+      stream is not checked (its request may be in the lost bytes).
+
+  - id: HEARTBEAT-ECHO
+    kind: heartbeat-echo
+    severity: error
+    section: wire-format.md/Heartbeat
+    messages: [0x7266, 0x7267]
+    description: >
+      Every 0x7266 is answered by 0x7267 within the reply timeout, carrying the same time.
+    params: {request: 0x7266, reply: 0x7267, field: time}
+
+  # -- workflows --------------------------------------------------------------------------------
+  - id: WF-CALC-3POINTS
+    kind: calc-three-points
+    severity: error
+    section: 传送带坐标系标定/计算用户坐标系 (behavior.md/Workflows 1)
+    messages: [0x4810, 0x3C02, 0x4811, 0x4814, 0x4815, 0x4835, 0x4836]
+    description: >
+      0x4810's 0x3C02 reports result true only when posNum 1, 2 and 3 were recorded (0x4811)
+      since the last clear (0x4814 of that point) or cancel (0x4815, read as discarding every
+      point: behavior.md's inference). Where the reply carries status, O, X and Y say whether
+      points 1, 2 and 3 are recorded. Fails when the capture shows a point cleared or cancelled
+      and not recorded again before a result true (or a status flag contradicting a known
+      point). Not checked: result true while some point's history is not in the capture (no
+      0x4811, 0x4814 or 0x4815 for it). A result false is always allowed (three points may still
+      not define a frame). A parameter copy onto the conveyor or its clear makes its points
+      unknown.
+    params:
+      calibrate: 0x4811
+      calculate: 0x4810
+      result_reply: 0x3C02
+      clear: 0x4814
+      cancel: 0x4815
+      point_field: posNum
+      points: {1: O, 2: X, 3: Y}
+      forget_on: {0x4835: dstConveyorID, 0x4836: conveyorID}
+
+  - id: WF-MOVE-AFTER-INQUIRE
+    kind: requires-prior
+    severity: error
+    section: 传送带跟踪位置参数/运动到指定的位置 (注:先0x4831再0x4837)
+    messages: [0x4837, 0x4831]
+    description: >
+      The client sends 0x4837 only after a 0x4831 for the same robot and conveyor. Passes when a
+      0x4831 was seen earlier in the capture, on any connection; fails when none was and the
+      capture holds the 0x4837's whole connection (its opening seen, no gap); otherwise not
+      checked (the 0x4831 may precede the capture). A failure is the client's fault.
+    params: {request: 0x4837, prior: 0x4831}
+
+  - id: WF-POSITION-PERSIST
+    kind: persist-after-write
+    severity: error
+    section: 传送带跟踪位置参数/标定位置 (注:需要用0x4830写入保持)
+    messages: [0x4833, 0x4834, 0x4830, 0x4831, 0x4832, 0x4835, 0x4836]
+    description: >
+      A 0x4833 teaching shows in 0x4832's position.posToMove only after a 0x4830. (a) A 0x4832
+      after a 0x4833 of type t with no 0x4830 since must show posToMove[t-1] unchanged from the
+      previous 0x4832 (not checked when the capture holds no previous 0x4832). (b) The first
+      0x4832 after a 0x4830 must show, for each type t taught before it, 0x4834's value at
+      posToMove[t-1][axis] (x for types 1, 2, 7; y for 3, 4; z for 5, 6); not checked when the
+      0x4834 value is not in the capture. A copy onto the conveyor or its clear forgets what was
+      taught.
+    params:
+      teach: 0x4833
+      taught_reply: 0x4834
+      write: 0x4830
+      inquire: 0x4831
+      reply: 0x4832
+      field: position.posToMove
+      type_field: type
+      axis: {1: 0, 2: 0, 7: 0, 3: 1, 4: 1, 5: 2, 6: 2}
+      tolerance: 0.001
+      forget_on: {0x4835: dstConveyorID, 0x4836: conveyorID}
+
+  - id: WF-SENSOR-IDENT
+    kind: requires-setting
+    severity: warning
+    section: 传感器位置标定 (behavior.md/Workflows 2)
+    messages: [0x4818, 0x481A, 0x481E, 0x4822, 0x4823, 0x4804, 0x4805, 0x4806, 0x4835, 0x4836]
+    description: >
+      Sensor position calibration (0x4818, 0x481A, 0x481E, 0x4822, 0x4823) applies only when
+      workpieces are identified by a sensor: identification.type 1, as last stored by 0x4804 or
+      read by 0x4805/0x4806 in the capture. Fails when the known type is another; not checked
+      while it is unknown (not in the capture, or forgotten by a copy onto the conveyor or its
+      clear). A failure is the client's doing.
+    params:
+      steps: [0x4818, 0x481A, 0x481E, 0x4822, 0x4823]
+      set: 0x4804
+      inquire: 0x4805
+      reply: 0x4806
+      path: identification.type
+      value: 1
+      meaning: sensor identification
+      forget_on: {0x4835: dstConveyorID, 0x4836: conveyorID}
+
+  # -- state consistency ------------------------------------------------------------------------
+  - id: STATE-SET-INQUIRE
+    kind: set-inquire
+    severity: error
+    section: behavior.md/Workflows 4 (set then inquire)
+    messages: [0x4801, 0x4802, 0x4803, 0x4804, 0x4805, 0x4806, 0x4823, 0x4816, 0x4817, 0x4822, 0x4820,
+               0x4830, 0x4831, 0x4832, 0x483A, 0x483B, 0x483C, 0x483D, 0x4835, 0x4836]
+    description: >
+      What a set stored (0x4801, 0x4804, 0x4823, 0x4830, 0x483A), the next matching inquiry of the
+      same robot and conveyor returns, on any connection of the capture (groups and masked live
+      fields: parameters.groups). Numbers compare within parameters.tolerance; a reply may carry
+      more than the set (extra fields, 0x483C's 7th entry). Not checked: an inquiry whose group
+      was never set in the capture, or was changed since by a request with unpredictable effect
+      (changed_by), a malformed set, or a gap in the client's stream.
+  - id: STATE-COPY
+    kind: copy
+    severity: error
+    section: 传送带参数管理/复制传送带参数 (behavior.md/Workflows 5)
+    messages: [0x4801, 0x4802, 0x4803, 0x4804, 0x4805, 0x4806, 0x4823, 0x4816, 0x4817, 0x4822, 0x4820,
+               0x4830, 0x4831, 0x4832, 0x483A, 0x483B, 0x483C, 0x483D, 0x4835, 0x4836]
+    description: >
+      After 0x4835 copies srcConveyorID to dstConveyorID, the destination's next inquiry of each
+      parameter group returns the source's values at the time of the copy (known from a set or
+      an inquiry of the source in the capture). Not checked: the source's values were not known.
+  - id: STATE-CLEAR
+    kind: clear
+    severity: warning
+    section: 传送带参数管理/清空传送带参数 (behavior.md/Workflows 5)
+    messages: [0x4801, 0x4802, 0x4803, 0x4804, 0x4805, 0x4806, 0x4823, 0x4816, 0x4817, 0x4822, 0x4820,
+               0x4830, 0x4831, 0x4832, 0x483A, 0x483B, 0x483C, 0x483D, 0x4835, 0x4836]
+    description: >
+      After 0x4836, the next inquiry of each parameter group returns reset values. The defaults
+      are not documented, hence a warning and two decidable criteria: (a) when the group held
+      values stored by a set or a copy before the clear, the inquiry after it must not return
+      them unchanged; (b) once a clear in the capture showed a group's defaults (its first
+      post-clear inquiry that differed from the values before), every later clear must reset to
+      the same. Not checked: neither is known, or the values before were only observed (they
+      may have been the defaults already).
+  - id: STATE-DEG-RAD
+    kind: deg-rad-twins
+    severity: error
+    section: behavior.md/Identity and ranges (angles; 弧度制 and 角度制 fields)
+    messages: [0x480F, 0x4817, 0x481D, 0x483C, 0x483E]
+    description: >
+      A field without Deg is in radians and its ...Deg twin is the same quantity in degrees:
+      angles agree within angle_deg (modulo 360), lengths (x, y, z) are equal within linear.
+      Entries beyond the documented six (0x483C's 7th) are not compared.
+    params:
+      angle_deg: 0.01
+      linear: 0.001
+      twins:
+        0x480F: [{rad: userFrame, deg: userFrameDeg, linear: [0, 1, 2], angular: [3, 4, 5]}]
+        0x4817: [{rad: sensorPos, deg: sensorPosDeg, linear: [X, Y, Z], angular: [A, B, C]}]
+        0x481D: [{rad: grabGesture, deg: grabGestureDeg, linear: [Z], angular: [A, B, C]}]
+        0x483C: [{rad: pos, deg: posDeg, linear: [0, 1, 2], angular: [3, 4, 5]}]
+        0x483E: [{rad: pos, deg: posDeg, linear: [0, 1, 2], angular: [3, 4, 5]}]

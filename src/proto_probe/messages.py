@@ -1,0 +1,145 @@
+"""Frame -> Message: the payload parsed once and validated once, for every consumer of a record.
+
+A `Message` is what the rules and the session pairing look at: the record it came from, the
+command's entry in the profile, the parsed payload and its schema issues.  Payloads repeat (an
+idle belt answers the same 0x4808 thousands of times), so parse results and schema verdicts are
+cached by payload bytes.  Cached payloads are shared between messages: consumers never mutate
+them.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Final
+
+import orjson
+
+from .catalog import MessageSpec, Profile, SchemaIssue, hexword
+from .frame import Frame, PayloadError, parse_payload
+from .trace import Direction, Record
+from .validation import SchemaChecker
+
+#: bounded caches: a recording of unique payloads must not grow memory without limit
+CACHE_LIMIT: Final = 65536
+
+
+@dataclass(frozen=True, slots=True)
+class Message:
+    """One frame of the session as the rules see it."""
+
+    record: Record
+    command: int
+    spec: MessageSpec | None  #: None for a command word the profile does not know
+    payload: Any  #: the parsed JSON (None for an empty or unparsable payload)
+    issues: tuple[SchemaIssue, ...] = ()  #: schema violations; () when valid or not validated
+    error: PayloadError | None = None  #: set when the payload is not UTF-8 JSON
+
+    @property
+    def seq(self) -> int:
+        return self.record.seq
+
+    @property
+    def t(self) -> float:
+        return self.record.t
+
+    @property
+    def conn(self) -> int:
+        return self.record.conn
+
+    @property
+    def dir(self) -> Direction | None:
+        return self.record.dir
+
+    @property
+    def hex(self) -> str:
+        return hexword(self.command)
+
+    @property
+    def valid(self) -> bool:
+        """A known command whose payload parsed and matches its schema."""
+        return self.spec is not None and self.error is None and not self.issues
+
+    def get(self, name: str) -> Any:
+        payload = self.payload
+        return payload.get(name) if isinstance(payload, dict) else None
+
+    @property
+    def key(self) -> tuple[int, int] | None:
+        """(robot, conveyorID) when the payload carries both as integers."""
+        return identity(self.payload)
+
+
+def is_int(value: Any) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool)
+
+
+def identity(payload: Any, conveyor_field: str = "conveyorID") -> tuple[int, int] | None:
+    if not isinstance(payload, dict):
+        return None
+    robot = payload.get("robot")
+    conveyor = payload.get(conveyor_field)
+    if (isinstance(robot, int) and isinstance(conveyor, int)
+            and not isinstance(robot, bool) and not isinstance(conveyor, bool)):
+        return robot, conveyor
+    return None
+
+
+class MessageReader:
+    """Parses and validates frames of one profile, with caches keyed by payload bytes."""
+
+    def __init__(self, profile: Profile, *, cache_limit: int = CACHE_LIMIT) -> None:
+        self._profile = profile
+        self._checkers: dict[int, SchemaChecker] = {}
+        self._parsed: dict[bytes, tuple[Any, PayloadError | None]] = {}
+        self._verdicts: dict[tuple[int, bytes], tuple[SchemaIssue, ...]] = {}
+        self._limit = cache_limit
+
+    def checker(self, spec: MessageSpec) -> SchemaChecker:
+        checker = self._checkers.get(spec.command)
+        if checker is None:
+            checker = self._checkers[spec.command] = SchemaChecker(spec)
+        return checker
+
+    def read(self, record: Record, item: Frame | PayloadError) -> Message:
+        if isinstance(item, PayloadError):
+            return Message(record, item.command, self._profile.messages.get(item.command), None, (), item)
+        command = item.command
+        spec = self._profile.messages.get(command)
+        payload, error = self._parse(item)
+        if error is not None:
+            return Message(record, command, spec, None, (), error)
+        if spec is None:
+            return Message(record, command, None, payload)
+        key = (command, item.payload)
+        issues = self._verdicts.get(key)
+        if issues is None:
+            issues = () if self.checker(spec).accepts(payload) else None
+        if issues != ():
+            # a rejected payload is read again with the json module (exact integers beyond
+            # 64 bits) and explained by jsonschema
+            payload = parse_payload(item)[0]
+            if issues is None:
+                issues = self.checker(spec).explain(payload)
+        if key not in self._verdicts:
+            if len(self._verdicts) >= self._limit:
+                self._verdicts.clear()
+            self._verdicts[key] = issues
+        return Message(record, command, spec, payload, issues)
+
+    def _parse(self, frame: Frame) -> tuple[Any, PayloadError | None]:
+        data = frame.payload
+        if not data:
+            return None, None
+        hit = self._parsed.get(data)
+        if hit is not None:
+            return hit
+        try:
+            result: tuple[Any, PayloadError | None] = (orjson.loads(data), None)
+        except orjson.JSONDecodeError:
+            # orjson is stricter than the decoder's json module in corners (lone surrogates,
+            # integers beyond 64 bits); the json module has the last word and the precise message
+            result = parse_payload(frame)
+        if len(self._parsed) >= self._limit:
+            self._parsed.clear()
+        self._parsed[data] = result
+        return result

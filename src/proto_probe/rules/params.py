@@ -1,0 +1,285 @@
+"""What the controller stores per (robot, conveyorID): parameter groups, comparison with tolerance.
+
+A *parameter group* is data (rules.yaml ``parameters.groups``): the set command that stores it
+(if any), the inquiry and reply that read it back, its top-level fields and the live fields that
+are masked (they change on their own, e.g. ``conveyor.encoderValue``).  The `ParameterModel`
+follows, from the requests and replies it is shown, what each group of each conveyor should
+hold and where that knowledge came from (a set, a copy, a clear, or an observed reply).  Each
+state rule owns one model, so a rule that fails cannot corrupt another's view.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+from ..messages import Message, identity, is_int
+from .registry import RuleConfigError, _command
+
+Key = tuple[int, int]  #: (robot, conveyorID)
+Origin = Literal["set", "reply", "copy", "clear"]
+Path = tuple[str | int, ...]
+
+
+@dataclass(frozen=True, slots=True)
+class Tolerance:
+    abs: float = 1e-6
+    rel: float = 1e-6
+
+    def close(self, a: float, b: float) -> bool:
+        return abs(a - b) <= max(self.abs, self.rel * max(abs(a), abs(b)))
+
+
+@dataclass(frozen=True, slots=True)
+class Group:
+    name: str
+    set: int | None  #: the request that stores the group (None: only observed, never set)
+    inquire: int
+    reply: int
+    fields: tuple[str, ...]
+    masked: tuple[Path, ...] = ()
+    #: requests that change the group in a way that cannot be predicted (calibrate from pose...)
+    changed_by: tuple[int, ...] = ()
+
+    def extract(self, payload: Any) -> dict[str, Any]:
+        """The group's fields of a payload, masked fields removed (a copy; the payload is untouched)."""
+        value = {f: payload[f] for f in self.fields if f in payload} if isinstance(payload, dict) else {}
+        for path in self.masked:
+            value = _without(value, path)
+        return value
+
+
+def _without(value: Any, path: Path) -> Any:
+    if not path:
+        return value
+    head, rest = path[0], path[1:]
+    if isinstance(value, dict) and head in value:
+        out = dict(value)
+        if rest:
+            out[head] = _without(value[head], rest)
+        else:
+            del out[head]
+        return out
+    return value
+
+
+def parse_path(text: str) -> Path:
+    """``conveyor.encoderValue`` -> ('conveyor', 'encoderValue'); numeric parts are list indexes."""
+    return tuple(int(p) if p.isdigit() else p for p in text.split("."))
+
+
+def format_path(path: Path) -> str:
+    out = ""
+    for part in path:
+        out += f"[{part}]" if isinstance(part, int) else (f".{part}" if out else part)
+    return out
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    groups: Mapping[str, Group]
+    copy_command: int | None = None
+    copy_src: str = "srcConveyorID"
+    copy_dst: str = "dstConveyorID"
+    clear_command: int | None = None
+    tolerance: Tolerance = field(default_factory=Tolerance)
+
+    @property
+    def commands(self) -> frozenset[int]:
+        """Every command word a model built from this config watches."""
+        words: set[int] = set()
+        for g in self.groups.values():
+            words.update(c for c in (g.set, g.inquire, g.reply) if c is not None)
+            words.update(g.changed_by)
+        words.update(c for c in (self.copy_command, self.clear_command) if c is not None)
+        return frozenset(words)
+
+    def by_inquiry(self) -> dict[int, Group]:
+        return {g.inquire: g for g in self.groups.values()}
+
+
+def model_config(data: Mapping[str, Any], only: Sequence[str] | None = None) -> ModelConfig:
+    """Build a `ModelConfig` from rules.yaml's ``parameters`` section (``only``: group names)."""
+    if not isinstance(data, Mapping) or not isinstance(data.get("groups"), Mapping):
+        raise RuleConfigError("rules.yaml needs a 'parameters' section with 'groups'")
+    groups: dict[str, Group] = {}
+    for name, g in data["groups"].items():
+        if only is not None and name not in only:
+            continue
+        groups[name] = Group(
+            name=name,
+            set=None if g.get("set") is None else _command(g["set"], f"group {name} set"),
+            inquire=_command(g["inquire"], f"group {name} inquire"),
+            reply=_command(g["reply"], f"group {name} reply"),
+            fields=tuple(g["fields"]),
+            masked=tuple(parse_path(p) for p in g.get("masked", ())),
+            changed_by=tuple(_command(c, f"group {name} changed_by") for c in g.get("changed_by", ())),
+        )
+    if only is not None:
+        missing = sorted(set(only) - set(groups))
+        if missing:
+            raise RuleConfigError(f"unknown parameter group(s) {', '.join(missing)}")
+    copy = data.get("copy") or {}
+    clear = data.get("clear")
+    tol = data.get("tolerance") or {}
+    return ModelConfig(
+        groups=groups,
+        copy_command=None if not copy else _command(copy["command"], "copy command"),
+        copy_src=str(copy.get("src", "srcConveyorID")),
+        copy_dst=str(copy.get("dst", "dstConveyorID")),
+        clear_command=None if clear is None else _command(clear, "clear command"),
+        tolerance=Tolerance(float(tol.get("abs", 1e-6)), float(tol.get("rel", 1e-6))),
+    )
+
+
+@dataclass(frozen=True, slots=True)
+class Known:
+    """What one group of one conveyor should hold, and how that is known."""
+
+    value: dict[str, Any] | None  #: None: changed, to values not known (e.g. the defaults of a clear)
+    origin: Origin
+    frames: tuple[int, ...]  #: the records that established it
+    #: for a clear: what the group held before, and how that was known
+    before: Known | None = None
+
+
+class ParameterModel:
+    """Follows, request by request, what each parameter group of each conveyor holds."""
+
+    def __init__(self, config: ModelConfig) -> None:
+        self.config = config
+        self._known: dict[tuple[Key, str], Known] = {}
+        self._by_set: dict[int, list[Group]] = {}
+        self._by_change: dict[int, list[Group]] = {}
+        for g in config.groups.values():
+            if g.set is not None:
+                self._by_set.setdefault(g.set, []).append(g)
+            for c in g.changed_by:
+                self._by_change.setdefault(c, []).append(g)
+
+    def get(self, key: Key, group: str) -> Known | None:
+        return self._known.get((key, group))
+
+    def forget_all(self) -> None:
+        """The capture lost client bytes: any set may have been missed."""
+        self._known.clear()
+
+    def request(self, msg: Message) -> None:
+        """A client request: stores, changes, copies or clears groups."""
+        command = msg.command
+        cfg = self.config
+        if command == cfg.copy_command:
+            self._copy(msg)
+            return
+        key = msg.key
+        if command == cfg.clear_command:
+            if key is None:
+                return
+            for g in cfg.groups.values():
+                before = self._known.get((key, g.name))
+                self._known[(key, g.name)] = Known(None, "clear", (msg.seq,), before)
+            return
+        for g in self._by_set.get(command, ()):
+            if key is None:
+                continue
+            if msg.valid:
+                self._known[(key, g.name)] = Known(g.extract(msg.payload), "set", (msg.seq,))
+            else:  # the controller's reaction to a malformed set is undocumented
+                self._known.pop((key, g.name), None)
+        for g in self._by_change.get(command, ()):
+            if key is not None:
+                self._known.pop((key, g.name), None)
+
+    def _copy(self, msg: Message) -> None:
+        cfg = self.config
+        dst = identity(msg.payload, cfg.copy_dst)
+        if dst is None:
+            return
+        src = identity(msg.payload, cfg.copy_src)
+        for g in cfg.groups.values():
+            known = None if src is None or not msg.valid else self._known.get((src, g.name))
+            value = None if known is None else known.value
+            self._known[(dst, g.name)] = Known(value, "copy", (msg.seq, *(known.frames if known else ())))
+
+    def observe(self, key: Key, group: Group, reply: Message) -> None:
+        """An inquiry's valid reply: from now on the group is known to hold what it returned."""
+        self._known[(key, group.name)] = Known(group.extract(reply.payload), "reply", (reply.seq,))
+
+    def unknown(self, key: Key, group: Group) -> None:
+        self._known.pop((key, group.name), None)
+
+
+@dataclass(frozen=True, slots=True)
+class Difference:
+    path: Path
+    expected: Any
+    actual: Any
+
+    def __str__(self) -> str:
+        where = format_path(self.path) or "(payload)"
+        if self.actual is _MISSING:
+            return f"{where}: expected {_show(self.expected)}, missing"
+        return f"{where}: expected {_show(self.expected)}, got {_show(self.actual)}"
+
+
+class _Missing:
+    def __repr__(self) -> str:
+        return "missing"
+
+
+_MISSING: Any = _Missing()
+
+
+def _show(value: Any) -> str:
+    """A value as JSON spells it (true, null, 2.5, "text", [1, 2])."""
+    return json.dumps(value, ensure_ascii=False)
+
+
+def differences(expected: Any, actual: Any, tol: Tolerance, path: Path = ()) -> list[Difference]:
+    """Where ``actual`` does not hold ``expected``: every expected leaf must be there and equal.
+
+    Objects: every expected key is compared, extra keys in ``actual`` are ignored (undocumented
+    fields are another rule's business).  Lists: the first ``len(expected)`` entries are
+    compared; a longer actual list is fine (0x483C's undocumented 7th entry).  Numbers compare
+    within the tolerance; a boolean equals only a boolean.
+    """
+    if isinstance(expected, dict):
+        if not isinstance(actual, dict):
+            return [Difference(path, expected, actual)]
+        out: list[Difference] = []
+        for k, v in expected.items():
+            if k not in actual:
+                out.append(Difference((*path, k), v, _MISSING))
+            else:
+                out.extend(differences(v, actual[k], tol, (*path, k)))
+        return out
+    if isinstance(expected, list):
+        if not isinstance(actual, list):
+            return [Difference(path, expected, actual)]
+        out = []
+        for i, v in enumerate(expected):
+            if i >= len(actual):
+                out.append(Difference((*path, i), v, _MISSING))
+            else:
+                out.extend(differences(v, actual[i], tol, (*path, i)))
+        return out
+    if _is_number(expected) and _is_number(actual):
+        return [] if tol.close(float(expected), float(actual)) else [Difference(path, expected, actual)]
+    if type(expected) is not type(actual) and not (_is_number(expected) and _is_number(actual)):
+        return [Difference(path, expected, actual)]
+    return [] if expected == actual else [Difference(path, expected, actual)]
+
+
+def _is_number(value: Any) -> bool:
+    return (is_int(value) or isinstance(value, float)) and not (isinstance(value, float) and math.isnan(value))
+
+
+def summarize(diffs: Iterable[Difference], limit: int = 4) -> str:
+    items = list(diffs)
+    text = "; ".join(str(d) for d in items[:limit])
+    if len(items) > limit:
+        text += f"; and {len(items) - limit} more"
+    return text

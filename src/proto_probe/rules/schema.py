@@ -1,0 +1,145 @@
+"""Schema rules: every request and every reply against its JSON Schema, undocumented reply
+fields, and command words the client should not send.
+
+A request that breaks its schema is the client's fault and its finding says so ("client
+sent ..."): checking a capture of an HMI is as useful as checking a controller.  Payloads that are
+not JSON at all are FRAME-JSON's, never reported twice.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping
+from typing import Any, ClassVar
+
+from ..catalog import MessageSpec
+from ..findings import Finding
+from ..messages import Message
+from ..trace import Direction
+from .registry import Rule, RuleContext, RuleSpec, rule_kind
+
+#: how many schema issues one finding lists before "and N more"
+ISSUE_LIMIT = 5
+
+
+def list_issues(msg: Message) -> str:
+    issues = [str(i) for i in msg.issues]
+    text = "; ".join(issues[:ISSUE_LIMIT])
+    if len(issues) > ISSUE_LIMIT:
+        text += f"; and {len(issues) - ISSUE_LIMIT} more"
+    return text
+
+
+@rule_kind("request-schema")
+class RequestSchema(Rule):
+    """Every request the client sent matches its command's schema."""
+
+    DIRECTIONS: ClassVar[frozenset[Direction]] = frozenset({Direction.C2S})
+
+    def on_message(self, msg: Message) -> Iterable[Finding]:
+        spec = msg.spec
+        if spec is None or spec.kind != "request" or msg.error is not None:
+            return ()
+        if not msg.issues:
+            self.passed()
+            return ()
+        return [self.fail(msg.command, f"client sent {msg.hex} {spec.name} breaking its schema "
+                                       f"({spec.schema_file}): {list_issues(msg)}", (msg.seq,))]
+
+
+@rule_kind("reply-schema")
+class ReplySchema(Rule):
+    """Every reply and push the controller sent matches its command's schema."""
+
+    DIRECTIONS: ClassVar[frozenset[Direction]] = frozenset({Direction.S2C})
+
+    def on_message(self, msg: Message) -> Iterable[Finding]:
+        spec = msg.spec
+        if spec is None or spec.kind == "request" or msg.error is not None:
+            return ()
+        if not msg.issues:
+            self.passed()
+            return ()
+        return [self.fail(msg.command, f"controller sent {msg.hex} {spec.name} breaking its schema "
+                                       f"({spec.schema_file}): {list_issues(msg)}", (msg.seq,))]
+
+
+def undocumented(value: Any, schema: Mapping[str, Any], path: str = "") -> list[str]:
+    """Paths of object members the schema does not name (descending into documented ones)."""
+    out: list[str] = []
+    if isinstance(value, dict) and schema.get("type") in ("object", None) and "properties" in schema:
+        props = schema["properties"]
+        for name, sub in value.items():
+            where = f"{path}.{name}" if path else name
+            if name not in props:
+                out.append(where)
+            else:
+                out.extend(undocumented(sub, props[name], where))
+    elif isinstance(value, list):
+        prefix = schema.get("prefixItems", [])
+        rest = schema.get("items")
+        for i, item in enumerate(value):
+            sub = prefix[i] if i < len(prefix) else rest
+            if isinstance(sub, Mapping):
+                out.extend(undocumented(item, sub, f"{path}[{i}]"))
+    return out
+
+
+@rule_kind("extra-fields")
+class ExtraFields(Rule):
+    """Replies carrying fields their schema does not document (schemas of replies are open).
+
+    One finding per command word and set of undocumented fields (a firmware that adds a field
+    adds it to every reply); every such reply counts as failed in the coverage.
+    """
+
+    DIRECTIONS: ClassVar[frozenset[Direction]] = frozenset({Direction.S2C})
+    PARAMS: ClassVar[Mapping[str, Any]] = {"once": True}
+
+    def __init__(self, spec: RuleSpec, ctx: RuleContext) -> None:
+        super().__init__(spec, ctx)
+        self._cache: dict[tuple[int, bytes], tuple[str, ...]] = {}
+        self._reported: set[tuple[int, tuple[str, ...]]] = set()
+
+    def on_message(self, msg: Message) -> Iterable[Finding]:
+        spec = msg.spec
+        if spec is None or spec.kind == "request" or not msg.valid:
+            return ()
+        frame = msg.record.frame
+        key = (msg.command, frame.payload if frame is not None else b"")
+        extra = self._cache.get(key)
+        if extra is None:
+            extra = tuple(undocumented(msg.payload, spec.schema))
+            if len(self._cache) > 65536:
+                self._cache.clear()
+            self._cache[key] = extra
+        if not extra:
+            self.passed()
+            return ()
+        return self._report(msg, spec, extra)
+
+    def _report(self, msg: Message, spec: MessageSpec, extra: tuple[str, ...]) -> Iterable[Finding]:
+        finding = self.fail(msg.command, f"controller sent {msg.hex} {spec.name} with undocumented field(s) "
+                                         f"{', '.join(extra)}; expected only the fields of {spec.schema_file}",
+                            (msg.seq,))
+        if self.params["once"]:
+            mark = (msg.command, extra)
+            if mark in self._reported:
+                return ()
+            self._reported.add(mark)
+        return [finding]
+
+
+@rule_kind("unknown-request")
+class UnknownRequest(Rule):
+    """The client sends only the profile's requests (not replies, not unknown command words)."""
+
+    DIRECTIONS: ClassVar[frozenset[Direction]] = frozenset({Direction.C2S})
+
+    def on_message(self, msg: Message) -> Iterable[Finding]:
+        spec = msg.spec
+        if spec is not None and spec.kind == "request":
+            self.passed()
+            return ()
+        what = "a command word not in the profile" if spec is None else f"{spec.name}, a {spec.kind} of the profile"
+        return [self.fail(msg.command, f"client sent {msg.hex}, {what} {self.ctx.profile.name}; "
+                                       "expected one of the profile's requests", (msg.seq,))]

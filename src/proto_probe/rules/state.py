@@ -1,0 +1,251 @@
+"""State consistency: what a set stored, a copy copied and a clear reset is what the next
+inquiry returns; angles in radians and their degree twins agree.
+
+State is one controller's, keyed by (robot, conveyorID) and shared by every connection of the
+capture.  An inquiry whose group was never set (nor copied, nor cleared) in the capture is "not
+checked": a capture that starts mid-session proves nothing either way.  Each inquiry's valid
+reply then becomes the known state, so one defect is reported once, at the first inquiry
+after the request that should have changed it.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any, ClassVar
+
+from ..catalog import hexword
+from ..findings import Finding
+from ..messages import Message, is_int
+from ..session import Answered, PairEvent
+from ..trace import ConnEvent, Direction, Record
+from .params import Group, Key, Known, ParameterModel, Tolerance, differences, model_config, summarize
+from .registry import Rule, RuleConfigError, RuleContext, RuleSpec, _command, rule_kind
+
+
+def where(key: Key) -> str:
+    return f"robot {key[0]} conveyor {key[1]}"
+
+
+class _ModelRule(Rule):
+    """A rule judging inquiry replies against a `ParameterModel` of its own."""
+
+    DIRECTIONS: ClassVar[frozenset[Direction]] = frozenset({Direction.C2S})
+    PARAMS: ClassVar[Mapping[str, Any]] = {"groups": None}
+
+    def __init__(self, spec: RuleSpec, ctx: RuleContext) -> None:
+        super().__init__(spec, ctx)
+        only = self.params["groups"]
+        self.config = model_config(ctx.definitions.get("parameters", {}), None if only is None else list(only))
+        self.model = ParameterModel(self.config)
+        self.by_inquiry = self.config.by_inquiry()
+        self.require_listed(self.config.commands)
+
+    def on_message(self, msg: Message) -> Iterable[Finding]:
+        self.model.request(msg)
+        return ()
+
+    def on_connection(self, record: Record, event: ConnEvent) -> Iterable[Finding]:
+        if event.kind == "gap" and record.dir == Direction.C2S:
+            self.model.forget_all()
+            self.reset()
+        return ()
+
+    def reset(self) -> None:
+        """The capture lost client bytes (subclasses drop what they inferred)."""
+
+    def on_pair(self, event: PairEvent) -> Iterable[Finding]:
+        if not isinstance(event, Answered):
+            return ()
+        group = self.by_inquiry.get(event.request.command)
+        if group is None or event.reply.command != group.reply:
+            return ()
+        key = event.request.key
+        if key is None or not event.request.valid:
+            return ()
+        if not event.reply.valid:  # REPLY-SCHEMA's finding; the state is unknown from here on
+            self.model.unknown(key, group)
+            return ()
+        found = self.judge(key, group, self.model.get(key, group.name), event)
+        self.model.observe(key, group, event.reply)
+        return found
+
+    def judge(self, key: Key, group: Group, known: Known | None, event: Answered) -> Iterable[Finding]:
+        raise NotImplementedError
+
+    def frames(self, known: Known, event: Answered) -> tuple[int, ...]:
+        return (*known.frames, event.request.seq, event.reply.seq)
+
+
+@rule_kind("set-inquire")
+class SetInquire(_ModelRule):
+    """After a set, the group's next inquiry returns what was stored (masked fields aside)."""
+
+    def judge(self, key: Key, group: Group, known: Known | None, event: Answered) -> Iterable[Finding]:
+        if group.set is None:
+            return ()
+        if known is None or known.origin == "reply":
+            self.not_checked()
+            return ()
+        if known.origin != "set" or known.value is None:
+            return ()
+        diffs = differences(known.value, group.extract(event.reply.payload), self.config.tolerance)
+        if not diffs:
+            self.passed()
+            return ()
+        return [self.fail(group.set, f"{event.reply.hex} answering {event.request.hex} for {where(key)} does not "
+                                     f"return what {hexword(group.set)} (frame {known.frames[0]}) stored: "
+                                     f"{summarize(diffs)}", self.frames(known, event))]
+
+
+@rule_kind("copy")
+class Copy(_ModelRule):
+    """After a copy src -> dst, dst's next inquiry of each group returns src's values."""
+
+    def judge(self, key: Key, group: Group, known: Known | None, event: Answered) -> Iterable[Finding]:
+        if known is None or known.origin != "copy":
+            return ()
+        if known.value is None:
+            self.not_checked()  # the source's values were not known at the time of the copy
+            return ()
+        diffs = differences(known.value, group.extract(event.reply.payload), self.config.tolerance)
+        if not diffs:
+            self.passed()
+            return ()
+        copy = self.config.copy_command
+        return [self.fail(copy, f"{event.reply.hex} for {where(key)} after {hexword(copy or 0)} (frame "
+                                f"{known.frames[0]}) does not return the copied source's values: "
+                                f"{summarize(diffs)}", self.frames(known, event))]
+
+
+@rule_kind("clear")
+class Clear(_ModelRule):
+    """After a clear, the next inquiry returns reset values.
+
+    Defaults are not documented, so the rule asks only what can be decided: (a) when the group
+    held values deliberately stored (by a set or a copy) before the clear, the inquiry after it
+    must not return them unchanged; (b) once a clear has shown the defaults of a group (its
+    first post-clear inquiry that differed from the values before), every later clear must reset
+    to those same defaults.  Otherwise: not checked.
+    """
+
+    def __init__(self, spec: RuleSpec, ctx: RuleContext) -> None:
+        super().__init__(spec, ctx)
+        self.defaults: dict[str, tuple[dict[str, Any], int]] = {}
+
+    def reset(self) -> None:
+        self.defaults.clear()
+
+    def judge(self, key: Key, group: Group, known: Known | None, event: Answered) -> Iterable[Finding]:
+        if known is None or known.origin != "clear":
+            return ()
+        clear = self.config.clear_command
+        now = group.extract(event.reply.payload)
+        tol = self.config.tolerance
+        learned = self.defaults.get(group.name)
+        if learned is not None:
+            diffs = differences(learned[0], now, tol)
+            if not diffs:
+                self.passed()
+                return ()
+            return [self.fail(clear, f"{event.reply.hex} for {where(key)} after {hexword(clear or 0)} (frame "
+                                     f"{known.frames[0]}) differs from the defaults an earlier clear gave (frame "
+                                     f"{learned[1]}): {summarize(diffs)}", self.frames(known, event))]
+        before = known.before
+        if before is None or before.value is None:
+            self.not_checked()
+            return ()
+        if differences(before.value, now, tol):
+            self.passed()
+            self.defaults[group.name] = (now, event.reply.seq)
+            return ()
+        if before.origin == "reply":
+            self.not_checked()  # it may have held the defaults already
+            return ()
+        return [self.fail(clear, f"{event.reply.hex} for {where(key)} after {hexword(clear or 0)} (frame "
+                                 f"{known.frames[0]}) still returns the values stored before the clear (frame "
+                                 f"{before.frames[0]}); expected them reset to defaults",
+                          (*before.frames, *self.frames(known, event)))]
+
+
+@dataclass(frozen=True, slots=True)
+class Twin:
+    rad: str
+    deg: str
+    linear: tuple[str | int, ...]
+    angular: tuple[str | int, ...]
+
+
+def _twin(entry: Mapping[str, Any]) -> Twin:
+    return Twin(str(entry["rad"]), str(entry["deg"]), tuple(entry.get("linear", ())),
+                tuple(entry.get("angular", ())))
+
+
+def _at(container: Any, index: str | int) -> Any:
+    if isinstance(container, dict) and isinstance(index, str):
+        return container.get(index)
+    if isinstance(container, list) and isinstance(index, int) and index < len(container):
+        return container[index]
+    return None
+
+
+def _number(value: Any) -> float | None:
+    if is_int(value) or isinstance(value, float):
+        return float(value)
+    return None
+
+
+@rule_kind("deg-rad-twins")
+class DegRadTwins(Rule):
+    """A field without ``Deg`` is in radians and its ``...Deg`` twin is the same quantity in
+    degrees: angles agree within ``angle_deg`` (modulo 360), lengths are equal within ``linear``."""
+
+    DIRECTIONS: ClassVar[frozenset[Direction]] = frozenset({Direction.S2C})
+    PARAMS: ClassVar[Mapping[str, Any]] = {"twins": {}, "angle_deg": 0.01, "linear": 0.001}
+
+    def __init__(self, spec: RuleSpec, ctx: RuleContext) -> None:
+        super().__init__(spec, ctx)
+        self.twins: dict[int, tuple[Twin, ...]] = {
+            _command(word, "twins"): tuple(_twin(t) for t in entries)
+            for word, entries in dict(self.params["twins"]).items()}
+        if not self.twins:
+            raise RuleConfigError("twins must map reply command words to radian/degree field pairs")
+        self.require_listed(self.twins)
+        self.angle_tol = float(self.params["angle_deg"])
+        self.linear_tol = Tolerance(float(self.params["linear"]), 1e-9)
+
+    def on_message(self, msg: Message) -> Iterable[Finding]:
+        twins = self.twins.get(msg.command)
+        if twins is None or not msg.valid:
+            return ()
+        wrong: list[str] = []
+        for twin in twins:
+            wrong.extend(self._compare(msg.payload, twin))
+        if not wrong:
+            self.passed()
+            return ()
+        return [self.fail(msg.command, f"{msg.hex} radians and degrees disagree: {'; '.join(wrong[:4])}"
+                                       + (f"; and {len(wrong) - 4} more" if len(wrong) > 4 else ""), (msg.seq,))]
+
+    def _compare(self, payload: Any, twin: Twin) -> Sequence[str]:
+        rad, deg = _at(payload, twin.rad), _at(payload, twin.deg)
+        out: list[str] = []
+        for index in twin.linear:
+            a, b = _number(_at(rad, index)), _number(_at(deg, index))
+            if a is not None and b is not None and not self.linear_tol.close(a, b):
+                out.append(f"{twin.deg}{_sub(index)} is {b:g}, {twin.rad}{_sub(index)} is {a:g} (expected equal)")
+        for index in twin.angular:
+            a, b = _number(_at(rad, index)), _number(_at(deg, index))
+            if a is None or b is None:
+                continue
+            as_deg = math.degrees(a)
+            off = (b - as_deg + 180.0) % 360.0 - 180.0
+            if abs(off) > self.angle_tol:
+                out.append(f"{twin.deg}{_sub(index)} is {b:g} deg, {twin.rad}{_sub(index)} {a:g} rad is "
+                           f"{as_deg:.6g} deg")
+        return out
+
+
+def _sub(index: str | int) -> str:
+    return f"[{index}]" if isinstance(index, int) else f".{index}"

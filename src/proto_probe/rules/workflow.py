@@ -1,0 +1,415 @@
+"""Workflow ordering: the sequences the spec names (user-frame calibration, tracking-range
+teaching, move after inquire, sensor calibration under sensor identification).
+
+Every workflow rule follows the state of (robot, conveyorID) across the connections of the
+capture and decides only what the capture shows: a step whose prerequisite may simply lie before
+the start of the capture is "not checked".  The exact criterion of each rule is stated in its
+description in rules.yaml.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping
+from typing import Any, ClassVar
+
+from ..catalog import hexword
+from ..findings import Finding
+from ..messages import Message, identity, is_int
+from ..session import Answered, PairEvent
+from ..trace import ConnEvent, Direction, Record
+from .params import Key, Tolerance, parse_path
+from .registry import Rule, RuleConfigError, RuleContext, RuleSpec, _command, rule_kind
+from .state import where
+
+
+class _KeyedRule(Rule):
+    """A rule with per-(robot, conveyorID) state, forgotten on the requests ``forget_on`` names
+    (command word -> the field naming the affected conveyor) and on a gap in the client's bytes."""
+
+    PARAMS: ClassVar[Mapping[str, Any]] = {"forget_on": {}}
+
+    def __init__(self, spec: RuleSpec, ctx: RuleContext) -> None:
+        super().__init__(spec, ctx)
+        self.forget_on: dict[int, str] = {_command(c, "forget_on"): str(f)
+                                          for c, f in dict(self.params["forget_on"]).items()}
+
+    def forgotten(self, msg: Message) -> bool:
+        """Handle a ``forget_on`` request; True when ``msg`` was one."""
+        field = self.forget_on.get(msg.command)
+        if field is None:
+            return False
+        key = identity(msg.payload, field)
+        if key is None:
+            self.forget_all()
+        else:
+            self.forget(key)
+        return True
+
+    def on_connection(self, record: Record, event: ConnEvent) -> Iterable[Finding]:
+        if event.kind == "gap" and record.dir == Direction.C2S:
+            self.forget_all()
+        return ()
+
+    def forget(self, key: Key) -> None:
+        raise NotImplementedError
+
+    def forget_all(self) -> None:
+        raise NotImplementedError
+
+
+@rule_kind("calc-three-points")
+class CalcThreePoints(_KeyedRule):
+    """0x4810's result is true only when points 1, 2 and 3 were recorded since the last
+    clear/cancel; where the reply carries ``status``, each flag says whether its point is."""
+
+    DIRECTIONS: ClassVar[frozenset[Direction]] = frozenset({Direction.C2S})
+    PARAMS: ClassVar[Mapping[str, Any]] = {
+        "forget_on": {}, "calibrate": 0x4811, "calculate": 0x4810, "result_reply": 0x3C02,
+        "clear": 0x4814, "cancel": 0x4815, "point_field": "posNum", "points": {1: "O", 2: "X", 3: "Y"}}
+
+    def __init__(self, spec: RuleSpec, ctx: RuleContext) -> None:
+        super().__init__(spec, ctx)
+        self.calibrate = self.command_param("calibrate")
+        self.calculate = self.command_param("calculate")
+        self.result_reply = self.command_param("result_reply")
+        self.clear = self.command_param("clear")
+        self.cancel = self.command_param("cancel")
+        self.point_field = str(self.params["point_field"])
+        self.flags: dict[int, str] = {int(k): str(v) for k, v in dict(self.params["points"]).items()}
+        self.require_listed((self.calibrate, self.calculate, self.result_reply, self.clear, self.cancel,
+                             *self.forget_on))
+        #: key -> point -> (recorded?, frame that made it so)
+        self.points: dict[Key, dict[int, tuple[bool, int]]] = {}
+
+    def forget(self, key: Key) -> None:
+        self.points.pop(key, None)
+
+    def forget_all(self) -> None:
+        self.points.clear()
+
+    def on_message(self, msg: Message) -> Iterable[Finding]:
+        if self.forgotten(msg):
+            return ()
+        key = msg.key
+        if key is None:
+            return ()
+        command = msg.command
+        if command == self.cancel:
+            if msg.valid:
+                self.points[key] = {p: (False, msg.seq) for p in self.flags}
+            else:
+                self.forget(key)
+            return ()
+        if command not in (self.calibrate, self.clear):
+            return ()
+        point = msg.get(self.point_field)
+        if not is_int(point) or point not in self.flags:
+            return ()
+        if msg.valid:
+            self.points.setdefault(key, {})[point] = (command == self.calibrate, msg.seq)
+        else:
+            self.points.get(key, {}).pop(point, None)
+        return ()
+
+    def on_pair(self, event: PairEvent) -> Iterable[Finding]:
+        if not isinstance(event, Answered) or event.request.command != self.calculate:
+            return ()
+        request, reply = event.request, event.reply
+        key = request.key
+        if key is None or not request.valid or reply.command != self.result_reply or not reply.valid:
+            return ()
+        known = self.points.get(key, {})
+        problems: list[str] = []
+        frames = [request.seq, reply.seq]
+        undecided = False
+        if reply.get("result") is True:
+            missing = [p for p in self.flags if p in known and not known[p][0]]
+            if missing:
+                since = max(known[p][1] for p in missing)
+                frames.append(since)
+                problems.append(f"result true, but point(s) {', '.join(map(str, missing))} were not recorded "
+                                f"since the clear/cancel of frame {since}; expected true only once posNum "
+                                f"{', '.join(map(str, self.flags))} are all recorded")
+            elif len([p for p in self.flags if p in known]) < len(self.flags):
+                undecided = True
+        status = reply.get("status")
+        if isinstance(status, dict):
+            for point, flag in self.flags.items():
+                state = known.get(point)
+                shown = status.get(flag)
+                if state is not None and isinstance(shown, bool) and shown != state[0]:
+                    frames.append(state[1])
+                    problems.append(f"status.{flag} is {str(shown).lower()}, but point {point} was "
+                                    f"{'recorded' if state[0] else 'cleared'} (frame {state[1]})")
+        if problems:
+            return [self.fail(self.calculate, f"{reply.hex} answering {request.hex} for {where(key)}: "
+                                              + "; ".join(problems), frames)]
+        if undecided:
+            self.not_checked()
+        else:
+            self.passed()
+        return ()
+
+
+@rule_kind("requires-prior")
+class RequiresPrior(_KeyedRule):
+    """The client sends ``request`` only after a ``prior`` for the same robot and conveyor.
+
+    Passes when a ``prior`` was seen earlier in the capture (any connection); fails when none
+    was and the capture holds the request's whole connection (its opening was seen, no gap);
+    otherwise not checked (the prior may be before the capture started).
+    """
+
+    DIRECTIONS: ClassVar[frozenset[Direction]] = frozenset({Direction.C2S})
+    PARAMS: ClassVar[Mapping[str, Any]] = {"forget_on": {}, "request": 0x4837, "prior": 0x4831}
+
+    def __init__(self, spec: RuleSpec, ctx: RuleContext) -> None:
+        super().__init__(spec, ctx)
+        self.request = self.command_param("request")
+        self.prior = self.command_param("prior")
+        self.require_listed((self.request, self.prior, *self.forget_on))
+        self.seen: dict[Key, int] = {}
+        self.gapped: set[int] = set()
+
+    def forget(self, key: Key) -> None:
+        self.seen.pop(key, None)
+
+    def forget_all(self) -> None:
+        self.seen.clear()
+
+    def on_connection(self, record: Record, event: ConnEvent) -> Iterable[Finding]:
+        if event.kind == "gap" and record.dir == Direction.C2S:
+            self.gapped.add(record.conn)
+        return ()
+
+    def on_message(self, msg: Message) -> Iterable[Finding]:
+        if self.forgotten(msg):
+            return ()
+        key = msg.key
+        if key is None or not msg.valid:
+            return ()
+        if msg.command == self.prior:
+            self.seen[key] = msg.seq
+            return ()
+        if msg.command != self.request:
+            return ()
+        if key in self.seen:
+            self.passed()
+            return ()
+        if not self.ctx.streams.opened(msg.conn) or msg.conn in self.gapped:
+            self.not_checked()
+            return ()
+        return [self.fail(self.request, f"client sent {msg.hex} for {where(key)} without a prior "
+                                        f"{hexword(self.prior)} since its connection opened; the spec says "
+                                        f"{hexword(self.prior)} first", (msg.seq,))]
+
+
+@rule_kind("persist-after-write")
+class PersistAfterWrite(_KeyedRule):
+    """Values taught by ``teach`` show in ``reply``'s ``field`` only after a ``write``.
+
+    (a) A reply after a teach with no write since must show the taught type's entry unchanged
+    from the previous reply (not checked when there was no previous reply in the capture).
+    (b) A reply after a write must show, for each type taught before that write, the taught
+    value (from ``taught_reply``'s ``value``) at that type's ``axis`` (within ``tolerance``).
+    """
+
+    DIRECTIONS: ClassVar[frozenset[Direction]] = frozenset({Direction.C2S})
+    PARAMS: ClassVar[Mapping[str, Any]] = {
+        "forget_on": {}, "teach": 0x4833, "taught_reply": 0x4834, "write": 0x4830, "inquire": 0x4831,
+        "reply": 0x4832, "field": "position.posToMove", "type_field": "type", "axis": {}, "tolerance": 0.001}
+
+    def __init__(self, spec: RuleSpec, ctx: RuleContext) -> None:
+        super().__init__(spec, ctx)
+        for name in ("teach", "taught_reply", "write", "inquire", "reply"):
+            setattr(self, name, self.command_param(name))
+        self.teach: int
+        self.taught_reply: int
+        self.write: int
+        self.inquire: int
+        self.reply: int
+        self.field = parse_path(str(self.params["field"]))
+        self.type_field = str(self.params["type_field"])
+        self.axis: dict[int, int] = {int(k): int(v) for k, v in dict(self.params["axis"]).items()}
+        if not self.axis:
+            raise RuleConfigError("axis must map each taught type to the coordinate index its value is")
+        self.tol = Tolerance(float(self.params["tolerance"]), 1e-9)
+        self.require_listed((self.teach, self.taught_reply, self.write, self.inquire, self.reply, *self.forget_on))
+        self.snapshot: dict[Key, tuple[list[Any], int]] = {}
+        #: key -> type -> (taught value or None, frames)
+        self.taught: dict[Key, dict[int, tuple[float | None, tuple[int, ...]]]] = {}
+        self.written: dict[Key, dict[int, tuple[float | None, tuple[int, ...]]]] = {}
+
+    def forget(self, key: Key) -> None:
+        for d in (self.snapshot, self.taught, self.written):
+            d.pop(key, None)
+
+    def forget_all(self) -> None:
+        for d in (self.snapshot, self.taught, self.written):
+            d.clear()
+
+    def on_message(self, msg: Message) -> Iterable[Finding]:
+        if self.forgotten(msg):
+            return ()
+        key = msg.key
+        if key is None:
+            return ()
+        if msg.command == self.teach:
+            kind = msg.get(self.type_field)
+            if msg.valid and is_int(kind) and kind in self.axis:
+                self.taught.setdefault(key, {})[kind] = (None, (msg.seq,))
+        elif msg.command == self.write:
+            if not msg.valid:
+                self.forget(key)
+                return ()
+            taught = self.taught.pop(key, {})
+            written = self.written.setdefault(key, {})
+            for kind, (value, frames) in taught.items():
+                written[kind] = (value, (*frames, msg.seq))
+        return ()
+
+    def on_pair(self, event: PairEvent) -> Iterable[Finding]:
+        if not isinstance(event, Answered):
+            return ()
+        request, reply = event.request, event.reply
+        key = request.key
+        if key is None or not request.valid or not reply.valid:
+            return ()
+        if request.command == self.teach and reply.command == self.taught_reply:
+            kind, value = request.get(self.type_field), reply.get("value")
+            pending = self.taught.get(key, {})
+            if kind in pending and isinstance(value, int | float) and not isinstance(value, bool):
+                pending[kind] = (float(value), (*pending[kind][1], reply.seq))
+            return ()
+        if request.command != self.inquire or reply.command != self.reply:
+            return ()
+        poses = _lookup(reply.payload, self.field)
+        if not isinstance(poses, list):
+            return ()
+        out = [*self._unchanged(key, poses, event), *self._persisted(key, poses, event)]
+        self.snapshot[key] = (poses, reply.seq)
+        return out
+
+    def _unchanged(self, key: Key, poses: list[Any], event: Answered) -> Iterable[Finding]:
+        taught = self.taught.get(key)
+        if not taught:
+            return
+        before = self.snapshot.get(key)
+        for kind, (_, frames) in sorted(taught.items()):
+            if before is None:
+                self.not_checked()
+                continue
+            old, new = _entry(before[0], kind), _entry(poses, kind)
+            if old is None or new is None:
+                continue
+            if all(self.tol.close(a, b) for a, b in zip(old, new, strict=False)) and len(old) == len(new):
+                self.passed()
+                continue
+            yield self.fail(self.teach, f"{event.reply.hex} for {where(key)} shows {_name(self.field)}[{kind - 1}] "
+                                        f"changed to {new} (was {old} in frame {before[1]}) after "
+                                        f"{hexword(self.teach)} type {kind} (frame {frames[0]}) with no "
+                                        f"{hexword(self.write)} since; expected taught values to show only after "
+                                        f"a {hexword(self.write)}", (*frames, before[1], event.request.seq,
+                                                                    event.reply.seq))
+
+    def _persisted(self, key: Key, poses: list[Any], event: Answered) -> Iterable[Finding]:
+        written = self.written.pop(key, None)
+        if not written:
+            return
+        for kind, (value, frames) in sorted(written.items()):
+            entry = _entry(poses, kind)
+            axis = self.axis[kind]
+            if value is None or entry is None or axis >= len(entry):
+                self.not_checked()
+                continue
+            if self.tol.close(entry[axis], value):
+                self.passed()
+                continue
+            yield self.fail(self.teach, f"{event.reply.hex} for {where(key)} shows {_name(self.field)}[{kind - 1}]"
+                                        f"[{axis}] {entry[axis]:g}, but {hexword(self.teach)} type {kind} taught "
+                                        f"{value:g} (frame {frames[0]}) and {hexword(self.write)} wrote it (frame "
+                                        f"{frames[-1]})", (*frames, event.request.seq, event.reply.seq))
+
+
+def _lookup(payload: Any, path: tuple[str | int, ...]) -> Any:
+    for part in path:
+        if isinstance(payload, dict) and isinstance(part, str):
+            payload = payload.get(part)
+        else:
+            return None
+    return payload
+
+
+def _entry(poses: list[Any], kind: int) -> list[float] | None:
+    if not 1 <= kind <= len(poses) or not isinstance(poses[kind - 1], list):
+        return None
+    values = poses[kind - 1]
+    if not all(isinstance(v, int | float) and not isinstance(v, bool) for v in values):
+        return None
+    return [float(v) for v in values]
+
+
+def _name(path: tuple[str | int, ...]) -> str:
+    return ".".join(str(p) for p in path)
+
+
+@rule_kind("requires-setting")
+class RequiresSetting(_KeyedRule):
+    """The ``steps`` requests make sense only while a stored setting has one value (sensor
+    calibration only with sensor identification).  The setting is known from its set request
+    or from its inquiry's reply; a step while it is unknown is not checked."""
+
+    DIRECTIONS: ClassVar[frozenset[Direction]] = frozenset({Direction.C2S})
+    PARAMS: ClassVar[Mapping[str, Any]] = {
+        "forget_on": {}, "steps": [], "set": 0x4804, "inquire": 0x4805, "reply": 0x4806,
+        "path": "identification.type", "value": 1, "meaning": ""}
+
+    def __init__(self, spec: RuleSpec, ctx: RuleContext) -> None:
+        super().__init__(spec, ctx)
+        self.steps = frozenset(self.commands_param("steps"))
+        self.set = self.command_param("set")
+        self.inquire = self.command_param("inquire")
+        self.reply = self.command_param("reply")
+        self.path = parse_path(str(self.params["path"]))
+        self.value = self.params["value"]
+        self.require_listed((*self.steps, self.set, self.inquire, self.reply, *self.forget_on))
+        self.known: dict[Key, tuple[Any, int, int]] = {}  # value, frame, command that told it
+
+    def forget(self, key: Key) -> None:
+        self.known.pop(key, None)
+
+    def forget_all(self) -> None:
+        self.known.clear()
+
+    def on_message(self, msg: Message) -> Iterable[Finding]:
+        if self.forgotten(msg):
+            return ()
+        key = msg.key
+        if key is None:
+            return ()
+        if msg.command == self.set:
+            if msg.valid:
+                self.known[key] = (_lookup(msg.payload, self.path), msg.seq, msg.command)
+            else:
+                self.forget(key)
+            return ()
+        if msg.command not in self.steps or not msg.valid:
+            return ()
+        known = self.known.get(key)
+        if known is None:
+            self.not_checked()
+            return ()
+        value, frame, source = known
+        if value == self.value and type(value) is type(self.value):
+            self.passed()
+            return ()
+        meaning = f" ({self.params['meaning']})" if self.params["meaning"] else ""
+        return [self.fail(msg.command, f"client sent {msg.hex} for {where(key)} while {_name(self.path)} is "
+                                       f"{value!r} (from {hexword(source)}, frame {frame}); expected it only with "
+                                       f"{_name(self.path)} {self.value!r}{meaning}", (frame, msg.seq))]
+
+    def on_pair(self, event: PairEvent) -> Iterable[Finding]:
+        if (isinstance(event, Answered) and event.request.command == self.inquire
+                and event.reply.command == self.reply and event.reply.valid and event.request.key is not None):
+            self.known[event.request.key] = (_lookup(event.reply.payload, self.path), event.reply.seq, self.reply)
+        return ()

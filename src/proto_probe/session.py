@@ -1,0 +1,251 @@
+"""Request/reply pairing over a stream of messages with timestamps: pure, no clocks.
+
+Per connection, requests that the profile says are answered wait in a FIFO.  A frame from the
+controller matches the oldest pending request whose documented replies include its command word
+(matching is by command first; whether the reply echoes robot/conveyorID is a rule's business,
+not the pairing's).  Time comes only from the records: `advance(now)` expires the requests whose
+timeout has passed, so a recording is paired exactly as the live session was.
+
+Decisions:
+
+- A controller frame of a reply (or unknown) command that no pending request expects, while a
+  request is pending, is that oldest request's *wrong* reply (0x4805 answered by 0x4803): it is
+  consumed, so the request is reported once (wrong reply), not twice (wrong + timeout).
+- A reply arriving after its request timed out is `Late` (the timeout was already reported), not
+  unsolicited.
+- A reply that arrives with a bad CRC but a readable header answers its request as `Corrupted`.
+- A request whose payload breaks its schema may be answered or not (the controller's reaction is
+  undocumented): it is paired like any other, but its timeout is not a failure (`optional`).
+- A request still pending when the capture ends, less than the timeout after it was sent, is
+  `Unanswered("end")`: not checked.  One pending when the connection closes is
+  `Unanswered("closed")`, or ``"client_closed"`` when the client had ended its side first; one
+  pending across a gap in the controller's stream becomes optional (its reply may be lost).
+- After a gap in the client's stream, a reply matching no pending request is unsolicited only
+  "after a gap" (it most likely answers a lost request) until the controller answers a request
+  sent after the gap.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass
+from typing import Literal
+
+from .frame import DecodeError
+from .messages import Message
+from .trace import ConnEvent, Direction, Record
+
+#: late replies are matched against this many timed-out requests per connection
+LATE_MEMORY = 32
+
+
+class Pending:
+    """A request waiting for its reply (mutable: resolved in place, expired lazily)."""
+
+    __slots__ = ("deadline", "expects", "optional", "request", "resolved")
+
+    def __init__(self, request: Message, expects: tuple[int, ...], deadline: float, optional: bool) -> None:
+        self.request = request
+        self.expects = expects
+        self.deadline = deadline
+        self.optional = optional
+        self.resolved = False
+
+
+@dataclass(frozen=True, slots=True)
+class Answered:
+    request: Message
+    reply: Message
+    delay: float
+
+
+@dataclass(frozen=True, slots=True)
+class Late:
+    request: Message
+    reply: Message
+    delay: float
+
+
+@dataclass(frozen=True, slots=True)
+class WrongReply:
+    request: Message
+    reply: Message
+    expected: tuple[int, ...]
+    optional: bool
+
+
+@dataclass(frozen=True, slots=True)
+class TimedOut:
+    request: Message
+    expected: tuple[int, ...]
+    waited: float
+    optional: bool
+
+
+@dataclass(frozen=True, slots=True)
+class Corrupted:
+    request: Message
+    record: Record  #: the decode error record holding the reply's bytes
+    expected: tuple[int, ...]
+    error: DecodeError
+
+
+UnansweredReason = Literal["end", "closed", "client_closed"]
+
+
+@dataclass(frozen=True, slots=True)
+class Unanswered:
+    request: Message
+    expected: tuple[int, ...]
+    reason: UnansweredReason
+    waited: float
+    optional: bool
+
+
+@dataclass(frozen=True, slots=True)
+class Unsolicited:
+    reply: Message
+    #: the client's stream lost bytes earlier: the request may simply not be in the capture
+    after_gap: bool
+
+
+PairEvent = Answered | Late | WrongReply | TimedOut | Corrupted | Unanswered | Unsolicited
+
+
+class _Conn:
+    __slots__ = ("client_closed", "expired", "gap_seq", "pending")
+
+    def __init__(self) -> None:
+        self.pending: list[Pending] = []
+        self.expired: deque[Pending] = deque(maxlen=LATE_MEMORY)
+        self.client_closed = False
+        #: seq of the last gap in the client's stream while its replies may still come
+        self.gap_seq: int | None = None
+
+
+class Session:
+    """Pairs the requests and replies of every connection of one capture."""
+
+    def __init__(self, timeout: float) -> None:
+        if timeout <= 0:
+            raise ValueError(f"reply timeout must be positive, got {timeout}")
+        self.timeout = timeout
+        self._conns: dict[int, _Conn] = {}
+        self._deadlines: deque[Pending] = deque()
+        self._now = float("-inf")
+
+    def _conn(self, conn: int) -> _Conn:
+        c = self._conns.get(conn)
+        if c is None:
+            c = self._conns[conn] = _Conn()
+        return c
+
+    @property
+    def pending(self) -> int:
+        return sum(len(c.pending) for c in self._conns.values())
+
+    def advance(self, now: float) -> list[PairEvent]:
+        """Time moved to ``now``: every request whose deadline has passed times out."""
+        if now > self._now:
+            self._now = now
+        out: list[PairEvent] = []
+        deadlines = self._deadlines
+        while deadlines and deadlines[0].deadline < self._now:
+            p = deadlines.popleft()
+            if p.resolved:
+                continue
+            p.resolved = True
+            conn = self._conns.get(p.request.conn)
+            if conn is not None:
+                conn.pending.remove(p)
+                conn.expired.append(p)
+            out.append(TimedOut(p.request, p.expects, self._now - p.request.t, p.optional))
+        return out
+
+    def sent(self, request: Message, expects: tuple[int, ...]) -> None:
+        """The client sent a request documented to be answered by one of ``expects``."""
+        conn = self._conn(request.conn)
+        p = Pending(request, expects, request.t + self.timeout, not request.valid)
+        conn.pending.append(p)
+        self._deadlines.append(p)
+
+    def received(self, reply: Message) -> PairEvent | None:
+        """The controller sent ``reply`` (a reply, push or unknown command)."""
+        conn = self._conn(reply.conn)
+        command = reply.command
+        for p in conn.pending:
+            if command in p.expects:
+                if conn.gap_seq is not None and p.request.seq > conn.gap_seq:
+                    conn.gap_seq = None  # answering requests sent after the gap: all are seen again
+                return Answered(self._resolve(conn, p).request, reply, reply.t - p.request.t)
+        for p in conn.expired:
+            if command in p.expects:
+                conn.expired.remove(p)
+                return Late(p.request, reply, reply.t - p.request.t)
+        spec = reply.spec
+        if spec is not None and spec.kind == "push":
+            return None
+        if conn.gap_seq is not None:
+            # most likely the answer to a request the capture lost
+            return Unsolicited(reply, True)
+        if conn.pending and (spec is None or spec.kind == "reply"):
+            p = self._resolve(conn, conn.pending[0])
+            return WrongReply(p.request, reply, p.expects, p.optional)
+        return Unsolicited(reply, False)
+
+    def corrupted(self, record: Record, error: DecodeError, command: int) -> PairEvent | None:
+        """A controller frame with a readable header but a bad CRC: it answers its request."""
+        conn = self._conns.get(record.conn)
+        if conn is None:
+            return None
+        for p in conn.pending:
+            if command in p.expects:
+                return Corrupted(self._resolve(conn, p).request, record, p.expects, error)
+        return None
+
+    def connection(self, record: Record, event: ConnEvent) -> list[PairEvent]:
+        """An open/close/half_close/gap event of one connection."""
+        kind = event.kind
+        if kind == "gap" and record.dir == Direction.C2S:
+            self._conn(record.conn).gap_seq = record.seq
+            return []
+        conn = self._conns.get(record.conn)
+        if conn is None:
+            return []
+        if kind == "half_close" and record.dir == Direction.C2S:
+            conn.client_closed = True
+            return []
+        if kind == "gap":
+            # the reply may be in the lost bytes: waiting requests can no longer fail
+            for p in conn.pending:
+                p.optional = True
+            return []
+        if kind in ("close", "half_close", "refused"):
+            reason: UnansweredReason = "client_closed" if conn.client_closed else "closed"
+            return self._drop(record.conn, conn, reason, record.t, keep=kind == "half_close")
+        return []
+
+    def finish(self, now: float | None = None) -> list[PairEvent]:
+        """End of the capture (at ``now``, default the last time seen)."""
+        end = self._now if now is None else max(now, self._now)
+        out = self.advance(end) if now is not None else []
+        for number in list(self._conns):
+            out.extend(self._drop(number, self._conns[number], "end", end, keep=False))
+        return out
+
+    def _resolve(self, conn: _Conn, p: Pending) -> Pending:
+        p.resolved = True
+        conn.pending.remove(p)
+        return p
+
+    def _drop(self, number: int, conn: _Conn, reason: UnansweredReason, now: float,
+              *, keep: bool) -> list[PairEvent]:
+        out: list[PairEvent] = []
+        for p in conn.pending:
+            p.resolved = True
+            out.append(Unanswered(p.request, p.expects, reason, now - p.request.t, p.optional))
+        conn.pending.clear()
+        conn.expired.clear()
+        if not keep:
+            del self._conns[number]
+        return out
