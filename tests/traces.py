@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import copy
 import json
+import math
 from collections.abc import Iterable
 from functools import cache
 from pathlib import Path
@@ -40,6 +41,13 @@ def _examples() -> dict[int, Any]:
     # 0x4806 has no example on the spec page ("same data as 0x4804")
     out[0x4806] = copy.deepcopy(out[0x4804])
     out[0x7267] = {"time": 1765600000000}
+    # the spec's angle examples are placeholders (1.1 rad next to 90 deg): make the degree
+    # twins the radians' degrees, as a conformant controller sends them
+    out[0x480F]["userFrameDeg"] = [*out[0x480F]["userFrame"][:3], *map(math.degrees, out[0x480F]["userFrame"][3:])]
+    for cmd, rad in ((0x4817, "sensorPos"), (0x481D, "grabGesture")):
+        out[cmd][rad + "Deg"] = {k: math.degrees(v) if k in "ABC" else v for k, v in out[cmd][rad].items()}
+    out[0x483E]["pos"] = out[0x483E]["pos"][:6]
+    out[0x483E]["posDeg"] = [*out[0x483E]["pos"][:3], *map(math.degrees, out[0x483E]["pos"][3:6])]
     return out
 
 
@@ -63,6 +71,7 @@ class Trace:
         self.step = step
         self.profile = profile or load_profile()
         self._opened: set[int] = set()
+        self._last: dict[int, Any] = {}
 
     def _add(self, records: Iterable[Record]) -> list[int]:
         seqs = []
@@ -122,11 +131,18 @@ class Trace:
     def request(self, command: int, body: Any = None, *, conn: int = 1, dt: float | None = None) -> int:
         if body is None and command in _examples():
             body = payload(command)
+        self._last[conn] = body
         return self.frame(command, body, C2S, conn, dt=dt)
 
     def reply(self, command: int, body: Any = None, *, conn: int = 1, dt: float | None = None) -> int:
+        """A reply; by default the command's example echoing the last request's identity."""
         if body is None and command in _examples():
             body = payload(command)
+            last = self._last.get(conn)
+            if isinstance(last, dict):
+                for name in ("robot", "conveyorID", "posNum", "type", "time"):
+                    if name in body and name in last:
+                        body[name] = last[name]
         return self.frame(command, body, S2C, conn, dt=dt)
 
     def engine(self, **options: Any) -> RuleEngine:
@@ -143,3 +159,34 @@ class Trace:
 
 def found(findings: Iterable[Finding]) -> set[tuple[str, str | None]]:
     return {(f.rule, f.command) for f in findings}
+
+
+# -- replies as a conformant controller gives them, from what was set -------------------------
+def conveyor_reply(stored: dict[str, Any], encoder: float = 1000.0) -> dict[str, Any]:
+    """0x4803 for what 0x4801 stored, with the live encoder value."""
+    out = copy.deepcopy(stored)
+    out["conveyor"]["encoderValue"] = encoder
+    return out
+
+
+def sensor_reply(stored: dict[str, Any]) -> dict[str, Any]:
+    """0x4817 for what 0x4823 stored."""
+    pos = stored["sensorPos"]
+    return {**ident(stored["robot"], stored["conveyorID"]), "sensorPos": dict(pos),
+            "sensorPosDeg": {k: math.degrees(v) if k in "ABC" else v for k, v in pos.items()}}
+
+
+def position_reply(stored: dict[str, Any], poses: list[list[float]] | None = None) -> dict[str, Any]:
+    """0x4832 for what 0x4830 stored, with the taught poses."""
+    if poses is None:
+        poses = copy.deepcopy(payload(0x4832)["position"]["posToMove"])
+    return {**ident(stored["robot"], stored["conveyorID"]),
+            "position": {**stored["position"], "posToMove": poses}}
+
+
+def waitpoint_reply(stored: dict[str, Any]) -> dict[str, Any]:
+    """0x483C for what 0x483A stored (pos with the undocumented 7th entry null)."""
+    pos = stored["pos"]
+    return {**ident(stored["robot"], stored["conveyorID"]), "delayDetectTime": stored["delayDetectTime"],
+            "isWait": stored["isWait"], "pos": [*pos, None],
+            "posDeg": [*pos[:3], *map(math.degrees, pos[3:6]), 0.0]}

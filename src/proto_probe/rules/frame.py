@@ -17,6 +17,7 @@ from typing import Any, ClassVar
 from ..catalog import hexword
 from ..findings import Finding
 from ..frame import HEADER_SIZE, SYNC, DecodeError, PayloadError, Truncated
+from ..messages import Message
 from ..trace import ConnEvent, Direction, Record
 from .registry import Rule, RuleConfigError, RuleContext, RuleSpec, rule_kind
 
@@ -64,8 +65,16 @@ class DecodeErrorRule(Rule):
         if not kinds or kinds - ERROR_KINDS:
             raise RuleConfigError(f"errors must name decode error kinds among {sorted(ERROR_KINDS)}")
         self.kinds = frozenset(kinds)
+        self.counts_payloads = bool(self.kinds & {"json", "utf8", "payload"})
+        self.counts_frames = not self.counts_payloads
         #: truncated frames waiting to learn whether their stream really ended
         self._deferred: list[_Deferred] = []
+
+    def on_message(self, msg: Message) -> Iterable[Finding]:
+        # every whole frame is a check passed (a payload one only when there is a payload)
+        if msg.error is None and (self.counts_frames or (self.counts_payloads and msg.payload is not None)):
+            self.counts["checked"] += 1
+        return ()
 
     def on_decode_error(self, record: Record, error: DecodeError) -> Iterable[Finding]:
         if error.kind not in self.kinds:
