@@ -1,0 +1,64 @@
+"""proto-probe check: recorded sessions (.mcap, .pcap, .pcapng) against the profile's rules."""
+
+from __future__ import annotations
+
+import argparse
+import math
+
+from ..errors import UsageError
+from ._common import add_profile_option, profile_of
+
+HELP = "check recorded sessions (.mcap, .pcap, .pcapng) against the profile's rules"
+
+
+def _seconds(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number of seconds, got {text!r}") from None
+    if not value > 0 or math.isinf(value):
+        raise argparse.ArgumentTypeError(f"expected a positive number of seconds, got {text!r}")
+    return value
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("files", metavar="FILE", nargs="+", help=".mcap recordings, .pcap or .pcapng captures")
+    add_profile_option(parser)
+    parser.add_argument("--report", metavar="F", help="write the report: JSON for .json, Markdown for .md")
+    parser.add_argument("--junit", metavar="F", help="write JUnit XML: one test case per rule, a failure per finding")
+    parser.add_argument("--strict", action="store_true", help="warnings fail too (exit 1 on any finding)")
+    parser.add_argument("--timeout", metavar="S", type=_seconds, default=None,
+                        help="reply timeout in seconds (default: the profile's, 2 s for rtl-22.07)")
+    parser.add_argument("--rules", metavar="F", default=None,
+                        help="a rules file instead of the profile's conformance/<profile>/rules.yaml")
+    parser.add_argument("--quiet", action="store_true", help="print only the verdict line")
+
+
+def run(args: argparse.Namespace) -> int:
+    from ..check import check_files
+    from ..report import report_format, write_junit, write_report
+    from ..report.terminal import render_terminal
+
+    profile = profile_of(args)
+    if args.report is not None:
+        report_format(args.report)  # a bad extension is a usage error before any work
+    if args.rules is not None and not _is_file(args.rules):
+        raise UsageError(f"cannot read rules file {args.rules}: no such file")
+    result = check_files(args.files, profile, reply_timeout=args.timeout, rules=args.rules, strict=args.strict)
+    report = result.report
+    text = render_terminal(report, result.rules, records=result.records)
+    print(text.splitlines()[-1] if args.quiet else text, end="\n" if args.quiet else "")
+    if args.report is not None:
+        write_report(report, args.report, result.rules)
+    if args.junit is not None:
+        write_junit(report, args.junit, result.rules)
+    return report.exit_code
+
+
+def _is_file(path: str) -> bool:
+    from pathlib import Path
+
+    try:
+        return Path(path).is_file()
+    except OSError:
+        return False

@@ -1,0 +1,155 @@
+"""The fast schema path gives jsonschema's verdict, and jsonschema's messages, on every payload."""
+
+from __future__ import annotations
+
+import copy
+import json
+from typing import Any
+
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+from traces import Trace, payload
+
+from proto_probe.catalog import load_profile
+from proto_probe.frame import Frame
+from proto_probe.messages import MessageReader
+from proto_probe.trace import Direction, Record
+from proto_probe.validation import SchemaChecker, Untranslatable, compile_fast, to_draft7
+
+PROFILE = load_profile()
+SPECS = list(PROFILE)
+CHECKERS = {s.command: SchemaChecker(s) for s in SPECS}
+
+scalars = st.one_of(
+    st.none(), st.booleans(), st.integers(-(2**70), 2**70), st.floats(allow_nan=False, allow_infinity=False),
+    st.sampled_from([0, 1, -1, 1.0, 2.0, 9, 10, 0.5, 2**63 - 1, 2**63, -(2**63), -(2**63) - 1, "", "1", "GB018"]),
+    st.text(max_size=5),
+)
+json_values = st.recursive(scalars, lambda inner: st.one_of(
+    st.lists(inner, max_size=8), st.dictionaries(st.text(max_size=6), inner, max_size=5)), max_leaves=20)
+
+
+def _paths(value: Any, path: tuple[Any, ...] = ()) -> list[tuple[Any, ...]]:
+    out = [path]
+    if isinstance(value, dict):
+        for k, v in value.items():
+            out += _paths(v, (*path, k))
+    elif isinstance(value, list):
+        for i, v in enumerate(value):
+            out += _paths(v, (*path, i))
+    return out
+
+
+@st.composite
+def mutated_example(draw: st.DrawFn) -> tuple[int, Any]:
+    """A valid example of some message with a few random edits (most become invalid)."""
+    spec = draw(st.sampled_from([s for s in SPECS if s.command in _EXAMPLES]))
+    value = copy.deepcopy(_EXAMPLES[spec.command])
+    for _ in range(draw(st.integers(0, 3))):
+        path = draw(st.sampled_from(_paths(value)))
+        if not path:
+            continue
+        parent = value
+        for p in path[:-1]:
+            parent = parent[p]
+        last = path[-1]
+        action = draw(st.sampled_from(["replace", "delete", "extra", "grow"]))
+        if action == "replace":
+            parent[last] = draw(json_values)
+        elif action == "delete":
+            del parent[last]
+        elif action == "extra" and isinstance(parent, dict):
+            parent[draw(st.text(max_size=4))] = draw(scalars)
+        elif action == "grow" and isinstance(parent, list):
+            parent.append(draw(scalars))
+    return spec.command, value
+
+
+def _examples() -> dict[int, Any]:
+    out = {}
+    for spec in SPECS:
+        try:
+            out[spec.command] = payload(spec.command)
+        except KeyError:
+            continue
+    return out
+
+
+_EXAMPLES = _examples()
+
+
+@given(mutated_example())
+def test_fast_verdict_is_jsonschemas(case: tuple[int, Any]) -> None:
+    command, value = case
+    spec = PROFILE.messages[command]
+    exact = spec.validator.is_valid(value)
+    assert CHECKERS[command].accepts(value) == exact, (spec.hex, value)
+    issues = CHECKERS[command].issues(value)
+    assert bool(issues) == (not exact)
+    if issues and value is not None:
+        assert [str(i) for i in issues] == [str(i) for i in spec.validate(value)]
+
+
+@given(st.sampled_from(SPECS), json_values)
+def test_fast_verdict_on_arbitrary_json(spec: Any, value: Any) -> None:
+    assert CHECKERS[spec.command].accepts(value) == spec.validator.is_valid(value)
+
+
+def test_every_profile_schema_compiles_to_the_fast_path() -> None:
+    for spec in SPECS:
+        assert compile_fast(spec.schema) is not None, spec.hex
+
+
+def test_examples_are_accepted_and_integers_follow_json_schema() -> None:
+    checker = CHECKERS[0x4808]
+    ok = payload(0x4808)
+    assert checker.accepts(ok)
+    for bad in ("72361", 72361.5, True, None, 2**63):
+        value = copy.deepcopy(ok)
+        value["conveyor"]["encoderValue"] = bad
+        assert not checker.accepts(value), bad
+    value["conveyor"]["encoderValue"] = 72361.0  # an integer under JSON Schema
+    assert checker.accepts(value)
+
+
+def test_untranslatable_keyword_falls_back_to_jsonschema() -> None:
+    with pytest.raises(Untranslatable):
+        to_draft7({"type": "object", "patternProperties": {"^a": {"type": "integer"}}})
+    assert compile_fast({"$ref": "#/x"}) is None
+
+
+def test_empty_payload_message() -> None:
+    (issue,) = CHECKERS[0x4815].issues(None)
+    assert str(issue) == "empty payload: expected a JSON object"
+
+
+def _read(command: int, data: bytes) -> Any:
+    reader = MessageReader(PROFILE)
+    return reader.read(Record(0, 0.0, 1, Direction.S2C, Frame(command, data)), Frame(command, data))
+
+
+def test_reader_uses_the_json_module_for_big_integers_and_messages() -> None:
+    body = json.dumps(payload(0x4808)).replace("72361.0", "18446744073709551616").encode()
+    msg = _read(0x4808, body)
+    assert msg.payload["conveyor"]["encoderValue"] == 18446744073709551616  # exact, not a float
+    assert [str(i) for i in msg.issues] == [
+        "conveyor.encoderValue: 18446744073709551616 is greater than the maximum of 9223372036854775807"]
+
+
+def test_reader_reports_payload_errors_like_the_decoder() -> None:
+    msg = _read(0x4808, b'{"a":NaN}')
+    assert msg.error is not None and msg.error.kind == "json" and not msg.valid
+    msg = _read(0x4808, b'{"a":"\xff"}')
+    assert msg.error is not None and msg.error.kind == "utf8"
+    msg = _read(0x4808, b'{"a":"\\ud800"}')  # a lone surrogate: orjson refuses, json accepts
+    assert msg.error is None and msg.payload == {"a": "\ud800"}
+
+
+def test_reader_caches_by_payload_bytes() -> None:
+    tr = Trace()
+    for _ in range(3):
+        tr.request(0x4807, {"robot": 1, "conveyorID": 1})
+    reader = MessageReader(PROFILE)
+    first, *rest = [reader.read(r, r.item) for r in tr.records if isinstance(r.item, Frame)]  # type: ignore[arg-type]
+    assert all(m.payload is first.payload for m in rest)
