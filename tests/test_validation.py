@@ -9,13 +9,13 @@ from typing import Any
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
-from traces import Trace, payload
 
 from proto_probe.catalog import load_profile
 from proto_probe.frame import Frame
 from proto_probe.messages import MessageReader
 from proto_probe.trace import Direction, Record
 from proto_probe.validation import SchemaChecker, Untranslatable, compile_fast, to_draft7
+from traces import Trace, payload
 
 PROFILE = load_profile()
 SPECS = list(PROFILE)

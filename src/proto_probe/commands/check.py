@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import math
+from pathlib import Path
 
 from ..errors import UsageError
 from ._common import add_profile_option, profile_of
@@ -42,6 +43,9 @@ def run(args: argparse.Namespace) -> int:
     profile = profile_of(args)
     if args.report is not None:
         report_format(args.report)  # a bad extension is a usage error before any work
+    for out in (args.report, args.junit):
+        if out is not None and not Path(out).resolve().parent.is_dir():
+            raise UsageError(f"cannot write {out}: no such directory")
     if args.rules is not None and not _is_file(args.rules):
         raise UsageError(f"cannot read rules file {args.rules}: no such file")
     result = check_files(args.files, profile, reply_timeout=args.timeout, rules=args.rules, strict=args.strict)
@@ -56,8 +60,6 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _is_file(path: str) -> bool:
-    from pathlib import Path
-
     try:
         return Path(path).is_file()
     except OSError:

@@ -174,7 +174,7 @@ class RuleEngine:
         d = record.dir
         command = msg.command
         if d is not None:
-            self.streams.framed(record.conn, d)
+            self.streams.framed(record.conn, d, record.t)
         if msg.error is not None:
             self._run(self._by_hook["on_decode_error"], (record, msg.error), record, out)
         handlers = self._msg_handlers.get((d, command))

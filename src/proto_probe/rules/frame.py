@@ -89,16 +89,17 @@ class DecodeErrorRule(Rule):
         return [self._finding(record, error)]
 
     def on_connection(self, record: Record, event: ConnEvent) -> Iterable[Finding]:
-        if not self._deferred or event.kind not in ("close", "half_close"):
+        if not self._deferred or event.kind not in ("close", "half_close", "gap"):
             return ()
         out: list[Finding] = []
         keep: list[_Deferred] = []
         for item in self._deferred:
-            ended = item.record.conn == record.conn and (record.dir is None or record.dir == item.record.dir)
-            if ended:
-                out.append(self._finding(item.record, item.error))
-            else:
+            if item.record.conn != record.conn or (record.dir is not None and record.dir != item.record.dir):
                 keep.append(item)
+            elif event.kind == "gap":
+                self.not_checked()  # cut off by bytes the capture lost, not by the peer
+            else:
+                out.append(self._finding(item.record, item.error))
         self._deferred = keep
         return out
 
@@ -121,7 +122,12 @@ class _Malformed:
 class ClosedOnMalformed(Rule):
     """The controller should survive a malformed client frame: closing the connection within
     ``window_s`` of it (before the client ended its side) is reported.  The spec documents no
-    reaction at all, so this is an observation (warning)."""
+    reaction at all, so this is an observation (warning).
+
+    A decoder learns that a frame candidate failed only when the bytes after it arrive (or the
+    stream ends), so the error may be recorded after the controller's close: then the close is
+    attributed to it when it came within ``window_s`` of the client's last whole frame.
+    """
 
     PARAMS: ClassVar[Mapping[str, Any]] = {"window_s": 1.0}
 
@@ -131,33 +137,52 @@ class ClosedOnMalformed(Rule):
         if self.window <= 0:
             raise RuleConfigError("window_s must be positive")
         self._open: dict[int, _Malformed] = {}
+        #: conn -> the controller's close, and the client's last frame time before it
+        self._closed: dict[int, tuple[Record, float | None]] = {}
+        self._client_ended: set[int] = set()
 
     def on_decode_error(self, record: Record, error: DecodeError) -> Iterable[Finding]:
-        if record.dir != Direction.C2S or self.ctx.streams.resyncing(record.conn, Direction.C2S):
+        conn = record.conn
+        if record.dir != Direction.C2S or self.ctx.streams.resyncing(conn, Direction.C2S):
+            return ()
+        closed = self._closed.pop(conn, None)
+        if closed is not None:  # learnt only now, at the end of the client's stream
+            close, last = closed
+            if last is not None and close.t - last <= self.window:
+                return [self._finding(record, error, close, None)]
+            self.not_checked()
+            return ()
+        if conn in self._client_ended:
             return ()
         self._expire(record.t)
-        self._open.setdefault(record.conn, _Malformed(record, error))
+        self._open.setdefault(conn, _Malformed(record, error))
         return ()
 
     def on_connection(self, record: Record, event: ConnEvent) -> Iterable[Finding]:
         self._expire(record.t)
-        bad = self._open.get(record.conn)
-        if bad is None:
-            return ()
+        conn = record.conn
         if event.kind == "half_close" and record.dir == Direction.C2S:
-            del self._open[record.conn]  # the client ended first: nothing to observe
-            self.not_checked()
+            self._client_ended.add(conn)
+            if self._open.pop(conn, None) is not None:
+                self.not_checked()  # the client ended first: nothing to observe
             return ()
         by_controller = (event.kind == "half_close" and record.dir == Direction.S2C) or event.kind == "close"
-        if not by_controller:
+        if not by_controller or conn in self._client_ended:
             return ()
-        del self._open[record.conn]
-        delay = record.t - bad.record.t
-        command = header_command(bad.error)
+        bad = self._open.pop(conn, None)
+        if bad is None:
+            if conn not in self._closed:
+                self._closed[conn] = (record, self.ctx.streams.last_frame_time(conn, Direction.C2S))
+            return ()
+        return [self._finding(bad.record, bad.error, record, record.t - bad.record.t)]
+
+    def _finding(self, bad: Record, error: DecodeError, close: Record, delay: float | None) -> Finding:
+        command = header_command(error)
         what = f"{hexword(command)} frame" if command is not None else "bytes"
-        return [self.fail(command, f"controller closed the connection {delay:.3f} s after the client's malformed "
-                                   f"{what} ({bad.error.message}); expected it to stay open "
-                                   "(no reaction is documented)", (bad.record.seq, record.seq))]
+        when = f"{delay:.3f} s after" if delay is not None else "after"
+        return self.fail(command, f"controller closed the connection {when} the client's malformed {what} "
+                                  f"({error.message}); expected it to stay open (no reaction is documented)",
+                         (bad.seq, close.seq))
 
     def on_finish(self, now: float) -> Iterable[Finding]:
         self._expire(now)
@@ -172,4 +197,3 @@ class ClosedOnMalformed(Rule):
             if now - bad.record.t > self.window:
                 del self._open[conn]
                 self.passed()
-

@@ -56,9 +56,10 @@ class StreamState:
     artifact (it started or resumed mid-frame), not the peer's fault.
     """
 
-    __slots__ = ("_closed", "_framed", "_gap", "_opened")
+    __slots__ = ("_closed", "_framed", "_gap", "_last", "_opened")
 
     def __init__(self) -> None:
+        self._last: dict[tuple[int, Direction], float] = {}
         self._opened: set[int] = set()
         self._framed: set[tuple[int, Direction]] = set()
         self._gap: set[tuple[int, Direction]] = set()
@@ -78,13 +79,17 @@ class StreamState:
         elif item.kind in ("close", "refused"):
             self._closed.update(((conn, Direction.C2S), (conn, Direction.S2C)))
 
-    def framed(self, conn: int, d: Direction) -> None:
+    def framed(self, conn: int, d: Direction, t: float) -> None:
         """A whole frame arrived on this stream (called by the engine for every frame)."""
         key = (conn, d)
+        self._last[key] = t
         if key not in self._framed:
             self._framed.add(key)
         if self._gap:
             self._gap.discard(key)
+
+    def last_frame_time(self, conn: int, d: Direction) -> float | None:
+        return self._last.get((conn, d))
 
     def opened(self, conn: int) -> bool:
         return conn in self._opened
@@ -95,6 +100,19 @@ class StreamState:
 
     def closed(self, conn: int, d: Direction) -> bool:
         return (conn, d) in self._closed
+
+    def has_frames(self, conn: int, d: Direction) -> bool:
+        return (conn, d) in self._framed
+
+    def lost_client_bytes(self, record: Record, event: ConnEvent) -> bool:
+        """A gap in the client's stream after its first frame: requests may be missing.
+
+        A gap before the stream's first frame (a capture joining the connection mid-stream) lost
+        only bytes sent before the capture started, which cannot hide a change after anything
+        the capture shows.
+        """
+        return (event.kind == "gap" and record.dir == Direction.C2S
+                and (record.conn, Direction.C2S) in self._framed)
 
 
 @dataclass(frozen=True)

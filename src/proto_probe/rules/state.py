@@ -47,7 +47,7 @@ class _ModelRule(Rule):
         return ()
 
     def on_connection(self, record: Record, event: ConnEvent) -> Iterable[Finding]:
-        if event.kind == "gap" and record.dir == Direction.C2S:
+        if self.ctx.streams.lost_client_bytes(record, event):
             self.model.forget_all()
             self.reset()
         return ()

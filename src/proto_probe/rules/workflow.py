@@ -46,7 +46,7 @@ class _KeyedRule(Rule):
         return True
 
     def on_connection(self, record: Record, event: ConnEvent) -> Iterable[Finding]:
-        if event.kind == "gap" and record.dir == Direction.C2S:
+        if self.ctx.streams.lost_client_bytes(record, event):
             self.forget_all()
         return ()
 
@@ -179,7 +179,7 @@ class RequiresPrior(_KeyedRule):
 
     def on_connection(self, record: Record, event: ConnEvent) -> Iterable[Finding]:
         if event.kind == "gap" and record.dir == Direction.C2S:
-            self.gapped.add(record.conn)
+            self.gapped.add(record.conn)  # its start, or part of it, is not in the capture
         return ()
 
     def on_message(self, msg: Message) -> Iterable[Finding]:
