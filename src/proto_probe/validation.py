@@ -82,6 +82,21 @@ def compile_fast(schema: Mapping[str, Any]) -> Callable[[Any], Any] | None:
     return fastjsonschema.compile(translated)
 
 
+def closed(schema: Any) -> Any:
+    """The schema with every object that names its properties closed to others: a payload
+    valid against it carries no undocumented field (the quick answer for REPLY-EXTRA-FIELD)."""
+    if isinstance(schema, list):
+        return [closed(s) for s in schema]
+    if not isinstance(schema, Mapping):
+        return schema
+    out = {k: closed(v) if k in ("items", "prefixItems", "additionalProperties", "anyOf", "allOf", "oneOf")
+           else v for k, v in schema.items()}
+    if "properties" in schema:
+        out["properties"] = {name: closed(sub) for name, sub in schema["properties"].items()}
+        out["additionalProperties"] = False
+    return out
+
+
 class SchemaChecker:
     """Validates payloads of one message: a fast accept, jsonschema's messages on rejection."""
 

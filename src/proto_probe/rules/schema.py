@@ -8,13 +8,16 @@ not JSON at all are FRAME-JSON's, never reported twice.
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 from typing import Any, ClassVar
+
+from fastjsonschema import JsonSchemaException
 
 from ..catalog import MessageSpec
 from ..findings import Finding
 from ..messages import Message
 from ..trace import Direction
+from ..validation import closed, compile_fast
 from .registry import Rule, RuleContext, RuleSpec, rule_kind
 
 #: how many schema issues one finding lists before "and N more"
@@ -97,21 +100,26 @@ class ExtraFields(Rule):
 
     def __init__(self, spec: RuleSpec, ctx: RuleContext) -> None:
         super().__init__(spec, ctx)
-        self._cache: dict[tuple[int, bytes], tuple[str, ...]] = {}
+        self._closed: dict[int, Callable[[Any], Any] | None] = {}
         self._reported: set[tuple[int, tuple[str, ...]]] = set()
 
     def on_message(self, msg: Message) -> Iterable[Finding]:
         spec = msg.spec
         if spec is None or spec.kind == "request" or not msg.valid:
             return ()
-        frame = msg.record.frame
-        key = (msg.command, frame.payload if frame is not None else b"")
-        extra = self._cache.get(key)
-        if extra is None:
-            extra = tuple(undocumented(msg.payload, spec.schema))
-            if len(self._cache) > 65536:
-                self._cache.clear()
-            self._cache[key] = extra
+        command = msg.command
+        if command in self._closed:
+            fast = self._closed[command]
+        else:
+            fast = self._closed[command] = compile_fast(closed(spec.schema))
+        if fast is not None:
+            try:
+                fast(msg.payload)
+                self.passed()  # valid against the closed schema: nothing undocumented
+                return ()
+            except JsonSchemaException:
+                pass
+        extra = tuple(undocumented(msg.payload, spec.schema))
         if not extra:
             self.passed()
             return ()
