@@ -90,10 +90,34 @@ def test_reply_answers_its_request_with_delay() -> None:
 def test_fifo_oldest_pending_request_of_the_command_first() -> None:
     tr = Trace()
     a1 = tr.request(0x4802, ident())
-    a2 = tr.request(0x4802, ident(conveyor=2))
+    a2 = tr.request(0x4802, ident())
     r1 = tr.reply(0x4803)
     r2 = tr.reply(0x4803)
     assert run(tr) == [("Answered", a1, r1), ("Answered", a2, r2)]
+
+
+def test_reply_goes_to_the_request_whose_identity_it_echoes() -> None:
+    tr = Trace()
+    a1 = tr.request(0x4802, ident(conveyor=1))
+    a2 = tr.request(0x4802, ident(conveyor=2))
+    r2 = tr.reply(0x4803, payload(0x4803, conveyorID=2))
+    r1 = tr.reply(0x4803, payload(0x4803, conveyorID=1))
+    assert run(tr) == [("Answered", a2, r2), ("Answered", a1, r1)]
+    tr = Trace()
+    a1 = tr.request(0x4802, ident(conveyor=1))
+    a2 = tr.request(0x4802, ident(conveyor=2))
+    r = tr.reply(0x4803, payload(0x4803, conveyorID=5))  # echoes neither: the oldest
+    assert run(tr)[0] == ("Answered", a1, r)
+
+
+def test_late_reply_goes_to_its_timed_out_request_not_a_newer_one() -> None:
+    tr = Trace()
+    a1 = tr.request(0x4831, ident(conveyor=1))
+    tr.wait(2.5)
+    a2 = tr.request(0x4831, ident(conveyor=2))
+    late = tr.reply(0x4832, payload(0x4832, conveyorID=1))
+    r2 = tr.reply(0x4832, payload(0x4832, conveyorID=2))
+    assert run(tr) == [("TimedOut", a1, None), ("Late", a1, late), ("Answered", a2, r2)]
 
 
 def test_match_by_command_across_interleaved_requests() -> None:

@@ -8,6 +8,9 @@ timeout has passed, so a recording is paired exactly as the live session was.
 
 Decisions:
 
+- Among several pending (or timed-out) requests a reply may answer, it answers the oldest whose
+  robot/conveyorID it echoes; when none matches, the oldest (its echo is then PAIR-ECHO's
+  business).  A late reply thus goes to its own request, not to a newer one of the same command.
 - A controller frame of a reply (or unknown) command that no pending request expects, while a
   request is pending, is that oldest request's *wrong* reply (0x4805 answered by 0x4803): it is
   consumed, so the request is reported once (wrong reply), not twice (wrong + timeout).
@@ -111,6 +114,17 @@ class Unsolicited:
 
 PairEvent = Answered | Late | WrongReply | TimedOut | Corrupted | Unanswered | Unsolicited
 
+#: the fields by which a reply names the request it answers, where it carries them
+IDENTITY_FIELDS = ("robot", "conveyorID")
+
+
+def _same_identity(request: Message, reply: Message) -> bool:
+    """The reply carries the request's identity fields back (those both payloads have)."""
+    asked, told = request.payload, reply.payload
+    if not isinstance(asked, dict) or not isinstance(told, dict):
+        return False
+    return all(asked[f] == told[f] for f in IDENTITY_FIELDS if f in asked and f in told)
+
 
 class _Conn:
     __slots__ = ("client_closed", "expired", "gap_seq", "pending")
@@ -173,15 +187,22 @@ class Session:
         """The controller sent ``reply`` (a reply, push or unknown command)."""
         conn = self._conn(reply.conn)
         command = reply.command
-        for p in conn.pending:
-            if command in p.expects:
-                if conn.gap_seq is not None and p.request.seq > conn.gap_seq:
-                    conn.gap_seq = None  # answering requests sent after the gap: all are seen again
-                return Answered(self._resolve(conn, p).request, reply, reply.t - p.request.t)
-        for p in conn.expired:
-            if command in p.expects:
-                conn.expired.remove(p)
-                return Late(p.request, reply, reply.t - p.request.t)
+        pending = [p for p in conn.pending if command in p.expects]
+        expired = [p for p in conn.expired if command in p.expects]
+        if len(pending) + len(expired) > 1:
+            # several requests this reply may answer: the oldest whose identity it echoes
+            same = [p for p in (*pending, *expired) if _same_identity(p.request, reply)]
+            if same:
+                pending, expired = ([same[0]], []) if same[0] in pending else ([], [same[0]])
+        if pending:
+            p = pending[0]
+            if conn.gap_seq is not None and p.request.seq > conn.gap_seq:
+                conn.gap_seq = None  # answering requests sent after the gap: all are seen again
+            return Answered(self._resolve(conn, p).request, reply, reply.t - p.request.t)
+        if expired:
+            p = expired[0]
+            conn.expired.remove(p)
+            return Late(p.request, reply, reply.t - p.request.t)
         spec = reply.spec
         if spec is not None and spec.kind == "push":
             return None

@@ -163,8 +163,13 @@ class ClosedOnMalformed(Rule):
         conn = record.conn
         if event.kind == "half_close" and record.dir == Direction.C2S:
             self._client_ended.add(conn)
-            if self._open.pop(conn, None) is not None:
-                self.not_checked()  # the client ended first: nothing to observe
+            bad = self._open.pop(conn, None)
+            if bad is not None:
+                answered = self.ctx.streams.last_frame_time(conn, Direction.S2C)
+                if answered is not None and answered > bad.record.t:
+                    self.passed()  # the controller went on talking after the malformed frame
+                else:
+                    self.not_checked()  # the client ended first: nothing to observe
             return ()
         by_controller = (event.kind == "half_close" and record.dir == Direction.S2C) or event.kind == "close"
         if not by_controller or conn in self._client_ended:

@@ -205,8 +205,18 @@ class ParameterModel:
             self._known[(dst, g.name)] = Known(value, "copy", (msg.seq, *(known.frames if known else ())))
 
     def observe(self, key: Key, group: Group, reply: Message) -> None:
-        """An inquiry's valid reply: from now on the group is known to hold what it returned."""
-        self._known[(key, group.name)] = Known(group.extract(reply.payload), "reply", (reply.seq,))
+        """An inquiry's valid reply: from now on the group is known to hold what it returned.
+
+        A reply confirming values deliberately stored (by a set or a copy) keeps that origin:
+        a later clear must still reset them, a later inquiry must still return them.
+        """
+        value = group.extract(reply.payload)
+        prev = self._known.get((key, group.name))
+        if (prev is not None and prev.origin in ("set", "copy") and prev.value is not None
+                and not differences(prev.value, value, self.config.tolerance)):
+            self._known[(key, group.name)] = Known(value, prev.origin, prev.frames)
+        else:
+            self._known[(key, group.name)] = Known(value, "reply", (reply.seq,))
 
     def unknown(self, key: Key, group: Group) -> None:
         self._known.pop((key, group.name), None)

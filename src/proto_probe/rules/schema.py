@@ -16,6 +16,7 @@ from fastjsonschema import JsonSchemaException
 from ..catalog import MessageSpec
 from ..findings import Finding
 from ..messages import Message
+from ..session import Answered, Late, PairEvent, Unsolicited, WrongReply
 from ..trace import Direction
 from ..validation import closed, compile_fast
 from .registry import Rule, RuleContext, RuleSpec, rule_kind
@@ -49,16 +50,48 @@ class RequestSchema(Rule):
                                        f"({spec.schema_file}): {list_issues(msg)}", (msg.seq,))]
 
 
-@rule_kind("reply-schema")
-class ReplySchema(Rule):
-    """Every reply and push the controller sent matches its command's schema."""
+def judged_reply(event: PairEvent) -> Message | None:
+    """The controller frame a reply-content rule judges in a pairing event.
+
+    A wrong reply (0x4805 answered by 0x4803) is PAIR-REPLY's finding; judging its content
+    against the schema of a command that should not be there would only repeat it.
+    """
+    if isinstance(event, Answered | Late):
+        return event.reply
+    if isinstance(event, Unsolicited) and event.reply.spec is not None and event.reply.spec.kind == "reply":
+        return event.reply
+    return None
+
+
+class _ReplyContent(Rule):
+    """A check of what the controller sent: replies through the pairing, pushes as they come."""
 
     DIRECTIONS: ClassVar[frozenset[Direction]] = frozenset({Direction.S2C})
 
     def on_message(self, msg: Message) -> Iterable[Finding]:
         spec = msg.spec
-        if spec is None or spec.kind == "request" or msg.error is not None:
+        if spec is None or spec.kind != "push" or msg.error is not None:
             return ()
+        return self.judge(msg, spec)
+
+    def on_pair(self, event: PairEvent) -> Iterable[Finding]:
+        if isinstance(event, WrongReply):
+            self.not_checked()
+            return ()
+        reply = judged_reply(event)
+        if reply is None or reply.spec is None or reply.error is not None:
+            return ()
+        return self.judge(reply, reply.spec)
+
+    def judge(self, msg: Message, spec: MessageSpec) -> Iterable[Finding]:
+        raise NotImplementedError
+
+
+@rule_kind("reply-schema")
+class ReplySchema(_ReplyContent):
+    """Every reply and push the controller sent matches its command's schema."""
+
+    def judge(self, msg: Message, spec: MessageSpec) -> Iterable[Finding]:
         if not msg.issues:
             self.passed()
             return ()
@@ -88,14 +121,13 @@ def undocumented(value: Any, schema: Mapping[str, Any], path: str = "") -> list[
 
 
 @rule_kind("extra-fields")
-class ExtraFields(Rule):
+class ExtraFields(_ReplyContent):
     """Replies carrying fields their schema does not document (schemas of replies are open).
 
     One finding per command word and set of undocumented fields (a firmware that adds a field
     adds it to every reply); every such reply counts as failed in the coverage.
     """
 
-    DIRECTIONS: ClassVar[frozenset[Direction]] = frozenset({Direction.S2C})
     PARAMS: ClassVar[Mapping[str, Any]] = {"once": True}
 
     def __init__(self, spec: RuleSpec, ctx: RuleContext) -> None:
@@ -103,10 +135,9 @@ class ExtraFields(Rule):
         self._closed: dict[int, Callable[[Any], Any] | None] = {}
         self._reported: set[tuple[int, tuple[str, ...]]] = set()
 
-    def on_message(self, msg: Message) -> Iterable[Finding]:
-        spec = msg.spec
-        if spec is None or spec.kind == "request" or not msg.valid:
-            return ()
+    def judge(self, msg: Message, spec: MessageSpec) -> Iterable[Finding]:
+        if msg.issues:
+            return ()  # REPLY-SCHEMA's
         command = msg.command
         if command in self._closed:
             fast = self._closed[command]

@@ -23,6 +23,8 @@ from ..trace import ConnEvent, Direction, Record
 from .params import Group, Key, Known, ParameterModel, Tolerance, differences, model_config, summarize
 from .registry import Rule, RuleConfigError, RuleContext, RuleSpec, _command, rule_kind
 
+_NOT_ASKED: Any = object()
+
 
 def where(key: Key) -> str:
     return f"robot {key[0]} conveyor {key[1]}"
@@ -41,8 +43,18 @@ class _ModelRule(Rule):
         self.model = ParameterModel(self.config)
         self.by_inquiry = self.config.by_inquiry()
         self.require_listed(self.config.commands)
+        #: inquiry seq -> what the model knew when it was sent (replies are judged against it)
+        self._asked: dict[int, Known | None] = {}
 
     def on_message(self, msg: Message) -> Iterable[Finding]:
+        group = self.by_inquiry.get(msg.command)
+        if group is not None:
+            key = msg.key
+            if key is not None and msg.valid:
+                # the reply tells the state when the controller read the request, not when
+                # the reply arrives: a set sent meanwhile does not apply to it
+                self._asked[msg.seq] = self.model.get(key, group.name)
+            return ()
         self.model.request(msg)
         return ()
 
@@ -56,6 +68,8 @@ class _ModelRule(Rule):
         """The capture lost client bytes (subclasses drop what they inferred)."""
 
     def on_pair(self, event: PairEvent) -> Iterable[Finding]:
+        request = getattr(event, "request", None)
+        asked = _NOT_ASKED if request is None else self._asked.pop(request.seq, _NOT_ASKED)
         if not isinstance(event, Answered):
             return ()
         group = self.by_inquiry.get(event.request.command)
@@ -64,11 +78,15 @@ class _ModelRule(Rule):
         key = event.request.key
         if key is None or not event.request.valid:
             return ()
+        current = self.model.get(key, group.name)
+        known = current if asked is _NOT_ASKED else asked
         if not event.reply.valid:  # REPLY-SCHEMA's finding; the state is unknown from here on
-            self.model.unknown(key, group)
+            if known is current:
+                self.model.unknown(key, group)
             return ()
-        found = self.judge(key, group, self.model.get(key, group.name), event)
-        self.model.observe(key, group, event.reply)
+        found = self.judge(key, group, known, event)
+        if known is current:  # nothing changed it since the request was sent
+            self.model.observe(key, group, event.reply)
         return found
 
     def judge(self, key: Key, group: Group, known: Known | None, event: Answered) -> Iterable[Finding]:

@@ -80,12 +80,15 @@ class CalcThreePoints(_KeyedRule):
                              *self.forget_on))
         #: key -> point -> (recorded?, frame that made it so)
         self.points: dict[Key, dict[int, tuple[bool, int]]] = {}
+        #: 0x4810 seq -> the points when it was sent (its reply reflects that moment)
+        self._asked: dict[int, dict[int, tuple[bool, int]]] = {}
 
     def forget(self, key: Key) -> None:
         self.points.pop(key, None)
 
     def forget_all(self) -> None:
         self.points.clear()
+        self._asked.clear()
 
     def on_message(self, msg: Message) -> Iterable[Finding]:
         if self.forgotten(msg):
@@ -94,6 +97,10 @@ class CalcThreePoints(_KeyedRule):
         if key is None:
             return ()
         command = msg.command
+        if command == self.calculate:
+            if msg.valid:
+                self._asked[msg.seq] = dict(self.points.get(key, {}))
+            return ()
         if command == self.cancel:
             if msg.valid:
                 self.points[key] = {p: (False, msg.seq) for p in self.flags}
@@ -112,13 +119,17 @@ class CalcThreePoints(_KeyedRule):
         return ()
 
     def on_pair(self, event: PairEvent) -> Iterable[Finding]:
-        if not isinstance(event, Answered) or event.request.command != self.calculate:
+        request = getattr(event, "request", None)
+        if request is None or request.command != self.calculate:
             return ()
-        request, reply = event.request, event.reply
+        asked = self._asked.pop(request.seq, None)
+        if not isinstance(event, Answered):
+            return ()
+        reply = event.reply
         key = request.key
-        if key is None or not request.valid or reply.command != self.result_reply or not reply.valid:
+        if key is None or asked is None or reply.command != self.result_reply or not reply.valid:
             return ()
-        known = self.points.get(key, {})
+        known = asked
         problems: list[str] = []
         frames = [request.seq, reply.seq]
         undecided = False
@@ -239,6 +250,8 @@ class PersistAfterWrite(_KeyedRule):
         #: key -> type -> (taught value or None, frames)
         self.taught: dict[Key, dict[int, tuple[float | None, tuple[int, ...]]]] = {}
         self.written: dict[Key, dict[int, tuple[float | None, tuple[int, ...]]]] = {}
+        #: 0x4831 seq -> (taught, written) when it was sent (its reply reflects that moment)
+        self._asked: dict[int, tuple[dict[int, Any], dict[int, Any]]] = {}
 
     def forget(self, key: Key) -> None:
         for d in (self.snapshot, self.taught, self.written):
@@ -247,6 +260,7 @@ class PersistAfterWrite(_KeyedRule):
     def forget_all(self) -> None:
         for d in (self.snapshot, self.taught, self.written):
             d.clear()
+        self._asked.clear()
 
     def on_message(self, msg: Message) -> Iterable[Finding]:
         if self.forgotten(msg):
@@ -254,7 +268,10 @@ class PersistAfterWrite(_KeyedRule):
         key = msg.key
         if key is None:
             return ()
-        if msg.command == self.teach:
+        if msg.command == self.inquire:
+            if msg.valid:
+                self._asked[msg.seq] = (dict(self.taught.get(key, {})), dict(self.written.get(key, {})))
+        elif msg.command == self.teach:
             kind = msg.get(self.type_field)
             if msg.valid and is_int(kind) and kind in self.axis:
                 self.taught.setdefault(key, {})[kind] = (None, (msg.seq,))
@@ -269,29 +286,36 @@ class PersistAfterWrite(_KeyedRule):
         return ()
 
     def on_pair(self, event: PairEvent) -> Iterable[Finding]:
+        request = getattr(event, "request", None)
+        asked = None if request is None else self._asked.pop(request.seq, None)
         if not isinstance(event, Answered):
             return ()
-        request, reply = event.request, event.reply
-        key = request.key
-        if key is None or not request.valid or not reply.valid:
+        reply = event.reply
+        key = event.request.key
+        if key is None or not event.request.valid or not reply.valid:
             return ()
-        if request.command == self.teach and reply.command == self.taught_reply:
-            kind, value = request.get(self.type_field), reply.get("value")
+        if event.request.command == self.teach and reply.command == self.taught_reply:
+            kind, value = event.request.get(self.type_field), reply.get("value")
             pending = self.taught.get(key, {})
             if kind in pending and isinstance(value, int | float) and not isinstance(value, bool):
                 pending[kind] = (float(value), (*pending[kind][1], reply.seq))
             return ()
-        if request.command != self.inquire or reply.command != self.reply:
+        if event.request.command != self.inquire or reply.command != self.reply or asked is None:
             return ()
         poses = _lookup(reply.payload, self.field)
         if not isinstance(poses, list):
             return ()
-        out = [*self._unchanged(key, poses, event), *self._persisted(key, poses, event)]
+        taught, written = asked
+        out = [*self._unchanged(key, poses, event, taught), *self._persisted(key, poses, event, written)]
+        now = self.written.get(key, {})
+        for kind, entry in written.items():  # verified: no longer waiting for a reply
+            if now.get(kind) is entry:
+                del now[kind]
         self.snapshot[key] = (poses, reply.seq)
         return out
 
-    def _unchanged(self, key: Key, poses: list[Any], event: Answered) -> Iterable[Finding]:
-        taught = self.taught.get(key)
+    def _unchanged(self, key: Key, poses: list[Any], event: Answered,
+                   taught: dict[int, Any]) -> Iterable[Finding]:
         if not taught:
             return
         before = self.snapshot.get(key)
@@ -312,8 +336,8 @@ class PersistAfterWrite(_KeyedRule):
                                         f"a {hexword(self.write)}", (*frames, before[1], event.request.seq,
                                                                     event.reply.seq))
 
-    def _persisted(self, key: Key, poses: list[Any], event: Answered) -> Iterable[Finding]:
-        written = self.written.pop(key, None)
+    def _persisted(self, key: Key, poses: list[Any], event: Answered,
+                   written: dict[int, Any]) -> Iterable[Finding]:
         if not written:
             return
         for kind, (value, frames) in sorted(written.items()):
@@ -374,12 +398,14 @@ class RequiresSetting(_KeyedRule):
         self.value = self.params["value"]
         self.require_listed((*self.steps, self.set, self.inquire, self.reply, *self.forget_on))
         self.known: dict[Key, tuple[Any, int, int]] = {}  # value, frame, command that told it
+        self._asked: dict[int, tuple[Any, int, int] | None] = {}
 
     def forget(self, key: Key) -> None:
         self.known.pop(key, None)
 
     def forget_all(self) -> None:
         self.known.clear()
+        self._asked.clear()
 
     def on_message(self, msg: Message) -> Iterable[Finding]:
         if self.forgotten(msg):
@@ -392,6 +418,9 @@ class RequiresSetting(_KeyedRule):
                 self.known[key] = (_lookup(msg.payload, self.path), msg.seq, msg.command)
             else:
                 self.forget(key)
+            return ()
+        if msg.command == self.inquire:
+            self._asked[msg.seq] = self.known.get(key)
             return ()
         if msg.command not in self.steps or not msg.valid:
             return ()
@@ -409,7 +438,12 @@ class RequiresSetting(_KeyedRule):
                                        f"{_name(self.path)} {self.value!r}{meaning}", (frame, msg.seq))]
 
     def on_pair(self, event: PairEvent) -> Iterable[Finding]:
-        if (isinstance(event, Answered) and event.request.command == self.inquire
-                and event.reply.command == self.reply and event.reply.valid and event.request.key is not None):
-            self.known[event.request.key] = (_lookup(event.reply.payload, self.path), event.reply.seq, self.reply)
+        request = getattr(event, "request", None)
+        if request is None or request.command != self.inquire:
+            return ()
+        asked = self._asked.pop(request.seq, None)
+        key = request.key
+        if (isinstance(event, Answered) and event.reply.command == self.reply and event.reply.valid
+                and key is not None and self.known.get(key) is asked):  # no set since the inquiry
+            self.known[key] = (_lookup(event.reply.payload, self.path), event.reply.seq, self.reply)
         return ()

@@ -1,0 +1,122 @@
+"""End to end: a commissioning session against the real sim, with each of its faults, recorded to
+MCAP and to a pcap of the same session, then checked: exactly the fault's rule fires, on the
+fault's command word, from both files alike; a clean sim session gives no finding at all."""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+from captures import write_mcap, write_pcap
+from conftest import CliRunner
+from sim_session import CHECK_TIMEOUT, commissioning, run_session
+
+from proto_probe.catalog import load_profile
+from proto_probe.check import check_files
+from proto_probe.findings import Finding
+from proto_probe.sim.faults import FAULTS
+from proto_probe.sim.server import running_sim
+from proto_probe.trace import Record
+
+pytestmark = pytest.mark.slow
+
+#: the client's deliberately malformed frame at the end of the session (close-on-malformed)
+CLIENT_MALFORMED = ("FRAME-JSON", "0x4802")
+
+#: fault -> the (rule, command) findings checking its session must give (ARCHITECTURE.md)
+EXPECTED: dict[str, set[tuple[str, str | None]]] = {
+    "reply-wrong-type": {("REPLY-SCHEMA", "0x4808")},
+    "reply-missing-field": {("REPLY-SCHEMA", "0x4803")},
+    "reply-wrong-command": {("PAIR-REPLY", "0x4805")},
+    "no-reply": {("PAIR-REPLY", "0x4807")},
+    "calc-early": {("WF-CALC-3POINTS", "0x4810")},
+    "set-not-persisted": {("STATE-SET-INQUIRE", "0x483A")},
+    "copy-noop": {("STATE-COPY", "0x4835")},
+    "bad-reply-crc": {("FRAME-CRC", "0x4832"), ("PAIR-REPLY", "0x4831")},
+    "wrong-conveyor-id": {("PAIR-ECHO", "0x4817")},
+    "no-heartbeat": {("HEARTBEAT-ECHO", "0x7266")},
+    "deg-mismatch": {("STATE-DEG-RAD", "0x480F")},
+    "close-on-malformed": {CLIENT_MALFORMED, ("CONN-CLOSED-ON-MALFORMED", "0x4802")},
+    "slow-reply": {("PAIR-REPLY", "0x4831")},
+    "split-replies": set(),
+    "coalesce-replies": set(),
+    "wrong-robot": {("PAIR-ECHO", "0x4806")},
+    "heartbeat-wrong-time": {("HEARTBEAT-ECHO", "0x7266")},
+    "clear-noop": {("STATE-CLEAR", "0x4836")},
+}
+#: faults whose session includes the client's malformed frame (to provoke the defect)
+MALFORMED = {"close-on-malformed"}
+
+
+def session(faults: tuple[str, ...], malformed: bool = False) -> list[Record]:
+    with running_sim(faults=faults, reply_delay=1.5) as sim:
+        return run_session((sim.host, sim.port), lambda c: commissioning(c, malformed=malformed))
+
+
+def check(path: Path) -> list[Finding]:
+    return check_files([path], load_profile(), reply_timeout=CHECK_TIMEOUT).report.findings
+
+
+def found(findings: list[Finding]) -> set[tuple[str, str | None]]:
+    return {(f.rule, f.command) for f in findings}
+
+
+def comparable(findings: list[Finding]) -> list[tuple[str, str | None, str]]:
+    # frame numbers differ between a recording and a capture's own numbering; times are rounded
+    return [(f.rule, f.command, re.sub(r"frame \d+", "frame N", f.message)) for f in findings]
+
+
+@pytest.fixture(scope="module")
+def clean_files(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[Path, Path]]:
+    folder = tmp_path_factory.mktemp("clean")
+    records = session(())
+    yield write_mcap(records, folder / "clean.mcap"), write_pcap(records, folder / "clean.pcap")
+
+
+def test_every_sim_fault_has_an_expectation() -> None:
+    assert {f.name for f in FAULTS} == set(EXPECTED)
+
+
+def test_clean_sim_session_gives_no_finding(clean_files: tuple[Path, Path]) -> None:
+    mcap, pcap = clean_files
+    findings = check(mcap)
+    assert findings == [], [str(f) for f in findings]
+    assert check(pcap) == []
+    report = check_files([mcap], load_profile(), reply_timeout=CHECK_TIMEOUT).report
+    rules = report.coverage.rules
+    # the session exercises every rule of the profile except the frame-level reaction one
+    unexercised = {r for r, c in rules.items() if not c["checked"]}
+    assert unexercised <= {"CONN-CLOSED-ON-MALFORMED"}, unexercised
+
+
+@pytest.mark.parametrize("fault", [f.name for f in FAULTS])
+def test_each_fault_fires_exactly_its_rule_from_mcap_and_pcap(fault: str, tmp_path: Path) -> None:
+    records = session((fault,), malformed=fault in MALFORMED)
+    mcap = write_mcap(records, tmp_path / f"{fault}.mcap")
+    pcap = write_pcap(records, tmp_path / f"{fault}.pcap")
+    from_mcap = check(mcap)
+    assert found(from_mcap) == EXPECTED[fault], [str(f) for f in from_mcap]
+    from_pcap = check(pcap)
+    assert comparable(from_pcap) == comparable(from_mcap)
+    for f in from_mcap:
+        assert f.recording == str(mcap) and f.frames
+
+
+def test_malformed_client_frame_alone_is_the_clients_finding(tmp_path: Path) -> None:
+    records = session((), malformed=True)
+    findings = check(write_mcap(records, tmp_path / "malformed.mcap"))
+    assert found(findings) == {CLIENT_MALFORMED}
+    assert findings[0].message.startswith("client sent a 0x4802 frame")
+
+
+def test_check_cli_on_sim_recordings(cli: CliRunner, clean_files: tuple[Path, Path], tmp_path: Path) -> None:
+    mcap, pcap = clean_files
+    proc = cli("check", str(mcap), str(pcap), "--timeout", str(CHECK_TIMEOUT), "--strict")
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    records = session(("copy-noop",))
+    bad = write_mcap(records, tmp_path / "copy-noop.mcap")
+    proc = cli("check", str(bad), "--timeout", str(CHECK_TIMEOUT), "--junit", str(tmp_path / "j.xml"))
+    assert proc.returncode == 1
+    assert proc.stdout.splitlines()[0].startswith("STATE-COPY (error, 5 findings)")
