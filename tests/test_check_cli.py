@@ -96,6 +96,9 @@ def test_reports_are_written(cli: CliRunner, files: dict[str, Path], tmp_path: P
     assert root.get("failures") == "2"
     assert cli("check", str(files["broken"]), "--report", str(md)).returncode == 1
     assert md.read_text().startswith("# proto-probe check: FAIL")
+    page = tmp_path / "r.html"
+    assert cli("check", str(files["broken"]), "--report", str(page)).returncode == 1
+    assert page.read_text().startswith("<!DOCTYPE html>")
 
 
 def test_quiet_prints_only_the_verdict(cli: CliRunner, files: dict[str, Path]) -> None:
@@ -131,7 +134,6 @@ def test_custom_rules_file(cli: CliRunner, files: dict[str, Path], tmp_path: Pat
     (("check", "/nonexistent/x.mcap"), "cannot read /nonexistent/x.mcap"),
     (("check", "{garbage}"), "not an MCAP recording, pcap or pcapng capture"),
     (("check", "{dir}"), "it is a directory"),
-    (("check", "{clean}", "--report", "out.html"), "HTML reports are not available yet"),
     (("check", "{clean}", "--report", "out.txt"), "unknown report format '.txt'"),
     (("check", "{clean}", "--report", "/nonexistent/dir/r.json"), "cannot write /nonexistent/dir/r.json"),
     (("check", "{clean}", "--timeout", "0"), "expected a positive number of seconds, got '0'"),

@@ -9,16 +9,16 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
+
 from captures import write_mcap, write_pcap
 from conftest import CliRunner
-from sim_session import CHECK_TIMEOUT, commissioning, run_session
-
 from proto_probe.catalog import load_profile
 from proto_probe.check import check_files
 from proto_probe.findings import Finding
 from proto_probe.sim.faults import FAULTS
 from proto_probe.sim.server import running_sim
 from proto_probe.trace import Record
+from sim_session import CHECK_TIMEOUT, commissioning, run_session
 
 pytestmark = pytest.mark.slow
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import re
 import xml.etree.ElementTree as ET
+from html.parser import HTMLParser
 from pathlib import Path
 
 import pytest
@@ -156,8 +157,7 @@ def test_junit_marks_undecided_rules() -> None:
 
 def test_report_format_by_extension(tmp_path: Path) -> None:
     assert report_format("r.json") == "json" and report_format("R.MD") == "md"
-    with pytest.raises(UsageError, match="HTML reports are not available yet"):
-        report_format("r.html")
+    assert report_format("r.html") == "html"
     with pytest.raises(UsageError, match=r"unknown report format '\.txt'"):
         report_format("r.txt")
     r = result()
@@ -167,3 +167,39 @@ def test_report_format_by_extension(tmp_path: Path) -> None:
     ET.parse(tmp_path / "j.xml")
     with pytest.raises(UsageError, match="cannot write"):
         write_report(r.report, tmp_path / "missing" / "r.json")
+
+
+class _Html(HTMLParser):
+    def __init__(self) -> None:
+        super().__init__()
+        self.stack: list[str] = []
+        self.text: list[str] = []
+        self.external: list[str] = []
+
+    def handle_starttag(self, tag: str, attrs: list[tuple[str, str | None]]) -> None:
+        if tag not in ("meta", "br"):
+            self.stack.append(tag)
+        self.external += [v or "" for k, v in attrs if k in ("src", "href")]
+
+    def handle_endtag(self, tag: str) -> None:
+        assert self.stack and self.stack.pop() == tag, (tag, self.stack)
+
+    def handle_data(self, data: str) -> None:
+        self.text.append(data)
+
+
+def test_html_is_self_contained_and_escaped() -> None:
+    tr = Trace()
+    tr.request(0x4807, ident())
+    body = payload(0x4808)
+    body["conveyor"]["encoderValue"] = "<script>alert(1)</script>"
+    tr.reply(0x4808, body)
+    r = result(tr=tr)
+    page = render(r.report, "html", r.rules)
+    assert page.startswith("<!DOCTYPE html>") and "<script>" not in page
+    parser = _Html()
+    parser.feed(page)
+    assert parser.stack == [] and parser.external == []
+    text = " ".join(parser.text)
+    assert "REPLY-SCHEMA" in text and "'<script>alert(1)</script>' is not of type 'integer'" in text
+    assert "FAIL" in text

@@ -153,3 +153,17 @@ def test_reader_caches_by_payload_bytes() -> None:
     reader = MessageReader(PROFILE)
     first, *rest = [reader.read(r, r.item) for r in tr.records if isinstance(r.item, Frame)]  # type: ignore[arg-type]
     assert all(m.payload is first.payload for m in rest)
+
+
+def test_message_layer_is_pure() -> None:
+    import ast
+    from pathlib import Path
+
+    src = Path(__file__).resolve().parents[1] / "src" / "proto_probe"
+    forbidden = {"socket", "asyncio", "selectors", "threading", "time", "mcap", "scapy", "hypothesis", "subprocess"}
+    for name in ("messages.py", "validation.py"):
+        tree = ast.parse((src / name).read_text("utf-8"))
+        roots = {a.name.split(".")[0] for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names}
+        roots |= {n.module.split(".")[0] for n in ast.walk(tree)
+                  if isinstance(n, ast.ImportFrom) and n.level == 0 and n.module}
+        assert not roots & forbidden, (name, roots & forbidden)

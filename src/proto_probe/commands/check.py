@@ -25,7 +25,8 @@ def _seconds(text: str) -> float:
 def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("files", metavar="FILE", nargs="+", help=".mcap recordings, .pcap or .pcapng captures")
     add_profile_option(parser)
-    parser.add_argument("--report", metavar="F", help="write the report: JSON for .json, Markdown for .md")
+    parser.add_argument("--report", metavar="F",
+                        help="write the report: JSON for .json, Markdown for .md, HTML for .html")
     parser.add_argument("--junit", metavar="F", help="write JUnit XML: one test case per rule, a failure per finding")
     parser.add_argument("--strict", action="store_true", help="warnings fail too (exit 1 on any finding)")
     parser.add_argument("--timeout", metavar="S", type=_seconds, default=None,

@@ -1,4 +1,4 @@
-"""Renderers of a `findings.Report`: terminal summary, JSON (INTERFACE.md), Markdown, JUnit XML.
+"""Renderers of a `findings.Report`: terminal summary, JSON (INTERFACE.md), Markdown, HTML, JUnit XML.
 
 Every renderer is a pure function ``Report -> str``; `write_report` picks one by the file's
 extension and writes it.  Rule metadata (section, description) comes from the rules that were
@@ -69,6 +69,10 @@ def render(report: Report, fmt: str, rules: Iterable[RuleInfo] | None = None) ->
         from .markdown import render_markdown
 
         return render_markdown(report, rules)
+    if fmt == "html":
+        from .html import render_html
+
+        return render_html(report, rules)
     if fmt == "junit":
         from .junit import render_junit
 
@@ -88,9 +92,9 @@ def report_format(path: str | Path) -> str:
     if suffix in (".md", ".markdown"):
         return "md"
     if suffix in (".html", ".htm"):
-        raise UsageError(f"cannot write {path}: HTML reports are not available yet (use .json or .md)")
+        return "html"
     raise UsageError(f"cannot write {path}: unknown report format {suffix or '(no extension)'!r}, "
-                     "expected .json or .md")
+                     "expected .json, .md or .html")
 
 
 def write_text(path: str | Path, text: str) -> None:
@@ -101,7 +105,7 @@ def write_text(path: str | Path, text: str) -> None:
 
 
 def write_report(report: Report, path: str | Path, rules: Iterable[RuleInfo] | None = None) -> None:
-    """``--report F``: JSON for .json, Markdown for .md."""
+    """``--report F``: JSON for .json, Markdown for .md, self-contained HTML for .html."""
     write_text(path, render(report, report_format(path), rules))
 
 
