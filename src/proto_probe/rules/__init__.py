@@ -25,7 +25,7 @@ from ..frame import DecodeError, Frame, PayloadError
 from ..messages import Message, MessageReader
 from ..session import Answered, Corrupted, Late, PairEvent, Session, TimedOut, Unanswered, WrongReply
 from ..trace import ConnEvent, Direction, Record
-from . import frame, heartbeat, pairing, schema, state, workflow  # noqa: F401  (register the rule kinds)
+from . import frame, heartbeat, pairing, schema, state, teaching, workflow  # noqa: F401  (register the kinds)
 from .frame import header_command
 from .registry import (
     KINDS,
