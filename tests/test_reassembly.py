@@ -82,7 +82,7 @@ def test_hole_acknowledged_without_later_data_and_a_fin() -> None:
     pieces = feed(r, [(0, b"", SYN), (0, STREAM[:10], ACK), (50, b"", FIN | ACK)])
     assert layout(pieces)[1] == []
     pieces += r.acked(1001 + 51, 5.0)  # the FIN's sequence number is acknowledged too
-    data, gaps, ends = layout(pieces)
+    _, gaps, ends = layout(pieces)
     assert gaps == [(10, 40)] and len(ends) == 1 and r.ended
 
 

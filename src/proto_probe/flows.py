@@ -131,8 +131,8 @@ class CaptureFlows:
             return
         side = conn.sides[s]
         other = conn.sides[d]
-        if flags & RST and not other.reasm.started and not side.got_data and conn.client_is_a is not None \
-                and side.is_a != conn.client_is_a:
+        if flags & RST and not side.reasm.started and conn.client_is_a is not None and side.is_a != conn.client_is_a:
+            # the controller side answers the SYN with a reset, before it ever sent anything
             self._hold(conn, t, None, ConnEvent("refused", f"{endpoint_text(s)} answered the SYN with RST"))
             self._end(conn, t, "")
             return

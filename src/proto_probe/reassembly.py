@@ -70,8 +70,21 @@ Piece = Data | Gap | End
 class Reassembler:
     """One direction of one TCP connection."""
 
-    __slots__ = ("_heap", "_hole_since", "_next", "_origin", "_pending", "_serial", "_fin_at",
-                 "ended", "ignored", "max_buffer", "max_wait", "midstream", "retransmitted")
+    __slots__ = (
+        "_fin_at",
+        "_heap",
+        "_hole_since",
+        "_next",
+        "_origin",
+        "_pending",
+        "_serial",
+        "ended",
+        "ignored",
+        "max_buffer",
+        "max_wait",
+        "midstream",
+        "retransmitted",
+    )
 
     def __init__(self, *, max_buffer: int = 4 << 20, max_wait: float = 5.0) -> None:
         self.max_buffer = max_buffer

@@ -34,7 +34,6 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import IO, Any, Final
 
-from mcap.exceptions import McapError
 from mcap.reader import make_reader
 from mcap.records import Channel, Message, Metadata
 from mcap.stream_reader import StreamReader
@@ -169,7 +168,7 @@ class McapWriter:
         if flush is not None:
             flush()
         else:  # mcap before Writer.flush(): close the chunk the way the writer does at its size limit
-            self._writer._Writer__finalize_chunk()
+            getattr(self._writer, "_Writer__finalize_chunk")()  # noqa: B009 (a mangled name)
             self._file.flush()
         self._dirty = False
         self._last_flush = time.monotonic()
@@ -178,7 +177,7 @@ class McapWriter:
         if self._closed:
             return
         self._closed = True
-        self._writer.finish()
+        self._writer.finish()  # type: ignore[no-untyped-call]
         self._file.close()
 
     def _frame_channel(self, direction: Direction, command: int) -> int:
@@ -326,9 +325,9 @@ class _Rebuild:
             return Record(doc["seq"], t, doc["conn"], direction, cls(*args))
         if topic == CONNECTIONS_TOPIC:
             doc = json.loads(message.data)
-            direction = None if doc["dir"] is None else Direction(doc["dir"])
-            if doc["event"] == "gap" and direction is not None:
-                key = (doc["conn"], direction)
+            side = None if doc["dir"] is None else Direction(doc["dir"])
+            if doc["event"] == "gap" and side is not None:
+                key = (doc["conn"], side)
                 self._offsets[key] = self._offsets.get(key, 0) + doc["missing"]
-            return Record(doc["seq"], t, doc["conn"], direction, ConnEvent(doc["event"], doc["detail"], doc["missing"]))
+            return Record(doc["seq"], t, doc["conn"], side, ConnEvent(doc["event"], doc["detail"], doc["missing"]))
         return None
