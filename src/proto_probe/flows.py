@@ -29,15 +29,15 @@ included).
 
 from __future__ import annotations
 
-import dataclasses
 import heapq
 import ipaddress
 from collections.abc import Iterable
 from typing import Final
 
 from .catalog import Profile
-from .frame import DecodeError, Frame, FrameDecoder, PayloadError
+from .frame import DecodeError, Frame, PayloadError
 from .reassembly import ACK, RST, SYN, Data, End, Gap, Piece, Reassembler
+from .streams import StreamDecoder
 from .trace import ConnEvent, Direction, Item, Record
 
 EXTRA_CONTROLLER_PORTS: Final = (7000,)  #: host service, same framing (wire-format.md)
@@ -54,21 +54,20 @@ def endpoint_text(ep: Endpoint) -> str:
 class _Side:
     """One direction of a connection: what the endpoint ``sender`` sent."""
 
-    __slots__ = ("base", "decoder", "got_data", "is_a", "max_payload", "payload_bytes", "reasm", "sender")
+    __slots__ = ("decoder", "got_data", "is_a", "max_payload", "payload_bytes", "reasm", "sender")
 
     def __init__(self, sender: Endpoint, is_a: bool, max_payload: int) -> None:
         self.sender = sender
         self.is_a = is_a
         self.max_payload = max_payload
         self.reasm = Reassembler()
-        self.decoder = FrameDecoder(max_payload, check_payload=True)
-        self.base = 0  #: stream offset where the current decoder started (after a gap)
+        self.decoder = StreamDecoder(max_payload)
         self.got_data = False
         self.payload_bytes = 0
 
     def restart(self, offset: int) -> None:
-        self.decoder = FrameDecoder(self.max_payload, check_payload=True)
-        self.base = offset
+        """A new decoder after a gap, counting offsets from where the stream resumes."""
+        self.decoder = StreamDecoder(self.max_payload, offset)
 
 
 class _Conn:
@@ -218,8 +217,6 @@ class CaptureFlows:
     def _items(self, conn: _Conn, side: _Side, t: float, items: list[Frame | DecodeError]) -> None:
         if not items:
             return
-        if side.base:
-            items = [dataclasses.replace(i, offset=i.offset + side.base) for i in items]
         if conn.state == _UNDECIDED:
             first = next((i for i in items if isinstance(i, Frame | PayloadError)), None)
             if first is not None:
@@ -277,7 +274,7 @@ class CaptureFlows:
         self.notes.append(f"skipped TCP connection {conn.describe()}: {why}")
         for side in conn.sides.values():  # free the buffers
             side.reasm = Reassembler()
-            side.decoder = FrameDecoder(0)
+            side.decoder = StreamDecoder(0)
 
     # -- time order and numbering ----------------------------------------------------------
 

@@ -1,0 +1,433 @@
+"""The passive recording proxy: relays bytes unchanged both ways and records what it sees.
+
+For each client it accepts, the proxy opens one connection to the upstream (the controller)
+and relays bytes as they come, both ways, unchanged and undelayed: each chunk is written to
+the other side first, then a copy is fed to that direction's `FrameDecoder`, whose frames and
+decode errors become records (`Observer`).  Garbage, bad CRCs, partial frames and invalid
+JSON are relayed like everything else and recorded as errors.
+
+Connection semantics, as TCP has them:
+
+- EOF (FIN) from one side is passed on as a half-close (``shutdown(SHUT_WR)``) to the other;
+  the other direction goes on until it ends too.
+- An abrupt end (RST, or an error) on one side aborts the other with an RST (SO_LINGER 0).
+- An upstream that cannot be reached records a ``refused`` event and closes the client; the
+  proxy keeps serving.
+- Flow control: a side that cannot take more data pauses reading from the other.
+
+`Relay` is the asyncio core; `running_proxy()` runs one in a background thread (tests, and
+whatever needs a proxy in-process); `serve()` is what ``proto-probe proxy`` runs.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import socket
+import struct
+import threading
+import time
+from collections.abc import Callable, Coroutine, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from .catalog import Profile, load_profile
+from .frame import DecodeError, Frame
+from .recording import McapWriter
+from .streams import StreamDecoder
+from .trace import ConnEvent, Direction, Item, Record
+
+C2S, S2C = Direction.C2S, Direction.S2C
+Address = tuple[str, int]
+RecordSink = Callable[[Record], None]
+
+
+def _quiet(line: str) -> None:
+    pass
+
+
+def addr_text(addr: Address) -> str:
+    host, port = addr[0], addr[1]
+    return f"[{host}]:{port}" if ":" in host else f"{host}:{port}"
+
+
+@dataclass
+class ConnStats:
+    frames: dict[Direction, int] = field(default_factory=lambda: {C2S: 0, S2C: 0})
+    errors: int = 0
+
+
+@dataclass
+class ProxyStats:
+    connections: int = 0
+    refused: int = 0
+    frames: dict[Direction, int] = field(default_factory=lambda: {C2S: 0, S2C: 0})
+    errors: int = 0
+    records: int = 0
+
+    def summary(self) -> str:
+        refused = f" ({self.refused} refused)" if self.refused else ""
+        return (f"{self.connections} connection(s){refused}; c2s {self.frames[C2S]} frames, "
+                f"s2c {self.frames[S2C]} frames; {self.errors} decode error(s); {self.records} records")
+
+
+class Observer:
+    """Decoders per connection and direction; numbers the records in order of observation."""
+
+    def __init__(self, profile: Profile, sinks: list[RecordSink]) -> None:
+        self.profile = profile
+        self.sinks = sinks
+        self.stats = ProxyStats()
+        self.per_conn: dict[int, ConnStats] = {}
+        self._decoders: dict[tuple[int, Direction], StreamDecoder] = {}
+        self._seq = 0
+
+    def emit(self, t: float, conn: int, direction: Direction | None, item: Item) -> None:
+        record = Record(self._seq, t, conn, direction, item)
+        self._seq += 1
+        self.stats.records += 1
+        for sink in self.sinks:
+            sink(record)
+
+    def open(self, t: float, conn: int, detail: str) -> None:
+        self.stats.connections += 1
+        self.per_conn[conn] = ConnStats()
+        for d in (C2S, S2C):
+            self._decoders[(conn, d)] = StreamDecoder(self.profile.max_payload)
+        self.emit(t, conn, None, ConnEvent("open", detail))
+
+    def data(self, t: float, conn: int, direction: Direction, data: bytes) -> None:
+        decoder = self._decoders.get((conn, direction))
+        if decoder is not None:
+            self._items(t, conn, direction, decoder.feed(data))
+
+    def end(self, t: float, conn: int, direction: Direction, *, half_close: bool = True) -> None:
+        """One direction ended: what its decoder still holds is reported (truncated)."""
+        decoder = self._decoders.pop((conn, direction), None)
+        if decoder is not None:
+            self._items(t, conn, direction, decoder.close())
+            if half_close:
+                self.emit(t, conn, direction, ConnEvent("half_close", "FIN"))
+
+    def close(self, t: float, conn: int, detail: str, *, refused: bool = False) -> None:
+        for d in (C2S, S2C):
+            self.end(t, conn, d, half_close=False)
+        if refused:
+            self.stats.refused += 1
+        self.emit(t, conn, None, ConnEvent("refused" if refused else "close", detail))
+        self.per_conn.pop(conn, None)
+
+    def _items(self, t: float, conn: int, direction: Direction, items: list[Frame | DecodeError]) -> None:
+        if not items:
+            return
+        per = self.per_conn.get(conn)
+        for item in items:
+            if isinstance(item, DecodeError):
+                self.stats.errors += 1
+                if per is not None:
+                    per.errors += 1
+            else:
+                self.stats.frames[direction] += 1
+                if per is not None:
+                    per.frames[direction] += 1
+            self.emit(t, conn, direction, item)
+
+
+def _reset(transport: asyncio.BaseTransport | None) -> None:
+    """Close with an RST (SO_LINGER 0), to pass an abrupt end on as one."""
+    if transport is None or transport.is_closing():
+        return
+    sock = transport.get_extra_info("socket")
+    if sock is not None:
+        with contextlib.suppress(OSError):
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_LINGER, struct.pack("ii", 1, 0))
+    transport.abort()  # type: ignore[attr-defined]
+
+
+class _Link:
+    """One relayed connection: the client's transport and the upstream's."""
+
+    def __init__(self, relay: Relay, conn: int) -> None:
+        self.relay = relay
+        self.conn = conn
+        self.client: asyncio.Transport | None = None
+        self.upstream: asyncio.Transport | None = None
+        self.eof = {C2S: False, S2C: False}
+        self.lost = 0
+        self.finished = False
+        self.done = asyncio.Event()
+        self.started = time.monotonic()
+
+    def other(self, direction: Direction) -> asyncio.Transport | None:
+        return self.upstream if direction is C2S else self.client
+
+    def source(self, direction: Direction) -> asyncio.Transport | None:
+        return self.client if direction is C2S else self.upstream
+
+    def relay_data(self, direction: Direction, data: bytes) -> None:
+        t = time.time()
+        dest = self.other(direction)
+        if dest is not None and not dest.is_closing():
+            dest.write(data)  # relay first ...
+        self.relay.observer.data(t, self.conn, direction, data)  # ... observe after
+
+    def relay_eof(self, direction: Direction) -> None:
+        self.eof[direction] = True
+        self.relay.observer.end(time.time(), self.conn, direction)
+        dest = self.other(direction)
+        if dest is not None and not dest.is_closing() and dest.can_write_eof():
+            dest.write_eof()
+        if self.eof[C2S] and self.eof[S2C]:
+            self.finish("closed")
+            for tr in (self.client, self.upstream):
+                if tr is not None:
+                    tr.close()
+
+    def lost_side(self, direction: Direction, exc: Exception | None) -> None:
+        """The transport carrying ``direction``'s bytes is gone."""
+        self.lost += 1
+        if not self.finished and (exc is not None or not self.eof[direction]):
+            # gone without a FIN of its own: an abrupt end, passed on as one
+            who = "client" if direction is C2S else "controller"
+            self.finish(f"reset by {who}" + (f": {exc}" if exc is not None else ""))
+            _reset(self.other(direction))
+        if self.lost >= 2 or (self.upstream is None and direction is C2S):
+            self.finish("closed")
+            self.done.set()
+
+    def finish(self, detail: str, *, refused: bool = False) -> None:
+        if self.finished:
+            return
+        self.finished = True
+        observer = self.relay.observer
+        per = observer.per_conn.get(self.conn, ConnStats())
+        observer.close(time.time(), self.conn, detail, refused=refused)
+        self.relay.links.pop(self.conn, None)
+        self.relay.log(f"conn {self.conn} {'refused' if refused else 'closed'} ({detail}): "
+                       f"c2s {per.frames[C2S]} frames, s2c {per.frames[S2C]} frames, {per.errors} errors, "
+                       f"{time.monotonic() - self.started:.1f} s")
+
+
+class _Side(asyncio.Protocol):
+    """The protocol of one transport; ``direction`` is the direction of the bytes it receives."""
+
+    def __init__(self, link: _Link, direction: Direction) -> None:
+        self.link = link
+        self.direction = direction
+
+    def data_received(self, data: bytes) -> None:
+        self.link.relay_data(self.direction, data)
+
+    def eof_received(self) -> bool:
+        self.link.relay_eof(self.direction)
+        return True  # keep the transport: the other direction may still carry data
+
+    def connection_lost(self, exc: Exception | None) -> None:
+        self.link.lost_side(self.direction, exc)
+
+    # flow control: when this side's peer is slow, stop reading from the other side
+    def pause_writing(self) -> None:
+        src = self.link.source(self.direction.other)
+        if src is not None and not src.is_closing():
+            src.pause_reading()
+
+    def resume_writing(self) -> None:
+        src = self.link.source(self.direction.other)
+        if src is not None and not src.is_closing():
+            src.resume_reading()
+
+
+class _ClientSide(_Side):
+    def __init__(self, relay: Relay) -> None:
+        relay.count += 1
+        super().__init__(_Link(relay, relay.count), C2S)
+
+    def connection_made(self, transport: asyncio.BaseTransport) -> None:
+        assert isinstance(transport, asyncio.Transport)
+        link = self.link
+        link.client = transport
+        transport.pause_reading()  # until the upstream is connected
+        _nodelay(transport)
+        relay = link.relay
+        relay.links[link.conn] = link
+        peer = transport.get_extra_info("peername")
+        relay.observer.open(time.time(), link.conn, f"{addr_text(peer)} -> {addr_text(relay.upstream)}")
+        relay.log(f"conn {link.conn} open: {addr_text(peer)} -> {addr_text(relay.upstream)}")
+        relay.spawn(self._connect())
+
+    async def _connect(self) -> None:
+        link, relay = self.link, self.link.relay
+        loop = asyncio.get_running_loop()
+        try:
+            transport, _ = await asyncio.wait_for(loop.create_connection(
+                lambda: _Side(link, S2C), *relay.upstream), relay.connect_timeout)
+        except (OSError, TimeoutError) as exc:
+            why = str(exc) or type(exc).__name__
+            link.finish(f"upstream {addr_text(relay.upstream)} unreachable: {why}", refused=True)
+            if link.client is not None:
+                link.client.close()
+            return
+        if link.finished:  # the client went away (or the proxy stopped) meanwhile
+            transport.close()
+            return
+        link.upstream = transport
+        _nodelay(transport)
+        if link.client is not None and not link.client.is_closing():
+            link.client.resume_reading()
+
+
+def _nodelay(transport: asyncio.BaseTransport) -> None:
+    sock = transport.get_extra_info("socket")
+    if sock is not None:
+        with contextlib.suppress(OSError):
+            sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+
+
+class Relay:
+    """The asyncio proxy server: ``await start()``, then ``await stop()``."""
+
+    def __init__(self, listen: Address, upstream: Address, sinks: list[RecordSink], *,
+                 profile: Profile | None = None, log: Callable[[str], None] = _quiet,
+                 connect_timeout: float = 5.0) -> None:
+        self.listen = listen
+        self.upstream = upstream
+        self.observer = Observer(profile or load_profile(), sinks)
+        self.log = log
+        self.connect_timeout = connect_timeout
+        self.links: dict[int, _Link] = {}
+        self.count = 0
+        self.address: Address = listen
+        self._server: asyncio.Server | None = None
+        self._tasks: set[asyncio.Task[None]] = set()
+
+    @property
+    def stats(self) -> ProxyStats:
+        return self.observer.stats
+
+    def spawn(self, coro: Coroutine[object, object, None]) -> None:
+        task = asyncio.get_running_loop().create_task(coro)
+        self._tasks.add(task)
+        task.add_done_callback(self._tasks.discard)
+
+    async def start(self) -> Address:
+        loop = asyncio.get_running_loop()
+        self._server = await loop.create_server(lambda: _ClientSide(self), *self.listen)
+        self.address = self._server.sockets[0].getsockname()[:2]
+        return self.address
+
+    async def stop(self, timeout: float = 2.0) -> None:
+        """Stop accepting, end every connection (FIN to both sides), report what the decoders hold."""
+        if self._server is not None:
+            self._server.close()
+        links = list(self.links.values())
+        for link in links:
+            link.finish("proxy stopped")
+            for tr in (link.client, link.upstream):
+                if tr is not None:
+                    tr.close()
+        for task in list(self._tasks):
+            task.cancel()
+        with contextlib.suppress(TimeoutError):
+            await asyncio.wait_for(asyncio.gather(*(link.done.wait() for link in links)), timeout)
+        if self._server is not None:
+            with contextlib.suppress(TimeoutError):
+                await asyncio.wait_for(self._server.wait_closed(), timeout)
+
+
+async def _flush_timer(writer: McapWriter, stop: asyncio.Event) -> None:
+    """Close the MCAP chunk in progress on time even when no traffic comes to trigger it."""
+    while not stop.is_set():
+        with contextlib.suppress(TimeoutError):
+            await asyncio.wait_for(stop.wait(), writer.flush_interval / 2)
+        writer.flush_if_due()
+
+
+async def serve(listen: Address, upstream: Address, record: Path | None, profile: Profile, *,
+                stop: asyncio.Event, log: Callable[[str], None] = _quiet, sinks: list[RecordSink] | None = None,
+                started: Callable[[Relay], None] | None = None, connect_timeout: float = 5.0) -> ProxyStats:
+    """Run a proxy until ``stop`` is set; the recording is finished properly whatever happens."""
+    sinks = list(sinks or [])
+    writer = None
+    if record is not None:
+        writer = McapWriter(record, profile, {"command": "proxy", "listen": addr_text(listen),
+                                              "upstream": addr_text(upstream)})
+        sinks.insert(0, writer.add)
+    try:
+        relay = Relay(listen, upstream, sinks, profile=profile, log=log, connect_timeout=connect_timeout)
+        await relay.start()
+        if started is not None:
+            started(relay)
+        timer = asyncio.get_running_loop().create_task(_flush_timer(writer, stop)) if writer else None
+        try:
+            await stop.wait()
+        finally:
+            await relay.stop()
+            if timer is not None:
+                timer.cancel()
+        return relay.stats
+    finally:
+        if writer is not None:
+            writer.close()
+
+
+@dataclass
+class RunningProxy:
+    host: str
+    port: int
+    relay: Relay
+
+    @property
+    def stats(self) -> ProxyStats:
+        return self.relay.stats
+
+
+@contextlib.contextmanager
+def running_proxy(upstream: Address, record: Path | str | None = None, *, listen: Address = ("127.0.0.1", 0),
+                  profile: Profile | None = None, sinks: list[RecordSink] | None = None,
+                  log: Callable[[str], None] = _quiet, connect_timeout: float = 5.0) -> Iterator[RunningProxy]:
+    """A proxy running in a background thread for the duration of the ``with`` block."""
+    profile = profile or load_profile()
+    loop = asyncio.new_event_loop()
+    ready = threading.Event()
+    holder: dict[str, object] = {}
+
+    async def main() -> None:
+        stop = asyncio.Event()
+        holder["stop"] = stop
+
+        def started(relay: Relay) -> None:
+            holder["relay"] = relay
+            ready.set()
+
+        try:
+            await serve(listen, upstream, None if record is None else Path(record), profile, stop=stop, log=log,
+                        sinks=sinks, started=started, connect_timeout=connect_timeout)
+        except BaseException as exc:
+            holder["error"] = exc
+            ready.set()
+            raise
+
+    thread = threading.Thread(target=lambda: _run(loop, main()), name="proto-probe-proxy", daemon=True)
+    thread.start()
+    ready.wait(10)
+    if "error" in holder or "relay" not in holder:
+        thread.join(5)
+        raise RuntimeError(f"proxy did not start: {holder.get('error')!r}")
+    relay = holder["relay"]
+    assert isinstance(relay, Relay)
+    try:
+        yield RunningProxy(relay.address[0], relay.address[1], relay)
+    finally:
+        stop = holder["stop"]
+        assert isinstance(stop, asyncio.Event)
+        loop.call_soon_threadsafe(stop.set)
+        thread.join(10)
+
+
+def _run(loop: asyncio.AbstractEventLoop, coro: Coroutine[object, object, None]) -> None:
+    asyncio.set_event_loop(loop)
+    try:
+        with contextlib.suppress(BaseException):  # the caller sees the error through ``holder``
+            loop.run_until_complete(coro)
+    finally:
+        loop.close()
