@@ -165,7 +165,7 @@ def test_any_order_gives_the_stream_and_exact_gaps(case: tuple[bytes, list[tuple
     r = Reassembler()
     pieces = r.segment(isn, b"", SYN, 0.0)
     for t, (a, b) in enumerate(segs, 1):
-        pieces += r.segment((isn + 1 + a) & 0xFFFFFFFF, data[a:b], ACK, float(t))
+        pieces += r.segment((isn + 1 + a) & 0xFFFFFFFF, data[a:b], ACK, t * 1e-3)  # well within max_wait
     pieces += r.finish(1e6)
     got, gaps, _ = layout(pieces)
     covered = {i for a, b in segs for i in range(a, b)}
