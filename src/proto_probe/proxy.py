@@ -203,7 +203,8 @@ class _Link:
         per = observer.per_conn.get(self.conn, ConnStats())
         observer.close(time.time(), self.conn, detail, refused=refused)
         self.relay.links.pop(self.conn, None)
-        self.relay.log(f"conn {self.conn} {'refused' if refused else 'closed'} ({detail}): "
+        how = f"refused ({detail})" if refused else "closed" if detail == "closed" else f"closed ({detail})"
+        self.relay.log(f"conn {self.conn} {how}: "
                        f"c2s {per.frames[C2S]} frames, s2c {per.frames[S2C]} frames, {per.errors} errors, "
                        f"{time.monotonic() - self.started:.1f} s")
 

@@ -1,0 +1,302 @@
+"""The recording proxy on real sockets: byte-exact relay, connection semantics, the CLI and signals."""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import random
+import re
+import signal
+import socket
+import subprocess
+import sys
+import threading
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+from tcppeers import Peer, echo, mixed_stream, reset, send_chunked, upstream
+
+from conftest import SRC, CliRunner
+from proto_probe.frame import DecodeError, Frame, encode
+from proto_probe.proxy import running_proxy
+from proto_probe.recording import read_mcap
+from proto_probe.trace import ConnEvent, Direction, Record, decode_stream
+
+REQ = encode(0x4802, b'{"robot":1,"conveyorID":1}')
+REP = encode(0x4803, b'{"robot":1,"conveyorID":1}')
+
+
+def sha(data: bytes) -> str:
+    return hashlib.sha256(data).hexdigest()
+
+
+def connect(port: int) -> socket.socket:
+    sock = socket.create_connection(("127.0.0.1", port), timeout=20)
+    return sock
+
+
+def events(records: list[Record], conn: int | None = None) -> list[tuple[str | None, str]]:
+    return [(None if r.dir is None else str(r.dir), r.item.kind) for r in records
+            if isinstance(r.item, ConnEvent) and (conn is None or r.conn == conn)]
+
+
+def stream_of(records: list[Record], conn: int, direction: Direction) -> bytes:
+    """The bytes of a direction, rebuilt from its frames and errors: nothing may be missing."""
+    out = b""
+    for r in records:
+        if r.conn == conn and r.dir == direction and isinstance(r.item, Frame | DecodeError):
+            assert (r.item.offset if isinstance(r.item, DecodeError) else r.item.offset) == len(out)
+            out += r.item.raw
+    return out
+
+
+def run_exchange(port: int, c2s: bytes, s2c_expected_len: int, rng: random.Random) -> Peer:
+    """Client side: send c2s in random chunks, half-close, read everything the proxy relays back."""
+    sock = connect(port)
+    peer = Peer(sock)
+    reader = peer.start_reading()
+    send_chunked(sock, c2s, rng)
+    sock.shutdown(socket.SHUT_WR)
+    reader.join(30)
+    sock.close()
+    assert peer.ended.is_set() and peer.error is None
+    assert len(peer.received) == s2c_expected_len
+    return peer
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_relay_is_byte_exact_both_ways_and_everything_is_recorded(tmp_path: Path, seed: int) -> None:
+    rng = random.Random(seed)
+    c2s, s2c = mixed_stream(rng, 150_000), mixed_stream(rng, 150_000)
+
+    def script(peer: Peer) -> None:  # the upstream talks on its own, in its own chunking
+        reader = peer.start_reading()
+        send_chunked(peer.sock, s2c, random.Random(seed + 100))
+        peer.sock.shutdown(socket.SHUT_WR)
+        reader.join(30)
+
+    live: list[Record] = []
+    rec = tmp_path / "x.mcap"
+    with upstream(script) as up, running_proxy(up.address, rec, sinks=[live.append]) as proxy:
+        client = run_exchange(proxy.port, c2s, len(s2c), rng)
+        assert up.accepted.acquire(timeout=10)
+        assert up.peers[0].ended.wait(10)
+    assert sha(bytes(up.peers[0].received)) == sha(c2s)  # what the controller got is what the client sent
+    assert client.digest == sha(s2c)  # and the other way
+    back = list(read_mcap(rec))
+    assert back == live  # the recording holds exactly what was observed, seq numbers included
+    assert stream_of(back, 1, Direction.C2S) == c2s and stream_of(back, 1, Direction.S2C) == s2c
+    # the same frames and errors as decoding each stream in one piece
+    for direction, data in ((Direction.C2S, c2s), (Direction.S2C, s2c)):
+        direct = [r.item for r in decode_stream(data)]
+        assert [r.item for r in back if r.dir == direction and not isinstance(r.item, ConnEvent)] == direct
+    kinds = {type(r.item).__name__ for r in back}
+    assert {"Frame", "GarbageSkipped", "CrcMismatch", "PayloadNotJson", "PayloadNotUtf8"} <= kinds
+    assert events(back) == [(None, "open"), ("c2s", "half_close"), ("s2c", "half_close"), (None, "close")] \
+        or sorted(events(back), key=str) == sorted([(None, "open"), ("c2s", "half_close"), ("s2c", "half_close"),
+                                                   (None, "close")], key=str)
+    assert [r.seq for r in back] == list(range(len(back)))
+
+
+def test_many_parallel_connections(tmp_path: Path) -> None:
+    n = 40
+    rng = random.Random(7)
+    streams = [mixed_stream(rng, rng.randint(1000, 30_000)) for _ in range(n)]
+    results: dict[int, Peer] = {}
+
+    def client(i: int) -> None:
+        results[i] = run_exchange(proxy.port, streams[i], len(streams[i]), random.Random(i))
+
+    rec = tmp_path / "x.mcap"
+    with upstream(echo) as up, running_proxy(up.address, rec) as proxy:
+        threads = [threading.Thread(target=client, args=(i,)) for i in range(n)]
+        for th in threads:
+            th.start()
+        for th in threads:
+            th.join(60)
+        assert proxy.stats.connections == n
+    assert all(results[i].digest == sha(streams[i]) for i in range(n))
+    back = list(read_mcap(rec))
+    conns = sorted({r.conn for r in back})
+    assert conns == list(range(1, n + 1))
+    by_c2s = sorted(sha(stream_of(back, c, Direction.C2S)) for c in conns)
+    assert by_c2s == sorted(sha(s) for s in streams)  # every connection's bytes, in its own conn
+    for c in conns:
+        assert stream_of(back, c, Direction.C2S) == stream_of(back, c, Direction.S2C)  # an echo
+        assert events(back, c)[0] == (None, "open") and events(back, c)[-1] == (None, "close")
+
+
+def test_half_close_from_the_client_reaches_the_controller_and_the_reply_still_comes(tmp_path: Path) -> None:
+    def script(peer: Peer) -> None:
+        peer.read_all()  # until the client's FIN arrives through the proxy
+        assert bytes(peer.received) == REQ
+        peer.sock.sendall(REP)  # the controller answers after the client half-closed
+        peer.sock.shutdown(socket.SHUT_WR)
+
+    rec = tmp_path / "x.mcap"
+    with upstream(script) as up, running_proxy(up.address, rec) as proxy:
+        sock = connect(proxy.port)
+        sock.sendall(REQ)
+        sock.shutdown(socket.SHUT_WR)
+        got = Peer(sock)
+        got.read_all()
+        sock.close()
+        assert bytes(got.received) == REP and got.error is None
+    back = list(read_mcap(rec))
+    assert [(None if r.dir is None else str(r.dir),
+             r.item.kind if isinstance(r.item, ConnEvent) else f"{r.command:#06x}") for r in back] == [
+        (None, "open"), ("c2s", "0x4802"), ("c2s", "half_close"), ("s2c", "0x4803"), ("s2c", "half_close"),
+        (None, "close")]
+
+
+def test_half_close_from_the_controller_leaves_the_client_sending(tmp_path: Path) -> None:
+    done = threading.Event()
+
+    def script(peer: Peer) -> None:
+        peer.sock.sendall(REP)
+        peer.sock.shutdown(socket.SHUT_WR)  # the controller is done talking ...
+        peer.read_all()  # ... but still listens
+        done.set()
+
+    with upstream(script) as up, running_proxy(up.address, tmp_path / "x.mcap") as proxy:
+        sock = connect(proxy.port)
+        got = Peer(sock)
+        got.read_all()  # the controller's FIN arrives as EOF
+        assert bytes(got.received) == REP
+        sock.sendall(REQ * 3)  # the client may still send
+        sock.shutdown(socket.SHUT_WR)
+        assert done.wait(10)
+        assert bytes(up.peers[0].received) == REQ * 3
+        sock.close()
+
+
+@pytest.mark.parametrize("who", ["client", "controller"])
+def test_abrupt_close_is_passed_on_as_a_reset(tmp_path: Path, who: str) -> None:
+    saw = threading.Event()
+    outcome: dict[str, BaseException | bytes] = {}
+
+    def script(peer: Peer) -> None:
+        if who == "controller":
+            peer.sock.sendall(REP)
+            peer.sock.recv(len(REQ))
+            reset(peer.sock)
+            return
+        peer.read_all()
+        outcome["upstream"] = peer.error if peer.error is not None else bytes(peer.received)
+        saw.set()
+
+    rec = tmp_path / "x.mcap"
+    with upstream(script) as up, running_proxy(up.address, rec) as proxy:
+        sock = connect(proxy.port)
+        if who == "client":
+            sock.sendall(REQ)
+            assert up.accepted.acquire(timeout=10)
+            reset(sock)
+            assert saw.wait(10)
+            assert isinstance(outcome["upstream"], ConnectionResetError)
+        else:
+            assert sock.recv(len(REP)) == REP
+            sock.sendall(REQ)
+            peer = Peer(sock)
+            peer.read_all()
+            assert isinstance(peer.error, ConnectionResetError)
+            sock.close()
+    back = list(read_mcap(rec))
+    close = back[-1]
+    assert isinstance(close.item, ConnEvent) and close.item.kind == "close"
+    assert close.item.detail.startswith(f"reset by {who}")
+
+
+def test_unreachable_upstream_closes_the_client_and_the_proxy_keeps_serving(tmp_path: Path) -> None:
+    dead = socket.socket()
+    dead.bind(("127.0.0.1", 0))
+    address = dead.getsockname()[:2]
+    dead.close()  # nothing listens there any more
+    rec = tmp_path / "x.mcap"
+    lines: list[str] = []
+    with running_proxy(address, rec, log=lines.append) as proxy:
+        for _ in range(3):
+            sock = connect(proxy.port)
+            peer = Peer(sock)
+            peer.read_all()  # the proxy closes the client's connection
+            assert bytes(peer.received) == b""
+            sock.close()
+        assert proxy.stats.refused == 3
+    back = list(read_mcap(rec))
+    assert events(back) == [(None, "open"), (None, "refused")] * 3
+    refused = back[1].item
+    assert isinstance(refused, ConnEvent) and "unreachable" in refused.detail and str(address[1]) in refused.detail
+    assert sum("refused" in line for line in lines) == 3
+
+
+# -- the command line ----------------------------------------------------------------------
+
+
+def start_cli(*args: str) -> tuple[subprocess.Popen[str], int]:
+    env = {**os.environ, "PYTHONPATH": str(SRC)}
+    proc = subprocess.Popen([sys.executable, "-m", "proto_probe", "proxy", "--listen", "127.0.0.1:0", *args],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    assert proc.stdout is not None
+    line = proc.stdout.readline()
+    match = re.search(r"listening on 127\.0\.0\.1:(\d+)", line)
+    assert match, (line, proc.stderr.read() if proc.poll() is not None and proc.stderr else "")
+    return proc, int(match.group(1))
+
+
+@pytest.fixture
+def echo_upstream() -> Iterator[tuple[str, int]]:
+    with upstream(echo) as up:
+        yield up.address
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
+def test_cli_stops_on_a_signal_and_finishes_the_recording(tmp_path: Path, echo_upstream: tuple[str, int],
+                                                         sig: int) -> None:
+    from mcap.reader import make_reader
+
+    rec = tmp_path / "cli.mcap"
+    proc, port = start_cli("--upstream", f"127.0.0.1:{echo_upstream[1]}", "--record", str(rec))
+    try:
+        done = run_exchange(port, REQ + b"junk" + REQ, 2 * len(REQ) + 4, random.Random(1))
+        assert bytes(done.received) == REQ + b"junk" + REQ
+        open_sock = connect(port)  # still open when the proxy stops
+        open_sock.sendall(REQ)
+        assert open_sock.recv(len(REQ)) == REQ
+        proc.send_signal(sig)
+        out, err = proc.communicate(timeout=30)
+    finally:
+        proc.kill()
+    assert proc.returncode == 0, err
+    assert "Traceback" not in err
+    assert "conn 1 open: 127.0.0.1:" in out and re.search(r"conn 1 closed: .*c2s 2 frames, s2c 2 frames, 2 errors", out)
+    assert "conn 2 closed (proxy stopped)" in out
+    assert re.search(r"stopped: 2 connection\(s\); c2s 3 frames, s2c 3 frames; 2 decode error\(s\)", out)
+    with rec.open("rb") as f:
+        summary = make_reader(f).get_summary()
+    assert summary is not None and summary.statistics is not None and summary.chunk_indexes
+    back = list(read_mcap(rec))
+    assert events(back, 2) == [(None, "open"), (None, "close")]
+    assert back[-1].item == ConnEvent("close", "proxy stopped")
+
+
+def test_cli_usage_errors(tmp_path: Path, cli: CliRunner) -> None:
+    proc = cli("proxy", "--record", str(tmp_path / "x.mcap"))
+    assert proc.returncode == 2 and "--upstream" in proc.stderr
+    proc = cli("proxy", "--upstream", "nowhere", "--record", str(tmp_path / "x.mcap"))
+    assert proc.returncode == 2 and "bad --upstream address 'nowhere'" in proc.stderr
+    proc = cli("proxy", "--upstream", "127.0.0.1:70000", "--record", str(tmp_path / "x.mcap"))
+    assert proc.returncode == 2 and "port must be 0-65535" in proc.stderr
+    proc = cli("proxy", "--upstream", "127.0.0.1:1", "--record", str(tmp_path / "no" / "such" / "dir.mcap"))
+    assert proc.returncode == 2 and "cannot write recording" in proc.stderr
+    busy = socket.socket()
+    busy.bind(("127.0.0.1", 0))
+    busy.listen()
+    try:
+        proc = cli("proxy", "--listen", f"127.0.0.1:{busy.getsockname()[1]}", "--upstream", "127.0.0.1:1",
+                   "--record", str(tmp_path / "x.mcap"))
+    finally:
+        busy.close()
+    assert proc.returncode == 2 and "cannot listen on" in proc.stderr
+    for p in (proc,):
+        assert p.stderr.count("\n") == 1 and "Traceback" not in p.stderr
