@@ -1,6 +1,6 @@
 """The sim's IO shell: an asyncio TCP server around the pure `state.Controller`.
 
-One `FrameDecoder` per connection (payload JSON checked); every frame goes to the one
+One `ResyncDecoder` per connection (payload JSON checked, never stalled by a bogus header); every frame goes to the one
 controller shared by all connections, with ``time.time()`` as its clock.  Anything malformed
 or invalid is logged and ignored; the decoder resynchronises and the connection goes on.
 A connection from which nothing arrived for ``idle_timeout`` seconds is closed, like the real
@@ -26,19 +26,24 @@ from dataclasses import dataclass, field
 
 from ..catalog import DEFAULT_PROFILE, hexword, load_profile
 from ..errors import UsageError
-from ..frame import DecodeError, Frame, FrameDecoder, encode, parse_payload
-from .faults import FaultSet
+from ..frame import DecodeError, Frame, encode, parse_payload
+from .faults import BY_NAME, FaultSet
 from .poses import DEFAULT_JOG, JogScript
 from .reply import Reply
 from .state import Controller
+from .wire import ResyncDecoder
 
 log = logging.getLogger("proto_probe.sim")
 
-#: a split reply waits this long after each byte, so that each byte is its own TCP segment
+#: a split reply pauses this long after its first byte and then every `SPLIT_BURST` bytes, so that
+#: a reader sees the pieces (every byte is its own write, hence its own TCP segment, anyway)
 SPLIT_GAP = 0.001
+SPLIT_BURST = 64
 #: coalesced replies are held back this long, then written together in one write
 COALESCE_WINDOW = 0.05
 _READ_SIZE = 65536
+#: replies queued for a client that does not read; beyond this the sim stops reading from it
+_MAX_QUEUED = 256
 _LOG_PAYLOAD = 400  #: payload characters shown per frame in the log
 
 
@@ -91,6 +96,7 @@ class _Outbox:
                 await asyncio.sleep(COALESCE_WINDOW)
                 while not self.queue.empty():
                     more = self.queue.get_nowait()
+                    self.queue.task_done()
                     if more is None:
                         stop = True
                         break
@@ -99,10 +105,11 @@ class _Outbox:
                 for i in range(len(data)):
                     self.writer.write(data[i:i + 1])
                     await self.writer.drain()
-                    await asyncio.sleep(SPLIT_GAP)
+                    await asyncio.sleep(SPLIT_GAP if i % SPLIT_BURST == 0 else 0)
             else:
                 self.writer.write(data)
                 await self.writer.drain()
+            self.queue.task_done()
             if stop:
                 return
 
@@ -172,8 +179,9 @@ class _Connection:
         self.reader = reader
         self.writer = writer
         self.faults = server.faults
-        self.decoder = FrameDecoder(server.controller.profile.max_payload, check_payload=True)
+        self.decoder = ResyncDecoder(server.controller.profile.max_payload, check_payload=True)
         self.outbox = _Outbox(writer, "split-replies" in self.faults, "coalesce-replies" in self.faults)
+        self.pump: asyncio.Task[None] | None = None
         peer = writer.get_extra_info("peername")
         self.peer = f"{peer[0]}:{peer[1]}" if isinstance(peer, tuple) else str(peer)
         sock = writer.get_extra_info("socket")
@@ -183,7 +191,7 @@ class _Connection:
 
     async def run(self) -> None:
         log.info("conn %d: open from %s", self.conn, self.peer)
-        pump = asyncio.create_task(self.outbox.pump())
+        self.pump = pump = asyncio.create_task(self.outbox.pump())
         why = "closed by the client"
         try:
             why = await self._read_loop()
@@ -211,13 +219,22 @@ class _Connection:
             items = self.decoder.feed(data) if data else self.decoder.close()
             for item in items:
                 if isinstance(item, Frame):
-                    self._on_frame(item)
+                    try:
+                        self._on_frame(item)
+                    except Exception:  # a bug of the sim must not end the connection
+                        log.exception("conn %d: internal error on %s", self.conn, hexword(item.command))
                 else:
                     self._ignore_error(item)
                     if "close-on-malformed" in self.faults:
                         return f"closed on a malformed frame ({item.kind}), fault close-on-malformed"
             if not data:
                 return "closed by the client"
+            if self.outbox.queue.qsize() > _MAX_QUEUED and self.pump is not None and not self.pump.done():
+                # the client does not read its replies: stop reading its requests until it does
+                try:
+                    await asyncio.wait_for(self.outbox.queue.join(), timeout)
+                except TimeoutError:
+                    return f"replies not read for {self.server.idle_timeout:g} s: dropped"
 
     def _ignore_error(self, error: DecodeError) -> None:
         log.info("conn %d: ignored %s", self.conn, error)
@@ -231,6 +248,8 @@ class _Connection:
         outcome = self.server.controller.receive(frame.command, payload, self.server.clock())
         if outcome.ignored is not None:
             log.info("conn %d: ignored %s", self.conn, outcome.ignored)
+        if outcome.note is not None:
+            log.info("conn %d: %s", self.conn, outcome.note)
         for reply in outcome.replies:
             self._send(frame.command, reply)
 
@@ -238,10 +257,10 @@ class _Connection:
         body = reply.text()
         data = encode(reply.command, body)
         notes = []
-        if "bad-reply-crc" in self.faults and reply.command == 0x4832:
+        if "bad-reply-crc" in self.faults and reply.command == BY_NAME["bad-reply-crc"].command:
             data = corrupt_crc(data)
             notes.append("CRC corrupted")
-        if "slow-reply" in self.faults and request == 0x4831:
+        if "slow-reply" in self.faults and request == BY_NAME["slow-reply"].command:
             notes.append(f"delayed {self.server.reply_delay:g} s")
             self.outbox.put_later(self.server.reply_delay, data)
         else:
@@ -262,6 +281,10 @@ class RunningSim:
     def address(self) -> str:
         return f"{self.host}:{self.port}"
 
+    @property
+    def faults(self) -> tuple[str, ...]:
+        return self.controller.faults.names
+
 
 class _SimThread(threading.Thread):
     def __init__(self, server: SimServer, host: str, port: int) -> None:
@@ -271,8 +294,8 @@ class _SimThread(threading.Thread):
         self.ready = threading.Event()
         self.error: BaseException | None = None
         self.bound: tuple[str, int] | None = None
-        self._loop: asyncio.AbstractEventLoop | None = None
-        self._stop: asyncio.Event | None = None
+        self._event_loop: asyncio.AbstractEventLoop | None = None
+        self._stop_event: asyncio.Event | None = None
 
     def run(self) -> None:
         try:
@@ -283,19 +306,19 @@ class _SimThread(threading.Thread):
             self.ready.set()
 
     async def _main(self) -> None:
-        self._loop = asyncio.get_running_loop()
-        self._stop = asyncio.Event()
+        self._event_loop = asyncio.get_running_loop()
+        self._stop_event = asyncio.Event()
         try:
             self.bound = await self.server.start(self.host, self.port)
         finally:
             self.ready.set()
         try:
-            await self._stop.wait()
+            await self._stop_event.wait()
         finally:
             await self.server.close()
 
     def stop(self, timeout: float = 10.0) -> None:
-        loop, stop = self._loop, self._stop
+        loop, stop = self._event_loop, self._stop_event
         if loop is not None and stop is not None and self.is_alive():
             with contextlib.suppress(RuntimeError):  # the loop already ended
                 loop.call_soon_threadsafe(stop.set)
