@@ -128,8 +128,8 @@ def mixed_stream(rng: random.Random, size: int) -> bytes:
     while len(out) < size:
         kind = rng.random()
         if kind < 0.6:
-            payload = ('{"robot":%d,"conveyorID":%d,"pad":"%s"}' % (rng.randint(1, 4), rng.randint(1, 9),
-                                                                   "x" * rng.randint(0, 300))).encode()
+            pad = "x" * rng.randint(0, 300)
+            payload = f'{{"robot":{rng.randint(1, 4)},"conveyorID":{rng.randint(1, 9)},"pad":"{pad}"}}'.encode()
             out += encode(rng.choice([0x4802, 0x4803, 0x4807, 0x4808, 0x7266, 0x9999]), payload)
         elif kind < 0.7:
             out += rng.randbytes(rng.randint(1, 50))  # garbage (may hold stray sync bytes)

@@ -15,13 +15,13 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
-from tcppeers import Peer, echo, mixed_stream, reset, send_chunked, upstream
 
 from conftest import SRC, CliRunner
 from proto_probe.frame import DecodeError, Frame, encode
 from proto_probe.proxy import running_proxy
 from proto_probe.recording import read_mcap
 from proto_probe.trace import ConnEvent, Direction, Record, decode_stream
+from tcppeers import Peer, echo, mixed_stream, reset, send_chunked, upstream
 
 REQ = encode(0x4802, b'{"robot":1,"conveyorID":1}')
 REP = encode(0x4803, b'{"robot":1,"conveyorID":1}')
@@ -46,7 +46,7 @@ def stream_of(records: list[Record], conn: int, direction: Direction) -> bytes:
     out = b""
     for r in records:
         if r.conn == conn and r.dir == direction and isinstance(r.item, Frame | DecodeError):
-            assert (r.item.offset if isinstance(r.item, DecodeError) else r.item.offset) == len(out)
+            assert r.item.offset == len(out)
             out += r.item.raw
     return out
 

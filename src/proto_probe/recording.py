@@ -88,6 +88,17 @@ EVENT_SCHEMA: Final = {
     "required": ["seq", "conn", "dir", "event", "detail", "missing"]}
 
 
+def to_ns(t: float) -> int:
+    """Seconds since the epoch to integer ns, exactly enough that `from_ns` gives ``t`` back
+    (``t * 1e9`` alone is off by up to 128 ns: doubles near 1.8e18 are 256 apart)."""
+    sec = int(t)
+    return sec * 1_000_000_000 + round((t - sec) * 1e9)
+
+
+def from_ns(ns: int) -> float:
+    return ns // 1_000_000_000 + (ns % 1_000_000_000) / 1e9
+
+
 def _json(value: Any) -> bytes:
     return json.dumps(value, separators=(",", ":"), ensure_ascii=False).encode("utf-8")
 
@@ -132,7 +143,7 @@ class McapWriter:
         self.close()
 
     def add(self, record: Record) -> None:
-        ns = round(record.t * 1e9)
+        ns = to_ns(record.t)
         seq = record.seq & 0xFFFFFFFF
         item = record.item
         w = self._writer
@@ -300,7 +311,7 @@ class _Rebuild:
         self._offsets: dict[tuple[int, Direction], int] = {}
 
     def record(self, channel: Channel, message: Message) -> Record | None:
-        t = message.log_time / 1e9
+        t = from_ns(message.log_time)
         topic = channel.topic
         if topic.startswith(RAW_PREFIX):
             if self._last_error_seq is not None and message.sequence == self._last_error_seq & 0xFFFFFFFF:
