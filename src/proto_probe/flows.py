@@ -101,7 +101,8 @@ class CaptureFlows:
         ports = profile.settings.get("ports") or {}
         self.controller_ports = frozenset(int(p) for p in ports.values()) | set(EXTRA_CONTROLLER_PORTS)
         self.notes: list[str] = []
-        self._conns: dict[tuple[Endpoint, Endpoint], _Conn] = {}
+        #: (src, sport, dst, dport) -> (connection, the sender's side, the receiver's side)
+        self._conns: dict[tuple[bytes, int, bytes, int], tuple[_Conn, _Side, _Side]] = {}
         self._undecided: list[_Conn] = []
         self._heap: list[tuple[float, int, _Conn, bool | None, Item]] = []
         self._serial = 0
@@ -115,29 +116,32 @@ class CaptureFlows:
     def packet(self, t: float, src: bytes, sport: int, dst: bytes, dport: int, seq: int, ack: int,
                flags: int, payload: bytes) -> None:
         self._now = t
-        s, d = (src, sport), (dst, dport)
-        conn = self._conns.get((s, d))
-        if flags & SYN and not flags & ACK and (conn is None or conn.ended or conn.syn_isn != seq):
-            if conn is not None and not conn.ended:
-                self._end(conn, t, "a new connection reused the addresses")
-            conn = self._open(s, d, t)
+        entry = self._conns.get((src, sport, dst, dport))
+        if flags & SYN and not flags & ACK and (entry is None or entry[0].ended or entry[0].syn_isn != seq):
+            if entry is not None and not entry[0].ended:
+                self._end(entry[0], t, "a new connection reused the addresses")
+            entry = self._open((src, sport), (dst, dport), t)
+            conn = entry[0]
             conn.client_is_a, conn.decided_by, conn.syn_isn = True, "SYN", seq
-        elif conn is None:
-            conn = self._open(s, d, t)
+        elif entry is None:
+            entry = self._open((src, sport), (dst, dport), t)
             if flags & SYN:  # SYN-ACK: the capture started during the handshake
-                conn.client_is_a, conn.decided_by = False, "SYN-ACK"
+                entry[0].client_is_a, entry[0].decided_by = False, "SYN-ACK"
+        conn, side, other = entry
         if conn.ended or conn.state == _FOREIGN:
             return
-        side = conn.sides[s]
-        other = conn.sides[d]
         if flags & RST and not side.reasm.started and conn.client_is_a is not None and side.is_a != conn.client_is_a:
             # the controller side answers the SYN with a reset, before it ever sent anything
-            self._hold(conn, t, None, ConnEvent("refused", f"{endpoint_text(s)} answered the SYN with RST"))
+            self._hold(conn, t, None, ConnEvent("refused", f"{endpoint_text(side.sender)} answered the SYN with RST"))
             self._end(conn, t, "")
             return
-        self._pieces(conn, side, side.reasm.segment(seq, payload, flags, t))
+        pieces = side.reasm.segment(seq, payload, flags, t)
+        if pieces:
+            self._pieces(conn, side, pieces)
         if flags & ACK and other.reasm.started:
-            self._pieces(conn, other, other.reasm.acked(ack, t))
+            pieces = other.reasm.acked(ack, t)
+            if pieces:
+                self._pieces(conn, other, pieces)
         if flags & RST:
             self._pieces(conn, other, other.reasm.finish(t))
             self._end(conn, t, f"reset by {self._role(conn, side)}")
@@ -145,11 +149,12 @@ class CaptureFlows:
             self._end(conn, t, "closed")
         elif conn.state == _UNDECIDED:
             self._maybe_foreign(conn)
-        self._release()
+        if self._heap:
+            self._release()
 
     def finish(self) -> None:
         """End of the capture: every connection delivers what it still holds."""
-        for conn in list(dict.fromkeys(self._conns.values())):
+        for conn in list({id(e[0]): e[0] for e in self._conns.values()}.values()):
             if conn.ended or conn.state == _FOREIGN:
                 continue
             for side in conn.sides.values():
@@ -170,12 +175,14 @@ class CaptureFlows:
 
     # -- connections -----------------------------------------------------------------------
 
-    def _open(self, s: Endpoint, d: Endpoint, t: float) -> _Conn:
+    def _open(self, s: Endpoint, d: Endpoint, t: float) -> tuple[_Conn, _Side, _Side]:
         conn = _Conn(s, d, t, self.profile.max_payload)
-        self._conns[(s, d)] = self._conns[(d, s)] = conn
+        a, b = conn.sides[s], conn.sides[d]
+        entry = self._conns[(*s, *d)] = (conn, a, b)
+        self._conns[(*d, *s)] = (conn, b, a)
         self._undecided.append(conn)
         self._hold(conn, t, None, ConnEvent("open", ""))  # detail filled in when handed out
-        return conn
+        return entry
 
     def _end(self, conn: _Conn, t: float, detail: str) -> None:
         for side in conn.sides.values():
@@ -290,6 +297,9 @@ class CaptureFlows:
         conn.held.clear()
 
     def _push(self, t: float, conn: _Conn, side_is_a: bool | None, item: Item) -> None:
+        if not self._heap and not self._undecided:  # nothing held back: straight out, in order
+            self._out.append(self._record(t, conn, side_is_a, item))
+            return
         heapq.heappush(self._heap, (t, self._serial, conn, side_is_a, item))
         self._serial += 1
 

@@ -44,6 +44,7 @@ SUPPORTED_LINKTYPES: Final = frozenset({LINKTYPE_ETHERNET, LINKTYPE_LINUX_SLL, L
 ETH_IPV4: Final = 0x0800
 ETH_IPV6: Final = 0x86DD
 _VLAN: Final = frozenset({0x8100, 0x88A8, 0x9100})
+_ETH_IP: Final = frozenset({b"\x08\x00", b"\x86\xdd"})
 _IPV6_EXT: Final = frozenset({0, 43, 60})  #: hop-by-hop, routing, destination options
 _IPV6_FRAGMENT: Final = 44
 _IPV6_AH: Final = 51
@@ -97,7 +98,10 @@ def ip_offset(linktype: int, data: bytes) -> int:
 
 def tcp_segment(linktype: int, data: bytes, stats: Stats) -> Segment | None:
     """(src, sport, dst, dport, seq, ack, flags, payload) of a TCP packet, else None."""
-    off = ip_offset(linktype, data)
+    if linktype == LINKTYPE_ETHERNET and len(data) >= 14 and data[12:14] in _ETH_IP:
+        off = 14  # the common case, without the call
+    else:
+        off = ip_offset(linktype, data)
     if off < 0 or len(data) < off + 20:
         stats.non_tcp += 1
         return None

@@ -124,6 +124,8 @@ class Reassembler:
         return self._next + rel
 
     def segment(self, seq: int, payload: bytes, flags: int, t: float) -> list[Piece]:
+        if not payload and not flags & (SYN | FIN | RST) and self._origin is not None:
+            return []  # a pure ACK carries nothing for this direction (the fast path: half the packets)
         if self.ended:
             self.ignored += len(payload)
             return []
@@ -151,6 +153,8 @@ class Reassembler:
         if self._origin is None or self.ended:
             return []
         upto = self.offset_of(ack)
+        if upto <= self._next:
+            return []  # nothing acknowledged beyond what was delivered (the usual case)
         if self._fin_at is not None:
             upto = min(upto, self._fin_at)  # the FIN itself takes one sequence number
         out: list[Piece] = []

@@ -10,16 +10,31 @@ offsets, for a decoder restarted after a gap in a capture.
 from __future__ import annotations
 
 import dataclasses
+import json
+from typing import Any
 
 from .frame import DecodeError, Frame, FrameDecoder, PayloadNotJson, parse_payload
 
 Item = Frame | DecodeError
 
 
+def _reject_constant(name: str) -> Any:
+    raise ValueError(f"{name} is not JSON")
+
+
+#: the same strict parser as `frame.parse_payload`, built once (json.loads with options builds one per call)
+_STRICT = json.JSONDecoder(parse_constant=_reject_constant)
+
+
 def check_payload(frame: Frame) -> Item:
     """The frame, or the `PayloadError` its payload makes of it."""
     if not frame.payload:
         return frame
+    try:  # the fast path: valid JSON, as almost every payload is
+        _STRICT.decode(frame.payload.decode("utf-8"))
+        return frame
+    except (ValueError, RecursionError):
+        pass  # let parse_payload say exactly what is wrong
     try:
         _, error = parse_payload(frame)
     except RecursionError:

@@ -1,0 +1,102 @@
+"""pcap / pcapng decoding speed on one core: packets/s through the whole path.
+
+Target (issue: recorder): >= 100,000 packets/s.  The capture is generated here (Ethernet,
+IPv4, TCP, packed with struct and written with scapy's raw writers): ``--conns`` connections
+doing request/reply with frames of the protocol, each frame in its own segment, every data
+segment followed by the peer's pure ACK, as on a real link.  Timed: `pcap.read_capture`, i.e.
+scapy's raw reader, our header parsing, TCP reassembly, frame decoding with the JSON payload
+check, records in time order.  Best of ``--repeat`` runs.
+
+    python bench/bench_pcap.py [--packets N] [--conns N]
+"""
+
+from __future__ import annotations
+
+import argparse
+import struct
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from scapy.utils import RawPcapNgWriter, RawPcapWriter
+
+from proto_probe.catalog import load_profile
+from proto_probe.frame import encode
+from proto_probe.pcap import read_capture
+
+ETH = bytes.fromhex("020000000002" "020000000001" "0800")
+
+
+def packet(src: int, dst: int, sport: int, dport: int, seq: int, ack: int, flags: int, data: bytes) -> bytes:
+    tcp = struct.pack(">HHIIBBHHH", sport, dport, seq, ack, 5 << 4, flags, 65535, 0, 0)
+    total = 20 + len(tcp) + len(data)
+    ip = struct.pack(">BBHHHBBHII", 0x45, 0, total, 0, 0x4000, 64, 6, 0, src, dst)
+    return ETH + ip + tcp + data
+
+
+def generate(path: Path, packets: int, conns: int, pcapng: bool) -> int:
+    req = encode(0x4807, b'{"robot":1,"conveyorID":1}')
+    rep = encode(0x4808, b'{"robot":1,"conveyorID":1,"conveyor":{"encoderValue":72361.0,"speed":120.5}}')
+    client, server = 0x0A000001, 0x0A000002
+    state = [[1000 + i * 7919, 5000 + i * 104729] for i in range(conns)]
+    writer = RawPcapNgWriter(str(path)) if pcapng else RawPcapWriter(str(path))
+    writer.linktype = 1
+    writer.write_header(None)
+    t = 1765600000.0
+    n = 0
+
+    def put(data: bytes) -> None:
+        nonlocal t, n
+        t += 0.0001
+        n += 1
+        if pcapng:
+            writer.write_packet(data, sec=t)
+        else:
+            writer.write_packet(data, sec=int(t), usec=int((t % 1) * 1e6))
+
+    with writer:
+        for i in range(conns):  # handshakes
+            c, s = state[i]
+            put(packet(client, server, 40000 + i, 6001, c - 1, 0, 0x02, b""))
+            put(packet(server, client, 6001, 40000 + i, s - 1, c, 0x12, b""))
+            put(packet(client, server, 40000 + i, 6001, c, s, 0x10, b""))
+        while n < packets:
+            for i in range(conns):
+                c, s = state[i]
+                put(packet(client, server, 40000 + i, 6001, c, s, 0x18, req))
+                c += len(req)
+                put(packet(server, client, 6001, 40000 + i, s, c, 0x10, b""))
+                put(packet(server, client, 6001, 40000 + i, s, c, 0x18, rep))
+                s += len(rep)
+                put(packet(client, server, 40000 + i, 6001, c, s, 0x10, b""))
+                state[i] = [c, s]
+    return n
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--packets", type=int, default=400_000)
+    ap.add_argument("--conns", type=int, default=20)
+    ap.add_argument("--repeat", type=int, default=3)
+    args = ap.parse_args()
+    profile = load_profile()
+    with tempfile.TemporaryDirectory() as tmp:
+        for pcapng in (False, True):
+            path = Path(tmp) / ("bench.pcapng" if pcapng else "bench.pcap")
+            count = generate(path, args.packets, args.conns, pcapng)
+            best = float("inf")
+            records = 0
+            for _ in range(args.repeat):
+                t0 = time.perf_counter()
+                records = sum(1 for _ in read_capture(path, profile))
+                best = min(best, time.perf_counter() - t0)
+            rate = count / best
+            verdict = "meets" if rate >= 100_000 else "MISSES"
+            print(f"{path.suffix:8} {count:,} packets ({path.stat().st_size / 1e6:.1f} MB), {records:,} records: "
+                  f"{rate:,.0f} packets/s, {records / best:,.0f} records/s (target >= 100,000 packets/s: {verdict})")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
