@@ -9,13 +9,16 @@ import subprocess
 from pathlib import Path
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from conftest import CliRunner
 from pcapbuild import LINKS, T0, Capture, Session, write
 from proto_probe.catalog import load_profile
 from proto_probe.errors import UsageError
+from proto_probe.flows import CaptureFlows
 from proto_probe.frame import CrcMismatch, Frame, GarbageSkipped, encode
-from proto_probe.pcap import read_capture
+from proto_probe.pcap import SUPPORTED_LINKTYPES, Stats, read_capture, tcp_segment
 from proto_probe.sources import read_records
 from proto_probe.trace import ConnEvent, Direction, Record
 
@@ -273,3 +276,48 @@ def test_unknown_files_are_usage_errors(tmp_path: Path, cli: CliRunner, content:
 
 def test_direction_enum_values() -> None:
     assert [str(d) for d in Direction] == ["c2s", "s2c"]
+
+
+# -- robustness: whatever a capture holds, decoding goes on ----------------------------------
+
+
+
+@given(st.sampled_from(sorted(SUPPORTED_LINKTYPES)), st.binary(max_size=120))
+def test_header_parsing_never_raises(linktype: int, data: bytes) -> None:
+    seg = tcp_segment(linktype, data, Stats())
+    assert seg is None or len(seg) == 8
+
+
+ENDPOINTS = [(b"\x0a\x00\x00\x01", 40000), (b"\x0a\x00\x00\x02", 6001), (b"\x0a\x00\x00\x03", 50000)]
+segments = st.lists(st.tuples(st.sampled_from(ENDPOINTS), st.sampled_from(ENDPOINTS),
+                              st.integers(0, 3000) | st.integers(0, 0xFFFFFFFF), st.integers(0, 0xFFFFFFFF),
+                              st.sampled_from([0x02, 0x12, 0x10, 0x18, 0x11, 0x04, 0x14, 0x19]),
+                              st.sampled_from([b"", REQ, REP[:7], REP[7:], b"\xff" * 9, HB + CANCEL])),
+                    max_size=40)
+
+
+@settings(max_examples=200)
+@given(segments)
+def test_flows_take_any_segment_sequence(segs: list[tuple[tuple[bytes, int], tuple[bytes, int], int, int, int,
+                                                            bytes]]) -> None:
+    flows = CaptureFlows(PROFILE, max_hold=0.5)
+    out: list[Record] = []
+    for i, (src, dst, seq, ack, flags, payload) in enumerate(segs):
+        if src == dst:
+            continue
+        flows.packet(T0 + i * 0.1, src[0], src[1], dst[0], dst[1], seq, ack, flags, payload)
+        out += flows.drain()
+    flows.finish()
+    out += flows.drain()
+    assert [r.seq for r in out] == list(range(len(out)))
+    assert all(r.dir is not None or isinstance(r.item, ConnEvent) for r in out)
+
+
+@settings(max_examples=30)
+@given(st.binary(min_size=1, max_size=400))
+def test_a_damaged_capture_never_raises(tmp_path_factory: pytest.TempPathFactory, junk: bytes) -> None:
+    path = write(tmp_path_factory.mktemp("junk") / "x.pcap", request_reply_session().packets)
+    data = path.read_bytes()
+    path.write_bytes(data[:60] + junk + data[60:])  # a damaged record after the first packet
+    recs = records(path)
+    assert isinstance(recs, list)
