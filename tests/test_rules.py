@@ -11,6 +11,8 @@ from collections.abc import Callable, Iterable
 from typing import ClassVar
 
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from proto_probe.catalog import load_profile
 from proto_probe.findings import Finding
@@ -733,3 +735,61 @@ def test_every_case_helper_payload_is_schema_valid() -> None:
     assert profile.messages[0x4832].validate(position_reply(payload(0x4830))) == []
     assert profile.messages[0x483C].validate(waitpoint_reply(payload(0x483A))) == []
 
+
+
+# -- robustness: whatever arrives, findings and never an exception ------------------------------
+_WORDS = sorted(load_profile().messages) + [0x9999, 0x0000]
+_json_values = st.recursive(
+    st.one_of(st.none(), st.booleans(), st.integers(-5, 2**64), st.floats(allow_nan=False, allow_infinity=False),
+              st.text(max_size=4)),
+    lambda inner: st.one_of(st.lists(inner, max_size=7), st.dictionaries(
+        st.sampled_from(["robot", "conveyorID", "posNum", "type", "time", "result", "status", "pos", "posDeg",
+                         "position", "posToMove", "value", "conveyor", "sensorPos", "identification", "x"]),
+        inner, max_size=6)), max_leaves=12)
+
+
+@st.composite
+def _bodies(draw: st.DrawFn, command: int) -> object:
+    if draw(st.booleans()):
+        try:
+            body = payload(command)
+        except KeyError:
+            return draw(_json_values)
+        for key in draw(st.lists(st.sampled_from(sorted(body)), max_size=2)):
+            body[key] = draw(_json_values)
+        return body
+    return draw(_json_values)
+
+
+_steps = st.one_of(
+    st.tuples(st.just("frame"), st.sampled_from(_WORDS), st.sampled_from([C2S, S2C]), st.integers(1, 3),
+              st.floats(0, 3)).flatmap(lambda t: st.tuples(st.just(t), _bodies(t[1]))),
+    st.tuples(st.just(("raw",)), st.binary(max_size=40)),
+    st.tuples(st.just(("event",)), st.tuples(st.sampled_from(["open", "close", "half_close", "gap", "refused"]),
+                                             st.integers(1, 3), st.sampled_from([None, C2S, S2C]))),
+)
+
+
+@settings(max_examples=150, suppress_health_check=[HealthCheck.too_slow])
+@given(st.lists(_steps, max_size=40))
+def test_engine_never_raises_and_no_rule_crashes(steps: list[tuple[object, object]]) -> None:
+    tr = Trace()
+    for head, body in steps:
+        kind = head[0]  # type: ignore[index]
+        if kind == "frame":
+            _, command, direction, conn, dt = head  # type: ignore[misc]
+            tr.frame(command, body, direction, conn, dt=dt)
+        elif kind == "raw":
+            tr.raw(body, C2S)  # type: ignore[arg-type]
+        else:
+            event, conn, direction = body  # type: ignore[misc]
+            tr.event(event, conn, direction if event in ("gap", "half_close") else None)
+    engine = tr.engine()
+    findings = engine.run(tr.records)
+    assert all(f.rule != CRASH_RULE for f in findings), [str(f) for f in findings if f.rule == CRASH_RULE]
+    ids = {r.id for r in engine.rules}
+    for f in findings:
+        assert f.rule in ids and f.severity in ("error", "warning") and f.message
+        assert all(0 <= n < len(tr.records) for n in f.frames)
+    for counts in engine.coverage.rules.values():
+        assert 0 <= counts["failed"] <= counts["checked"]

@@ -15,12 +15,21 @@ from typing import Any, Final
 import orjson
 
 from .catalog import MessageSpec, Profile, SchemaIssue, hexword
-from .frame import Frame, PayloadError, parse_payload
+from .frame import Frame, PayloadError, PayloadNotJson, parse_payload
 from .trace import Direction, Record
 from .validation import SchemaChecker
 
 #: bounded caches: a recording of unique payloads must not grow memory without limit
 CACHE_LIMIT: Final = 65536
+#: an issue's text is cut here (jsonschema quotes the offending value whole)
+ISSUE_TEXT_LIMIT: Final = 300
+TOO_DEEP: Final = SchemaIssue("", "payload nested too deeply to validate")
+
+
+def _shorten(issue: SchemaIssue) -> SchemaIssue:
+    if len(issue.message) <= ISSUE_TEXT_LIMIT:
+        return issue
+    return SchemaIssue(issue.path, issue.message[:ISSUE_TEXT_LIMIT] + "...")
 
 
 @dataclass(frozen=True, slots=True)
@@ -112,14 +121,17 @@ class MessageReader:
             return Message(record, command, None, payload)
         key = (command, item.payload)
         issues = self._verdicts.get(key)
-        if issues is None:
-            issues = () if self.checker(spec).accepts(payload) else None
-        if issues != ():
-            # a rejected payload is read again with the json module (exact integers beyond
-            # 64 bits) and explained by jsonschema
-            payload = parse_payload(item)[0]
+        try:
             if issues is None:
-                issues = self.checker(spec).explain(payload)
+                issues = () if self.checker(spec).accepts(payload) else None
+            if issues != ():
+                # a rejected payload is read again with the json module (exact integers beyond
+                # 64 bits) and explained by jsonschema
+                payload = parse_payload(item)[0]
+                if issues is None:
+                    issues = tuple(_shorten(i) for i in self.checker(spec).explain(payload))
+        except RecursionError:  # validators recurse with the payload's nesting
+            issues = (TOO_DEEP,)
         if key not in self._verdicts:
             if len(self._verdicts) >= self._limit:
                 self._verdicts.clear()
@@ -138,7 +150,11 @@ class MessageReader:
         except orjson.JSONDecodeError:
             # orjson is stricter than the decoder's json module in corners (lone surrogates,
             # integers beyond 64 bits); the json module has the last word and the precise message
-            result = parse_payload(frame)
+            try:
+                result = parse_payload(frame)
+            except RecursionError:  # deeper than the json module's recursion allows
+                result = None, PayloadNotJson(frame.offset, frame.raw, "JSON text",
+                                              "arrays or objects nested too deeply to parse", frame.command)
         if len(self._parsed) >= self._limit:
             self._parsed.clear()
         self._parsed[data] = result
