@@ -738,7 +738,7 @@ def test_every_case_helper_payload_is_schema_valid() -> None:
 
 
 # -- robustness: whatever arrives, findings and never an exception ------------------------------
-_WORDS = sorted(load_profile().messages) + [0x9999, 0x0000]
+_WORDS = [*sorted(load_profile().messages), 0x9999, 0x0000]
 _json_values = st.recursive(
     st.one_of(st.none(), st.booleans(), st.integers(-5, 2**64), st.floats(allow_nan=False, allow_infinity=False),
               st.text(max_size=4)),
