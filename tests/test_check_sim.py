@@ -120,3 +120,18 @@ def test_check_cli_on_sim_recordings(cli: CliRunner, clean_files: tuple[Path, Pa
     proc = cli("check", str(bad), "--timeout", str(CHECK_TIMEOUT), "--junit", str(tmp_path / "j.xml"))
     assert proc.returncode == 1
     assert proc.stdout.splitlines()[0].startswith("STATE-COPY (error, 5 findings)")
+
+
+@pytest.mark.parametrize("fault", ["", "copy-noop", "bad-reply-crc", "close-on-malformed", "split-replies"])
+def test_recorded_through_the_proxy(fault: str, tmp_path: Path) -> None:
+    """The same session recorded by the recording proxy between client and sim."""
+    from proto_probe.proxy import running_proxy
+
+    faults = (fault,) if fault else ()
+    path = tmp_path / "proxy.mcap"
+    with running_sim(faults=faults, reply_delay=1.5) as sim, \
+            running_proxy((sim.host, sim.port), path) as proxy:
+        run_session((proxy.host, proxy.port), lambda c: commissioning(c, malformed=fault in MALFORMED))
+    findings = check(path)
+    expected = EXPECTED[fault] if fault else set()
+    assert found(findings) == expected, [str(f) for f in findings]
