@@ -131,6 +131,13 @@ class Driver:
                     out += self.request(request).findings
         return out
 
+    def workflow_allows(self, command: int, conveyor: int) -> bool:
+        """Whether behavior.md's workflows allow this request now (sensor calibration needs a sensor)."""
+        if command not in self.plan.sensor_calibration:
+            return True
+        group, path, value = self.plan.sensor_identification
+        return bool(self.model.value_of(conveyor, group, path) == value)
+
     def finding(self, rule: str, command: int | str | None, message: str, frames: tuple[int, ...] = (),
                 severity: Severity | None = None) -> Finding:
         spec = self.plan.rules[rule]

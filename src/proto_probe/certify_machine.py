@@ -7,7 +7,9 @@ come from the catalog's schemas (`strategies`), with the touched ids only.  Prec
 behavior.md's workflows: sensor calibration only with sensor identification, a calibration point
 recorded at most once per attempt, 0x4837 right after a 0x4831, robot motion only when allowed.
 
-The model and the shared rules check every exchange; a new error finding (any finding with
+After each request the groups of stored state it may change are read back (the invariants: set
+then inquire, copy, clear, calibration points, taught poses); the model and the shared rules
+check every exchange; a new error finding (any finding with
 --strict) fails the example, Hypothesis shrinks it to a minimal sequence, and the requests of the
 last failing run, reset included, become the reproduction.  Shrinking re-runs examples against
 the live target, so it has a time budget; after it, only the final replay talks to the target.
@@ -88,8 +90,7 @@ class Explorer:
         cal = self.plan.model.calibration
         conveyors = list(self.ids.conveyors)
         if kind in self.plan.sensor_calibration:
-            group, path, value = self.plan.sensor_identification
-            return [c for c in conveyors if model.value_of(c, group, path) == value]
+            return [c for c in conveyors if self.driver.workflow_allows(kind, c)]
         if kind == cal.record:
             return [c for c in conveyors if (pts := model.points(c)) is not None and cal.points - pts]
         return conveyors
@@ -116,8 +117,20 @@ class Explorer:
         before = self.plan.inquire_before_move.get(kind)
         if before is not None:
             self.driver.request(Request(before, {"robot": self.ids.robot, "conveyorID": conveyor}))
-        self.driver.request(Request(kind, payload))
+        result = self.driver.request(Request(kind, payload))
+        if result.answer is not None:
+            self._check(kind, payload, conveyor)
         self._judge(mark)
+
+    def _check(self, kind: int, payload: Any, conveyor: int) -> None:
+        """The invariants: read back what the request may have changed (the model compares)."""
+        _, _, dst = self.plan.model.copy
+        where = payload.get(dst, conveyor) if kind == self.plan.model.copy[0] else conveyor
+        for group in self.plan.affected(kind):
+            key = payload.get(group.key) if group.key else None
+            for request in self.plan.inquiries(group, self.ids, where, key):
+                if self.driver.workflow_allows(request.command, where):
+                    self.driver.request(request)
 
     def begin_example(self, data: st.DataObject) -> set[int]:
         ctx = current_build_context()

@@ -167,6 +167,31 @@ class Plan:
     def rule(self, rule_id: str) -> CertifyRule:
         return self.rules[rule_id]
 
+    def affected(self, command: int) -> list[Group]:
+        """The stored groups a request of this command may change (read back to check it did right)."""
+        m = self.model
+        names = {g.name for g in m.groups.values() if g.set == command}
+        for effect in m.effects.get(command, ()):
+            names |= set(effect.forget) | ({effect.learn[0]} if effect.learn else set())
+        cal = m.calibration
+        if command == m.teach.command:
+            names.add(m.teach.group)
+        if command in (cal.record, cal.clear, cal.cancel):
+            names.add(cal.readback)
+        if command in (m.clear, m.copy[0]):
+            names |= {g.name for g in m.groups.values() if g.parameter}
+        return [g for g in m.groups.values() if g.name in names]
+
+    def inquiries(self, group: Group, ids: Ids, conveyor: int, key: Any = None) -> list[Request]:
+        """The requests reading a group back (every record of a keyed group unless ``key``)."""
+        spec = self.profile.messages[group.inquire]
+        base = {"robot": ids.robot, "conveyorID": conveyor}
+        if group.key is None:
+            return [Request(group.inquire, ordered(base, spec.schema))]
+        prop = spec.schema["properties"][group.key]
+        keys = [key] if key is not None else range(prop["minimum"], prop["maximum"] + 1)
+        return [Request(group.inquire, ordered({**base, group.key: k}, spec.schema)) for k in keys]
+
     @property
     def sensor_setting(self) -> tuple[int | None, dict[str, Any]]:
         """The set command and the payload part that switch sensor identification on."""

@@ -28,7 +28,7 @@ from hypothesis import strategies as st
 
 from .catalog import hexword
 from .certify_driver import Blame, Driver
-from .certify_plan import FramingCase, Group, Ids, Plan, Request, Step, build_request, fill, merged, ordered
+from .certify_plan import FramingCase, Ids, Plan, Request, Step, build_request, fill, merged, ordered
 from .client import json_bytes
 from .findings import Finding
 from .frame import SYNC, Frame, encode
@@ -186,33 +186,10 @@ class Robustness:
         out: list[Finding] = []
         for group in groups:
             for conveyor in self.ids.conveyors:
-                for payload in self._inquiries(group, conveyor):
-                    out += self.driver.request(Request(group.inquire, payload), blame=blame).findings
+                for request in self.plan.inquiries(group, self.ids, conveyor):
+                    if self.driver.workflow_allows(request.command, conveyor):
+                        out += self.driver.request(request, blame=blame).findings
         return out
-
-    def _inquiries(self, group: Group, conveyor: int) -> list[dict[str, Any]]:
-        spec = self.plan.profile.messages[group.inquire]
-        base = {"robot": self.ids.robot, "conveyorID": conveyor}
-        if group.key is None:
-            return [ordered(base, spec.schema)]
-        prop = spec.schema["properties"][group.key]
-        return [ordered({**base, group.key: k}, spec.schema) for k in range(prop["minimum"], prop["maximum"] + 1)]
-
-    def _affected(self, command: int | None) -> list[Group]:
-        m = self.plan.model
-        if command is None:
-            return []
-        names = {g.name for g in m.groups.values() if g.set == command}
-        for effect in m.effects.get(command, ()):
-            names |= set(effect.forget) | ({effect.learn[0]} if effect.learn else set())
-        cal = m.calibration
-        if command == m.teach.command:
-            names.add(m.teach.group)
-        if command in (cal.record, cal.clear, cal.cancel):
-            names.add(cal.readback)
-        if command in (m.clear, m.copy[0]):
-            names |= {g.name for g in m.groups.values() if g.parameter}
-        return [g for g in m.groups.values() if g.name in names]
 
     def _run(self, case: Case) -> CaseLog:
         d = self.driver
@@ -281,7 +258,7 @@ class Robustness:
             d.client.close()
             d.ensure_connected()
         if d.client.connected:
-            findings += self._read_back(self._affected(command),
+            findings += self._read_back(self.plan.affected(command) if command is not None else [],
                                         Blame("ROBUST-STATE", command, f"after {case.name}"))
         entry.findings = sorted({f.rule for f in own + findings})
         return entry

@@ -93,10 +93,14 @@ def run(args: argparse.Namespace) -> int:
     for out in (args.report, args.junit, args.record, args.save_reproduction):
         if out is not None and not Path(out).resolve().parent.is_dir():
             raise UsageError(f"cannot write {out}: no such directory")
-    if args.reproduce is not None and not Path(args.reproduce).is_file():
-        raise UsageError(f"cannot read reproduction file {args.reproduce}: no such file")
+    seed = args.seed
+    if args.reproduce is not None:
+        from ..certify_repro import read_reproduction
+
+        repro = read_reproduction(args.reproduce)  # a bad file is a usage error before connecting
+        seed = repro.seed if seed is None else seed
     options = CertifyOptions(
-        target=target, profile=args.profile, seed=args.seed, examples=args.examples, steps=args.steps,
+        target=target, profile=args.profile, seed=seed, examples=args.examples, steps=args.steps,
         robot=args.robot, conveyors=tuple(args.conveyor or (8, 9)), allow_motion=args.allow_motion,
         strict=args.strict, record=Path(args.record) if args.record else None, timeout=args.timeout,
         rate=args.rate, idle=args.idle, phases=tuple(p.strip() for p in args.phases.split(",") if p.strip()),
