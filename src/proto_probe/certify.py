@@ -256,7 +256,8 @@ class Certification:
         return ""
 
     def run_scenario(self, scenario: Scenario) -> UnitResult:
-        self._phase = "scenarios"
+        if self.phase_status.get("scenarios") != "running":
+            self._start_phase("scenarios")
         why = self.applicable(scenario)
         if why:
             result = UnitResult(scenario.id, scenario.title, "skipped", why)
@@ -280,7 +281,7 @@ class Certification:
                 skipped.append(f"{spec.hex} moves the robot")
                 continue
             d.request(request, expect=step.expect)
-        failing = self._failing(self.log.since(mark))
+        failing = self.failing(self.log.since(mark))
         result = UnitResult(scenario.id, scenario.title, "fail" if failing else "pass",
                             "; ".join(f"skipped {s}" for s in skipped), failing)
         if failing:
@@ -290,7 +291,6 @@ class Certification:
         return result
 
     def run_scenarios(self) -> list[UnitResult]:
-        self._start_phase("scenarios")
         return [self.run_scenario(s) for s in self.plan.scenarios]
 
     def run_exploration(self) -> ExplorationResult:
@@ -301,7 +301,7 @@ class Certification:
                             allow_motion=o.allow_motion, strict=o.strict, shrink_time=o.shrink_time,
                             progress=self._progress)
         self.exploration = result = explorer.run()
-        failing = self._failing(self.log.since(mark))
+        failing = self.failing(self.log.since(mark))
         if result.reproduction is not None and result.failing:
             self.repro_cases.append(case_of("exploration (shrunk)", result.reproduction, result.failing))
         self.units.append(UnitResult("exploration", f"{result.examples} examples, seed {self.seed}",
@@ -317,7 +317,7 @@ class Certification:
             runner.run()
         finally:
             self.robustness = runner.log
-        failing = self._failing(self.log.since(mark))
+        failing = self.failing(self.log.since(mark))
         if failing:
             self.repro_cases.append(case_of("robustness", self.driver.sent, failing))
         self.units.append(UnitResult("robustness", f"{len(runner.log)} cases", "fail" if failing else "pass",
@@ -343,7 +343,7 @@ class Certification:
             mark = self.log.mark()
             for step in case.steps:
                 self._replay(step)
-            failing = self._failing(self.log.since(mark))
+            failing = self.failing(self.log.since(mark))
             result = UnitResult(case.name, f"{len(case.steps)} steps", "fail" if failing else "pass", "", failing)
             self.units.append(result)
             out.append(result)
@@ -380,7 +380,7 @@ class Certification:
         return (f.rule in self._shared_ids and f.rule not in self.plan.robustness.shared_rules_kept
                 and bool(self.driver.deliberate.intersection(f.frames)))
 
-    def _failing(self, findings: list[Finding]) -> list[Finding]:
+    def failing(self, findings: list[Finding]) -> list[Finding]:
         out, seen = [], set()
         for f in findings:
             key = self.log.key(f)
