@@ -32,11 +32,12 @@ PROFILE = load_profile()
 QUICK = ("--seed", "1", "--examples", "3", "--idle", "0.2")
 
 
-def certify_proc(*args: str, timeout: float = 240) -> subprocess.CompletedProcess[str]:
+def certify_proc(*args: str, timeout: float = 240, cwd: Path = REPO) -> subprocess.CompletedProcess[str]:
     env = {**os.environ, "PYTHONPATH": str(SRC)}
     env.pop("PROTO_PROBE_DEBUG", None)
+    env.pop("HYPOTHESIS_STORAGE_DIRECTORY", None)
     return subprocess.run([sys.executable, "-m", "proto_probe", "certify", *args], capture_output=True, text=True,
-                          timeout=timeout, env=env, cwd=REPO)
+                          timeout=timeout, env=env, cwd=cwd)
 
 
 @contextmanager
@@ -65,9 +66,14 @@ def c2s_payloads(path: Path) -> list[tuple[int, Any]]:
 
 def test_the_default_run_passes_the_built_in_sim(tmp_path: Path) -> None:
     report, junit, md = tmp_path / "r.json", tmp_path / "r.xml", tmp_path / "r.md"
-    proc = certify_proc("--seed", "7", "--record", str(tmp_path / "s.mcap"), "--report", str(report),
-                        "--junit", str(junit))
+    work = tmp_path / "work"
+    work.mkdir()
+    proc = certify_proc("--seed", "7", "--report", str(report), "--junit", str(junit), cwd=work)
     assert proc.returncode == 0, proc.stdout + proc.stderr
+    [recording] = work.iterdir()  # the timestamped recording, and nothing else (no .hypothesis)
+    assert recording.name.startswith("certify-") and recording.suffix == ".mcap"
+    heartbeats = [r for r in read_records(recording, PROFILE) if r.dir == Direction.C2S and r.command == 0x7266]
+    assert len(heartbeats) >= 4  # across the keep-alive idle (3 s, the built-in sim drops at 2 s)
     assert "seed 7" in proc.stderr.splitlines()[0]  # printed at the start
     doc = json.loads(report.read_text())
     assert [f for f in doc["findings"] if f["severity"] == "error"] == []
@@ -81,7 +87,8 @@ def test_the_default_run_passes_the_built_in_sim(tmp_path: Path) -> None:
     assert requests <= sent  # every request the robot allows was exercised
     assert doc["coverage"]["rules"]["MODEL-SET-INQUIRE"]["checked"] > 0
     assert doc["coverage"]["rules"]["PAIR-REPLY"]["checked"] > 1000
-    assert {u["id"]: u["status"] for u in doc["units"]}["move-to-taught"] == "skipped"
+    units = {u["id"]: u["status"] for u in doc["units"]}
+    assert units["move-to-taught"] == "skipped" and units["heartbeat-keepalive"] == "pass"
     suite = ET.parse(junit).getroot()
     assert suite.tag == "testsuites" and int(suite.get("failures", "-1")) == 0
     assert {c.get("name") for c in suite.iter("testcase")} >= {"REPLY-SCHEMA", "MODEL-COPY", "ROBUST-STATE"}

@@ -32,7 +32,7 @@ from .catalog import hexword
 from .certify_driver import Driver, Sent
 from .certify_plan import Plan, Request, ordered
 from .findings import Finding
-from .strategies import from_schema, pinned
+from .strategies import from_schema, pinned, private_storage
 
 
 class ConformanceFailure(AssertionError):
@@ -190,7 +190,8 @@ class Explorer:
                           suppress_health_check=list(HealthCheck), verbosity=Verbosity.quiet,
                           report_multiple_bugs=False)
         try:
-            run_state_machine_as_test(seeded, settings=config)  # type: ignore[no-untyped-call]
+            with private_storage():
+                run_state_machine_as_test(seeded, settings=config)  # type: ignore[no-untyped-call]
         except ConformanceFailure as exc:
             self.result.failing = exc.findings
         except Flaky:

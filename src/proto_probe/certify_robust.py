@@ -33,7 +33,7 @@ from .client import json_bytes
 from .findings import Finding
 from .frame import SYNC, Frame, encode
 from .safety import Gate
-from .strategies import broken_at, from_schema, mutation_sites, pinned
+from .strategies import broken_at, from_schema, mutation_sites, pinned, private_storage
 from .trace import ConnEvent, Direction, Record
 
 _NO_SYNC = bytes(b for b in range(256) if b != SYNC[0])
@@ -149,7 +149,8 @@ def drawn_values(plan: Plan, ids: Ids, gate: Gate, seed_value: int) -> tuple[lis
                     doc = merged(doc, sensor_on)
                 setup.append(Request(group.set, ordered(doc, spec.schema)))
 
-    seed(seed_value)(draw)()
+    with private_storage():
+        seed(seed_value)(draw)()
     return cases, setup
 
 
