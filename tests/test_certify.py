@@ -120,7 +120,7 @@ def fault_runs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, tuple[int,
 
 @pytest.mark.parametrize("fault", DEFECTS, ids=lambda f: f.name)
 def test_every_fault_is_reported_on_its_command(fault: Fault, fault_runs: dict[str, Any]) -> None:
-    code, doc, stderr = fault_runs[fault.name]
+    code, doc, _ = fault_runs[fault.name]
     findings = doc["findings"]
     if fault.command is None:  # close-on-malformed: named by the malformed frame certify sent
         closed = [f for f in findings if f["rule"] in ("CONN-CLOSED-ON-MALFORMED", "ROBUST-DISCONNECT")]

@@ -425,6 +425,10 @@ class Certification:
         findings, aside = self.log.roll_up(frozenset(self.driver.deliberate), self.plan.robustness.shared_rules_kept)
         coverage = Coverage()
         coverage.merge(self.engine.coverage)
+        for f in aside:  # failures about our own broken bytes are not the controller's
+            counts = coverage.rules.get(f.rule)
+            if counts is not None and counts.get("failed", 0) > 0:
+                counts["failed"] -= 1
         coverage.merge(self.driver.coverage)
         for rule in self.plan.rules:
             coverage.rules.setdefault(rule, {"checked": 0, "failed": 0})
