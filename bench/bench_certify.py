@@ -23,7 +23,8 @@ from hypothesis import HealthCheck, Phase, given, settings
 from hypothesis import strategies as st
 
 from proto_probe.catalog import load_profile
-from proto_probe.certify import Certification, CertifyOptions
+from proto_probe.certify import Certification
+from proto_probe.certify_options import CertifyOptions
 from proto_probe.client import Client, TraceSink
 from proto_probe.sim.server import running_sim
 from proto_probe.strategies import from_schema

@@ -70,7 +70,7 @@ class _Run:
 
     def __init__(self, config: pytest.Config) -> None:
         from .catalog import DEFAULT_PROFILE, load_profile
-        from .certify import DEFAULT_EXAMPLES, CertifyOptions
+        from .certify_options import DEFAULT_EXAMPLES, CertifyOptions
         from .certify_plan import load_plan
         from .commands.certify import parse_target
 

@@ -42,7 +42,7 @@ def _number(kind: type, minimum: float, what: str) -> Any:
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
-    from ..certify import DEFAULT_EXAMPLES, DEFAULT_SHRINK_TIME, DEFAULT_STEPS, PHASES
+    from ..certify_options import DEFAULT_EXAMPLES, DEFAULT_SHRINK_TIME, DEFAULT_STEPS, PHASES
 
     seconds = _number(float, 0.001, "a positive number of seconds")
     parser.add_argument("target", metavar="HOST:PORT", nargs="?",
@@ -83,7 +83,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..certify import Certification, CertifyOptions
+    from ..certify import Certification
+    from ..certify_options import CertifyOptions
     from ..report import report_format, write_junit, write_report
     from ..report.terminal import render_terminal
 
