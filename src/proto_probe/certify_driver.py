@@ -27,6 +27,9 @@ from .trace import Record
 MAX_FAILURES = 2  #: requests of one command left unanswered (or answered broken) before it is quarantined
 
 
+RECONNECT_DELAYS = (0.2, 0.5, 1.0)  #: waits between the attempts to open a new connection
+
+
 class TargetLost(ConnectionError):
     """The controller closed the connection and refuses a new one."""
 
@@ -152,12 +155,17 @@ class Driver:
     # -- the connection ---------------------------------------------------------------------------
 
     def ensure_connected(self) -> None:
+        """Reconnect after the connection ended (a controller may need a moment to free its slot)."""
         if self.client.connected:
             return
-        try:
-            self.client.connect()
-        except TargetUnreachable as exc:
-            raise TargetLost(f"the controller closed the connection and refuses a new one: {exc}") from None
+        for delay in RECONNECT_DELAYS:
+            try:
+                self.client.connect()
+                return
+            except TargetUnreachable as exc:
+                error = exc
+            self.client.idle(delay)
+        raise TargetLost(f"the connection ended and the controller refuses a new one: {error}") from None
 
     # -- requests ---------------------------------------------------------------------------------
 

@@ -42,7 +42,7 @@ def _number(kind: type, minimum: float, what: str) -> Any:
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
-    from ..certify_options import DEFAULT_EXAMPLES, DEFAULT_SHRINK_TIME, DEFAULT_STEPS, PHASES
+    from ..certify_options import BUILTIN_IDLE, DEFAULT_EXAMPLES, DEFAULT_SHRINK_TIME, DEFAULT_STEPS, PHASES
 
     seconds = _number(float, 0.001, "a positive number of seconds")
     parser.add_argument("target", metavar="HOST:PORT", nargs="?",
@@ -73,7 +73,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help="send at most R requests per second")
     parser.add_argument("--idle", type=seconds, metavar="S",
                         help="the keep-alive scenario's idle period (default the controller's timeout + 1 s; "
-                             f"{3.0:g} s against the built-in sim)")
+                             f"{BUILTIN_IDLE:g} s against the built-in sim)")
     parser.add_argument("--phases", metavar="LIST", default=",".join(PHASES),
                         help=f"comma-separated phases to run (default {','.join(PHASES)})")
     parser.add_argument("--scenario", action="append", metavar="ID", help="run only these scenarios (repeatable)")
