@@ -11,6 +11,7 @@ import socket
 import subprocess
 import sys
 import threading
+import time
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -228,6 +229,41 @@ def test_unreachable_upstream_closes_the_client_and_the_proxy_keeps_serving(tmp_
     refused = back[1].item
     assert isinstance(refused, ConnEvent) and "unreachable" in refused.detail and str(address[1]) in refused.detail
     assert sum("refused" in line for line in lines) == 3
+
+
+def test_a_slow_reader_is_relayed_with_flow_control_and_no_loss(tmp_path: Path) -> None:
+    big = mixed_stream(random.Random(11), 200_000) * 80  # 16 MB: more than the kernel buffers hold
+
+    def script(peer: Peer) -> None:
+        peer.sock.sendall(big)  # far more than the proxy's buffers: it must pause reading, not drop
+        peer.sock.shutdown(socket.SHUT_WR)
+        peer.read_all()
+
+    with upstream(script) as up, running_proxy(up.address, tmp_path / "x.mcap") as proxy:
+        sock = socket.socket()
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 16)
+        sock.connect((proxy.host, proxy.port))
+        # the client reads nothing until the proxy has had to stop reading the upstream
+        deadline = time.monotonic() + 20
+        while proxy.stats.pauses == 0 and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert proxy.stats.pauses > 0
+        got = bytearray()
+        while chunk := sock.recv(997):  # then a slow reader: small reads
+            got += chunk
+        sock.close()
+    assert sha(bytes(got)) == sha(big)
+
+
+def test_a_lower_payload_limit_reports_long_frames_and_still_relays_them(tmp_path: Path) -> None:
+    long_frame = encode(0x4803, b'{"pad":"' + b"x" * 3000 + b'"}')
+    rec = tmp_path / "x.mcap"
+    with upstream(echo) as up, running_proxy(up.address, rec, max_payload=2000) as proxy:
+        done = run_exchange(proxy.port, long_frame + REQ, len(long_frame + REQ), random.Random(3))
+        assert bytes(done.received) == long_frame + REQ
+    items = [r.item for r in read_mcap(rec) if r.dir == Direction.C2S and not isinstance(r.item, ConnEvent)]
+    assert [type(i).__name__ for i in items] == ["LengthExceeded", "Frame"]
+    assert items[0].raw == long_frame and "length <= 2000" in str(items[0])
 
 
 # -- the command line ----------------------------------------------------------------------

@@ -64,6 +64,7 @@ class ProxyStats:
     frames: dict[Direction, int] = field(default_factory=lambda: {C2S: 0, S2C: 0})
     errors: int = 0
     records: int = 0
+    pauses: int = 0  #: times a side was not read because the other could not take more
 
     def summary(self) -> str:
         refused = f" ({self.refused} refused)" if self.refused else ""
@@ -74,8 +75,9 @@ class ProxyStats:
 class Observer:
     """Decoders per connection and direction; numbers the records in order of observation."""
 
-    def __init__(self, profile: Profile, sinks: list[RecordSink]) -> None:
+    def __init__(self, profile: Profile, sinks: list[RecordSink], max_payload: int | None = None) -> None:
         self.profile = profile
+        self.max_payload = profile.max_payload if max_payload is None else max_payload
         self.sinks = sinks
         self.stats = ProxyStats()
         self.per_conn: dict[int, ConnStats] = {}
@@ -93,7 +95,7 @@ class Observer:
         self.stats.connections += 1
         self.per_conn[conn] = ConnStats()
         for d in (C2S, S2C):
-            self._decoders[(conn, d)] = StreamDecoder(self.profile.max_payload)
+            self._decoders[(conn, d)] = StreamDecoder(self.max_payload)
         self.emit(t, conn, None, ConnEvent("open", detail))
 
     def data(self, t: float, conn: int, direction: Direction, data: bytes) -> None:
@@ -231,6 +233,7 @@ class _Side(asyncio.Protocol):
         src = self.link.source(self.direction.other)
         if src is not None and not src.is_closing():
             src.pause_reading()
+            self.link.relay.stats.pauses += 1
 
     def resume_writing(self) -> None:
         src = self.link.source(self.direction.other)
@@ -289,10 +292,10 @@ class Relay:
 
     def __init__(self, listen: Address, upstream: Address, sinks: list[RecordSink], *,
                  profile: Profile | None = None, log: Callable[[str], None] = _quiet,
-                 connect_timeout: float = 5.0) -> None:
+                 connect_timeout: float = 5.0, max_payload: int | None = None) -> None:
         self.listen = listen
         self.upstream = upstream
-        self.observer = Observer(profile or load_profile(), sinks)
+        self.observer = Observer(profile or load_profile(), sinks, max_payload)
         self.log = log
         self.connect_timeout = connect_timeout
         self.links: dict[int, _Link] = {}
@@ -345,16 +348,19 @@ async def _flush_timer(writer: McapWriter, stop: asyncio.Event) -> None:
 
 async def serve(listen: Address, upstream: Address, record: Path | None, profile: Profile, *,
                 stop: asyncio.Event, log: Callable[[str], None] = _quiet, sinks: list[RecordSink] | None = None,
-                started: Callable[[Relay], None] | None = None, connect_timeout: float = 5.0) -> ProxyStats:
+                started: Callable[[Relay], None] | None = None, connect_timeout: float = 5.0,
+                max_payload: int | None = None) -> ProxyStats:
     """Run a proxy until ``stop`` is set; the recording is finished properly whatever happens."""
     sinks = list(sinks or [])
     writer = None
+    limit = profile.max_payload if max_payload is None else max_payload
     if record is not None:
         writer = McapWriter(record, profile, {"command": "proxy", "listen": addr_text(listen),
-                                              "upstream": addr_text(upstream)})
+                                              "upstream": addr_text(upstream), "max_payload": str(limit)})
         sinks.insert(0, writer.add)
     try:
-        relay = Relay(listen, upstream, sinks, profile=profile, log=log, connect_timeout=connect_timeout)
+        relay = Relay(listen, upstream, sinks, profile=profile, log=log, connect_timeout=connect_timeout,
+                      max_payload=limit)
         await relay.start()
         if started is not None:
             started(relay)
@@ -385,7 +391,8 @@ class RunningProxy:
 @contextlib.contextmanager
 def running_proxy(upstream: Address, record: Path | str | None = None, *, listen: Address = ("127.0.0.1", 0),
                   profile: Profile | None = None, sinks: list[RecordSink] | None = None,
-                  log: Callable[[str], None] = _quiet, connect_timeout: float = 5.0) -> Iterator[RunningProxy]:
+                  log: Callable[[str], None] = _quiet, connect_timeout: float = 5.0,
+                  max_payload: int | None = None) -> Iterator[RunningProxy]:
     """A proxy running in a background thread for the duration of the ``with`` block."""
     profile = profile or load_profile()
     loop = asyncio.new_event_loop()
@@ -402,7 +409,7 @@ def running_proxy(upstream: Address, record: Path | str | None = None, *, listen
 
         try:
             await serve(listen, upstream, None if record is None else Path(record), profile, stop=stop, log=log,
-                        sinks=sinks, started=started, connect_timeout=connect_timeout)
+                        sinks=sinks, started=started, connect_timeout=connect_timeout, max_payload=max_payload)
         except BaseException as exc:
             holder["error"] = exc
             ready.set()

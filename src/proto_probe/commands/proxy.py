@@ -37,6 +37,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--record", metavar="FILE.mcap", required=True, help="MCAP recording to write")
     parser.add_argument("--connect-timeout", type=float, default=5.0, metavar="S",
                         help="seconds to wait for the upstream to accept a connection (default 5)")
+    parser.add_argument("--max-payload", type=int, metavar="N",
+                        help="longest payload a frame may declare, in bytes (default: the profile's, 65535; "
+                             "one vendor page says 2000)")
     add_profile_option(parser)
 
 
@@ -51,6 +54,8 @@ def run(args: argparse.Namespace) -> int:
     record = Path(args.record)
     if args.connect_timeout <= 0:
         raise UsageError("--connect-timeout must be positive")
+    if args.max_payload is not None and not 0 <= args.max_payload <= 65535:
+        raise UsageError(f"--max-payload must be 0-65535, got {args.max_payload}")
     import asyncio
     import signal
 
@@ -68,7 +73,7 @@ def run(args: argparse.Namespace) -> int:
 
         try:
             stats = await serve(listen, upstream, record, profile, stop=stop, log=_say, started=started,
-                                connect_timeout=args.connect_timeout)
+                                connect_timeout=args.connect_timeout, max_payload=args.max_payload)
         except OSError as exc:
             raise UsageError(f"cannot listen on {addr_text(listen)}: {exc.strerror or exc}") from None
         return stats.summary()
