@@ -10,11 +10,12 @@ a reply is the request's bytes sent back):
     socat    client -> socat TCP-LISTEN,fork TCP:upstream -> upstream
     proxy    client -> proto-probe proxy --record bench.mcap -> upstream
 
-Throughput: the client streams frames of the protocol (valid frames, so that the proxy decodes
-and records every one of them) as fast as the path takes them and reads the echo back; MB/s is
-payload carried each way.  Latency: one request frame every millisecond, each timed from send
-to its echo; p50/p99 per path, and the proxy's p99 minus the direct p99.  Loopback only, bounded
-loops.
+Throughput, two ways: (1) the client streams frames of the protocol (valid frames, so that the
+proxy decodes and records every one of them) as fast as the path takes them and reads the echo
+back; MB/s is what is carried each way; (2) closed-loop request/reply: ``--clients``
+connections each send a request and wait for its reply, requests/s over all of them.
+Latency: one request frame every millisecond, each timed from send to its echo; p50/p99 per
+path, and the proxy's p99 minus the direct p99.  Loopback only, bounded loops.
 
     python bench/bench_proxy.py [--mb MB] [--requests N]
 """
@@ -130,6 +131,30 @@ def throughput(port: int, stream: bytes) -> float:
     return len(stream) / dt / 1e6
 
 
+def round_trips(port: int, clients: int, seconds: float) -> float:
+    """Requests/s of ``clients`` connections each sending a request and waiting for its reply (closed loop)."""
+    frame = encode(0x4807, b'{"robot":1,"conveyorID":1}')
+    counts = [0] * clients
+    stop = time.perf_counter() + seconds
+
+    def client(i: int) -> None:
+        sock = socket.create_connection(("127.0.0.1", port))
+        sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        while time.perf_counter() < stop:
+            sock.sendall(frame)
+            _recv_exact(sock, len(frame))
+            counts[i] += 1
+        sock.close()
+
+    threads = [threading.Thread(target=client, args=(i,)) for i in range(clients)]
+    t0 = time.perf_counter()
+    for th in threads:
+        th.start()
+    for th in threads:
+        th.join(seconds + 30)
+    return sum(counts) / (time.perf_counter() - t0)
+
+
 def latency(port: int, requests: int, rate: float) -> list[float]:
     """Round-trip times (s) of ``requests`` request frames sent at ``rate`` per second."""
     frame = encode(0x4807, b'{"robot":1,"conveyorID":1}')
@@ -173,6 +198,8 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--mb", type=float, default=64, help="MB streamed each way per throughput case")
     ap.add_argument("--requests", type=int, default=3000, help="requests per latency case (at 1,000/s)")
+    ap.add_argument("--clients", type=int, default=4, help="connections of the closed-loop request/reply case")
+    ap.add_argument("--seconds", type=float, default=3.0, help="duration of the closed-loop case")
     ap.add_argument("--json", action="store_true", help="also print the figures as one JSON line")
     args = ap.parse_args()
     if shutil.which("socat") is None:
@@ -199,6 +226,7 @@ def main() -> int:
                 for label, frame in cases.items():
                     stream = frame * max(1, int(args.mb * 1e6 / len(frame)))
                     row[label] = max(throughput(port, stream) for _ in range(2))
+                row["req/s"] = round_trips(port, args.clients, args.seconds)
                 rtts = latency(port, args.requests, 1000.0)
                 row["p50_ms"], row["p99_ms"] = pct(rtts, 50) * 1e3, pct(rtts, 99) * 1e3
                 results[kind] = row
@@ -206,14 +234,16 @@ def main() -> int:
                 size = (Path(tmp) / "bench.mcap").stat().st_size
                 print(f"proxy recording: {size / 1e6:.1f} MB")
     server.kill()
-    print(f"{'path':8} " + "  ".join(f"{label:>24}" for label in cases) + f"  {'p50 ms':>8}  {'p99 ms':>8}")
+    print(f"{'path':8} " + "  ".join(f"{label:>24}" for label in cases)
+          + f"  {f'{args.clients} clients req/s':>18}  {'p50 ms':>8}  {'p99 ms':>8}")
     for kind, row in results.items():
         print(f"{kind:8} " + "  ".join(f"{row[label]:>19.1f} MB/s" for label in cases)
-              + f"  {row['p50_ms']:8.3f}  {row['p99_ms']:8.3f}")
-    for label in cases:
+              + f"  {row['req/s']:>18,.0f}  {row['p50_ms']:8.3f}  {row['p99_ms']:8.3f}")
+    for label in [*cases, "req/s"]:
         p, s, d = results["proxy"][label], results["socat"][label], results["direct"][label]
         verdict = "meets" if p >= 0.5 * s else "MISSES"
-        print(f"{label}: proxy/socat {p / s:.0%} (target >= 50 %: {verdict}), proxy/direct {p / d:.0%}")
+        name = f"request/reply, {args.clients} clients" if label == "req/s" else label
+        print(f"{name}: proxy/socat {p / s:.0%} (target >= 50 %: {verdict}), proxy/direct {p / d:.0%}")
     added = results["proxy"]["p99_ms"] - results["direct"]["p99_ms"]
     verdict = "meets" if added < 1.0 else "MISSES"
     print(f"added p99 latency at 1,000 requests/s: proxy {added:.3f} ms (target < 1 ms: {verdict}), "

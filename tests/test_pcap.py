@@ -321,3 +321,41 @@ def test_a_damaged_capture_never_raises(tmp_path_factory: pytest.TempPathFactory
     path.write_bytes(data[:60] + junk + data[60:])  # a damaged record after the first packet
     recs = records(path)
     assert isinstance(recs, list)
+
+
+def test_nanosecond_and_gzipped_captures(tmp_path: Path) -> None:
+    import gzip
+
+    from scapy.utils import RawPcapWriter
+
+    s = request_reply_session()
+    path = tmp_path / "nano.pcap"
+    with RawPcapWriter(str(path), linktype=1, nano=True) as w:
+        w.write_header(None)
+        for p in s.packets:
+            t = float(p.time)
+            w.write_packet(bytes(LINKS["ethernet"][0](p)), sec=int(t), usec=round((t - int(t)) * 1e9))
+    recs = records(path)
+    assert summary(recs) == EXPECTED and recs[1].t == pytest.approx(T0 + 0.004, abs=1e-6)
+    zipped = tmp_path / "capture.pcap.gz"
+    zipped.write_bytes(gzip.compress(write(tmp_path / "x.pcap", s.packets).read_bytes()))
+    assert summary(list(read_records(zipped, PROFILE))) == EXPECTED
+
+
+def test_decode_several_files_of_both_kinds(tmp_path: Path, cli: CliRunner) -> None:
+    from proto_probe.recording import McapWriter
+
+    pcap = write(tmp_path / "a.pcap", request_reply_session().packets)
+    mcap = tmp_path / "b.mcap"
+    with McapWriter(mcap, PROFILE) as w:
+        for r in records(pcap):
+            w.add(r)
+    proc = cli("decode", str(pcap), str(mcap), "--format", "jsonl")
+    assert proc.returncode == 0, proc.stderr
+    rows = [json.loads(line) for line in proc.stdout.splitlines()]
+    assert len(rows) == 2 * len(EXPECTED)
+    assert rows[:len(EXPECTED)] == rows[len(EXPECTED):]  # the recording of a capture decodes as the capture
+    bad = tmp_path / "c.txt"
+    bad.write_text("not a capture")
+    proc = cli("decode", str(pcap), str(bad))
+    assert proc.returncode == 2 and proc.stdout == ""  # every file is checked before anything is printed
