@@ -336,3 +336,16 @@ def test_cli_usage_errors(tmp_path: Path, cli: CliRunner) -> None:
     assert proc.returncode == 2 and "cannot listen on" in proc.stderr
     for p in (proc,):
         assert p.stderr.count("\n") == 1 and "Traceback" not in p.stderr
+
+
+def test_a_failing_recorder_does_not_break_the_relay(tmp_path: Path) -> None:
+    def full_disk(record: Record) -> None:
+        if isinstance(record.item, Frame):
+            raise OSError(28, "No space left on device")
+
+    lines: list[str] = []
+    with upstream(echo) as up, running_proxy(up.address, None, sinks=[full_disk], log=lines.append) as proxy:
+        done = run_exchange(proxy.port, REQ * 50, len(REQ) * 50, random.Random(2))
+        assert bytes(done.received) == REQ * 50
+        assert isinstance(proxy.relay.observer.failed, OSError)
+    assert any("recording stopped (OSError" in line for line in lines)

@@ -83,6 +83,7 @@ class Observer:
         self.per_conn: dict[int, ConnStats] = {}
         self._decoders: dict[tuple[int, Direction], StreamDecoder] = {}
         self._seq = 0
+        self.failed: Exception | None = None  #: why observing stopped (the relay goes on)
 
     def emit(self, t: float, conn: int, direction: Direction | None, item: Item) -> None:
         record = Record(self._seq, t, conn, direction, item)
@@ -111,7 +112,7 @@ class Observer:
             if half_close:
                 self.emit(t, conn, direction, ConnEvent("half_close", "FIN"))
 
-    def close(self, t: float, conn: int, detail: str, *, refused: bool = False) -> None:
+    def close(self, t: float, conn: int, detail: str, refused: bool = False) -> None:
         for d in (C2S, S2C):
             self.end(t, conn, d, half_close=False)
         if refused:
@@ -171,11 +172,11 @@ class _Link:
         dest = self.other(direction)
         if dest is not None and not dest.is_closing():
             dest.write(data)  # relay first ...
-        self.relay.observer.data(t, self.conn, direction, data)  # ... observe after
+        self.relay.observe(self.relay.observer.data, t, self.conn, direction, data)  # ... observe after
 
     def relay_eof(self, direction: Direction) -> None:
         self.eof[direction] = True
-        self.relay.observer.end(time.time(), self.conn, direction)
+        self.relay.observe(self.relay.observer.end, time.time(), self.conn, direction)
         dest = self.other(direction)
         if dest is not None and not dest.is_closing() and dest.can_write_eof():
             dest.write_eof()
@@ -203,7 +204,7 @@ class _Link:
         self.finished = True
         observer = self.relay.observer
         per = observer.per_conn.get(self.conn, ConnStats())
-        observer.close(time.time(), self.conn, detail, refused=refused)
+        self.relay.observe(observer.close, time.time(), self.conn, detail, refused)
         self.relay.links.pop(self.conn, None)
         how = f"refused ({detail})" if refused else "closed" if detail == "closed" else f"closed ({detail})"
         self.relay.log(f"conn {self.conn} {how}: "
@@ -255,7 +256,7 @@ class _ClientSide(_Side):
         relay = link.relay
         relay.links[link.conn] = link
         peer = transport.get_extra_info("peername")
-        relay.observer.open(time.time(), link.conn, f"{addr_text(peer)} -> {addr_text(relay.upstream)}")
+        relay.observe(relay.observer.open, time.time(), link.conn, f"{addr_text(peer)} -> {addr_text(relay.upstream)}")
         relay.log(f"conn {link.conn} open: {addr_text(peer)} -> {addr_text(relay.upstream)}")
         relay.spawn(self._connect())
 
@@ -307,6 +308,16 @@ class Relay:
     @property
     def stats(self) -> ProxyStats:
         return self.observer.stats
+
+    def observe(self, method: Callable[..., None], *args: object) -> None:
+        """Call the observer; if it fails (a full disk), say so once and go on relaying without it."""
+        if self.observer.failed is not None:
+            return
+        try:
+            method(*args)
+        except Exception as exc:
+            self.observer.failed = exc
+            self.log(f"proto-probe proxy: recording stopped ({type(exc).__name__}: {exc}); relaying goes on")
 
     def spawn(self, coro: Coroutine[object, object, None]) -> None:
         task = asyncio.get_running_loop().create_task(coro)
