@@ -118,7 +118,6 @@ class Observer:
         if refused:
             self.stats.refused += 1
         self.emit(t, conn, None, ConnEvent("refused" if refused else "close", detail))
-        self.per_conn.pop(conn, None)
 
     def _items(self, t: float, conn: int, direction: Direction, items: list[Frame | DecodeError]) -> None:
         if not items:
@@ -203,8 +202,8 @@ class _Link:
             return
         self.finished = True
         observer = self.relay.observer
-        per = observer.per_conn.get(self.conn, ConnStats())
         self.relay.observe(observer.close, time.time(), self.conn, detail, refused)
+        per = observer.per_conn.pop(self.conn, None) or ConnStats()
         self.relay.links.pop(self.conn, None)
         how = f"refused ({detail})" if refused else "closed" if detail == "closed" else f"closed ({detail})"
         self.relay.log(f"conn {self.conn} {how}: "
