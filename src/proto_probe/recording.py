@@ -146,26 +146,30 @@ class McapWriter:
         ns = to_ns(record.t)
         seq = record.seq & 0xFFFFFFFF
         item = record.item
-        w = self._writer
-        if isinstance(item, ConnEvent):
-            w.add_message(self._events, ns, _json({
+        add = self._writer.add_message
+        if type(item) is Frame:  # the common case first
+            assert record.dir is not None
+            channel = self._frames.get((record.dir, item.command)) or self._frame_channel(record.dir, item.command)
+            add(channel, ns, item.payload or b"{}", ns, seq)
+            add(self._raw.get((record.conn, record.dir)) or self._raw_channel(record.conn, record.dir), ns,
+                item.raw, ns, seq)
+        elif isinstance(item, ConnEvent):
+            add(self._events, ns, _json({
                 "seq": record.seq, "conn": record.conn, "dir": None if record.dir is None else str(record.dir),
                 "event": item.kind, "detail": item.detail, "missing": item.missing}), ns, seq)
         else:
-            assert record.dir is not None, "frames and decode errors belong to a direction"
-            if isinstance(item, Frame):
-                w.add_message(self._frame_channel(record.dir, item.command), ns, item.payload or b"{}", ns, seq)
-            else:
-                command = item.command if isinstance(item, PayloadError) else None
-                w.add_message(self._errors, ns, _json({
-                    "seq": record.seq, "conn": record.conn, "dir": str(record.dir), "kind": item.kind,
-                    "error": item.message, "offset": item.offset, "expected": item.expected,
-                    "actual": item.actual, "command": None if command is None else hexword(command),
-                    "raw": item.raw.hex()}), ns, seq)
-            w.add_message(self._raw_channel(record.conn, record.dir), ns, item.raw, ns, seq)
+            assert record.dir is not None and isinstance(item, DecodeError), "an error belongs to a direction"
+            command = item.command if isinstance(item, PayloadError) else None
+            add(self._errors, ns, _json({
+                "seq": record.seq, "conn": record.conn, "dir": str(record.dir), "kind": item.kind,
+                "error": item.message, "offset": item.offset, "expected": item.expected,
+                "actual": item.actual, "command": None if command is None else hexword(command),
+                "raw": item.raw.hex()}), ns, seq)
+            add(self._raw_channel(record.conn, record.dir), ns, item.raw, ns, seq)
         self.count += 1
         self._dirty = True
-        self.flush_if_due()
+        if time.monotonic() - self._last_flush >= self.flush_interval:
+            self.flush()
 
     def flush_if_due(self) -> None:
         """Write the chunk in progress when the flush interval has passed (call it on a timer)."""

@@ -10,20 +10,12 @@ offsets, for a decoder restarted after a gap in a capture.
 from __future__ import annotations
 
 import dataclasses
-import json
-from typing import Any
+
+import orjson
 
 from .frame import DecodeError, Frame, FrameDecoder, PayloadNotJson, parse_payload
 
 Item = Frame | DecodeError
-
-
-def _reject_constant(name: str) -> Any:
-    raise ValueError(f"{name} is not JSON")
-
-
-#: the same strict parser as `frame.parse_payload`, built once (json.loads with options builds one per call)
-_STRICT = json.JSONDecoder(parse_constant=_reject_constant)
 
 
 def check_payload(frame: Frame) -> Item:
@@ -31,10 +23,12 @@ def check_payload(frame: Frame) -> Item:
     if not frame.payload:
         return frame
     try:  # the fast path: valid JSON, as almost every payload is
-        _STRICT.decode(frame.payload.decode("utf-8"))
+        orjson.loads(frame.payload)
         return frame
-    except (ValueError, RecursionError):
-        pass  # let parse_payload say exactly what is wrong
+    except orjson.JSONDecodeError:
+        # orjson is stricter than the json module in corners (lone surrogates, integers beyond
+        # 64 bits, its nesting limit): parse_payload has the last word and the precise message
+        pass
     try:
         _, error = parse_payload(frame)
     except RecursionError:
