@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import logging
+import re
 import shutil
 import subprocess
 from pathlib import Path
@@ -95,8 +96,9 @@ def test_decode_jsonl_field_by_field(tmp_path: Path, cli: CliRunner) -> None:
     text = cli("decode", str(path))
     assert text.returncode == 0
     line = text.stdout.splitlines()[1]
-    assert line.split()[1:] == ["#1", "c2s", "0x4802", "TRACK_CONVEYOR_CONVEYORPARAM_INQUIRE",
-                                '{"robot":1,"conveyorID":1}']
+    when, *rest = line.split()
+    assert rest == ["1", "#1", "c2s", "0x4802", "TRACK_CONVEYOR_CONVEYORPARAM_INQUIRE", '{"robot":1,"conveyorID":1}']
+    assert re.fullmatch(r"2025-12-13T04:26:40\.00\d{4}Z", when)  # UTC; pcapng keeps microseconds
 
 
 @pytest.mark.skipif(shutil.which("tshark") is None, reason="tshark not installed")

@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
+from datetime import UTC, datetime
 from enum import StrEnum
 from typing import Any, Literal
 
@@ -107,10 +108,18 @@ def record_json(record: Record, profile: Profile) -> dict[str, Any]:
     return out
 
 
+def when_text(t: float) -> str:
+    """A receive time for people: UTC ISO 8601 to the microsecond (seconds as such before 2001,
+    e.g. the 0.0 of ``decode --hex``)."""
+    if t < 1e9:
+        return f"{t:.6f}"
+    return datetime.fromtimestamp(t, UTC).strftime("%Y-%m-%dT%H:%M:%S.%fZ")
+
+
 def record_text(record: Record, profile: Profile) -> str:
-    """One human-readable line: time, connection, direction, command word, spec name, payload."""
+    """One human-readable line: time, seq, connection, direction, command word, spec name, payload."""
     d = record_json(record, profile)
-    head = f"{record.t:17.6f} #{record.conn:<3} {d['dir'] or '---':3}"
+    head = f"{when_text(record.t)} {record.seq:>6} #{record.conn:<3} {d['dir'] or '---':3}"
     if "event" in d:
         tail = d.get("error") or d.get("detail") or ""
         return f"{head} [{d['event']}] {tail}".rstrip()
