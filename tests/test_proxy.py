@@ -349,3 +349,17 @@ def test_a_failing_recorder_does_not_break_the_relay(tmp_path: Path) -> None:
         assert bytes(done.received) == REQ * 50
         assert isinstance(proxy.relay.observer.failed, OSError)
     assert any("recording stopped (OSError" in line for line in lines)
+
+
+def test_running_proxy_on_a_busy_port_is_a_usage_error(tmp_path: Path) -> None:
+    from proto_probe.errors import UsageError
+
+    busy = socket.socket()
+    busy.bind(("127.0.0.1", 0))
+    busy.listen()
+    try:
+        with pytest.raises(UsageError, match="cannot listen on 127.0.0.1"), \
+                running_proxy(("127.0.0.1", 1), tmp_path / "x.mcap", listen=busy.getsockname()[:2]):
+            pass
+    finally:
+        busy.close()

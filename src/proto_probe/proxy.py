@@ -32,6 +32,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from .catalog import Profile, load_profile
+from .errors import UsageError
 from .frame import DecodeError, Frame
 from .recording import McapWriter
 from .streams import StreamDecoder
@@ -430,7 +431,12 @@ def running_proxy(upstream: Address, record: Path | str | None = None, *, listen
     ready.wait(10)
     if "error" in holder or "relay" not in holder:
         thread.join(5)
-        raise RuntimeError(f"proxy did not start: {holder.get('error')!r}")
+        error = holder.get("error")
+        if isinstance(error, UsageError):
+            raise UsageError(str(error))
+        if isinstance(error, OSError):
+            raise UsageError(f"cannot listen on {addr_text(listen)}: {error.strerror or error}")
+        raise RuntimeError(f"proxy did not start: {error!r}")
     relay = holder["relay"]
     assert isinstance(relay, Relay)
     try:
