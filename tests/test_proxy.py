@@ -358,7 +358,7 @@ def test_running_proxy_on_a_busy_port_is_a_usage_error(tmp_path: Path) -> None:
     busy.bind(("127.0.0.1", 0))
     busy.listen()
     try:
-        with pytest.raises(UsageError, match="cannot listen on 127.0.0.1"), \
+        with pytest.raises(UsageError, match=r"cannot listen on 127\.0\.0\.1"), \
                 running_proxy(("127.0.0.1", 1), tmp_path / "x.mcap", listen=busy.getsockname()[:2]):
             pass
     finally:
