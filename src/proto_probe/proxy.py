@@ -2,8 +2,8 @@
 
 For each client it accepts, the proxy opens one connection to the upstream (the controller)
 and relays bytes as they come, both ways, unchanged and undelayed: each chunk is written to
-the other side first, then a copy is fed to that direction's `FrameDecoder`, whose frames and
-decode errors become records (`Observer`).  Garbage, bad CRCs, partial frames and invalid
+the other side first, then a copy is fed to that direction's decoder (`observer.Observer`),
+whose frames and decode errors become records.  Garbage, bad CRCs, partial frames and invalid
 JSON are relayed like everything else and recorded as errors.
 
 Connection semantics, as TCP has them:
@@ -28,19 +28,18 @@ import struct
 import threading
 import time
 from collections.abc import Callable, Coroutine, Iterator
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 from .catalog import Profile, load_profile
 from .errors import UsageError
-from .frame import DecodeError, Frame
+from .observer import ConnStats, Observer, ProxyStats, RecordSink
 from .recording import McapWriter
-from .streams import StreamDecoder
-from .trace import ConnEvent, Direction, Item, Record
+from .trace import Direction
 
 C2S, S2C = Direction.C2S, Direction.S2C
 Address = tuple[str, int]
-RecordSink = Callable[[Record], None]
+__all__ = ["Observer", "ProxyStats", "RecordSink", "Relay", "RunningProxy", "running_proxy", "serve"]
 
 
 def _quiet(line: str) -> None:
@@ -50,90 +49,6 @@ def _quiet(line: str) -> None:
 def addr_text(addr: Address) -> str:
     host, port = addr[0], addr[1]
     return f"[{host}]:{port}" if ":" in host else f"{host}:{port}"
-
-
-@dataclass
-class ConnStats:
-    frames: dict[Direction, int] = field(default_factory=lambda: {C2S: 0, S2C: 0})
-    errors: int = 0
-
-
-@dataclass
-class ProxyStats:
-    connections: int = 0
-    refused: int = 0
-    frames: dict[Direction, int] = field(default_factory=lambda: {C2S: 0, S2C: 0})
-    errors: int = 0
-    records: int = 0
-    pauses: int = 0  #: times a side was not read because the other could not take more
-
-    def summary(self) -> str:
-        refused = f" ({self.refused} refused)" if self.refused else ""
-        return (f"{self.connections} connection(s){refused}; c2s {self.frames[C2S]} frames, "
-                f"s2c {self.frames[S2C]} frames; {self.errors} decode error(s); {self.records} records")
-
-
-class Observer:
-    """Decoders per connection and direction; numbers the records in order of observation."""
-
-    def __init__(self, profile: Profile, sinks: list[RecordSink], max_payload: int | None = None) -> None:
-        self.profile = profile
-        self.max_payload = profile.max_payload if max_payload is None else max_payload
-        self.sinks = sinks
-        self.stats = ProxyStats()
-        self.per_conn: dict[int, ConnStats] = {}
-        self._decoders: dict[tuple[int, Direction], StreamDecoder] = {}
-        self._seq = 0
-        self.failed: Exception | None = None  #: why observing stopped (the relay goes on)
-
-    def emit(self, t: float, conn: int, direction: Direction | None, item: Item) -> None:
-        record = Record(self._seq, t, conn, direction, item)
-        self._seq += 1
-        self.stats.records += 1
-        for sink in self.sinks:
-            sink(record)
-
-    def open(self, t: float, conn: int, detail: str) -> None:
-        self.stats.connections += 1
-        self.per_conn[conn] = ConnStats()
-        for d in (C2S, S2C):
-            self._decoders[(conn, d)] = StreamDecoder(self.max_payload)
-        self.emit(t, conn, None, ConnEvent("open", detail))
-
-    def data(self, t: float, conn: int, direction: Direction, data: bytes) -> None:
-        decoder = self._decoders.get((conn, direction))
-        if decoder is not None:
-            self._items(t, conn, direction, decoder.feed(data))
-
-    def end(self, t: float, conn: int, direction: Direction, *, half_close: bool = True) -> None:
-        """One direction ended: what its decoder still holds is reported (truncated)."""
-        decoder = self._decoders.pop((conn, direction), None)
-        if decoder is not None:
-            self._items(t, conn, direction, decoder.close())
-            if half_close:
-                self.emit(t, conn, direction, ConnEvent("half_close", "FIN"))
-
-    def close(self, t: float, conn: int, detail: str, refused: bool = False) -> None:
-        for d in (C2S, S2C):
-            self.end(t, conn, d, half_close=False)
-        if refused:
-            self.stats.refused += 1
-        self.emit(t, conn, None, ConnEvent("refused" if refused else "close", detail))
-
-    def _items(self, t: float, conn: int, direction: Direction, items: list[Frame | DecodeError]) -> None:
-        if not items:
-            return
-        per = self.per_conn.get(conn)
-        for item in items:
-            if isinstance(item, DecodeError):
-                self.stats.errors += 1
-                if per is not None:
-                    per.errors += 1
-            else:
-                self.stats.frames[direction] += 1
-                if per is not None:
-                    per.frames[direction] += 1
-            self.emit(t, conn, direction, item)
 
 
 def _reset(transport: asyncio.BaseTransport | None) -> None:
