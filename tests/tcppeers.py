@@ -43,6 +43,14 @@ class Peer:
         return th
 
 
+def recv_exact(sock: socket.socket, n: int) -> bytes:
+    """Exactly ``n`` bytes (TCP may deliver them in pieces); fewer only if the stream ends."""
+    buf = b""
+    while len(buf) < n and (chunk := sock.recv(n - len(buf))):
+        buf += chunk
+    return buf
+
+
 def send_chunked(sock: socket.socket, data: bytes, rng: random.Random, max_chunk: int = 4096) -> None:
     """Send ``data`` in random-sized writes (1 .. max_chunk bytes)."""
     view = memoryview(data)

@@ -22,7 +22,7 @@ from proto_probe.frame import DecodeError, Frame, encode
 from proto_probe.proxy import running_proxy
 from proto_probe.recording import read_mcap
 from proto_probe.trace import ConnEvent, Direction, Record, decode_stream
-from tcppeers import Peer, echo, mixed_stream, reset, send_chunked, upstream
+from tcppeers import Peer, echo, mixed_stream, recv_exact, reset, send_chunked, upstream
 
 REQ = encode(0x4802, b'{"robot":1,"conveyorID":1}')
 REP = encode(0x4803, b'{"robot":1,"conveyorID":1}')
@@ -180,7 +180,7 @@ def test_abrupt_close_is_passed_on_as_a_reset(tmp_path: Path, who: str) -> None:
     def script(peer: Peer) -> None:
         if who == "controller":
             peer.sock.sendall(REP)
-            peer.sock.recv(len(REQ))
+            recv_exact(peer.sock, len(REQ))
             reset(peer.sock)
             return
         peer.read_all()
@@ -197,7 +197,7 @@ def test_abrupt_close_is_passed_on_as_a_reset(tmp_path: Path, who: str) -> None:
             assert saw.wait(10)
             assert isinstance(outcome["upstream"], ConnectionResetError)
         else:
-            assert sock.recv(len(REP)) == REP
+            assert recv_exact(sock, len(REP)) == REP
             sock.sendall(REQ)
             peer = Peer(sock)
             peer.read_all()
@@ -298,7 +298,7 @@ def test_cli_stops_on_a_signal_and_finishes_the_recording(tmp_path: Path, echo_u
         assert bytes(done.received) == REQ + b"junk" + REQ
         open_sock = connect(port)  # still open when the proxy stops
         open_sock.sendall(REQ)
-        assert open_sock.recv(len(REQ)) == REQ
+        assert recv_exact(open_sock, len(REQ)) == REQ
         proc.send_signal(sig)
         out, err = proc.communicate(timeout=30)
     finally:

@@ -34,7 +34,7 @@ from proto_probe.recording import McapWriter, mcap_metadata, read_mcap, to_ns
 from proto_probe.sim.server import running_sim
 from proto_probe.trace import ConnEvent, Direction, Record, decode_stream
 from simclient import SimClient, ids
-from tcppeers import echo, upstream
+from tcppeers import echo, recv_exact, upstream
 
 PROFILE = load_profile()
 T0 = 1765600000.123456
@@ -195,7 +195,7 @@ def test_sigkilled_recording_keeps_all_but_the_last_second(tmp_path: Path, cli: 
             sent = [encode(0x7266, b'{"time":%d}' % i) for i in range(20)]
             for frame in sent:
                 sock.sendall(frame)
-                assert sock.recv(len(frame)) == frame  # through the proxy and back
+                assert recv_exact(sock, len(frame)) == frame  # through the proxy and back
             echoed = time.monotonic()
             # the recording must hold them within the flush bound, without any further traffic
             deadline = echoed + 1.0
