@@ -273,3 +273,11 @@ def test_garbage_between_frames_never_hides_a_frame(frames: list[tuple[int, byte
     events = decode_all(data)
     assert [e for e in events if isinstance(e, Frame)] == [Frame(c, p) for c, p in frames]
     assert all(isinstance(e, GarbageSkipped) for e in events if not isinstance(e, Frame))
+
+
+def test_payload_nested_too_deep_is_an_error_not_an_exception() -> None:
+    deep = encode(0x4802, b"[" * 60_000)
+    events = decode_all(deep, check_payload=True)
+    assert [type(e) for e in events] == [PayloadNotJson]
+    assert "nesting too deep" in events[0].message
+    assert parse_payload(Frame(0x4802, b'{"a":' * 50_000))[1] is not None

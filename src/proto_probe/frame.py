@@ -155,10 +155,15 @@ def _reject_constant(name: str) -> Any:
     raise ValueError(f"{name} is not JSON")
 
 
+#: strict JSON: NaN, Infinity and -Infinity are not JSON; one decoder, built once
+_JSON = json.JSONDecoder(parse_constant=_reject_constant)
+
+
 def parse_payload(frame: Frame) -> tuple[Any, PayloadError | None]:
     """Parse a frame's payload as strict JSON (no NaN/Infinity).
 
     Returns ``(value, None)`` or ``(None, error)``; an empty payload is ``(None, None)``.
+    Never raises: a payload nested deeper than the parser can follow is reported as not JSON.
     """
     if not frame.payload:
         return None, None
@@ -170,9 +175,12 @@ def parse_payload(frame: Frame) -> tuple[Any, PayloadError | None]:
             frame.command,
         )
     try:
-        return json.loads(text, parse_constant=_reject_constant), None
+        return _JSON.decode(text), None
     except ValueError as exc:
         return None, PayloadNotJson(frame.offset, frame.raw, "JSON text", _json_problem(exc), frame.command)
+    except RecursionError:
+        return None, PayloadNotJson(frame.offset, frame.raw, "JSON text",
+                                    "nesting too deep to parse", frame.command)
 
 
 def _json_problem(exc: ValueError) -> str:
