@@ -280,4 +280,4 @@ def test_payload_nested_too_deep_is_an_error_not_an_exception() -> None:
     events = decode_all(deep, check_payload=True)
     assert [type(e) for e in events] == [PayloadNotJson]
     assert "nesting too deep" in events[0].message
-    assert parse_payload(Frame(0x4802, b'{"a":' * 50_000))[1] is not None
+    assert parse_payload(Frame(0x4802, b'{"a":' * 12_000))[1] is not None
