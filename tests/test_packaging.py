@@ -51,10 +51,16 @@ def test_installed_layout_finds_its_data(wheel: Path, tmp_path: Path) -> None:
 
 
 # modules of the pure core: no sockets, event loops, clocks, files of captures or test generators
-CORE = ["frame.py", "catalog.py", "trace.py", "findings.py", "session.py", "model.py", "reassembly.py",
-        "rules/*.py", "sim/state.py"]
+CORE = ["frame.py", "catalog.py", "trace.py", "findings.py", "messages.py", "validation.py", "session.py",
+        "model.py", "strategies.py", "reassembly.py", "flows.py", "streams.py", "observer.py", "rules/*.py",
+        "sim/state.py", "sim/handlers.py", "sim/params.py", "sim/belt.py", "sim/calibration.py",
+        "sim/faults.py", "sim/reply.py", "sim/wire.py", "sim/poses.py"]
 FORBIDDEN = {"socket", "asyncio", "selectors", "threading", "time", "mcap", "scapy", "hypothesis", "click",
              "subprocess"}
+
+
+def allowed(path: Path) -> set[str]:
+    return {"hypothesis"} if path.name == "strategies.py" else set()
 
 
 def core_files() -> list[Path]:
@@ -74,7 +80,8 @@ def imported_roots(path: Path) -> set[str]:
 def test_core_is_pure() -> None:
     files = core_files()
     assert SRC / "frame.py" in files
-    offenders = {str(p.relative_to(SRC)): sorted(imported_roots(p) & FORBIDDEN) for p in files}
+    # strategies.py exists to build Hypothesis strategies: it is pure, Hypothesis is its point
+    offenders = {str(p.relative_to(SRC)): sorted(imported_roots(p) & FORBIDDEN - allowed(p)) for p in files}
     assert {k: v for k, v in offenders.items() if v} == {}
 
 
