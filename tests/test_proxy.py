@@ -11,6 +11,7 @@ import socket
 import subprocess
 import sys
 import threading
+import time
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -21,7 +22,7 @@ from proto_probe.frame import DecodeError, Frame, encode
 from proto_probe.proxy import running_proxy
 from proto_probe.recording import read_mcap
 from proto_probe.trace import ConnEvent, Direction, Record, decode_stream
-from tcppeers import Peer, echo, mixed_stream, reset, send_chunked, upstream
+from tcppeers import Peer, echo, mixed_stream, recv_exact, reset, send_chunked, upstream
 
 REQ = encode(0x4802, b'{"robot":1,"conveyorID":1}')
 REP = encode(0x4803, b'{"robot":1,"conveyorID":1}')
@@ -179,7 +180,7 @@ def test_abrupt_close_is_passed_on_as_a_reset(tmp_path: Path, who: str) -> None:
     def script(peer: Peer) -> None:
         if who == "controller":
             peer.sock.sendall(REP)
-            peer.sock.recv(len(REQ))
+            recv_exact(peer.sock, len(REQ))
             reset(peer.sock)
             return
         peer.read_all()
@@ -196,7 +197,7 @@ def test_abrupt_close_is_passed_on_as_a_reset(tmp_path: Path, who: str) -> None:
             assert saw.wait(10)
             assert isinstance(outcome["upstream"], ConnectionResetError)
         else:
-            assert sock.recv(len(REP)) == REP
+            assert recv_exact(sock, len(REP)) == REP
             sock.sendall(REQ)
             peer = Peer(sock)
             peer.read_all()
@@ -228,6 +229,41 @@ def test_unreachable_upstream_closes_the_client_and_the_proxy_keeps_serving(tmp_
     refused = back[1].item
     assert isinstance(refused, ConnEvent) and "unreachable" in refused.detail and str(address[1]) in refused.detail
     assert sum("refused" in line for line in lines) == 3
+
+
+def test_a_slow_reader_is_relayed_with_flow_control_and_no_loss(tmp_path: Path) -> None:
+    big = mixed_stream(random.Random(11), 200_000) * 80  # 16 MB: more than the kernel buffers hold
+
+    def script(peer: Peer) -> None:
+        peer.sock.sendall(big)  # far more than the proxy's buffers: it must pause reading, not drop
+        peer.sock.shutdown(socket.SHUT_WR)
+        peer.read_all()
+
+    with upstream(script) as up, running_proxy(up.address, tmp_path / "x.mcap") as proxy:
+        sock = socket.socket()
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 16)
+        sock.connect((proxy.host, proxy.port))
+        # the client reads nothing until the proxy has had to stop reading the upstream
+        deadline = time.monotonic() + 20
+        while proxy.stats.pauses == 0 and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert proxy.stats.pauses > 0
+        got = bytearray()
+        while chunk := sock.recv(997):  # then a slow reader: small reads
+            got += chunk
+        sock.close()
+    assert sha(bytes(got)) == sha(big)
+
+
+def test_a_lower_payload_limit_reports_long_frames_and_still_relays_them(tmp_path: Path) -> None:
+    long_frame = encode(0x4803, b'{"pad":"' + b"x" * 3000 + b'"}')
+    rec = tmp_path / "x.mcap"
+    with upstream(echo) as up, running_proxy(up.address, rec, max_payload=2000) as proxy:
+        done = run_exchange(proxy.port, long_frame + REQ, len(long_frame + REQ), random.Random(3))
+        assert bytes(done.received) == long_frame + REQ
+    items = [r.item for r in read_mcap(rec) if r.dir == Direction.C2S and not isinstance(r.item, ConnEvent)]
+    assert [type(i).__name__ for i in items] == ["LengthExceeded", "Frame"]
+    assert items[0].raw == long_frame and "length <= 2000" in str(items[0])
 
 
 # -- the command line ----------------------------------------------------------------------
@@ -262,7 +298,7 @@ def test_cli_stops_on_a_signal_and_finishes_the_recording(tmp_path: Path, echo_u
         assert bytes(done.received) == REQ + b"junk" + REQ
         open_sock = connect(port)  # still open when the proxy stops
         open_sock.sendall(REQ)
-        assert open_sock.recv(len(REQ)) == REQ
+        assert recv_exact(open_sock, len(REQ)) == REQ
         proc.send_signal(sig)
         out, err = proc.communicate(timeout=30)
     finally:
@@ -300,3 +336,30 @@ def test_cli_usage_errors(tmp_path: Path, cli: CliRunner) -> None:
     assert proc.returncode == 2 and "cannot listen on" in proc.stderr
     for p in (proc,):
         assert p.stderr.count("\n") == 1 and "Traceback" not in p.stderr
+
+
+def test_a_failing_recorder_does_not_break_the_relay(tmp_path: Path) -> None:
+    def full_disk(record: Record) -> None:
+        if isinstance(record.item, Frame):
+            raise OSError(28, "No space left on device")
+
+    lines: list[str] = []
+    with upstream(echo) as up, running_proxy(up.address, None, sinks=[full_disk], log=lines.append) as proxy:
+        done = run_exchange(proxy.port, REQ * 50, len(REQ) * 50, random.Random(2))
+        assert bytes(done.received) == REQ * 50
+        assert isinstance(proxy.relay.observer.failed, OSError)
+    assert any("recording stopped (OSError" in line for line in lines)
+
+
+def test_running_proxy_on_a_busy_port_is_a_usage_error(tmp_path: Path) -> None:
+    from proto_probe.errors import UsageError
+
+    busy = socket.socket()
+    busy.bind(("127.0.0.1", 0))
+    busy.listen()
+    try:
+        with pytest.raises(UsageError, match=r"cannot listen on 127\.0\.0\.1"), \
+                running_proxy(("127.0.0.1", 1), tmp_path / "x.mcap", listen=busy.getsockname()[:2]):
+            pass
+    finally:
+        busy.close()

@@ -2,8 +2,8 @@
 
 For each client it accepts, the proxy opens one connection to the upstream (the controller)
 and relays bytes as they come, both ways, unchanged and undelayed: each chunk is written to
-the other side first, then a copy is fed to that direction's `FrameDecoder`, whose frames and
-decode errors become records (`Observer`).  Garbage, bad CRCs, partial frames and invalid
+the other side first, then a copy is fed to that direction's decoder (`observer.Observer`),
+whose frames and decode errors become records.  Garbage, bad CRCs, partial frames and invalid
 JSON are relayed like everything else and recorded as errors.
 
 Connection semantics, as TCP has them:
@@ -28,18 +28,18 @@ import struct
 import threading
 import time
 from collections.abc import Callable, Coroutine, Iterator
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 from .catalog import Profile, load_profile
-from .frame import DecodeError, Frame
+from .errors import UsageError
+from .observer import ConnStats, Observer, ProxyStats, RecordSink
 from .recording import McapWriter
-from .streams import StreamDecoder
-from .trace import ConnEvent, Direction, Item, Record
+from .trace import Direction
 
 C2S, S2C = Direction.C2S, Direction.S2C
 Address = tuple[str, int]
-RecordSink = Callable[[Record], None]
+__all__ = ["Observer", "ProxyStats", "RecordSink", "Relay", "RunningProxy", "running_proxy", "serve"]
 
 
 def _quiet(line: str) -> None:
@@ -49,88 +49,6 @@ def _quiet(line: str) -> None:
 def addr_text(addr: Address) -> str:
     host, port = addr[0], addr[1]
     return f"[{host}]:{port}" if ":" in host else f"{host}:{port}"
-
-
-@dataclass
-class ConnStats:
-    frames: dict[Direction, int] = field(default_factory=lambda: {C2S: 0, S2C: 0})
-    errors: int = 0
-
-
-@dataclass
-class ProxyStats:
-    connections: int = 0
-    refused: int = 0
-    frames: dict[Direction, int] = field(default_factory=lambda: {C2S: 0, S2C: 0})
-    errors: int = 0
-    records: int = 0
-
-    def summary(self) -> str:
-        refused = f" ({self.refused} refused)" if self.refused else ""
-        return (f"{self.connections} connection(s){refused}; c2s {self.frames[C2S]} frames, "
-                f"s2c {self.frames[S2C]} frames; {self.errors} decode error(s); {self.records} records")
-
-
-class Observer:
-    """Decoders per connection and direction; numbers the records in order of observation."""
-
-    def __init__(self, profile: Profile, sinks: list[RecordSink]) -> None:
-        self.profile = profile
-        self.sinks = sinks
-        self.stats = ProxyStats()
-        self.per_conn: dict[int, ConnStats] = {}
-        self._decoders: dict[tuple[int, Direction], StreamDecoder] = {}
-        self._seq = 0
-
-    def emit(self, t: float, conn: int, direction: Direction | None, item: Item) -> None:
-        record = Record(self._seq, t, conn, direction, item)
-        self._seq += 1
-        self.stats.records += 1
-        for sink in self.sinks:
-            sink(record)
-
-    def open(self, t: float, conn: int, detail: str) -> None:
-        self.stats.connections += 1
-        self.per_conn[conn] = ConnStats()
-        for d in (C2S, S2C):
-            self._decoders[(conn, d)] = StreamDecoder(self.profile.max_payload)
-        self.emit(t, conn, None, ConnEvent("open", detail))
-
-    def data(self, t: float, conn: int, direction: Direction, data: bytes) -> None:
-        decoder = self._decoders.get((conn, direction))
-        if decoder is not None:
-            self._items(t, conn, direction, decoder.feed(data))
-
-    def end(self, t: float, conn: int, direction: Direction, *, half_close: bool = True) -> None:
-        """One direction ended: what its decoder still holds is reported (truncated)."""
-        decoder = self._decoders.pop((conn, direction), None)
-        if decoder is not None:
-            self._items(t, conn, direction, decoder.close())
-            if half_close:
-                self.emit(t, conn, direction, ConnEvent("half_close", "FIN"))
-
-    def close(self, t: float, conn: int, detail: str, *, refused: bool = False) -> None:
-        for d in (C2S, S2C):
-            self.end(t, conn, d, half_close=False)
-        if refused:
-            self.stats.refused += 1
-        self.emit(t, conn, None, ConnEvent("refused" if refused else "close", detail))
-        self.per_conn.pop(conn, None)
-
-    def _items(self, t: float, conn: int, direction: Direction, items: list[Frame | DecodeError]) -> None:
-        if not items:
-            return
-        per = self.per_conn.get(conn)
-        for item in items:
-            if isinstance(item, DecodeError):
-                self.stats.errors += 1
-                if per is not None:
-                    per.errors += 1
-            else:
-                self.stats.frames[direction] += 1
-                if per is not None:
-                    per.frames[direction] += 1
-            self.emit(t, conn, direction, item)
 
 
 def _reset(transport: asyncio.BaseTransport | None) -> None:
@@ -169,11 +87,11 @@ class _Link:
         dest = self.other(direction)
         if dest is not None and not dest.is_closing():
             dest.write(data)  # relay first ...
-        self.relay.observer.data(t, self.conn, direction, data)  # ... observe after
+        self.relay.observe(self.relay.observer.data, t, self.conn, direction, data)  # ... observe after
 
     def relay_eof(self, direction: Direction) -> None:
         self.eof[direction] = True
-        self.relay.observer.end(time.time(), self.conn, direction)
+        self.relay.observe(self.relay.observer.end, time.time(), self.conn, direction)
         dest = self.other(direction)
         if dest is not None and not dest.is_closing() and dest.can_write_eof():
             dest.write_eof()
@@ -200,8 +118,8 @@ class _Link:
             return
         self.finished = True
         observer = self.relay.observer
-        per = observer.per_conn.get(self.conn, ConnStats())
-        observer.close(time.time(), self.conn, detail, refused=refused)
+        self.relay.observe(observer.close, time.time(), self.conn, detail, refused)
+        per = observer.per_conn.pop(self.conn, None) or ConnStats()
         self.relay.links.pop(self.conn, None)
         how = f"refused ({detail})" if refused else "closed" if detail == "closed" else f"closed ({detail})"
         self.relay.log(f"conn {self.conn} {how}: "
@@ -231,6 +149,7 @@ class _Side(asyncio.Protocol):
         src = self.link.source(self.direction.other)
         if src is not None and not src.is_closing():
             src.pause_reading()
+            self.link.relay.stats.pauses += 1
 
     def resume_writing(self) -> None:
         src = self.link.source(self.direction.other)
@@ -252,7 +171,7 @@ class _ClientSide(_Side):
         relay = link.relay
         relay.links[link.conn] = link
         peer = transport.get_extra_info("peername")
-        relay.observer.open(time.time(), link.conn, f"{addr_text(peer)} -> {addr_text(relay.upstream)}")
+        relay.observe(relay.observer.open, time.time(), link.conn, f"{addr_text(peer)} -> {addr_text(relay.upstream)}")
         relay.log(f"conn {link.conn} open: {addr_text(peer)} -> {addr_text(relay.upstream)}")
         relay.spawn(self._connect())
 
@@ -289,10 +208,10 @@ class Relay:
 
     def __init__(self, listen: Address, upstream: Address, sinks: list[RecordSink], *,
                  profile: Profile | None = None, log: Callable[[str], None] = _quiet,
-                 connect_timeout: float = 5.0) -> None:
+                 connect_timeout: float = 5.0, max_payload: int | None = None) -> None:
         self.listen = listen
         self.upstream = upstream
-        self.observer = Observer(profile or load_profile(), sinks)
+        self.observer = Observer(profile or load_profile(), sinks, max_payload)
         self.log = log
         self.connect_timeout = connect_timeout
         self.links: dict[int, _Link] = {}
@@ -304,6 +223,16 @@ class Relay:
     @property
     def stats(self) -> ProxyStats:
         return self.observer.stats
+
+    def observe(self, method: Callable[..., None], *args: object) -> None:
+        """Call the observer; if it fails (a full disk), say so once and go on relaying without it."""
+        if self.observer.failed is not None:
+            return
+        try:
+            method(*args)
+        except Exception as exc:
+            self.observer.failed = exc
+            self.log(f"proto-probe proxy: recording stopped ({type(exc).__name__}: {exc}); relaying goes on")
 
     def spawn(self, coro: Coroutine[object, object, None]) -> None:
         task = asyncio.get_running_loop().create_task(coro)
@@ -345,16 +274,19 @@ async def _flush_timer(writer: McapWriter, stop: asyncio.Event) -> None:
 
 async def serve(listen: Address, upstream: Address, record: Path | None, profile: Profile, *,
                 stop: asyncio.Event, log: Callable[[str], None] = _quiet, sinks: list[RecordSink] | None = None,
-                started: Callable[[Relay], None] | None = None, connect_timeout: float = 5.0) -> ProxyStats:
+                started: Callable[[Relay], None] | None = None, connect_timeout: float = 5.0,
+                max_payload: int | None = None) -> ProxyStats:
     """Run a proxy until ``stop`` is set; the recording is finished properly whatever happens."""
     sinks = list(sinks or [])
     writer = None
+    limit = profile.max_payload if max_payload is None else max_payload
     if record is not None:
         writer = McapWriter(record, profile, {"command": "proxy", "listen": addr_text(listen),
-                                              "upstream": addr_text(upstream)})
+                                              "upstream": addr_text(upstream), "max_payload": str(limit)})
         sinks.insert(0, writer.add)
     try:
-        relay = Relay(listen, upstream, sinks, profile=profile, log=log, connect_timeout=connect_timeout)
+        relay = Relay(listen, upstream, sinks, profile=profile, log=log, connect_timeout=connect_timeout,
+                      max_payload=limit)
         await relay.start()
         if started is not None:
             started(relay)
@@ -385,7 +317,8 @@ class RunningProxy:
 @contextlib.contextmanager
 def running_proxy(upstream: Address, record: Path | str | None = None, *, listen: Address = ("127.0.0.1", 0),
                   profile: Profile | None = None, sinks: list[RecordSink] | None = None,
-                  log: Callable[[str], None] = _quiet, connect_timeout: float = 5.0) -> Iterator[RunningProxy]:
+                  log: Callable[[str], None] = _quiet, connect_timeout: float = 5.0,
+                  max_payload: int | None = None) -> Iterator[RunningProxy]:
     """A proxy running in a background thread for the duration of the ``with`` block."""
     profile = profile or load_profile()
     loop = asyncio.new_event_loop()
@@ -402,7 +335,7 @@ def running_proxy(upstream: Address, record: Path | str | None = None, *, listen
 
         try:
             await serve(listen, upstream, None if record is None else Path(record), profile, stop=stop, log=log,
-                        sinks=sinks, started=started, connect_timeout=connect_timeout)
+                        sinks=sinks, started=started, connect_timeout=connect_timeout, max_payload=max_payload)
         except BaseException as exc:
             holder["error"] = exc
             ready.set()
@@ -413,7 +346,12 @@ def running_proxy(upstream: Address, record: Path | str | None = None, *, listen
     ready.wait(10)
     if "error" in holder or "relay" not in holder:
         thread.join(5)
-        raise RuntimeError(f"proxy did not start: {holder.get('error')!r}")
+        error = holder.get("error")
+        if isinstance(error, UsageError):
+            raise UsageError(str(error))
+        if isinstance(error, OSError):
+            raise UsageError(f"cannot listen on {addr_text(listen)}: {error.strerror or error}")
+        raise RuntimeError(f"proxy did not start: {error!r}")
     relay = holder["relay"]
     assert isinstance(relay, Relay)
     try:
