@@ -286,3 +286,30 @@ def test_ctrl_c_stops_and_still_writes_the_report(tmp_path: Path) -> None:
     assert doc["phases"]["scenarios"]["status"] == "done" and "robustness" not in doc["phases"]
     assert sum(1 for _ in read_records(tmp_path / "i.mcap", PROFILE)) > 500
     assert "verdict:" in out
+
+
+def test_a_target_that_goes_away_ends_the_run_with_a_report(tmp_path: Path) -> None:
+    report = tmp_path / "r.json"
+    env = {**os.environ, "PYTHONPATH": str(SRC)}
+    sim = subprocess.Popen([sys.executable, "-m", "proto_probe", "sim", "--port", "0"], stdout=subprocess.PIPE,
+                           text=True, env=env)
+    try:
+        assert sim.stdout is not None
+        address = sim.stdout.readline().split()[-1]  # "sim listening on HOST:PORT"
+        proc = subprocess.Popen([sys.executable, "-m", "proto_probe", "certify", address, "--seed", "1",
+                                 "--examples", "100000", "--idle", "0.2", "--record", str(tmp_path / "g.mcap"),
+                                 "--report", str(report)],
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, cwd=REPO)
+        assert proc.stderr is not None
+        for line in proc.stderr:
+            if "exploration: example 10" in line:
+                break
+    finally:
+        sim.kill()  # a controller switched off: the connection resets, new ones are refused
+        sim.wait()
+    out, err = proc.communicate(timeout=60)
+    assert proc.returncode == 2, err
+    assert "refuses a new one" in err.splitlines()[-1] and "Traceback" not in err
+    doc = json.loads(report.read_text())
+    assert "target_lost" in doc and doc["phases"]["exploration"]["status"] == "target lost"
+    assert "verdict:" in out

@@ -30,8 +30,12 @@ MAX_FAILURES = 2  #: requests of one command left unanswered (or answered broken
 RECONNECT_DELAYS = (0.2, 0.5, 1.0)  #: waits between the attempts to open a new connection
 
 
-class TargetLost(ConnectionError):
-    """The controller closed the connection and refuses a new one."""
+class TargetLost(BaseException):
+    """The connection ended and the controller refuses a new one: the run cannot go on.
+
+    Like KeyboardInterrupt it is no failure of one example: it passes through Hypothesis (which
+    would otherwise shrink it) up to the run, which ends with what it has.
+    """
 
 
 @dataclass(frozen=True, slots=True)

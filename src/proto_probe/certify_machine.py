@@ -194,10 +194,23 @@ class Explorer:
                 run_state_machine_as_test(seeded, settings=config)  # type: ignore[no-untyped-call]
         except ConformanceFailure as exc:
             self.result.failing = exc.findings
-        except Flaky:
+        except Flaky as exc:
+            stop = _stopping(exc)
+            if stop is not None:  # Hypothesis saw the run cut short mid-draw and called it flaky
+                raise stop from None
             self.result.note = ("the failing example did not fail again when replayed: the reproduction is the "
                                 "smallest sequence that failed")
         return self.result
+
+
+def _stopping(exc: BaseException) -> BaseException | None:
+    """The Ctrl-C or lost target behind an error Hypothesis raised while handling it, if any."""
+    seen: BaseException | None = exc.__context__
+    while seen is not None:
+        if not isinstance(seen, Exception):
+            return seen
+        seen = seen.__context__
+    return None
 
 
 def _rule_for(explorer: Explorer, kind: int) -> Any:

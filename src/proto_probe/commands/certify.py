@@ -17,6 +17,7 @@ from ._common import add_profile_option
 HELP = ("run the conformance suite against a live controller at HOST:PORT (default: the built-in sim) "
         "and record the session; touches only the given robot and conveyor ids")
 EXIT_INTERRUPTED = 130
+EXIT_UNREACHABLE = 2
 
 
 def parse_target(text: str) -> tuple[str, int]:
@@ -130,8 +131,9 @@ def run(args: argparse.Namespace) -> int:
     if interrupted:
         print("proto-probe certify: interrupted; the report covers what ran", file=sys.stderr)
         return EXIT_INTERRUPTED
-    if "target_lost" in report.extra:
+    if "target_lost" in report.extra:  # an unfinished run is no verdict: the target became unreachable
         print(f"proto-probe certify: {report.extra['target_lost']}", file=sys.stderr)
+        return EXIT_UNREACHABLE
     return report.exit_code
 
 
