@@ -177,7 +177,11 @@ def commissioning(c: RecordingClient, *, malformed: bool = False) -> None:
     c.ask(0x483B, ident())
     c.ask(0x483F, ident())
     c.ask(0x7266, {"time": int(time.time() * 1000)})
-    # conveyor 2: its own values, then a copy of conveyor 1, then a clear
+    # conveyor 2: cleared and read back (the defaults a later clear must restore), its own
+    # values, then a copy of conveyor 1, then a clear
+    c.ask(0x4836, ident(1, 2))
+    for inquiry in (0x4802, 0x4805, 0x4816, 0x4831, 0x483B):
+        c.ask(inquiry, ident(1, 2))
     c.ask(0x4801, CONVEYOR_2)
     c.ask(0x4804, IDENT_2)
     c.ask(0x4802, ident(1, 2))

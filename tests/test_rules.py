@@ -337,14 +337,24 @@ def copy_params(broken: bool) -> Trace:
     return tr
 
 
+WAIT_DEFAULTS = {**ident(), "delayDetectTime": 0.0, "isWait": False, "pos": [0.0] * 6}
+
+
+def learn_defaults(tr: Trace, conveyor: int = 3) -> None:
+    """A clear and its inquiry on another conveyor: the capture shows the wait point's defaults."""
+    tr.request(0x4836, ident(1, conveyor))
+    tr.request(0x483B, ident(1, conveyor))
+    tr.reply(0x483C, waitpoint_reply({**WAIT_DEFAULTS, "conveyorID": conveyor}))
+
+
 def clear_params(broken: bool) -> Trace:
     tr = Trace()
+    learn_defaults(tr)
     stored = payload(0x483A)
     tr.request(0x483A, stored)
     tr.request(0x4836, ident())
     tr.request(0x483B, ident())
-    defaults = {**ident(), "delayDetectTime": 0.0, "isWait": False, "pos": [0.0] * 6}
-    tr.reply(0x483C, waitpoint_reply(stored if broken else defaults))
+    tr.reply(0x483C, waitpoint_reply(stored if broken else WAIT_DEFAULTS))
     return tr
 
 
@@ -647,6 +657,95 @@ def test_copy_from_observed_source() -> None:
     (f,) = tr.check()
     assert (f.rule, f.command) == ("STATE-COPY", "0x4835")
     assert "identification.sensorTrg: expected 1, got 0" in f.message
+
+
+def test_clear_after_copying_values_that_were_the_defaults_is_fine() -> None:
+    # the source shows the defaults, the copy puts them on conveyor 2, the clear leaves them
+    tr = Trace()
+    tr.request(0x483B, ident())
+    tr.reply(0x483C, waitpoint_reply(WAIT_DEFAULTS))
+    tr.request(0x4835, {"robot": 1, "srcConveyorID": 1, "dstConveyorID": 2})
+    tr.request(0x483B, ident(1, 2))
+    tr.reply(0x483C, waitpoint_reply({**WAIT_DEFAULTS, "conveyorID": 2}))
+    tr.request(0x4836, ident(1, 2))
+    tr.request(0x483B, ident(1, 2))
+    tr.reply(0x483C, waitpoint_reply({**WAIT_DEFAULTS, "conveyorID": 2}))
+    findings, engine = tr.run()
+    assert findings == [], [str(f) for f in findings]
+    assert engine.coverage.rules["STATE-COPY"]["checked"] == 1
+    assert not_checked(engine, "STATE-CLEAR") == 1
+
+
+def test_clear_of_set_values_unchanged_with_defaults_unknown_is_not_checked() -> None:
+    # a set may store the defaults (an HMI saving a fresh form does): nothing shows they are not
+    tr = Trace()
+    tr.request(0x483A, WAIT_DEFAULTS)
+    tr.request(0x4836, ident())
+    tr.request(0x483B, ident())
+    tr.reply(0x483C, waitpoint_reply(WAIT_DEFAULTS))
+    findings, engine = tr.run()
+    assert findings == []
+    assert not_checked(engine, "STATE-CLEAR") == 1
+
+
+def test_clear_after_copy_of_learned_defaults_passes_and_of_set_values_fails() -> None:
+    tr = Trace()
+    learn_defaults(tr)
+    tr.request(0x4835, {"robot": 1, "srcConveyorID": 3, "dstConveyorID": 2})  # the defaults, copied
+    tr.request(0x4836, ident(1, 2))
+    tr.request(0x483B, ident(1, 2))
+    tr.reply(0x483C, waitpoint_reply({**WAIT_DEFAULTS, "conveyorID": 2}))
+    assert tr.check() == []
+    tr.request(0x483A, WAIT)  # values known to differ from the defaults, copied, then not reset
+    tr.request(0x4835, {"robot": 1, "srcConveyorID": 1, "dstConveyorID": 2})
+    tr.request(0x4836, ident(1, 2))
+    tr.request(0x483B, ident(1, 2))
+    tr.reply(0x483C, waitpoint_reply({**WAIT, "conveyorID": 2}))
+    (f,) = tr.check()
+    assert (f.rule, f.command) == ("STATE-CLEAR", "0x4836")
+    assert "still returns the values held before the clear" in f.message, f.message
+
+
+def test_a_later_clear_that_resets_shows_an_earlier_one_did_not() -> None:
+    tr = Trace()
+    tr.request(0x483A, WAIT)
+    first = tr.request(0x4836, ident())
+    tr.request(0x483B, ident())
+    tr.reply(0x483C, waitpoint_reply(WAIT))  # unchanged: maybe WAIT is the defaults
+    tr.request(0x483A, {**WAIT, "conveyorID": 2})
+    tr.request(0x4836, ident(1, 2))
+    tr.request(0x483B, ident(1, 2))
+    tr.reply(0x483C, waitpoint_reply({**WAIT_DEFAULTS, "conveyorID": 2}))  # it was not
+    (f,) = tr.check()
+    assert (f.rule, f.command) == ("STATE-CLEAR", "0x4836")
+    assert first in f.frames
+
+
+def test_malformed_clear_makes_state_unknown() -> None:
+    # the controller's reaction to a malformed request is undocumented: it may ignore it
+    tr = Trace()
+    learn_defaults(tr)
+    tr.request(0x483A, WAIT)
+    tr.request(0x4836, {**ident(), "unexpectedField": {}})
+    tr.request(0x483B, ident())
+    tr.reply(0x483C, waitpoint_reply(WAIT))
+    assert found(tr.check()) == {("REQUEST-SCHEMA", "0x4836")}
+
+
+def test_malformed_copy_makes_the_destination_unknown() -> None:
+    tr = Trace()
+    learn_defaults(tr)
+    tr.request(0x483A, WAIT)
+    tr.request(0x4835, {"robot": 1, "srcConveyorID": 1, "dstConveyorID": 2, "unexpectedField": {}})
+    tr.request(0x4836, ident(1, 2))  # conveyor 2's values before the clear are not known
+    tr.request(0x483B, ident(1, 2))
+    tr.reply(0x483C, waitpoint_reply({**WAIT_DEFAULTS, "conveyorID": 2}))
+    tr.request(0x4835, {"robot": 1, "srcConveyorID": 1, "dstConveyorID": 2, "unexpectedField": {}})
+    tr.request(0x483B, ident(1, 2))
+    tr.reply(0x483C, waitpoint_reply({**WAIT_DEFAULTS, "conveyorID": 2}))  # ignored: fine
+    findings, engine = tr.run()
+    assert found(findings) == {("REQUEST-SCHEMA", "0x4835")}
+    assert engine.coverage.rules["STATE-COPY"]["failed"] == 0
 
 
 def test_clear_of_only_observed_values_unchanged_is_not_checked() -> None:

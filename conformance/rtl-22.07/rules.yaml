@@ -314,13 +314,15 @@ rules:
     messages: [0x4801, 0x4802, 0x4803, 0x4804, 0x4805, 0x4806, 0x4823, 0x4816, 0x4817, 0x4822, 0x4820,
                0x4830, 0x4831, 0x4832, 0x483A, 0x483B, 0x483C, 0x483D, 0x4835, 0x4836]
     description: >
-      After 0x4836, the next inquiry of each parameter group returns reset values. The defaults
-      are not documented, hence a warning and two decidable criteria: (a) when the group held
-      values stored by a set or a copy before the clear, the inquiry after it must not return
-      them unchanged; (b) once a clear in the capture showed a group's defaults (its first
-      post-clear inquiry that differed from the values before), every later clear must reset to
-      the same. Not checked: neither is known, or the values before were only observed (they
-      may have been the defaults already).
+      After 0x4836, the next inquiry of each parameter group returns the defaults. They are not
+      documented, and a set or a copy may store exactly them, so values coming back unchanged
+      prove nothing by themselves: hence a warning, and this criterion. A conformant controller
+      resets a group to the same defaults after every clear, on every conveyor; the first
+      clear's inquiry of a group in the capture shows them, and every later clear's inquiry must
+      return the same (values held before it that differ from them must not come back
+      unchanged). Not checked: the first clear of a group in the capture, unless it visibly
+      changed the values (a pass). A malformed clear or copy makes the conveyor's values unknown
+      (the controller may have ignored it).
   - id: STATE-DEG-RAD
     kind: deg-rad-twins
     severity: error

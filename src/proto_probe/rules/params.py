@@ -180,7 +180,10 @@ class ParameterModel:
                 return
             for g in cfg.groups.values():
                 before = self._known.get((key, g.name))
-                self._known[(key, g.name)] = Known(None, "clear", (msg.seq,), before)
+                if msg.valid:
+                    self._known[(key, g.name)] = Known(None, "clear", (msg.seq,), before)
+                else:  # the controller's reaction to a malformed clear is undocumented
+                    self._known.pop((key, g.name), None)
             return
         for g in self._by_set.get(command, ()):
             if key is None:
@@ -200,7 +203,10 @@ class ParameterModel:
             return
         src = identity(msg.payload, cfg.copy_src)
         for g in cfg.groups.values():
-            known = None if src is None or not msg.valid else self._known.get((src, g.name))
+            if not msg.valid:  # ignored or applied: the reaction to a malformed copy is undocumented
+                self._known.pop((dst, g.name), None)
+                continue
+            known = None if src is None else self._known.get((src, g.name))
             value = None if known is None else known.value
             self._known[(dst, g.name)] = Known(value, "copy", (msg.seq, *(known.frames if known else ())))
 

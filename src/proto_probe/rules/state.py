@@ -137,20 +137,32 @@ class Copy(_ModelRule):
                                 f"{summarize(diffs)}", self.frames(known, event))]
 
 
+@dataclass(frozen=True, slots=True)
+class Defaults:
+    """What a group held right after a clear: its defaults, if the controller resets at all."""
+
+    value: dict[str, Any]
+    frames: tuple[int, ...]  #: the clear and the reply that showed them
+    #: the clear visibly changed the values (they were not merely left as they were)
+    proven: bool
+
+
 @rule_kind("clear")
 class Clear(_ModelRule):
-    """After a clear, the next inquiry returns reset values.
+    """After a clear, the next inquiry returns the defaults.
 
-    Defaults are not documented, so the rule asks only what can be decided: (a) when the group
-    held values deliberately stored (by a set or a copy) before the clear, the inquiry after it
-    must not return them unchanged; (b) once a clear has shown the defaults of a group (its
-    first post-clear inquiry that differed from the values before), every later clear must reset
-    to those same defaults.  Otherwise: not checked.
+    Defaults are not documented, and a set or a copy may store exactly them (an HMI saving a
+    fresh form; a copy of a conveyor still at its defaults), so values that come back unchanged
+    prove nothing by themselves.  What a conformant controller returns after every clear is the
+    same defaults (the same for every conveyor of the group), so the first clear's inquiry of a
+    group in the capture shows them, and every later clear must return the same: values held
+    before it that differ from them must not come back unchanged.  The first clear itself is
+    not checked unless it visibly changed the values (a pass).
     """
 
     def __init__(self, spec: RuleSpec, ctx: RuleContext) -> None:
         super().__init__(spec, ctx)
-        self.defaults: dict[str, tuple[dict[str, Any], int]] = {}
+        self.defaults: dict[str, Defaults] = {}
 
     def reset(self) -> None:
         self.defaults.clear()
@@ -158,33 +170,38 @@ class Clear(_ModelRule):
     def judge(self, key: Key, group: Group, known: Known | None, event: Answered) -> Iterable[Finding]:
         if known is None or known.origin != "clear":
             return ()
-        clear = self.config.clear_command
         now = group.extract(event.reply.payload)
         tol = self.config.tolerance
-        learned = self.defaults.get(group.name)
-        if learned is not None:
-            diffs = differences(learned[0], now, tol)
-            if not diffs:
-                self.passed()
-                return ()
-            return [self.fail(clear, f"{event.reply.hex} for {where(key)} after {hexword(clear or 0)} (frame "
-                                     f"{known.frames[0]}) differs from the defaults an earlier clear gave (frame "
-                                     f"{learned[1]}): {summarize(diffs)}", self.frames(known, event))]
         before = known.before
-        if before is None or before.value is None:
-            self.not_checked()
+        held = None if before is None else before.value
+        changed = held is not None and bool(differences(held, now, tol))
+        shown = Defaults(now, (known.frames[0], event.reply.seq), changed)
+        learned = self.defaults.get(group.name)
+        if learned is None:
+            self.defaults[group.name] = shown
+            if changed:
+                self.passed()
+            else:
+                self.not_checked()  # the values before may have been the defaults already
             return ()
-        if differences(before.value, now, tol):
+        diffs = differences(learned.value, now, tol)
+        if not diffs:
             self.passed()
-            self.defaults[group.name] = (now, event.reply.seq)
             return ()
-        if before.origin == "reply":
-            self.not_checked()  # it may have held the defaults already
-            return ()
-        return [self.fail(clear, f"{event.reply.hex} for {where(key)} after {hexword(clear or 0)} (frame "
-                                 f"{known.frames[0]}) still returns the values stored before the clear (frame "
-                                 f"{before.frames[0]}); expected them reset to defaults",
-                          (*before.frames, *self.frames(known, event)))]
+        clear = hexword(self.config.clear_command or 0)
+        head = f"{event.reply.hex} for {where(key)} after {clear} (frame {known.frames[0]})"
+        if before is not None and not changed:
+            text = (f"{head} still returns the values held before the clear (frame {before.frames[0]}), not the "
+                    f"defaults the clear of frame {learned.frames[0]} gave: {summarize(diffs)}")
+        elif learned.proven:
+            text = f"{head} differs from the defaults the clear of frame {learned.frames[0]} gave: {summarize(diffs)}"
+        else:
+            text = (f"{head} differs from what the clear of frame {learned.frames[0]} left: {summarize(diffs)}; "
+                    f"{'that clear left its values as they were' if changed else 'one of them did not reset'}")
+        if changed and not learned.proven:  # this clear's values are the better evidence of the defaults
+            self.defaults[group.name] = shown
+        frames = (*(before.frames if before is not None else ()), *self.frames(known, event), *learned.frames)
+        return [self.fail(self.config.clear_command, text, tuple(dict.fromkeys(frames)))]
 
 
 @dataclass(frozen=True, slots=True)
