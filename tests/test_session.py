@@ -43,14 +43,12 @@ class Driver:
                 msg = self.reader.read(r, item)
                 if r.dir == C2S:
                     spec = msg.spec
-                    if spec is not None and spec.kind == "request" and msg.error is None:
+                    if spec is not None and spec.kind == "request":
                         expects = spec.replies_for(msg.payload)
                         if expects:
                             self.session.sent(msg, expects)
                 else:
-                    ev = self.session.received(msg)
-                    if ev is not None:
-                        out.append(ev)
+                    out += self.session.received(msg)
             elif isinstance(item, CrcMismatch):
                 ev = self.session.corrupted(r, item, int.from_bytes(item.raw[4:6], "big"))
                 if ev is not None:
@@ -290,3 +288,75 @@ def test_reply_with_bad_crc_answers_as_corrupted() -> None:
 def test_timeout_must_be_positive() -> None:
     with pytest.raises(ValueError, match="positive"):
         Session(0)
+
+
+# -- a reply that may answer an invalid request or a valid one after it ---------------------------
+BROKEN = {**ident(), "unexpectedField": 1}
+
+
+def test_held_reply_is_the_valid_requests_at_its_deadline() -> None:
+    tr = Trace()
+    bad = tr.request(0x4802, BROKEN)
+    good = tr.request(0x4802, ident(), dt=0.5)
+    r = tr.reply(0x4803, dt=0.1)
+    tr.wait(3)
+    tr.request(0x7266, {"time": 1})
+    d = Driver()
+    events = d.feed(tr.records)
+    assert kinds(events) == [("TimedOut", bad, None), ("Answered", good, r)]
+    assert isinstance(events[0], TimedOut) and events[0].optional
+    assert isinstance(events[1], Answered) and events[1].delay == pytest.approx(0.1)
+
+
+def test_two_replies_answer_the_invalid_request_first() -> None:
+    tr = Trace()
+    bad = tr.request(0x4802, BROKEN)
+    good = tr.request(0x4802, ident())
+    r1 = tr.reply(0x4803)
+    r2 = tr.reply(0x4803)
+    assert run(tr) == [("Answered", bad, r1), ("Answered", good, r2)]
+
+
+def test_second_reply_after_the_invalid_requests_timeout_is_its_late_reply() -> None:
+    tr = Trace()
+    bad = tr.request(0x4802, BROKEN)
+    good = tr.request(0x4802, ident(), dt=1.9)
+    r1 = tr.reply(0x4803, dt=0.05)
+    r2 = tr.reply(0x4803, dt=0.5)
+    assert run(tr) == [("TimedOut", bad, None), ("Late", bad, r1), ("Answered", good, r2)]
+
+
+def test_reply_to_a_newer_request_settles_the_held_reply() -> None:
+    tr = Trace()
+    bad = tr.request(0x4802, BROKEN)
+    good = tr.request(0x4802, ident())
+    r = tr.reply(0x4803)
+    other = tr.request(0x4807, ident())
+    r_other = tr.reply(0x4808)
+    d = Driver()
+    assert kinds(d.feed(tr.records)) == [("Answered", good, r), ("Answered", other, r_other)]
+    assert kinds(d.session.finish(tr.t + 5)) == [("TimedOut", bad, None)]
+
+
+def test_held_reply_is_settled_when_the_connection_closes_or_a_wrong_reply_comes() -> None:
+    tr = Trace()
+    tr.request(0x4802, BROKEN)
+    good = tr.request(0x4802, ident())
+    r = tr.reply(0x4803)
+    tr.close()
+    assert run(tr)[0] == ("Answered", good, r)
+    tr = Trace()
+    bad = tr.request(0x4802, BROKEN)
+    good = tr.request(0x4802, ident())
+    r = tr.reply(0x4803)
+    wrong = tr.reply(0x4806)
+    assert run(tr) == [("Answered", good, r), ("WrongReply", bad, wrong)]
+
+
+def test_invalid_request_with_another_identity_takes_only_its_echo() -> None:
+    tr = Trace()
+    bad = tr.request(0x4802, {**BROKEN, "conveyorID": 2})
+    good = tr.request(0x4802, ident())
+    r_good = tr.reply(0x4803, {**payload(0x4803), **ident()})
+    r_bad = tr.reply(0x4803, {**payload(0x4803), **ident(1, 2)})
+    assert run(tr) == [("Answered", good, r_good), ("Answered", bad, r_bad)]

@@ -163,8 +163,9 @@ rules:
       by its type) within the reply timeout (profile reply_timeout_s, --timeout). A wrong reply
       command, no reply, a reply with a bad CRC, or the controller closing the connection
       first fail. No reply to a request documented without one is fine. Not checked: the capture
-      ends (or the client closes) within the timeout, or the request broke its schema (no reply
-      is owed to it). The heartbeat is HEARTBEAT-ECHO's.
+      ends (or the client closes) within the timeout, or the request broke its schema or is not
+      JSON (no reply is owed to it; one that comes is its own, and a valid request of the same
+      command after it is paired as if it had not been sent). The heartbeat is HEARTBEAT-ECHO's.
     params: {exclude: [0x7266]}
 
   - id: PAIR-ECHO
@@ -187,7 +188,7 @@ rules:
     messages: all
     description: >
       The controller sends replies only while a request they answer is pending (pushes
-      0x2B03/0x2B04 excepted). A reply matching no request right after a gap in the client's
+      0x2B03/0x2B04 excepted); an invalid request's reply is its own, not unsolicited. A reply matching no request right after a gap in the client's
       stream is not checked (its request may be in the lost bytes).
 
   - id: HEARTBEAT-ECHO

@@ -17,8 +17,14 @@ Decisions:
 - A reply arriving after its request timed out is `Late` (the timeout was already reported), not
   unsolicited.
 - A reply that arrives with a bad CRC but a readable header answers its request as `Corrupted`.
-- A request whose payload breaks its schema may be answered or not (the controller's reaction is
-  undocumented): it is paired like any other, but its timeout is not a failure (`optional`).
+- A request whose payload breaks its schema or is not JSON may be answered or not (the
+  controller's reaction is undocumented): it is paired like any other, but its timeout is not a
+  failure (`optional`).  When a reply could answer such a request or a valid one of the same
+  command sent after it, which it answers shows only later, so the reply is *held* on the valid
+  one: a second such reply means both were answered (in order: the first reply is the invalid
+  request's); the valid request's deadline, a reply to a newer request, a wrong reply, or the
+  end of the connection means only one was, and the benefit of the doubt goes to the
+  controller (the invalid request was ignored, the held reply is the valid one's).
 - A request still pending when the capture ends, less than the timeout after it was sent, is
   `Unanswered("end")`: not checked.  One pending when the connection closes is
   `Unanswered("closed")`, or ``"client_closed"`` when the client had ended its side first; one
@@ -45,7 +51,7 @@ LATE_MEMORY = 32
 class Pending:
     """A request waiting for its reply (mutable: resolved in place, expired lazily)."""
 
-    __slots__ = ("deadline", "expects", "optional", "request", "resolved")
+    __slots__ = ("deadline", "expects", "held", "optional", "request", "resolved", "rival")
 
     def __init__(self, request: Message, expects: tuple[int, ...], deadline: float, optional: bool) -> None:
         self.request = request
@@ -53,6 +59,9 @@ class Pending:
         self.deadline = deadline
         self.optional = optional
         self.resolved = False
+        #: a reply answering either this request or `rival`, an older invalid one (see above)
+        self.held: Message | None = None
+        self.rival: Pending | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -168,8 +177,11 @@ class Session:
             p = deadlines.popleft()
             if p.resolved:
                 continue
-            p.resolved = True
             conn = self._conns.get(p.request.conn)
+            if p.held is not None and conn is not None:  # only one reply came: the valid request's
+                out.append(self._take_held(conn, p))
+                continue
+            p.resolved = True
             if conn is not None:
                 conn.pending.remove(p)
                 conn.expired.append(p)
@@ -183,36 +195,47 @@ class Session:
         conn.pending.append(p)
         self._deadlines.append(p)
 
-    def received(self, reply: Message) -> PairEvent | None:
-        """The controller sent ``reply`` (a reply, push or unknown command)."""
+    def received(self, reply: Message) -> list[PairEvent]:
+        """The controller sent ``reply`` (a reply, push or unknown command): what it settles."""
         conn = self._conn(reply.conn)
         command = reply.command
         pending = [p for p in conn.pending if command in p.expects]
-        expired = [p for p in conn.expired if command in p.expects]
-        if len(pending) + len(expired) > 1:
+        candidates = pending + [p for p in conn.expired if command in p.expects]
+        if len(candidates) > 1:
             # several requests this reply may answer: the oldest whose identity it echoes
-            same = [p for p in (*pending, *expired) if _same_identity(p.request, reply)]
+            same = [p for p in candidates if _same_identity(p.request, reply)]
             if same:
-                pending, expired = ([same[0]], []) if same[0] in pending else ([], [same[0]])
-        if pending:
-            p = pending[0]
-            if conn.gap_seq is not None and p.request.seq > conn.gap_seq:
-                conn.gap_seq = None  # answering requests sent after the gap: all are seen again
-            return Answered(self._resolve(conn, p).request, reply, reply.t - p.request.t)
-        if expired:
-            p = expired[0]
+                candidates = same
+        if candidates:
+            holder = next((p for p in candidates if p.held is not None), None)
+            if holder is not None:  # a second reply: the invalid request was answered too, first
+                return [*self._settle(conn, before=holder.request.seq), self._give_rival(conn, holder),
+                        self._answer(conn, holder, reply)]
+            p = candidates[0]
+            if not p.resolved and not p.request.valid:
+                valid = next((q for q in candidates if not q.resolved and q.request.valid), None)
+                if valid is not None:  # the invalid request's reply, or the valid one's: not known yet
+                    valid.held, valid.rival = reply, p
+                    return []
+            if not p.resolved:
+                return [*self._settle(conn, before=p.request.seq), self._answer(conn, p, reply)]
             conn.expired.remove(p)
-            return Late(p.request, reply, reply.t - p.request.t)
+            return [Late(p.request, reply, reply.t - p.request.t)]
         spec = reply.spec
         if spec is not None and spec.kind == "push":
-            return None
+            return []
         if conn.gap_seq is not None:
             # most likely the answer to a request the capture lost
-            return Unsolicited(reply, True)
+            return [Unsolicited(reply, True)]
         if conn.pending and (spec is None or spec.kind == "reply"):
-            p = self._resolve(conn, conn.pending[0])
-            return WrongReply(p.request, reply, p.expects, p.optional)
-        return Unsolicited(reply, False)
+            out = self._settle(conn)  # the controller moved on: what it held was answered
+            if conn.pending:
+                p = self._resolve(conn, conn.pending[0])
+                out.append(WrongReply(p.request, reply, p.expects, p.optional))
+            else:
+                out.append(Unsolicited(reply, False))
+            return out
+        return [Unsolicited(reply, False)]
 
     def corrupted(self, record: Record, error: DecodeError, command: int) -> PairEvent | None:
         """A controller frame with a readable header but a bad CRC: it answers its request."""
@@ -259,9 +282,38 @@ class Session:
         conn.pending.remove(p)
         return p
 
+    def _answer(self, conn: _Conn, p: Pending, reply: Message) -> Answered:
+        if conn.gap_seq is not None and p.request.seq > conn.gap_seq:
+            conn.gap_seq = None  # answering requests sent after the gap: all are seen again
+        self._resolve(conn, p)
+        p.held = p.rival = None
+        return Answered(p.request, reply, reply.t - p.request.t)
+
+    def _take_held(self, conn: _Conn, p: Pending) -> Answered:
+        """The reply held on ``p`` was its own (its invalid rival was ignored)."""
+        assert p.held is not None
+        return self._answer(conn, p, p.held)
+
+    def _give_rival(self, conn: _Conn, p: Pending) -> PairEvent:
+        """The reply held on ``p`` answered its invalid rival (``p`` has its own reply)."""
+        rival, held = p.rival, p.held
+        assert rival is not None and held is not None
+        p.held = p.rival = None
+        if rival.resolved:  # its (optional) timeout was already settled
+            if rival in conn.expired:
+                conn.expired.remove(rival)
+            return Late(rival.request, held, held.t - rival.request.t)
+        return self._answer(conn, rival, held)
+
+    def _settle(self, conn: _Conn, before: int | None = None) -> list[PairEvent]:
+        """Held replies of requests older than ``before`` (all: None) were their own: the controller
+        answers in order, and has moved on past them."""
+        return [self._take_held(conn, p) for p in list(conn.pending)
+                if p.held is not None and (before is None or p.request.seq < before)]
+
     def _drop(self, number: int, conn: _Conn, reason: UnansweredReason, now: float,
               *, keep: bool) -> list[PairEvent]:
-        out: list[PairEvent] = []
+        out: list[PairEvent] = self._settle(conn)
         for p in conn.pending:
             p.resolved = True
             out.append(Unanswered(p.request, p.expects, reason, now - p.request.t, p.optional))

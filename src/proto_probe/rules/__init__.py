@@ -191,7 +191,7 @@ class RuleEngine:
                 if spec is not None and spec.answered:
                     counts.setdefault("answered", 0)
             counts["sent"] += 1
-            if spec is not None and spec.kind == "request" and msg.error is None:
+            if spec is not None and spec.kind == "request":  # a payload that is not JSON may be answered too
                 expects = spec.replies_for(msg.payload)
                 if expects:
                     self._session.sent(msg, expects)
@@ -201,8 +201,7 @@ class RuleEngine:
                 counts = self._seen[command] = self.coverage.commands.setdefault(hexword(command), {})
                 counts.setdefault("seen", 0)
             counts["seen"] += 1
-            answer = self._session.received(msg)
-            if answer is not None:
+            for answer in self._session.received(msg):
                 self._pair(answer, record, out)
 
     def _pair(self, event: PairEvent, record: Record | None, out: list[Finding]) -> None:
