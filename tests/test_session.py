@@ -360,3 +360,40 @@ def test_invalid_request_with_another_identity_takes_only_its_echo() -> None:
     r_good = tr.reply(0x4803, {**payload(0x4803), **ident()})
     r_bad = tr.reply(0x4803, {**payload(0x4803), **ident(1, 2)})
     assert run(tr) == [("Answered", good, r_good), ("Answered", bad, r_bad)]
+
+
+def test_one_request_at_a_time_after_an_ignored_invalid_one() -> None:
+    tr = Trace()
+    bad = tr.request(0x4802, BROKEN)
+    v1 = tr.request(0x4802, ident())
+    r1 = tr.reply(0x4803)
+    v2 = tr.request(0x4802, ident())
+    r2 = tr.reply(0x4803)
+    w = tr.request(0x4807, ident())
+    rw = tr.reply(0x4808)
+    d = Driver()
+    assert kinds(d.feed(tr.records)) == [("Answered", v1, r1), ("Answered", v2, r2), ("Answered", w, rw)]
+    assert kinds(d.session.finish(tr.t + 5)) == [("TimedOut", bad, None)]
+
+
+def test_pipelined_after_an_invalid_one_one_reply_too_many_shifts_them() -> None:
+    tr = Trace()
+    bad = tr.request(0x4802, BROKEN)
+    v1 = tr.request(0x4802, ident())
+    v2 = tr.request(0x4802, ident())
+    r1, r2 = tr.reply(0x4803), tr.reply(0x4803)
+    ignored = run(tr, now=tr.t + 5)
+    assert ignored == [("TimedOut", bad, None), ("Answered", v1, r1), ("Answered", v2, r2)]
+    r3 = tr.reply(0x4803)
+    assert run(tr) == [("Answered", bad, r1), ("Answered", v1, r2), ("Answered", v2, r3)]
+
+
+def test_the_echoed_point_number_tells_which_request_a_reply_answers() -> None:
+    tr = Trace()
+    tr.request(0x4812, {**ident(), "posNum": 99})
+    v1 = tr.request(0x4812, ident(posNum=1))
+    r1 = tr.reply(0x4813, {**payload(0x4813), "posNum": 1})
+    v2 = tr.request(0x4812, ident(posNum=2))
+    r2 = tr.reply(0x4813, {**payload(0x4813), "posNum": 2})
+    # answered as they come: 0x4813 names its point, the invalid request's is none of them
+    assert kinds(Driver().feed(tr.records)) == [("Answered", v1, r1), ("Answered", v2, r2)]

@@ -9,8 +9,8 @@ timeout has passed, so a recording is paired exactly as the live session was.
 Decisions:
 
 - Among several pending (or timed-out) requests a reply may answer, it answers the oldest whose
-  robot/conveyorID it echoes; when none matches, the oldest (its echo is then PAIR-ECHO's
-  business).  A late reply thus goes to its own request, not to a newer one of the same command.
+  identity (`IDENTITY_FIELDS`) it echoes; when none matches, the oldest (its echo is then
+  PAIR-ECHO's business).  A late reply thus goes to its own request, not to a newer one of the same command.
 - A controller frame of a reply (or unknown) command that no pending request expects, while a
   request is pending, is that oldest request's *wrong* reply (0x4805 answered by 0x4803): it is
   consumed, so the request is reported once (wrong reply), not twice (wrong + timeout).
@@ -19,12 +19,13 @@ Decisions:
 - A reply that arrives with a bad CRC but a readable header answers its request as `Corrupted`.
 - A request whose payload breaks its schema or is not JSON may be answered or not (the
   controller's reaction is undocumented): it is paired like any other, but its timeout is not a
-  failure (`optional`).  When a reply could answer such a request or a valid one of the same
-  command sent after it, which it answers shows only later, so the reply is *held* on the valid
-  one: a second such reply means both were answered (in order: the first reply is the invalid
-  request's); the valid request's deadline, a reply to a newer request, a wrong reply, or the
-  end of the connection means only one was, and the benefit of the doubt goes to the
-  controller (the invalid request was ignored, the held reply is the valid one's).
+  failure (`optional`).  While such a request waits, replies that could answer it or the valid
+  requests of that command after it are *in doubt*: in order, they answer either the valid
+  requests (the invalid one was ignored) or the invalid one first and then the valid ones.  A
+  reply more than the valid requests waiting shows the latter; the last valid request's
+  deadline, a reply to a newer request, a wrong reply or the end of the connection settle it
+  the former way (the benefit of the doubt goes to the controller).  Their events come when
+  the doubt is settled.
 - A request still pending when the capture ends, less than the timeout after it was sent, is
   `Unanswered("end")`: not checked.  One pending when the connection closes is
   `Unanswered("closed")`, or ``"client_closed"`` when the client had ended its side first; one
@@ -51,7 +52,7 @@ LATE_MEMORY = 32
 class Pending:
     """A request waiting for its reply (mutable: resolved in place, expired lazily)."""
 
-    __slots__ = ("deadline", "expects", "held", "optional", "request", "resolved", "rival")
+    __slots__ = ("deadline", "doubt", "expects", "optional", "request", "resolved")
 
     def __init__(self, request: Message, expects: tuple[int, ...], deadline: float, optional: bool) -> None:
         self.request = request
@@ -59,9 +60,20 @@ class Pending:
         self.deadline = deadline
         self.optional = optional
         self.resolved = False
-        #: a reply answering either this request or `rival`, an older invalid one (see above)
-        self.held: Message | None = None
-        self.rival: Pending | None = None
+        self.doubt: Doubt | None = None
+
+
+class Doubt:
+    """Replies that answer either ``valid`` in order, or ``rival`` (an older invalid request)
+    first and then ``valid`` (the last of which still waits for its own)."""
+
+    __slots__ = ("replies", "rival", "valid")
+
+    def __init__(self, rival: Pending, first: Pending, reply: Message) -> None:
+        self.rival = rival
+        self.valid = [first]
+        self.replies = [reply]
+        rival.doubt = first.doubt = self
 
 
 @dataclass(frozen=True, slots=True)
@@ -123,8 +135,9 @@ class Unsolicited:
 
 PairEvent = Answered | Late | WrongReply | TimedOut | Corrupted | Unanswered | Unsolicited
 
-#: the fields by which a reply names the request it answers, where it carries them
-IDENTITY_FIELDS = ("robot", "conveyorID")
+#: the fields by which a reply names the request it answers, where it carries them (0x4813
+#: carries no robot/conveyorID but the point number, 0x4834 the limit type, 0x7267 the time)
+IDENTITY_FIELDS = ("robot", "conveyorID", "posNum", "type", "time")
 
 
 def _same_identity(request: Message, reply: Message) -> bool:
@@ -136,10 +149,11 @@ def _same_identity(request: Message, reply: Message) -> bool:
 
 
 class _Conn:
-    __slots__ = ("client_closed", "expired", "gap_seq", "pending")
+    __slots__ = ("client_closed", "doubts", "expired", "gap_seq", "pending")
 
     def __init__(self) -> None:
         self.pending: list[Pending] = []
+        self.doubts: list[Doubt] = []
         self.expired: deque[Pending] = deque(maxlen=LATE_MEMORY)
         self.client_closed = False
         #: seq of the last gap in the client's stream while its replies may still come
@@ -178,9 +192,11 @@ class Session:
             if p.resolved:
                 continue
             conn = self._conns.get(p.request.conn)
-            if p.held is not None and conn is not None:  # only one reply came: the valid request's
-                out.append(self._take_held(conn, p))
-                continue
+            doubt = p.doubt
+            if doubt is not None and conn is not None and p is not doubt.rival:
+                if p is doubt.valid[-1]:  # no reply beyond the valid requests': the rival was ignored
+                    out.extend(self._decide(conn, doubt))
+                continue  # answered either way
             p.resolved = True
             if conn is not None:
                 conn.pending.remove(p)
@@ -207,15 +223,15 @@ class Session:
             if same:
                 candidates = same
         if candidates:
-            holder = next((p for p in candidates if p.held is not None), None)
-            if holder is not None:  # a second reply: the invalid request was answered too, first
-                return [*self._settle(conn, before=holder.request.seq), self._give_rival(conn, holder),
-                        self._answer(conn, holder, reply)]
             p = candidates[0]
+            doubt = next((q.doubt for q in candidates if q.doubt is not None), None)
+            if doubt is not None and (p.doubt is not None or p.resolved or not p.request.valid
+                                      or p.request.seq > doubt.rival.request.seq):
+                return self._doubted(conn, doubt, candidates, reply)
             if not p.resolved and not p.request.valid:
                 valid = next((q for q in candidates if not q.resolved and q.request.valid), None)
                 if valid is not None:  # the invalid request's reply, or the valid one's: not known yet
-                    valid.held, valid.rival = reply, p
+                    conn.doubts.append(Doubt(p, valid, reply))
                     return []
             if not p.resolved:
                 return [*self._settle(conn, before=p.request.seq), self._answer(conn, p, reply)]
@@ -228,7 +244,7 @@ class Session:
             # most likely the answer to a request the capture lost
             return [Unsolicited(reply, True)]
         if conn.pending and (spec is None or spec.kind == "reply"):
-            out = self._settle(conn)  # the controller moved on: what it held was answered
+            out = self._settle(conn)  # the controller moved on: what was in doubt is settled
             if conn.pending:
                 p = self._resolve(conn, conn.pending[0])
                 out.append(WrongReply(p.request, reply, p.expects, p.optional))
@@ -286,30 +302,47 @@ class Session:
         if conn.gap_seq is not None and p.request.seq > conn.gap_seq:
             conn.gap_seq = None  # answering requests sent after the gap: all are seen again
         self._resolve(conn, p)
-        p.held = p.rival = None
         return Answered(p.request, reply, reply.t - p.request.t)
 
-    def _take_held(self, conn: _Conn, p: Pending) -> Answered:
-        """The reply held on ``p`` was its own (its invalid rival was ignored)."""
-        assert p.held is not None
-        return self._answer(conn, p, p.held)
+    def _doubted(self, conn: _Conn, doubt: Doubt, candidates: list[Pending], reply: Message) -> list[PairEvent]:
+        """Another reply of a run in doubt: the next valid request's either way, or one too many."""
+        last = doubt.valid[-1].request.seq
+        after = next((q for q in candidates if not q.resolved and q.request.valid and q.doubt is None
+                      and q.request.seq > last), None)
+        if after is not None:
+            after.doubt = doubt
+            doubt.valid.append(after)
+            doubt.replies.append(reply)
+            return []
+        return self._decide(conn, doubt, extra=reply)
 
-    def _give_rival(self, conn: _Conn, p: Pending) -> PairEvent:
-        """The reply held on ``p`` answered its invalid rival (``p`` has its own reply)."""
-        rival, held = p.rival, p.held
-        assert rival is not None and held is not None
-        p.held = p.rival = None
+    def _decide(self, conn: _Conn, doubt: Doubt, extra: Message | None = None) -> list[PairEvent]:
+        """Settle a doubt: without ``extra`` the rival was ignored; with it, the rival was answered."""
+        conn.doubts.remove(doubt)
+        rival, valid, replies = doubt.rival, doubt.valid, doubt.replies
+        for p in (rival, *valid):
+            p.doubt = None
+        if extra is None:
+            return [self._answer(conn, p, r) for p, r in zip(valid, replies, strict=True)]
+        first = replies[0]
+        out: list[PairEvent] = []
         if rival.resolved:  # its (optional) timeout was already settled
             if rival in conn.expired:
                 conn.expired.remove(rival)
-            return Late(rival.request, held, held.t - rival.request.t)
-        return self._answer(conn, rival, held)
+            out.append(Late(rival.request, first, first.t - rival.request.t))
+        else:
+            out.append(self._answer(conn, rival, first))
+        out += [self._answer(conn, p, r) for p, r in zip(valid, [*replies[1:], extra], strict=True)]
+        return out
 
     def _settle(self, conn: _Conn, before: int | None = None) -> list[PairEvent]:
-        """Held replies of requests older than ``before`` (all: None) were their own: the controller
-        answers in order, and has moved on past them."""
-        return [self._take_held(conn, p) for p in list(conn.pending)
-                if p.held is not None and (before is None or p.request.seq < before)]
+        """Doubts whose valid requests are all older than ``before`` (all: None): the controller
+        answers in order and has moved on past them, so the rival was ignored."""
+        out: list[PairEvent] = []
+        for doubt in list(conn.doubts):
+            if before is None or doubt.valid[-1].request.seq < before:
+                out += self._decide(conn, doubt)
+        return out
 
     def _drop(self, number: int, conn: _Conn, reason: UnansweredReason, now: float,
               *, keep: bool) -> list[PairEvent]:
