@@ -97,6 +97,21 @@ def test_the_default_run_passes_the_built_in_sim(tmp_path: Path) -> None:
     assert md.read_text().startswith("#")
 
 
+def test_robustness_needs_no_new_connection_after_an_ignored_invalid_request(tmp_path: Path) -> None:
+    # the sim ignores every invalid request; the read-back right after asks the same inquiry
+    # again on the same connection: its reply is its own, nothing fails, nothing is unsolicited
+    report, record = tmp_path / "r.json", tmp_path / "r.mcap"
+    proc = certify_proc("--seed", "3", "--phases", "robustness", "--strict", "--record", str(record),
+                        "--report", str(report))
+    doc = json.loads(report.read_text())
+    assert proc.returncode == 0 and doc["findings"] == [], doc["findings"]
+    records = list(read_records(record, PROFILE))
+    assert {r.conn for r in records} == {1}
+    assert doc["coverage"]["rules"]["PAIR-REPLY"]["failed"] == 0
+    ignored = [c for c in doc["robustness"] if c["reaction"] == "ignored it" and "with" in c["case"]]
+    assert len(ignored) > 10
+
+
 # -- every fault of the sim -------------------------------------------------------------------------
 
 DEFECTS = [f for f in FAULTS if not f.stress]

@@ -47,8 +47,6 @@ class Case:
     data: bytes | None = None  #: raw bytes (framing cases)
     payload: Any = None  #: an invalid request payload (value cases)
     replies: tuple[int, ...] = ()  #: what answering the case as if valid looks like
-    #: a whole frame of a request with a documented reply: a passive observer waits for that reply
-    owes_reply: bool = False
 
 
 @dataclass
@@ -103,8 +101,7 @@ def _framing(plan: Plan, ids: Ids, gate: Gate, fc: FramingCase, rng: random.Rand
         frame = frame[:-fc.cut]
     spec = plan.profile.get(fc.command)
     replies = spec.replies_for(request.payload) if spec is not None else ()
-    whole = fc.case in ("empty-payload", "unknown-command")
-    return Case(what, fc.command, ids.conveyor, frame, replies=tuple(replies), owes_reply=whole and bool(replies))
+    return Case(what, fc.command, ids.conveyor, frame, replies=tuple(replies))
 
 
 def drawn_values(plan: Plan, ids: Ids, gate: Gate, seed_value: int) -> tuple[list[Case], list[Request]]:
@@ -135,7 +132,7 @@ def drawn_values(plan: Plan, ids: Ids, gate: Gate, seed_value: int) -> tuple[lis
                 gate.check(m.command, json_bytes(doc))
                 conveyor = doc.get("conveyorID", ids.conveyor) if isinstance(doc, dict) else ids.conveyor
                 cases.append(Case(f"{m.hex} with {violation}", m.command, conveyor, payload=doc,
-                                  replies=tuple(m.all_replies), owes_reply=m.answered))
+                                  replies=tuple(m.all_replies)))
         if len(cases) > rob.max_cases:
             keep = sorted(data.draw(st.permutations(range(len(cases))))[:rob.max_cases])
             cases[:] = [cases[i] for i in keep]
@@ -253,11 +250,6 @@ class Robustness:
             shown = ", ".join(dict.fromkeys(hexword(r.command or 0) for r in answers))
             entry.reaction = f"answered {shown}" if answers else "ignored it"
         d.report(own)
-        if case.owes_reply and not accepted and d.client.connected and d.client.conn == conn:
-            # an unanswered request leaves a passive observer waiting for its reply, which would pair
-            # the next reply of that command with it: a new connection ends that wait
-            d.client.close()
-            d.ensure_connected()
         if d.client.connected:
             findings += self._read_back(self.plan.affected(command) if command is not None else [],
                                         Blame("ROBUST-STATE", command, f"after {case.name}"))
