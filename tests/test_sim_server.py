@@ -322,6 +322,41 @@ def test_leaving_running_sim_closes_the_connections() -> None:
         socket.create_connection((sim.host, sim.port), timeout=2).close()
 
 
+def _hammer(address: tuple[str, int], started: threading.Event, read: bool) -> None:
+    """Send requests back to back until the sim drops the connection (at most 50,000 bursts;
+    a send blocked for 5 s ends it too: the test then finds the client still running)."""
+    frame = encode(0x4802, json.dumps(R1C1).encode())
+    with socket.create_connection(address, timeout=5.0) as sock:
+        try:
+            for i in range(50_000):
+                sock.sendall(frame * 20)
+                if read:
+                    sock.recv(65536)
+                if i == 10:
+                    started.set()
+        except OSError:  # reset or closed by the sim: what the test waits for
+            pass
+        finally:
+            started.set()
+
+
+@pytest.mark.parametrize("read", [False, True], ids=["not-reading", "reading"])
+def test_leaving_running_sim_while_a_client_hammers_it_is_prompt(read: bool) -> None:
+    # the client connects just before the block ends (an accept may be in flight) or well before
+    for _ in range(4):
+        started = threading.Event()
+        with running_sim() as sim:
+            client = threading.Thread(target=_hammer, args=((sim.host, sim.port), started, read))
+            client.start()
+            assert started.wait(10.0)
+            left = time.monotonic()
+        took = time.monotonic() - left
+        assert took < 2.0, f"leaving running_sim took {took:.2f} s"
+        assert not [t for t in threading.enumerate() if t.name.startswith("proto-probe-sim")]
+        client.join(2.0)  # its connection was cut off, not left open
+        assert not client.is_alive(), "the client's connection was left open"
+
+
 def test_running_sim_reports_a_busy_port_and_an_unknown_fault() -> None:
     with running_sim() as sim, pytest.raises(UsageError, match="cannot listen on"), running_sim(port=sim.port):
         pass

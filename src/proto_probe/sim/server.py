@@ -21,7 +21,7 @@ import logging
 import socket
 import threading
 import time
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Awaitable, Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 
 from ..catalog import DEFAULT_PROFILE, hexword, load_profile
@@ -45,6 +45,11 @@ _READ_SIZE = 65536
 #: replies queued for a client that does not read; beyond this the sim stops reading from it
 _MAX_QUEUED = 256
 _LOG_PAYLOAD = 400  #: payload characters shown per frame in the log
+#: shutting down: the loop iterations connections accepted meanwhile have to get their transport,
+#: then rounds of aborting the connections, and how long each waits for the handlers
+_CLOSE_ROUNDS = 3
+_CLOSE_WAIT = 1.0
+_ACCEPT_STEPS = 8
 
 
 def _shown(payload: bytes) -> str:
@@ -126,7 +131,12 @@ class SimServer:
         self.clock = clock
         self._server: asyncio.Server | None = None
         self._tasks: set[asyncio.Task[None]] = set()
+        self._conns: set[_Connection] = set()
+        #: every open transport, also of a connection whose handler has not started yet
+        self.transports: set[asyncio.Transport] = set()
         self._next_conn = 1
+        #: set by `close()`: connections stop at their next step, new ones are cut off at once
+        self.closing = False
 
     @property
     def address(self) -> tuple[str, int]:
@@ -137,8 +147,13 @@ class SimServer:
 
     async def start(self, host: str = "127.0.0.1", port: int = 6001) -> tuple[str, int]:
         """Listen on host:port (port 0 picks a free one); UsageError when that is impossible."""
+        loop = asyncio.get_running_loop()
+
+        def protocol() -> _Protocol:
+            return _Protocol(self, asyncio.StreamReader(loop=loop), self._accept, loop)
+
         try:
-            self._server = await asyncio.start_server(self._accept, host, port, reuse_address=True)
+            self._server = await loop.create_server(protocol, host, port, reuse_address=True)
         except (OSError, OverflowError) as exc:
             raise UsageError(f"cannot listen on {host}:{port}: {exc.strerror or exc}"
                              if isinstance(exc, OSError) else f"cannot listen on {host}:{port}: {exc}") from None
@@ -146,29 +161,84 @@ class SimServer:
         return self.address
 
     async def close(self) -> None:
-        """Stop listening, close every connection and wait for their handlers to finish."""
+        """Stop accepting, cut every connection off and wait for their handlers to finish.
+
+        Never waits on a client: each transport is aborted (nothing more is read or written,
+        unsent replies are dropped), so a client that keeps sending cannot keep its handler
+        busy; a cancellation alone is not enough (``wait_for`` can swallow it when the read it
+        waits on completes at the same moment, which a hammering client makes likely).
+        """
+        self.closing = True
         if self._server is not None:
+            # stop accepting first, and let the connections accepted meanwhile get their transport
+            # (cut off by `_Protocol`): closing the server under an accept in flight leaks its socket
+            loop = asyncio.get_running_loop()
+            for sock in self._server.sockets:
+                with contextlib.suppress(NotImplementedError, ValueError, OSError):
+                    loop.remove_reader(sock.fileno())
+            for _ in range(_ACCEPT_STEPS):
+                await asyncio.sleep(0)
             self._server.close()
-        for task in list(self._tasks):
-            task.cancel()
+        for _ in range(_CLOSE_ROUNDS):
+            for transport in list(self.transports):
+                transport.abort()
+            for connection in list(self._conns):
+                connection.abort()
+            for task in list(self._tasks):
+                task.cancel()
+            if self._tasks:
+                await asyncio.wait(list(self._tasks), timeout=_CLOSE_WAIT)
+            if not self._tasks and not self.transports:
+                break
+            await asyncio.sleep(0)  # the aborted transports report their loss
         if self._tasks:
-            await asyncio.gather(*self._tasks, return_exceptions=True)
+            log.warning("%d connection handler(s) did not end", len(self._tasks))
         if self._server is not None:
             await self._server.wait_closed()
             self._server = None
 
     async def _accept(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
+        if self.closing:  # accepted just before the server stopped listening
+            writer.transport.abort()
+            return
         task = asyncio.current_task()
         assert task is not None
         self._tasks.add(task)
         conn = self._next_conn
         self._next_conn += 1
+        connection = _Connection(self, conn, reader, writer)
+        self._conns.add(connection)
         try:
-            await _Connection(self, conn, reader, writer).run()
+            await connection.run()
         except asyncio.CancelledError:
             pass
         finally:
+            self._conns.discard(connection)
             self._tasks.discard(task)
+
+
+class _Protocol(asyncio.StreamReaderProtocol):
+    """The streams protocol, keeping the server's list of open transports."""
+
+    def __init__(self, server: SimServer, reader: asyncio.StreamReader,
+                 handler: Callable[[asyncio.StreamReader, asyncio.StreamWriter], Awaitable[None]],
+                 loop: asyncio.AbstractEventLoop) -> None:
+        super().__init__(reader, handler, loop=loop)
+        self._sim = server
+        self._tracked: asyncio.Transport | None = None
+
+    def connection_made(self, transport: asyncio.BaseTransport) -> None:
+        if isinstance(transport, asyncio.Transport):
+            self._tracked = transport
+            self._sim.transports.add(transport)
+            if self._sim.closing:  # accepted while shutting down
+                transport.abort()
+        super().connection_made(transport)
+
+    def connection_lost(self, exc: Exception | None) -> None:
+        if self._tracked is not None:
+            self._sim.transports.discard(self._tracked)
+        super().connection_lost(exc)
 
 
 class _Connection:
@@ -199,19 +269,30 @@ class _Connection:
             why = f"connection error: {exc}"
         finally:
             self.outbox.cancel_timers()
-            self.outbox.queue.put_nowait(None)
-            try:
-                await asyncio.wait_for(pump, 5.0)
-            except (TimeoutError, ConnectionError, OSError, asyncio.CancelledError):
-                pump.cancel()
+            if self.server.closing:
+                why = "the sim is shutting down"
+                self.abort()
+            else:  # the replies already queued still go out
+                self.outbox.queue.put_nowait(None)
+                try:
+                    await asyncio.wait_for(pump, 5.0)
+                except (TimeoutError, ConnectionError, OSError, asyncio.CancelledError):
+                    pump.cancel()
             self.writer.close()
             with contextlib.suppress(ConnectionError, OSError, TimeoutError, asyncio.CancelledError):
                 await asyncio.wait_for(self.writer.wait_closed(), 1.0)
             log.info("conn %d: %s", self.conn, why)
 
+    def abort(self) -> None:
+        """Cut the connection off now: no more reading, unsent replies dropped."""
+        self.outbox.cancel_timers()
+        if self.pump is not None:
+            self.pump.cancel()
+        self.writer.transport.abort()
+
     async def _read_loop(self) -> str:
         timeout = self.server.idle_timeout if self.server.idle_timeout > 0 else None
-        while True:
+        while not self.server.closing:
             try:
                 data = await asyncio.wait_for(self.reader.read(_READ_SIZE), timeout)
             except TimeoutError:
@@ -235,6 +316,7 @@ class _Connection:
                     await asyncio.wait_for(self.outbox.queue.join(), timeout)
                 except TimeoutError:
                     return f"replies not read for {self.server.idle_timeout:g} s: dropped"
+        return "the sim is shutting down"
 
     def _ignore_error(self, error: DecodeError) -> None:
         log.info("conn %d: ignored %s", self.conn, error)
@@ -351,7 +433,7 @@ def running_sim(faults: Sequence[str] | FaultSet = (), host: str = "127.0.0.1", 
     """Run a sim in a background thread for the duration of the ``with`` block.
 
     Start-up waits until the server listens (a bind failure is a UsageError); leaving the
-    block closes every connection and joins the thread.
+    block stops accepting, cuts every connection off (`SimServer.close`) and joins the thread.
     """
     controller = make_controller(faults, poses, profile)
     server = SimServer(controller, idle_timeout=idle_timeout, reply_delay=reply_delay)
