@@ -28,7 +28,9 @@ from __future__ import annotations
 
 import json
 import logging
+import struct
 import time
+import zlib
 from collections.abc import Iterator, Mapping
 from datetime import UTC, datetime
 from pathlib import Path
@@ -37,13 +39,13 @@ from typing import IO, Any, Final
 from mcap.reader import make_reader
 from mcap.records import Channel, Message, Metadata
 from mcap.stream_reader import StreamReader
-from mcap.writer import CompressionType, Writer
 
 from . import __version__
 from .catalog import Profile, hexword
 from .errors import UsageError
 from .frame import (
     HEADER_SIZE,
+    SYNC,
     CrcMismatch,
     DecodeError,
     Frame,
@@ -54,6 +56,7 @@ from .frame import (
     PayloadNotUtf8,
     Truncated,
 )
+from .mcapfile import McapFile
 from .trace import ConnEvent, Direction, Record
 
 log = logging.getLogger("proto_probe")
@@ -99,6 +102,16 @@ def from_ns(ns: int) -> float:
     return ns // 1_000_000_000 + (ns % 1_000_000_000) / 1e9
 
 
+_LEN_CMD = struct.Struct(">HH")
+_CRC = struct.Struct(">I")
+
+
+def _wire(frame: Frame) -> bytes:
+    """``frame.raw`` without its argument checks (a decoded frame passed them on the wire)."""
+    body = _LEN_CMD.pack(len(frame.payload), frame.command) + frame.payload
+    return SYNC + body + _CRC.pack(zlib.crc32(body))
+
+
 def _json(value: Any) -> bytes:
     return json.dumps(value, separators=(",", ":"), ensure_ascii=False).encode("utf-8")
 
@@ -107,16 +120,16 @@ class McapWriter:
     """Records in, an MCAP file out; ``.add(record)``, ``.close()``, or use it as a context manager."""
 
     def __init__(self, path: str | Path, profile: Profile, metadata: Mapping[str, str] | None = None, *,
-                 flush_interval: float = 0.5, chunk_size: int = 1 << 20) -> None:
+                 flush_interval: float = 0.5, chunk_size: int = 1 << 20, compression: str = "lz4",
+                 stream: IO[bytes] | None = None) -> None:
         self.path = Path(path)
         self.profile = profile
         self.flush_interval = flush_interval
-        try:
-            self._file: IO[bytes] = self.path.open("wb")
-        except OSError as exc:
-            raise UsageError(f"cannot write recording {path}: {exc.strerror or exc}") from None
-        self._writer = Writer(self._file, chunk_size=chunk_size, compression=CompressionType.ZSTD)
-        self._writer.start(profile="", library=f"proto-probe {__version__}")
+        if stream is None:
+            stream = open_recording(self.path)
+        self._file = stream
+        self._writer = McapFile(self._file, library=f"proto-probe {__version__}", chunk_size=chunk_size,
+                                compression=compression)
         self.started = time.time()
         self.metadata = {"tool": "proto-probe", "version": __version__, "profile": profile.name,
                          "start_time": datetime.fromtimestamp(self.started, UTC).isoformat(),
@@ -150,13 +163,13 @@ class McapWriter:
         if type(item) is Frame:  # the common case first
             assert record.dir is not None
             channel = self._frames.get((record.dir, item.command)) or self._frame_channel(record.dir, item.command)
-            add(channel, ns, item.payload or b"{}", ns, seq)
+            add(channel, ns, item.payload or b"{}", seq)
             add(self._raw.get((record.conn, record.dir)) or self._raw_channel(record.conn, record.dir), ns,
-                item.raw, ns, seq)
+                _wire(item), seq)
         elif isinstance(item, ConnEvent):
             add(self._events, ns, _json({
                 "seq": record.seq, "conn": record.conn, "dir": None if record.dir is None else str(record.dir),
-                "event": item.kind, "detail": item.detail, "missing": item.missing}), ns, seq)
+                "event": item.kind, "detail": item.detail, "missing": item.missing}), seq)
         else:
             assert record.dir is not None and isinstance(item, DecodeError), "an error belongs to a direction"
             command = item.command if isinstance(item, PayloadError) else None
@@ -164,8 +177,8 @@ class McapWriter:
                 "seq": record.seq, "conn": record.conn, "dir": str(record.dir), "kind": item.kind,
                 "error": item.message, "offset": item.offset, "expected": item.expected,
                 "actual": item.actual, "command": None if command is None else hexword(command),
-                "raw": item.raw.hex()}), ns, seq)
-            add(self._raw_channel(record.conn, record.dir), ns, item.raw, ns, seq)
+                "raw": item.raw.hex()}), seq)
+            add(self._raw_channel(record.conn, record.dir), ns, item.raw, seq)
         self.count += 1
         self._dirty = True
         if time.monotonic() - self._last_flush >= self.flush_interval:
@@ -179,12 +192,7 @@ class McapWriter:
     def flush(self) -> None:
         if self._closed:
             return
-        flush = getattr(self._writer, "flush", None)
-        if flush is not None:
-            flush()
-        else:  # mcap before Writer.flush(): close the chunk the way the writer does at its size limit
-            getattr(self._writer, "_Writer__finalize_chunk")()  # noqa: B009 (a mangled name)
-            self._file.flush()
+        self._writer.flush()
         self._dirty = False
         self._last_flush = time.monotonic()
 
@@ -192,8 +200,20 @@ class McapWriter:
         if self._closed:
             return
         self._closed = True
-        self._writer.finish()  # type: ignore[no-untyped-call]
-        self._file.close()
+        try:
+            self._writer.finish()
+        finally:
+            self._file.close()
+
+    def abandon(self) -> None:
+        """Write what is held and close the file without summary: the end of a session that crashed."""
+        if self._closed:
+            return
+        self._closed = True
+        try:
+            self._writer.flush()
+        finally:
+            self._file.close()
 
     def _frame_channel(self, direction: Direction, command: int) -> int:
         key = (direction, command)
@@ -217,6 +237,14 @@ class McapWriter:
             channel = self._raw[key] = self._writer.register_channel(
                 f"{RAW_PREFIX}{direction}", RAW_ENCODING, 0, {"conn": str(conn), "dir": str(direction)})
         return channel
+
+
+def open_recording(path: Path) -> IO[bytes]:
+    """The file a recording is written to; UsageError when it cannot be created."""
+    try:
+        return path.open("wb")
+    except OSError as exc:
+        raise UsageError(f"cannot write recording {path}: {exc.strerror or exc}") from None
 
 
 # -- reading ---------------------------------------------------------------------------------

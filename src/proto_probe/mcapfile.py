@@ -1,0 +1,212 @@
+"""An MCAP file written chunk by chunk, with a fast path for messages.
+
+The mcap library's ``Writer`` builds every message as a dataclass and serialises it field by
+field, some 3.5 µs a message; a recording proxy writes two messages per frame, hundreds of
+thousands of frames a second at full speed.  `McapFile` packs a message with one
+``struct.pack`` into the chunk in progress and keeps its message index as a flat list; every
+other record (header, schemas, channels, metadata, chunk and message indexes, statistics,
+summary, footer) is serialised by the library's own record classes, so the file's layout is
+the library's and its reader, Foxglove and the ``mcap`` CLI read it as theirs.
+
+Layout: magic, header; then, in the order registered or flushed, schema, channel and metadata
+records (outside chunks, so that a channel always precedes its first message) and chunks, each
+followed by the message index records of its channels; at `finish()`, data end, the summary
+(schemas, channels, statistics, metadata indexes, chunk indexes), summary offsets, footer and
+magic.  A file cut before `finish()` (the process killed) reads front to back up to its last
+whole chunk.
+"""
+
+from __future__ import annotations
+
+import struct
+import zlib
+from collections.abc import Mapping
+from typing import IO, Any, Final
+
+import lz4.frame  # type: ignore[import-untyped]
+import zstandard
+from mcap.data_stream import RecordBuilder
+from mcap.opcode import Opcode
+from mcap.records import (
+    Channel,
+    Chunk,
+    ChunkIndex,
+    DataEnd,
+    Footer,
+    Header,
+    Metadata,
+    MetadataIndex,
+    Schema,
+    Statistics,
+    SummaryOffset,
+)
+
+MAGIC: Final = b"\x89MCAP0\r\n"
+_MESSAGE = struct.Struct("<BQHIQQ")  #: opcode, record length, channel, sequence, log time, publish time
+_MESSAGE_FIXED: Final = 2 + 4 + 8 + 8
+_COMPRESS: Final = {"lz4": lz4.frame.compress, "zstd": zstandard.ZstdCompressor(level=1).compress,
+                    "": bytes}
+
+
+def _message_index(channel: int, flat: list[int]) -> bytes:
+    """The Message Index record of one channel in a chunk (what ``MessageIndex.write`` gives, packed at once:
+    the library's writes two fields per message, one call each)."""
+    entries = len(flat) * 8
+    return struct.pack(f"<BQHI{len(flat)}Q", Opcode.MESSAGE_INDEX, 2 + 4 + entries, channel, entries, *flat)
+
+
+def _serialised(*records: Any) -> bytes:
+    builder = RecordBuilder()
+    for record in records:
+        record.write(builder)
+    data: bytes = builder.end()  # type: ignore[no-untyped-call]
+    return data
+
+
+class McapFile:
+    """``register_schema``/``register_channel``/``add_metadata``, ``add_message``, ``flush()``, ``finish()``."""
+
+    def __init__(self, stream: IO[bytes], *, library: str, chunk_size: int = 1 << 20,
+                 compression: str = "lz4") -> None:
+        if compression not in _COMPRESS:
+            raise ValueError(f"compression must be one of {sorted(_COMPRESS)}, got {compression!r}")
+        self._stream = stream
+        self._compression = compression
+        self._compress = _COMPRESS[compression]
+        self.chunk_size = chunk_size
+        self._offset = 0
+        self._data_crc = 0
+        self._schemas: list[Schema] = []
+        self._channels: list[Channel] = []
+        self._metadata_indexes: list[MetadataIndex] = []
+        self._chunk_indexes: list[ChunkIndex] = []
+        self._counts: dict[int, int] = {}
+        self._message_count = 0
+        self._first_time: int | None = None
+        self._last_time = 0
+        self._finished = False
+        # the chunk in progress: its records, and per channel a flat [log_time, offset, ...] list
+        self._chunk = bytearray()
+        self._index: dict[int, list[int]] = {}
+        self._chunk_start = 0
+        self._chunk_end = 0
+        self._write(MAGIC + _serialised(Header(profile="", library=library)))
+
+    @property
+    def pending(self) -> int:
+        """Bytes of messages in the chunk in progress (not yet in the file)."""
+        return len(self._chunk)
+
+    def register_schema(self, name: str, encoding: str, data: bytes) -> int:
+        schema = Schema(id=len(self._schemas) + 1, name=name, encoding=encoding, data=data)
+        self._schemas.append(schema)
+        self._write(_serialised(schema))
+        return schema.id
+
+    def register_channel(self, topic: str, message_encoding: str, schema_id: int = 0,
+                         metadata: Mapping[str, str] | None = None) -> int:
+        channel = Channel(id=len(self._channels) + 1, topic=topic, message_encoding=message_encoding,
+                          schema_id=schema_id, metadata=dict(metadata or {}))
+        self._channels.append(channel)
+        self._write(_serialised(channel))
+        return channel.id
+
+    def add_metadata(self, name: str, data: Mapping[str, str]) -> None:
+        record = _serialised(Metadata(name=name, metadata=dict(data)))
+        self._metadata_indexes.append(MetadataIndex(offset=self._offset, length=len(record), name=name))
+        self._write(record)
+
+    def add_message(self, channel: int, log_time: int, data: bytes | bytearray | memoryview,
+                    sequence: int = 0) -> None:
+        """One message (``publish_time`` = ``log_time``) into the chunk in progress."""
+        chunk = self._chunk
+        index = self._index.get(channel)
+        if index is None:
+            index = self._index[channel] = []
+        if not chunk:
+            self._chunk_start = self._chunk_end = log_time
+        elif log_time > self._chunk_end:
+            self._chunk_end = log_time
+        elif log_time < self._chunk_start:
+            self._chunk_start = log_time
+        index += (log_time, len(chunk))
+        chunk += _MESSAGE.pack(Opcode.MESSAGE, _MESSAGE_FIXED + len(data), channel, sequence, log_time, log_time)
+        chunk += data
+        if len(chunk) >= self.chunk_size:
+            self._finish_chunk()
+
+    def flush(self) -> None:
+        """Write the chunk in progress, if any, and flush the stream (not fsync)."""
+        self._finish_chunk()
+        self._stream.flush()
+
+    def finish(self) -> None:
+        """Write the last chunk, the summary and the footer (the stream stays open)."""
+        if self._finished:
+            return
+        self._finished = True
+        self._finish_chunk()
+        self._write(_serialised(DataEnd(data_section_crc=self._data_crc)))
+        summary_start = self._offset
+        stats = Statistics(
+            message_count=self._message_count, schema_count=len(self._schemas),
+            channel_count=len(self._channels), attachment_count=0, metadata_count=len(self._metadata_indexes),
+            chunk_count=len(self._chunk_indexes), message_start_time=self._first_time or 0,
+            message_end_time=self._last_time, channel_message_counts=dict(self._counts))
+        groups: list[tuple[int, list[Any]]] = [
+            (Opcode.SCHEMA, self._schemas), (Opcode.CHANNEL, self._channels), (Opcode.STATISTICS, [stats]),
+            (Opcode.METADATA_INDEX, self._metadata_indexes), (Opcode.CHUNK_INDEX, self._chunk_indexes)]
+        summary = bytearray()
+        offsets = []
+        for opcode, records in groups:
+            if records:
+                data = _serialised(*records)
+                offsets.append(SummaryOffset(group_opcode=opcode, group_start=summary_start + len(summary),
+                                             group_length=len(data)))
+                summary += data
+        summary_offset_start = summary_start + len(summary)
+        summary += _serialised(*offsets)
+        head = struct.pack("<BQQQ", Opcode.FOOTER, 8 + 8 + 4, summary_start, summary_offset_start)
+        crc = zlib.crc32(head, zlib.crc32(summary))
+        footer = _serialised(Footer(summary_start=summary_start, summary_offset_start=summary_offset_start,
+                                    summary_crc=crc))
+        self._stream.write(bytes(summary) + footer + MAGIC)
+        self._stream.flush()
+
+    def _write(self, data: bytes) -> None:
+        self._stream.write(data)
+        self._data_crc = zlib.crc32(data, self._data_crc)
+        self._offset += len(data)
+
+    def _finish_chunk(self) -> None:
+        records = self._chunk
+        if not records:
+            return
+        data = bytes(records)
+        compressed = self._compress(data)
+        start, end = self._chunk_start, self._chunk_end
+        chunk = _serialised(Chunk(message_start_time=start, message_end_time=end, uncompressed_size=len(data),
+                                  uncompressed_crc=zlib.crc32(data), compression=self._compression,
+                                  data=compressed))
+        chunk_offset = self._offset
+        indexes = []
+        offsets = {}
+        position = chunk_offset + len(chunk)
+        for channel, flat in self._index.items():
+            index = _message_index(channel, flat)
+            offsets[channel] = position
+            position += len(index)
+            indexes.append(index)
+            self._counts[channel] = self._counts.get(channel, 0) + len(flat) // 2
+            self._message_count += len(flat) // 2
+        self._write(chunk + b"".join(indexes))
+        self._chunk_indexes.append(ChunkIndex(
+            message_start_time=start, message_end_time=end, chunk_start_offset=chunk_offset,
+            chunk_length=len(chunk), message_index_offsets=offsets, message_index_length=position - chunk_offset
+            - len(chunk), compression=self._compression, compressed_size=len(compressed),
+            uncompressed_size=len(data)))
+        if self._first_time is None or start < self._first_time:
+            self._first_time = start
+        self._last_time = max(self._last_time, end)
+        self._chunk = bytearray()
+        self._index = {}
