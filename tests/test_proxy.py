@@ -44,12 +44,12 @@ def events(records: list[Record], conn: int | None = None) -> list[tuple[str | N
 
 def stream_of(records: list[Record], conn: int, direction: Direction) -> bytes:
     """The bytes of a direction, rebuilt from its frames and errors: nothing may be missing."""
-    out = b""
+    out = bytearray()
     for r in records:
         if r.conn == conn and r.dir == direction and isinstance(r.item, Frame | DecodeError):
             assert r.item.offset == len(out)
             out += r.item.raw
-    return out
+    return bytes(out)
 
 
 def run_exchange(port: int, c2s: bytes, s2c_expected_len: int, rng: random.Random) -> Peer:
@@ -255,6 +255,49 @@ def test_a_slow_reader_is_relayed_with_flow_control_and_no_loss(tmp_path: Path) 
     assert sha(bytes(got)) == sha(big)
 
 
+def test_a_recorder_behind_pauses_the_relay_and_nothing_is_lost(tmp_path: Path) -> None:
+    """The recording goes to a FIFO nobody reads yet: the recorder stalls, the relay must stop reading
+    (bounded memory) rather than drop anything, and go on once the recorder catches up."""
+    from proto_probe.recorder import HIGH_WATER, PIPE_SIZE
+
+    fifo = tmp_path / "rec.mcap"
+    os.mkfifo(fifo)
+    reader = os.open(fifo, os.O_RDONLY | os.O_NONBLOCK)  # so that the proxy can open it for writing
+    frames = [encode(0x4803, b'{"conveyorID":%d,"pad":"%s"}' % (i, b"x" * (i % 200))) for i in range(60_000)]
+    big = b"".join(frames)  # ~9 MB each way: more than the feed's pipe, its buffer and the FIFO hold together
+    assert len(big) > HIGH_WATER + PIPE_SIZE
+    saved = bytearray()
+    with upstream(echo) as up, running_proxy(up.address, fifo) as proxy:
+        sock = connect(proxy.port)
+        peer = Peer(sock)
+        reading = peer.start_reading()
+        sender = threading.Thread(target=lambda: (sock.sendall(big), sock.shutdown(socket.SHUT_WR)), daemon=True)
+        sender.start()
+        deadline = time.monotonic() + 30
+        while proxy.stats.waits == 0 and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert proxy.stats.waits > 0  # the relay stopped reading: the recorder is behind
+        assert len(peer.received) < len(big)  # and so the echo stalled too
+        os.set_blocking(reader, True)
+
+        def drain() -> None:
+            while chunk := os.read(reader, 1 << 16):
+                saved.extend(chunk)
+
+        drainer = threading.Thread(target=drain, daemon=True)
+        drainer.start()
+        reading.join(60)
+        assert sha(bytes(peer.received)) == sha(big)
+    drainer.join(30)
+    os.close(reader)
+    copy = tmp_path / "copy.mcap"
+    copy.write_bytes(bytes(saved))
+    back = list(read_mcap(copy))
+    for direction in (Direction.C2S, Direction.S2C):
+        assert stream_of(back, 1, direction) == big
+        assert sum(1 for r in back if r.dir == direction and isinstance(r.item, Frame)) == len(frames)
+
+
 def test_a_lower_payload_limit_reports_long_frames_and_still_relays_them(tmp_path: Path) -> None:
     long_frame = encode(0x4803, b'{"pad":"' + b"x" * 3000 + b'"}')
     rec = tmp_path / "x.mcap"
@@ -269,10 +312,11 @@ def test_a_lower_payload_limit_reports_long_frames_and_still_relays_them(tmp_pat
 # -- the command line ----------------------------------------------------------------------
 
 
-def start_cli(*args: str) -> tuple[subprocess.Popen[str], int]:
+def start_cli(*args: str, session: bool = False) -> tuple[subprocess.Popen[str], int]:
     env = {**os.environ, "PYTHONPATH": str(SRC)}
     proc = subprocess.Popen([sys.executable, "-m", "proto_probe", "proxy", "--listen", "127.0.0.1:0", *args],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
+                            start_new_session=session)
     assert proc.stdout is not None
     line = proc.stdout.readline()
     match = re.search(r"listening on 127\.0\.0\.1:(\d+)", line)
@@ -286,20 +330,24 @@ def echo_upstream() -> Iterator[tuple[str, int]]:
         yield up.address
 
 
-@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
+@pytest.mark.parametrize(("sig", "group"), [(signal.SIGTERM, False), (signal.SIGINT, False), (signal.SIGINT, True)])
 def test_cli_stops_on_a_signal_and_finishes_the_recording(tmp_path: Path, echo_upstream: tuple[str, int],
-                                                         sig: int) -> None:
+                                                         sig: int, group: bool) -> None:
+    """SIGTERM, SIGINT, and a terminal's Ctrl-C (SIGINT to the whole process group)."""
     from mcap.reader import make_reader
 
     rec = tmp_path / "cli.mcap"
-    proc, port = start_cli("--upstream", f"127.0.0.1:{echo_upstream[1]}", "--record", str(rec))
+    proc, port = start_cli("--upstream", f"127.0.0.1:{echo_upstream[1]}", "--record", str(rec), session=group)
     try:
         done = run_exchange(port, REQ + b"junk" + REQ, 2 * len(REQ) + 4, random.Random(1))
         assert bytes(done.received) == REQ + b"junk" + REQ
         open_sock = connect(port)  # still open when the proxy stops
         open_sock.sendall(REQ)
         assert recv_exact(open_sock, len(REQ)) == REQ
-        proc.send_signal(sig)
+        if group:
+            os.killpg(proc.pid, sig)
+        else:
+            proc.send_signal(sig)
         out, err = proc.communicate(timeout=30)
     finally:
         proc.kill()
@@ -338,16 +386,28 @@ def test_cli_usage_errors(tmp_path: Path, cli: CliRunner) -> None:
         assert p.stderr.count("\n") == 1 and "Traceback" not in p.stderr
 
 
-def test_a_failing_recorder_does_not_break_the_relay(tmp_path: Path) -> None:
-    def full_disk(record: Record) -> None:
+def test_a_full_disk_stops_the_recording_not_the_relay(tmp_path: Path) -> None:
+    lines: list[str] = []
+    with upstream(echo) as up, running_proxy(up.address, "/dev/full", log=lines.append) as proxy:  # ENOSPC
+        done = run_exchange(proxy.port, REQ * 50, len(REQ) * 50, random.Random(2))
+        assert bytes(done.received) == REQ * 50
+        again = run_exchange(proxy.port, REQ, len(REQ), random.Random(3))  # and it goes on serving
+        assert bytes(again.received) == REQ
+    assert proxy.relay.recorder.failed is not None and "No space left on device" in proxy.relay.recorder.failed
+    assert sum("recording stopped (OSError: [Errno 28] No space left on device); relaying goes on" in line
+               for line in lines) == 1
+
+
+def test_a_failing_record_sink_does_not_break_the_relay(tmp_path: Path) -> None:
+    def broken(record: Record) -> None:
         if isinstance(record.item, Frame):
             raise OSError(28, "No space left on device")
 
     lines: list[str] = []
-    with upstream(echo) as up, running_proxy(up.address, None, sinks=[full_disk], log=lines.append) as proxy:
+    with upstream(echo) as up, running_proxy(up.address, None, sinks=[broken], log=lines.append) as proxy:
         done = run_exchange(proxy.port, REQ * 50, len(REQ) * 50, random.Random(2))
         assert bytes(done.received) == REQ * 50
-        assert isinstance(proxy.relay.observer.failed, OSError)
+    assert proxy.relay.recorder.failed == "OSError: [Errno 28] No space left on device"
     assert any("recording stopped (OSError" in line for line in lines)
 
 

@@ -6,6 +6,7 @@ import json
 import logging
 import os
 import random
+import select
 import signal
 import socket
 import subprocess
@@ -220,3 +221,50 @@ def test_sigkilled_recording_keeps_all_but_the_last_second(tmp_path: Path, cli: 
     rows = [json.loads(line) for line in out.stdout.splitlines()]
     payloads = [json.dumps(r["payload"]) for r in rows if r["command"] == "0x7266" and r["dir"] == "c2s"]
     assert payloads[:20] == [json.dumps({"time": i}) for i in range(20)]
+
+
+def children(pid: int) -> list[int]:
+    """The processes ``pid`` started (Linux /proc)."""
+    out: list[int] = []
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        out += [int(p) for p in (task / "children").read_text().split()]
+    return out
+
+
+def test_a_killed_relay_leaves_its_recorder_to_save_everything(tmp_path: Path, cli: CliRunner) -> None:
+    """SIGKILL of the relay alone: the recorder process writes out every byte the relay relayed."""
+    rec = tmp_path / "killed.mcap"
+    with upstream(echo) as up:
+        env = {**os.environ, "PYTHONPATH": str(SRC)}
+        proc = subprocess.Popen([sys.executable, "-m", "proto_probe", "proxy", "--listen", "127.0.0.1:0",
+                                 "--upstream", f"127.0.0.1:{up.address[1]}", "--record", str(rec)],
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+        try:
+            assert proc.stdout is not None
+            port = int(proc.stdout.readline().split("listening on 127.0.0.1:")[1].split(",")[0])
+            (recorder,) = children(proc.pid)
+            watch = os.pidfd_open(recorder)
+            sock = socket.create_connection(("127.0.0.1", port), timeout=10)
+            sent = b"".join(encode(0x7266, b'{"time":%d}' % i) for i in range(500))
+            sock.sendall(sent)
+            assert recv_exact(sock, len(sent)) == sent  # all of it relayed, both ways
+            sock.shutdown(socket.SHUT_WR)
+            assert sock.recv(1) == b""  # the controller's FIN came through: the relay has handed over all
+            os.kill(proc.pid, signal.SIGKILL)
+            proc.wait(10)
+            ready, _, _ = select.select([watch], [], [], 20)  # the recorder ends once it has saved it all
+            assert ready, "the recorder process did not end after its relay was killed"
+            os.close(watch)
+            sock.close()
+        finally:
+            proc.kill()
+            proc.wait(10)
+    with rec.open("rb") as f:
+        assert f.read()[-8:] != b"\x89MCAP0\r\n"  # no summary: the file says the session did not end cleanly
+    out = cli("decode", str(rec), "--format", "jsonl")
+    assert out.returncode == 0, out.stderr
+    assert "truncated" in out.stderr and out.stderr.count("\n") == 1
+    rows = [json.loads(line) for line in out.stdout.splitlines()]
+    for direction in ("c2s", "s2c"):
+        assert [r["payload"] for r in rows if r["command"] == "0x7266" and r["dir"] == direction] == \
+            [{"time": i} for i in range(500)]

@@ -33,11 +33,19 @@ class ProxyStats:
     errors: int = 0
     records: int = 0
     pauses: int = 0  #: times a side was not read because the other could not take more
+    waits: int = 0  #: times no side was read because the recorder was behind
+
+    def add(self, per: ConnStats) -> None:
+        """Count a finished connection's frames and errors."""
+        for d in (C2S, S2C):
+            self.frames[d] += per.frames[d]
+        self.errors += per.errors
 
     def summary(self) -> str:
         refused = f" ({self.refused} refused)" if self.refused else ""
+        waits = f"; relaying waited {self.waits} time(s) for the recorder" if self.waits else ""
         return (f"{self.connections} connection(s){refused}; c2s {self.frames[C2S]} frames, "
-                f"s2c {self.frames[S2C]} frames; {self.errors} decode error(s); {self.records} records")
+                f"s2c {self.frames[S2C]} frames; {self.errors} decode error(s); {self.records} records{waits}")
 
 
 class Observer:

@@ -2,9 +2,10 @@
 
 For each client it accepts, the proxy opens one connection to the upstream (the controller)
 and relays bytes as they come, both ways, unchanged and undelayed: each chunk is written to
-the other side first, then a copy is fed to that direction's decoder (`observer.Observer`),
-whose frames and decode errors become records.  Garbage, bad CRCs, partial frames and invalid
-JSON are relayed like everything else and recorded as errors.
+the other side first, then handed to the recorder process (`recorder.Recorder`), which
+decodes it and records its frames and decode errors off the relay's critical path.  Garbage,
+bad CRCs, partial frames and invalid JSON are relayed like everything else and recorded as
+errors.
 
 Connection semantics, as TCP has them:
 
@@ -13,7 +14,8 @@ Connection semantics, as TCP has them:
 - An abrupt end (RST, or an error) on one side aborts the other with an RST (SO_LINGER 0).
 - An upstream that cannot be reached records a ``refused`` event and closes the client; the
   proxy keeps serving.
-- Flow control: a side that cannot take more data pauses reading from the other.
+- Flow control: a side that cannot take more data pauses reading from the other; a recorder
+  that falls behind pauses reading from every side (nothing is dropped, memory is bounded).
 
 `Relay` is the asyncio core; `running_proxy()` runs one in a background thread (tests, and
 whatever needs a proxy in-process); `serve()` is what ``proto-probe proxy`` runs.
@@ -33,13 +35,17 @@ from pathlib import Path
 
 from .catalog import Profile, load_profile
 from .errors import UsageError
-from .observer import ConnStats, Observer, ProxyStats, RecordSink
-from .recording import McapWriter
+from .observer import ConnStats, ProxyStats, RecordSink
+from .recorder import Recorder, RecorderConfig
+from .recording import open_recording
 from .trace import Direction
 
 C2S, S2C = Direction.C2S, Direction.S2C
 Address = tuple[str, int]
-__all__ = ["Observer", "ProxyStats", "RecordSink", "Relay", "RunningProxy", "running_proxy", "serve"]
+__all__ = ["ProxyStats", "RecordSink", "Relay", "RunningProxy", "running_proxy", "serve"]
+
+#: why a side is not being read (a bit each)
+PEER_FULL, RECORDER_BEHIND, CONNECTING = 1, 2, 4
 
 
 def _quiet(line: str) -> None:
@@ -71,6 +77,7 @@ class _Link:
         self.client: asyncio.Transport | None = None
         self.upstream: asyncio.Transport | None = None
         self.eof = {C2S: False, S2C: False}
+        self.holds = {C2S: 0, S2C: 0}  #: per direction, why its source is not read (bits)
         self.lost = 0
         self.finished = False
         self.done = asyncio.Event()
@@ -82,16 +89,31 @@ class _Link:
     def source(self, direction: Direction) -> asyncio.Transport | None:
         return self.client if direction is C2S else self.upstream
 
+    def hold(self, direction: Direction, why: int) -> None:
+        """Stop reading the bytes of ``direction`` (for reason ``why``) until `release`."""
+        was = self.holds[direction]
+        self.holds[direction] = was | why
+        src = self.source(direction)
+        if not was and src is not None and not src.is_closing():
+            src.pause_reading()
+
+    def release(self, direction: Direction, why: int) -> None:
+        was = self.holds[direction]
+        self.holds[direction] = was & ~why
+        src = self.source(direction)
+        if was and not self.holds[direction] and src is not None and not src.is_closing():
+            src.resume_reading()
+
     def relay_data(self, direction: Direction, data: bytes) -> None:
         t = time.time()
         dest = self.other(direction)
         if dest is not None and not dest.is_closing():
             dest.write(data)  # relay first ...
-        self.relay.observe(self.relay.observer.data, t, self.conn, direction, data)  # ... observe after
+        self.relay.recorder.data(t, self.conn, direction, data)  # ... then hand it to the recorder
 
     def relay_eof(self, direction: Direction) -> None:
         self.eof[direction] = True
-        self.relay.observe(self.relay.observer.end, time.time(), self.conn, direction)
+        self.relay.recorder.end(time.time(), self.conn, direction)
         dest = self.other(direction)
         if dest is not None and not dest.is_closing() and dest.can_write_eof():
             dest.write_eof()
@@ -117,14 +139,22 @@ class _Link:
         if self.finished:
             return
         self.finished = True
-        observer = self.relay.observer
-        self.relay.observe(observer.close, time.time(), self.conn, detail, refused)
-        per = observer.per_conn.pop(self.conn, None) or ConnStats()
-        self.relay.links.pop(self.conn, None)
+        relay = self.relay
+        relay.links.pop(self.conn, None)
+        if refused:
+            relay.stats.refused += 1
         how = f"refused ({detail})" if refused else "closed" if detail == "closed" else f"closed ({detail})"
-        self.relay.log(f"conn {self.conn} {how}: "
-                       f"c2s {per.frames[C2S]} frames, s2c {per.frames[S2C]} frames, {per.errors} errors, "
-                       f"{time.monotonic() - self.started:.1f} s")
+        took = f"{time.monotonic() - self.started:.1f} s"
+
+        def closed(per: ConnStats | None) -> None:  # once the recorder has seen all of it
+            if per is None:
+                relay.log(f"conn {self.conn} {how}: {took} (not recorded)")
+                return
+            relay.stats.add(per)
+            relay.log(f"conn {self.conn} {how}: c2s {per.frames[C2S]} frames, s2c {per.frames[S2C]} frames, "
+                      f"{per.errors} errors, {took}")
+
+        relay.recorder.close(time.time(), self.conn, detail, refused, closed)
 
 
 class _Side(asyncio.Protocol):
@@ -146,15 +176,11 @@ class _Side(asyncio.Protocol):
 
     # flow control: when this side's peer is slow, stop reading from the other side
     def pause_writing(self) -> None:
-        src = self.link.source(self.direction.other)
-        if src is not None and not src.is_closing():
-            src.pause_reading()
-            self.link.relay.stats.pauses += 1
+        self.link.hold(self.direction.other, PEER_FULL)
+        self.link.relay.stats.pauses += 1
 
     def resume_writing(self) -> None:
-        src = self.link.source(self.direction.other)
-        if src is not None and not src.is_closing():
-            src.resume_reading()
+        self.link.release(self.direction.other, PEER_FULL)
 
 
 class _ClientSide(_Side):
@@ -166,12 +192,16 @@ class _ClientSide(_Side):
         assert isinstance(transport, asyncio.Transport)
         link = self.link
         link.client = transport
-        transport.pause_reading()  # until the upstream is connected
+        link.hold(C2S, CONNECTING)  # until the upstream is connected
         _nodelay(transport)
         relay = link.relay
         relay.links[link.conn] = link
+        relay.stats.connections += 1
+        if relay.recorder.held:
+            link.hold(C2S, RECORDER_BEHIND)
+            link.holds[S2C] |= RECORDER_BEHIND  # the upstream is paused as soon as it is connected
         peer = transport.get_extra_info("peername")
-        relay.observe(relay.observer.open, time.time(), link.conn, f"{addr_text(peer)} -> {addr_text(relay.upstream)}")
+        relay.recorder.open(time.time(), link.conn, f"{addr_text(peer)} -> {addr_text(relay.upstream)}")
         relay.log(f"conn {link.conn} open: {addr_text(peer)} -> {addr_text(relay.upstream)}")
         relay.spawn(self._connect())
 
@@ -192,8 +222,9 @@ class _ClientSide(_Side):
             return
         link.upstream = transport
         _nodelay(transport)
-        if link.client is not None and not link.client.is_closing():
-            link.client.resume_reading()
+        if link.holds[S2C]:
+            transport.pause_reading()
+        link.release(C2S, CONNECTING)
 
 
 def _nodelay(transport: asyncio.BaseTransport) -> None:
@@ -206,33 +237,31 @@ def _nodelay(transport: asyncio.BaseTransport) -> None:
 class Relay:
     """The asyncio proxy server: ``await start()``, then ``await stop()``."""
 
-    def __init__(self, listen: Address, upstream: Address, sinks: list[RecordSink], *,
-                 profile: Profile | None = None, log: Callable[[str], None] = _quiet,
-                 connect_timeout: float = 5.0, max_payload: int | None = None) -> None:
+    def __init__(self, listen: Address, upstream: Address, recording: RecorderConfig, *,
+                 sinks: list[RecordSink] | None = None, log: Callable[[str], None] = _quiet,
+                 connect_timeout: float = 5.0) -> None:
         self.listen = listen
         self.upstream = upstream
-        self.observer = Observer(profile or load_profile(), sinks, max_payload)
         self.log = log
         self.connect_timeout = connect_timeout
+        self.stats = ProxyStats()
+        self.recorder = Recorder(recording, sinks=sinks, log=log, hold=self._recorder_behind)
         self.links: dict[int, _Link] = {}
         self.count = 0
         self.address: Address = listen
         self._server: asyncio.Server | None = None
         self._tasks: set[asyncio.Task[None]] = set()
 
-    @property
-    def stats(self) -> ProxyStats:
-        return self.observer.stats
-
-    def observe(self, method: Callable[..., None], *args: object) -> None:
-        """Call the observer; if it fails (a full disk), say so once and go on relaying without it."""
-        if self.observer.failed is not None:
-            return
-        try:
-            method(*args)
-        except Exception as exc:
-            self.observer.failed = exc
-            self.log(f"proto-probe proxy: recording stopped ({type(exc).__name__}: {exc}); relaying goes on")
+    def _recorder_behind(self, behind: bool) -> None:
+        """The recorder is behind (stop reading every side) or has caught up (read again)."""
+        if behind:
+            self.stats.waits += 1
+        for link in list(self.links.values()):
+            for direction in (C2S, S2C):
+                if behind:
+                    link.hold(direction, RECORDER_BEHIND)
+                else:
+                    link.release(direction, RECORDER_BEHIND)
 
     def spawn(self, coro: Coroutine[object, object, None]) -> None:
         task = asyncio.get_running_loop().create_task(coro)
@@ -240,13 +269,18 @@ class Relay:
         task.add_done_callback(self._tasks.discard)
 
     async def start(self) -> Address:
+        await self.recorder.start()
         loop = asyncio.get_running_loop()
-        self._server = await loop.create_server(lambda: _ClientSide(self), *self.listen)
+        try:
+            self._server = await loop.create_server(lambda: _ClientSide(self), *self.listen)
+        except BaseException:
+            await self.recorder.finish()
+            raise
         self.address = self._server.sockets[0].getsockname()[:2]
         return self.address
 
     async def stop(self, timeout: float = 2.0) -> None:
-        """Stop accepting, end every connection (FIN to both sides), report what the decoders hold."""
+        """Stop accepting, end every connection (FIN to both sides), finish the recording."""
         if self._server is not None:
             self._server.close()
         links = list(self.links.values())
@@ -262,14 +296,8 @@ class Relay:
         if self._server is not None:
             with contextlib.suppress(TimeoutError):
                 await asyncio.wait_for(self._server.wait_closed(), timeout)
-
-
-async def _flush_timer(writer: McapWriter, stop: asyncio.Event) -> None:
-    """Close the MCAP chunk in progress on time even when no traffic comes to trigger it."""
-    while not stop.is_set():
-        with contextlib.suppress(TimeoutError):
-            await asyncio.wait_for(stop.wait(), writer.flush_interval / 2)
-        writer.flush_if_due()
+        await self.recorder.finish()
+        self.stats.records = self.recorder.records
 
 
 async def serve(listen: Address, upstream: Address, record: Path | None, profile: Profile, *,
@@ -277,30 +305,19 @@ async def serve(listen: Address, upstream: Address, record: Path | None, profile
                 started: Callable[[Relay], None] | None = None, connect_timeout: float = 5.0,
                 max_payload: int | None = None) -> ProxyStats:
     """Run a proxy until ``stop`` is set; the recording is finished properly whatever happens."""
-    sinks = list(sinks or [])
-    writer = None
     limit = profile.max_payload if max_payload is None else max_payload
-    if record is not None:
-        writer = McapWriter(record, profile, {"command": "proxy", "listen": addr_text(listen),
-                                              "upstream": addr_text(upstream), "max_payload": str(limit)})
-        sinks.insert(0, writer.add)
+    recording = RecorderConfig(profile.name, limit, record, None if record is None else open_recording(record),
+                               {"command": "proxy", "listen": addr_text(listen), "upstream": addr_text(upstream),
+                                "max_payload": str(limit)})
+    relay = Relay(listen, upstream, recording, sinks=sinks, log=log, connect_timeout=connect_timeout)
+    await relay.start()
     try:
-        relay = Relay(listen, upstream, sinks, profile=profile, log=log, connect_timeout=connect_timeout,
-                      max_payload=limit)
-        await relay.start()
         if started is not None:
             started(relay)
-        timer = asyncio.get_running_loop().create_task(_flush_timer(writer, stop)) if writer else None
-        try:
-            await stop.wait()
-        finally:
-            await relay.stop()
-            if timer is not None:
-                timer.cancel()
-        return relay.stats
+        await stop.wait()
     finally:
-        if writer is not None:
-            writer.close()
+        await relay.stop()
+    return relay.stats
 
 
 @dataclass

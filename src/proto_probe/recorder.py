@@ -1,0 +1,249 @@
+"""The relay's side of the recorder process: observation off the relay's critical path.
+
+Decoding frames, checking their JSON and writing MCAP cost microseconds per frame and
+milliseconds per large one; done on the relay's event loop, they delay every byte relayed
+behind them.  So the relay only hands what it sees (`feed`) to a process of its own
+(`recorder_child`), which decodes and records it on the other core:
+
+- ``data()`` is a list append; the batch goes down the pipe every `SEND_INTERVAL` (or sooner
+  when it is big, and with every connection event), one write for many chunks.
+- Bounded memory, nothing lost: when the recorder falls behind by `HIGH_WATER` bytes (the
+  pipe's own buffer aside), ``hold(True)`` asks the relay to stop reading its sockets until
+  the backlog is down to `LOW_WATER`; TCP flow control then slows the peers down.  The lag of
+  the recording behind the relay is bounded by that backlog (a fraction of a second at the
+  recorder's slowest), which bounds what a SIGKILL of the relay can lose.
+- The recorder's replies come back on a second pipe: per connection its frame and error
+  counts (for the proxy's "closed" lines), the records themselves when the caller has sinks
+  of its own (tests), and a failure (a full disk), after which the relay goes on without it.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import fcntl
+import json
+import os
+import subprocess
+import sys
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import IO, Any, Final
+
+from . import feed
+from .feed import Kind
+from .observer import ConnStats, RecordSink
+from .trace import Direction
+
+HIGH_WATER: Final = 4 << 20  #: bytes the recorder may be behind (beyond the pipe) before the relay stops reading
+LOW_WATER: Final = 1 << 20
+PIPE_SIZE: Final = 1 << 20  #: asked of the kernel for the feed pipe (Linux; the default is 64 KiB)
+SEND_INTERVAL: Final = 0.002  #: batch the feed this long: one pipe write per batch, not per chunk
+SEND_NOW: Final = 256 << 10  #: ... unless this much is waiting
+STARTUP_TIMEOUT: Final = 30.0
+_F_SETPIPE_SZ: Final = 1031
+
+ClosedCallback = Callable[[ConnStats | None], None]
+
+
+@dataclass
+class RecorderConfig:
+    profile: str
+    max_payload: int
+    path: Path | None = None  #: the recording; None: decode and count only
+    stream: IO[bytes] | None = None  #: the recording's file, opened by the caller (so that errors come early)
+    metadata: dict[str, str] = field(default_factory=dict)
+    flush_interval: float = 0.5
+
+
+class Recorder:
+    """``start()``; ``open()``, ``data()``, ``end()``, ``close()`` as things happen; ``finish()``."""
+
+    def __init__(self, config: RecorderConfig, *, sinks: list[RecordSink] | None = None,
+                 log: Callable[[str], None], hold: Callable[[bool], None]) -> None:
+        self.config = config
+        self.sinks = list(sinks or [])
+        self.log = log
+        self.hold = hold
+        self.failed: str | None = None  #: why recording stopped (the relay goes on without it)
+        self.held = False
+        self.records = 0  #: records the recorder made (known once finished)
+        self._closing: dict[int, ClosedCallback] = {}
+        self._batch: list[bytes] = []
+        self._batch_size = 0
+        self._timer: asyncio.TimerHandle | None = None
+        self._proc: subprocess.Popen[bytes] | None = None
+        self._feed: asyncio.WriteTransport | None = None
+        self._ready = asyncio.Event()
+        self._done = asyncio.Event()
+        self._replies = feed.ReplyReader()
+
+    async def start(self) -> None:
+        config = self.config
+        stream = config.stream
+        args = {"profile": config.profile, "max_payload": config.max_payload, "metadata": config.metadata,
+                "flush_interval": config.flush_interval, "records": bool(self.sinks),
+                "path": None if config.path is None else str(config.path),
+                "fd": None if stream is None else stream.fileno()}
+        root = str(Path(__file__).resolve().parents[1])  # the child imports this very copy of the package
+        env = {**os.environ, "PYTHONPATH": os.pathsep.join(p for p in (root, os.environ.get("PYTHONPATH")) if p)}
+        try:
+            self._proc = subprocess.Popen(
+                [sys.executable, "-m", "proto_probe.recorder_child", json.dumps(args)],
+                stdin=subprocess.PIPE, stdout=subprocess.PIPE, env=env, start_new_session=True,
+                pass_fds=() if stream is None else (stream.fileno(),))
+        finally:
+            if stream is not None:
+                stream.close()  # the child has its own copy of the descriptor
+        assert self._proc.stdin is not None and self._proc.stdout is not None
+        with contextlib.suppress(OSError):
+            fcntl.fcntl(self._proc.stdin.fileno(), _F_SETPIPE_SZ, PIPE_SIZE)
+        loop = asyncio.get_running_loop()
+        self._feed, _ = await loop.connect_write_pipe(lambda: _FeedProtocol(self), self._proc.stdin)
+        self._feed.set_write_buffer_limits(HIGH_WATER, LOW_WATER)
+        await loop.connect_read_pipe(lambda: _ReplyProtocol(self), self._proc.stdout)
+        try:  # the recording is started (or has failed) when the relay starts listening
+            await asyncio.wait_for(self._ready.wait(), STARTUP_TIMEOUT)
+        except TimeoutError:
+            self._fail(f"the recorder process did not start within {STARTUP_TIMEOUT:.0f} s")
+        self._send()
+
+    # -- what the relay observed ------------------------------------------------------------
+
+    def open(self, t: float, conn: int, detail: str) -> None:
+        self._put(feed.event(Kind.OPEN, conn, None, t, detail))
+
+    def data(self, t: float, conn: int, direction: Direction, data: bytes) -> None:
+        if self.failed is None:
+            self._batch.append(feed.head(Kind.DATA, conn, direction, t, len(data)))
+            self._batch.append(data)
+            self._batch_size += len(data)
+            if self._batch_size >= SEND_NOW:
+                self._send()
+            elif self._timer is None:
+                self._timer = asyncio.get_running_loop().call_later(SEND_INTERVAL, self._send)
+
+    def end(self, t: float, conn: int, direction: Direction) -> None:
+        self._put(feed.event(Kind.END, conn, direction, t))
+
+    def close(self, t: float, conn: int, detail: str, refused: bool, then: ClosedCallback) -> None:
+        """The connection is over; ``then`` gets its counts once the recorder has seen it all."""
+        if self.failed is not None:
+            then(None)
+            return
+        self._closing[conn] = then
+        self._put(feed.event(Kind.REFUSED if refused else Kind.CLOSE, conn, None, t, detail))
+
+    def _put(self, message: bytes) -> None:
+        """An event goes down the pipe at once, with the data before it: a connection's end is on its
+        way to the recorder before the relay passes it on, so a SIGKILL after it loses nothing."""
+        if self.failed is None:
+            self._batch.append(message)
+            self._send()
+
+    def _send(self) -> None:
+        if self._timer is not None:
+            self._timer.cancel()
+            self._timer = None
+        if self._feed is None:  # not connected yet: the batch waits for start()
+            return
+        if self._batch and not self._feed.is_closing():
+            self._feed.write(b"".join(self._batch))
+        self._batch.clear()
+        self._batch_size = 0
+
+    # -- the recorder's side ----------------------------------------------------------------
+
+    def _hold(self, on: bool) -> None:
+        if on != self.held:
+            self.held = on
+            self.hold(on)
+
+    def _reply(self, fields: tuple[Any, ...]) -> None:
+        what = fields[0]
+        if what == "closed":
+            _, conn, c2s, s2c, errors = fields
+            then = self._closing.pop(conn, None)
+            if then is not None:
+                then(ConnStats({Direction.C2S: c2s, Direction.S2C: s2c}, errors))
+        elif what == "records":
+            if self.failed is None:
+                for record in fields[1]:
+                    for sink in self.sinks:
+                        try:
+                            sink(record)
+                        except Exception as exc:
+                            self._fail(f"{type(exc).__name__}: {exc}")
+                            return
+        elif what == "failed":
+            self._fail(fields[1])
+        elif what == "ready":
+            self._ready.set()
+        elif what == "done":
+            self.records = fields[1]
+            self._done.set()
+
+    def _fail(self, why: str) -> None:
+        if self.failed is not None:
+            return
+        self.failed = why
+        self.log(f"proto-probe proxy: recording stopped ({why}); relaying goes on")
+        self._batch.clear()
+        self._hold(False)
+        for then in self._closing.values():
+            then(None)
+        self._closing.clear()
+
+    def _gone(self) -> None:
+        """The recorder's replies ended: it finished, or it died."""
+        if not self._done.is_set():
+            code = None if self._proc is None else self._proc.poll()
+            self._fail(f"the recorder process ended unexpectedly (exit status {code})")
+            self._ready.set()
+            self._done.set()
+
+    async def finish(self, timeout: float = 60.0) -> None:
+        """Tell the recorder the relay stopped cleanly, wait until the recording is finished."""
+        if self._proc is None:
+            return
+        if self._feed is not None and not self._feed.is_closing():
+            self._batch.append(feed.event(Kind.FINISH, 0, None, 0.0))
+            self._send()
+            self._feed.close()
+        try:
+            await asyncio.wait_for(self._done.wait(), timeout)
+        except TimeoutError:
+            self._fail(f"the recorder did not finish within {timeout:.0f} s")
+            self._proc.kill()
+        await asyncio.get_running_loop().run_in_executor(None, self._proc.wait)
+
+
+class _FeedProtocol(asyncio.BaseProtocol):
+    def __init__(self, recorder: Recorder) -> None:
+        self.recorder = recorder
+
+    def pause_writing(self) -> None:
+        self.recorder._hold(True)
+
+    def resume_writing(self) -> None:
+        self.recorder._hold(False)
+
+    def connection_lost(self, exc: Exception | None) -> None:
+        self.recorder._hold(False)
+
+
+class _ReplyProtocol(asyncio.Protocol):
+    def __init__(self, recorder: Recorder) -> None:
+        self.recorder = recorder
+
+    def data_received(self, data: bytes) -> None:
+        for fields in self.recorder._replies.feed(data):
+            self.recorder._reply(fields)
+
+    def eof_received(self) -> bool:
+        self.recorder._gone()
+        return False
+
+    def connection_lost(self, exc: Exception | None) -> None:
+        self.recorder._gone()

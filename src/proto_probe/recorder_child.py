@@ -1,0 +1,166 @@
+"""The recorder process: decodes what the relay observed and writes the MCAP recording.
+
+Run by `recorder.Recorder` as ``python -m proto_probe.recorder_child CONFIG`` with the
+observation feed (`feed`) on stdin, replies on stdout and the recording's file, opened by the
+relay, as an inherited descriptor.  It is in a session of its own and ignores SIGINT and
+SIGTERM: it ends when its feed ends, so that a Ctrl-C or a service manager's SIGTERM, which
+the relay answers by stopping cleanly, never cuts the recording short.
+
+- The feed ends with FINISH (the relay stopped cleanly): the recording is finished (summary,
+  indexes) and ``done`` is replied.
+- The feed ends without it (the relay was killed): everything received is decoded and
+  written, and the file is left without summary, as a crash leaves it, so readers say it
+  was cut short.
+
+The chunk in progress is written at least every ``flush_interval`` seconds, also when no
+traffic comes, so that a SIGKILL of both processes loses at most that much of the recording
+beyond what was still in the pipe.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import select
+import signal
+import sys
+import traceback
+from typing import Any
+
+from .catalog import load_profile
+from .feed import FeedReader, Kind, Message, reply
+from .observer import Observer
+from .recording import McapWriter
+from .trace import Direction, Record
+
+C2S, S2C = Direction.C2S, Direction.S2C
+
+READ_SIZE = 1 << 20
+
+
+class _Replies:
+    """Replies to the relay; when it is gone (killed), they are dropped and the recording goes on."""
+
+    def __init__(self, fd: int) -> None:
+        self.fd = fd
+        self.gone = False
+
+    def send(self, *fields: Any) -> None:
+        data = memoryview(reply(*fields))
+        try:
+            while data and not self.gone:
+                data = data[os.write(self.fd, data):]
+        except OSError:
+            self.gone = True
+
+
+class Session:
+    """One recording: the observer, the MCAP writer (if recording to a file) and the replies."""
+
+    def __init__(self, config: dict[str, Any], replies: _Replies) -> None:
+        self.replies = replies
+        profile = load_profile(config["profile"])
+        self.writer: McapWriter | None = None
+        self.keep = bool(config.get("records"))  #: the relay has record sinks of its own: send it the records
+        self.records: list[Record] = []
+        if config.get("fd") is not None:
+            try:
+                stream = os.fdopen(config["fd"], "wb")
+                self.writer = McapWriter(config["path"], profile, config["metadata"], stream=stream,
+                                         flush_interval=config["flush_interval"])
+            except OSError as exc:
+                self.fail(exc)
+        self.observer = Observer(profile, [self.record], config["max_payload"])
+
+    def record(self, record: Record) -> None:
+        if self.writer is not None:
+            self.writer.add(record)
+        if self.keep:
+            self.records.append(record)
+
+    def fail(self, exc: BaseException) -> None:
+        """Recording stopped (a full disk): say so; the relay stops feeding."""
+        self.replies.send("failed", f"{type(exc).__name__}: {exc}")
+        self.writer = None
+
+    def handle(self, message: Message) -> None:
+        kind, observer = message.kind, self.observer
+        if kind is Kind.DATA:
+            assert message.dir is not None
+            observer.data(message.t, message.conn, message.dir, message.body)
+        elif kind is Kind.OPEN:
+            observer.open(message.t, message.conn, message.text)
+        elif kind is Kind.END:
+            assert message.dir is not None
+            observer.end(message.t, message.conn, message.dir)
+        else:  # CLOSE, REFUSED
+            observer.close(message.t, message.conn, message.text, refused=kind is Kind.REFUSED)
+            per = observer.per_conn.pop(message.conn, None)
+            if per is not None:
+                self.replies.send("closed", message.conn, per.frames[C2S], per.frames[S2C], per.errors)
+
+    def after_batch(self) -> None:
+        if self.records:
+            self.replies.send("records", self.records[:])
+            self.records.clear()
+        if self.writer is not None:
+            try:
+                self.writer.flush_if_due()
+            except OSError as exc:
+                self.fail(exc)
+
+    def end(self, clean: bool) -> None:
+        if self.writer is not None:
+            try:
+                if clean:
+                    self.writer.close()
+                else:
+                    self.writer.abandon()
+            except OSError as exc:
+                self.fail(exc)
+
+
+def run(config: dict[str, Any], feed_fd: int, replies: _Replies) -> int:
+    session = Session(config, replies)
+    replies.send("ready")  # the recording has its header on disk: the relay may start listening
+    reader = FeedReader()
+    flush_interval = float(config["flush_interval"])
+    clean = False
+    try:
+        while not clean:
+            ready, _, _ = select.select([feed_fd], [], [], flush_interval / 2)
+            if ready:
+                data = os.read(feed_fd, READ_SIZE)
+                if not data:
+                    break
+                for message in reader.feed(data):
+                    if message.kind is Kind.FINISH:
+                        clean = True
+                        break
+                    try:
+                        session.handle(message)
+                    except OSError as exc:  # the recording's disk is full or gone: the relay goes on
+                        session.fail(exc)
+            session.after_batch()
+    except Exception as exc:  # a defect of ours: one line, not a traceback, and what was recorded is kept
+        if os.environ.get("PROTO_PROBE_DEBUG"):
+            traceback.print_exc()
+        replies.send("failed", f"recorder error: {type(exc).__name__}: {exc}")
+    session.end(clean)
+    session.after_batch()
+    replies.send("done", session.observer.stats.records)
+    return 0
+
+
+def main() -> int:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    config = json.loads(sys.argv[1])
+    # replies get stdout's pipe to themselves: anything printed by accident goes to stderr
+    replies = _Replies(os.dup(1))
+    os.dup2(2, 1)
+    return run(config, 0, replies)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
