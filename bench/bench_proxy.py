@@ -17,6 +17,13 @@ connections each send a request and wait for its reply, requests/s over all of t
 Latency: one request frame every millisecond, each timed from send to its echo; p50/p99 per
 path, and the proxy's p99 minus the direct p99.  Loopback only, bounded loops.
 
+The proxy records in a process of its own, which may lag behind the relay by its bounded
+backlog (a few MiB): so after each case the bench also waits until the recording on disk
+holds every frame relayed (counted from the MCAP's message indexes as the file grows) and
+prints that lag (it includes up to the 0.5 s flush interval) and the rate at which the
+traffic was recorded.  When the proxy has stopped, the whole recording is read back with
+``read_mcap`` and checked against what was sent: every frame, both ways, no decode error.
+
     python bench/bench_proxy.py [--mb MB] [--requests N]
 """
 
@@ -28,6 +35,7 @@ import multiprocessing
 import os
 import shutil
 import socket
+import struct
 import subprocess
 import sys
 import tempfile
@@ -35,9 +43,12 @@ import threading
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
+from dataclasses import dataclass, field
 from pathlib import Path
 
-from proto_probe.frame import encode
+from proto_probe.frame import DecodeError, Frame, encode
+from proto_probe.recording import read_mcap
+from proto_probe.trace import Direction
 
 SRC = Path(__file__).resolve().parents[1] / "src"
 
@@ -94,17 +105,60 @@ def relay(kind: str, upstream: int, workdir: Path) -> Iterator[int]:
         cmd = [sys.executable, "-m", "proto_probe", "proxy", "--listen", f"127.0.0.1:{port}",
                "--upstream", f"127.0.0.1:{upstream}", "--record", str(workdir / "bench.mcap")]
         env = {**os.environ, "PYTHONPATH": str(SRC)}
-    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)
-    try:
-        _wait_listening(port, proc)
-        yield port
-    finally:
-        proc.terminate()
-        proc.wait(30)
+    with (workdir / f"{kind}.out").open("wb") as out:
+        proc = subprocess.Popen(cmd, stdout=out, stderr=subprocess.STDOUT, env=env)
+        try:
+            _wait_listening(port, proc)
+            yield port
+        finally:
+            proc.terminate()
+            proc.wait(60)
+
+
+class RecordedFrames:
+    """Frames on disk in a growing MCAP recording, counted from the message index records that
+    follow each chunk (no decompressing, so counting costs the recorder nothing)."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        self.offset = 8  # past the magic
+        self.frames = 0
+        self._frame_channels: set[int] = set()
+
+    def count(self) -> int:
+        with self.path.open("rb") as f:
+            f.seek(self.offset)
+            data = f.read()
+        pos = 0
+        while len(data) - pos >= 9:
+            opcode, length = struct.unpack_from("<BQ", data, pos)
+            if len(data) - pos - 9 < length:
+                break  # a record still being written
+            body = pos + 9
+            if opcode == 0x04:  # channel: id, schema id, topic
+                channel, _, size = struct.unpack_from("<HHI", data, body)
+                if data[body + 8:body + 8 + size] in (b"/c2s", b"/s2c"):
+                    self._frame_channels.add(channel)
+            elif opcode == 0x07:  # message index: channel, entries (16 bytes each)
+                channel, size = struct.unpack_from("<HI", data, body)
+                if channel in self._frame_channels:
+                    self.frames += size // 16
+            pos = body + length
+        self.offset += pos
+        return self.frames
+
+    def wait_for(self, frames: int, timeout: float = 120.0) -> float:
+        """Seconds until the file holds ``frames`` frames (inf if it never does)."""
+        t0 = time.perf_counter()
+        while self.count() < frames:
+            if time.perf_counter() - t0 > timeout:
+                return float("inf")
+            time.sleep(0.005)
+        return time.perf_counter() - t0
 
 
 def throughput(port: int, stream: bytes) -> float:
-    """MB/s of payload carried each way: ``stream`` sent, its echo read back in full."""
+    """Seconds to carry ``stream`` each way: sent, its echo read back in full."""
     sock = socket.create_connection(("127.0.0.1", port))
     sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
     done = threading.Event()
@@ -128,11 +182,12 @@ def throughput(port: int, stream: bytes) -> float:
     sock.close()
     if got != len(stream):
         raise RuntimeError(f"echo incomplete: {got} of {len(stream)} bytes")
-    return len(stream) / dt / 1e6
+    return dt
 
 
-def round_trips(port: int, clients: int, seconds: float) -> float:
-    """Requests/s of ``clients`` connections each sending a request and waiting for its reply (closed loop)."""
+def round_trips(port: int, clients: int, seconds: float) -> tuple[float, int]:
+    """Requests/s of ``clients`` connections each sending a request and waiting for its reply (closed loop),
+    and how many requests that was."""
     frame = encode(0x4807, b'{"robot":1,"conveyorID":1}')
     counts = [0] * clients
     stop = time.perf_counter() + seconds
@@ -152,7 +207,7 @@ def round_trips(port: int, clients: int, seconds: float) -> float:
         th.start()
     for th in threads:
         th.join(seconds + 30)
-    return sum(counts) / (time.perf_counter() - t0)
+    return sum(counts) / (time.perf_counter() - t0), sum(counts)
 
 
 def latency(port: int, requests: int, rate: float) -> list[float]:
@@ -194,6 +249,62 @@ def pct(values: list[float], p: float) -> float:
     return s[min(len(s) - 1, int(p / 100 * len(s)))]
 
 
+@dataclass
+class Figures:
+    """One path's figures."""
+
+    rates: dict[str, float] = field(default_factory=dict)  #: MB/s each way per case, req/s
+    recorded: dict[str, float] = field(default_factory=dict)  #: the same, counted until the recording had it all
+    lags: dict[str, float] = field(default_factory=dict)  #: s from the relay done to the recording complete
+    p50_ms: float = 0.0
+    p99_ms: float = 0.0
+
+
+def measure(kind: str, port: int, cases: dict[str, bytes], args: argparse.Namespace,
+            recorded: RecordedFrames | None) -> tuple[Figures, int]:
+    """Every case over one path; with ``recorded``, also when the recording held every frame.
+    Returns the figures and the number of frames sent each way."""
+    row = Figures()
+    sent = 0
+
+    def recorded_after(label: str, frames: int, seconds: float, amount: float) -> None:
+        nonlocal sent
+        sent += frames
+        if recorded is not None:
+            lag = recorded.wait_for(2 * sent)
+            row.lags[label] = max(row.lags.get(label, 0.0), lag)
+            row.recorded[label] = max(row.recorded.get(label, 0.0), amount / (seconds + lag))
+
+    for label, frame in cases.items():
+        stream = frame * max(1, int(args.mb * 1e6 / len(frame)))
+        for _ in range(2):  # the better of two
+            seconds = throughput(port, stream)
+            row.rates[label] = max(row.rates.get(label, 0.0), len(stream) / seconds / 1e6)
+            recorded_after(label, len(stream) // len(frame), seconds, len(stream) / 1e6)
+    t0 = time.perf_counter()
+    row.rates["req/s"], requests = round_trips(port, args.clients, args.seconds)
+    recorded_after("req/s", requests, time.perf_counter() - t0, requests)
+    rtts = latency(port, args.requests, 1000.0)
+    recorded_after("latency", 50 + args.requests, 0.0, 0.0)
+    row.p50_ms, row.p99_ms = pct(rtts, 50) * 1e3, pct(rtts, 99) * 1e3
+    return row, sent
+
+
+def verify(path: Path, sent: int) -> str:
+    """Read the finished recording back: every frame relayed must be in it, both ways, and no error."""
+    frames = {Direction.C2S: 0, Direction.S2C: 0}
+    errors = 0
+    for record in read_mcap(path):
+        if isinstance(record.item, Frame):
+            assert record.dir is not None
+            frames[record.dir] += 1
+        elif isinstance(record.item, DecodeError):
+            errors += 1
+    ok = frames[Direction.C2S] == frames[Direction.S2C] == sent and errors == 0
+    return (f"recording read back: c2s {frames[Direction.C2S]:,} and s2c {frames[Direction.S2C]:,} frames of "
+            f"{sent:,} sent each way, {errors} decode errors: {'complete' if ok else 'INCOMPLETE'}")
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--mb", type=float, default=64, help="MB streamed each way per throughput case")
@@ -218,39 +329,48 @@ def main() -> int:
     server = multiprocessing.Process(target=_echo_server, args=(child,), daemon=True)
     server.start()
     upstream = parent.recv()
-    results: dict[str, dict[str, float]] = {}
+    results: dict[str, Figures] = {}
     with tempfile.TemporaryDirectory() as tmp:
+        work = Path(tmp)
         for kind in ("direct", "socat", "proxy"):
-            with relay(kind, upstream, Path(tmp)) as port:
-                row: dict[str, float] = {}
-                for label, frame in cases.items():
-                    stream = frame * max(1, int(args.mb * 1e6 / len(frame)))
-                    row[label] = max(throughput(port, stream) for _ in range(2))
-                row["req/s"] = round_trips(port, args.clients, args.seconds)
-                rtts = latency(port, args.requests, 1000.0)
-                row["p50_ms"], row["p99_ms"] = pct(rtts, 50) * 1e3, pct(rtts, 99) * 1e3
-                results[kind] = row
-            if kind == "proxy":
-                size = (Path(tmp) / "bench.mcap").stat().st_size
-                print(f"proxy recording: {size / 1e6:.1f} MB")
+            with relay(kind, upstream, work) as port:
+                on_disk = RecordedFrames(work / "bench.mcap") if kind == "proxy" else None
+                results[kind], sent = measure(kind, port, cases, args, on_disk)
+        size = (work / "bench.mcap").stat().st_size
+        summary = (work / "proxy.out").read_text().strip().splitlines()[-1]
+        check = verify(work / "bench.mcap", sent)
     server.kill()
+    report(results, cases, args, size, summary, check)
+    if args.json:
+        print(json.dumps({k: vars(v) for k, v in results.items()}))
+    return 0
+
+
+def report(results: dict[str, Figures], cases: dict[str, bytes], args: argparse.Namespace, size: int,
+           summary: str, check: str) -> None:
     print(f"{'path':8} " + "  ".join(f"{label:>24}" for label in cases)
           + f"  {f'{args.clients} clients req/s':>18}  {'p50 ms':>8}  {'p99 ms':>8}")
     for kind, row in results.items():
-        print(f"{kind:8} " + "  ".join(f"{row[label]:>19.1f} MB/s" for label in cases)
-              + f"  {row['req/s']:>18,.0f}  {row['p50_ms']:8.3f}  {row['p99_ms']:8.3f}")
+        print(f"{kind:8} " + "  ".join(f"{row.rates[label]:>19.1f} MB/s" for label in cases)
+              + f"  {row.rates['req/s']:>18,.0f}  {row.p50_ms:8.3f}  {row.p99_ms:8.3f}")
+    proxy, socat, direct = results["proxy"], results["socat"], results["direct"]
+    print(f"{'recorded':8} " + "  ".join(f"{proxy.recorded[label]:>19.1f} MB/s" for label in cases)
+          + f"  {proxy.recorded['req/s']:>18,.0f}   (proxy, counted until the recording on disk had every frame)")
+    print("recording complete on disk after the relay: "
+          + ", ".join(f"{label} +{lag:.2f} s" for label, lag in proxy.lags.items())
+          + f" (flushed every 0.5 s); file {size / 1e6:.1f} MB")
+    print(f"proxy: {summary}")
+    print(check)
     for label in [*cases, "req/s"]:
-        p, s, d = results["proxy"][label], results["socat"][label], results["direct"][label]
-        verdict = "meets" if p >= 0.5 * s else "MISSES"
+        p, s, d, r = proxy.rates[label], socat.rates[label], direct.rates[label], proxy.recorded[label]
+        verdict = "met" if p >= 0.5 * s else "MISSED"
         name = f"request/reply, {args.clients} clients" if label == "req/s" else label
-        print(f"{name}: proxy/socat {p / s:.0%} (target >= 50 %: {verdict}), proxy/direct {p / d:.0%}")
-    added = results["proxy"]["p99_ms"] - results["direct"]["p99_ms"]
-    verdict = "meets" if added < 1.0 else "MISSES"
+        print(f"{name}: proxy/socat {p / s:.0%} (target >= 50 %: {verdict}), proxy/direct {p / d:.0%}; "
+              f"recorded/socat {r / s:.0%}")
+    added = proxy.p99_ms - direct.p99_ms
+    verdict = "met" if added < 1.0 else "MISSED"
     print(f"added p99 latency at 1,000 requests/s: proxy {added:.3f} ms (target < 1 ms: {verdict}), "
-          f"socat {results['socat']['p99_ms'] - results['direct']['p99_ms']:.3f} ms")
-    if args.json:
-        print(json.dumps(results))
-    return 0
+          f"socat {socat.p99_ms - direct.p99_ms:.3f} ms")
 
 
 if __name__ == "__main__":

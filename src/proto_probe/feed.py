@@ -17,16 +17,16 @@ FINISH says the relay stopped cleanly; a feed that ends without it ends because 
 
 Replies (recorder -> relay) are pickled tuples, each prefixed with its length (4 bytes,
 little-endian): ``("closed", conn, c2s frames, s2c frames, errors)``, ``("records", [Record])``
-(only when the relay has record sinks of its own), ``("failed", message)`` and ``("done",)``.
+(only when the relay has record sinks of its own), ``("ack", messages handled so far)``,
+``("failed", message)``, ``("ready",)`` and ``("done", records)``.
 """
 
 from __future__ import annotations
 
 import pickle
 import struct
-from dataclasses import dataclass
 from enum import IntEnum
-from typing import Any, Final
+from typing import Any, Final, NamedTuple
 
 from .trace import Direction
 
@@ -56,9 +56,10 @@ def event(kind: Kind, conn: int, direction: Direction | None, t: float, text: st
     return head(kind, conn, direction, t, len(body)) + body
 
 
-@dataclass(frozen=True, slots=True)
-class Message:
-    kind: Kind
+class Message(NamedTuple):
+    """One message of the feed (a tuple: the recorder makes hundreds of thousands a second)."""
+
+    kind: int  #: a `Kind`
     conn: int
     dir: Direction | None
     t: float
@@ -92,7 +93,7 @@ class FeedReader:
             end = pos + size + length
             if end > n:
                 break
-            out.append(Message(Kind(kind), conn, _BY_CODE[code], t, buf[pos + size:end]))
+            out.append(Message(kind, conn, _BY_CODE[code], t, buf[pos + size:end]))
             pos = end
         self._rest = buf[pos:]
         return out

@@ -99,13 +99,21 @@ class Observer:
         if not items:
             return
         per = self.per_conn.get(conn)
-        for item in items:
-            if isinstance(item, DecodeError):
-                self.stats.errors += 1
-                if per is not None:
-                    per.errors += 1
-            else:
-                self.stats.frames[direction] += 1
+        stats = self.stats
+        sinks = self.sinks
+        seq = self._seq
+        for item in items:  # emit() inlined: this loop runs for every frame the proxy sees
+            if type(item) is Frame:
+                stats.frames[direction] += 1
                 if per is not None:
                     per.frames[direction] += 1
-            self.emit(t, conn, direction, item)
+            else:
+                stats.errors += 1
+                if per is not None:
+                    per.errors += 1
+            record = Record(seq, t, conn, direction, item)
+            seq += 1
+            self._seq = seq
+            stats.records += 1
+            for sink in sinks:
+                sink(record)

@@ -7,11 +7,12 @@ behind them.  So the relay only hands what it sees (`feed`) to a process of its 
 
 - ``data()`` is a list append; the batch goes down the pipe every `SEND_INTERVAL` (or sooner
   when it is big, and with every connection event), one write for many chunks.
-- Bounded memory, nothing lost: when the recorder falls behind by `HIGH_WATER` bytes (the
-  pipe's own buffer aside), ``hold(True)`` asks the relay to stop reading its sockets until
-  the backlog is down to `LOW_WATER`; TCP flow control then slows the peers down.  The lag of
-  the recording behind the relay is bounded by that backlog (a fraction of a second at the
-  recorder's slowest), which bounds what a SIGKILL of the relay can lose.
+- Bounded memory and lag, nothing lost: when the recorder is `HIGH_WATER` bytes behind (the
+  pipe's own buffer aside), or has not acknowledged what it was sent `MAX_LAG` seconds ago,
+  ``hold(True)`` asks the relay to stop reading its sockets until the recorder has caught up
+  (down to `LOW_WATER`, and to `MAX_LAG` / 2); TCP flow control then slows the peers down.
+  The time bound is what bounds what a SIGKILL can lose: bytes alone would not (4 MiB of
+  36-byte frames is a second of the recorder's work).
 - The recorder's replies come back on a second pipe: per connection its frame and error
   counts (for the proxy's "closed" lines), the records themselves when the caller has sinks
   of its own (tests), and a failure (a full disk), after which the relay goes on without it.
@@ -26,6 +27,8 @@ import json
 import os
 import subprocess
 import sys
+import time
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -38,6 +41,7 @@ from .trace import Direction
 
 HIGH_WATER: Final = 4 << 20  #: bytes the recorder may be behind (beyond the pipe) before the relay stops reading
 LOW_WATER: Final = 1 << 20
+MAX_LAG: Final = 0.25  #: seconds the recorder may be behind before the relay stops reading
 PIPE_SIZE: Final = 1 << 20  #: asked of the kernel for the feed pipe (Linux; the default is 64 KiB)
 SEND_INTERVAL: Final = 0.002  #: batch the feed this long: one pipe write per batch, not per chunk
 SEND_NOW: Final = 256 << 10  #: ... unless this much is waiting
@@ -69,6 +73,11 @@ class Recorder:
         self.failed: str | None = None  #: why recording stopped (the relay goes on without it)
         self.held = False
         self.records = 0  #: records the recorder made (known once finished)
+        self._full = False  #: the feed's buffer is over HIGH_WATER
+        self._late = False  #: the recorder has not acknowledged what was sent MAX_LAG ago
+        self._count = 0  #: messages in the batch
+        self._sent = 0  #: messages written to the pipe
+        self._unacked: deque[tuple[int, float]] = deque()  #: (messages sent up to a write, when)
         self._closing: dict[int, ClosedCallback] = {}
         self._batch: list[bytes] = []
         self._batch_size = 0
@@ -119,6 +128,7 @@ class Recorder:
             self._batch.append(feed.head(Kind.DATA, conn, direction, t, len(data)))
             self._batch.append(data)
             self._batch_size += len(data)
+            self._count += 1
             if self._batch_size >= SEND_NOW:
                 self._send()
             elif self._timer is None:
@@ -140,6 +150,7 @@ class Recorder:
         way to the recorder before the relay passes it on, so a SIGKILL after it loses nothing."""
         if self.failed is None:
             self._batch.append(message)
+            self._count += 1
             self._send()
 
     def _send(self) -> None:
@@ -150,19 +161,39 @@ class Recorder:
             return
         if self._batch and not self._feed.is_closing():
             self._feed.write(b"".join(self._batch))
+            self._sent += self._count
+            now = time.monotonic()
+            self._unacked.append((self._sent, now))
+            self._check_lag(now)
         self._batch.clear()
         self._batch_size = 0
+        self._count = 0
 
     # -- the recorder's side ----------------------------------------------------------------
 
+    def _check_lag(self, now: float) -> None:
+        unacked = self._unacked
+        self._late = bool(unacked) and now - unacked[0][1] > (MAX_LAG / 2 if self._late else MAX_LAG)
+        self._hold(self._full or self._late)
+
+    def _backlog(self, full: bool) -> None:
+        self._full = full
+        self._hold(self._full or self._late)
+
     def _hold(self, on: bool) -> None:
+        on = on and self.failed is None
         if on != self.held:
             self.held = on
             self.hold(on)
 
     def _reply(self, fields: tuple[Any, ...]) -> None:
         what = fields[0]
-        if what == "closed":
+        if what == "ack":  # the recorder has handled this many messages
+            unacked = self._unacked
+            while unacked and unacked[0][0] <= fields[1]:
+                unacked.popleft()
+            self._check_lag(time.monotonic())
+        elif what == "closed":
             _, conn, c2s, s2c, errors = fields
             then = self._closing.pop(conn, None)
             if then is not None:
@@ -224,13 +255,13 @@ class _FeedProtocol(asyncio.BaseProtocol):
         self.recorder = recorder
 
     def pause_writing(self) -> None:
-        self.recorder._hold(True)
+        self.recorder._backlog(True)
 
     def resume_writing(self) -> None:
-        self.recorder._hold(False)
+        self.recorder._backlog(False)
 
     def connection_lost(self, exc: Exception | None) -> None:
-        self.recorder._hold(False)
+        self.recorder._backlog(False)
 
 
 class _ReplyProtocol(asyncio.Protocol):

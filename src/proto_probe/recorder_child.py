@@ -25,6 +25,7 @@ import select
 import signal
 import sys
 import traceback
+from collections.abc import Callable
 from typing import Any
 
 from .catalog import load_profile
@@ -34,6 +35,7 @@ from .recording import McapWriter
 from .trace import Direction, Record
 
 C2S, S2C = Direction.C2S, Direction.S2C
+DATA, OPEN, END, REFUSED, FINISH = Kind.DATA, Kind.OPEN, Kind.END, Kind.REFUSED, Kind.FINISH
 
 READ_SIZE = 1 << 20
 
@@ -70,31 +72,30 @@ class Session:
                                          flush_interval=config["flush_interval"])
             except OSError as exc:
                 self.fail(exc)
-        self.observer = Observer(profile, [self.record], config["max_payload"])
+        self.observer = Observer(profile, self._sinks(), config["max_payload"])
 
-    def record(self, record: Record) -> None:
-        if self.writer is not None:
-            self.writer.add(record)
-        if self.keep:
-            self.records.append(record)
+    def _sinks(self) -> list[Callable[[Record], None]]:
+        return ([self.writer.add] if self.writer is not None else []) + ([self.records.append] if self.keep else [])
 
     def fail(self, exc: BaseException) -> None:
         """Recording stopped (a full disk): say so; the relay stops feeding."""
         self.replies.send("failed", f"{type(exc).__name__}: {exc}")
         self.writer = None
+        if hasattr(self, "observer"):
+            self.observer.sinks = self._sinks()
 
     def handle(self, message: Message) -> None:
         kind, observer = message.kind, self.observer
-        if kind is Kind.DATA:
+        if kind == DATA:
             assert message.dir is not None
             observer.data(message.t, message.conn, message.dir, message.body)
-        elif kind is Kind.OPEN:
+        elif kind == OPEN:
             observer.open(message.t, message.conn, message.text)
-        elif kind is Kind.END:
+        elif kind == END:
             assert message.dir is not None
             observer.end(message.t, message.conn, message.dir)
         else:  # CLOSE, REFUSED
-            observer.close(message.t, message.conn, message.text, refused=kind is Kind.REFUSED)
+            observer.close(message.t, message.conn, message.text, refused=kind == REFUSED)
             per = observer.per_conn.pop(message.conn, None)
             if per is not None:
                 self.replies.send("closed", message.conn, per.frames[C2S], per.frames[S2C], per.errors)
@@ -126,6 +127,7 @@ def run(config: dict[str, Any], feed_fd: int, replies: _Replies) -> int:
     reader = FeedReader()
     flush_interval = float(config["flush_interval"])
     clean = False
+    handled = 0
     try:
         while not clean:
             ready, _, _ = select.select([feed_fd], [], [], flush_interval / 2)
@@ -134,13 +136,15 @@ def run(config: dict[str, Any], feed_fd: int, replies: _Replies) -> int:
                 if not data:
                     break
                 for message in reader.feed(data):
-                    if message.kind is Kind.FINISH:
+                    if message.kind == FINISH:
                         clean = True
                         break
                     try:
                         session.handle(message)
                     except OSError as exc:  # the recording's disk is full or gone: the relay goes on
                         session.fail(exc)
+                    handled += 1
+                replies.send("ack", handled)  # how far behind the relay the recording is
             session.after_batch()
     except Exception as exc:  # a defect of ours: one line, not a traceback, and what was recorded is kept
         if os.environ.get("PROTO_PROBE_DEBUG"):

@@ -143,6 +143,7 @@ class McapWriter:
         self._schemas: dict[int, int] = {}
         self._frames: dict[tuple[Direction, int], int] = {}
         self._raw: dict[tuple[int, Direction], int] = {}
+        self._frame_channels: dict[tuple[int, Direction | None, int], tuple[int, int]] = {}
         self._dirty = False
         self._last_flush = time.monotonic()
         self.count = 0
@@ -161,11 +162,10 @@ class McapWriter:
         item = record.item
         add = self._writer.add_message
         if type(item) is Frame:  # the common case first
-            assert record.dir is not None
-            channel = self._frames.get((record.dir, item.command)) or self._frame_channel(record.dir, item.command)
-            add(channel, ns, item.payload or b"{}", seq)
-            add(self._raw.get((record.conn, record.dir)) or self._raw_channel(record.conn, record.dir), ns,
-                _wire(item), seq)
+            key = (record.conn, record.dir, item.command)
+            channels = self._frame_channels.get(key) or self._channels_of(key)
+            add(channels[0], ns, item.payload or b"{}", seq)
+            add(channels[1], ns, _wire(item), seq)
         elif isinstance(item, ConnEvent):
             add(self._events, ns, _json({
                 "seq": record.seq, "conn": record.conn, "dir": None if record.dir is None else str(record.dir),
@@ -214,6 +214,14 @@ class McapWriter:
             self._writer.flush()
         finally:
             self._file.close()
+
+    def _channels_of(self, key: tuple[int, Direction | None, int]) -> tuple[int, int]:
+        """A frame's JSON channel and raw channel, by connection, direction and command."""
+        conn, direction, command = key
+        assert direction is not None, "a frame belongs to a direction"
+        channels = self._frame_channels[key] = (self._frame_channel(direction, command),
+                                                self._raw_channel(conn, direction))
+        return channels
 
     def _frame_channel(self, direction: Direction, command: int) -> int:
         key = (direction, command)
