@@ -100,6 +100,30 @@ def test_relay_is_byte_exact_both_ways_and_everything_is_recorded(tmp_path: Path
     assert [r.seq for r in back] == list(range(len(back)))
 
 
+@pytest.mark.parametrize("loop", ["asyncio", "uvloop"])
+def test_first_bytes_and_fin_before_the_upstream_is_connected(tmp_path: Path, loop: str,
+                                                              monkeypatch: pytest.MonkeyPatch) -> None:
+    """A client that sends and half-closes at once: asyncio holds its bytes in the kernel until the
+    upstream is connected; uvloop reads them anyway, and the relay must keep them, in order."""
+    if loop == "uvloop":
+        pytest.importorskip("uvloop")
+    monkeypatch.setenv("PROTO_PROBE_UVLOOP", "1" if loop == "uvloop" else "0")
+    rec = tmp_path / "x.mcap"
+    with upstream(echo) as up, running_proxy(up.address, rec) as proxy:
+        for _ in range(5):
+            sock = connect(proxy.port)
+            sock.sendall(REQ + b"junk" + REP)
+            sock.shutdown(socket.SHUT_WR)
+            peer = Peer(sock)
+            peer.read_all()
+            sock.close()
+            assert bytes(peer.received) == REQ + b"junk" + REP and peer.error is None
+    back = list(read_mcap(rec))
+    for conn in range(1, 6):
+        assert stream_of(back, conn, Direction.C2S) == REQ + b"junk" + REP == stream_of(back, conn, Direction.S2C)
+        assert events(back, conn) == [(None, "open"), ("c2s", "half_close"), ("s2c", "half_close"), (None, "close")]
+
+
 def test_many_parallel_connections(tmp_path: Path) -> None:
     n = 40
     rng = random.Random(7)

@@ -25,6 +25,8 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import importlib
+import os
 import socket
 import struct
 import threading
@@ -32,6 +34,7 @@ import time
 from collections.abc import Callable, Coroutine, Iterator
 from dataclasses import dataclass
 from pathlib import Path
+from typing import cast
 
 from .catalog import Profile, load_profile
 from .errors import UsageError
@@ -50,6 +53,21 @@ PEER_FULL, RECORDER_BEHIND, CONNECTING = 1, 2, 4
 
 def _quiet(line: str) -> None:
     pass
+
+
+def new_event_loop() -> asyncio.AbstractEventLoop:
+    """uvloop's event loop when it is installed (about half the relay's cost per chunk), else
+    asyncio's; ``PROTO_PROBE_UVLOOP=0`` chooses asyncio's.  An optional accelerator, not a
+    dependency: the proxy behaves the same on both (the tests run on whichever is there)."""
+    if os.environ.get("PROTO_PROBE_UVLOOP", "1") != "0":
+        try:
+            uvloop = importlib.import_module("uvloop")
+        except ImportError:
+            pass
+        else:
+            loop: asyncio.AbstractEventLoop = uvloop.new_event_loop()
+            return loop
+    return asyncio.new_event_loop()
 
 
 def addr_text(addr: Address) -> str:
@@ -78,6 +96,7 @@ class _Link:
         self.upstream: asyncio.Transport | None = None
         self.eof = {C2S: False, S2C: False}
         self.holds = {C2S: 0, S2C: 0}  #: per direction, why its source is not read (bits)
+        self.early: list[tuple[float, bytes]] = []  #: client bytes received before the upstream was connected
         self.lost = 0
         self.finished = False
         self.done = asyncio.Event()
@@ -107,11 +126,33 @@ class _Link:
     def relay_data(self, direction: Direction, data: bytes) -> None:
         t = time.time()
         dest = self.other(direction)
+        if dest is None and self.holds[C2S] & CONNECTING:
+            # the client's first bytes, before the upstream is connected: uvloop reads them even
+            # when paused in connection_made (asyncio does not); they wait, and reading stops now
+            self.early.append((t, data))
+            if self.client is not None:
+                self.client.pause_reading()
+            return
         if dest is not None and not dest.is_closing():
             dest.write(data)  # relay first ...
         self.relay.recorder.data(t, self.conn, direction, data)  # ... then hand it to the recorder
 
+    def upstream_connected(self, transport: asyncio.Transport) -> None:
+        self.upstream = transport
+        if self.holds[S2C]:
+            transport.pause_reading()
+        early, self.early = self.early, []
+        for t, data in early:
+            transport.write(data)
+            self.relay.recorder.data(t, self.conn, C2S, data)
+        self.release(C2S, CONNECTING)
+        if self.eof[C2S]:  # the client's FIN came with its first bytes
+            self.relay_eof(C2S)
+
     def relay_eof(self, direction: Direction) -> None:
+        if self.upstream is None and self.holds[C2S] & CONNECTING:
+            self.eof[direction] = True  # passed on once the upstream is connected
+            return
         self.eof[direction] = True
         self.relay.recorder.end(time.time(), self.conn, direction)
         dest = self.other(direction)
@@ -189,9 +230,8 @@ class _ClientSide(_Side):
         super().__init__(_Link(relay, relay.count), C2S)
 
     def connection_made(self, transport: asyncio.BaseTransport) -> None:
-        assert isinstance(transport, asyncio.Transport)
         link = self.link
-        link.client = transport
+        link.client = cast(asyncio.Transport, transport)  # (uvloop's transports are not its subclasses)
         link.hold(C2S, CONNECTING)  # until the upstream is connected
         _nodelay(transport)
         relay = link.relay
@@ -220,11 +260,8 @@ class _ClientSide(_Side):
         if link.finished:  # the client went away (or the proxy stopped) meanwhile
             transport.close()
             return
-        link.upstream = transport
         _nodelay(transport)
-        if link.holds[S2C]:
-            transport.pause_reading()
-        link.release(C2S, CONNECTING)
+        link.upstream_connected(transport)
 
 
 def _nodelay(transport: asyncio.BaseTransport) -> None:
@@ -338,7 +375,7 @@ def running_proxy(upstream: Address, record: Path | str | None = None, *, listen
                   max_payload: int | None = None) -> Iterator[RunningProxy]:
     """A proxy running in a background thread for the duration of the ``with`` block."""
     profile = profile or load_profile()
-    loop = asyncio.new_event_loop()
+    loop = new_event_loop()
     ready = threading.Event()
     holder: dict[str, object] = {}
 

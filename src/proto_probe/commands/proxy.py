@@ -59,7 +59,7 @@ def run(args: argparse.Namespace) -> int:
     import asyncio
     import signal
 
-    from ..proxy import Relay, addr_text, serve
+    from ..proxy import Relay, addr_text, new_event_loop, serve
 
     async def main() -> str:
         stop = asyncio.Event()
@@ -78,7 +78,8 @@ def run(args: argparse.Namespace) -> int:
             raise UsageError(f"cannot listen on {addr_text(listen)}: {exc.strerror or exc}") from None
         return stats.summary()
 
-    summary = asyncio.run(main())
+    with asyncio.Runner(loop_factory=new_event_loop) as runner:
+        summary = runner.run(main())
     _say(f"proto-probe proxy: stopped: {summary}; recording {record} finished")
     sys.stdout.flush()
     return 0
