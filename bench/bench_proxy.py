@@ -92,8 +92,19 @@ def _wait_listening(port: int, proc: subprocess.Popen[bytes], timeout: float = 2
     raise RuntimeError(f"nothing listening on {port}")
 
 
+def event_loop(asyncio_only: bool) -> str:
+    """The event loop the proxy will run on (uvloop when installed, unless told otherwise)."""
+    if asyncio_only:
+        return "asyncio"
+    try:
+        import uvloop
+    except ImportError:
+        return "asyncio (uvloop not installed)"
+    return f"uvloop {uvloop.__version__}"
+
+
 @contextmanager
-def relay(kind: str, upstream: int, workdir: Path) -> Iterator[int]:
+def relay(kind: str, upstream: int, workdir: Path, asyncio_only: bool = False) -> Iterator[int]:
     if kind == "direct":
         yield upstream
         return
@@ -104,7 +115,7 @@ def relay(kind: str, upstream: int, workdir: Path) -> Iterator[int]:
     else:
         cmd = [sys.executable, "-m", "proto_probe", "proxy", "--listen", f"127.0.0.1:{port}",
                "--upstream", f"127.0.0.1:{upstream}", "--record", str(workdir / "bench.mcap")]
-        env = {**os.environ, "PYTHONPATH": str(SRC)}
+        env = {**os.environ, "PYTHONPATH": str(SRC), "PROTO_PROBE_UVLOOP": "0" if asyncio_only else "1"}
     with (workdir / f"{kind}.out").open("wb") as out:
         proc = subprocess.Popen(cmd, stdout=out, stderr=subprocess.STDOUT, env=env)
         try:
@@ -311,6 +322,7 @@ def main() -> int:
     ap.add_argument("--requests", type=int, default=3000, help="requests per latency case (at 1,000/s)")
     ap.add_argument("--clients", type=int, default=4, help="connections of the closed-loop request/reply case")
     ap.add_argument("--seconds", type=float, default=3.0, help="duration of the closed-loop case")
+    ap.add_argument("--asyncio", action="store_true", help="run the proxy on asyncio's loop even if uvloop is there")
     ap.add_argument("--json", action="store_true", help="also print the figures as one JSON line")
     args = ap.parse_args()
     if shutil.which("socat") is None:
@@ -333,7 +345,7 @@ def main() -> int:
     with tempfile.TemporaryDirectory() as tmp:
         work = Path(tmp)
         for kind in ("direct", "socat", "proxy"):
-            with relay(kind, upstream, work) as port:
+            with relay(kind, upstream, work, args.asyncio) as port:
                 on_disk = RecordedFrames(work / "bench.mcap") if kind == "proxy" else None
                 results[kind], sent = measure(kind, port, cases, args, on_disk)
         size = (work / "bench.mcap").stat().st_size
@@ -359,7 +371,7 @@ def report(results: dict[str, Figures], cases: dict[str, bytes], args: argparse.
     print("recording complete on disk after the relay: "
           + ", ".join(f"{label} +{lag:.2f} s" for label, lag in proxy.lags.items())
           + f" (flushed every 0.5 s); file {size / 1e6:.1f} MB")
-    print(f"proxy: {summary}")
+    print(f"proxy on {event_loop(args.asyncio)}: {summary}")
     print(check)
     for label in [*cases, "req/s"]:
         p, s, d, r = proxy.rates[label], socat.rates[label], direct.rates[label], proxy.recorded[label]
