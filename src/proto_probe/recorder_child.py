@@ -100,6 +100,9 @@ class Session:
             if per is not None:
                 self.replies.send("closed", message.conn, per.frames[C2S], per.frames[S2C], per.errors)
 
+    def due_in(self) -> float | None:
+        return None if self.writer is None else self.writer.due_in()
+
     def after_batch(self) -> None:
         if self.records:
             self.replies.send("records", self.records[:])
@@ -125,12 +128,12 @@ def run(config: dict[str, Any], feed_fd: int, replies: _Replies) -> int:
     session = Session(config, replies)
     replies.send("ready")  # the recording has its header on disk: the relay may start listening
     reader = FeedReader()
-    flush_interval = float(config["flush_interval"])
     clean = False
     handled = 0
     try:
         while not clean:
-            ready, _, _ = select.select([feed_fd], [], [], flush_interval / 2)
+            # sleep until data comes or the chunk in progress is due to be written, not longer
+            ready, _, _ = select.select([feed_fd], [], [], session.due_in())
             if ready:
                 data = os.read(feed_fd, READ_SIZE)
                 if not data:

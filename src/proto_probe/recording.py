@@ -184,6 +184,12 @@ class McapWriter:
         if time.monotonic() - self._last_flush >= self.flush_interval:
             self.flush()
 
+    def due_in(self) -> float | None:
+        """Seconds until the chunk in progress must be written (None: nothing to write)."""
+        if not self._dirty or self._closed:
+            return None
+        return max(0.0, self._last_flush + self.flush_interval - time.monotonic())
+
     def flush_if_due(self) -> None:
         """Write the chunk in progress when the flush interval has passed (call it on a timer)."""
         if self._dirty and time.monotonic() - self._last_flush >= self.flush_interval:
