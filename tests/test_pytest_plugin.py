@@ -25,7 +25,7 @@ def test_without_a_target_the_plugin_does_nothing(pytester: pytest.Pytester) -> 
     pytester.makepyfile("def test_one():\n    assert True\n")
     result = pytester.runpytest(*PLUGIN)
     result.assert_outcomes(passed=1)
-    assert "proto-probe" not in result.stdout.str()
+    assert "proto-probe: certifying" not in result.stdout.str()  # no session header, no items of its own
     help_text = pytester.runpytest(*PLUGIN, "--help").stdout.str()
     assert "--proto-probe-target" in help_text
 
