@@ -16,6 +16,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
+from mcap.reader import make_reader
 
 from conftest import SRC, CliRunner
 from proto_probe.frame import DecodeError, Frame, encode
@@ -94,6 +95,16 @@ def test_relay_is_byte_exact_both_ways_and_everything_is_recorded(tmp_path: Path
         assert [r.item for r in back if r.dir == direction and not isinstance(r.item, ConnEvent)] == direct
     kinds = {type(r.item).__name__ for r in back}
     assert {"Frame", "GarbageSkipped", "CrcMismatch", "PayloadNotJson", "PayloadNotUtf8"} <= kinds
+    # for any MCAP tool: a raw channel's messages, concatenated, are that direction's bytes; the
+    # proxy writes them as received (far fewer messages than frames)
+    raw: dict[str, list[bytes]] = {"c2s": [], "s2c": []}
+    with rec.open("rb") as f:
+        for _, channel, message in make_reader(f).iter_messages(log_time_order=False):
+            if channel.topic.startswith("/raw/"):
+                assert channel.metadata["conn"] == "1"
+                raw[channel.metadata["dir"]].append(message.data)
+    assert b"".join(raw["c2s"]) == c2s and b"".join(raw["s2c"]) == s2c
+    assert len(raw["c2s"]) < sum(1 for r in back if r.dir == Direction.C2S and not isinstance(r.item, ConnEvent))
     assert events(back) == [(None, "open"), ("c2s", "half_close"), ("s2c", "half_close"), (None, "close")] \
         or sorted(events(back), key=str) == sorted([(None, "open"), ("c2s", "half_close"), ("s2c", "half_close"),
                                                    (None, "close")], key=str)
@@ -358,8 +369,6 @@ def echo_upstream() -> Iterator[tuple[str, int]]:
 def test_cli_stops_on_a_signal_and_finishes_the_recording(tmp_path: Path, echo_upstream: tuple[str, int],
                                                          sig: int, group: bool) -> None:
     """SIGTERM, SIGINT, and a terminal's Ctrl-C (SIGINT to the whole process group)."""
-    from mcap.reader import make_reader
-
     rec = tmp_path / "cli.mcap"
     proc, port = start_cli("--upstream", f"127.0.0.1:{echo_upstream[1]}", "--record", str(rec), session=group)
     try:

@@ -10,7 +10,6 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
-from .catalog import Profile
 from .frame import DecodeError, Frame
 from .streams import StreamDecoder
 from .trace import ConnEvent, Direction, Item, Record
@@ -51,15 +50,19 @@ class ProxyStats:
 class Observer:
     """Decoders per connection and direction; numbers the records in order of observation."""
 
-    def __init__(self, profile: Profile, sinks: list[RecordSink], max_payload: int | None = None) -> None:
-        self.profile = profile
-        self.max_payload = profile.max_payload if max_payload is None else max_payload
+    def __init__(self, sinks: list[RecordSink], max_payload: int) -> None:
+        self.max_payload = max_payload
         self.sinks = sinks
         self.stats = ProxyStats()
         self.per_conn: dict[int, ConnStats] = {}
         self._decoders: dict[tuple[int, Direction], StreamDecoder] = {}
         self._seq = 0
         self.failed: Exception | None = None  #: why observing stopped (the relay goes on)
+
+    @property
+    def seq(self) -> int:
+        """The seq number the next record gets."""
+        return self._seq
 
     def emit(self, t: float, conn: int, direction: Direction | None, item: Item) -> None:
         record = Record(self._seq, t, conn, direction, item)

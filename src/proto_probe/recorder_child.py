@@ -69,10 +69,10 @@ class Session:
             try:
                 stream = os.fdopen(config["fd"], "wb")
                 self.writer = McapWriter(config["path"], profile, config["metadata"], stream=stream,
-                                         flush_interval=config["flush_interval"])
+                                         flush_interval=config["flush_interval"], raw_chunks=True)
             except OSError as exc:
                 self.fail(exc)
-        self.observer = Observer(profile, self._sinks(), config["max_payload"])
+        self.observer = Observer(self._sinks(), config["max_payload"])
 
     def _sinks(self) -> list[Callable[[Record], None]]:
         return ([self.writer.add] if self.writer is not None else []) + ([self.records.append] if self.keep else [])
@@ -88,6 +88,8 @@ class Session:
         kind, observer = message.kind, self.observer
         if kind == DATA:
             assert message.dir is not None
+            if self.writer is not None:  # the bytes as received first, then what they make
+                self.writer.add_raw(message.t, message.conn, message.dir, message.body, observer.seq)
             observer.data(message.t, message.conn, message.dir, message.body)
         elif kind == OPEN:
             observer.open(message.t, message.conn, message.text)

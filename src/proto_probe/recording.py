@@ -7,7 +7,9 @@ the time the bytes were received, in ns since the epoch)::
     /c2s, /s2c      json                      the command's catalog  frame: its JSON payload as sent
                                               JSON Schema            (an empty payload as {})
     /raw/c2s,       application/octet-stream  none                   frame or decode error: its exact
-    /raw/s2c                                                         wire bytes
+    /raw/s2c                                                         wire bytes; or, with ``raw_chunks``
+                                                                     (the proxy), chunk of bytes as
+                                                                     received (`add_raw`)
     /errors         json                      proto-probe.DecodeError  decode error: kind, message,
                                                                      offset, expected, actual, raw hex
     /connections    json                      proto-probe.ConnEvent  connection event
@@ -15,8 +17,9 @@ the time the bytes were received, in ns since the epoch)::
 /c2s and /s2c have one channel per command word (its schema and spec name in the channel's
 metadata); the raw topics have one channel per connection and direction (``conn`` in the
 metadata), so that a raw channel's messages, concatenated, are that direction's byte stream:
-a recording re-decodes exactly.  The ``proto-probe`` metadata record holds the tool version,
-profile, start time and what the writer adds (listen and upstream addresses).
+a recording re-decodes exactly (`mcapread` reads a ``raw_chunks`` recording by doing so).
+The ``proto-probe`` metadata record holds the tool version, profile, start time, the raw
+layout (``raw`` = ``chunks``) and what the writer adds (listen and upstream addresses).
 
 Crash safety: the chunk in progress is closed and written at least every ``flush_interval``
 seconds (`add()` checks, and a caller with idle periods calls `flush_if_due()` on a timer), so
@@ -27,7 +30,6 @@ without summary (killed while recording) up to its last whole record and warns.
 from __future__ import annotations
 
 import json
-import logging
 import struct
 import time
 import zlib
@@ -36,15 +38,10 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import IO, Any, Final
 
-from mcap.reader import make_reader
-from mcap.records import Channel, Message, Metadata
-from mcap.stream_reader import StreamReader
-
 from . import __version__
 from .catalog import Profile, hexword
 from .errors import UsageError
 from .frame import (
-    HEADER_SIZE,
     SYNC,
     CrcMismatch,
     DecodeError,
@@ -59,14 +56,14 @@ from .frame import (
 from .mcapfile import McapFile
 from .trace import ConnEvent, Direction, Record
 
-log = logging.getLogger("proto_probe")
-
 METADATA_NAME: Final = "proto-probe"
 RAW_ENCODING: Final = "application/octet-stream"
 ERRORS_TOPIC: Final = "/errors"
 CONNECTIONS_TOPIC: Final = "/connections"
 RAW_PREFIX: Final = "/raw/"
 MCAP_MAGIC: Final = b"\x89MCAP0\r\n"
+RAW_LAYOUT: Final = "raw"  #: metadata key saying what a raw topic's message is
+RAW_CHUNKS: Final = "chunks"  #: ... a chunk of bytes as received (proxy), not a frame or an error
 
 #: DecodeError subclasses by their ``kind``, to rebuild the exact error on reading
 ERROR_KINDS: Final[Mapping[str, type[DecodeError]]] = {
@@ -121,10 +118,11 @@ class McapWriter:
 
     def __init__(self, path: str | Path, profile: Profile, metadata: Mapping[str, str] | None = None, *,
                  flush_interval: float = 0.5, chunk_size: int = 1 << 20, compression: str = "lz4",
-                 stream: IO[bytes] | None = None) -> None:
+                 stream: IO[bytes] | None = None, raw_chunks: bool = False) -> None:
         self.path = Path(path)
         self.profile = profile
         self.flush_interval = flush_interval
+        self.raw_chunks = raw_chunks  #: the caller writes the raw topics with `add_raw`, chunk by chunk
         if stream is None:
             stream = open_recording(self.path)
         self._file = stream
@@ -134,6 +132,8 @@ class McapWriter:
         self.metadata = {"tool": "proto-probe", "version": __version__, "profile": profile.name,
                          "start_time": datetime.fromtimestamp(self.started, UTC).isoformat(),
                          "start_time_ns": str(time.time_ns()), **(metadata or {})}
+        if raw_chunks:
+            self.metadata[RAW_LAYOUT] = RAW_CHUNKS
         self._writer.add_metadata(METADATA_NAME, dict(self.metadata))
         w = self._writer
         self._errors = w.register_channel(ERRORS_TOPIC, "json", w.register_schema(
@@ -165,7 +165,8 @@ class McapWriter:
             key = (record.conn, record.dir, item.command)
             channels = self._frame_channels.get(key) or self._channels_of(key)
             add(channels[0], ns, item.payload or b"{}", seq)
-            add(channels[1], ns, _wire(item), seq)
+            if channels[1]:
+                add(channels[1], ns, _wire(item), seq)
         elif isinstance(item, ConnEvent):
             add(self._events, ns, _json({
                 "seq": record.seq, "conn": record.conn, "dir": None if record.dir is None else str(record.dir),
@@ -178,7 +179,8 @@ class McapWriter:
                 "error": item.message, "offset": item.offset, "expected": item.expected,
                 "actual": item.actual, "command": None if command is None else hexword(command),
                 "raw": item.raw.hex()}), seq)
-            add(self._raw_channel(record.conn, record.dir), ns, item.raw, seq)
+            if not self.raw_chunks:
+                add(self._raw_channel(record.conn, record.dir), ns, item.raw, seq)
         self.count += 1
         self._dirty = True
         if time.monotonic() - self._last_flush >= self.flush_interval:
@@ -189,6 +191,14 @@ class McapWriter:
         if not self._dirty or self._closed:
             return None
         return max(0.0, self._last_flush + self.flush_interval - time.monotonic())
+
+    def add_raw(self, t: float, conn: int, direction: Direction, data: bytes, seq: int) -> None:
+        """Bytes of one direction as received (``raw_chunks`` recordings); ``seq``: the next record's."""
+        channel = self._raw.get((conn, direction)) or self._raw_channel(conn, direction)
+        self._writer.add_message(channel, to_ns(t), data, seq & 0xFFFFFFFF)
+        self._dirty = True
+        if time.monotonic() - self._last_flush >= self.flush_interval:
+            self.flush()
 
     def flush_if_due(self) -> None:
         """Write the chunk in progress when the flush interval has passed (call it on a timer)."""
@@ -225,8 +235,8 @@ class McapWriter:
         """A frame's JSON channel and raw channel, by connection, direction and command."""
         conn, direction, command = key
         assert direction is not None, "a frame belongs to a direction"
-        channels = self._frame_channels[key] = (self._frame_channel(direction, command),
-                                                self._raw_channel(conn, direction))
+        raw = 0 if self.raw_chunks else self._raw_channel(conn, direction)
+        channels = self._frame_channels[key] = (self._frame_channel(direction, command), raw)
         return channels
 
     def _frame_channel(self, direction: Direction, command: int) -> int:
@@ -261,130 +271,18 @@ def open_recording(path: Path) -> IO[bytes]:
         raise UsageError(f"cannot write recording {path}: {exc.strerror or exc}") from None
 
 
-# -- reading ---------------------------------------------------------------------------------
+# -- reading (in mcapread.py) -----------------------------------------------------------------
 
 
 def read_mcap(path: str | Path) -> Iterator[Record]:
     """The records of a recording, exactly as written (same seq numbers, items and offsets)."""
-    rebuild = _Rebuild()
-    for channel, message in _messages(Path(path)):
-        record = rebuild.record(channel, message)
-        if record is not None:
-            yield record
+    from .mcapread import read_records
+
+    return read_records(Path(path))
 
 
 def mcap_metadata(path: str | Path) -> dict[str, str]:
     """The ``proto-probe`` metadata record of a recording ({} when it has none)."""
-    path = Path(path)
-    with _open(path) as f:
-        try:
-            records: Iterator[Any] = StreamReader(f, skip_magic=False).records
-            for rec in records:
-                if isinstance(rec, Metadata) and rec.name == METADATA_NAME:
-                    return dict(rec.metadata)
-                if isinstance(rec, Message):  # our writer puts the metadata before any message
-                    break
-        except Exception:  # a damaged file: no metadata, the reader of the records will warn
-            pass
-    return {}
+    from .mcapread import metadata_of
 
-
-def _open(path: Path) -> IO[bytes]:
-    try:
-        return path.open("rb")
-    except OSError as exc:
-        raise UsageError(f"cannot read {path}: {exc.strerror or exc}") from None
-
-
-def _messages(path: Path) -> Iterator[tuple[Channel, Message]]:
-    with _open(path) as f:
-        summary = None
-        if _ends_with_magic(f):
-            try:
-                reader = make_reader(f)
-                summary = reader.get_summary()
-            except Exception:  # a damaged summary: read the file front to back instead
-                summary = None
-        if summary is not None and summary.chunk_indexes:
-            count = 0
-            try:
-                for _, channel, message in reader.iter_messages(log_time_order=False):
-                    count += 1
-                    yield channel, message
-            except Exception as exc:
-                log.warning("warning: %s is damaged (%s): read %d messages up to there", path, exc, count)
-            return
-        f.seek(0)
-        yield from _linear(path, f)
-
-
-def _ends_with_magic(f: IO[bytes]) -> bool:
-    """A finished recording ends with the MCAP magic; one killed while recording does not."""
-    f.seek(0, 2)
-    if f.tell() < 2 * len(MCAP_MAGIC):
-        return False
-    f.seek(-len(MCAP_MAGIC), 2)
-    magic = f.read(len(MCAP_MAGIC))
-    f.seek(0)
-    return magic == MCAP_MAGIC
-
-
-def _linear(path: Path, f: IO[bytes]) -> Iterator[tuple[Channel, Message]]:
-    """Every whole message of a file read front to back; stops with a warning where it is cut."""
-    channels: dict[int, Channel] = {}
-    count = 0
-    started = False
-    try:
-        for rec in StreamReader(f, skip_magic=False).records:
-            started = True
-            if isinstance(rec, Channel):
-                channels[rec.id] = rec
-            elif isinstance(rec, Message) and rec.channel_id in channels:
-                count += 1
-                yield channels[rec.channel_id], rec
-    except Exception as exc:  # cut off or damaged: keep what was read, never a traceback
-        if not started:
-            raise UsageError(f"cannot read {path}: not a readable MCAP recording ({exc})") from None
-        log.warning("warning: %s is truncated (recording killed?): read %d messages up to the last whole "
-                    "chunk", path, count)
-
-
-class _Rebuild:
-    """Turns messages back into records: errors from /errors, frames from the raw channels."""
-
-    def __init__(self) -> None:
-        self._last_error_seq: int | None = None
-        self._offsets: dict[tuple[int, Direction], int] = {}
-
-    def record(self, channel: Channel, message: Message) -> Record | None:
-        t = from_ns(message.log_time)
-        topic = channel.topic
-        if topic.startswith(RAW_PREFIX):
-            if self._last_error_seq is not None and message.sequence == self._last_error_seq & 0xFFFFFFFF:
-                return None  # the bytes of the error just read from /errors
-            conn, direction = int(channel.metadata["conn"]), Direction(channel.metadata["dir"])
-            data = message.data
-            key = (conn, direction)
-            offset = self._offsets.get(key, 0)
-            self._offsets[key] = offset + len(data)
-            command = int.from_bytes(data[4:6], "big")
-            return Record(message.sequence, t, conn, direction, Frame(command, bytes(data[HEADER_SIZE:-4]), offset))
-        if topic == ERRORS_TOPIC:
-            doc = json.loads(message.data)
-            cls = ERROR_KINDS.get(doc["kind"], DecodeError)
-            raw = bytes.fromhex(doc["raw"])
-            args: list[Any] = [doc["offset"], raw, doc["expected"], doc["actual"]]
-            if issubclass(cls, PayloadError):
-                args.append(int(doc["command"], 16) if doc.get("command") else 0)
-            direction = Direction(doc["dir"])
-            self._offsets[(doc["conn"], direction)] = doc["offset"] + len(raw)
-            self._last_error_seq = doc["seq"]
-            return Record(doc["seq"], t, doc["conn"], direction, cls(*args))
-        if topic == CONNECTIONS_TOPIC:
-            doc = json.loads(message.data)
-            side = None if doc["dir"] is None else Direction(doc["dir"])
-            if doc["event"] == "gap" and side is not None:
-                key = (doc["conn"], side)
-                self._offsets[key] = self._offsets.get(key, 0) + doc["missing"]
-            return Record(doc["seq"], t, doc["conn"], side, ConnEvent(doc["event"], doc["detail"], doc["missing"]))
-        return None
+    return metadata_of(Path(path))
