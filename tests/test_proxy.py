@@ -431,6 +431,24 @@ def test_a_full_disk_stops_the_recording_not_the_relay(tmp_path: Path) -> None:
                for line in lines) == 1
 
 
+def test_a_killed_recorder_stops_the_recording_not_the_relay(tmp_path: Path) -> None:
+    lines: list[str] = []
+    with upstream(echo) as up, running_proxy(up.address, tmp_path / "x.mcap", log=lines.append) as proxy:
+        before = run_exchange(proxy.port, REQ * 5, len(REQ) * 5, random.Random(1))
+        assert bytes(before.received) == REQ * 5
+        pid = proxy.relay.recorder.pid
+        assert pid is not None
+        os.kill(pid, signal.SIGKILL)  # the OOM killer's choice, say
+        for seed in range(3):
+            after = run_exchange(proxy.port, REQ * 50, len(REQ) * 50, random.Random(seed))
+            assert bytes(after.received) == REQ * 50
+    assert sum("recording stopped (the recorder process ended unexpectedly (exit status -9)); relaying goes on"
+               in line for line in lines) == 1
+    assert any(re.search(r"conn \d closed: .*\(not recorded\)", line) for line in lines)
+    recorded = [r.conn for r in read_mcap(tmp_path / "x.mcap") if isinstance(r.item, Frame)]
+    assert set(recorded) <= {1} and len(recorded) <= 10  # what the recorder had written before it died
+
+
 def test_a_failing_record_sink_does_not_break_the_relay(tmp_path: Path) -> None:
     def broken(record: Record) -> None:
         if isinstance(record.item, Frame):

@@ -118,6 +118,11 @@ class Recorder:
             self._fail(f"the recorder process did not start within {STARTUP_TIMEOUT:.0f} s")
         self._send()
 
+    @property
+    def pid(self) -> int | None:
+        """The recorder process's id (None before start)."""
+        return None if self._proc is None else self._proc.pid
+
     # -- what the relay observed ------------------------------------------------------------
 
     def open(self, t: float, conn: int, detail: str) -> None:
@@ -229,7 +234,10 @@ class Recorder:
     def _gone(self) -> None:
         """The recorder's replies ended: it finished, or it died."""
         if not self._done.is_set():
-            code = None if self._proc is None else self._proc.poll()
+            code = None
+            if self._proc is not None:
+                with contextlib.suppress(subprocess.TimeoutExpired):
+                    code = self._proc.wait(1.0)  # it has closed its end: it is exiting, or about to
             self._fail(f"the recorder process ended unexpectedly (exit status {code})")
             self._ready.set()
             self._done.set()
