@@ -24,7 +24,9 @@ prints that lag (it includes up to the 0.5 s flush interval) and the rate at whi
 traffic was recorded.  When the proxy has stopped, the whole recording is read back with
 ``read_mcap`` and checked against what was sent: every frame, both ways, no decode error.
 
-    python bench/bench_proxy.py [--mb MB] [--requests N]
+The proxy runs on uvloop when it is installed (``--asyncio``: on asyncio's own loop).
+
+    python bench/bench_proxy.py [--mb MB] [--requests N] [--asyncio]
 """
 
 from __future__ import annotations

@@ -56,9 +56,10 @@ def _quiet(line: str) -> None:
 
 
 def new_event_loop() -> asyncio.AbstractEventLoop:
-    """uvloop's event loop when it is installed (about half the relay's cost per chunk), else
-    asyncio's; ``PROTO_PROBE_UVLOOP=0`` chooses asyncio's.  An optional accelerator, not a
-    dependency: the proxy behaves the same on both (the tests run on whichever is there)."""
+    """uvloop's event loop when it is installed, else asyncio's; ``PROTO_PROBE_UVLOOP=0`` chooses
+    asyncio's.  An optional accelerator, not a dependency (its loop is cheaper, but most of the
+    relay's cost per chunk is the socket calls, so the gain is small): the proxy behaves the same
+    on both, and the tests run on whichever is there."""
     if os.environ.get("PROTO_PROBE_UVLOOP", "1") != "0":
         try:
             uvloop = importlib.import_module("uvloop")
