@@ -10,7 +10,6 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
-from .catalog import Profile
 from .frame import DecodeError, Frame
 from .streams import StreamDecoder
 from .trace import ConnEvent, Direction, Item, Record
@@ -33,25 +32,37 @@ class ProxyStats:
     errors: int = 0
     records: int = 0
     pauses: int = 0  #: times a side was not read because the other could not take more
+    waits: int = 0  #: times no side was read because the recorder was behind
+
+    def add(self, per: ConnStats) -> None:
+        """Count a finished connection's frames and errors."""
+        for d in (C2S, S2C):
+            self.frames[d] += per.frames[d]
+        self.errors += per.errors
 
     def summary(self) -> str:
         refused = f" ({self.refused} refused)" if self.refused else ""
+        waits = f"; relaying waited {self.waits} time(s) for the recorder" if self.waits else ""
         return (f"{self.connections} connection(s){refused}; c2s {self.frames[C2S]} frames, "
-                f"s2c {self.frames[S2C]} frames; {self.errors} decode error(s); {self.records} records")
+                f"s2c {self.frames[S2C]} frames; {self.errors} decode error(s); {self.records} records{waits}")
 
 
 class Observer:
     """Decoders per connection and direction; numbers the records in order of observation."""
 
-    def __init__(self, profile: Profile, sinks: list[RecordSink], max_payload: int | None = None) -> None:
-        self.profile = profile
-        self.max_payload = profile.max_payload if max_payload is None else max_payload
+    def __init__(self, sinks: list[RecordSink], max_payload: int) -> None:
+        self.max_payload = max_payload
         self.sinks = sinks
         self.stats = ProxyStats()
         self.per_conn: dict[int, ConnStats] = {}
         self._decoders: dict[tuple[int, Direction], StreamDecoder] = {}
         self._seq = 0
         self.failed: Exception | None = None  #: why observing stopped (the relay goes on)
+
+    @property
+    def seq(self) -> int:
+        """The seq number the next record gets."""
+        return self._seq
 
     def emit(self, t: float, conn: int, direction: Direction | None, item: Item) -> None:
         record = Record(self._seq, t, conn, direction, item)
@@ -91,13 +102,21 @@ class Observer:
         if not items:
             return
         per = self.per_conn.get(conn)
-        for item in items:
-            if isinstance(item, DecodeError):
-                self.stats.errors += 1
-                if per is not None:
-                    per.errors += 1
-            else:
-                self.stats.frames[direction] += 1
+        stats = self.stats
+        sinks = self.sinks
+        seq = self._seq
+        for item in items:  # emit() inlined: this loop runs for every frame the proxy sees
+            if type(item) is Frame:
+                stats.frames[direction] += 1
                 if per is not None:
                     per.frames[direction] += 1
-            self.emit(t, conn, direction, item)
+            else:
+                stats.errors += 1
+                if per is not None:
+                    per.errors += 1
+            record = Record(seq, t, conn, direction, item)
+            seq += 1
+            self._seq = seq
+            stats.records += 1
+            for sink in sinks:
+                sink(record)
