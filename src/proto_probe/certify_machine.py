@@ -191,7 +191,7 @@ class Explorer:
                           report_multiple_bugs=False)
         try:
             with private_storage():
-                run_state_machine_as_test(seeded, settings=config)  # type: ignore[no-untyped-call]
+                run_state_machine_as_test(seeded, settings=config)  # type: ignore[no-untyped-call, unused-ignore]  # typed in newer Hypothesis
         except ConformanceFailure as exc:
             self.result.failing = exc.findings
         except Flaky as exc:
