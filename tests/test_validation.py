@@ -169,12 +169,13 @@ def test_message_layer_is_pure() -> None:
         assert not roots & forbidden, (name, roots & forbidden)
 
 
-@pytest.mark.parametrize("depth", [500, 1100, 20000])
-def test_deeply_nested_payloads_never_crash_the_engine(depth: int) -> None:
+@pytest.mark.parametrize(("depth", "rule"), [(500, "REPLY-SCHEMA"), (1100, "FRAME-JSON"), (20000, "FRAME-JSON")])
+def test_deeply_nested_payloads_never_crash_the_engine(depth: int, rule: str) -> None:
+    """Within the parsers' 1024 levels a deep value is a schema error; beyond, a payload we cannot read."""
     tr = Trace()
     tr.request(0x4807, {"robot": 1, "conveyorID": 1})
     body = b'{"conveyor":{"encoderValue":' + b"[" * depth + b"]" * depth + b',"speed":1},"robot":1,"conveyorID":1}'
     tr.records.append(Record(len(tr.records), tr.t + 0.01, 1, Direction.S2C, Frame(0x4808, body)))
     (finding,) = tr.check()
-    assert (finding.rule, finding.command) == ("REPLY-SCHEMA", "0x4808")
+    assert (finding.rule, finding.command) == (rule, "0x4808")
     assert len(finding.message) < 500  # the offending value is quoted, cut short
