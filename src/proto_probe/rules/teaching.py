@@ -70,9 +70,7 @@ class PersistAfterWrite(_KeyedRule):
         self._asked.clear()
 
     def on_message(self, msg: Message) -> Iterable[Finding]:
-        if self.forgotten(msg):
-            return ()
-        key = msg.key
+        key = self.key_of(msg)
         if key is None:
             return ()
         if msg.command == self.inquire:

@@ -45,6 +45,10 @@ class _KeyedRule(Rule):
             self.forget(key)
         return True
 
+    def key_of(self, msg: Message) -> Key | None:
+        """The (robot, conveyor) ``msg`` concerns; None when it names none or was a ``forget_on`` request."""
+        return None if self.forgotten(msg) else msg.key
+
     def on_connection(self, record: Record, event: ConnEvent) -> Iterable[Finding]:
         if self.ctx.streams.lost_client_bytes(record, event):
             self.forget_all()
@@ -91,9 +95,7 @@ class CalcThreePoints(_KeyedRule):
         self._asked.clear()
 
     def on_message(self, msg: Message) -> Iterable[Finding]:
-        if self.forgotten(msg):
-            return ()
-        key = msg.key
+        key = self.key_of(msg)
         if key is None:
             return ()
         command = msg.command
@@ -194,9 +196,7 @@ class RequiresPrior(_KeyedRule):
         return ()
 
     def on_message(self, msg: Message) -> Iterable[Finding]:
-        if self.forgotten(msg):
-            return ()
-        key = msg.key
+        key = self.key_of(msg)
         if key is None or not msg.valid:
             return ()
         if msg.command == self.prior:
@@ -259,9 +259,7 @@ class RequiresSetting(_KeyedRule):
         self._asked.clear()
 
     def on_message(self, msg: Message) -> Iterable[Finding]:
-        if self.forgotten(msg):
-            return ()
-        key = msg.key
+        key = self.key_of(msg)
         if key is None:
             return ()
         if msg.command == self.set:
