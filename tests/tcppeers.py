@@ -4,12 +4,17 @@ from __future__ import annotations
 
 import contextlib
 import hashlib
+import os
 import random
+import re
 import socket
 import struct
+import subprocess
+import sys
 import threading
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
+from pathlib import Path
 
 from proto_probe.frame import encode
 
@@ -156,3 +161,17 @@ def mixed_stream(rng: random.Random, size: int) -> bytes:
         else:
             out += encode(0x4802, b'{"robot":1}')[:rng.randint(1, 10)]  # a partial frame
     return bytes(out)
+
+
+def start_proxy_cli(*args: str, session: bool = False) -> tuple[subprocess.Popen[str], int]:
+    """``proto-probe proxy --listen 127.0.0.1:0 ARGS...`` as a process on this checkout's sources,
+    and the port it says it listens on."""
+    env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1] / "src")}
+    proc = subprocess.Popen([sys.executable, "-m", "proto_probe", "proxy", "--listen", "127.0.0.1:0", *args],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
+                            start_new_session=session)
+    assert proc.stdout is not None
+    line = proc.stdout.readline()
+    match = re.search(r"listening on 127\.0\.0\.1:(\d+)", line)
+    assert match, (line, proc.stderr.read() if proc.poll() is not None and proc.stderr else "")
+    return proc, int(match.group(1))

@@ -8,8 +8,6 @@ import random
 import re
 import signal
 import socket
-import subprocess
-import sys
 import threading
 import time
 from collections.abc import Iterator
@@ -18,12 +16,12 @@ from pathlib import Path
 import pytest
 from mcap.reader import make_reader
 
-from conftest import SRC, CliRunner
+from conftest import CliRunner
 from proto_probe.frame import DecodeError, Frame, encode
 from proto_probe.proxy import running_proxy
 from proto_probe.recording import read_mcap
 from proto_probe.trace import ConnEvent, Direction, Record, decode_stream
-from tcppeers import Peer, echo, mixed_stream, recv_exact, reset, send_chunked, upstream
+from tcppeers import Peer, echo, mixed_stream, recv_exact, reset, send_chunked, start_proxy_cli, upstream
 
 REQ = encode(0x4802, b'{"robot":1,"conveyorID":1}')
 REP = encode(0x4803, b'{"robot":1,"conveyorID":1}')
@@ -347,18 +345,6 @@ def test_a_lower_payload_limit_reports_long_frames_and_still_relays_them(tmp_pat
 # -- the command line ----------------------------------------------------------------------
 
 
-def start_cli(*args: str, session: bool = False) -> tuple[subprocess.Popen[str], int]:
-    env = {**os.environ, "PYTHONPATH": str(SRC)}
-    proc = subprocess.Popen([sys.executable, "-m", "proto_probe", "proxy", "--listen", "127.0.0.1:0", *args],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
-                            start_new_session=session)
-    assert proc.stdout is not None
-    line = proc.stdout.readline()
-    match = re.search(r"listening on 127\.0\.0\.1:(\d+)", line)
-    assert match, (line, proc.stderr.read() if proc.poll() is not None and proc.stderr else "")
-    return proc, int(match.group(1))
-
-
 @pytest.fixture
 def echo_upstream() -> Iterator[tuple[str, int]]:
     with upstream(echo) as up:
@@ -370,7 +356,7 @@ def test_cli_stops_on_a_signal_and_finishes_the_recording(tmp_path: Path, echo_u
                                                          sig: int, group: bool) -> None:
     """SIGTERM, SIGINT, and a terminal's Ctrl-C (SIGINT to the whole process group)."""
     rec = tmp_path / "cli.mcap"
-    proc, port = start_cli("--upstream", f"127.0.0.1:{echo_upstream[1]}", "--record", str(rec), session=group)
+    proc, port = start_proxy_cli("--upstream", f"127.0.0.1:{echo_upstream[1]}", "--record", str(rec), session=group)
     try:
         done = run_exchange(port, REQ + b"junk" + REQ, 2 * len(REQ) + 4, random.Random(1))
         assert bytes(done.received) == REQ + b"junk" + REQ

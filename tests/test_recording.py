@@ -9,8 +9,6 @@ import random
 import select
 import signal
 import socket
-import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -18,7 +16,7 @@ import jsonschema
 import pytest
 from mcap.reader import make_reader
 
-from conftest import SRC, CliRunner
+from conftest import CliRunner
 from proto_probe.catalog import load_profile
 from proto_probe.frame import (
     CrcMismatch,
@@ -35,7 +33,7 @@ from proto_probe.recording import McapWriter, mcap_metadata, read_mcap, to_ns
 from proto_probe.sim.server import running_sim
 from proto_probe.trace import ConnEvent, Direction, Record, decode_stream
 from simclient import SimClient, ids
-from tcppeers import echo, recv_exact, upstream
+from tcppeers import echo, recv_exact, start_proxy_cli, upstream
 
 PROFILE = load_profile()
 T0 = 1765600000.123456
@@ -185,13 +183,8 @@ def test_sigkilled_recording_keeps_all_but_the_last_second(tmp_path: Path, cli: 
                                                            caplog: pytest.LogCaptureFixture) -> None:
     rec = tmp_path / "killed.mcap"
     with upstream(echo) as up:
-        env = {**os.environ, "PYTHONPATH": str(SRC)}
-        proc = subprocess.Popen([sys.executable, "-m", "proto_probe", "proxy", "--listen", "127.0.0.1:0",
-                                 "--upstream", f"127.0.0.1:{up.address[1]}", "--record", str(rec)],
-                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+        proc, port = start_proxy_cli("--upstream", f"127.0.0.1:{up.address[1]}", "--record", str(rec))
         try:
-            assert proc.stdout is not None
-            port = int(proc.stdout.readline().split("listening on 127.0.0.1:")[1].split(",")[0])
             sock = socket.create_connection(("127.0.0.1", port), timeout=10)
             sent = [encode(0x7266, b'{"time":%d}' % i) for i in range(20)]
             for frame in sent:
@@ -235,13 +228,8 @@ def test_a_killed_relay_leaves_its_recorder_to_save_everything(tmp_path: Path, c
     """SIGKILL of the relay alone: the recorder process writes out every byte the relay relayed."""
     rec = tmp_path / "killed.mcap"
     with upstream(echo) as up:
-        env = {**os.environ, "PYTHONPATH": str(SRC)}
-        proc = subprocess.Popen([sys.executable, "-m", "proto_probe", "proxy", "--listen", "127.0.0.1:0",
-                                 "--upstream", f"127.0.0.1:{up.address[1]}", "--record", str(rec)],
-                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+        proc, port = start_proxy_cli("--upstream", f"127.0.0.1:{up.address[1]}", "--record", str(rec))
         try:
-            assert proc.stdout is not None
-            port = int(proc.stdout.readline().split("listening on 127.0.0.1:")[1].split(",")[0])
             (recorder,) = children(proc.pid)
             watch = os.pidfd_open(recorder)
             sock = socket.create_connection(("127.0.0.1", port), timeout=10)
