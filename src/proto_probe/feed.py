@@ -63,15 +63,16 @@ class Message(NamedTuple):
     conn: int
     dir: Direction | None
     t: float
-    body: bytes
+    body: bytes | memoryview  #: a view into the bytes read, not a copy (copy what must outlive them)
 
     @property
     def text(self) -> str:
-        return self.body.decode("utf-8", "replace")
+        return str(self.body, "utf-8", "replace")
 
 
 class FeedReader:
-    """Bytes of the feed in, in any chunking; whole messages out."""
+    """Bytes of the feed in, in any chunking; whole messages out.  Only a message cut by the end of
+    what was read is copied (to be completed by the next bytes); the others' bodies are views."""
 
     __slots__ = ("_rest",)
 
@@ -84,18 +85,37 @@ class FeedReader:
         return len(self._rest)
 
     def feed(self, data: bytes) -> list[Message]:
-        buf = self._rest + data if self._rest else data
-        out = []
-        pos, n, size = 0, len(buf), HEAD.size
+        out: list[Message] = []
+        start = 0
+        size = HEAD.size
+        if self._rest:  # complete the message begun before, from the front of data
+            rest = self._rest
+            if len(rest) < size:
+                start = min(size - len(rest), len(data))
+                rest += data[:start]
+                if len(rest) < size:
+                    self._rest = rest
+                    return out
+            need = size + HEAD.unpack_from(rest)[4] - len(rest)
+            if need > len(data) - start:
+                self._rest = rest + data[start:]
+                return out
+            whole = rest + data[start:start + need]
+            start += need
+            kind, code, conn, t, _ = HEAD.unpack_from(whole)
+            out.append(Message(kind, conn, _BY_CODE[code], t, whole[size:]))
+            self._rest = b""
+        view = memoryview(data)
+        pos, n = start, len(data)
         unpack = HEAD.unpack_from
         while n - pos >= size:
-            kind, code, conn, t, length = unpack(buf, pos)
+            kind, code, conn, t, length = unpack(data, pos)
             end = pos + size + length
             if end > n:
                 break
-            out.append(Message(kind, conn, _BY_CODE[code], t, buf[pos + size:end]))
+            out.append(Message(kind, conn, _BY_CODE[code], t, view[pos + size:end]))
             pos = end
-        self._rest = buf[pos:]
+        self._rest = data[pos:]
         return out
 
 

@@ -240,6 +240,18 @@ class FrameDecoder:
         """Bytes buffered and not yet reported in a frame or an error."""
         return len(self._buf)
 
+    @property
+    def idle(self) -> bool:
+        """Nothing buffered and no error span open: the next byte fed starts afresh."""
+        return not self._buf and self._run is None
+
+    def skip(self, n: int) -> None:
+        """``n`` bytes of the stream were decoded elsewhere, as whole frames (a fast path); only while
+        `idle`.  The offsets reported after them count them."""
+        if n < 0 or not self.idle:
+            raise ValueError(f"skip({n}) of a decoder that is not idle or backwards")
+        self._base += n
+
     def feed(self, data: bytes | bytearray | memoryview) -> list[Event]:
         if self._closed:
             raise RuntimeError("feed() after close()")

@@ -3,7 +3,8 @@
 The mcap library's ``Writer`` builds every message as a dataclass and serialises it field by
 field, some 3.5 µs a message; a recording proxy writes two messages per frame, hundreds of
 thousands of frames a second at full speed.  `McapFile` packs a message with one
-``struct.pack`` into the chunk in progress and keeps its message index as a flat list; every
+``struct.pack`` into the chunk in progress and keeps each channel's message index as the bytes
+of its record (`add_frames` packs whole runs of frames the same way in C, `native`); every
 other record (header, schemas, channels, metadata, chunk and message indexes, statistics,
 summary, footer) is serialised by the library's own record classes, so the file's layout is
 the library's and its reader, Foxglove and the ``mcap`` CLI read it as theirs.
@@ -29,7 +30,6 @@ from mcap.data_stream import RecordBuilder
 from mcap.opcode import Opcode
 from mcap.records import (
     Channel,
-    Chunk,
     ChunkIndex,
     DataEnd,
     Footer,
@@ -41,20 +41,38 @@ from mcap.records import (
     SummaryOffset,
 )
 
+from .native import NATIVE
+
 MAGIC: Final = b"\x89MCAP0\r\n"
 _MESSAGE = struct.Struct("<BQHIQQ")  #: opcode, record length, channel, sequence, log time, publish time
 _MESSAGE_FIXED: Final = 2 + 4 + 8 + 8
 #: lz4 at its fast "acceleration" setting: ~1.9 GB/s, files ~15 % larger than at its default (0.7 GB/s)
-_COMPRESS: Final[dict[str, Callable[[bytes], bytes]]] = {
+_COMPRESS: Final[dict[str, Callable[[bytearray], bytes | bytearray]]] = {
     "lz4": lambda data: lz4.frame.compress(data, compression_level=-8),
-    "zstd": zstandard.ZstdCompressor(level=1).compress, "": bytes}
+    "zstd": zstandard.ZstdCompressor(level=1).compress, "": lambda data: data}
+_CHUNK_HEAD = struct.Struct("<BQQQQI")  #: opcode, record length, start time, end time, uncompressed size and CRC
+_U32, _U64 = struct.Struct("<I"), struct.Struct("<Q")
+#: CRC-32 of the file's records: the native one (about 5 times zlib's) when it is built
+_crc32: Final[Callable[[bytes | bytearray, int], int]] = zlib.crc32 if NATIVE is None else NATIVE.crc32
 
 
-def _message_index(channel: int, flat: list[int]) -> bytes:
+_INDEX_ENTRY = struct.Struct("<QQ")  #: log time, offset of the message in the chunk's records
+_INDEX_HEAD = struct.Struct("<BQHI")  #: opcode, record length, channel, length of the entries
+
+
+def _message_index(channel: int, entries: bytearray) -> bytes:
     """The Message Index record of one channel in a chunk (what ``MessageIndex.write`` gives, packed at once:
     the library's writes two fields per message, one call each)."""
-    entries = len(flat) * 8
-    return struct.pack(f"<BQHI{len(flat)}Q", Opcode.MESSAGE_INDEX, 2 + 4 + entries, channel, entries, *flat)
+    return _INDEX_HEAD.pack(Opcode.MESSAGE_INDEX, 2 + 4 + len(entries), channel, len(entries)) + entries
+
+
+def chunk_head(start: int, end: int, size: int, crc: int, compression: str, compressed_size: int) -> bytes:
+    """A Chunk record up to its compressed records, which follow (``compressed_size`` bytes): what the
+    library's ``Chunk.write`` gives, without copying the records into the record first."""
+    name = compression.encode()
+    length = 8 + 8 + 8 + 4 + 4 + len(name) + 8 + compressed_size
+    return (_CHUNK_HEAD.pack(Opcode.CHUNK, length, start, end, size, crc) + _U32.pack(len(name)) + name
+            + _U64.pack(compressed_size))
 
 
 def _serialised(*records: Any) -> bytes:
@@ -87,9 +105,9 @@ class McapFile:
         self._first_time: int | None = None
         self._last_time = 0
         self._finished = False
-        # the chunk in progress: its records, and per channel a flat [log_time, offset, ...] list
+        # the chunk in progress: its records, and per channel id its index entries (<QQ each)
         self._chunk = bytearray()
-        self._index: dict[int, list[int]] = {}
+        self._index: list[bytearray | None] = [None]
         self._chunk_start = 0
         self._chunk_end = 0
         self._write(MAGIC + _serialised(Header(profile="", library=library)))
@@ -110,6 +128,7 @@ class McapFile:
         channel = Channel(id=len(self._channels) + 1, topic=topic, message_encoding=message_encoding,
                           schema_id=schema_id, metadata=dict(metadata or {}))
         self._channels.append(channel)
+        self._index.append(bytearray())
         self._write(_serialised(channel))
         return channel.id
 
@@ -122,20 +141,42 @@ class McapFile:
                     sequence: int = 0) -> None:
         """One message (``publish_time`` = ``log_time``) into the chunk in progress."""
         chunk = self._chunk
-        index = self._index.get(channel)
-        if index is None:
-            index = self._index[channel] = []
-        if not chunk:
+        index = self._index[channel]
+        assert index is not None, "a message on a registered channel"
+        self._times(log_time)
+        index += _INDEX_ENTRY.pack(log_time, len(chunk))
+        chunk += _MESSAGE.pack(Opcode.MESSAGE, _MESSAGE_FIXED + len(data), channel, sequence, log_time, log_time)
+        chunk += data
+        if len(chunk) >= self.chunk_size:
+            self._finish_chunk()
+
+    def add_frames(self, data: bytes | memoryview, pos: int, table: bytearray, max_payload: int, log_time: int,
+                   sequence: int) -> tuple[int, int, int, int]:
+        """Whole valid frames of ``data`` from ``pos``, each as one message on its command's channel in
+        ``table`` (65536 uint16), as `add_message` would write them (`native`; only when it is there).
+        Returns ``(pos, count, status, command)``: where and why it stopped (not FULL: a full chunk is
+        written and packing goes on)."""
+        assert NATIVE is not None, "the native fast path is not built"
+        total = 0
+        while True:
+            if not self._chunk:
+                self._chunk_start = self._chunk_end = log_time
+            pos, count, status, command = NATIVE.add_frames(
+                data, pos, table, max_payload, log_time, sequence + total, self._chunk, self._index, self.chunk_size)
+            if count:
+                self._times(log_time)
+            total += count
+            if status != NATIVE.FULL:
+                return pos, total, status, command
+            self._finish_chunk()
+
+    def _times(self, log_time: int) -> None:
+        if not self._chunk:
             self._chunk_start = self._chunk_end = log_time
         elif log_time > self._chunk_end:
             self._chunk_end = log_time
         elif log_time < self._chunk_start:
             self._chunk_start = log_time
-        index += (log_time, len(chunk))
-        chunk += _MESSAGE.pack(Opcode.MESSAGE, _MESSAGE_FIXED + len(data), channel, sequence, log_time, log_time)
-        chunk += data
-        if len(chunk) >= self.chunk_size:
-            self._finish_chunk()
 
     def flush(self) -> None:
         """Write the chunk in progress, if any, and flush the stream (not fsync)."""
@@ -175,40 +216,42 @@ class McapFile:
         self._stream.write(bytes(summary) + footer + MAGIC)
         self._stream.flush()
 
-    def _write(self, data: bytes) -> None:
-        self._stream.write(data)
-        self._data_crc = zlib.crc32(data, self._data_crc)
-        self._offset += len(data)
+    def _write(self, *pieces: bytes | bytearray) -> None:
+        for data in pieces:
+            self._stream.write(data)
+            self._data_crc = _crc32(data, self._data_crc)
+            self._offset += len(data)
 
     def _finish_chunk(self) -> None:
-        records = self._chunk
-        if not records:
+        data = self._chunk
+        if not data:
             return
-        data = bytes(records)
         compressed = self._compress(data)
         start, end = self._chunk_start, self._chunk_end
-        chunk = _serialised(Chunk(message_start_time=start, message_end_time=end, uncompressed_size=len(data),
-                                  uncompressed_crc=zlib.crc32(data), compression=self._compression,
-                                  data=compressed))
+        head = chunk_head(start, end, len(data), _crc32(data, 0), self._compression, len(compressed))
         chunk_offset = self._offset
+        chunk_length = len(head) + len(compressed)
         indexes = []
         offsets = {}
-        position = chunk_offset + len(chunk)
-        for channel, flat in self._index.items():
-            index = _message_index(channel, flat)
+        position = chunk_offset + chunk_length
+        for channel, entries in enumerate(self._index):
+            if not entries:
+                continue
+            index = _message_index(channel, entries)
             offsets[channel] = position
             position += len(index)
             indexes.append(index)
-            self._counts[channel] = self._counts.get(channel, 0) + len(flat) // 2
-            self._message_count += len(flat) // 2
-        self._write(chunk + b"".join(indexes))
+            count = len(entries) // _INDEX_ENTRY.size
+            self._counts[channel] = self._counts.get(channel, 0) + count
+            self._message_count += count
+        self._write(head, compressed, b"".join(indexes))
         self._chunk_indexes.append(ChunkIndex(
             message_start_time=start, message_end_time=end, chunk_start_offset=chunk_offset,
-            chunk_length=len(chunk), message_index_offsets=offsets, message_index_length=position - chunk_offset
-            - len(chunk), compression=self._compression, compressed_size=len(compressed),
+            chunk_length=chunk_length, message_index_offsets=offsets, message_index_length=position - chunk_offset
+            - chunk_length, compression=self._compression, compressed_size=len(compressed),
             uncompressed_size=len(data)))
         if self._first_time is None or start < self._first_time:
             self._first_time = start
         self._last_time = max(self._last_time, end)
         self._chunk = bytearray()
-        self._index = {}
+        self._index = [None] + [bytearray() for _ in self._channels]

@@ -78,7 +78,7 @@ class Observer:
             self._decoders[(conn, d)] = StreamDecoder(self.max_payload)
         self.emit(t, conn, None, ConnEvent("open", detail))
 
-    def data(self, t: float, conn: int, direction: Direction, data: bytes) -> None:
+    def data(self, t: float, conn: int, direction: Direction, data: bytes | memoryview) -> None:
         decoder = self._decoders.get((conn, direction))
         if decoder is not None:
             self._items(t, conn, direction, decoder.feed(data))

@@ -29,6 +29,7 @@ from collections.abc import Callable
 from typing import Any
 
 from .catalog import load_profile
+from .fastrecord import RecordingObserver, native_observer
 from .feed import FeedReader, Kind, Message, reply
 from .observer import Observer
 from .recording import McapWriter
@@ -72,7 +73,8 @@ class Session:
                                          flush_interval=config["flush_interval"], raw_chunks=True)
             except OSError as exc:
                 self.fail(exc)
-        self.observer = Observer(self._sinks(), config["max_payload"])
+        self.observer: Observer = (native_observer(self.writer, config["max_payload"], other_sinks=self.keep)
+                                   or Observer(self._sinks(), config["max_payload"]))
 
     def _sinks(self) -> list[Callable[[Record], None]]:
         return ([self.writer.add] if self.writer is not None else []) + ([self.records.append] if self.keep else [])
@@ -81,8 +83,11 @@ class Session:
         """Recording stopped (a full disk): say so; the relay stops feeding."""
         self.replies.send("failed", f"{type(exc).__name__}: {exc}")
         self.writer = None
-        if hasattr(self, "observer"):
-            self.observer.sinks = self._sinks()
+        observer = getattr(self, "observer", None)
+        if isinstance(observer, RecordingObserver):
+            observer.detach()
+        elif observer is not None:
+            observer.sinks = self._sinks()
 
     def handle(self, message: Message) -> None:
         kind, observer = message.kind, self.observer

@@ -54,6 +54,7 @@ from .frame import (
     Truncated,
 )
 from .mcapfile import McapFile
+from .native import NATIVE
 from .trace import ConnEvent, Direction, Record
 
 METADATA_NAME: Final = "proto-probe"
@@ -101,6 +102,7 @@ def from_ns(ns: int) -> float:
 
 _LEN_CMD = struct.Struct(">HH")
 _CRC = struct.Struct(">I")
+_CHANNEL: Final = -1 if NATIVE is None else NATIVE.CHANNEL
 
 
 def _wire(frame: Frame) -> bytes:
@@ -144,6 +146,8 @@ class McapWriter:
         self._frames: dict[tuple[Direction, int], int] = {}
         self._raw: dict[tuple[int, Direction], int] = {}
         self._frame_channels: dict[tuple[int, Direction | None, int], tuple[int, int]] = {}
+        #: per direction, command word -> its JSON channel (uint16 each, 0: none yet), for `add_frames`
+        self._tables = {d: bytearray(65536 * 2) for d in Direction}
         self._dirty = False
         self._last_flush = time.monotonic()
         self.count = 0
@@ -186,13 +190,38 @@ class McapWriter:
         if time.monotonic() - self._last_flush >= self.flush_interval:
             self.flush()
 
+    def add_frames(self, t: float, direction: Direction, data: bytes | memoryview, pos: int, seq: int,
+                   max_payload: int) -> tuple[int, int, int, int]:
+        """Whole valid frames of one direction's ``data`` from ``pos`` (``raw_chunks`` recordings only),
+        recorded as `add` records them, numbered from ``seq`` (the native fast path: only when it is
+        there).  Returns ``(pos, count, status, command)``: how far it got, how many frames it
+        recorded and why it stopped there (`native`'s status; never CHANNEL)."""
+        assert self.raw_chunks, "frames without their raw bytes: only in a raw_chunks recording"
+        table = self._tables[direction]
+        ns = to_ns(t)
+        total = 0
+        while True:
+            pos, count, status, command = self._writer.add_frames(data, pos, table, max_payload, ns,
+                                                                  (seq + total) & 0xFFFFFFFF)
+            total += count
+            if status != _CHANNEL:
+                break
+            channel = self._frame_channel(direction, command)  # a command not seen yet: its channel, then on
+            struct.pack_into("=H", table, 2 * command, channel)
+        if total:
+            self.count += total
+            self._dirty = True
+            if time.monotonic() - self._last_flush >= self.flush_interval:
+                self.flush()
+        return pos, total, status, command
+
     def due_in(self) -> float | None:
         """Seconds until the chunk in progress must be written (None: nothing to write)."""
         if not self._dirty or self._closed:
             return None
         return max(0.0, self._last_flush + self.flush_interval - time.monotonic())
 
-    def add_raw(self, t: float, conn: int, direction: Direction, data: bytes, seq: int) -> None:
+    def add_raw(self, t: float, conn: int, direction: Direction, data: bytes | memoryview, seq: int) -> None:
         """Bytes of one direction as received (``raw_chunks`` recordings); ``seq``: the next record's."""
         channel = self._raw.get((conn, direction)) or self._raw_channel(conn, direction)
         self._writer.add_message(channel, to_ns(t), data, seq & 0xFFFFFFFF)

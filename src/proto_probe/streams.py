@@ -14,13 +14,17 @@ import dataclasses
 import orjson
 
 from .frame import DecodeError, Frame, FrameDecoder, PayloadNotJson, parse_payload
+from .native import NATIVE
 
 Item = Frame | DecodeError
+_json_valid = None if NATIVE is None else NATIVE.json_valid
 
 
 def check_payload(frame: Frame) -> Item:
     """The frame, or the `PayloadError` its payload makes of it."""
     if not frame.payload:
+        return frame
+    if _json_valid is not None and _json_valid(frame.payload):  # certainly JSON (native; not sure: below)
         return frame
     try:  # the fast path: valid JSON, as almost every payload is
         orjson.loads(frame.payload)
@@ -49,7 +53,7 @@ class StreamDecoder:
     def pending(self) -> int:
         return self._decoder.pending
 
-    def feed(self, data: bytes) -> list[Item]:
+    def feed(self, data: bytes | memoryview) -> list[Item]:
         items = self._decoder.feed(data)
         return self._finish(items) if items else items
 

@@ -1,0 +1,526 @@
+/* proto_probe._native: the recorder's per-frame work in C.  Pure: no IO, no clocks, no state.
+ *
+ * The recording proxy decodes every frame it relays, checks that its payload is JSON and packs
+ * it into the MCAP chunk in progress: in Python that is some microseconds per frame, which at
+ * full relay speed is more than one core.  This module does the common case, a run of whole,
+ * valid frames, in one call:
+ *
+ *   add_frames(data, pos, table, max_payload, log_time, seq, chunk, indexes, chunk_size)
+ *       -> (pos, count, status, command)
+ *
+ * From ``pos``, while ``data`` holds a whole frame with the sync bytes, a length within
+ * ``max_payload``, the right CRC, a command word whose channel ``table`` knows (a uint16 per
+ * command word, native byte order; 0 = none yet) and a payload that is certainly JSON (or
+ * empty, recorded as "{}"), it appends one MCAP Message record to ``chunk`` (a bytearray:
+ * opcode, record length, channel, sequence, log time, publish time = log time, payload) and its
+ * (log time, offset) entry to ``indexes[channel]`` (a bytearray of little-endian uint64 pairs,
+ * the body of the channel's Message Index record).  It stops at the first frame it does not
+ * handle, and says why (status):
+ *
+ *   DONE     every byte of data was a handled frame
+ *   MORE     data ends inside a plausible frame (sync, and length within the limit)
+ *   SLOW     the bytes at pos are not a valid frame (no sync, length over the limit, CRC)
+ *   CHANNEL  a valid frame whose command (returned) has no channel in table yet
+ *   CHECK    a valid frame whose payload this validator is not sure of (Python decides)
+ *   FULL     the chunk reached chunk_size with the last frame added
+ *
+ * The caller handles that case in Python and calls again; the output is byte for byte what
+ * the Python path writes for the same frames.
+ *
+ * json_valid(data) -> bool: True only when the bytes are certainly a UTF-8 JSON text that
+ * Python's strict decoder (no NaN/Infinity) accepts; False means "not certain" (invalid, or a
+ * corner this validator leaves to Python: integers of more than 18 digits, nesting deeper
+ * than 256 levels).  crc32(data, value=0): zlib's CRC-32.
+ */
+#define PY_SSIZE_T_CLEAN
+#include <Python.h>
+#include <stdint.h>
+#include <string.h>
+#if defined(__x86_64__) && defined(__GNUC__)
+#include <immintrin.h>
+#define HAVE_CLMUL 1
+#endif
+
+enum { DONE = 0, MORE = 1, SLOW = 2, CHANNEL = 3, CHECK = 4, FULL = 5 };
+
+#define HEADER 6
+#define OVERHEAD 10
+#define MESSAGE_HEAD 31 /* opcode 1, length 8, channel 2, sequence 4, log time 8, publish time 8 */
+#define MAX_DEPTH 256
+#define MAX_INT_DIGITS 18
+
+/* -- CRC-32 (zlib's: reflected, polynomial 0xEDB88320), slicing by 8 -------------------- */
+
+static uint32_t crc_table[8][256];
+static int use_clmul = 0; /* the CPU has PCLMULQDQ and SSE4.1 */
+
+static void crc_init(void) {
+#ifdef HAVE_CLMUL
+    __builtin_cpu_init();
+    use_clmul = __builtin_cpu_supports("pclmul") && __builtin_cpu_supports("sse4.1");
+#endif
+    for (uint32_t i = 0; i < 256; i++) {
+        uint32_t c = i;
+        for (int k = 0; k < 8; k++) c = (c >> 1) ^ (0xEDB88320u & (0u - (c & 1u)));
+        crc_table[0][i] = c;
+    }
+    for (uint32_t i = 0; i < 256; i++)
+        for (int t = 1; t < 8; t++) crc_table[t][i] = (crc_table[t - 1][i] >> 8) ^ crc_table[0][crc_table[t - 1][i] & 0xFF];
+}
+
+static inline uint32_t load_le32(const unsigned char *p) {
+    return (uint32_t)p[0] | ((uint32_t)p[1] << 8) | ((uint32_t)p[2] << 16) | ((uint32_t)p[3] << 24);
+}
+
+static uint32_t crc32_table(uint32_t crc, const unsigned char *p, size_t n) {
+    crc = ~crc;
+    while (n && ((uintptr_t)p & 7)) {
+        crc = (crc >> 8) ^ crc_table[0][(crc ^ *p++) & 0xFF];
+        n--;
+    }
+    while (n >= 8) {
+        uint32_t a = load_le32(p) ^ crc, b = load_le32(p + 4);
+        crc = crc_table[7][a & 0xFF] ^ crc_table[6][(a >> 8) & 0xFF] ^ crc_table[5][(a >> 16) & 0xFF] ^
+              crc_table[4][a >> 24] ^ crc_table[3][b & 0xFF] ^ crc_table[2][(b >> 8) & 0xFF] ^
+              crc_table[1][(b >> 16) & 0xFF] ^ crc_table[0][b >> 24];
+        p += 8;
+        n -= 8;
+    }
+    while (n--) crc = (crc >> 8) ^ crc_table[0][(crc ^ *p++) & 0xFF];
+    return ~crc;
+}
+
+
+#ifdef HAVE_CLMUL
+/* Carry-less multiplication folding (Intel, "Fast CRC Computation for Generic Polynomials
+   Using PCLMULQDQ Instruction", 2009): 64 bytes at a time, then 16, then a Barrett reduction.
+   ``crc`` comes in and goes out inverted; n >= 64 and a multiple of 16. */
+__attribute__((target("pclmul,sse4.1"))) static uint32_t crc32_clmul(uint32_t crc, const unsigned char *p,
+                                                                     size_t n) {
+    const __m128i k1k2 = _mm_set_epi64x(0x01c6e41596, 0x0154442bd4);
+    const __m128i k3k4 = _mm_set_epi64x(0x00ccaa009e, 0x01751997d0);
+    const __m128i k5k0 = _mm_set_epi64x(0, 0x0163cd6124);
+    const __m128i poly = _mm_set_epi64x(0x01f7011641, 0x01db710641);
+    __m128i x0, x1, x2, x3, x4, x5, x6, x7, x8;
+    x1 = _mm_loadu_si128((const __m128i *)(p + 0x00));
+    x2 = _mm_loadu_si128((const __m128i *)(p + 0x10));
+    x3 = _mm_loadu_si128((const __m128i *)(p + 0x20));
+    x4 = _mm_loadu_si128((const __m128i *)(p + 0x30));
+    x1 = _mm_xor_si128(x1, _mm_cvtsi32_si128((int)crc));
+    x0 = k1k2;
+    p += 64;
+    n -= 64;
+    while (n >= 64) {
+        x5 = _mm_clmulepi64_si128(x1, x0, 0x00);
+        x6 = _mm_clmulepi64_si128(x2, x0, 0x00);
+        x7 = _mm_clmulepi64_si128(x3, x0, 0x00);
+        x8 = _mm_clmulepi64_si128(x4, x0, 0x00);
+        x1 = _mm_clmulepi64_si128(x1, x0, 0x11);
+        x2 = _mm_clmulepi64_si128(x2, x0, 0x11);
+        x3 = _mm_clmulepi64_si128(x3, x0, 0x11);
+        x4 = _mm_clmulepi64_si128(x4, x0, 0x11);
+        x1 = _mm_xor_si128(_mm_xor_si128(x1, x5), _mm_loadu_si128((const __m128i *)(p + 0x00)));
+        x2 = _mm_xor_si128(_mm_xor_si128(x2, x6), _mm_loadu_si128((const __m128i *)(p + 0x10)));
+        x3 = _mm_xor_si128(_mm_xor_si128(x3, x7), _mm_loadu_si128((const __m128i *)(p + 0x20)));
+        x4 = _mm_xor_si128(_mm_xor_si128(x4, x8), _mm_loadu_si128((const __m128i *)(p + 0x30)));
+        p += 64;
+        n -= 64;
+    }
+    x0 = k3k4;
+    x5 = _mm_clmulepi64_si128(x1, x0, 0x00);
+    x1 = _mm_clmulepi64_si128(x1, x0, 0x11);
+    x1 = _mm_xor_si128(_mm_xor_si128(x1, x2), x5);
+    x5 = _mm_clmulepi64_si128(x1, x0, 0x00);
+    x1 = _mm_clmulepi64_si128(x1, x0, 0x11);
+    x1 = _mm_xor_si128(_mm_xor_si128(x1, x3), x5);
+    x5 = _mm_clmulepi64_si128(x1, x0, 0x00);
+    x1 = _mm_clmulepi64_si128(x1, x0, 0x11);
+    x1 = _mm_xor_si128(_mm_xor_si128(x1, x4), x5);
+    while (n >= 16) {
+        x2 = _mm_loadu_si128((const __m128i *)p);
+        x5 = _mm_clmulepi64_si128(x1, x0, 0x00);
+        x1 = _mm_clmulepi64_si128(x1, x0, 0x11);
+        x1 = _mm_xor_si128(_mm_xor_si128(x1, x2), x5);
+        p += 16;
+        n -= 16;
+    }
+    /* 128 bits to 64 */
+    x2 = _mm_clmulepi64_si128(x1, x0, 0x10);
+    x3 = _mm_setr_epi32(~0, 0, ~0, 0);
+    x1 = _mm_srli_si128(x1, 8);
+    x1 = _mm_xor_si128(x1, x2);
+    x0 = k5k0;
+    x2 = _mm_srli_si128(x1, 4);
+    x1 = _mm_and_si128(x1, x3);
+    x1 = _mm_clmulepi64_si128(x1, x0, 0x00);
+    x1 = _mm_xor_si128(x1, x2);
+    /* Barrett reduction to 32 bits */
+    x0 = poly;
+    x2 = _mm_and_si128(x1, x3);
+    x2 = _mm_clmulepi64_si128(x2, x0, 0x10);
+    x2 = _mm_and_si128(x2, x3);
+    x2 = _mm_clmulepi64_si128(x2, x0, 0x00);
+    x1 = _mm_xor_si128(x1, x2);
+    return (uint32_t)_mm_extract_epi32(x1, 1);
+}
+#endif
+
+
+static uint32_t crc32_update(uint32_t crc, const unsigned char *p, size_t n) {
+#ifdef HAVE_CLMUL
+    if (use_clmul && n >= 64) {
+        size_t bulk = n & ~(size_t)15;
+        crc = ~crc32_clmul(~crc, p, bulk);
+        p += bulk;
+        n -= bulk;
+    }
+#endif
+    return n ? crc32_table(crc, p, n) : crc;
+}
+
+/* -- JSON: certainly valid, or not certain ----------------------------------------------- */
+
+/* byte classes: 1 = plain string byte (printable ASCII but '"' and '\\'), 2 = JSON whitespace,
+   4 = digit */
+static unsigned char cls[256];
+
+static void cls_init(void) {
+    for (int c = 0x20; c < 0x80; c++) cls[c] = 1;
+    cls['"'] = 0;
+    cls['\\'] = 0;
+    cls[' '] = 1 | 2;
+    cls['\t'] = 2;
+    cls['\n'] = 2;
+    cls['\r'] = 2;
+    for (int c = '0'; c <= '9'; c++) cls[c] |= 4;
+}
+
+#define IS_WS(c) (cls[(unsigned char)(c)] & 2)
+#define IS_DIGIT(c) (cls[(unsigned char)(c)] & 4)
+
+static inline const unsigned char *skip_ws(const unsigned char *s, const unsigned char *e) {
+    while (s < e && IS_WS(*s)) s++;
+    return s;
+}
+
+static inline int is_hex(unsigned char c) {
+    return (c >= '0' && c <= '9') || ((c | 0x20) >= 'a' && (c | 0x20) <= 'f');
+}
+
+/* One UTF-8 sequence at s (its lead byte >= 0x80), as Python's strict decoder accepts it:
+   no overlong forms, no surrogates, nothing beyond U+10FFFF.  Returns the byte after it. */
+static const unsigned char *utf8_seq(const unsigned char *s, const unsigned char *e) {
+    unsigned char c = s[0];
+    if (c >= 0xC2 && c <= 0xDF) {
+        if (e - s < 2 || (s[1] & 0xC0) != 0x80) return NULL;
+        return s + 2;
+    }
+    if (c >= 0xE0 && c <= 0xEF) {
+        if (e - s < 3 || (s[1] & 0xC0) != 0x80 || (s[2] & 0xC0) != 0x80) return NULL;
+        if (c == 0xE0 && s[1] < 0xA0) return NULL; /* overlong */
+        if (c == 0xED && s[1] > 0x9F) return NULL; /* surrogate */
+        return s + 3;
+    }
+    if (c >= 0xF0 && c <= 0xF4) {
+        if (e - s < 4 || (s[1] & 0xC0) != 0x80 || (s[2] & 0xC0) != 0x80 || (s[3] & 0xC0) != 0x80) return NULL;
+        if (c == 0xF0 && s[1] < 0x90) return NULL; /* overlong */
+        if (c == 0xF4 && s[1] > 0x8F) return NULL; /* beyond U+10FFFF */
+        return s + 4;
+    }
+    return NULL;
+}
+
+/* The rest of a string after its opening quote; returns the byte after the closing quote. */
+static const unsigned char *json_string(const unsigned char *s, const unsigned char *e) {
+    for (;;) {
+        while (e - s >= 4 && (cls[s[0]] & cls[s[1]] & cls[s[2]] & cls[s[3]] & 1)) s += 4;
+        while (s < e && (cls[*s] & 1)) s++;
+        if (s >= e) return NULL;
+        unsigned char c = *s;
+        if (c == '"') return s + 1;
+        if (c == '\\') {
+            if (e - s < 2) return NULL;
+            switch (s[1]) {
+            case '"': case '\\': case '/': case 'b': case 'f': case 'n': case 'r': case 't':
+                s += 2;
+                break;
+            case 'u':
+                if (e - s < 6 || !is_hex(s[2]) || !is_hex(s[3]) || !is_hex(s[4]) || !is_hex(s[5])) return NULL;
+                s += 6;
+                break;
+            default:
+                return NULL;
+            }
+        } else if (c >= 0x80) {
+            s = utf8_seq(s, e);
+            if (s == NULL) return NULL;
+        } else {
+            return NULL; /* a control character: not allowed in a string */
+        }
+    }
+}
+
+/* -?(0|[1-9][0-9]*)(\.[0-9]+)?([eE][-+]?[0-9]+)? ; an integer of more than MAX_INT_DIGITS
+   digits is left to Python (its int() has a digit limit of its own). */
+static const unsigned char *json_number(const unsigned char *s, const unsigned char *e) {
+    if (*s == '-') s++;
+    if (s >= e) return NULL;
+    const unsigned char *digits = s;
+    if (*s == '0') {
+        s++;
+    } else if (*s >= '1' && *s <= '9') {
+        while (s < e && IS_DIGIT(*s)) s++;
+    } else {
+        return NULL;
+    }
+    int integer = 1;
+    if (s < e && *s == '.') {
+        s++;
+        if (s >= e || !IS_DIGIT(*s)) return NULL;
+        while (s < e && IS_DIGIT(*s)) s++;
+        integer = 0;
+    }
+    if (s < e && (*s | 0x20) == 'e') {
+        s++;
+        if (s < e && (*s == '+' || *s == '-')) s++;
+        if (s >= e || !IS_DIGIT(*s)) return NULL;
+        while (s < e && IS_DIGIT(*s)) s++;
+        integer = 0;
+    }
+    if (integer && s - digits > MAX_INT_DIGITS) return NULL;
+    return s;
+}
+
+static inline const unsigned char *literal(const unsigned char *s, const unsigned char *e, const char *word,
+                                           size_t n) {
+    if ((size_t)(e - s) < n || memcmp(s, word, n) != 0) return NULL;
+    return s + n;
+}
+
+static int json_valid_bytes(const unsigned char *s, const unsigned char *e) {
+    unsigned char stack[MAX_DEPTH];
+    int depth = 0;
+    s = skip_ws(s, e);
+value:
+    if (s >= e) return 0;
+    switch (*s) {
+    case '{':
+        s = skip_ws(s + 1, e);
+        if (s < e && *s == '}') {
+            s++;
+            goto after;
+        }
+        if (depth == MAX_DEPTH) return 0;
+        stack[depth++] = '}';
+        goto key;
+    case '[':
+        s = skip_ws(s + 1, e);
+        if (s < e && *s == ']') {
+            s++;
+            goto after;
+        }
+        if (depth == MAX_DEPTH) return 0;
+        stack[depth++] = ']';
+        goto value;
+    case '"':
+        s = json_string(s + 1, e);
+        break;
+    case 't':
+        s = literal(s, e, "true", 4);
+        break;
+    case 'f':
+        s = literal(s, e, "false", 5);
+        break;
+    case 'n':
+        s = literal(s, e, "null", 4);
+        break;
+    default:
+        if (*s == '-' || IS_DIGIT(*s)) {
+            s = json_number(s, e);
+            break;
+        }
+        return 0;
+    }
+    if (s == NULL) return 0;
+after:
+    s = skip_ws(s, e);
+    if (depth == 0) return s == e;
+    if (s >= e) return 0;
+    if (*s == ',') {
+        s = skip_ws(s + 1, e);
+        if (stack[depth - 1] == '}') goto key;
+        goto value;
+    }
+    if (*s == stack[depth - 1]) {
+        s++;
+        depth--;
+        goto after;
+    }
+    return 0;
+key:
+    if (s >= e || *s != '"') return 0;
+    s = json_string(s + 1, e);
+    if (s == NULL) return 0;
+    s = skip_ws(s, e);
+    if (s >= e || *s != ':') return 0;
+    s = skip_ws(s + 1, e);
+    goto value;
+}
+
+/* -- frames into the chunk --------------------------------------------------------------- */
+
+static inline void put_le16(unsigned char *p, uint16_t v) {
+    p[0] = (unsigned char)v;
+    p[1] = (unsigned char)(v >> 8);
+}
+static inline void put_le32(unsigned char *p, uint32_t v) {
+    for (int i = 0; i < 4; i++) p[i] = (unsigned char)(v >> (8 * i));
+}
+static inline void put_le64(unsigned char *p, uint64_t v) {
+    for (int i = 0; i < 8; i++) p[i] = (unsigned char)(v >> (8 * i));
+}
+
+static int append(PyObject *array, Py_ssize_t n, unsigned char **out) {
+    Py_ssize_t size = PyByteArray_GET_SIZE(array);
+    if (PyByteArray_Resize(array, size + n) < 0) return -1;
+    *out = (unsigned char *)PyByteArray_AS_STRING(array) + size;
+    return 0;
+}
+
+static PyObject *add_frames(PyObject *self, PyObject *args) {
+    Py_buffer data, table;
+    Py_ssize_t pos, chunk_size;
+    int max_payload;
+    unsigned long long log_time, seq;
+    PyObject *chunk, *indexes;
+    (void)self;
+    if (!PyArg_ParseTuple(args, "y*ny*iKKO!O!n", &data, &pos, &table, &max_payload, &log_time, &seq,
+                          &PyByteArray_Type, &chunk, &PyList_Type, &indexes, &chunk_size))
+        return NULL;
+    PyObject *result = NULL;
+    if (table.len != 65536 * 2) {
+        PyErr_SetString(PyExc_ValueError, "table must hold 65536 uint16 channel ids");
+        goto out;
+    }
+    if (pos < 0 || pos > data.len) {
+        PyErr_SetString(PyExc_ValueError, "pos out of range");
+        goto out;
+    }
+    const unsigned char *buf = (const unsigned char *)data.buf;
+    const uint16_t *channels = (const uint16_t *)table.buf;
+    Py_ssize_t n = data.len, count = 0, nindexes = PyList_GET_SIZE(indexes);
+    int status = DONE;
+    unsigned int command = 0;
+    while (pos < n) {
+        const unsigned char *f = buf + pos;
+        Py_ssize_t left = n - pos;
+        if (f[0] != 'N' || (left > 1 && f[1] != 'f')) {
+            status = SLOW;
+            break;
+        }
+        if (left < HEADER) {
+            status = MORE;
+            break;
+        }
+        unsigned int length = ((unsigned int)f[2] << 8) | f[3];
+        if ((int)length > max_payload) {
+            status = SLOW;
+            break;
+        }
+        if (left < (Py_ssize_t)(OVERHEAD + length)) {
+            status = MORE;
+            break;
+        }
+        uint32_t crc = ((uint32_t)f[HEADER + length] << 24) | ((uint32_t)f[HEADER + length + 1] << 16) |
+                       ((uint32_t)f[HEADER + length + 2] << 8) | f[HEADER + length + 3];
+        if (crc32_update(0, f + 2, 4 + length) != crc) {
+            status = SLOW;
+            break;
+        }
+        command = ((unsigned int)f[4] << 8) | f[5];
+        uint16_t channel = channels[command];
+        if (channel == 0 || channel >= nindexes || !PyByteArray_Check(PyList_GET_ITEM(indexes, channel))) {
+            status = CHANNEL;
+            break;
+        }
+        const unsigned char *payload = f + HEADER;
+        size_t size = length;
+        if (length == 0) {
+            payload = (const unsigned char *)"{}";
+            size = 2;
+        } else if (!json_valid_bytes(payload, payload + length)) {
+            status = CHECK;
+            break;
+        }
+        Py_ssize_t offset = PyByteArray_GET_SIZE(chunk);
+        unsigned char *m, *ix;
+        if (append(chunk, MESSAGE_HEAD + (Py_ssize_t)size, &m) < 0) goto out;
+        m[0] = 0x05;
+        put_le64(m + 1, 2 + 4 + 8 + 8 + size);
+        put_le16(m + 9, channel);
+        put_le32(m + 11, (uint32_t)seq);
+        put_le64(m + 15, log_time);
+        put_le64(m + 23, log_time);
+        memcpy(m + MESSAGE_HEAD, payload, size);
+        if (append(PyList_GET_ITEM(indexes, channel), 16, &ix) < 0) goto out;
+        put_le64(ix, log_time);
+        put_le64(ix + 8, (uint64_t)offset);
+        pos += OVERHEAD + length;
+        count++;
+        seq++;
+        if (PyByteArray_GET_SIZE(chunk) >= chunk_size) {
+            status = FULL;
+            break;
+        }
+    }
+    result = Py_BuildValue("nnii", pos, count, status, (int)command);
+out:
+    PyBuffer_Release(&data);
+    PyBuffer_Release(&table);
+    return result;
+}
+
+static PyObject *json_valid(PyObject *self, PyObject *arg) {
+    Py_buffer data;
+    (void)self;
+    if (PyObject_GetBuffer(arg, &data, PyBUF_SIMPLE) < 0) return NULL;
+    const unsigned char *s = (const unsigned char *)data.buf;
+    int ok = json_valid_bytes(s, s + data.len);
+    PyBuffer_Release(&data);
+    return PyBool_FromLong(ok);
+}
+
+static PyObject *crc32(PyObject *self, PyObject *args) {
+    Py_buffer data;
+    unsigned int value = 0;
+    (void)self;
+    if (!PyArg_ParseTuple(args, "y*|I", &data, &value)) return NULL;
+    uint32_t crc = crc32_update(value, (const unsigned char *)data.buf, (size_t)data.len);
+    PyBuffer_Release(&data);
+    return PyLong_FromUnsignedLong(crc);
+}
+
+static PyMethodDef methods[] = {
+    {"add_frames", add_frames, METH_VARARGS, "Pack a run of whole valid frames into the MCAP chunk in progress."},
+    {"json_valid", json_valid, METH_O, "True when the bytes are certainly strict UTF-8 JSON text."},
+    {"crc32", crc32, METH_VARARGS, "zlib's CRC-32 of the bytes."},
+    {NULL, NULL, 0, NULL},
+};
+
+static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "_native", NULL, -1, methods, NULL, NULL, NULL, NULL};
+
+PyMODINIT_FUNC PyInit__native(void) {
+    crc_init();
+    cls_init();
+    PyObject *m = PyModule_Create(&module);
+    if (m == NULL) return NULL;
+    if (PyModule_AddIntConstant(m, "DONE", DONE) < 0 || PyModule_AddIntConstant(m, "MORE", MORE) < 0 ||
+        PyModule_AddIntConstant(m, "SLOW", SLOW) < 0 || PyModule_AddIntConstant(m, "CHANNEL", CHANNEL) < 0 ||
+        PyModule_AddIntConstant(m, "CHECK", CHECK) < 0 || PyModule_AddIntConstant(m, "FULL", FULL) < 0 ||
+        PyModule_AddIntConstant(m, "MAX_DEPTH", MAX_DEPTH) < 0 ||
+        PyModule_AddIntConstant(m, "MAX_INT_DIGITS", MAX_INT_DIGITS) < 0) {
+        Py_DECREF(m);
+        return NULL;
+    }
+    return m;
+}

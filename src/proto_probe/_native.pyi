@@ -1,0 +1,15 @@
+from typing_extensions import Buffer
+
+DONE: int
+MORE: int
+SLOW: int
+CHANNEL: int
+CHECK: int
+FULL: int
+MAX_DEPTH: int
+MAX_INT_DIGITS: int
+
+def add_frames(data: Buffer, pos: int, table: Buffer, max_payload: int, log_time: int, seq: int,
+               chunk: bytearray, indexes: list[bytearray | None], chunk_size: int, /) -> tuple[int, int, int, int]: ...
+def json_valid(data: Buffer, /) -> bool: ...
+def crc32(data: Buffer, value: int = 0, /) -> int: ...
