@@ -35,6 +35,8 @@ def test_wheel_ships_every_schema_and_profile(wheel: Path) -> None:
         if data.is_file():
             assert f"proto_probe/_data/conformance/{data.relative_to(REPO / 'conformance').as_posix()}" in names
     assert any(n.endswith("entry_points.txt") for n in names)
+    if os.environ.get("CI"):  # CI has a C compiler: the wheel carries the native fast path, built
+        assert any(n.startswith("proto_probe/_native.") and n.endswith((".so", ".pyd")) for n in names), names
 
 
 def test_installed_layout_finds_its_data(wheel: Path, tmp_path: Path) -> None:

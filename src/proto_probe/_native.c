@@ -5,16 +5,17 @@
  * full relay speed is more than one core.  This module does the common case, a run of whole,
  * valid frames, in one call:
  *
- *   add_frames(data, pos, table, max_payload, log_time, seq, chunk, indexes, chunk_size)
+ *   add_frames(data, pos, table, raw_channel, max_payload, log_time, seq, chunk, indexes, chunk_size)
  *       -> (pos, count, status, command)
  *
  * From ``pos``, while ``data`` holds a whole frame with the sync bytes, a length within
  * ``max_payload``, the right CRC, a command word whose channel ``table`` knows (a uint16 per
  * command word, native byte order; 0 = none yet) and a payload that is certainly JSON (or
- * empty, recorded as "{}"), it appends one MCAP Message record to ``chunk`` (a bytearray:
- * opcode, record length, channel, sequence, log time, publish time = log time, payload) and its
- * (log time, offset) entry to ``indexes[channel]`` (a bytearray of little-endian uint64 pairs,
- * the body of the channel's Message Index record).  It stops at the first frame it does not
+ * empty, recorded as "{}"), it appends an MCAP Message record to ``chunk`` (a bytearray:
+ * opcode, record length, channel, sequence, log time, publish time = log time, data): its
+ * payload on the command's channel, preceded, if ``raw_channel`` is not 0, by the frame's wire
+ * bytes on that channel; each with its (log time, offset) entry in ``indexes[channel]`` (a
+ * bytearray of little-endian uint64 pairs, the body of the channel's Message Index record).  It stops at the first frame it does not
  * handle, and says why (status):
  *
  *   DONE     every byte of data was a handled frame
@@ -387,15 +388,40 @@ static int append(PyObject *array, Py_ssize_t n, unsigned char **out) {
     return 0;
 }
 
+/* One Message record (and its index entry) at the end of the chunk. */
+static int add_message(PyObject *chunk, PyObject *index, uint16_t channel, uint32_t seq, uint64_t log_time,
+                       const unsigned char *data, size_t size) {
+    Py_ssize_t offset = PyByteArray_GET_SIZE(chunk);
+    unsigned char *m, *ix;
+    if (append(chunk, MESSAGE_HEAD + (Py_ssize_t)size, &m) < 0) return -1;
+    m[0] = 0x05;
+    put_le64(m + 1, 2 + 4 + 8 + 8 + size);
+    put_le16(m + 9, channel);
+    put_le32(m + 11, seq);
+    put_le64(m + 15, log_time);
+    put_le64(m + 23, log_time);
+    memcpy(m + MESSAGE_HEAD, data, size);
+    if (append(index, 16, &ix) < 0) return -1;
+    put_le64(ix, log_time);
+    put_le64(ix + 8, (uint64_t)offset);
+    return 0;
+}
+
+static int is_index(PyObject *indexes, unsigned int channel) {
+    return channel != 0 && (Py_ssize_t)channel < PyList_GET_SIZE(indexes) &&
+           PyByteArray_Check(PyList_GET_ITEM(indexes, channel));
+}
+
 static PyObject *add_frames(PyObject *self, PyObject *args) {
     Py_buffer data, table;
     Py_ssize_t pos, chunk_size;
+    unsigned int raw_channel;
     int max_payload;
     unsigned long long log_time, seq;
     PyObject *chunk, *indexes;
     (void)self;
-    if (!PyArg_ParseTuple(args, "y*ny*iKKO!O!n", &data, &pos, &table, &max_payload, &log_time, &seq,
-                          &PyByteArray_Type, &chunk, &PyList_Type, &indexes, &chunk_size))
+    if (!PyArg_ParseTuple(args, "y*ny*IiKKO!O!n", &data, &pos, &table, &raw_channel, &max_payload, &log_time,
+                          &seq, &PyByteArray_Type, &chunk, &PyList_Type, &indexes, &chunk_size))
         return NULL;
     PyObject *result = NULL;
     if (table.len != 65536 * 2) {
@@ -406,9 +432,14 @@ static PyObject *add_frames(PyObject *self, PyObject *args) {
         PyErr_SetString(PyExc_ValueError, "pos out of range");
         goto out;
     }
+    if (raw_channel > 0xFFFF || (raw_channel != 0 && !is_index(indexes, raw_channel))) {
+        PyErr_SetString(PyExc_ValueError, "raw_channel must be 0 or a channel with its index in indexes");
+        goto out;
+    }
     const unsigned char *buf = (const unsigned char *)data.buf;
     const uint16_t *channels = (const uint16_t *)table.buf;
-    Py_ssize_t n = data.len, count = 0, nindexes = PyList_GET_SIZE(indexes);
+    Py_ssize_t n = data.len, count = 0;
+    PyObject *raw_index = raw_channel ? PyList_GET_ITEM(indexes, raw_channel) : NULL;
     int status = DONE;
     unsigned int command = 0;
     while (pos < n) {
@@ -439,7 +470,7 @@ static PyObject *add_frames(PyObject *self, PyObject *args) {
         }
         command = ((unsigned int)f[4] << 8) | f[5];
         uint16_t channel = channels[command];
-        if (channel == 0 || channel >= nindexes || !PyByteArray_Check(PyList_GET_ITEM(indexes, channel))) {
+        if (!is_index(indexes, channel)) {
             status = CHANNEL;
             break;
         }
@@ -452,19 +483,10 @@ static PyObject *add_frames(PyObject *self, PyObject *args) {
             status = CHECK;
             break;
         }
-        Py_ssize_t offset = PyByteArray_GET_SIZE(chunk);
-        unsigned char *m, *ix;
-        if (append(chunk, MESSAGE_HEAD + (Py_ssize_t)size, &m) < 0) goto out;
-        m[0] = 0x05;
-        put_le64(m + 1, 2 + 4 + 8 + 8 + size);
-        put_le16(m + 9, channel);
-        put_le32(m + 11, (uint32_t)seq);
-        put_le64(m + 15, log_time);
-        put_le64(m + 23, log_time);
-        memcpy(m + MESSAGE_HEAD, payload, size);
-        if (append(PyList_GET_ITEM(indexes, channel), 16, &ix) < 0) goto out;
-        put_le64(ix, log_time);
-        put_le64(ix + 8, (uint64_t)offset);
+        if ((raw_index != NULL &&
+             add_message(chunk, raw_index, (uint16_t)raw_channel, (uint32_t)seq, log_time, f, OVERHEAD + length) < 0) ||
+            add_message(chunk, PyList_GET_ITEM(indexes, channel), channel, (uint32_t)seq, log_time, payload, size) < 0)
+            goto out;
         pos += OVERHEAD + length;
         count++;
         seq++;

@@ -2,8 +2,8 @@
 MCAP chunk (`native`, C), everything else takes the observer's Python path.
 
 `RecordingObserver` is an `Observer` whose only sink is an `McapWriter` of a ``raw_chunks``
-recording (the proxy's).  Per connection and direction it keeps a `FrameDecoder` and the
-bytes of a frame not yet whole:
+recording (the proxy's, whose raw topics the recorder writes chunk by chunk, as received).
+Per connection and direction it keeps a `FrameDecoder` and the bytes of a frame not yet whole:
 
 - Idle decoder (nothing pending): the bytes go to `McapWriter.add_frames`, which decodes,
   checks and records every whole valid frame from the front in one call.  Where it stops:

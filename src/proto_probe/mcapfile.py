@@ -9,6 +9,11 @@ other record (header, schemas, channels, metadata, chunk and message indexes, st
 summary, footer) is serialised by the library's own record classes, so the file's layout is
 the library's and its reader, Foxglove and the ``mcap`` CLI read it as theirs.
 
+Chunks are compressed and written by a thread of the file's own (lz4 and the file's writes
+release the GIL), in the order they were closed, with every other record; the caller goes on
+filling the next chunk meanwhile, at most `QUEUED` records ahead.  `flush()` returns once all
+of it is in the stream (flushed), and a write error comes back from the next call.
+
 Layout: magic, header; then, in the order registered or flushed, schema, channel and metadata
 records (outside chunks, so that a channel always precedes its first message) and chunks, each
 followed by the message index records of its channels; at `finish()`, data end, the summary
@@ -19,7 +24,9 @@ whole chunk.
 
 from __future__ import annotations
 
+import queue
 import struct
+import threading
 import zlib
 from collections.abc import Callable, Mapping
 from typing import IO, Any, Final
@@ -52,6 +59,7 @@ _COMPRESS: Final[dict[str, Callable[[bytearray], bytes | bytearray]]] = {
     "zstd": zstandard.ZstdCompressor(level=1).compress, "": lambda data: data}
 _CHUNK_HEAD = struct.Struct("<BQQQQI")  #: opcode, record length, start time, end time, uncompressed size and CRC
 _U32, _U64 = struct.Struct("<I"), struct.Struct("<Q")
+QUEUED: Final = 4  #: chunks (or other records) waiting for the writing thread before the caller waits
 #: CRC-32 of the file's records: the native one (about 5 times zlib's) when it is built
 _crc32: Final[Callable[[bytes | bytearray, int], int]] = zlib.crc32 if NATIVE is None else NATIVE.crc32
 
@@ -110,6 +118,11 @@ class McapFile:
         self._index: list[bytearray | None] = [None]
         self._chunk_start = 0
         self._chunk_end = 0
+        # the writing thread: it alone touches the stream, the offsets and the CRC of the data section
+        self._queue: queue.Queue[Callable[[], None] | None] = queue.Queue(QUEUED)
+        self._error: BaseException | None = None
+        self._thread = threading.Thread(target=self._run, name="mcap-writer", daemon=True)
+        self._thread.start()
         self._write(MAGIC + _serialised(Header(profile="", library=library)))
 
     @property
@@ -134,8 +147,12 @@ class McapFile:
 
     def add_metadata(self, name: str, data: Mapping[str, str]) -> None:
         record = _serialised(Metadata(name=name, metadata=dict(data)))
-        self._metadata_indexes.append(MetadataIndex(offset=self._offset, length=len(record), name=name))
-        self._write(record)
+
+        def write() -> None:
+            self._metadata_indexes.append(MetadataIndex(offset=self._offset, length=len(record), name=name))
+            self._write_now(record)
+
+        self._put(write)
 
     def add_message(self, channel: int, log_time: int, data: bytes | bytearray | memoryview,
                     sequence: int = 0) -> None:
@@ -150,10 +167,11 @@ class McapFile:
         if len(chunk) >= self.chunk_size:
             self._finish_chunk()
 
-    def add_frames(self, data: bytes | memoryview, pos: int, table: bytearray, max_payload: int, log_time: int,
-                   sequence: int) -> tuple[int, int, int, int]:
-        """Whole valid frames of ``data`` from ``pos``, each as one message on its command's channel in
-        ``table`` (65536 uint16), as `add_message` would write them (`native`; only when it is there).
+    def add_frames(self, data: bytes | memoryview, pos: int, table: bytearray, raw_channel: int, max_payload: int,
+                   log_time: int, sequence: int) -> tuple[int, int, int, int]:
+        """Whole valid frames of ``data`` from ``pos``, each as a message, as `add_message` would write it:
+        its payload on its command's channel in ``table`` (65536 uint16), preceded by its wire bytes on
+        ``raw_channel`` unless that is 0 (`native`; only when it is there).
         Returns ``(pos, count, status, command)``: where and why it stopped (not FULL: a full chunk is
         written and packing goes on)."""
         assert NATIVE is not None, "the native fast path is not built"
@@ -162,7 +180,8 @@ class McapFile:
             if not self._chunk:
                 self._chunk_start = self._chunk_end = log_time
             pos, count, status, command = NATIVE.add_frames(
-                data, pos, table, max_payload, log_time, sequence + total, self._chunk, self._index, self.chunk_size)
+                data, pos, table, raw_channel, max_payload, log_time, sequence + total, self._chunk, self._index,
+                self.chunk_size)
             if count:
                 self._times(log_time)
             total += count
@@ -179,17 +198,58 @@ class McapFile:
             self._chunk_start = log_time
 
     def flush(self) -> None:
-        """Write the chunk in progress, if any, and flush the stream (not fsync)."""
+        """Write the chunk in progress, if any, and flush the stream (not fsync); returns once done."""
         self._finish_chunk()
-        self._stream.flush()
+        self._put(self._stream.flush)
+        self._queue.join()
+        self._raise()
 
     def finish(self) -> None:
-        """Write the last chunk, the summary and the footer (the stream stays open)."""
+        """Write the last chunk, the summary and the footer (the stream stays open); the writing thread ends."""
         if self._finished:
             return
         self._finished = True
-        self._finish_chunk()
-        self._write(_serialised(DataEnd(data_section_crc=self._data_crc)))
+        try:
+            self._finish_chunk()
+            self._put(self._write_summary)
+        finally:
+            self.stop()
+
+    def stop(self) -> None:
+        """End the writing thread once it has written everything handed to it (and say how it failed, if it did)."""
+        if self._thread.is_alive():
+            self._queue.put(None)
+            self._thread.join()
+        self._raise()
+
+    # -- the writing thread ------------------------------------------------------------------
+
+    def _put(self, op: Callable[[], None]) -> None:
+        self._raise()
+        self._queue.put(op)
+
+    def _raise(self) -> None:
+        if self._error is not None:
+            error, self._error = self._error, None
+            raise error
+
+    def _run(self) -> None:
+        failed = False
+        while True:
+            op = self._queue.get()
+            try:
+                if op is None:
+                    return
+                if not failed:
+                    op()
+            except BaseException as exc:  # a full disk: the caller hears of it at its next call
+                failed = True
+                self._error = exc
+            finally:
+                self._queue.task_done()
+
+    def _write_summary(self) -> None:
+        self._write_now(_serialised(DataEnd(data_section_crc=self._data_crc)))
         summary_start = self._offset
         stats = Statistics(
             message_count=self._message_count, schema_count=len(self._schemas),
@@ -216,42 +276,52 @@ class McapFile:
         self._stream.write(bytes(summary) + footer + MAGIC)
         self._stream.flush()
 
-    def _write(self, *pieces: bytes | bytearray) -> None:
+    def _write(self, data: bytes) -> None:
+        self._put(lambda: self._write_now(data))
+
+    def _write_now(self, *pieces: bytes | bytearray) -> None:
         for data in pieces:
             self._stream.write(data)
             self._data_crc = _crc32(data, self._data_crc)
             self._offset += len(data)
 
     def _finish_chunk(self) -> None:
-        data = self._chunk
+        """Close the chunk in progress: counted here, compressed and written by the writing thread."""
+        data, index = self._chunk, self._index
         if not data:
             return
-        compressed = self._compress(data)
         start, end = self._chunk_start, self._chunk_end
-        head = chunk_head(start, end, len(data), _crc32(data, 0), self._compression, len(compressed))
-        chunk_offset = self._offset
-        chunk_length = len(head) + len(compressed)
-        indexes = []
-        offsets = {}
-        position = chunk_offset + chunk_length
-        for channel, entries in enumerate(self._index):
-            if not entries:
-                continue
-            index = _message_index(channel, entries)
-            offsets[channel] = position
-            position += len(index)
-            indexes.append(index)
-            count = len(entries) // _INDEX_ENTRY.size
-            self._counts[channel] = self._counts.get(channel, 0) + count
-            self._message_count += count
-        self._write(head, compressed, b"".join(indexes))
-        self._chunk_indexes.append(ChunkIndex(
-            message_start_time=start, message_end_time=end, chunk_start_offset=chunk_offset,
-            chunk_length=chunk_length, message_index_offsets=offsets, message_index_length=position - chunk_offset
-            - chunk_length, compression=self._compression, compressed_size=len(compressed),
-            uncompressed_size=len(data)))
+        for channel, entries in enumerate(index):
+            if entries:
+                count = len(entries) // _INDEX_ENTRY.size
+                self._counts[channel] = self._counts.get(channel, 0) + count
+                self._message_count += count
         if self._first_time is None or start < self._first_time:
             self._first_time = start
         self._last_time = max(self._last_time, end)
         self._chunk = bytearray()
         self._index = [None] + [bytearray() for _ in self._channels]
+        compression = self._compression
+        self._put(lambda: self._write_chunk(data, index, start, end, compression))
+
+    def _write_chunk(self, data: bytearray, index: list[bytearray | None], start: int, end: int,
+                     compression: str) -> None:
+        compressed = _COMPRESS[compression](data)
+        head = chunk_head(start, end, len(data), _crc32(data, 0), compression, len(compressed))
+        chunk_offset = self._offset
+        chunk_length = len(head) + len(compressed)
+        indexes = []
+        offsets = {}
+        position = chunk_offset + chunk_length
+        for channel, entries in enumerate(index):
+            if entries:
+                record = _message_index(channel, entries)
+                offsets[channel] = position
+                position += len(record)
+                indexes.append(record)
+        self._write_now(head, compressed, b"".join(indexes))
+        self._chunk_indexes.append(ChunkIndex(
+            message_start_time=start, message_end_time=end, chunk_start_offset=chunk_offset,
+            chunk_length=chunk_length, message_index_offsets=offsets, message_index_length=position - chunk_offset
+            - chunk_length, compression=compression, compressed_size=len(compressed),
+            uncompressed_size=len(data)))

@@ -192,16 +192,17 @@ class McapWriter:
 
     def add_frames(self, t: float, direction: Direction, data: bytes | memoryview, pos: int, seq: int,
                    max_payload: int) -> tuple[int, int, int, int]:
-        """Whole valid frames of one direction's ``data`` from ``pos`` (``raw_chunks`` recordings only),
-        recorded as `add` records them, numbered from ``seq`` (the native fast path: only when it is
-        there).  Returns ``(pos, count, status, command)``: how far it got, how many frames it
-        recorded and why it stopped there (`native`'s status; never CHANNEL)."""
+        """Whole valid frames of one direction's ``data`` from ``pos`` (``raw_chunks`` recordings only: their
+        bytes are recorded with `add_raw`), recorded as `add` records them, numbered from ``seq`` (the
+        native fast path: only when it is there).  Returns
+        ``(pos, count, status, command)``: how far it got, how many frames it recorded and why it
+        stopped there (`native`'s status; never CHANNEL)."""
         assert self.raw_chunks, "frames without their raw bytes: only in a raw_chunks recording"
         table = self._tables[direction]
         ns = to_ns(t)
         total = 0
         while True:
-            pos, count, status, command = self._writer.add_frames(data, pos, table, max_payload, ns,
+            pos, count, status, command = self._writer.add_frames(data, pos, table, 0, max_payload, ns,
                                                                   (seq + total) & 0xFFFFFFFF)
             total += count
             if status != _CHANNEL:
@@ -256,7 +257,10 @@ class McapWriter:
             return
         self._closed = True
         try:
-            self._writer.flush()
+            try:
+                self._writer.flush()
+            finally:
+                self._writer.stop()
         finally:
             self._file.close()
 

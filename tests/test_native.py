@@ -1,0 +1,175 @@
+"""The native fast path (`_native`, C) against the Python path it stands in for.
+
+- ``crc32`` is zlib's, for any bytes, start value and length (the folding loop and its tail);
+- ``json_valid`` is sound (True only for what Python's strict decoder accepts) and, for what
+  ``json.dumps`` writes, complete;
+- a proxy recording made with the fast path holds exactly the messages the Python path writes
+  for the same feed (same topics, channels, sequence numbers, times and bytes), for streams of
+  valid frames, unknown commands, empty and invalid payloads, garbage, bad CRCs, over-long
+  lengths and a frame cut by the end, in any chunking.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import zlib
+from pathlib import Path
+from typing import Any
+
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from proto_probe import recorder_child
+from proto_probe.feed import Kind, Message
+from proto_probe.frame import Frame as WireFrame
+from proto_probe.frame import encode, parse_payload
+from proto_probe.native import NATIVE
+from proto_probe.trace import Direction
+
+if os.environ.get("CI"):  # CI builds the module (a C compiler is there): its absence is a failure there
+    assert NATIVE is not None, "the native fast path was not built"
+pytestmark = pytest.mark.skipif(NATIVE is None, reason="native fast path not built (no C compiler)")
+
+
+def _python_accepts(payload: bytes) -> bool:
+    return parse_payload(WireFrame(0x4801, payload))[1] is None
+
+
+@settings(max_examples=300, deadline=None)
+@given(data=st.binary(max_size=5000), value=st.integers(0, 0xFFFFFFFF), cut=st.integers(0, 80))
+def test_crc32_is_zlibs(data: bytes, value: int, cut: int) -> None:
+    assert NATIVE is not None
+    assert NATIVE.crc32(data, value) == zlib.crc32(data, value)
+    assert NATIVE.crc32(memoryview(data)[cut:]) == zlib.crc32(data[cut:])
+
+
+@pytest.mark.parametrize("size", [0, 1, 15, 16, 63, 64, 65, 79, 80, 127, 128, 1000, 65546, 200_000])
+def test_crc32_at_block_boundaries(size: int) -> None:
+    assert NATIVE is not None
+    data = os.urandom(size)
+    assert NATIVE.crc32(data) == zlib.crc32(data)
+
+
+json_values = st.recursive(
+    st.none() | st.booleans() | st.integers(-(10**18) + 1, 10**18 - 1)
+    | st.floats(allow_nan=False, allow_infinity=False) | st.text(),
+    lambda inner: st.lists(inner, max_size=5) | st.dictionaries(st.text(max_size=8), inner, max_size=5),
+    max_leaves=30)
+
+
+@settings(max_examples=300, deadline=None)
+@given(value=json_values, ascii_only=st.booleans(), compact=st.booleans())
+def test_json_valid_accepts_what_json_dumps_writes(value: Any, ascii_only: bool, compact: bool) -> None:
+    assert NATIVE is not None
+    separators = (",", ":") if compact else None
+    text = json.dumps(value, ensure_ascii=ascii_only, separators=separators, indent=None if compact else 1)
+    assert NATIVE.json_valid(text.encode("utf-8"))
+
+
+# bytes JSON is made of, and the ones that break it
+_alphabet = st.sampled_from([b"{", b"}", b"[", b"]", b",", b":", b'"', b"\\", b"u", b"0", b"1", b"9", b"-", b"+",
+                             b".", b"e", b"E", b" ", b"\n", b"\t", b"true", b"false", b"null", b"NaN", b"Infinity",
+                             b"a", b"\x00", b"\x1f", b"\x7f", b"\xc3\xa9", b"\xed\xa0\x80", b"\xc0\x80", b"\xf4\x90",
+                             b"\xe4\xb8\xad", b"\xff", b"\\ud800", b"\\n", b'"k"', b"12345678901234567890"])
+
+
+@settings(max_examples=2000, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(parts=st.lists(_alphabet, max_size=30))
+def test_json_valid_is_sound(parts: list[bytes]) -> None:
+    """Whatever it says is JSON, Python's strict decoder accepts (it may leave corners to Python)."""
+    assert NATIVE is not None
+    payload = b"".join(parts)
+    if NATIVE.json_valid(payload):
+        assert _python_accepts(payload), payload
+
+
+@pytest.mark.parametrize(("payload", "native"), [
+    (b'{"robot":1,"speed":-1.5e3}', True),
+    (b' [1, 2.0, "x", null, true, false, {}] \n', True),
+    (b'"\\ud800"', True),  # a lone surrogate escape: Python's json accepts it
+    ('{"名":"é"}'.encode(), True),
+    (b"NaN", False), (b"[Infinity]", False), (b"[1,]", False), (b'{"a":1,}', False), (b"01", False),
+    (b'"\x01"', False), (b'"\xed\xa0\x80"', False), (b'"\xc0\x80"', False), (b'"\xf4\x90\x80\x80"', False),
+    (b"1234567890123456789", False),  # 19 digits: left to Python (its int() digit limit is its own)
+    (b"[" * 257 + b"]" * 257, True), (b"[" * 258 + b"]" * 258, False),  # deeper: left to Python
+    (b"", False), (b"\xef\xbb\xbf{}", False),
+])
+def test_json_valid_cases(payload: bytes, native: bool) -> None:
+    assert NATIVE is not None
+    assert NATIVE.json_valid(payload) is native
+    if native:
+        assert _python_accepts(payload)
+
+
+# -- the fast path records what the Python path records ---------------------------------------
+
+_frames = st.one_of(
+    st.builds(lambda c, v: encode(c, json.dumps(v).encode()), st.sampled_from([0x4801, 0x4803, 0x4832, 0x7777]),
+              json_values),
+    st.builds(lambda c: encode(c, b""), st.sampled_from([0x4807, 0x2B03])),  # empty payload
+    st.builds(lambda p: encode(0x4803, p), st.sampled_from([b"{bad", b"\xff\xfe", b"NaN", b"[" * 300 + b"]" * 300,
+                                                            b"12345678901234567890123", b'"\\ud800"'])),
+    st.builds(lambda f: f[:-1] + bytes([f[-1] ^ 1]), st.just(encode(0x4802, b'{"robot":1}'))),  # bad CRC
+    st.binary(min_size=1, max_size=40),  # garbage
+    st.just(b"Nf\xff\xff\x48\x01"),  # a length over the limit
+)
+
+
+def _record(tmp_path: Path, name: str, messages: list[Message], native: bool,
+            monkeypatch: pytest.MonkeyPatch) -> list[tuple[Any, ...]]:
+    from mcap.reader import make_reader
+
+    path = tmp_path / name
+    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC)
+    config = {"profile": "rtl-22.07", "max_payload": 2000, "metadata": {}, "flush_interval": 3600.0,
+              "records": False, "path": str(path), "fd": fd}
+    with monkeypatch.context() as m:
+        if not native:
+            m.setattr(recorder_child, "native_observer", lambda *a, **k: None)
+        session = recorder_child.Session(config, recorder_child._Replies(os.open(os.devnull, os.O_WRONLY)))
+    assert isinstance(session.observer, recorder_child.RecordingObserver) is native
+    for message in messages:
+        session.handle(message)
+    session.end(True)
+    with path.open("rb") as f:
+        reader = make_reader(f)
+        return [(ch.topic, tuple(sorted(ch.metadata.items())), msg.sequence, msg.log_time, msg.data)
+                for _, ch, msg in reader.iter_messages(log_time_order=False)]
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(streams=st.lists(st.lists(_frames, max_size=25), min_size=2, max_size=2),
+       cuts=st.lists(st.integers(1, 700), min_size=1, max_size=8), tail=st.booleans())
+def test_fast_path_records_exactly_what_the_python_path_records(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch, streams: list[list[bytes]], cuts: list[int],
+        tail: bool) -> None:
+    messages = [Message(Kind.OPEN, 1, None, 1.0, b"a -> b")]
+    t = 1.0
+    for d, parts in zip((Direction.C2S, Direction.S2C), streams, strict=True):
+        data = b"".join(parts) + (encode(0x4801, b'{"robot":1}')[:-3] if tail else b"")
+        pos, i = 0, 0
+        while pos < len(data):
+            size = cuts[i % len(cuts)]
+            t += 0.001
+            messages.append(Message(Kind.DATA, 1, d, t, memoryview(data[pos:pos + size])))
+            pos, i = pos + size, i + 1
+    messages.append(Message(Kind.END, 1, Direction.C2S, t + 1, b""))
+    messages.append(Message(Kind.CLOSE, 1, None, t + 2, b"closed"))
+    slow = _record(tmp_path, "python.mcap", messages, False, monkeypatch)
+    fast = _record(tmp_path, "native.mcap", messages, True, monkeypatch)
+    assert fast == slow
+
+
+def test_chunk_head_is_the_librarys_chunk_record() -> None:
+    from mcap.data_stream import RecordBuilder
+    from mcap.records import Chunk
+
+    from proto_probe.mcapfile import chunk_head
+
+    records = os.urandom(300)
+    builder = RecordBuilder()
+    Chunk(message_start_time=5, message_end_time=9, uncompressed_size=1000, uncompressed_crc=1234,
+          compression="lz4", data=records).write(builder)
+    assert chunk_head(5, 9, 1000, 1234, "lz4", len(records)) + records == builder.end()
