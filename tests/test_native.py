@@ -30,7 +30,7 @@ from proto_probe.trace import Direction
 
 if os.environ.get("CI"):  # CI builds the module (a C compiler is there): its absence is a failure there
     assert NATIVE is not None, "the native fast path was not built"
-pytestmark = pytest.mark.skipif(NATIVE is None, reason="native fast path not in use (not built, or PROTO_PROBE_NATIVE=0)")
+pytestmark = pytest.mark.skipif(NATIVE is None, reason="native fast path off (not built, or PROTO_PROBE_NATIVE=0)")
 
 
 def _python_accepts(payload: bytes) -> bool:
