@@ -28,7 +28,7 @@ from .frame import HEADER_SIZE, OVERHEAD, Frame, FrameDecoder
 from .native import NATIVE
 from .observer import ConnStats, Observer
 from .recording import McapWriter
-from .streams import Item, check_payload
+from .streams import check_payload, checked
 from .trace import ConnEvent, Direction
 
 C2S, S2C = Direction.C2S, Direction.S2C
@@ -108,8 +108,8 @@ class RecordingObserver(Observer):
         decoder = stream.decoder
         if stream.rest:  # the frame that was not whole is reported as the decoder reports it
             decoder.skip(stream.base - decoder.offset)
-            self._items(t, conn, direction, _checked(decoder.feed(stream.rest)))
-        self._items(t, conn, direction, _checked(decoder.close()))
+            self._items(t, conn, direction, checked(decoder.feed(stream.rest)))
+        self._items(t, conn, direction, checked(decoder.close()))
         if half_close:
             self.emit(t, conn, direction, ConnEvent("half_close", "FIN"))
 
@@ -124,7 +124,7 @@ class RecordingObserver(Observer):
         i = 0
         step = len(data) if whole else SLICE
         while i < len(data):
-            self._items(t, conn, direction, _checked(decoder.feed(data[i:i + step])))
+            self._items(t, conn, direction, checked(decoder.feed(data[i:i + step])))
             i += step
             if decoder.idle and not whole:
                 break
@@ -139,10 +139,6 @@ class RecordingObserver(Observer):
         per = self.per_conn.get(conn)
         if per is not None:
             per.frames[direction] += count
-
-
-def _checked(items: list[Item]) -> list[Item]:
-    return [check_payload(i) if type(i) is Frame else i for i in items]
 
 
 NATIVE_MORE: Final = -1 if NATIVE is None else NATIVE.MORE

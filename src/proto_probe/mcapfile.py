@@ -100,7 +100,6 @@ class McapFile:
             raise ValueError(f"compression must be one of {sorted(_COMPRESS)}, got {compression!r}")
         self._stream = stream
         self._compression = compression
-        self._compress = _COMPRESS[compression]
         self.chunk_size = chunk_size
         self._offset = 0
         self._data_crc = 0
@@ -301,11 +300,10 @@ class McapFile:
         self._last_time = max(self._last_time, end)
         self._chunk = bytearray()
         self._index = [None] + [bytearray() for _ in self._channels]
-        compression = self._compression
-        self._put(lambda: self._write_chunk(data, index, start, end, compression))
+        self._put(lambda: self._write_chunk(data, index, start, end))
 
-    def _write_chunk(self, data: bytearray, index: list[bytearray | None], start: int, end: int,
-                     compression: str) -> None:
+    def _write_chunk(self, data: bytearray, index: list[bytearray | None], start: int, end: int) -> None:
+        compression = self._compression
         compressed = _COMPRESS[compression](data)
         head = chunk_head(start, end, len(data), _crc32(data, 0), compression, len(compressed))
         chunk_offset = self._offset

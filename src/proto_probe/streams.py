@@ -40,6 +40,11 @@ def check_payload(frame: Frame) -> Item:
     return frame if error is None else error
 
 
+def checked(items: list[Item]) -> list[Item]:
+    """A decoder's items with each frame's payload checked (`check_payload`)."""
+    return [check_payload(i) if type(i) is Frame else i for i in items]
+
+
 class StreamDecoder:
     """``feed(bytes)`` / ``close()`` -> frames and decode errors, offsets counted from ``base``."""
 
@@ -61,7 +66,7 @@ class StreamDecoder:
         return self._finish(self._decoder.close())
 
     def _finish(self, items: list[Item]) -> list[Item]:
-        out = [check_payload(i) if type(i) is Frame else i for i in items]
+        out = checked(items)
         if self.base:
             out = [dataclasses.replace(i, offset=i.offset + self.base) for i in out]
         return out
