@@ -9,7 +9,7 @@ other record (header, schemas, channels, metadata, chunk and message indexes, st
 summary, footer) is serialised by the library's own record classes, so the file's layout is
 the library's and its reader, Foxglove and the ``mcap`` CLI read it as theirs.
 
-Chunks are compressed and written by a thread of the file's own (lz4 and the file's writes
+Chunks are compressed and written by a thread of the file's own (zstd and the file's writes
 release the GIL), in the order they were closed, with every other record; the caller goes on
 filling the next chunk meanwhile, at most `QUEUED` records ahead.  `flush()` returns once all
 of it is in the stream (flushed), and a write error comes back from the next call.
@@ -53,10 +53,15 @@ from .native import NATIVE
 MAGIC: Final = b"\x89MCAP0\r\n"
 _MESSAGE = struct.Struct("<BQHIQQ")  #: opcode, record length, channel, sequence, log time, publish time
 _MESSAGE_FIXED: Final = 2 + 4 + 8 + 8
-#: lz4 at its fast "acceleration" setting: ~1.9 GB/s, files ~15 % larger than at its default (0.7 GB/s)
-_COMPRESS: Final[dict[str, Callable[[bytearray], bytes | bytearray]]] = {
-    "lz4": lambda data: lz4.frame.compress(data, compression_level=-8),
-    "zstd": zstandard.ZstdCompressor(level=1).compress, "": lambda data: data}
+#: zstd at a fast (negative) level: its window spans a whole chunk, so a payload recorded twice (the
+#: raw bytes and the JSON message) costs little the second time, where lz4's 64 KiB window misses
+#: it; faster than lz4 at its fast setting on every kind of traffic measured (docs/recorder.md)
+ZSTD_LEVEL: Final = -7
+#: per file: a compressor is used by one thread at a time
+_COMPRESSORS: Final[dict[str, Callable[[], Callable[[bytearray], bytes | bytearray]]]] = {
+    "zstd": lambda: zstandard.ZstdCompressor(level=ZSTD_LEVEL).compress,
+    "lz4": lambda: lambda data: lz4.frame.compress(data, compression_level=-8),
+    "": lambda: lambda data: data}
 _CHUNK_HEAD = struct.Struct("<BQQQQI")  #: opcode, record length, start time, end time, uncompressed size and CRC
 _U32, _U64 = struct.Struct("<I"), struct.Struct("<Q")
 QUEUED: Final = 4  #: chunks (or other records) waiting for the writing thread before the caller waits
@@ -95,11 +100,12 @@ class McapFile:
     """``register_schema``/``register_channel``/``add_metadata``, ``add_message``, ``flush()``, ``finish()``."""
 
     def __init__(self, stream: IO[bytes], *, library: str, chunk_size: int = 1 << 20,
-                 compression: str = "lz4") -> None:
-        if compression not in _COMPRESS:
-            raise ValueError(f"compression must be one of {sorted(_COMPRESS)}, got {compression!r}")
+                 compression: str = "zstd") -> None:
+        if compression not in _COMPRESSORS:
+            raise ValueError(f"compression must be one of {sorted(_COMPRESSORS)}, got {compression!r}")
         self._stream = stream
         self._compression = compression
+        self._compress = _COMPRESSORS[compression]()
         self.chunk_size = chunk_size
         self._offset = 0
         self._data_crc = 0
@@ -304,7 +310,7 @@ class McapFile:
 
     def _write_chunk(self, data: bytearray, index: list[bytearray | None], start: int, end: int) -> None:
         compression = self._compression
-        compressed = _COMPRESS[compression](data)
+        compressed = self._compress(data)
         head = chunk_head(start, end, len(data), _crc32(data, 0), compression, len(compressed))
         chunk_offset = self._offset
         chunk_length = len(head) + len(compressed)

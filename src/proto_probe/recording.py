@@ -119,7 +119,7 @@ class McapWriter:
     """Records in, an MCAP file out; ``.add(record)``, ``.close()``, or use it as a context manager."""
 
     def __init__(self, path: str | Path, profile: Profile, metadata: Mapping[str, str] | None = None, *,
-                 flush_interval: float = 0.5, chunk_size: int = 1 << 20, compression: str = "lz4",
+                 flush_interval: float = 0.5, chunk_size: int = 1 << 20, compression: str = "zstd",
                  stream: IO[bytes] | None = None, raw_chunks: bool = False) -> None:
         self.path = Path(path)
         self.profile = profile
