@@ -18,7 +18,7 @@ from mcap.reader import make_reader
 
 from conftest import CliRunner
 from proto_probe.frame import DecodeError, Frame, encode
-from proto_probe.proxy import running_proxy
+from proto_probe.proxy import RunningProxy, running_proxy
 from proto_probe.recording import read_mcap
 from proto_probe.trace import ConnEvent, Direction, Record, decode_stream
 from tcppeers import Peer, echo, mixed_stream, recv_exact, reset, send_chunked, start_proxy_cli, upstream
@@ -51,6 +51,33 @@ def stream_of(records: list[Record], conn: int, direction: Direction) -> bytes:
     return bytes(out)
 
 
+@pytest.fixture(params=["shared", "tiny", "pipe"])
+def buffering(request: pytest.FixtureRequest, monkeypatch: pytest.MonkeyPatch) -> str:
+    """How the relay hands the recorder its bytes: through the shared buffer as shipped; through a
+    tiny one (it wraps, fills up, and regions pinned by a slow transport hold it, so that reads go
+    to the spare buffer too); or with no shared buffer, down the pipe."""
+    from proto_probe import recorder
+
+    if request.param == "tiny":
+        monkeypatch.setattr(recorder, "SHARED_SIZE", 96 << 10)
+        monkeypatch.setattr(recorder, "READ_MOST", 16 << 10)
+        monkeypatch.setattr(recorder, "READ_LEAST", 2 << 10)
+        monkeypatch.setattr(recorder, "SEND_NOW", 8 << 10)  # acks come back while the buffer is in use
+    monkeypatch.setenv("PROTO_PROBE_SHARED", "0" if request.param == "pipe" else "1")
+    return str(request.param)
+
+
+def check_buffering(proxy: RunningProxy, buffering: str) -> None:
+    """The reads went where the configuration says (so that each path is the one tested)."""
+    counts = proxy.relay.recorder.reads
+    if buffering == "pipe":
+        assert counts["shared"] == 0 and counts["spare"] > 0
+    elif buffering == "tiny":  # more went through than it holds: it was used again, or it was full
+        assert counts["shared"] > 0 and (counts["shared_bytes"] > 96 << 10 or counts["spare"] > 0)
+    else:
+        assert counts["shared"] > 0
+
+
 def run_exchange(port: int, c2s: bytes, s2c_expected_len: int, rng: random.Random) -> Peer:
     """Client side: send c2s in random chunks, half-close, read everything the proxy relays back."""
     sock = connect(port)
@@ -66,7 +93,7 @@ def run_exchange(port: int, c2s: bytes, s2c_expected_len: int, rng: random.Rando
 
 
 @pytest.mark.parametrize("seed", [1, 2, 3])
-def test_relay_is_byte_exact_both_ways_and_everything_is_recorded(tmp_path: Path, seed: int) -> None:
+def test_relay_is_byte_exact_both_ways_and_everything_is_recorded(tmp_path: Path, seed: int, buffering: str) -> None:
     rng = random.Random(seed)
     c2s, s2c = mixed_stream(rng, 150_000), mixed_stream(rng, 150_000)
 
@@ -82,6 +109,7 @@ def test_relay_is_byte_exact_both_ways_and_everything_is_recorded(tmp_path: Path
         client = run_exchange(proxy.port, c2s, len(s2c), rng)
         assert up.accepted.acquire(timeout=10)
         assert up.peers[0].ended.wait(10)
+        check_buffering(proxy, buffering)
     assert sha(bytes(up.peers[0].received)) == sha(c2s)  # what the controller got is what the client sent
     assert client.digest == sha(s2c)  # and the other way
     back = list(read_mcap(rec))
@@ -133,7 +161,7 @@ def test_first_bytes_and_fin_before_the_upstream_is_connected(tmp_path: Path, lo
         assert events(back, conn) == [(None, "open"), ("c2s", "half_close"), ("s2c", "half_close"), (None, "close")]
 
 
-def test_many_parallel_connections(tmp_path: Path) -> None:
+def test_many_parallel_connections(tmp_path: Path, buffering: str) -> None:
     n = 40
     rng = random.Random(7)
     streams = [mixed_stream(rng, rng.randint(1000, 30_000)) for _ in range(n)]
@@ -150,6 +178,7 @@ def test_many_parallel_connections(tmp_path: Path) -> None:
         for th in threads:
             th.join(60)
         assert proxy.stats.connections == n
+        check_buffering(proxy, buffering)
     assert all(results[i].digest == sha(streams[i]) for i in range(n))
     back = list(read_mcap(rec))
     conns = sorted({r.conn for r in back})
@@ -264,7 +293,8 @@ def test_unreachable_upstream_closes_the_client_and_the_proxy_keeps_serving(tmp_
     assert sum("refused" in line for line in lines) == 3
 
 
-def test_a_slow_reader_is_relayed_with_flow_control_and_no_loss(tmp_path: Path) -> None:
+def test_a_slow_reader_is_relayed_with_flow_control_and_no_loss(tmp_path: Path, buffering: str) -> None:
+    """Also: regions of the shared buffer the slow side's transport still holds are not reused."""
     big = mixed_stream(random.Random(11), 200_000) * 80  # 16 MB: more than the kernel buffers hold
 
     def script(peer: Peer) -> None:
@@ -285,7 +315,55 @@ def test_a_slow_reader_is_relayed_with_flow_control_and_no_loss(tmp_path: Path) 
         while chunk := sock.recv(997):  # then a slow reader: small reads
             got += chunk
         sock.close()
+        check_buffering(proxy, buffering)
     assert sha(bytes(got)) == sha(big)
+    back = list(read_mcap(tmp_path / "x.mcap"))
+    assert stream_of(back, 1, Direction.S2C) == big
+
+
+@pytest.mark.parametrize("loop", ["asyncio", "uvloop"])
+def test_bytes_a_transport_still_holds_are_not_overwritten_by_other_traffic(
+        tmp_path: Path, loop: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    """A client that reads nothing: the relay's transport to it keeps part of what it was given (uvloop
+    keeps a view of the shared buffer itself).  Meanwhile a second connection streams more than the
+    shared buffer holds through it; the first client must still get its bytes exactly."""
+    from proto_probe import recorder
+
+    if loop == "uvloop":
+        pytest.importorskip("uvloop")
+    monkeypatch.setenv("PROTO_PROBE_UVLOOP", "1" if loop == "uvloop" else "0")
+    monkeypatch.setenv("PROTO_PROBE_SHARED", "1")
+    slow_data = mixed_stream(random.Random(21), 200_000) * 80  # 16 MB: more than the kernel buffers hold
+    fast_data = mixed_stream(random.Random(22), 200_000) * (recorder.SHARED_SIZE // 200_000 + 2)
+
+    def script(peer: Peer) -> None:
+        role = recv_exact(peer.sock, 1)
+        if role == b"S":  # stream to a client that does not read yet
+            peer.sock.sendall(slow_data)
+            peer.sock.shutdown(socket.SHUT_WR)
+            peer.read_all()
+        else:
+            echo(peer)
+
+    with upstream(script) as up, running_proxy(up.address, tmp_path / "x.mcap") as proxy:
+        slow = socket.socket()
+        slow.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 16)
+        slow.connect((proxy.host, proxy.port))
+        slow.sendall(b"S")
+        deadline = time.monotonic() + 20
+        while proxy.stats.pauses == 0 and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert proxy.stats.pauses > 0  # the transport to the slow client holds bytes it could not write
+        fast = run_exchange(proxy.port, b"E" + fast_data, len(fast_data), random.Random(5))  # the role is not echoed
+        assert fast.digest == sha(fast_data)
+        got = bytearray()
+        while chunk := slow.recv(1 << 16):
+            got += chunk
+        slow.close()
+        assert proxy.relay.recorder.reads["shared_bytes"] > recorder.SHARED_SIZE  # the buffer was used over again
+    assert got == slow_data
+    back = list(read_mcap(tmp_path / "x.mcap"))
+    assert stream_of(back, 1, Direction.S2C) == slow_data and stream_of(back, 2, Direction.S2C) == fast_data
 
 
 def test_a_recorder_behind_pauses_the_relay_and_nothing_is_lost(tmp_path: Path) -> None:

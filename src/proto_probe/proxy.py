@@ -38,6 +38,7 @@ from typing import cast
 
 from .catalog import Profile, load_profile
 from .errors import UsageError
+from .feed import Pin
 from .observer import ConnStats, ProxyStats, RecordSink
 from .recorder import Recorder, RecorderConfig
 from .recording import open_recording
@@ -97,6 +98,7 @@ class _Link:
         self.upstream: asyncio.Transport | None = None
         self.eof = {C2S: False, S2C: False}
         self.holds = {C2S: 0, S2C: 0}  #: per direction, why its source is not read (bits)
+        self.pins: dict[Direction, Pin | None] = {C2S: None, S2C: None}  #: per direction, its destination's
         self.early: list[tuple[float, bytes]] = []  #: client bytes received before the upstream was connected
         self.lost = 0
         self.finished = False
@@ -124,19 +126,32 @@ class _Link:
         if was and not self.holds[direction] and src is not None and not src.is_closing():
             src.resume_reading()
 
-    def relay_data(self, direction: Direction, data: bytes) -> None:
+    def relay_data(self, direction: Direction, n: int) -> None:
+        """``n`` bytes of ``direction`` were read into the recorder's buffer: relay them, then observe them."""
         t = time.time()
+        recorder = self.relay.recorder
+        data = recorder.filled(n)
         dest = self.other(direction)
         if dest is None and self.holds[C2S] & CONNECTING:
             # the client's first bytes, before the upstream is connected: uvloop reads them even
             # when paused in connection_made (asyncio does not); they wait, and reading stops now
-            self.early.append((t, data))
+            self.early.append((t, bytes(data)))
             if self.client is not None:
                 self.client.pause_reading()
             return
+        pin = None
         if dest is not None and not dest.is_closing():
             dest.write(data)  # relay first ...
-        self.relay.recorder.data(t, self.conn, direction, data)  # ... then hand it to the recorder
+            if dest.get_write_buffer_size():  # the transport keeps (a view of) the rest for later
+                pin = self.pins[direction] = self.pins[direction] or Pin()
+        recorder.received(t, self.conn, direction, data, pin)  # ... then hand it to the recorder
+
+    def drained(self, direction: Direction) -> None:
+        """The transport taking ``direction``'s bytes has written all it held (or is gone)."""
+        pin, self.pins[direction] = self.pins[direction], None
+        if pin is not None:
+            pin.held = False
+            self.relay.recorder.unpinned()
 
     def upstream_connected(self, transport: asyncio.Transport) -> None:
         self.upstream = transport
@@ -199,30 +214,41 @@ class _Link:
         relay.recorder.close(time.time(), self.conn, detail, refused, closed)
 
 
-class _Side(asyncio.Protocol):
-    """The protocol of one transport; ``direction`` is the direction of the bytes it receives."""
+class _Side(asyncio.BufferedProtocol):
+    """The protocol of one transport; ``direction`` is the direction of the bytes it receives.  It reads
+    into the recorder's buffer (shared with the recorder process), and relays from there."""
 
     def __init__(self, link: _Link, direction: Direction) -> None:
         self.link = link
         self.direction = direction
+        self.recorder = link.relay.recorder
 
-    def data_received(self, data: bytes) -> None:
-        self.link.relay_data(self.direction, data)
+    def connection_made(self, transport: asyncio.BaseTransport) -> None:
+        # told of every byte it keeps, so that it is told when it has written them all out (`drained`)
+        cast(asyncio.WriteTransport, transport).set_write_buffer_limits(high=0, low=0)
+
+    def get_buffer(self, sizehint: int) -> memoryview:
+        return self.recorder.buffer()
+
+    def buffer_updated(self, nbytes: int) -> None:
+        self.link.relay_data(self.direction, nbytes)
 
     def eof_received(self) -> bool:
         self.link.relay_eof(self.direction)
         return True  # keep the transport: the other direction may still carry data
 
     def connection_lost(self, exc: Exception | None) -> None:
+        self.link.drained(self.direction.other)
         self.link.lost_side(self.direction, exc)
 
-    # flow control: when this side's peer is slow, stop reading from the other side
+    # flow control: while this side's peer has not taken all it was given, stop reading from the other side
     def pause_writing(self) -> None:
         self.link.hold(self.direction.other, PEER_FULL)
         self.link.relay.stats.pauses += 1
 
     def resume_writing(self) -> None:
         self.link.release(self.direction.other, PEER_FULL)
+        self.link.drained(self.direction.other)
 
 
 class _ClientSide(_Side):
@@ -231,6 +257,7 @@ class _ClientSide(_Side):
         super().__init__(_Link(relay, relay.count), C2S)
 
     def connection_made(self, transport: asyncio.BaseTransport) -> None:
+        super().connection_made(transport)
         link = self.link
         link.client = cast(asyncio.Transport, transport)  # (uvloop's transports are not its subclasses)
         link.hold(C2S, CONNECTING)  # until the upstream is connected

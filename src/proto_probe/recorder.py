@@ -13,6 +13,11 @@ behind them.  So the relay only hands what it sees (`feed`) to a process of its 
   (down to `LOW_WATER`, and to `MAX_LAG` / 2); TCP flow control then slows the peers down.
   The time bound is what bounds what a SIGKILL can lose: bytes alone would not (4 MiB of
   36-byte frames is a second of the recorder's work).
+- The bytes themselves are not sent down the pipe: the relay reads its sockets into a buffer it
+  shares with the recorder (`buffer`, `filled`, `received`; see `feed.Ring`), and the pipe
+  carries where they are.  Nothing is copied on the way, by either process; a transport that
+  could not write its view at once pins it until it has.  When the buffer is full (or where
+  there is none: no memfd, ``PROTO_PROBE_SHARED=0``) the bytes go down the pipe after all.
 - The recorder's replies come back on a second pipe: per connection its frame and error
   counts (for the proxy's "closed" lines), the records themselves when the caller has sinks
   of its own (tests), and a failure (a full disk), after which the relay goes on without it.
@@ -24,6 +29,7 @@ import asyncio
 import contextlib
 import fcntl
 import json
+import mmap
 import os
 import subprocess
 import sys
@@ -45,6 +51,9 @@ MAX_LAG: Final = 0.25  #: seconds the recorder may be behind before the relay st
 PIPE_SIZE: Final = 1 << 20  #: asked of the kernel for the feed pipe (Linux; the default is 64 KiB)
 SEND_INTERVAL: Final = 0.01  #: batch the feed this long: one pipe write (one recorder wake-up) per batch
 SEND_NOW: Final = 256 << 10  #: ... unless this much is waiting
+SHARED_SIZE: Final = 8 << 20  #: the buffer shared with the recorder
+READ_MOST: Final = 256 << 10  #: a read into it takes at most this much ...
+READ_LEAST: Final = 64 << 10  #: ... and at least this much room (else the bytes go inline)
 STARTUP_TIMEOUT: Final = 30.0
 _F_SETPIPE_SZ: Final = 1031
 
@@ -59,6 +68,8 @@ class RecorderConfig:
     stream: IO[bytes] | None = None  #: the recording's file, opened by the caller (so that errors come early)
     metadata: dict[str, str] = field(default_factory=dict)
     flush_interval: float = 0.5
+    #: relay the bytes through a buffer shared with the recorder (else down the pipe)
+    shared: bool = field(default_factory=lambda: os.environ.get("PROTO_PROBE_SHARED", "1") != "0")
 
 
 class Recorder:
@@ -87,6 +98,16 @@ class Recorder:
         self._ready = asyncio.Event()
         self._done = asyncio.Event()
         self._replies = feed.ReplyReader()
+        self._spare = memoryview(bytearray(READ_MOST))  #: read into when the shared buffer has no room
+        self._shared: memoryview | None = None
+        self._ring: feed.Ring | None = None
+        self._reserved: tuple[int, int] | None = None  #: the region of the shared buffer last read into
+        self._acked = 0
+        self._ring_full = False  #: the recorder has not acknowledged HIGH_WATER bytes of the shared buffer
+        self._in_ring: deque[tuple[int, int]] = deque()  #: (message, bytes) not yet acknowledged
+        self._in_ring_bytes = 0
+        #: reads into the shared buffer (and their bytes) and into the spare
+        self.reads = {"shared": 0, "shared_bytes": 0, "spare": 0}
 
     async def start(self) -> None:
         config = self.config
@@ -95,16 +116,20 @@ class Recorder:
                 "flush_interval": config.flush_interval, "records": bool(self.sinks),
                 "path": None if config.path is None else str(config.path),
                 "fd": None if stream is None else stream.fileno()}
+        shared_fd = self._share() if config.shared else None
+        args["shared"] = None if shared_fd is None else [shared_fd, SHARED_SIZE]
         root = str(Path(__file__).resolve().parents[1])  # the child imports this very copy of the package
         env = {**os.environ, "PYTHONPATH": os.pathsep.join(p for p in (root, os.environ.get("PYTHONPATH")) if p)}
+        fds = tuple(fd for fd in (None if stream is None else stream.fileno(), shared_fd) if fd is not None)
         try:
             self._proc = subprocess.Popen(
                 [sys.executable, "-m", "proto_probe.recorder_child", json.dumps(args)],
-                stdin=subprocess.PIPE, stdout=subprocess.PIPE, env=env, start_new_session=True,
-                pass_fds=() if stream is None else (stream.fileno(),))
+                stdin=subprocess.PIPE, stdout=subprocess.PIPE, env=env, start_new_session=True, pass_fds=fds)
         finally:
             if stream is not None:
                 stream.close()  # the child has its own copy of the descriptor
+            if shared_fd is not None:
+                os.close(shared_fd)  # the mapping stays
         assert self._proc.stdin is not None and self._proc.stdout is not None
         with contextlib.suppress(OSError):
             fcntl.fcntl(self._proc.stdin.fileno(), _F_SETPIPE_SZ, PIPE_SIZE)
@@ -117,6 +142,20 @@ class Recorder:
         except TimeoutError:
             self._fail(f"the recorder process did not start within {STARTUP_TIMEOUT:.0f} s")
         self._send()
+
+    def _share(self) -> int | None:
+        """Make the shared buffer (a memfd, mapped here; the child maps it too); its descriptor."""
+        create = getattr(os, "memfd_create", None)
+        if create is None:
+            return None
+        try:
+            fd: int = create("proto-probe-feed", getattr(os, "MFD_CLOEXEC", 1))
+            os.ftruncate(fd, SHARED_SIZE)
+            self._shared = memoryview(mmap.mmap(fd, SHARED_SIZE))
+        except OSError:
+            return None
+        self._ring = feed.Ring(SHARED_SIZE, least=READ_LEAST, most=READ_MOST)
+        return fd
 
     @property
     def pid(self) -> int | None:
@@ -138,6 +177,71 @@ class Recorder:
                 self._send()
             elif self._timer is None:
                 self._timer = asyncio.get_running_loop().call_later(SEND_INTERVAL, self._send)
+
+    def buffer(self) -> memoryview:
+        """Where the relay's next read goes: room in the shared buffer, or else the spare buffer."""
+        ring = self._ring
+        self._reserved = reserved = None if ring is None or self.failed is not None else ring.reserve()
+        if reserved is None:
+            self.reads["spare"] += 1
+            return self._spare
+        self.reads["shared"] += 1
+        assert self._shared is not None
+        offset, length = reserved
+        return self._shared[offset:offset + length]
+
+    def filled(self, n: int) -> memoryview | bytes:
+        """The ``n`` bytes just read into `buffer`, to relay (the spare's are copied: it is read into again)."""
+        if self._reserved is None:
+            return bytes(self._spare[:n])
+        assert self._shared is not None
+        offset = self._reserved[0]
+        return self._shared[offset:offset + n]
+
+    def received(self, t: float, conn: int, direction: Direction, data: memoryview | bytes,
+                 pin: feed.Pin | None) -> None:
+        """``data`` (`filled`) is observed; ``pin``: the transport that still holds a view of it."""
+        reserved, self._reserved = self._reserved, None
+        if reserved is None or self._ring is None:
+            self.data(t, conn, direction, bytes(data))
+            return
+        if self.failed is not None:
+            return
+        n = len(data)
+        self.reads["shared_bytes"] += n
+        message = self._sent + self._count + 1
+        self._ring.take(reserved[0], n, message, pin)
+        self._in_ring.append((message, n))
+        self._in_ring_bytes += n
+        self._batch.append(feed.shared(conn, direction, t, reserved[0], n))
+        self._batch_size += n
+        self._count += 1
+        if self._in_ring_bytes >= HIGH_WATER and not self._ring_full:
+            self._ring_full = True
+            self._hold(True)
+        if self._batch_size >= SEND_NOW:
+            self._send()
+        elif self._timer is None:
+            self._timer = asyncio.get_running_loop().call_later(SEND_INTERVAL, self._send)
+
+    def unpinned(self) -> None:
+        """A pin was let go: its regions may be free now."""
+        self._release()
+
+    def _release(self) -> None:
+        """Give back what is acknowledged and not pinned.  Only the recorder's lag holds the relay (a
+        pinned region is written out as the peers go on; while it blocks the buffer, reads go to the
+        spare), else a transport waiting for its peer would wait for itself."""
+        ring = self._ring
+        if ring is None:
+            return
+        ring.release(self._acked)
+        in_ring = self._in_ring
+        while in_ring and in_ring[0][0] <= self._acked:
+            self._in_ring_bytes -= in_ring.popleft()[1]
+        if self._ring_full and self._in_ring_bytes <= LOW_WATER:
+            self._ring_full = False
+            self._hold(self._full or self._late)
 
     def end(self, t: float, conn: int, direction: Direction) -> None:
         self._put(feed.event(Kind.END, conn, direction, t))
@@ -179,11 +283,11 @@ class Recorder:
     def _check_lag(self, now: float) -> None:
         unacked = self._unacked
         self._late = bool(unacked) and now - unacked[0][1] > (MAX_LAG / 2 if self._late else MAX_LAG)
-        self._hold(self._full or self._late)
+        self._hold(self._full or self._late or self._ring_full)
 
     def _backlog(self, full: bool) -> None:
         self._full = full
-        self._hold(self._full or self._late)
+        self._hold(self._full or self._late or self._ring_full)
 
     def _hold(self, on: bool) -> None:
         on = on and self.failed is None
@@ -197,6 +301,8 @@ class Recorder:
             unacked = self._unacked
             while unacked and unacked[0][0] <= fields[1]:
                 unacked.popleft()
+            self._acked = fields[1]
+            self._release()
             self._check_lag(time.monotonic())
         elif what == "closed":
             _, conn, c2s, s2c, errors = fields
@@ -226,6 +332,7 @@ class Recorder:
         self.failed = why
         self.log(f"proto-probe proxy: recording stopped ({why}); relaying goes on")
         self._batch.clear()
+        self._ring_full = False
         self._hold(False)
         for then in self._closing.values():
             then(None)

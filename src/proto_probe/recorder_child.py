@@ -20,6 +20,7 @@ beyond what was still in the pipe.
 from __future__ import annotations
 
 import json
+import mmap
 import os
 import select
 import signal
@@ -134,7 +135,7 @@ class Session:
 def run(config: dict[str, Any], feed_fd: int, replies: _Replies) -> int:
     session = Session(config, replies)
     replies.send("ready")  # the recording has its header on disk: the relay may start listening
-    reader = FeedReader()
+    reader = FeedReader(_shared(config.get("shared")))
     clean = False
     handled = 0
     try:
@@ -164,6 +165,17 @@ def run(config: dict[str, Any], feed_fd: int, replies: _Replies) -> int:
     session.after_batch()
     replies.send("done", session.observer.stats.records)
     return 0
+
+
+def _shared(spec: list[int] | None) -> memoryview | None:
+    """The buffer the relay reads into (`feed.Ring`), mapped read-only; its views are valid until acked."""
+    if spec is None:
+        return None
+    fd, size = spec
+    try:
+        return memoryview(mmap.mmap(fd, size, prot=mmap.PROT_READ))
+    finally:
+        os.close(fd)
 
 
 def main() -> int:
