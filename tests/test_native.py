@@ -13,12 +13,13 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import zlib
 from pathlib import Path
 from typing import Any
 
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
 from proto_probe import recorder_child
@@ -83,6 +84,74 @@ def test_json_valid_is_sound(parts: list[bytes]) -> None:
     payload = b"".join(parts)
     if NATIVE.json_valid(payload):
         assert _python_accepts(payload), payload
+
+
+_numbers = st.integers(-(10**12), 10**12) | st.floats(-1e6, 1e6, allow_nan=False).map(lambda f: round(f, 3))
+_number_arrays = st.recursive(st.lists(_numbers, min_size=1, max_size=12),
+                              lambda inner: st.lists(inner | _numbers, min_size=0, max_size=8), max_leaves=120)
+_mutations = st.lists(st.tuples(st.floats(0, 1), st.sampled_from(["replace", "insert", "delete"]),
+                                st.sampled_from(list(b"0123456789.-,[] eE+\n}{\":"))), max_size=3)
+
+
+def _mutated(text: bytes, mutations: list[tuple[float, str, int]]) -> bytes:
+    data = bytearray(text)
+    for where, op, byte in mutations:
+        i = min(int(where * len(data)), len(data) - 1)
+        if not data:
+            data.append(byte)
+        elif op == "replace":
+            data[i] = byte
+        elif op == "insert":
+            data.insert(i, byte)
+        else:
+            del data[i]
+    return bytes(data)
+
+
+@settings(max_examples=1500, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(value=_number_arrays, compact=st.booleans(), wrap=st.sampled_from(["", "object", "array"]),
+       mutations=_mutations)
+def test_number_arrays_are_judged_as_python_judges_them(value: Any, compact: bool, wrap: str,
+                                                        mutations: list[tuple[float, str, int]]) -> None:
+    """Arrays of numbers are checked 64 bytes at a time: long ones, in every separator style, inside an
+    object or an array, broken by a few bytes anywhere: exactly Python's verdict (outside the corners it
+    leaves to Python: runs of more than 18 digits, nesting deeper than 256)."""
+    assert NATIVE is not None
+    doc: Any = {"robot": 1, "posToMove": value} if wrap == "object" else [value, 1] if wrap == "array" else value
+    text = json.dumps(doc, separators=(",", ":") if compact else None).encode()
+    payload = _mutated(text, mutations)
+    native = NATIVE.json_valid(payload)
+    assume(payload)  # (an empty payload is recorded as {}: not a JSON text)
+    if not mutations:
+        assert native, payload
+    if re.search(rb"[0-9]{19}", payload) is None:
+        assert native == _python_accepts(payload), payload
+    elif native:
+        assert _python_accepts(payload), payload
+
+
+@pytest.mark.parametrize("broken", [
+    b"1..2", b"1.2.3", b"01", b"-01", b"00", b".5", b"5.", b"-", b"--1", b"1-2", b"1 2", b"1,,2", b"1, ,2",
+    b"[,1]", b"[1,]", b"1]2", b"][", b"1[", b"[1]1", b"- 1", b"+1", b"1e", b"1.e5", b"1]]",
+    b"12345678901234567890",  # valid, but more than 18 digits: left to Python (False means "not sure")
+])
+def test_each_rule_of_the_64_byte_check_rejects_what_python_rejects(broken: bytes) -> None:
+    """Each condition of the block check, with the break far into a long array (well past the first
+    64 bytes) and at every alignment to the blocks."""
+    assert NATIVE is not None
+    for shift in range(64):
+        payload = b"[" + b"0.5, " * 20 + b"7, " * shift + broken + b", 1.25" * 30 + b"]"
+        assert NATIVE.json_valid(payload) is False, (shift, payload)
+        assert _python_accepts(payload) is (broken == b"12345678901234567890")
+
+
+@pytest.mark.parametrize("fine", [b"3.5", b"-0.0", b"0", b"[]", b"[[], [1]]", b"1,  2", b"1 ,2", b"1,\n2", b"[ 1 ]",
+                                  b"1e5", b"1E-7", b'"s"', b"{}", b"123456789012345678"])
+def test_what_the_64_byte_check_leaves_to_the_byte_wise_parser_is_still_accepted(fine: bytes) -> None:
+    assert NATIVE is not None
+    for shift in range(64):
+        payload = b'{"k": [' + b"0.5, " * 20 + b"7, " * shift + fine + b", 1.25" * 30 + b'], "z": [[1, 2], [3]]}'
+        assert NATIVE.json_valid(payload) is _python_accepts(payload) is True, (shift, payload)
 
 
 @pytest.mark.parametrize(("payload", "native"), [

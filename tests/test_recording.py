@@ -125,6 +125,50 @@ def test_the_mcap_library_reads_our_layout(tmp_path: Path) -> None:
     assert mcap_metadata(path)["upstream"] == "10.0.0.2:6001"
 
 
+@pytest.mark.parametrize("payload_size", [40, 20_000])
+def test_chunks_are_zstd_and_read_back_whatever_the_size_of_their_messages(tmp_path: Path, payload_size: int) -> None:
+    """Chunks of small and of large messages (compressed at different zstd levels) read back exactly,
+    by us and by the mcap library."""
+    rng = random.Random(payload_size)
+    payloads = [json.dumps([round(rng.uniform(-2000, 2000), 3) for _ in range(payload_size // 9)]).encode()
+                for _ in range(3_000_000 // payload_size)]
+    records = [Record(i, T0 + i * 1e-4, 1, C2S, Frame(0x4832, p, 0)) for i, p in enumerate(payloads)]
+    path = write(tmp_path / "x.mcap", records)
+    assert [r.item for r in read_mcap(path)] == [r.item for r in records]
+    with path.open("rb") as f:
+        summary = make_reader(f).get_summary()
+    assert summary is not None and summary.chunk_indexes
+    assert {c.compression for c in summary.chunk_indexes} == {"zstd"}
+
+
+def test_zstd_finds_the_payload_repeated_beyond_lz4s_window(tmp_path: Path) -> None:
+    """The proxy's layout: a raw message of what one read brought (four 60 kB frames), then the four
+    frames' JSON messages.  Each payload is repeated some 240 kB later, out of lz4's 64 KiB window,
+    within zstd's: the file is about two thirds of lz4's."""
+    from proto_probe.mcapfile import McapFile
+
+    rng = random.Random(3)
+    payloads = [json.dumps([[round(rng.uniform(-2000, 2000), 3) for _ in range(7)] for _ in range(800)]).encode()
+                for _ in range(40)]
+    sizes = {}
+    for compression in ("zstd", "lz4"):
+        path = tmp_path / f"{compression}.mcap"
+        with path.open("wb") as f:
+            mcap = McapFile(f, library="test", compression=compression)
+            raw = mcap.register_channel("/raw/c2s", "application/octet-stream")
+            frames = mcap.register_channel("/c2s", "json")
+            for i in range(0, len(payloads), 4):
+                mcap.add_message(raw, i, b"".join(encode(0x4832, p) for p in payloads[i:i + 4]), i)
+                for j, p in enumerate(payloads[i:i + 4]):
+                    mcap.add_message(frames, i + j, p, i + j)
+            mcap.finish()
+        with path.open("rb") as f:
+            back = [m.data for _, c, m in make_reader(f).iter_messages(log_time_order=False) if c.topic == "/c2s"]
+        assert back == payloads
+        sizes[compression] = path.stat().st_size
+    assert sizes["zstd"] < 0.75 * sizes["lz4"]
+
+
 def test_a_cut_recording_reads_a_prefix_with_a_warning(tmp_path: Path, caplog: pytest.LogCaptureFixture) -> None:
     records = sample_records() * 1
     rng = random.Random(5)

@@ -298,12 +298,165 @@ static inline const unsigned char *literal(const unsigned char *s, const unsigne
     return s + n;
 }
 
+/* -- arrays of numbers, 64 bytes at a time ------------------------------------------------
+
+   Large payloads are mostly arrays of numbers ("[[0.731, 1.731, ...], ...]"), where checking one
+   byte after the other is bound by each step waiting for the one before.  number_run checks
+   such a run a block of 64 bytes at once: every byte classified (SSE2), then the grammar as
+   conditions on each byte and its neighbours, over bit masks:
+
+     alphabet   digits . - , space [ ]  (anything else, e.g. an exponent, a string, a newline:
+                the block is not checked here)
+     tokens     a run of digits . - is a number: '-' only first and followed by a digit, '.'
+                between digits and once (the digits after a '.' do not end in another '.'), no
+                leading zero before a digit, a token starts after ',' ', ' or '['
+     separators ',' after a digit or ']', then a value, '[' or one space; a space only after a
+                ','; '[' after ',' ', ' or '[', then a value, '[' or ']'; ']' after a digit, ']'
+                or '[', then ',' or ']'
+     depth      '[' and ']' in order: never closing the array the run started in (its closing
+                ']' is left to the byte-wise parser), never deeper than MAX_DEPTH
+     integers   no run of more than MAX_INT_DIGITS digits (left to the byte-wise parser)
+
+   A block is accepted only with the byte after it at hand (the conditions look one byte ahead).
+   The run ends at the first block not accepted; it returns the position after the last ',' of
+   the accepted blocks, where the byte-wise parser resumes (expecting a value, in an array),
+   with *rel the change of array depth up to there, and *tried the end of the block that was
+   not accepted (not worth trying again before it).  Anything it does not accept is left to
+   the byte-wise parser, so it only ever makes the check faster, never different. */
+
+#if defined(__SSE2__) && defined(__GNUC__)
+#include <emmintrin.h>
+#define HAVE_RUN 1
+
+enum { K_D = 1, K_P = 2, K_M = 4, K_C = 8, K_W = 16, K_O = 32, K_X = 64, K_Z = 128 };
+static unsigned char kind[256];
+
+static void kind_init(void) {
+    for (int c = '0'; c <= '9'; c++) kind[c] = K_D;
+    kind['0'] |= K_Z;
+    kind['.'] = K_P;
+    kind['-'] = K_M;
+    kind[','] = K_C;
+    kind[' '] = K_W;
+    kind['['] = K_O;
+    kind[']'] = K_X;
+}
+
+static inline uint64_t eq64(const __m128i *v, char c) {
+    __m128i k = _mm_set1_epi8(c);
+    return (uint64_t)(uint16_t)_mm_movemask_epi8(_mm_cmpeq_epi8(v[0], k))
+           | (uint64_t)(uint16_t)_mm_movemask_epi8(_mm_cmpeq_epi8(v[1], k)) << 16
+           | (uint64_t)(uint16_t)_mm_movemask_epi8(_mm_cmpeq_epi8(v[2], k)) << 32
+           | (uint64_t)(uint16_t)_mm_movemask_epi8(_mm_cmpeq_epi8(v[3], k)) << 48;
+}
+
+static inline uint64_t digits64(const __m128i *v) {
+    __m128i lo = _mm_set1_epi8('0'), hi = _mm_set1_epi8('9');
+    uint64_t m = 0;
+    for (int i = 0; i < 4; i++) {
+        __m128i in = _mm_and_si128(_mm_cmpeq_epi8(_mm_max_epu8(v[i], lo), v[i]),
+                                   _mm_cmpeq_epi8(_mm_min_epu8(v[i], hi), v[i]));
+        m |= (uint64_t)(uint16_t)_mm_movemask_epi8(in) << (16 * i);
+    }
+    return m;
+}
+
+static const unsigned char *number_run(const unsigned char *s, const unsigned char *e, int floor, int room,
+                                       int *rel_out, const unsigned char **tried) {
+    const uint64_t top = 1ULL << 63;
+    const unsigned char *resume = s;
+    int rel = 0, resume_rel = 0;
+    /* the byte before the run counts as a ',': a value comes next */
+    uint64_t lD = 0, lP = 0, lM = 0, lC = top, lW = 0, lO = 0, lX = 0;
+    uint64_t carry = 0; /* the digits after a '.' go on into the next block */
+    int run = 0;        /* digits at the end of the blocks so far */
+    while (e - s > 64) {
+        __m128i v[4];
+        for (int i = 0; i < 4; i++) v[i] = _mm_loadu_si128((const __m128i *)(s + 16 * i));
+        uint64_t D = digits64(v), P = eq64(v, '.'), M = eq64(v, '-'), C = eq64(v, ','), W = eq64(v, ' ');
+        uint64_t O = eq64(v, '['), X = eq64(v, ']'), Z = eq64(v, '0');
+        uint64_t T = D | P | M;
+        if ((T | C | W | O | X) != ~0ULL) break;
+        unsigned next = kind[s[64]];
+#define PREV(m, l) (((m) << 1) | ((l) >> 63))
+#define NEXT(m, k) (((m) >> 1) | ((next & (k)) ? top : 0))
+        uint64_t pD = PREV(D, lD), pP = PREV(P, lP), pM = PREV(M, lM), pC = PREV(C, lC), pW = PREV(W, lW);
+        uint64_t pO = PREV(O, lO), pX = PREV(X, lX), pT = pD | pP | pM;
+        uint64_t nD = NEXT(D, K_D), nM = NEXT(M, K_M), nC = NEXT(C, K_C), nW = NEXT(W, K_W);
+        uint64_t nO = NEXT(O, K_O), nX = NEXT(X, K_X);
+#undef PREV
+#undef NEXT
+        uint64_t bad = (P & ~pD) | (P & ~nD) | (M & ~nD) | (M & pT) | (Z & ~(pD | pP) & nD)
+                       | (T & ~pT & ~(pC | pW | pO))
+                       | (C & ~(pD | pX)) | (C & ~(nD | nM | nO | nW))
+                       | (W & ~pC) | (W & ~(nD | nM | nO))
+                       | (O & ~(pC | pW | pO)) | (O & ~(nD | nM | nO | nX))
+                       | (X & ~(pD | pX | pO)) | (X & ~(nC | nX));
+        /* a second '.' in a token: add a bit after each '.' to the digits; it carries through the
+           digits after the '.' and lands on the byte after them, which must not be a '.' */
+        uint64_t after = (P << 1) | (lP >> 63), sum, sum2;
+        uint64_t over = __builtin_add_overflow(D, after, &sum);
+        over |= __builtin_add_overflow(sum, carry, &sum2);
+        bad |= sum2 & ~D & P;
+        /* runs of digits: longer than MAX_INT_DIGITS anywhere (within the block, or on from the last) */
+        uint64_t r = D & (D >> 1);
+        r &= r >> 2;
+        r &= r >> 4;
+        r &= r >> 8; /* 16 digits from here */
+        bad |= r & (D >> 16) & (D >> 17) & (D >> 18);
+        int lead = D == ~0ULL ? 64 : __builtin_ctzll(~D);
+        if (run + lead > MAX_INT_DIGITS) break;
+        if (bad) break;
+        int depth = rel, ok = 1;
+        for (uint64_t b = O | X; b; b &= b - 1) {
+            if ((O >> __builtin_ctzll(b)) & 1) {
+                if (++depth > room) ok = 0;
+            } else if (--depth < floor) {
+                ok = 0;
+            }
+        }
+        if (!ok) break;
+        if (C) {
+            int c = 63 - __builtin_clzll(C);
+            uint64_t below = (1ULL << c) - 1;
+            resume = s + c + 1;
+            resume_rel = rel + __builtin_popcountll(O & below) - __builtin_popcountll(X & below);
+        }
+        rel = depth;
+        run = D == ~0ULL ? run + 64 : __builtin_clzll(~D);
+        carry = over;
+        lD = D, lP = P, lM = M, lC = C, lW = W, lO = O, lX = X;
+        s += 64;
+    }
+    *tried = e - s > 64 ? s + 64 : e;
+    *rel_out = resume_rel;
+    return resume;
+}
+#endif
+
 static int json_valid_bytes(const unsigned char *s, const unsigned char *e) {
     unsigned char stack[MAX_DEPTH];
     int depth = 0;
+#ifdef HAVE_RUN
+    const unsigned char *tried = s; /* number_run is not tried again before this */
+#endif
     s = skip_ws(s, e);
 value:
     if (s >= e) return 0;
+#ifdef HAVE_RUN
+    if (s >= tried && depth && stack[depth - 1] == ']' && (IS_DIGIT(*s) || *s == '-' || *s == '[')) {
+        int open = 0; /* arrays open at the top of the stack: the run may close all but the last */
+        while (open < depth && stack[depth - 1 - open] == ']') open++;
+        int rel;
+        const unsigned char *to = number_run(s, e, 1 - open, MAX_DEPTH - depth, &rel, &tried);
+        if (to != s) {
+            for (; rel > 0; rel--) stack[depth++] = ']';
+            depth += rel;
+            s = skip_ws(to, e);
+            if (s >= e) return 0;
+        }
+    }
+#endif
     switch (*s) {
     case '{':
         s = skip_ws(s + 1, e);
@@ -534,6 +687,9 @@ static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "_native", NULL, -1, 
 PyMODINIT_FUNC PyInit__native(void) {
     crc_init();
     cls_init();
+#ifdef HAVE_RUN
+    kind_init();
+#endif
     PyObject *m = PyModule_Create(&module);
     if (m == NULL) return NULL;
     if (PyModule_AddIntConstant(m, "DONE", DONE) < 0 || PyModule_AddIntConstant(m, "MORE", MORE) < 0 ||

@@ -53,15 +53,34 @@ from .native import NATIVE
 MAGIC: Final = b"\x89MCAP0\r\n"
 _MESSAGE = struct.Struct("<BQHIQQ")  #: opcode, record length, channel, sequence, log time, publish time
 _MESSAGE_FIXED: Final = 2 + 4 + 8 + 8
-#: zstd at a fast (negative) level: its window spans a whole chunk, so a payload recorded twice (the
+#: zstd at fast (negative) levels: its window spans a whole chunk, so a payload recorded twice (the
 #: raw bytes and the JSON message) costs little the second time, where lz4's 64 KiB window misses
-#: it; faster than lz4 at its fast setting on every kind of traffic measured (docs/recorder.md)
+#: it.  Chunks of small messages (repeated keys from message to message) get a finer search than
+#: chunks of large ones, where the repeat of each payload is most of what compression gains and a
+#: coarse search finds it as well at five times the speed (figures: docs/recorder.md).
 ZSTD_LEVEL: Final = -7
+ZSTD_LEVEL_LARGE: Final = -30
+LARGE_MESSAGE: Final = 4096  #: bytes per message, on average over the chunk, from which it is "large"
+Compressor = Callable[[bytearray, int], bytes | bytearray]  #: (records, message count) -> compressed
+
+
+def _zstd() -> Compressor:
+    fine = zstandard.ZstdCompressor(level=ZSTD_LEVEL).compress
+    coarse = zstandard.ZstdCompressor(level=ZSTD_LEVEL_LARGE).compress
+
+    def compress(data: bytearray, messages: int) -> bytes:
+        large = len(data) >= LARGE_MESSAGE * max(messages, 1)
+        out: bytes = (coarse if large else fine)(data)
+        return out
+
+    return compress
+
+
 #: per file: a compressor is used by one thread at a time
-_COMPRESSORS: Final[dict[str, Callable[[], Callable[[bytearray], bytes | bytearray]]]] = {
-    "zstd": lambda: zstandard.ZstdCompressor(level=ZSTD_LEVEL).compress,
-    "lz4": lambda: lambda data: lz4.frame.compress(data, compression_level=-8),
-    "": lambda: lambda data: data}
+_COMPRESSORS: Final[dict[str, Callable[[], Compressor]]] = {
+    "zstd": _zstd,
+    "lz4": lambda: lambda data, messages: lz4.frame.compress(data, compression_level=-8),
+    "": lambda: lambda data, messages: data}
 _CHUNK_HEAD = struct.Struct("<BQQQQI")  #: opcode, record length, start time, end time, uncompressed size and CRC
 _U32, _U64 = struct.Struct("<I"), struct.Struct("<Q")
 QUEUED: Final = 4  #: chunks (or other records) waiting for the writing thread before the caller waits
@@ -296,21 +315,24 @@ class McapFile:
         if not data:
             return
         start, end = self._chunk_start, self._chunk_end
+        messages = 0
         for channel, entries in enumerate(index):
             if entries:
                 count = len(entries) // _INDEX_ENTRY.size
                 self._counts[channel] = self._counts.get(channel, 0) + count
-                self._message_count += count
+                messages += count
+        self._message_count += messages
         if self._first_time is None or start < self._first_time:
             self._first_time = start
         self._last_time = max(self._last_time, end)
         self._chunk = bytearray()
         self._index = [None] + [bytearray() for _ in self._channels]
-        self._put(lambda: self._write_chunk(data, index, start, end))
+        self._put(lambda: self._write_chunk(data, index, start, end, messages))
 
-    def _write_chunk(self, data: bytearray, index: list[bytearray | None], start: int, end: int) -> None:
+    def _write_chunk(self, data: bytearray, index: list[bytearray | None], start: int, end: int,
+                     messages: int) -> None:
         compression = self._compression
-        compressed = self._compress(data)
+        compressed = self._compress(data, messages)
         head = chunk_head(start, end, len(data), _crc32(data, 0), compression, len(compressed))
         chunk_offset = self._offset
         chunk_length = len(head) + len(compressed)

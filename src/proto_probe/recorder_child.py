@@ -40,6 +40,8 @@ C2S, S2C = Direction.C2S, Direction.S2C
 DATA, OPEN, END, REFUSED, FINISH = Kind.DATA, Kind.OPEN, Kind.END, Kind.REFUSED, Kind.FINISH
 
 READ_SIZE = 1 << 20
+#: bytes handled between acks within one read (a long batch), so that the relay reads on meanwhile
+ACK_EVERY = 256 << 10
 
 
 class _Replies:
@@ -146,6 +148,7 @@ def run(config: dict[str, Any], feed_fd: int, replies: _Replies) -> int:
                 data = os.read(feed_fd, READ_SIZE)
                 if not data:
                     break
+                since = 0
                 for message in reader.feed(data):
                     if message.kind == FINISH:
                         clean = True
@@ -155,6 +158,10 @@ def run(config: dict[str, Any], feed_fd: int, replies: _Replies) -> int:
                     except OSError as exc:  # the recording's disk is full or gone: the relay goes on
                         session.fail(exc)
                     handled += 1
+                    since += len(message.body)
+                    if since >= ACK_EVERY:
+                        replies.send("ack", handled)
+                        since = 0
                 replies.send("ack", handled)  # how far behind the relay the recording is
             session.after_batch()
     except Exception as exc:  # a defect of ours: one line, not a traceback, and what was recorded is kept
