@@ -35,6 +35,7 @@ import argparse
 import json
 import multiprocessing
 import os
+import random
 import shutil
 import socket
 import struct
@@ -273,7 +274,7 @@ class Figures:
     p99_ms: float = 0.0
 
 
-def measure(kind: str, port: int, cases: dict[str, bytes], args: argparse.Namespace,
+def measure(kind: str, port: int, cases: dict[str, tuple[bytes, int]], args: argparse.Namespace,
             recorded: RecordedFrames | None) -> tuple[Figures, int]:
     """Every case over one path; with ``recorded``, also when the recording held every frame.
     Returns the figures and the number of frames sent each way."""
@@ -288,12 +289,13 @@ def measure(kind: str, port: int, cases: dict[str, bytes], args: argparse.Namesp
             row.lags[label] = max(row.lags.get(label, 0.0), lag)
             row.recorded[label] = max(row.recorded.get(label, 0.0), amount / (seconds + lag))
 
-    for label, frame in cases.items():
-        stream = frame * max(1, int(args.mb * 1e6 / len(frame)))
+    for label, (pool, count) in cases.items():
+        times = max(1, int(args.mb * 1e6 / len(pool)))
+        stream = pool * times
         for _ in range(2):  # the better of two
             seconds = throughput(port, stream)
             row.rates[label] = max(row.rates.get(label, 0.0), len(stream) / seconds / 1e6)
-            recorded_after(label, len(stream) // len(frame), seconds, len(stream) / 1e6)
+            recorded_after(label, times * count, seconds, len(stream) / 1e6)
     t0 = time.perf_counter()
     row.rates["req/s"], requests = round_trips(port, args.clients, args.seconds)
     recorded_after("req/s", requests, time.perf_counter() - t0, requests)
@@ -318,6 +320,28 @@ def verify(path: Path, sent: int) -> str:
             f"{sent:,} sent each way, {errors} decode errors: {'complete' if ok else 'INCOMPLETE'}")
 
 
+def traffic() -> dict[str, tuple[bytes, int]]:
+    """Per streamed case, a pool of distinct frames (label -> (their bytes, how many)), sent over and
+    over: every payload differs from the ones around it, as in real traffic (one frame repeated
+    would flatter the recorder's compression), and a pool is larger than zstd's window."""
+    rng = random.Random(2026)
+    small = [encode(0x4803, json.dumps({"robot": 1, "conveyorID": rng.randint(1, 9), "conveyor": {
+        "encoderValue": round(rng.uniform(0, 1e6), 1), "userCoord": rng.randint(0, 9), "encoderDirection": 1,
+        "encoderResolution": round(rng.uniform(0, 1), 4), "maxEncoderValue": 2147483647,
+        "minEncoderValue": -2147483648, "posRecordMode": 0, "speed": round(rng.uniform(0, 500), 2)},
+        "detectSrc": {"type": 1, "DINum": rng.randint(0, 15), "globalVarNum": 0},
+        "pad": "x" * rng.randint(250, 350)}).encode()) for _ in range(4096)]
+
+    def positions() -> bytes:
+        text = json.dumps({"robot": 1, "conveyorID": 1, "posToMove": [
+            [round(rng.uniform(-2000, 2000), 3) for _ in range(7)] for _ in range(1100)]}).encode()
+        return encode(0x4832, text[:60000].rsplit(b"]", 1)[0] + b"]]}")
+
+    large = [positions() for _ in range(64)]
+    return {f"{name} frames ({sum(map(len, pool)) // len(pool)} B)": (b"".join(pool), len(pool))
+            for name, pool in (("small", small), ("large", large))}
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--mb", type=float, default=64, help="MB streamed each way per throughput case")
@@ -330,15 +354,7 @@ def main() -> int:
     if shutil.which("socat") is None:
         print("socat is not installed (Debian package socat)", file=sys.stderr)
         return 2
-    small = encode(0x4803, json.dumps({"robot": 1, "conveyorID": 1, "conveyor": {
-        "encoderValue": 72361.0, "userCoord": 1, "encoderDirection": 1, "encoderResolution": 0.0254,
-        "maxEncoderValue": 2147483647, "minEncoderValue": -2147483648, "posRecordMode": 0,
-        "speed": 120.5}, "detectSrc": {"type": 1, "DINum": 3, "globalVarNum": 0},
-        "pad": "x" * 300}).encode())
-    large = encode(0x4832, json.dumps({"robot": 1, "conveyorID": 1, "posToMove": [
-        [round(i * 0.731 + j, 4) for j in range(7)] for i in range(1000)]}).encode()[:60000].rsplit(b"]", 1)[0]
-        + b"]]}")
-    cases = {f"small frames ({len(small)} B)": small, f"large frames ({len(large)} B)": large}
+    cases = traffic()
     parent, child = multiprocessing.Pipe()
     server = multiprocessing.Process(target=_echo_server, args=(child,), daemon=True)
     server.start()
@@ -360,7 +376,7 @@ def main() -> int:
     return 0
 
 
-def report(results: dict[str, Figures], cases: dict[str, bytes], args: argparse.Namespace, size: int,
+def report(results: dict[str, Figures], cases: dict[str, tuple[bytes, int]], args: argparse.Namespace, size: int,
            summary: str, check: str) -> None:
     print(f"{'path':8} " + "  ".join(f"{label:>24}" for label in cases)
           + f"  {f'{args.clients} clients req/s':>18}  {'p50 ms':>8}  {'p99 ms':>8}")

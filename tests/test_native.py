@@ -154,6 +154,16 @@ def test_what_the_64_byte_check_leaves_to_the_byte_wise_parser_is_still_accepted
         assert NATIVE.json_valid(payload) is _python_accepts(payload) is True, (shift, payload)
 
 
+@pytest.mark.parametrize("special", [b'"', b"\\", b"\\n", b"\\u00e9", b"\\x", b"\x00", b"\x1f", b"\x7f",
+                                     b"\xc3\xa9", b"\xc3", b"\xed\xa0\x80", b"\xff", b"\xe4\xb8\xad"])
+def test_strings_are_judged_as_python_judges_them_at_every_position(special: bytes) -> None:
+    """Strings are scanned 16 bytes at a time: a byte that matters, at every position of a long string."""
+    assert NATIVE is not None
+    for at in range(40):
+        payload = b'{"pad": "' + b"x" * at + special + b"y" * (40 - at) + b'", "n": 1}'
+        assert NATIVE.json_valid(payload) is _python_accepts(payload), payload
+
+
 @pytest.mark.parametrize(("payload", "native"), [
     (b'{"robot":1,"speed":-1.5e3}', True),
     (b' [1, 2.0, "x", null, true, false, {}] \n', True),

@@ -37,6 +37,9 @@
 #include <Python.h>
 #include <stdint.h>
 #include <string.h>
+#if defined(__SSE2__) && defined(__GNUC__)
+#include <emmintrin.h>
+#endif
 #if defined(__x86_64__) && defined(__GNUC__)
 #include <immintrin.h>
 #define HAVE_CLMUL 1
@@ -234,6 +237,21 @@ static const unsigned char *utf8_seq(const unsigned char *s, const unsigned char
 /* The rest of a string after its opening quote; returns the byte after the closing quote. */
 static const unsigned char *json_string(const unsigned char *s, const unsigned char *e) {
     for (;;) {
+#if defined(__SSE2__) && defined(__GNUC__)
+        /* 16 plain bytes at a time: none is '"', '\\', a control character or >= 0x80 (signed < 0x20) */
+        const __m128i quote = _mm_set1_epi8('"'), backslash = _mm_set1_epi8('\\'), space = _mm_set1_epi8(0x20);
+        while (e - s >= 16) {
+            __m128i v = _mm_loadu_si128((const __m128i *)s);
+            __m128i stop = _mm_or_si128(_mm_or_si128(_mm_cmpeq_epi8(v, quote), _mm_cmpeq_epi8(v, backslash)),
+                                        _mm_cmplt_epi8(v, space));
+            int m = _mm_movemask_epi8(stop);
+            if (m) {
+                s += __builtin_ctz((unsigned)m);
+                break;
+            }
+            s += 16;
+        }
+#endif
         while (e - s >= 4 && (cls[s[0]] & cls[s[1]] & cls[s[2]] & cls[s[3]] & 1)) s += 4;
         while (s < e && (cls[*s] & 1)) s++;
         if (s >= e) return NULL;
@@ -325,7 +343,6 @@ static inline const unsigned char *literal(const unsigned char *s, const unsigne
    the byte-wise parser, so it only ever makes the check faster, never different. */
 
 #if defined(__SSE2__) && defined(__GNUC__)
-#include <emmintrin.h>
 #define HAVE_RUN 1
 
 enum { K_D = 1, K_P = 2, K_M = 4, K_C = 8, K_W = 16, K_O = 32, K_X = 64, K_Z = 128 };
