@@ -63,6 +63,7 @@ def buffering(request: pytest.FixtureRequest, monkeypatch: pytest.MonkeyPatch) -
         monkeypatch.setattr(recorder, "READ_MOST", 16 << 10)
         monkeypatch.setattr(recorder, "READ_LEAST", 2 << 10)
         monkeypatch.setattr(recorder, "SEND_NOW", 8 << 10)  # acks come back while the buffer is in use
+        monkeypatch.setattr(recorder, "INLINE_BELOW", 0)  # every read kept in it, however small
     monkeypatch.setenv("PROTO_PROBE_SHARED", "0" if request.param == "pipe" else "1")
     return str(request.param)
 
@@ -74,8 +75,8 @@ def check_buffering(proxy: RunningProxy, buffering: str) -> None:
         assert counts["shared"] == 0 and counts["spare"] > 0
     elif buffering == "tiny":  # more went through than it holds: it was used again, or it was full
         assert counts["shared"] > 0 and (counts["shared_bytes"] > 96 << 10 or counts["spare"] > 0)
-    else:
-        assert counts["shared"] > 0
+    else:  # small reads are copied out of it
+        assert counts["shared"] + counts["small"] > 0 and counts["spare"] == 0
 
 
 def run_exchange(port: int, c2s: bytes, s2c_expected_len: int, rng: random.Random) -> Peer:

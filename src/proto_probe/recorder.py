@@ -54,6 +54,7 @@ SEND_NOW: Final = 256 << 10  #: ... unless this much is waiting
 SHARED_SIZE: Final = 8 << 20  #: the buffer shared with the recorder
 READ_MOST: Final = 256 << 10  #: a read into it takes at most this much ...
 READ_LEAST: Final = 64 << 10  #: ... and at least this much room (else the bytes go inline)
+INLINE_BELOW: Final = 2048  #: a read smaller than this is copied and sent inline: cheaper than a region for it
 STARTUP_TIMEOUT: Final = 30.0
 _F_SETPIPE_SZ: Final = 1031
 
@@ -101,13 +102,14 @@ class Recorder:
         self._spare = memoryview(bytearray(READ_MOST))  #: read into when the shared buffer has no room
         self._shared: memoryview | None = None
         self._ring: feed.Ring | None = None
-        self._reserved: tuple[int, int] | None = None  #: the region of the shared buffer last read into
+        self._room: tuple[int, int] | None = None  #: room in the shared buffer handed out to read into, not yet taken
+        self._room_view: memoryview | None = None
         self._acked = 0
         self._ring_full = False  #: the recorder has not acknowledged HIGH_WATER bytes of the shared buffer
         self._in_ring: deque[tuple[int, int]] = deque()  #: (message, bytes) not yet acknowledged
         self._in_ring_bytes = 0
-        #: reads into the shared buffer (and their bytes) and into the spare
-        self.reads = {"shared": 0, "shared_bytes": 0, "spare": 0}
+        #: reads kept in the shared buffer (and their bytes), copied from it (small ones), into the spare
+        self.reads = {"shared": 0, "shared_bytes": 0, "small": 0, "spare": 0}
 
     async def start(self) -> None:
         config = self.config
@@ -180,40 +182,46 @@ class Recorder:
 
     def buffer(self) -> memoryview:
         """Where the relay's next read goes: room in the shared buffer, or else the spare buffer."""
+        if self._room_view is not None:  # (what was read into it last time was small, or not kept)
+            return self._room_view
         ring = self._ring
-        self._reserved = reserved = None if ring is None or self.failed is not None else ring.reserve()
-        if reserved is None:
-            self.reads["spare"] += 1
+        self._room = room = None if ring is None or self.failed is not None else ring.reserve()
+        if room is None:
             return self._spare
-        self.reads["shared"] += 1
         assert self._shared is not None
-        offset, length = reserved
-        return self._shared[offset:offset + length]
+        offset, length = room
+        self._room_view = view = self._shared[offset:offset + length]
+        return view
 
     def filled(self, n: int) -> memoryview | bytes:
-        """The ``n`` bytes just read into `buffer`, to relay (the spare's are copied: it is read into again)."""
-        if self._reserved is None:
+        """The ``n`` bytes just read into `buffer`, to relay: a view of the shared buffer, or a copy (the
+        spare's, which is read into again, and small reads, which go inline)."""
+        view = self._room_view
+        if view is None:
+            self.reads["spare"] += 1
             return bytes(self._spare[:n])
-        assert self._shared is not None
-        offset = self._reserved[0]
-        return self._shared[offset:offset + n]
+        if n < INLINE_BELOW:
+            self.reads["small"] += 1
+            return bytes(view[:n])
+        return view[:n]
 
     def received(self, t: float, conn: int, direction: Direction, data: memoryview | bytes,
                  pin: feed.Pin | None) -> None:
         """``data`` (`filled`) is observed; ``pin``: the transport that still holds a view of it."""
-        reserved, self._reserved = self._reserved, None
-        if reserved is None or self._ring is None:
+        if isinstance(data, bytes) or self._room is None or self._ring is None:
             self.data(t, conn, direction, bytes(data))
             return
+        room, self._room, self._room_view = self._room, None, None
         if self.failed is not None:
             return
         n = len(data)
+        self.reads["shared"] += 1
         self.reads["shared_bytes"] += n
         message = self._sent + self._count + 1
-        self._ring.take(reserved[0], n, message, pin)
+        self._ring.take(room[0], n, message, pin)
         self._in_ring.append((message, n))
         self._in_ring_bytes += n
-        self._batch.append(feed.shared(conn, direction, t, reserved[0], n))
+        self._batch.append(feed.shared(conn, direction, t, room[0], n))
         self._batch_size += n
         self._count += 1
         if self._in_ring_bytes >= HIGH_WATER and not self._ring_full:
