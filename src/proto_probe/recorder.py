@@ -56,6 +56,10 @@ READ_MOST: Final = 256 << 10  #: a read into it takes at most this much ...
 READ_LEAST: Final = 64 << 10  #: ... and at least this much room (else the bytes go inline)
 INLINE_BELOW: Final = 2048  #: a read smaller than this is copied and sent inline: cheaper than a region for it
 STARTUP_TIMEOUT: Final = 30.0
+#: glibc's allocator, for the recorder process (unless set already): its chunk buffers (1 MiB
+#: each, hundreds a second) stay in the heap when freed instead of going back to the kernel,
+#: which made every next one fault its pages in again (~7 % of throughput; ignored elsewhere)
+MALLOC: Final = {"MALLOC_MMAP_THRESHOLD_": str(64 << 20), "MALLOC_TRIM_THRESHOLD_": str(256 << 20)}
 _F_SETPIPE_SZ: Final = 1031
 
 ClosedCallback = Callable[[ConnStats | None], None]
@@ -121,7 +125,8 @@ class Recorder:
         shared_fd = self._share() if config.shared else None
         args["shared"] = None if shared_fd is None else [shared_fd, SHARED_SIZE]
         root = str(Path(__file__).resolve().parents[1])  # the child imports this very copy of the package
-        env = {**os.environ, "PYTHONPATH": os.pathsep.join(p for p in (root, os.environ.get("PYTHONPATH")) if p)}
+        env = {**MALLOC, **os.environ,
+               "PYTHONPATH": os.pathsep.join(p for p in (root, os.environ.get("PYTHONPATH")) if p)}
         fds = tuple(fd for fd in (None if stream is None else stream.fileno(), shared_fd) if fd is not None)
         try:
             self._proc = subprocess.Popen(
