@@ -11,8 +11,11 @@ a reply is the request's bytes sent back):
     proxy    client -> proto-probe proxy --record bench.mcap -> upstream
 
 Throughput, two ways: (1) the client streams frames of the protocol (valid frames, so that the
-proxy decodes and records every one of them) as fast as the path takes them and reads the echo
-back; MB/s is what is carried each way; (2) closed-loop request/reply: ``--clients``
+proxy decodes and records every one of them; a pool of distinct ones, sent over and over) as
+fast as the path takes them and reads the echo back; MB/s is what is carried each way.  The
+paths take turns, ``--rounds`` rounds of every case over every path (so that they are measured
+close together: this shared machine's speed drifts); a path's figure is the median of its
+rounds, the ratio to socat the median of the rounds' ratios.  (2) closed-loop request/reply: ``--clients``
 connections each send a request and wait for its reply, requests/s over all of them.
 Latency: one request frame every millisecond, each timed from send to its echo; p50/p99 per
 path, and the proxy's p99 minus the direct p99.  Loopback only, bounded loops.
@@ -26,7 +29,7 @@ traffic was recorded.  When the proxy has stopped, the whole recording is read b
 
 The proxy runs on uvloop when it is installed (``--asyncio``: on asyncio's own loop).
 
-    python bench/bench_proxy.py [--mb MB] [--requests N] [--asyncio]
+    python bench/bench_proxy.py [--mb MB] [--rounds N] [--requests N] [--asyncio]
 """
 
 from __future__ import annotations
@@ -38,6 +41,7 @@ import os
 import random
 import shutil
 import socket
+import statistics
 import struct
 import subprocess
 import sys
@@ -267,42 +271,55 @@ def pct(values: list[float], p: float) -> float:
 class Figures:
     """One path's figures."""
 
-    rates: dict[str, float] = field(default_factory=dict)  #: MB/s each way per case, req/s
+    rates: dict[str, float] = field(default_factory=dict)  #: MB/s each way per case (median of rounds), req/s
+    rounds: dict[str, list[float]] = field(default_factory=dict)  #: MB/s each way per case, round by round
     recorded: dict[str, float] = field(default_factory=dict)  #: the same, counted until the recording had it all
     lags: dict[str, float] = field(default_factory=dict)  #: s from the relay done to the recording complete
     p50_ms: float = 0.0
     p99_ms: float = 0.0
 
 
-def measure(kind: str, port: int, cases: dict[str, tuple[bytes, int]], args: argparse.Namespace,
-            recorded: RecordedFrames | None) -> tuple[Figures, int]:
-    """Every case over one path; with ``recorded``, also when the recording held every frame.
-    Returns the figures and the number of frames sent each way."""
-    row = Figures()
-    sent = 0
+class Recorded:
+    """Frames sent through the proxy so far, and when the recording on disk held them."""
 
-    def recorded_after(label: str, frames: int, seconds: float, amount: float) -> None:
-        nonlocal sent
-        sent += frames
-        if recorded is not None:
-            lag = recorded.wait_for(2 * sent)
-            row.lags[label] = max(row.lags.get(label, 0.0), lag)
-            row.recorded[label] = max(row.recorded.get(label, 0.0), amount / (seconds + lag))
+    def __init__(self, on_disk: RecordedFrames, row: Figures) -> None:
+        self.on_disk, self.row, self.sent = on_disk, row, 0
 
-    for label, (pool, count) in cases.items():
-        times = max(1, int(args.mb * 1e6 / len(pool)))
-        stream = pool * times
-        for _ in range(2):  # the better of two
-            seconds = throughput(port, stream)
-            row.rates[label] = max(row.rates.get(label, 0.0), len(stream) / seconds / 1e6)
-            recorded_after(label, times * count, seconds, len(stream) / 1e6)
+    def after(self, label: str, frames: int, seconds: float, amount: float) -> None:
+        self.sent += frames
+        lag = self.on_disk.wait_for(2 * self.sent)
+        self.row.lags[label] = max(self.row.lags.get(label, 0.0), lag)
+        self.row.recorded[label] = max(self.row.recorded.get(label, 0.0), amount / (seconds + lag))
+
+
+def streamed(ports: dict[str, int], cases: dict[str, tuple[bytes, int]], args: argparse.Namespace,
+             results: dict[str, Figures], recorded: Recorded) -> None:
+    """The streamed cases, round after round, each round over every path in turn: the paths are
+    measured close together in time (this machine's speed drifts), each case's figure is the
+    median of its rounds."""
+    for _ in range(args.rounds):
+        for label, (pool, count) in cases.items():
+            times = max(1, int(args.mb * 1e6 / len(pool)))
+            stream = pool * times
+            for kind, port in ports.items():
+                seconds = throughput(port, stream)
+                results[kind].rounds.setdefault(label, []).append(len(stream) / seconds / 1e6)
+                if kind == "proxy":
+                    recorded.after(label, times * count, seconds, len(stream) / 1e6)
+    for row in results.values():
+        row.rates.update({label: statistics.median(rates) for label, rates in row.rounds.items()})
+
+
+def closed_loop(kind: str, port: int, args: argparse.Namespace, row: Figures, recorded: Recorded | None) -> None:
+    """Request/reply over one path: closed-loop throughput, then latency at 1,000 requests/s."""
     t0 = time.perf_counter()
     row.rates["req/s"], requests = round_trips(port, args.clients, args.seconds)
-    recorded_after("req/s", requests, time.perf_counter() - t0, requests)
+    if recorded is not None:
+        recorded.after("req/s", requests, time.perf_counter() - t0, requests)
     rtts = latency(port, args.requests, 1000.0)
-    recorded_after("latency", 50 + args.requests, 0.0, 0.0)
+    if recorded is not None:
+        recorded.after("latency", 50 + args.requests, 0.0, 0.0)
     row.p50_ms, row.p99_ms = pct(rtts, 50) * 1e3, pct(rtts, 99) * 1e3
-    return row, sent
 
 
 def verify(path: Path, sent: int) -> str:
@@ -348,6 +365,7 @@ def main() -> int:
     ap.add_argument("--requests", type=int, default=3000, help="requests per latency case (at 1,000/s)")
     ap.add_argument("--clients", type=int, default=4, help="connections of the closed-loop request/reply case")
     ap.add_argument("--seconds", type=float, default=3.0, help="duration of the closed-loop case")
+    ap.add_argument("--rounds", type=int, default=3, help="rounds of the streamed cases (each over every path)")
     ap.add_argument("--asyncio", action="store_true", help="run the proxy on asyncio's loop even if uvloop is there")
     ap.add_argument("--json", action="store_true", help="also print the figures as one JSON line")
     args = ap.parse_args()
@@ -359,16 +377,18 @@ def main() -> int:
     server = multiprocessing.Process(target=_echo_server, args=(child,), daemon=True)
     server.start()
     upstream = parent.recv()
-    results: dict[str, Figures] = {}
+    results = {kind: Figures() for kind in ("direct", "socat", "proxy")}
     with tempfile.TemporaryDirectory() as tmp:
         work = Path(tmp)
-        for kind in ("direct", "socat", "proxy"):
-            with relay(kind, upstream, work, args.asyncio) as port:
-                on_disk = RecordedFrames(work / "bench.mcap") if kind == "proxy" else None
-                results[kind], sent = measure(kind, port, cases, args, on_disk)
+        with relay("socat", upstream, work) as socat, relay("proxy", upstream, work, args.asyncio) as proxy:
+            ports = {"direct": upstream, "socat": socat, "proxy": proxy}
+            recorded = Recorded(RecordedFrames(work / "bench.mcap"), results["proxy"])
+            streamed(ports, cases, args, results, recorded)
+            for kind, port in ports.items():
+                closed_loop(kind, port, args, results[kind], recorded if kind == "proxy" else None)
         size = (work / "bench.mcap").stat().st_size
         summary = (work / "proxy.out").read_text().strip().splitlines()[-1]
-        check = verify(work / "bench.mcap", sent)
+        check = verify(work / "bench.mcap", recorded.sent)
     server.kill()
     report(results, cases, args, size, summary, check)
     if args.json:
@@ -393,9 +413,12 @@ def report(results: dict[str, Figures], cases: dict[str, tuple[bytes, int]], arg
     print(check)
     for label in [*cases, "req/s"]:
         p, s, d, r = proxy.rates[label], socat.rates[label], direct.rates[label], proxy.recorded[label]
-        verdict = "met" if p >= 0.5 * s else "MISSED"
+        per_round = [a / b for a, b in zip(proxy.rounds.get(label, []), socat.rounds.get(label, []), strict=True)]
+        ratio = statistics.median(per_round) if per_round else p / s
+        verdict = "met" if ratio >= 0.5 else "MISSED"
         name = f"request/reply, {args.clients} clients" if label == "req/s" else label
-        print(f"{name}: proxy/socat {p / s:.0%} (target >= 50 %: {verdict}), proxy/direct {p / d:.0%}; "
+        rounds = f" (rounds: {', '.join(f'{x:.0%}' for x in per_round)})" if per_round else ""
+        print(f"{name}: proxy/socat {ratio:.0%}{rounds} (target >= 50 %: {verdict}), proxy/direct {p / d:.0%}; "
               f"recorded/socat {r / s:.0%}")
     added = proxy.p99_ms - direct.p99_ms
     verdict = "met" if added < 1.0 else "MISSED"
