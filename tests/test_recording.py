@@ -9,6 +9,7 @@ import random
 import select
 import signal
 import socket
+import threading
 import time
 from pathlib import Path
 
@@ -167,6 +168,39 @@ def test_zstd_finds_the_payload_repeated_beyond_lz4s_window(tmp_path: Path) -> N
         assert back == payloads
         sizes[compression] = path.stat().st_size
     assert sizes["zstd"] < 0.75 * sizes["lz4"]
+
+
+def test_a_long_recording_lets_the_page_cache_go_and_reads_back_whole(tmp_path: Path) -> None:
+    """Past `LET_GO_EVERY` bytes the written part is handed back to the kernel (written back, not
+    cached): nothing of it may be lost.  On a pipe the call fails once and is not tried again."""
+    from proto_probe.mcapfile import LET_GO_EVERY, McapFile
+
+    rng = random.Random(5)
+    payloads = [rng.randbytes(60_000) for _ in range(3 * LET_GO_EVERY // 60_000)]  # incompressible
+    path = tmp_path / "long.mcap"
+    with path.open("wb") as f:
+        mcap = McapFile(f, library="test")
+        channel = mcap.register_channel("/raw/c2s", "application/octet-stream")
+        for i, p in enumerate(payloads):
+            mcap.add_message(channel, i, p, i)
+        mcap.finish()
+    assert mcap.let_go >= 3  # let go of at least twice
+    with path.open("rb") as f:
+        assert [m.data for _, _, m in make_reader(f).iter_messages(log_time_order=False)] == payloads
+    read_end, write_end = os.pipe()
+    with os.fdopen(write_end, "wb") as w, os.fdopen(read_end, "rb") as r:
+        got = bytearray()
+        reader = threading.Thread(target=lambda: got.extend(r.read()))
+        reader.start()
+        mcap = McapFile(w, library="test")
+        channel = mcap.register_channel("/raw/c2s", "application/octet-stream")
+        for i, p in enumerate(payloads):
+            mcap.add_message(channel, i, p, i)
+        mcap.finish()
+        assert mcap.let_go == 0
+        w.close()
+        reader.join(30)
+    assert bytes(got) == path.read_bytes()
 
 
 def test_a_cut_recording_reads_a_prefix_with_a_warning(tmp_path: Path, caplog: pytest.LogCaptureFixture) -> None:

@@ -24,6 +24,7 @@ whole chunk.
 
 from __future__ import annotations
 
+import os
 import queue
 import struct
 import threading
@@ -83,6 +84,8 @@ _COMPRESSORS: Final[dict[str, Callable[[], Compressor]]] = {
     "": lambda: lambda data, messages: data}
 _CHUNK_HEAD = struct.Struct("<BQQQQI")  #: opcode, record length, start time, end time, uncompressed size and CRC
 _U32, _U64 = struct.Struct("<I"), struct.Struct("<Q")
+LET_GO_EVERY: Final = 16 << 20
+KEEP_CACHED: Final = 32 << 20
 QUEUED: Final = 4  #: chunks (or other records) waiting for the writing thread before the caller waits
 #: CRC-32 of the file's records: the native one (about 5 times zlib's) when it is built
 _crc32: Final[Callable[[bytes | bytearray, int], int]] = zlib.crc32 if NATIVE is None else NATIVE.crc32
@@ -127,6 +130,8 @@ class McapFile:
         self._compress = _COMPRESSORS[compression]()
         self.chunk_size = chunk_size
         self._offset = 0
+        self.let_go = 1  #: 0: not done (not a file); else 1 + how often the written part was let go of
+        self._let_go_at = 0
         self._data_crc = 0
         self._schemas: list[Schema] = []
         self._channels: list[Channel] = []
@@ -303,6 +308,23 @@ class McapFile:
     def _write(self, data: bytes) -> None:
         self._put(lambda: self._write_now(data))
 
+    def _let_go(self) -> None:
+        """Every `LET_GO_EVERY` bytes, ask the kernel to write back and drop from its page cache what
+        was written more than `KEEP_CACHED` bytes ago: a long recording then reuses a few MiB of
+        cache instead of filling memory, where every page is a new one to allocate (on this machine
+        the file's writes took a quarter more CPU after a gigabyte without it).  Files only: on a
+        pipe, or where the call does not exist, it is not tried again."""
+        if not self.let_go or self._offset - self._let_go_at < LET_GO_EVERY:
+            return
+        self._let_go_at = self._offset
+        try:
+            self._stream.flush()
+            os.posix_fadvise(self._stream.fileno(), 0, max(0, self._offset - KEEP_CACHED), os.POSIX_FADV_DONTNEED)
+        except (AttributeError, OSError, ValueError):
+            self.let_go = 0
+            return
+        self.let_go += 1
+
     def _write_now(self, *pieces: bytes | bytearray) -> None:
         for data in pieces:
             self._stream.write(data)
@@ -346,6 +368,7 @@ class McapFile:
                 position += len(record)
                 indexes.append(record)
         self._write_now(head, compressed, b"".join(indexes))
+        self._let_go()
         self._chunk_indexes.append(ChunkIndex(
             message_start_time=start, message_end_time=end, chunk_start_offset=chunk_offset,
             chunk_length=chunk_length, message_index_offsets=offsets, message_index_length=position - chunk_offset
