@@ -312,14 +312,18 @@ class McapFile:
         """Every `LET_GO_EVERY` bytes, ask the kernel to write back and drop from its page cache what
         was written more than `KEEP_CACHED` bytes ago: a long recording then reuses a few MiB of
         cache instead of filling memory, where every page is a new one to allocate (on this machine
-        the file's writes took a quarter more CPU after a gigabyte without it).  Files only: on a
-        pipe, or where the call does not exist, it is not tried again."""
+        the file's writes took a quarter more CPU after a gigabyte without it).  Each range is asked
+        twice, `LET_GO_EVERY` apart: the first starts its writeback, the second drops it, clean by
+        then.  Files only: on a pipe, or where the call does not exist, it is not tried again."""
         if not self.let_go or self._offset - self._let_go_at < LET_GO_EVERY:
             return
         self._let_go_at = self._offset
+        end = self._offset - KEEP_CACHED
+        if end <= 0:
+            return
+        start = max(0, end - 2 * LET_GO_EVERY)
         try:
-            self._stream.flush()
-            os.posix_fadvise(self._stream.fileno(), 0, max(0, self._offset - KEEP_CACHED), os.POSIX_FADV_DONTNEED)
+            os.posix_fadvise(self._stream.fileno(), start, end - start, os.POSIX_FADV_DONTNEED)
         except (AttributeError, OSError, ValueError):
             self.let_go = 0
             return
