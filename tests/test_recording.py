@@ -173,10 +173,10 @@ def test_zstd_finds_the_payload_repeated_beyond_lz4s_window(tmp_path: Path) -> N
 def test_a_long_recording_lets_the_page_cache_go_and_reads_back_whole(tmp_path: Path) -> None:
     """Past `LET_GO_EVERY` bytes the written part is handed back to the kernel (written back, not
     cached): nothing of it may be lost.  On a pipe the call fails once and is not tried again."""
-    from proto_probe.mcapfile import LET_GO_EVERY, McapFile
+    from proto_probe.mcapfile import KEEP_CACHED, LET_GO_EVERY, McapFile
 
     rng = random.Random(5)
-    payloads = [rng.randbytes(60_000) for _ in range(3 * LET_GO_EVERY // 60_000)]  # incompressible
+    payloads = [rng.randbytes(60_000) for _ in range((KEEP_CACHED + 3 * LET_GO_EVERY) // 60_000)]  # incompressible
     path = tmp_path / "long.mcap"
     with path.open("wb") as f:
         mcap = McapFile(f, library="test")
