@@ -58,9 +58,9 @@ _MESSAGE_FIXED: Final = 2 + 4 + 8 + 8
 #: raw bytes and the JSON message) costs little the second time, where lz4's 64 KiB window misses
 #: it.  Chunks of small messages (repeated keys from message to message) get a finer search than
 #: chunks of large ones, where the repeat of each payload is most of what compression gains and a
-#: coarse search finds it as well at five times the speed (figures: docs/recorder.md).
+#: coarse search finds it nearly as well at four times the speed (figures: docs/recorder.md).
 ZSTD_LEVEL: Final = -7
-ZSTD_LEVEL_LARGE: Final = -30
+ZSTD_LEVEL_LARGE: Final = -60
 LARGE_MESSAGE: Final = 4096  #: bytes per message, on average over the chunk, from which it is "large"
 Compressor = Callable[[bytearray, int], bytes | bytearray]  #: (records, message count) -> compressed
 

@@ -46,7 +46,7 @@ from .observer import ConnStats, RecordSink
 from .trace import Direction
 
 HIGH_WATER: Final = 4 << 20  #: bytes the recorder may be behind (beyond the pipe) before the relay stops reading
-LOW_WATER: Final = 1 << 20
+LOW_WATER: Final = 3 << 20  #: ... and reads again from here (soon: the recorder goes on meanwhile)
 MAX_LAG: Final = 0.25  #: seconds the recorder may be behind before the relay stops reading
 PIPE_SIZE: Final = 1 << 20  #: asked of the kernel for the feed pipe (Linux; the default is 64 KiB)
 SEND_INTERVAL: Final = 0.01  #: batch the feed this long: one pipe write (one recorder wake-up) per batch
