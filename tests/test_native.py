@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import json
 import os
+import random
 import re
 import zlib
 from pathlib import Path
@@ -197,12 +198,12 @@ _frames = st.one_of(
 
 
 def _record(tmp_path: Path, name: str, messages: list[Message], native: bool,
-            monkeypatch: pytest.MonkeyPatch) -> list[tuple[Any, ...]]:
+            monkeypatch: pytest.MonkeyPatch, max_payload: int = 2000) -> list[tuple[Any, ...]]:
     from mcap.reader import make_reader
 
     path = tmp_path / name
     fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC)
-    config = {"profile": "rtl-22.07", "max_payload": 2000, "metadata": {}, "flush_interval": 3600.0,
+    config = {"profile": "rtl-22.07", "max_payload": max_payload, "metadata": {}, "flush_interval": 3600.0,
               "records": False, "path": str(path), "fd": fd}
     with monkeypatch.context() as m:
         if not native:
@@ -213,7 +214,7 @@ def _record(tmp_path: Path, name: str, messages: list[Message], native: bool,
         session.handle(message)
     session.end(True)
     with path.open("rb") as f:
-        reader = make_reader(f)
+        reader = make_reader(f, validate_crcs=True)
         return [(ch.topic, tuple(sorted(ch.metadata.items())), msg.sequence, msg.log_time, msg.data)
                 for _, ch, msg in reader.iter_messages(log_time_order=False)]
 
@@ -239,6 +240,24 @@ def test_fast_path_records_exactly_what_the_python_path_records(
     slow = _record(tmp_path, "python.mcap", messages, False, monkeypatch)
     fast = _record(tmp_path, "native.mcap", messages, True, monkeypatch)
     assert fast == slow
+
+
+def test_large_frames_in_large_reads_record_the_same_both_ways_with_right_crcs(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """60 kB frames in 256 KiB reads (the proxy's bulk case): chunks fill within one native call and
+    their CRCs are brought up to date as they are packed; the library's reader checks every one."""
+    rng = random.Random(9)
+    frames = [encode(0x4832, json.dumps([rng.uniform(-2000, 2000) for _ in range(3000)]).encode()[:59000]
+                     .rsplit(b",", 1)[0] + b"]") for _ in range(60)]
+    data = b"".join(frames)
+    messages = [Message(Kind.OPEN, 1, None, 1.0, b"a -> b")]
+    messages += [Message(Kind.DATA, 1, Direction.C2S, 1.0 + i / 1e4, memoryview(data[i:i + (256 << 10)]))
+                 for i in range(0, len(data), 256 << 10)]
+    messages.append(Message(Kind.CLOSE, 1, None, 9.0, b"closed"))
+    slow = _record(tmp_path, "python.mcap", messages, False, monkeypatch, max_payload=65535)
+    fast = _record(tmp_path, "native.mcap", messages, True, monkeypatch, max_payload=65535)
+    assert fast == slow
+    assert sum(1 for topic, *_ in fast if topic == "/c2s") == len(frames)
 
 
 def test_chunk_head_is_the_librarys_chunk_record() -> None:

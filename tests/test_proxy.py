@@ -126,7 +126,7 @@ def test_relay_is_byte_exact_both_ways_and_everything_is_recorded(tmp_path: Path
     # proxy writes them as received (far fewer messages than frames)
     raw: dict[str, list[bytes]] = {"c2s": [], "s2c": []}
     with rec.open("rb") as f:
-        for _, channel, message in make_reader(f).iter_messages(log_time_order=False):
+        for _, channel, message in make_reader(f, validate_crcs=True).iter_messages(log_time_order=False):
             if channel.topic.startswith("/raw/"):
                 assert channel.metadata["conn"] == "1"
                 raw[channel.metadata["dir"]].append(message.data)

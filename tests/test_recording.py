@@ -86,7 +86,7 @@ def test_the_mcap_library_reads_our_layout(tmp_path: Path) -> None:
     records = sample_records()
     path = write(tmp_path / "x.mcap", records)
     with path.open("rb") as f:
-        reader = make_reader(f)
+        reader = make_reader(f, validate_crcs=True)
         summary = reader.get_summary()
         assert summary is not None and summary.statistics is not None
         frames = [r for r in records if isinstance(r.item, Frame)]
@@ -164,7 +164,8 @@ def test_zstd_finds_the_payload_repeated_beyond_lz4s_window(tmp_path: Path) -> N
                     mcap.add_message(frames, i + j, p, i + j)
             mcap.finish()
         with path.open("rb") as f:
-            back = [m.data for _, c, m in make_reader(f).iter_messages(log_time_order=False) if c.topic == "/c2s"]
+            reader = make_reader(f, validate_crcs=True)
+            back = [m.data for _, c, m in reader.iter_messages(log_time_order=False) if c.topic == "/c2s"]
         assert back == payloads
         sizes[compression] = path.stat().st_size
     assert sizes["zstd"] < 0.75 * sizes["lz4"]
@@ -186,7 +187,8 @@ def test_a_long_recording_lets_the_page_cache_go_and_reads_back_whole(tmp_path: 
         mcap.finish()
     assert mcap.let_go >= 3  # let go of at least twice
     with path.open("rb") as f:
-        assert [m.data for _, _, m in make_reader(f).iter_messages(log_time_order=False)] == payloads
+        reader = make_reader(f, validate_crcs=True)
+        assert [m.data for _, _, m in reader.iter_messages(log_time_order=False)] == payloads
     read_end, write_end = os.pipe()
     with os.fdopen(write_end, "wb") as w, os.fdopen(read_end, "rb") as r:
         got = bytearray()

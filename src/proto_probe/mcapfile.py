@@ -84,11 +84,12 @@ _COMPRESSORS: Final[dict[str, Callable[[], Compressor]]] = {
     "": lambda: lambda data, messages: data}
 _CHUNK_HEAD = struct.Struct("<BQQQQI")  #: opcode, record length, start time, end time, uncompressed size and CRC
 _U32, _U64 = struct.Struct("<I"), struct.Struct("<Q")
+CRC_STEP: Final = 64 << 10  #: the chunk's CRC is brought up to date every this many bytes packed
 LET_GO_EVERY: Final = 16 << 20
 KEEP_CACHED: Final = 32 << 20
 QUEUED: Final = 4  #: chunks (or other records) waiting for the writing thread before the caller waits
 #: CRC-32 of the file's records: the native one (about 5 times zlib's) when it is built
-_crc32: Final[Callable[[bytes | bytearray, int], int]] = zlib.crc32 if NATIVE is None else NATIVE.crc32
+_crc32: Final[Callable[[bytes | bytearray | memoryview, int], int]] = zlib.crc32 if NATIVE is None else NATIVE.crc32
 
 
 _INDEX_ENTRY = struct.Struct("<QQ")  #: log time, offset of the message in the chunk's records
@@ -130,6 +131,8 @@ class McapFile:
         self._compress = _COMPRESSORS[compression]()
         self.chunk_size = chunk_size
         self._offset = 0
+        self._chunk_crc = 0  #: CRC of the chunk in progress up to `_crc_at`
+        self._crc_at = 0
         self.let_go = 1  #: 0: not done (not a file); else 1 + how often the written part was let go of
         self._let_go_at = 0
         self._data_crc = 0
@@ -193,8 +196,18 @@ class McapFile:
         index += _INDEX_ENTRY.pack(log_time, len(chunk))
         chunk += _MESSAGE.pack(Opcode.MESSAGE, _MESSAGE_FIXED + len(data), channel, sequence, log_time, log_time)
         chunk += data
+        if len(chunk) - self._crc_at >= CRC_STEP:
+            self._crc_tail()
         if len(chunk) >= self.chunk_size:
             self._finish_chunk()
+
+    def _crc_tail(self) -> None:
+        """The chunk's CRC over what was packed since the last time, while it is still in the cache
+        (the writing thread would read it from memory again)."""
+        chunk = self._chunk
+        if self._crc_at < len(chunk):
+            self._chunk_crc = _crc32(memoryview(chunk)[self._crc_at:], self._chunk_crc)
+            self._crc_at = len(chunk)
 
     def add_frames(self, data: bytes | memoryview, pos: int, table: bytearray, raw_channel: int, max_payload: int,
                    log_time: int, sequence: int) -> tuple[int, int, int, int]:
@@ -213,6 +226,8 @@ class McapFile:
                 self.chunk_size)
             if count:
                 self._times(log_time)
+                if len(self._chunk) - self._crc_at >= CRC_STEP:
+                    self._crc_tail()
             total += count
             if status != NATIVE.FULL:
                 return pos, total, status, command
@@ -351,15 +366,18 @@ class McapFile:
         if self._first_time is None or start < self._first_time:
             self._first_time = start
         self._last_time = max(self._last_time, end)
+        self._crc_tail()
+        crc = self._chunk_crc
         self._chunk = bytearray()
+        self._chunk_crc = self._crc_at = 0
         self._index = [None] + [bytearray() for _ in self._channels]
-        self._put(lambda: self._write_chunk(data, index, start, end, messages))
+        self._put(lambda: self._write_chunk(data, index, start, end, messages, crc))
 
     def _write_chunk(self, data: bytearray, index: list[bytearray | None], start: int, end: int,
-                     messages: int) -> None:
+                     messages: int, crc: int) -> None:
         compression = self._compression
         compressed = self._compress(data, messages)
-        head = chunk_head(start, end, len(data), _crc32(data, 0), compression, len(compressed))
+        head = chunk_head(start, end, len(data), crc, compression, len(compressed))
         chunk_offset = self._offset
         chunk_length = len(head) + len(compressed)
         indexes = []
