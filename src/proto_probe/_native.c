@@ -424,20 +424,21 @@ static const unsigned char *number_run(const unsigned char *s, const unsigned ch
         int lead = D == ~0ULL ? 64 : __builtin_ctzll(~D);
         if (run + lead > MAX_INT_DIGITS) break;
         if (bad) break;
-        int depth = rel, ok = 1;
+        int last = C ? 63 - __builtin_clzll(C) : -1; /* the block's last ',' */
+        int depth = rel, at_last = rel, ok = 1;
         for (uint64_t b = O | X; b; b &= b - 1) {
-            if ((O >> __builtin_ctzll(b)) & 1) {
+            int i = __builtin_ctzll(b);
+            if ((O >> i) & 1) {
                 if (++depth > room) ok = 0;
             } else if (--depth < floor) {
                 ok = 0;
             }
+            if (i < last) at_last = depth; /* the depth at the ',' */
         }
         if (!ok) break;
-        if (C) {
-            int c = 63 - __builtin_clzll(C);
-            uint64_t below = (1ULL << c) - 1;
-            resume = s + c + 1;
-            resume_rel = rel + __builtin_popcountll(O & below) - __builtin_popcountll(X & below);
+        if (last >= 0) {
+            resume = s + last + 1;
+            resume_rel = at_last;
         }
         rel = depth;
         run = D == ~0ULL ? run + 64 : __builtin_clzll(~D);
