@@ -125,7 +125,7 @@ def test_check_cli_on_sim_recordings(cli: CliRunner, clean_files: tuple[Path, Pa
 @pytest.mark.parametrize("fault", ["", "copy-noop", "bad-reply-crc", "close-on-malformed", "split-replies"])
 def test_recorded_through_the_proxy(fault: str, tmp_path: Path) -> None:
     """The same session recorded by the recording proxy between client and sim."""
-    from proto_probe.proxy import running_proxy
+    from proto_probe.proxythread import running_proxy
 
     faults = (fault,) if fault else ()
     path = tmp_path / "proxy.mcap"

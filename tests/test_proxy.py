@@ -18,7 +18,7 @@ from mcap.reader import make_reader
 
 from conftest import CliRunner
 from proto_probe.frame import DecodeError, Frame, encode
-from proto_probe.proxy import RunningProxy, running_proxy
+from proto_probe.proxythread import RunningProxy, running_proxy
 from proto_probe.recording import read_mcap
 from proto_probe.trace import ConnEvent, Direction, Record, decode_stream
 from tcppeers import Peer, echo, mixed_stream, recv_exact, reset, send_chunked, start_proxy_cli, upstream

@@ -29,7 +29,7 @@ from proto_probe.frame import (
     Truncated,
     encode,
 )
-from proto_probe.proxy import running_proxy
+from proto_probe.proxythread import running_proxy
 from proto_probe.recording import McapWriter, mcap_metadata, read_mcap, to_ns
 from proto_probe.sim.server import running_sim
 from proto_probe.trace import ConnEvent, Direction, Record, decode_stream

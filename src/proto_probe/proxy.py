@@ -17,8 +17,9 @@ Connection semantics, as TCP has them:
 - Flow control: a side that cannot take more data pauses reading from the other; a recorder
   that falls behind pauses reading from every side (nothing is dropped, memory is bounded).
 
-`Relay` is the asyncio core; `running_proxy()` runs one in a background thread (tests, and
-whatever needs a proxy in-process); `serve()` is what ``proto-probe proxy`` runs.
+`Relay` is the asyncio core; `serve()` is what ``proto-probe proxy`` runs (and what
+`proxythread.running_proxy()` runs in a background thread, for tests and whatever needs a
+proxy in-process).
 """
 
 from __future__ import annotations
@@ -29,15 +30,12 @@ import importlib
 import os
 import socket
 import struct
-import threading
 import time
-from collections.abc import Callable, Coroutine, Iterator
-from dataclasses import dataclass
+from collections.abc import Callable, Coroutine
 from pathlib import Path
 from typing import cast
 
-from .catalog import Profile, load_profile
-from .errors import UsageError
+from .catalog import Profile
 from .feed import Pin
 from .observer import ConnStats, ProxyStats, RecordSink
 from .recorder import Recorder, RecorderConfig
@@ -46,7 +44,7 @@ from .trace import Direction
 
 C2S, S2C = Direction.C2S, Direction.S2C
 Address = tuple[str, int]
-__all__ = ["ProxyStats", "RecordSink", "Relay", "RunningProxy", "running_proxy", "serve"]
+__all__ = ["ProxyStats", "RecordSink", "Relay", "new_event_loop", "serve"]
 
 #: why a side is not being read (a bit each)
 PEER_FULL, RECORDER_BEHIND, CONNECTING = 1, 2, 4
@@ -383,72 +381,3 @@ async def serve(listen: Address, upstream: Address, record: Path | None, profile
     finally:
         await relay.stop()
     return relay.stats
-
-
-@dataclass
-class RunningProxy:
-    host: str
-    port: int
-    relay: Relay
-
-    @property
-    def stats(self) -> ProxyStats:
-        return self.relay.stats
-
-
-@contextlib.contextmanager
-def running_proxy(upstream: Address, record: Path | str | None = None, *, listen: Address = ("127.0.0.1", 0),
-                  profile: Profile | None = None, sinks: list[RecordSink] | None = None,
-                  log: Callable[[str], None] = _quiet, connect_timeout: float = 5.0,
-                  max_payload: int | None = None) -> Iterator[RunningProxy]:
-    """A proxy running in a background thread for the duration of the ``with`` block."""
-    profile = profile or load_profile()
-    loop = new_event_loop()
-    ready = threading.Event()
-    holder: dict[str, object] = {}
-
-    async def main() -> None:
-        stop = asyncio.Event()
-        holder["stop"] = stop
-
-        def started(relay: Relay) -> None:
-            holder["relay"] = relay
-            ready.set()
-
-        try:
-            await serve(listen, upstream, None if record is None else Path(record), profile, stop=stop, log=log,
-                        sinks=sinks, started=started, connect_timeout=connect_timeout, max_payload=max_payload)
-        except BaseException as exc:
-            holder["error"] = exc
-            ready.set()
-            raise
-
-    thread = threading.Thread(target=lambda: _run(loop, main()), name="proto-probe-proxy", daemon=True)
-    thread.start()
-    ready.wait(10)
-    if "error" in holder or "relay" not in holder:
-        thread.join(5)
-        error = holder.get("error")
-        if isinstance(error, UsageError):
-            raise UsageError(str(error))
-        if isinstance(error, OSError):
-            raise UsageError(f"cannot listen on {addr_text(listen)}: {error.strerror or error}")
-        raise RuntimeError(f"proxy did not start: {error!r}")
-    relay = holder["relay"]
-    assert isinstance(relay, Relay)
-    try:
-        yield RunningProxy(relay.address[0], relay.address[1], relay)
-    finally:
-        stop = holder["stop"]
-        assert isinstance(stop, asyncio.Event)
-        loop.call_soon_threadsafe(stop.set)
-        thread.join(10)
-
-
-def _run(loop: asyncio.AbstractEventLoop, coro: Coroutine[object, object, None]) -> None:
-    asyncio.set_event_loop(loop)
-    try:
-        with contextlib.suppress(BaseException):  # the caller sees the error through ``holder``
-            loop.run_until_complete(coro)
-    finally:
-        loop.close()
