@@ -176,14 +176,17 @@ class Recorder:
 
     def data(self, t: float, conn: int, direction: Direction, data: bytes) -> None:
         if self.failed is None:
-            self._batch.append(feed.head(Kind.DATA, conn, direction, t, len(data)))
-            self._batch.append(data)
-            self._batch_size += len(data)
-            self._count += 1
-            if self._batch_size >= SEND_NOW:
-                self._send()
-            elif self._timer is None:
-                self._timer = asyncio.get_running_loop().call_later(SEND_INTERVAL, self._send)
+            self._queue(len(data), feed.head(Kind.DATA, conn, direction, t, len(data)), data)
+
+    def _queue(self, size: int, *pieces: bytes) -> None:
+        """One message of ``size`` bytes of data into the batch, which goes soon (at once if it is big)."""
+        self._batch.extend(pieces)
+        self._batch_size += size
+        self._count += 1
+        if self._batch_size >= SEND_NOW:
+            self._send()
+        elif self._timer is None:
+            self._timer = asyncio.get_running_loop().call_later(SEND_INTERVAL, self._send)
 
     def buffer(self) -> memoryview:
         """Where the relay's next read goes: room in the shared buffer, or else the spare buffer."""
@@ -226,16 +229,10 @@ class Recorder:
         self._ring.take(room[0], n, message, pin)
         self._in_ring.append((message, n))
         self._in_ring_bytes += n
-        self._batch.append(feed.shared(conn, direction, t, room[0], n))
-        self._batch_size += n
-        self._count += 1
         if self._in_ring_bytes >= HIGH_WATER and not self._ring_full:
             self._ring_full = True
             self._hold(True)
-        if self._batch_size >= SEND_NOW:
-            self._send()
-        elif self._timer is None:
-            self._timer = asyncio.get_running_loop().call_later(SEND_INTERVAL, self._send)
+        self._queue(n, feed.shared(conn, direction, t, room[0], n))
 
     def unpinned(self) -> None:
         """A pin was let go: its regions may be free now."""
