@@ -477,23 +477,18 @@ value:
 #endif
     switch (*s) {
     case '{':
+    case '[': {
+        unsigned char close = *s == '{' ? '}' : ']';
         s = skip_ws(s + 1, e);
-        if (s < e && *s == '}') {
+        if (s < e && *s == close) {
             s++;
             goto after;
         }
         if (depth == MAX_DEPTH) return 0;
-        stack[depth++] = '}';
-        goto key;
-    case '[':
-        s = skip_ws(s + 1, e);
-        if (s < e && *s == ']') {
-            s++;
-            goto after;
-        }
-        if (depth == MAX_DEPTH) return 0;
-        stack[depth++] = ']';
+        stack[depth++] = close;
+        if (close == '}') goto key;
         goto value;
+    }
     case '"':
         s = json_string(s + 1, e);
         break;

@@ -134,7 +134,7 @@ class FeedReader:
                 break
             if kind == Kind.SHARED:
                 out.append(self._message(kind, conn, code, t, view[pos + size:end]))
-            else:
+            else:  # (`_message` inlined: the recorder's hot loop)
                 out.append(Message(kind, conn, _BY_CODE[code], t, view[pos + size:end]))
             pos = end
         self._rest = data[pos:]
@@ -202,9 +202,6 @@ class Ring:
         regions = self._regions
         while regions and regions[0][2] <= acknowledged and (regions[0][3] is None or not regions[0][3].held):
             regions.popleft()
-
-    def clear(self) -> None:
-        self._regions.clear()
 
 
 def reply(*fields: Any) -> bytes:
