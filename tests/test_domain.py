@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from typing import Any
 
@@ -88,20 +89,14 @@ def test_a_typo_is_an_error_at_load(change: dict[str, Any], match: str) -> None:
         parse_domain(data, PROFILE)
 
 
-def test_a_malformed_domain_file_is_a_usage_error(tmp_path: Any, monkeypatch: pytest.MonkeyPatch) -> None:
-    from proto_probe import domain
-
-    folder = tmp_path / "conformance" / "broken"
-    folder.mkdir(parents=True)
+def test_a_malformed_domain_file_is_a_usage_error(tmp_path: Any) -> None:
+    folder = tmp_path / "broken"
+    folder.mkdir()
     (folder / "domain.yaml").write_text(yaml.safe_dump({"requests": {"0x4801": {"fields": {"nope": {"maximum": 1}}}}}))
-    monkeypatch.setattr(domain, "load_profile", lambda name: PROFILE.__class__(
-        "broken", "", folder, PROFILE.messages, PROFILE.settings))
-    domain._load.cache_clear()
-    try:
-        with pytest.raises(UsageError, match=r"domain\.yaml: 0x4801 nope: no such field"):
-            domain.load_domain("broken")
-    finally:
-        domain._load.cache_clear()
+    broken = dataclasses.replace(PROFILE, name="broken", folder=folder)
+    with pytest.raises(UsageError, match=r"domain\.yaml: 0x4801 nope: no such field"):
+        load_domain(broken)
+    assert load_domain(dataclasses.replace(PROFILE, name="bare", folder=tmp_path)).commands == {}
 
 
 # -- what lies outside --------------------------------------------------------------------------

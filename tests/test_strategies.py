@@ -148,8 +148,10 @@ def test_invalid_values_shrink_to_the_boundary() -> None:
 
 
 def test_unsupported_keywords_fail_loudly() -> None:
-    with pytest.raises(UnsupportedSchema, match="pattern"):
-        from_schema({"type": "string", "pattern": "^a"})
+    with pytest.raises(UnsupportedSchema, match="uniqueItems"):
+        from_schema({"type": "array", "uniqueItems": True})
+    with pytest.raises(UnsupportedSchema, match="multipleOf"):
+        from_schema({"type": "number", "multipleOf": 0.5})
     with pytest.raises(UnsupportedSchema, match="required but not described"):
         from_schema({"type": "object", "required": ["x"]})
 

@@ -296,8 +296,12 @@ robustness:
     - {case: empty-payload, send: 0x4812}
   # requests breaking exactly one location of their schema (wrong type, out of range, not in the
   # enum, a required field left out, an undocumented field, too few or too many items); the robot
-  # and conveyor ids are never broken; robot-moving commands are never sent here
-  values: {per_command: 2, max_cases: 48}
+  # and conveyor ids are never broken; robot-moving commands are never sent here.  out_of_domain:
+  # requests the schema allows with one value outside the domain of valid input (domain.yaml: an
+  # encoder limit beyond 2**53, an angle without a finite degree twin, a minimum above its
+  # maximum); what the controller does with them is undocumented (it may store, clamp or ignore
+  # them), so the model forgets the group they set and only the ROBUST-* warnings apply
+  values: {per_command: 2, max_cases: 48, out_of_domain: 2}
   # shared rules that still judge the exchanges of a robustness case (others are about our own
   # deliberately broken frames and are listed in the case's log instead of reported)
   shared_rules_kept: [CONN-CLOSED-ON-MALFORMED]

@@ -3,7 +3,9 @@
 Each example starts from a known controller state (the plan's reset sequence on every touched
 conveyor), draws a swarm (the subset of request kinds it may use, so that deep workflows are
 reached instead of being drowned by every other request), then runs requests whose payloads
-come from the catalog's schemas (`strategies`), with the touched ids only.  Preconditions follow
+come from the catalog's schemas narrowed to the profile's domain of valid input (domain.yaml,
+`strategies.within_domain`: every error finding stands on input the controller had to accept),
+with the touched ids only.  Preconditions follow
 behavior.md's workflows: sensor calibration only with sensor identification, a calibration point
 recorded at most once per attempt, 0x4837 right after a 0x4831, robot motion only when allowed.
 
@@ -32,7 +34,7 @@ from .catalog import hexword
 from .certify_driver import Driver, Sent
 from .certify_plan import Plan, Request, ordered
 from .findings import Finding
-from .strategies import from_schema, pinned, private_storage
+from .strategies import pinned, private_storage, within_domain
 
 
 class ConformanceFailure(AssertionError):
@@ -74,7 +76,8 @@ class Explorer:
         for m in profile:
             for name in m.conveyor_fields:
                 pins[name] = list(ids.conveyors)
-        self.strategies = {k: from_schema(pinned(profile.messages[k].schema, pins)) for k in self.kinds}
+        domain = plan.domain
+        self.strategies = {k: within_domain(domain, k, pinned(profile.messages[k].schema, pins)) for k in self.kinds}
         self.result = ExplorationResult()
         self._known: set[Any] = set()
         self._triggers: set[Any] = set()

@@ -16,6 +16,7 @@ from typing import Any, Literal
 import yaml
 
 from .catalog import Profile, hexword, load_profile
+from .domain import Domain, load_domain
 from .errors import UsageError
 from .findings import Severity
 
@@ -92,6 +93,8 @@ class ModelPlan:
     teach: Teach
     rel_tol: float = 1e-6
     abs_tol: float = 1e-6
+    #: the domain of valid input: a set outside it leaves its group unknown (domain.yaml)
+    domain: Domain | None = None
 
     @property
     def by_set(self) -> Mapping[int, Group]:
@@ -147,6 +150,8 @@ class RobustnessPlan:
     framing: tuple[FramingCase, ...]
     per_command: int
     max_cases: int
+    #: requests valid against their schema with one value outside the domain, per command
+    out_of_domain: int
     shared_rules_kept: frozenset[str]
     read_only: frozenset[int]
 
@@ -166,6 +171,11 @@ class Plan:
 
     def rule(self, rule_id: str) -> CertifyRule:
         return self.rules[rule_id]
+
+    @property
+    def domain(self) -> Domain:
+        """The profile's domain of valid input (what valid mode draws from)."""
+        return self.model.domain if self.model.domain is not None else load_domain(self.profile)
 
     def affected(self, command: int) -> list[Group]:
         """The stored groups a request of this command may change (read back to check it did right)."""
@@ -350,7 +360,7 @@ def _plan(profile: Profile, data: Mapping[str, Any]) -> Plan:
         model=ModelPlan(groups, {k: tuple(v) for k, v in effects.items()},
                         (int(model["copy"]["command"]), model["copy"]["src"], model["copy"]["dst"]),
                         int(model["clear"]), _calibration(model["calibration"]), _teach(model["teach"], groups),
-                        float(tol.get("rel", 1e-6)), float(tol.get("abs", 1e-6))),
+                        float(tol.get("rel", 1e-6)), float(tol.get("abs", 1e-6)), load_domain(profile)),
         sensor_calibration=frozenset(int(c) for c in workflow.get("sensor_calibration", ())),
         sensor_identification=(workflow["sensor_identification"]["group"],
                                tuple(workflow["sensor_identification"]["path"].split(".")),
@@ -365,6 +375,7 @@ def _plan(profile: Profile, data: Mapping[str, Any]) -> Plan:
                                       dict(c.get("payload", {})), c.get("text"), c.get("hex"),
                                       int(c.get("cut", 0)), int(c.get("length", 0))) for c in rob["framing"]),
             per_command=int(rob["values"]["per_command"]), max_cases=int(rob["values"]["max_cases"]),
+            out_of_domain=int(rob["values"].get("out_of_domain", 0)),
             shared_rules_kept=frozenset(rob.get("shared_rules_kept", ())),
             read_only=frozenset(int(c) for c in rob.get("read_only", ()))),
     )

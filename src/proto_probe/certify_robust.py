@@ -7,7 +7,12 @@ What is sent (every case built from the plan, through the safety gate):
   built from a read-only inquiry of the touched ids;
 - value cases: for every non-moving request, requests breaking one location of its schema
   (wrong type, out of range, not in the enum, a required field left out, an undocumented field,
-  too few or too many items), never the robot or conveyor ids, drawn from ``--seed``.
+  too few or too many items), never the robot or conveyor ids, drawn from ``--seed``;
+- out-of-domain cases: requests the schema allows with one value outside the profile's domain
+  of valid input (domain.yaml: an encoder limit beyond 2**53, an angle with no finite degree
+  twin, a minimum above its maximum).  They are sent as ordinary requests: the model forgets the
+  group they set (the controller may store, clamp or ignore them, undocumented), so only
+  the connection and answering checks apply, as warnings.
 
 Before the cases every stored group of every touched conveyor is set to valid values and read
 back; after each case a probe shows the controller still answers (a second probe tells a lost
@@ -33,7 +38,7 @@ from .client import json_bytes
 from .findings import Finding
 from .frame import SYNC, Frame, encode
 from .safety import Gate
-from .strategies import broken_at, from_schema, mutation_sites, pinned, private_storage
+from .strategies import broken_at, from_schema, mutation_sites, pinned, private_storage, within_domain
 from .trace import ConnEvent, Direction, Record
 
 _NO_SYNC = bytes(b for b in range(256) if b != SYNC[0])
@@ -47,6 +52,8 @@ class Case:
     data: bytes | None = None  #: raw bytes (framing cases)
     payload: Any = None  #: an invalid request payload (value cases)
     replies: tuple[int, ...] = ()  #: what answering the case as if valid looks like
+    #: valid against its schema, with a value outside the domain (sent as an ordinary request)
+    outside: bool = False
 
 
 @dataclass
@@ -113,6 +120,7 @@ def drawn_values(plan: Plan, ids: Ids, gate: Gate, seed_value: int) -> tuple[lis
     cases: list[Case] = []
     setup: list[Request] = []
     rob = plan.robustness
+    domain = plan.domain
     sensor_set, sensor_on = plan.sensor_setting
 
     @settings(max_examples=1, database=None, phases=[Phase.generate], derandomize=False, deadline=None,
@@ -136,12 +144,25 @@ def drawn_values(plan: Plan, ids: Ids, gate: Gate, seed_value: int) -> tuple[lis
         if len(cases) > rob.max_cases:
             keep = sorted(data.draw(st.permutations(range(len(cases))))[:rob.max_cases])
             cases[:] = [cases[i] for i in keep]
+        for m in targets:
+            if m.command not in domain or not rob.out_of_domain:
+                continue
+            inside = data.draw(within_domain(domain, m.command, pinned(m.schema, pins)))
+            breaches = list(domain.breaches(m.command, inside))
+            order = data.draw(st.permutations(range(len(breaches)))) if breaches else []
+            for i in order[:rob.out_of_domain]:
+                doc, what = breaches[i]
+                doc = ordered(doc, m.schema)
+                gate.check(m.command, json_bytes(doc))
+                cases.append(Case(f"{m.hex} with {what} (outside the domain)", m.command,
+                                  doc.get("conveyorID", ids.conveyor), payload=doc, outside=True))
         for group in plan.model.groups.values():
             if group.set is None:
                 continue
             spec = profile.messages[group.set]
             for conveyor in ids.conveyors:
-                doc = data.draw(from_schema(pinned(spec.schema, {**pins, "conveyorID": [conveyor]})))
+                schema = pinned(spec.schema, {**pins, "conveyorID": [conveyor]})
+                doc = data.draw(within_domain(domain, group.set, schema))
                 if group.set == sensor_set:  # so that the sensor position set after it is in order
                     doc = merged(doc, sensor_on)
                 setup.append(Request(group.set, ordered(doc, spec.schema)))
@@ -196,6 +217,10 @@ class Robustness:
         conn = d.client.conn
         if case.data is not None:
             sent = d.send_raw(case.data, case.name)
+        elif case.outside:
+            assert case.command is not None
+            answer = d.request(Request(case.command, case.payload)).answer
+            sent = [] if answer is None else [answer.request]
         else:
             assert case.command is not None
             sent = d.send_invalid(case.command, case.payload)

@@ -21,7 +21,6 @@ import math
 import re
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
-from functools import cache
 from typing import Any, Final
 
 import yaml
@@ -300,12 +299,19 @@ def _subschema(schema: Any, path: Path) -> dict[str, Any] | None:
 
 def load_domain(profile: Profile | str) -> Domain:
     """The domain of a profile (empty without ``domain.yaml``); UsageError when it is malformed."""
-    return _load(profile if isinstance(profile, str) else profile.name)
+    if isinstance(profile, str):
+        profile = load_profile(profile)
+    key = (profile.name, str(profile.folder))
+    found = _LOADED.get(key)
+    if found is None:
+        found = _LOADED[key] = _load(profile)
+    return found
 
 
-@cache
-def _load(name: str) -> Domain:
-    profile = load_profile(name)
+_LOADED: dict[tuple[str, str], Domain] = {}
+
+
+def _load(profile: Profile) -> Domain:
     path = profile.data_file(DOMAIN_FILE)
     if not path.is_file():
         return Domain(profile)

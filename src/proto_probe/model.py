@@ -11,8 +11,9 @@ have said.  It tracks, for each touched conveyor of the one robot certify drives
 - the defaults each conveyor showed right after its first clear (what 0x4836 resets to).
 
 Where behavior.md leaves something open (what 0x4820 clears exactly, the taught poses after a
-copy, ...), the model forgets and learns the value again at the next inquiry: it asserts only
-what is documented, and that stored data reads the same twice (a warning: inferred).
+copy, a set with a value outside the domain of valid input, ...), the model forgets and learns
+the value again at the next inquiry: it asserts only what is documented, and that stored data
+reads the same twice (a warning: inferred).
 """
 
 from __future__ import annotations
@@ -126,7 +127,14 @@ class ControllerModel:
         if ex.command == plan.clear:
             self._clear(conveyor, state, ex)
         if ex.command in self._by_set:
-            self._set(state, self._by_set[ex.command], ex)
+            group = self._by_set[ex.command]
+            domain = plan.domain
+            if domain is not None and domain.outside(ex.command, ex.payload):
+                # outside the domain of valid input: the controller may have stored, clamped or
+                # ignored it (undocumented), so the group is learnt again at the next inquiry
+                self._forget(state, group, ex)
+            else:
+                self._set(state, group, ex)
         if ex.command in self._by_inquire:
             out += self._inquire(conveyor, state, self._by_inquire[ex.command], ex)
         out += self._calibration(state, ex)

@@ -5,14 +5,20 @@
 instance location fails, e.g. one property out of range), for the certifier's robustness phase.
 
 Supported keywords: ``type`` (a name or a list), ``enum``, ``const``, ``minimum``, ``maximum``,
-``exclusiveMinimum``, ``exclusiveMaximum``, ``properties``, ``required``,
-``additionalProperties``, ``prefixItems``, ``items``, ``minItems``, ``maxItems``, ``anyOf`` and
-``oneOf``; annotations (``title``, ``description``, ``examples``, ...) are ignored.  Any other
-keyword raises `UnsupportedSchema`, so a profile that needs more fails loudly, not silently.
+``exclusiveMinimum``, ``exclusiveMaximum``, ``multipleOf`` (whole multiples), ``pattern``,
+``maxLength``, ``properties``, ``required``, ``additionalProperties``, ``prefixItems``, ``items``,
+``minItems``, ``maxItems``, ``anyOf`` and ``oneOf``; annotations (``title``, ``description``,
+``examples``, ...) are ignored.  Any other keyword raises `UnsupportedSchema`, so a profile that
+needs more fails loudly, not silently.
 
 Values are JSON-ready: integers within int64, floats finite, strings UTF-8 encodable, objects
 with their properties in schema order (the order the certifier sends them in).  Everything
-shrinks towards simple values: 0, 0.0, False, the first enum member, the lower bound.
+shrinks towards simple values: 0, 0.0, False, the first enum member, the lower bound.  A bounded
+number also takes its edges (the bounds themselves, 0) and integral values spelled as floats
+(5.0), as JSON writers do.
+
+``within_domain(domain, command, schema)`` is the certifier's valid mode: schema ∩ the profile's
+domain of valid input (`domain.Domain`), edges included.
 """
 
 from __future__ import annotations
@@ -29,6 +35,8 @@ from typing import Any, Final
 from hypothesis import strategies as st
 from jsonschema import Draft202012Validator
 
+from .domain import Domain
+
 INT64_MIN: Final = -(2**63)
 INT64_MAX: Final = 2**63 - 1
 MAX_STRING: Final = 24  #: longest generated string (no catalog string has a documented limit)
@@ -37,8 +45,9 @@ MAX_EXTRA_ITEMS: Final = 4  #: items generated beyond prefixItems when an array'
 ANNOTATIONS: Final = frozenset({"$schema", "$id", "$comment", "title", "description", "examples",
                                 "default", "deprecated", "readOnly", "writeOnly"})
 SUPPORTED: Final = ANNOTATIONS | {"type", "enum", "const", "minimum", "maximum", "exclusiveMinimum",
-                                  "exclusiveMaximum", "properties", "required", "additionalProperties",
-                                  "prefixItems", "items", "minItems", "maxItems", "anyOf", "oneOf"}
+                                  "exclusiveMaximum", "multipleOf", "pattern", "maxLength", "properties",
+                                  "required", "additionalProperties", "prefixItems", "items", "minItems",
+                                  "maxItems", "anyOf", "oneOf"}
 JSON_TYPES: Final = ("null", "boolean", "integer", "number", "string", "array", "object")
 
 Path = tuple[str | int, ...]
@@ -118,12 +127,14 @@ def _typed(schema: Mapping[str, Any], t: str, where: Path) -> st.SearchStrategy[
     if t == "boolean":
         return st.booleans()
     if t == "integer":
+        if "multipleOf" in schema:
+            return _multiples(schema, as_floats=False)
         lo, hi = integer_bounds(schema)
-        return st.integers(lo, hi)
+        return st.one_of(st.integers(lo, hi), *_edges(schema, lo, hi))
     if t == "number":
         return _numbers(schema)
     if t == "string":
-        return st.text(st.characters(codec="utf-8", exclude_categories=("Cs", "Cc")), max_size=MAX_STRING)
+        return _strings(schema)
     if t == "array":
         return _arrays(schema, where)
     if t == "object":
@@ -148,16 +159,61 @@ def integer_bounds(schema: Mapping[str, Any]) -> tuple[int, int]:
 
 
 def _numbers(schema: Mapping[str, Any]) -> st.SearchStrategy[Any]:
+    if "multipleOf" in schema:
+        return _multiples(schema, as_floats=True)
     lo = schema.get("minimum", schema.get("exclusiveMinimum"))
     hi = schema.get("maximum", schema.get("exclusiveMaximum"))
     floats = st.floats(lo, hi, allow_nan=False, allow_infinity=False,
                        exclude_min="exclusiveMinimum" in schema, exclude_max="exclusiveMaximum" in schema)
     # JSON numbers are written with or without a fraction (the spec's own examples mix 66 and 10.0)
     try:
-        ints = st.integers(*integer_bounds(schema))
+        ilo, ihi = integer_bounds(schema)
     except UnsupportedSchema:
-        return floats
-    return st.one_of(floats, ints)
+        return st.one_of(floats, *_edges(schema, None, None))
+    ints = st.integers(ilo, ihi)
+    return st.one_of(floats, ints, ints.map(float), *_edges(schema, None, None))
+
+
+def _edges(schema: Mapping[str, Any], lo: int | None, hi: int | None) -> list[st.SearchStrategy[Any]]:
+    """The edges of a bounded number: its inclusive bounds and 0 when inside, as int and float
+    spellings for a number (a strategy list: empty when the schema has no bound)."""
+    low = schema.get("minimum") if lo is None else lo
+    high = schema.get("maximum") if hi is None else hi
+    if "minimum" not in schema and "maximum" not in schema and lo is None and hi is None:
+        return []
+    values = [v for v in (low, high) if v is not None]
+    if (low is None or low <= 0) and (high is None or high >= 0) and \
+            schema.get("exclusiveMinimum", -math.inf) < 0 < schema.get("exclusiveMaximum", math.inf):
+        values.append(0)
+    if "integer" not in _types(schema):
+        values += [float(v) for v in values if float(v) == v]
+    unique = list(dict.fromkeys((type(v), v) for v in values))
+    return [st.sampled_from([v for _, v in unique])] if unique else []
+
+
+def _multiples(schema: Mapping[str, Any], *, as_floats: bool) -> st.SearchStrategy[Any]:
+    """Whole multiples of ``multipleOf`` within the bounds (a domain's integral numbers), written
+    as integers and, for a number, as floats too (5.0) where the float is exact."""
+    m = schema["multipleOf"]
+    if not isinstance(m, int) or isinstance(m, bool) or m < 1:
+        raise UnsupportedSchema(f"multipleOf {m!r}: only whole multiples are supported")
+    lo, hi = integer_bounds(schema)
+    klo, khi = -(-lo // m), hi // m
+    if klo > khi:
+        raise UnsupportedSchema(f"no multiple of {m} in [{lo}, {hi}]")
+    ints = st.integers(klo, khi).map(lambda k: k * m)
+    edges = [k * m for k in (klo, khi, 0) if klo <= k <= khi]
+    if not as_floats:
+        return st.one_of(ints, st.sampled_from(edges))
+    exact = [float(v) for v in edges if float(v) == v]
+    return st.one_of(ints, ints.filter(lambda v: float(v) == v).map(float), st.sampled_from(edges + exact))
+
+
+def _strings(schema: Mapping[str, Any]) -> st.SearchStrategy[str]:
+    longest = min(MAX_STRING, int(schema.get("maxLength", MAX_STRING)))
+    if "pattern" in schema:
+        return st.from_regex(str(schema["pattern"]), fullmatch=True).filter(lambda s: len(s) <= longest)
+    return st.text(st.characters(codec="utf-8", exclude_categories=("Cs", "Cc")), max_size=longest)
 
 
 def _arrays(schema: Mapping[str, Any], where: Path) -> st.SearchStrategy[list[Any]]:
@@ -209,6 +265,14 @@ def pinned(schema: Mapping[str, Any], pins: Mapping[str, Sequence[Any]]) -> dict
         if name in props:
             props[name] = {"enum": list(values)}
     return {**schema, "properties": props}
+
+
+def within_domain(domain: Domain, command: int, schema: Mapping[str, Any]) -> st.SearchStrategy[Any]:
+    """Values valid against ``schema`` and inside ``domain`` for ``command``: the certifier's valid
+    mode, the domain's edges (its bounds, 0, integral floats) included."""
+    return (from_schema(domain.narrowed(command, schema))
+            .map(partial(domain.arrange, command))
+            .filter(partial(domain.inside, command)))
 
 
 # -- invalid values -----------------------------------------------------------------------------

@@ -16,6 +16,7 @@ from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
+from ..domain import Domain
 from ..messages import Message, identity, is_int
 from .registry import RuleConfigError, _command
 
@@ -149,8 +150,10 @@ class Known:
 class ParameterModel:
     """Follows, request by request, what each parameter group of each conveyor holds."""
 
-    def __init__(self, config: ModelConfig) -> None:
+    def __init__(self, config: ModelConfig, domain: Domain | None = None) -> None:
         self.config = config
+        #: the domain of valid input: a set outside it leaves its groups unknown
+        self.domain = domain
         self._known: dict[tuple[Key, str], Known] = {}
         self._by_set: dict[int, list[Group]] = {}
         self._by_change: dict[int, list[Group]] = {}
@@ -185,12 +188,13 @@ class ParameterModel:
                 else:  # the controller's reaction to a malformed clear is undocumented
                     self._known.pop((key, g.name), None)
             return
+        inside = self.domain is None or self.domain.inside(command, msg.payload)
         for g in self._by_set.get(command, ()):
             if key is None:
                 continue
-            if msg.valid:
+            if msg.valid and inside:
                 self._known[(key, g.name)] = Known(g.extract(msg.payload), "set", (msg.seq,))
-            else:  # the controller's reaction to a malformed set is undocumented
+            else:  # the reaction to a malformed set, or one outside the domain, is undocumented
                 self._known.pop((key, g.name), None)
         for g in self._by_change.get(command, ()):
             if key is not None:

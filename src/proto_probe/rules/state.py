@@ -3,7 +3,9 @@ inquiry returns; angles in radians and their degree twins agree.
 
 State is one controller's, keyed by (robot, conveyorID) and shared by every connection of the
 capture.  An inquiry whose group was never set (nor copied, nor cleared) in the capture is "not
-checked": a capture that starts mid-session proves nothing either way.  Each inquiry's valid
+checked": a capture that starts mid-session proves nothing either way; so is one after a set
+with a value outside the profile's domain of valid input (domain.yaml: the controller may have
+stored, clamped or ignored it, undocumented).  Each inquiry's valid
 reply then becomes the known state, so one defect is reported once, at the first inquiry
 after the request that should have changed it.
 """
@@ -16,6 +18,7 @@ from dataclasses import dataclass
 from typing import Any, ClassVar
 
 from ..catalog import hexword
+from ..domain import load_domain
 from ..findings import Finding
 from ..messages import Message, is_int
 from ..session import Answered, PairEvent
@@ -40,7 +43,7 @@ class _ModelRule(Rule):
         super().__init__(spec, ctx)
         only = self.params["groups"]
         self.config = model_config(ctx.definitions.get("parameters", {}), None if only is None else list(only))
-        self.model = ParameterModel(self.config)
+        self.model = ParameterModel(self.config, load_domain(ctx.profile))
         self.by_inquiry = self.config.by_inquiry()
         self.require_listed(self.config.commands)
         #: inquiry seq -> what the model knew when it was sent (replies are judged against it)
