@@ -3,18 +3,26 @@
 from __future__ import annotations
 
 import dataclasses
+import functools
+import json
 import math
 from typing import Any
 
 import pytest
 import yaml
+from hypothesis import HealthCheck, Phase, given, settings
 
+import traces
 from proto_probe.catalog import load_profile
+from proto_probe.certify_plan import Ids, build_request, load_plan
 from proto_probe.domain import DomainConfigError, degrees_finite, load_domain, parse_domain
 from proto_probe.errors import UsageError
+from proto_probe.model import ControllerModel, Exchange
+from proto_probe.strategies import within_domain
 
 PROFILE = load_profile()
 DOMAIN = load_domain(PROFILE)
+PLAN = load_plan(PROFILE)
 
 
 def example(command: int) -> dict[str, Any]:
@@ -160,3 +168,130 @@ def test_every_breach_of_an_inside_payload_is_outside_and_schema_valid() -> None
         for payload, what in breaches:
             assert DOMAIN.outside(command, payload), (spec.hex, what)
             assert spec.validate(payload) == [], (spec.hex, what)
+
+
+# -- valid mode draws from schema ∩ domain ------------------------------------------------------
+
+REQUESTS = [m for m in PROFILE if m.kind == "request"]
+ROUND_TRIP = settings(max_examples=80, derandomize=True, deadline=None, database=None,
+                      suppress_health_check=list(HealthCheck))
+
+
+@pytest.mark.parametrize("spec", REQUESTS, ids=lambda m: m.hex)
+def test_every_valid_mode_value_is_inside_the_domain_and_the_schema(spec: Any) -> None:
+    @ROUND_TRIP
+    @given(within_domain(DOMAIN, spec.command, spec.schema))
+    def check(value: Any) -> None:
+        assert spec.validate(value) == [], value
+        assert DOMAIN.outside(spec.command, value) == [], value
+        json.dumps(value, allow_nan=False)
+
+    check()
+
+
+def _leaf(doc: Any, path: str) -> Any:
+    for p in path.split("."):
+        doc = doc[int(p) if p.isdigit() else p]
+    return doc
+
+
+@functools.cache
+def drawn(command: int) -> list[Any]:
+    """Values valid mode draws for a command (generation only: no shrinking)."""
+    out: list[Any] = []
+
+    @settings(ROUND_TRIP, max_examples=400, phases=[Phase.generate])
+    @given(within_domain(DOMAIN, command, PROFILE.messages[command].schema))
+    def collect(value: Any) -> None:
+        out.append(value)
+
+    collect()
+    return out
+
+
+@pytest.mark.parametrize(("command", "path", "wanted"), [
+    (0x4801, "conveyor.maxEncoderVal", 2**53),
+    (0x4801, "conveyor.minEncoderVal", -(2**53)),
+    (0x4801, "compensation.encoderVal", 0),
+    (0x4801, "conveyor.encoderResolution", 1.0e-6),
+    (0x483A, "pos.3", math.pi),
+    (0x483A, "pos.4", -math.pi),
+    (0x483A, "delayDetectTime", 86400),
+    (0x4830, "position.trackRangeXMax", 1.0e6),
+    (0x4804, "detectSrc.DI_capturePos", 4096),
+])
+def test_the_domains_edges_are_drawn(command: int, path: str, wanted: Any) -> None:
+    assert any(_leaf(v, path) == wanted for v in drawn(command))
+
+
+def test_integral_numbers_are_also_drawn_as_floats() -> None:
+    values = drawn(0x4801)
+    assert any(isinstance(x := v["conveyor"]["maxEncoderVal"], float) and x.is_integer() and abs(x) > 1
+               for v in values)
+    assert any(isinstance(x := v["conveyor"]["speed"], float) and x.is_integer() and x > 1 for v in values)
+    assert all(float(v["compensation"]["encoderVal"]).is_integer() for v in values)
+
+
+# -- check: a set outside the domain leaves its group unknown -----------------------------------
+
+WAIT = traces.payload(0x483A)
+
+
+@pytest.mark.parametrize(("path", "value"), [("pos.3", 1e16), ("pos.5", -1.5e308), ("delayDetectTime", -1.0)])
+def test_state_after_an_out_of_domain_set_is_not_checked(path: str, value: Any) -> None:
+    tr = traces.Trace()
+    tr.request(0x483A, WAIT)
+    tr.request(0x483A, with_value(WAIT, path, value))  # the controller ignores it
+    tr.request(0x483B, traces.ident())
+    tr.reply(0x483C, traces.waitpoint_reply(WAIT))
+    findings, engine = tr.run()
+    assert [f for f in findings if f.rule.startswith("STATE-")] == []
+    assert engine.coverage.rules["STATE-SET-INQUIRE"]["not_checked"] == 1
+    # the same reply after an inside set that it does not return is a finding
+    tr = traces.Trace()
+    tr.request(0x483A, with_value(WAIT, "pos.3", 1.0))
+    tr.request(0x483B, traces.ident())
+    tr.reply(0x483C, traces.waitpoint_reply(WAIT))
+    assert traces.found(tr.check()) == {("STATE-SET-INQUIRE", "0x483A")}
+
+
+def test_an_encoder_limit_beyond_int64_is_not_judged_either_way() -> None:
+    stored = traces.payload(0x4801)
+    huge = with_value(stored, "conveyor.maxEncoderVal", 2**70)
+    for reply in (stored, huge):  # ignored, or stored as sent
+        tr = traces.Trace()
+        tr.request(0x4801, huge)
+        tr.request(0x4802, traces.ident())
+        tr.reply(0x4803, traces.conveyor_reply(reply))
+        findings, engine = tr.run()
+        assert [f for f in findings if f.rule == "STATE-SET-INQUIRE"] == [], findings
+        assert engine.coverage.rules["STATE-SET-INQUIRE"]["not_checked"] == 1
+
+
+# -- certify's model forgets the group ----------------------------------------------------------
+
+def test_the_model_forgets_a_group_set_outside_the_domain() -> None:
+    model = ControllerModel(PLAN.model, 1, (1,))
+    wait = {**WAIT, "robot": 1, "conveyorID": 1}
+    reply = traces.waitpoint_reply(wait)
+    assert model.apply(Exchange(0x483A, wait, frames=(1,))) == []
+    assert model.apply(Exchange(0x483A, with_value(wait, "pos.3", -1.5e308), frames=(2,))) == []
+    assert model.apply(Exchange(0x483B, traces.ident(), 0x483C, reply, (3, 4))) == []  # ignored: fine
+    assert model.apply(Exchange(0x483A, with_value(wait, "pos.0", 1e7), frames=(5,))) == []
+    stored = traces.waitpoint_reply(with_value(wait, "pos.0", 1e7))
+    assert model.apply(Exchange(0x483B, traces.ident(), 0x483C, stored, (6, 7))) == []  # stored: fine too
+    # an inside set is judged again
+    assert model.apply(Exchange(0x483A, with_value(wait, "pos.0", 5.0), frames=(8,))) == []
+    [m] = model.apply(Exchange(0x483B, traces.ident(), 0x483C, reply, (9, 10)))
+    assert m.rule == "MODEL-SET-INQUIRE"
+
+
+def test_scenario_and_reset_requests_are_inside_the_domain() -> None:
+    ids = Ids(1, (1, 2))
+    steps = [*PLAN.reset, *PLAN.robustness.probes, *(s for sc in PLAN.scenarios for s in sc.steps)]
+    for step in steps:
+        if step.command is None:
+            continue
+        request = build_request(step, ids, PROFILE)
+        if request is not None:
+            assert DOMAIN.outside(request.command, request.payload) == [], (hex(request.command), request.payload)
