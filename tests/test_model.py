@@ -12,7 +12,8 @@ import pytest
 
 from proto_probe.catalog import load_profile
 from proto_probe.certify_plan import load_plan
-from proto_probe.model import ControllerModel, Exchange, Mismatch, differences
+from proto_probe.model import ControllerModel, Exchange, Mismatch
+from proto_probe.numeric import Difference, differences
 
 PROFILE = load_profile()
 PLAN = load_plan(PROFILE).model
@@ -244,7 +245,7 @@ def test_identification_type_follows_sets_and_copies() -> None:
     ({"a": 1e9}, {"a": 1e9 + 10000}, [(("a",), 1e9, 1e9 + 10000)]),
 ])
 def test_differences(expected: Any, actual: Any, diffs: list[Any]) -> None:
-    assert differences(expected, actual, PLAN.rel_tol, PLAN.abs_tol) == diffs
+    assert differences(expected, actual, PLAN.tolerance) == [Difference(*d) for d in diffs]
 
 
 def test_the_model_is_written_from_the_spec_not_from_the_sim() -> None:

@@ -103,8 +103,7 @@ model:
   # and 7, y for 3 and 4, z for 5 and 6); 0x4830 persists it into posToMove[t-1]
   teach: {command: 0x4833, persist: 0x4830, group: range, poses: position.posToMove, field: type,
           value: value, coordinate: {1: 0, 2: 0, 3: 1, 4: 1, 5: 2, 6: 2, 7: 0}}
-  # number comparison: |a - b| <= max(rel * max(|a|, |b|), abs) (controllers print doubles their own way)
-  tolerance: {rel: 1.0e-6, abs: 1.0e-6}
+  # numbers compare within rules.yaml's parameters.tolerance (the one tolerance of stored numbers)
 
 # Exploration: which requests a workflow allows when (behavior.md "Workflows the spec names").
 workflow:

@@ -23,7 +23,7 @@ parameters:
   copy: {command: 0x4835, src: srcConveyorID, dst: dstConveyorID}
   clear: 0x4836
   # numbers read back equal what was written within max(abs, rel * magnitude): controllers may
-  # store doubles as floats
+  # store doubles as floats.  The one tolerance of stored numbers: certify's model reads it too.
   tolerance: {abs: 1.0e-6, rel: 1.0e-6}
   groups:
     conveyor:
@@ -331,11 +331,15 @@ rules:
     messages: [0x480F, 0x4817, 0x481D, 0x483C, 0x483E]
     description: >
       A field without Deg is in radians and its ...Deg twin is the same quantity in degrees:
-      angles agree within angle_deg (modulo 360), lengths (x, y, z) are equal within linear.
-      Entries beyond the documented six (0x483C's 7th) are not compared.
+      angles agree by either standard conversion (x*180/pi or math.degrees) within rel of their
+      magnitude, or, below 1e15 degrees, within angle_deg modulo 360; a degree twin that is
+      infinite because the conversion overflows agrees. Lengths (x, y, z) are equal within
+      max(linear, rel * magnitude). Entries beyond the documented six (0x483C's 7th) are not
+      compared.
     params:
       angle_deg: 0.01
       linear: 0.001
+      rel: 1.0e-6
       twins:
         0x480F: [{rad: userFrame, deg: userFrameDeg, linear: [0, 1, 2], angular: [3, 4, 5]}]
         0x4817: [{rad: sensorPos, deg: sensorPosDeg, linear: [X, Y, Z], angular: [A, B, C]}]

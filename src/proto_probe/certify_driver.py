@@ -20,7 +20,8 @@ from .certify_plan import Expect, Ids, Plan, Request, build_request
 from .client import Answer, Client, NotConnected, TargetUnreachable, header_command, json_bytes
 from .findings import Coverage, Finding, Severity
 from .frame import DecodeError, Frame, PayloadError, parse_payload
-from .model import ControllerModel, Exchange, differences
+from .model import ControllerModel, Exchange
+from .numeric import differences, summarize
 from .safety import Gate
 from .trace import Record
 
@@ -249,10 +250,9 @@ class Driver:
             return [self.finding("SCENARIO-EXPECT", request.command,
                                  f"{name} expected {hexword(expect.reply)}, got {got}", answer.frames, severity)]
         if expect.payload is not None and answer.outcome == "answered":
-            tol = self.plan.model
-            diffs = differences(dict(expect.payload), answer.payload, tol.rel_tol, tol.abs_tol)
+            diffs = differences(dict(expect.payload), answer.payload, self.plan.model.tolerance)
             if diffs:
-                shown = "; ".join(f"{'.'.join(map(str, p))}: expected {_js(e)}, got {_js(a)}" for p, e, a in diffs)
+                shown = summarize(diffs, len(diffs))
                 return [self.finding("SCENARIO-EXPECT", request.command,
                                      f"{name} answered {hexword(expect.reply or 0)} with {shown}", answer.frames,
                                      severity)]
@@ -326,6 +326,3 @@ def _payload(record: Record) -> str:
         return json_bytes(parse_payload(item)[0]).decode("utf-8", "replace")
     return ""
 
-
-def _js(value: Any) -> str:
-    return json_bytes(value).decode("utf-8", "replace") if value is not None else "null"

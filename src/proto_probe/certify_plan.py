@@ -18,6 +18,8 @@ import yaml
 from .catalog import Profile, hexword, load_profile
 from .errors import UsageError
 from .findings import Severity
+from .numeric import DEFAULT_TOLERANCE, Tolerance, tolerance
+from .rules.registry import load_rules_file, rules_path
 
 PLAN_FILE = "certify.yaml"
 DottedPath = tuple[str, ...]
@@ -90,8 +92,8 @@ class ModelPlan:
     clear: int
     calibration: Calibration
     teach: Teach
-    rel_tol: float = 1e-6
-    abs_tol: float = 1e-6
+    #: how far a number read back may lie from the one expected (rules.yaml parameters.tolerance)
+    tolerance: Tolerance = DEFAULT_TOLERANCE
 
     @property
     def by_set(self) -> Mapping[int, Group]:
@@ -320,12 +322,14 @@ def _load_plan(name: str) -> Plan:
         raise UsageError(f"profile {profile.name!r} has no certification plan ({path})")
     try:
         data = yaml.safe_load(path.read_text(encoding="utf-8"))
-        return _plan(profile, data)
+        # stored numbers compare as check's STATE rules compare them: one tolerance, in rules.yaml
+        shared = load_rules_file(rules_path(profile))[1].get("parameters") or {}
+        return _plan(profile, data, tolerance(shared.get("tolerance")))
     except (OSError, yaml.YAMLError, KeyError, TypeError, ValueError) as exc:
         raise UsageError(f"certification plan of {profile.name!r} is malformed ({path}): {exc}") from exc
 
 
-def _plan(profile: Profile, data: Mapping[str, Any]) -> Plan:
+def _plan(profile: Profile, data: Mapping[str, Any], tol: Tolerance = DEFAULT_TOLERANCE) -> Plan:
     rules = {r["id"]: CertifyRule(r["id"], r["severity"], r.get("section", ""), r.get("description", ""),
                                   r.get("same_as")) for r in data["rules"]}
     for r in rules.values():
@@ -341,7 +345,8 @@ def _plan(profile: Profile, data: Mapping[str, Any]) -> Plan:
         learn = (e["learn"]["group"], tuple(e["learn"]["fields"])) if "learn" in e else None
         effects.setdefault(int(e["command"]), []).append(
             Effect(int(e["command"]), tuple(e.get("forget", ())), learn))
-    tol = model.get("tolerance", {})
+    if "tolerance" in model:
+        raise ValueError("model.tolerance is rules.yaml's parameters.tolerance (one tolerance for check and certify)")
     workflow = data.get("workflow", {})
     rob = data["robustness"]
     plan = Plan(
@@ -350,7 +355,7 @@ def _plan(profile: Profile, data: Mapping[str, Any]) -> Plan:
         model=ModelPlan(groups, {k: tuple(v) for k, v in effects.items()},
                         (int(model["copy"]["command"]), model["copy"]["src"], model["copy"]["dst"]),
                         int(model["clear"]), _calibration(model["calibration"]), _teach(model["teach"], groups),
-                        float(tol.get("rel", 1e-6)), float(tol.get("abs", 1e-6))),
+                        tol),
         sensor_calibration=frozenset(int(c) for c in workflow.get("sensor_calibration", ())),
         sensor_identification=(workflow["sensor_identification"]["group"],
                                tuple(workflow["sensor_identification"]["path"].split(".")),

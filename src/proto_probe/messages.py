@@ -16,6 +16,7 @@ import orjson
 
 from .catalog import MessageSpec, Profile, SchemaIssue, hexword
 from .frame import Frame, PayloadError, PayloadNotJson, parse_payload
+from .numeric import as_int
 from .trace import Direction, Record
 from .validation import SchemaChecker
 
@@ -79,18 +80,19 @@ class Message:
 
 
 def is_int(value: Any) -> bool:
+    """Strictly an int (not a bool, not ``1.0``); identifiers are read with `numeric.as_int`."""
     return isinstance(value, int) and not isinstance(value, bool)
 
 
 def identity(payload: Any, conveyor_field: str = "conveyorID") -> tuple[int, int] | None:
+    """(robot, conveyor) when the payload carries both as integral numbers (``1.0`` is 1)."""
     if not isinstance(payload, dict):
         return None
-    robot = payload.get("robot")
-    conveyor = payload.get(conveyor_field)
-    if (isinstance(robot, int) and isinstance(conveyor, int)
-            and not isinstance(robot, bool) and not isinstance(conveyor, bool)):
-        return robot, conveyor
-    return None
+    robot = as_int(payload.get("robot"))
+    conveyor = as_int(payload.get(conveyor_field))
+    if robot is None or conveyor is None:
+        return None
+    return robot, conveyor
 
 
 class MessageReader:

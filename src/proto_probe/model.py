@@ -25,11 +25,10 @@ from typing import Any
 
 from .catalog import hexword
 from .certify_plan import DottedPath, Group, ModelPlan
+from .numeric import Difference, Path, as_float, as_int, differences, render, summarize
 
 MAX_EVIDENCE = 24  #: frames kept as evidence of one expectation
 MAX_SHOWN = 3  #: differing fields spelled out in one message
-
-Path = tuple[str | int, ...]
 
 
 @dataclass(frozen=True, slots=True)
@@ -112,15 +111,15 @@ class ControllerModel:
 
     def apply(self, ex: Exchange) -> list[Mismatch]:
         """Update the expected state with one exchange; the mismatches it shows."""
-        if not isinstance(ex.payload, dict) or ex.payload.get("robot", self.robot) != self.robot:
+        if not isinstance(ex.payload, dict) or as_int(ex.payload.get("robot", self.robot)) != self.robot:
             return []
         plan = self.plan
         out: list[Mismatch] = []
         if ex.command == plan.copy[0]:
             self._copy(ex)
             return out
-        conveyor = ex.payload.get("conveyorID")
-        state = self.conveyors.get(conveyor) if isinstance(conveyor, int) else None
+        conveyor = as_int(ex.payload.get("conveyorID"))
+        state = None if conveyor is None else self.conveyors.get(conveyor)
         if state is None or conveyor is None:
             return out
         if ex.command == plan.clear:
@@ -152,7 +151,7 @@ class ControllerModel:
     def _inquire(self, conveyor: int, state: _Conveyor, group: Group, ex: Exchange) -> list[Mismatch]:
         if not ex.answered or ex.reply_command != group.reply:
             return []
-        key = ex.payload.get(group.key) if group.key else None
+        key = as_int(ex.payload.get(group.key)) if group.key else None
         observed = _without({f: ex.reply[f] for f in group.fields if f in ex.reply}, group.live)
         slot = state.slots.get((group.name, key))
         learnt = _Expectation("MODEL-STABLE", group.reply, f"as read by {hexword(group.inquire)} before", ex.frames)
@@ -161,7 +160,7 @@ class ControllerModel:
                 self.defaults[(conveyor, group.name)] = _without(observed, group.uncertain)
             state.slots[(group.name, key)] = _Slot(observed, learnt)
             return []
-        diffs = differences(slot.pattern, observed, self.plan.rel_tol, self.plan.abs_tol)
+        diffs = differences(slot.pattern, observed, self.plan.tolerance)
         state.slots[(group.name, key)] = _Slot(observed, learnt)
         found = _report(hexword(group.reply), slot, diffs, ex.frames) if diffs else []
         failed = {m.rule for m in found}
@@ -170,7 +169,7 @@ class ControllerModel:
         return found
 
     def _forget(self, state: _Conveyor, group: Group, ex: Exchange) -> None:
-        key = ex.payload.get(group.key) if group.key else None
+        key = as_int(ex.payload.get(group.key)) if group.key else None
         for k in list(state.slots):
             if k[0] == group.name and (key is None or k[1] == key):
                 del state.slots[k]
@@ -186,7 +185,7 @@ class ControllerModel:
 
     def _copy(self, ex: Exchange) -> None:
         _, src_key, dst_key = self.plan.copy
-        src, dst = ex.payload.get(src_key), ex.payload.get(dst_key)
+        src, dst = as_int(ex.payload.get(src_key)), as_int(ex.payload.get(dst_key))
         if src not in self.conveyors or dst not in self.conveyors or src == dst:
             return
         source, target = self.conveyors[src], self.conveyors[dst]
@@ -222,7 +221,7 @@ class ControllerModel:
 
     def _calibration(self, state: _Conveyor, ex: Exchange) -> list[Mismatch]:
         cal = self.plan.calibration
-        point = ex.payload.get(cal.field)
+        point = as_int(ex.payload.get(cal.field))
         if ex.command == cal.cancel:
             state.points, state.points_frames = set(), ex.frames
         elif ex.command == cal.record and state.points is not None and point in cal.points:
@@ -252,7 +251,7 @@ class ControllerModel:
             for key, point in sorted(cal.status.items()):
                 got = status.get(key)
                 if isinstance(got, bool) and got != (point in state.points):
-                    problems.append(f"status.{key} {_js(got)} but point {point} is "
+                    problems.append(f"status.{key} {render(got)} but point {point} is "
                                     f"{'recorded' if point in state.points else 'not recorded'}")
         if not problems:
             self.checks["MODEL-CALC"] += 1
@@ -268,9 +267,12 @@ class ControllerModel:
         for point in sorted(cal.points):
             slot = state.slots.get((cal.readback, point))
             pattern = None if slot is None else slot.pattern
-            if not isinstance(pattern, dict) or not all(_is_number(pattern.get(k)) for k in cal.xy):
+            if not isinstance(pattern, dict):
                 return False
-            xy.append((float(pattern[cal.xy[0]]), float(pattern[cal.xy[1]])))
+            x, y = as_float(pattern.get(cal.xy[0])), as_float(pattern.get(cal.xy[1]))
+            if x is None or y is None or not (math.isfinite(x) and math.isfinite(y)):
+                return False
+            xy.append((x, y))
         (ax, ay), (bx, by), (cx, cy) = xy[:3]
         area2 = abs((bx - ax) * (cy - ay) - (by - ay) * (cx - ax))
         scale = max(abs(v) for p in xy for v in p) or 1.0
@@ -282,10 +284,10 @@ class ControllerModel:
         teach = self.plan.teach
         if ex.command != teach.command:
             return
-        limit = ex.payload.get(teach.field)
+        limit = as_int(ex.payload.get(teach.field))
         value = ex.reply.get(teach.value) if ex.answered else None
-        if limit in teach.coordinate:
-            state.taught[limit] = value if _is_number(value) else None
+        if limit is not None and limit in teach.coordinate:
+            state.taught[limit] = value if as_float(value) is not None else None
             state.taught_frames = _cap(state.taught_frames + ex.frames)
         slot = state.slots.get((teach.group, None))
         if slot is not None and slot.pattern is not None:
@@ -319,73 +321,22 @@ class ControllerModel:
         state.taught, state.taught_exact, state.taught_frames = {}, True, ()
 
 
-# -- comparison ---------------------------------------------------------------------------------
+# -- reporting ---------------------------------------------------------------------------------
 
-def differences(expected: Any, actual: Any, rel: float, abs_: float, path: Path = ()) -> list[tuple[Path, Any, Any]]:
-    """Where ``actual`` disagrees with the pattern ``expected``.
-
-    A pattern object lists only the fields it asserts; a pattern list asserts a prefix; a pattern
-    object with integer keys asserts list entries by index.  Values of another JSON type than
-    expected, and fields absent from ``actual``, are left to the schema rules (not reported here).
-    """
-    if isinstance(expected, dict):
-        if all(isinstance(k, int) for k in expected) and isinstance(actual, list):
-            items: Iterable[tuple[Any, Any]] = ((k, v) for k, v in expected.items() if k < len(actual))
-        elif isinstance(actual, dict):
-            items = ((k, v) for k, v in expected.items() if k in actual)
-        else:
-            return []
-        out: list[tuple[Path, Any, Any]] = []
-        for k, v in items:
-            out += differences(v, actual[k], rel, abs_, (*path, k))
-        return out
-    if isinstance(expected, list):
-        if not isinstance(actual, list):
-            return []
-        return [d for i, v in enumerate(expected[:len(actual)])
-                for d in differences(v, actual[i], rel, abs_, (*path, i))]
-    if _is_number(expected):
-        if not _is_number(actual):
-            return []
-        tol = max(rel * max(abs(expected), abs(actual)), abs_)
-        return [] if abs(expected - actual) <= tol else [(path, expected, actual)]
-    if type(expected) is not type(actual):
-        return []
-    return [] if expected == actual else [(path, expected, actual)]
-
-
-def _report(reply: str, slot: _Slot, diffs: list[tuple[Path, Any, Any]], frames: tuple[int, ...]) -> list[Mismatch]:
-    by_reason: dict[_Expectation, list[tuple[Path, Any, Any]]] = {}
+def _report(reply: str, slot: _Slot, diffs: list[Difference], frames: tuple[int, ...]) -> list[Mismatch]:
+    by_reason: dict[_Expectation, list[Difference]] = {}
     for d in diffs:
         reason = slot.because
         for prefix, part in slot.parts.items():
-            if d[0][:len(prefix)] == prefix:
+            if d.path[:len(prefix)] == prefix:
                 reason = part
         by_reason.setdefault(reason, []).append(d)
     out = []
     for reason, ds in by_reason.items():
-        shown = "; ".join(f"{_dotted(p)}: expected {_js(e)}, got {_js(a)}" for p, e, a in ds[:MAX_SHOWN])
-        more = f" (and {len(ds) - MAX_SHOWN} more)" if len(ds) > MAX_SHOWN else ""
-        out.append(Mismatch(reason.rule, reason.command, f"{reply} differs from {reason.why}: {shown}{more}",
+        shown = summarize(ds, MAX_SHOWN)
+        out.append(Mismatch(reason.rule, reason.command, f"{reply} differs from {reason.why}: {shown}",
                             _cap(reason.frames + frames)))
     return out
-
-
-def _is_number(v: Any) -> bool:
-    return isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
-
-
-def _js(v: Any) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    return "null" if v is None else repr(v)
-
-
-def _dotted(path: Path) -> str:
-    out = ""
-    for p in path:
-        out += f"[{p}]" if isinstance(p, int) else (f".{p}" if out else p)
-    return out or "(payload)"
 
 
 def _cap(frames: tuple[int, ...]) -> tuple[int, ...]:

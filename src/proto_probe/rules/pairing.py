@@ -13,7 +13,7 @@ from typing import Any, ClassVar
 
 from ..catalog import hexword
 from ..findings import Finding
-from ..messages import is_int
+from ..numeric import as_int
 from ..session import Answered, Corrupted, Late, PairEvent, TimedOut, Unanswered, Unsolicited, WrongReply
 from .registry import Rule, RuleContext, RuleSpec, _command, rule_kind
 
@@ -106,8 +106,8 @@ class Echo(_PairRule):
         wrong = []
         compared = 0
         for name in self.fields.get(request.command, self.base):
-            sent, got = request.get(name), reply.get(name)
-            if not (is_int(sent) and is_int(got)):
+            sent, got = as_int(request.get(name)), as_int(reply.get(name))
+            if sent is None or got is None:
                 continue  # a field the reply does not carry (or a type error: REPLY-SCHEMA's)
             compared += 1
             if sent != got:

@@ -1,36 +1,26 @@
-"""What the controller stores per (robot, conveyorID): parameter groups, comparison with tolerance.
+"""What the controller stores per (robot, conveyorID): parameter groups and the model following them.
 
 A *parameter group* is data (rules.yaml ``parameters.groups``): the set command that stores it
 (if any), the inquiry and reply that read it back, its top-level fields and the live fields that
 are masked (they change on their own, e.g. ``conveyor.encoderValue``).  The `ParameterModel`
 follows, from the requests and replies it is shown, what each group of each conveyor should
 hold and where that knowledge came from (a set, a copy, a clear, or an observed reply).  Each
-state rule owns one model, so a rule that fails cannot corrupt another's view.
+state rule owns one model, so a rule that fails cannot corrupt another's view.  Values are
+compared by the one numeric policy (`proto_probe.numeric`), with ``parameters.tolerance``.
 """
 
 from __future__ import annotations
 
-import json
-import math
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
-from ..messages import Message, identity, is_int
+from ..messages import Message, identity
+from ..numeric import Path, Tolerance, differences, tolerance
 from .registry import RuleConfigError, _command
 
 Key = tuple[int, int]  #: (robot, conveyorID)
 Origin = Literal["set", "reply", "copy", "clear"]
-Path = tuple[str | int, ...]
-
-
-@dataclass(frozen=True, slots=True)
-class Tolerance:
-    abs: float = 1e-6
-    rel: float = 1e-6
-
-    def close(self, a: float, b: float) -> bool:
-        return abs(a - b) <= max(self.abs, self.rel * max(abs(a), abs(b)))
 
 
 @dataclass(frozen=True, slots=True)
@@ -69,13 +59,6 @@ def _without(value: Any, path: Path) -> Any:
 def parse_path(text: str) -> Path:
     """``conveyor.encoderValue`` -> ('conveyor', 'encoderValue'); numeric parts are list indexes."""
     return tuple(int(p) if p.isdigit() else p for p in text.split("."))
-
-
-def format_path(path: Path) -> str:
-    out = ""
-    for part in path:
-        out += f"[{part}]" if isinstance(part, int) else (f".{part}" if out else part)
-    return out
 
 
 @dataclass(frozen=True)
@@ -124,14 +107,13 @@ def model_config(data: Mapping[str, Any], only: Sequence[str] | None = None) -> 
             raise RuleConfigError(f"unknown parameter group(s) {', '.join(missing)}")
     copy = data.get("copy") or {}
     clear = data.get("clear")
-    tol = data.get("tolerance") or {}
     return ModelConfig(
         groups=groups,
         copy_command=None if not copy else _command(copy["command"], "copy command"),
         copy_src=str(copy.get("src", "srcConveyorID")),
         copy_dst=str(copy.get("dst", "dstConveyorID")),
         clear_command=None if clear is None else _command(clear, "clear command"),
-        tolerance=Tolerance(float(tol.get("abs", 1e-6)), float(tol.get("rel", 1e-6))),
+        tolerance=tolerance(data.get("tolerance")),
     )
 
 
@@ -226,76 +208,3 @@ class ParameterModel:
 
     def unknown(self, key: Key, group: Group) -> None:
         self._known.pop((key, group.name), None)
-
-
-@dataclass(frozen=True, slots=True)
-class Difference:
-    path: Path
-    expected: Any
-    actual: Any
-
-    def __str__(self) -> str:
-        where = format_path(self.path) or "(payload)"
-        if self.actual is _MISSING:
-            return f"{where}: expected {_show(self.expected)}, missing"
-        return f"{where}: expected {_show(self.expected)}, got {_show(self.actual)}"
-
-
-class _Missing:
-    def __repr__(self) -> str:
-        return "missing"
-
-
-_MISSING: Any = _Missing()
-
-
-def _show(value: Any) -> str:
-    """A value as JSON spells it (true, null, 2.5, "text", [1, 2])."""
-    return json.dumps(value, ensure_ascii=False)
-
-
-def differences(expected: Any, actual: Any, tol: Tolerance, path: Path = ()) -> list[Difference]:
-    """Where ``actual`` does not hold ``expected``: every expected leaf must be there and equal.
-
-    Objects: every expected key is compared, extra keys in ``actual`` are ignored (undocumented
-    fields are another rule's business).  Lists: the first ``len(expected)`` entries are
-    compared; a longer actual list is fine (0x483C's undocumented 7th entry).  Numbers compare
-    within the tolerance; a boolean equals only a boolean.
-    """
-    if isinstance(expected, dict):
-        if not isinstance(actual, dict):
-            return [Difference(path, expected, actual)]
-        out: list[Difference] = []
-        for k, v in expected.items():
-            if k not in actual:
-                out.append(Difference((*path, k), v, _MISSING))
-            else:
-                out.extend(differences(v, actual[k], tol, (*path, k)))
-        return out
-    if isinstance(expected, list):
-        if not isinstance(actual, list):
-            return [Difference(path, expected, actual)]
-        out = []
-        for i, v in enumerate(expected):
-            if i >= len(actual):
-                out.append(Difference((*path, i), v, _MISSING))
-            else:
-                out.extend(differences(v, actual[i], tol, (*path, i)))
-        return out
-    if _is_number(expected) and _is_number(actual):
-        return [] if tol.close(float(expected), float(actual)) else [Difference(path, expected, actual)]
-    if type(expected) is not type(actual) and not (_is_number(expected) and _is_number(actual)):
-        return [Difference(path, expected, actual)]
-    return [] if expected == actual else [Difference(path, expected, actual)]
-
-
-def _is_number(value: Any) -> bool:
-    return (is_int(value) or isinstance(value, float)) and not (isinstance(value, float) and math.isnan(value))
-
-
-def summarize(diffs: Iterable[Difference], limit: int = 4) -> str:
-    items = list(diffs)
-    text = "; ".join(str(d) for d in items[:limit])
-    if len(items) > limit:
-        text += f"; and {len(items) - limit} more"
-    return text

@@ -10,17 +10,17 @@ after the request that should have changed it.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
 from ..catalog import hexword
 from ..findings import Finding
-from ..messages import Message, is_int
+from ..messages import Message
+from ..numeric import Tolerance, as_float, degrees_agree, differences, render, summarize, to_degrees
 from ..session import Answered, PairEvent
 from ..trace import ConnEvent, Direction, Record
-from .params import Group, Key, Known, ParameterModel, Tolerance, differences, model_config, summarize
+from .params import Group, Key, Known, ParameterModel, model_config
 from .registry import Rule, RuleConfigError, RuleContext, RuleSpec, _command, rule_kind
 
 _NOT_ASKED: Any = object()
@@ -225,19 +225,15 @@ def _at(container: Any, index: str | int) -> Any:
     return None
 
 
-def _number(value: Any) -> float | None:
-    if is_int(value) or isinstance(value, float):
-        return float(value)
-    return None
-
-
 @rule_kind("deg-rad-twins")
 class DegRadTwins(Rule):
     """A field without ``Deg`` is in radians and its ``...Deg`` twin is the same quantity in
-    degrees: angles agree within ``angle_deg`` (modulo 360), lengths are equal within ``linear``."""
+    degrees: angles agree by either standard conversion within ``rel`` of their magnitude, or
+    (below `numeric.MODULO_LIMIT` degrees) within ``angle_deg`` modulo 360; lengths are equal
+    within ``linear`` (or ``rel`` of their magnitude).  See `numeric.degrees_agree`."""
 
     DIRECTIONS: ClassVar[frozenset[Direction]] = frozenset({Direction.S2C})
-    PARAMS: ClassVar[Mapping[str, Any]] = {"twins": {}, "angle_deg": 0.01, "linear": 0.001}
+    PARAMS: ClassVar[Mapping[str, Any]] = {"twins": {}, "angle_deg": 0.01, "linear": 0.001, "rel": 1e-6}
 
     def __init__(self, spec: RuleSpec, ctx: RuleContext) -> None:
         super().__init__(spec, ctx)
@@ -248,7 +244,8 @@ class DegRadTwins(Rule):
             raise RuleConfigError("twins must map reply command words to radian/degree field pairs")
         self.require_listed(self.twins)
         self.angle_tol = float(self.params["angle_deg"])
-        self.linear_tol = Tolerance(float(self.params["linear"]), 1e-9)
+        self.rel = float(self.params["rel"])
+        self.linear_tol = Tolerance(float(self.params["linear"]), self.rel)
 
     def on_message(self, msg: Message) -> Iterable[Finding]:
         twins = self.twins.get(msg.command)
@@ -267,18 +264,16 @@ class DegRadTwins(Rule):
         rad, deg = _at(payload, twin.rad), _at(payload, twin.deg)
         out: list[str] = []
         for index in twin.linear:
-            a, b = _number(_at(rad, index)), _number(_at(deg, index))
-            if a is not None and b is not None and not self.linear_tol.close(a, b):
-                out.append(f"{twin.deg}{_sub(index)} is {b:g}, {twin.rad}{_sub(index)} is {a:g} (expected equal)")
+            a, b = _at(rad, index), _at(deg, index)
+            if as_float(a) is not None and as_float(b) is not None and not self.linear_tol.close(a, b):
+                out.append(f"{twin.deg}{_sub(index)} is {render(b)}, {twin.rad}{_sub(index)} is {render(a)} "
+                           "(expected equal)")
         for index in twin.angular:
-            a, b = _number(_at(rad, index)), _number(_at(deg, index))
-            if a is None or b is None:
+            a, b = as_float(_at(rad, index)), as_float(_at(deg, index))
+            if a is None or b is None or degrees_agree(a, b, self.angle_tol, self.rel):
                 continue
-            as_deg = math.degrees(a)
-            off = (b - as_deg + 180.0) % 360.0 - 180.0
-            if abs(off) > self.angle_tol:
-                out.append(f"{twin.deg}{_sub(index)} is {b:g} deg, {twin.rad}{_sub(index)} {a:g} rad is "
-                           f"{as_deg:.6g} deg")
+            out.append(f"{twin.deg}{_sub(index)} is {render(b)} deg, {twin.rad}{_sub(index)} {render(a)} rad is "
+                       f"{render(to_degrees(a))} deg")
         return out
 
 

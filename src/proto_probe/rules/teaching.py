@@ -13,10 +13,11 @@ from typing import Any, ClassVar
 
 from ..catalog import hexword
 from ..findings import Finding
-from ..messages import Message, is_int
+from ..messages import Message
+from ..numeric import Tolerance, as_float, as_int, render
 from ..session import Answered, PairEvent
 from ..trace import Direction
-from .params import Key, Tolerance, parse_path
+from .params import Key, parse_path
 from .registry import RuleConfigError, RuleContext, RuleSpec, rule_kind
 from .state import where
 from .workflow import _KeyedRule, _lookup, _name
@@ -77,8 +78,8 @@ class PersistAfterWrite(_KeyedRule):
             if msg.valid:
                 self._asked[msg.seq] = (dict(self.taught.get(key, {})), dict(self.written.get(key, {})))
         elif msg.command == self.teach:
-            kind = msg.get(self.type_field)
-            if msg.valid and is_int(kind) and kind in self.axis:
+            kind = as_int(msg.get(self.type_field))
+            if msg.valid and kind is not None and kind in self.axis:
                 self.taught.setdefault(key, {})[kind] = (None, (msg.seq,))
         elif msg.command == self.write:
             if not msg.valid:
@@ -100,10 +101,10 @@ class PersistAfterWrite(_KeyedRule):
         if key is None or not event.request.valid or not reply.valid:
             return ()
         if event.request.command == self.teach and reply.command == self.taught_reply:
-            kind, value = event.request.get(self.type_field), reply.get("value")
+            kind, value = as_int(event.request.get(self.type_field)), as_float(reply.get("value"))
             pending = self.taught.get(key, {})
-            if kind in pending and isinstance(value, int | float) and not isinstance(value, bool):
-                pending[kind] = (float(value), (*pending[kind][1], reply.seq))
+            if kind in pending and value is not None:
+                pending[kind] = (value, (*pending[kind][1], reply.seq))
             return ()
         if event.request.command != self.inquire or reply.command != self.reply or asked is None:
             return ()
@@ -135,7 +136,7 @@ class PersistAfterWrite(_KeyedRule):
                 self.passed()
                 continue
             yield self.fail(self.teach, f"{event.reply.hex} for {where(key)} shows {_name(self.field)}[{kind - 1}] "
-                                        f"changed to {new} (was {old} in frame {before[1]}) after "
+                                        f"changed to {render(new)} (was {render(old)} in frame {before[1]}) after "
                                         f"{hexword(self.teach)} type {kind} (frame {frames[0]}) with no "
                                         f"{hexword(self.write)} since; expected taught values to show only after "
                                         f"a {hexword(self.write)}", (*frames, before[1], event.request.seq,
@@ -155,15 +156,13 @@ class PersistAfterWrite(_KeyedRule):
                 self.passed()
                 continue
             yield self.fail(self.teach, f"{event.reply.hex} for {where(key)} shows {_name(self.field)}[{kind - 1}]"
-                                        f"[{axis}] {entry[axis]:g}, but {hexword(self.teach)} type {kind} taught "
-                                        f"{value:g} (frame {frames[0]}) and {hexword(self.write)} wrote it (frame "
-                                        f"{frames[-1]})", (*frames, event.request.seq, event.reply.seq))
+                                        f"[{axis}] {render(entry[axis])}, but {hexword(self.teach)} type {kind} "
+                                        f"taught {render(value)} (frame {frames[0]}) and {hexword(self.write)} "
+                                        f"wrote it (frame {frames[-1]})", (*frames, event.request.seq, event.reply.seq))
 
 
 def _entry(poses: list[Any], kind: int) -> list[float] | None:
     if not 1 <= kind <= len(poses) or not isinstance(poses[kind - 1], list):
         return None
-    values = poses[kind - 1]
-    if not all(isinstance(v, int | float) and not isinstance(v, bool) for v in values):
-        return None
-    return [float(v) for v in values]
+    values = [as_float(v) for v in poses[kind - 1]]
+    return None if any(v is None for v in values) else [v for v in values if v is not None]

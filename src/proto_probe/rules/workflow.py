@@ -14,7 +14,8 @@ from typing import Any, ClassVar
 
 from ..catalog import hexword
 from ..findings import Finding
-from ..messages import Message, identity, is_int
+from ..messages import Message, identity
+from ..numeric import as_int
 from ..session import Answered, PairEvent
 from ..trace import ConnEvent, Direction, Record
 from .params import Key, parse_path
@@ -111,8 +112,8 @@ class CalcThreePoints(_KeyedRule):
             return ()
         if command not in (self.calibrate, self.clear):
             return ()
-        point = msg.get(self.point_field)
-        if not is_int(point) or point not in self.flags:
+        point = as_int(msg.get(self.point_field))
+        if point is None or point not in self.flags:
             return ()
         if msg.valid:
             self.points.setdefault(key, {})[point] = (command == self.calibrate, msg.seq)
