@@ -276,3 +276,14 @@ def test_identifiers_spelled_as_floats_are_echoes(echo: float, expected: set[Any
     tr.request(0x4816, ident())
     tr.reply(0x4817, payload(0x4817, robot=1.0, conveyorID=echo))
     assert found(tr.check()) == expected
+
+
+@pytest.mark.parametrize(("kind", "expected"), [(1.0, set()), (0.0, {("WF-SENSOR-IDENT", "0x481A")})])
+def test_a_setting_spelled_as_a_float_is_its_integer(kind: float, expected: set[Any]) -> None:
+    tr = Trace()
+    params = payload(0x4804, robot=1.0, conveyorID=1.0)
+    params["identification"]["type"] = kind
+    tr.request(0x4804, params)
+    tr.request(0x481A, ident())
+    tr.reply(0x4819)
+    assert found(tr.check()) == expected

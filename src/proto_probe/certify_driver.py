@@ -21,7 +21,7 @@ from .client import Answer, Client, NotConnected, TargetUnreachable, header_comm
 from .findings import Coverage, Finding, Severity
 from .frame import DecodeError, Frame, PayloadError, parse_payload
 from .model import ControllerModel, Exchange
-from .numeric import differences, summarize
+from .numeric import differences, same, summarize
 from .safety import Gate
 from .trace import Record
 
@@ -144,7 +144,7 @@ class Driver:
         if command not in self.plan.sensor_calibration:
             return True
         group, path, value = self.plan.sensor_identification
-        return bool(self.model.value_of(conveyor, group, path) == value)
+        return same(self.model.value_of(conveyor, group, path), value)
 
     def finding(self, rule: str, command: int | str | None, message: str, frames: tuple[int, ...] = (),
                 severity: Severity | None = None) -> Finding:

@@ -15,7 +15,7 @@ from typing import Any, ClassVar
 from ..catalog import hexword
 from ..findings import Finding
 from ..messages import Message, identity
-from ..numeric import as_int
+from ..numeric import as_int, render, same
 from ..session import Answered, PairEvent
 from ..trace import ConnEvent, Direction, Record
 from .params import Key, parse_path
@@ -279,13 +279,13 @@ class RequiresSetting(_KeyedRule):
             self.not_checked()
             return ()
         value, frame, source = known
-        if value == self.value and type(value) is type(self.value):
+        if same(value, self.value):  # JSON equality: 1.0 is 1, true is not
             self.passed()
             return ()
         meaning = f" ({self.params['meaning']})" if self.params["meaning"] else ""
         return [self.fail(msg.command, f"client sent {msg.hex} for {where(key)} while {_name(self.path)} is "
-                                       f"{value!r} (from {hexword(source)}, frame {frame}); expected it only with "
-                                       f"{_name(self.path)} {self.value!r}{meaning}", (frame, msg.seq))]
+                                       f"{render(value)} (from {hexword(source)}, frame {frame}); expected it only "
+                                       f"with {_name(self.path)} {render(self.value)}{meaning}", (frame, msg.seq))]
 
     def on_pair(self, event: PairEvent) -> Iterable[Finding]:
         request = getattr(event, "request", None)
