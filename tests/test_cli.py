@@ -96,15 +96,27 @@ def test_validate_valid_and_invalid(cli: CliRunner, tmp_path: Path) -> None:
     bad = cli("validate", "0x4802", '{"robot":0,"conveyorID":"1","extra":true}')
     assert bad.returncode == 1
     lines = bad.stdout.splitlines()
-    assert lines[0] == "invalid: 0x4802 TRACK_CONVEYOR_CONVEYORPARAM_INQUIRE: 3 error(s)"
-    assert any(line.strip().startswith("robot: 0 is less than the minimum of 1") for line in lines)
-    assert any("conveyorID: '1' is not of type 'integer'" in line for line in lines)
-    assert any("'extra' was unexpected" in line for line in lines)
+    assert lines[0] == "invalid: 0x4802 TRACK_CONVEYOR_CONVEYORPARAM_INQUIRE: 2 error(s), 1 warning(s)"
+    assert "  error: robot: 0 is less than the minimum of 1" in lines
+    assert "  error: conveyorID: '1' is not of type 'integer'" in lines
+    assert "  warning: extra not documented (undocumented)" in lines
     path = tmp_path / "p.json"
     path.write_text('{"robot":1,"conveyorID":1}')
     assert cli("validate", "0x4802", str(path)).returncode == 0
     missing = cli("validate", "0x4802", str(tmp_path / "nope.json"))
     assert missing.returncode == 2 and "invalid JSON" in missing.stderr
+
+
+def test_validate_lists_a_partial_set_as_warnings_and_exits_0(cli: CliRunner) -> None:
+    partial = cli("validate", "0x4830", '{"robot":1,"conveyorID":1,"position":{"trackStartXPoint":1.5},"x":1}')
+    assert partial.returncode == 0, partial.stdout
+    lines = partial.stdout.splitlines()
+    assert lines[0] == "valid: 0x4830 TRACK_CONVEYOR_POSITION_SET (rtl-22.07/0x4830.json), 7 warning(s)"
+    assert "  warning: position.receLatestPos left out (a partial set)" in lines
+    assert "  warning: x not documented (undocumented)" in lines
+    no_identity = cli("validate", "0x4811", '{"robot":1,"conveyorID":1}')
+    assert no_identity.returncode == 1
+    assert "  error: 'posNum' is a required property" in no_identity.stdout.splitlines()
 
 
 def test_decode_hex_text_and_jsonl(cli: CliRunner) -> None:

@@ -154,12 +154,14 @@ def test_schema_is_self_contained(cmd: str) -> None:
 
 @pytest.mark.parametrize("cmd", sorted(messages()))
 def test_additional_properties_policy_at_every_level(cmd: str) -> None:
-    """Requests closed, replies and pushes open, written explicitly on every object schema."""
+    """Requests' documented shape closed, replies and pushes open, written explicitly on every
+    object schema (an ``if`` is a condition on an object, not an object's shape)."""
     expected = messages()[cmd]["kind"] != "request"
     objects = [
         (path, node)
         for path, node in _walk(schema(cmd))
         if isinstance(node, dict) and (node.get("type") == "object" or "properties" in node)
+        and "/if" not in path
     ]
     assert objects
     for path, node in objects:
@@ -347,7 +349,11 @@ MUTATIONS: list[tuple[str, tuple[str | int, ...], Any, bool]] = [
     ("0x4815", ("robot",), DELETE, False),
     ("0x4801", ("track", "height"), DELETE, False),
     ("0x4803", ("conveyor", "encoderValue"), DELETE, False),
-    ("0x4804", ("detectSrc", "globalVar"), DELETE, False),
+    # 0x4804 (type 0): globalVar documented for type 2, DI_capturePos for 1, visionID for 0
+    ("0x4804", ("detectSrc", "globalVar"), DELETE, True),
+    ("0x4804", ("detectSrc", "DI_capturePos"), DELETE, True),
+    ("0x4804", ("detectSrc", "visionID"), DELETE, False),
+    ("0x4804", ("detectSrc", "vision_io_filter_type"), DELETE, False),
     ("0x4817", ("sensorPos", "C"), DELETE, False),
     ("0x4817", ("sensorPosDeg", "X"), DELETE, False),
     ("0x4823", ("sensorPos", "A"), DELETE, False),

@@ -13,7 +13,6 @@ from jsonschema import Draft202012Validator
 
 from proto_probe.catalog import load_profile
 from proto_probe.strategies import (
-    EXTRA_KEY,
     INT64_MAX,
     INT64_MIN,
     UnsupportedSchema,
@@ -22,6 +21,7 @@ from proto_probe.strategies import (
     mutation_sites,
     pinned,
 )
+from proto_probe.validation import SchemaChecker
 
 PROFILE = load_profile()
 MESSAGES = sorted(PROFILE, key=lambda m: m.command)
@@ -104,9 +104,10 @@ def test_pinned_ids_take_only_the_given_values(data: st.DataObject) -> None:
             assert value[key] in (8, 9)
 
 
-@pytest.mark.parametrize("spec", REQUESTS, ids=lambda m: m.hex)
+@pytest.mark.parametrize("spec", [m for m in REQUESTS if mutation_sites(m.schema, IDS)], ids=lambda m: m.hex)
 def test_invalid_values_break_exactly_one_location(spec: Any) -> None:
     validator = Draft202012Validator(spec.schema)
+    checker = SchemaChecker(spec)
     protected = [k for k in IDS if k in spec.properties]
 
     @QUICK
@@ -116,6 +117,7 @@ def test_invalid_values_break_exactly_one_location(spec: Any) -> None:
         errors = list(validator.iter_errors(value))
         assert errors, (value, violation)
         assert {tuple(e.absolute_path) for e in errors} == {violation.path}, (value, violation)
+        assert checker.judge(value).issues, (value, violation)  # an error for check too, not a deviation
         for key in protected:
             assert isinstance(value[key], int) and 1 <= value[key] <= 9
         json.dumps(value, allow_nan=False)
@@ -125,8 +127,8 @@ def test_invalid_values_break_exactly_one_location(spec: Any) -> None:
 
 def test_every_keyword_kind_is_broken_somewhere() -> None:
     kinds = {site.violation.keyword for spec in REQUESTS for site in mutation_sites(spec.schema, IDS)}
-    assert kinds == {"type", "enum", "minimum", "maximum", "required", "additionalProperties",
-                     "minItems", "maxItems"}
+    # a field left out or an undocumented one added is a deviation, never invalid input
+    assert kinds == {"type", "enum", "minimum", "maximum", "minItems", "maxItems"}
 
 
 def test_protected_ids_are_never_broken() -> None:
@@ -134,7 +136,6 @@ def test_protected_ids_are_never_broken() -> None:
         for site in mutation_sites(spec.schema, IDS):
             path = site.violation.path
             assert not (path and path[0] in IDS), (spec.hex, site.violation)
-            assert not (site.violation.keyword == "required" and any(repr(k) in site.violation.detail for k in IDS))
 
 
 def test_invalid_values_shrink_to_the_boundary() -> None:
@@ -143,8 +144,6 @@ def test_invalid_values_shrink_to_the_boundary() -> None:
     assert found[0] == {"robot": 1, "conveyorID": 1, "posNum": 4}
     found = find(invalid_from_schema(schema, IDS), lambda p: p[1].keyword == "minimum")
     assert found[0]["posNum"] == 0
-    found = find(invalid_from_schema(schema, IDS), lambda p: p[1].keyword == "additionalProperties")
-    assert EXTRA_KEY in found[0]
 
 
 def test_unsupported_keywords_fail_loudly() -> None:
@@ -166,3 +165,13 @@ def test_any_of_and_one_of() -> None:
 
     check()
     assert find(from_schema({"anyOf": [{"type": "boolean"}, {"type": "null"}]}), lambda v: v is not None) is False
+
+
+def test_conditional_fields_are_all_generated_like_the_spec_example() -> None:
+    """0x4804's detectSrc documents visionID, DI_capturePos and globalVar each with its type;
+    certify sends them all, as the spec's example does, whatever the type drawn."""
+    value = find(from_schema(PROFILE.messages[0x4804].schema), lambda v: v["detectSrc"]["type"] == 2)
+    assert list(value["detectSrc"]) == ["type", "globalVar", "DI_capturePos", "visionID", "vision_io_filter_type",
+                                        "vision_latch_encoder_value_type"]
+    with pytest.raises(UnsupportedSchema, match="allOf"):
+        from_schema({"type": "object", "allOf": [{"if": {}, "then": {"minProperties": 1}}]})

@@ -9,12 +9,21 @@ from typing import Any
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
+from jsonschema import Draft202012Validator
 
 from proto_probe.catalog import load_profile
 from proto_probe.frame import Frame
 from proto_probe.messages import MessageReader
 from proto_probe.trace import Direction, Record
-from proto_probe.validation import SchemaChecker, Untranslatable, compile_fast, to_draft7
+from proto_probe.validation import (
+    SchemaChecker,
+    Untranslatable,
+    Verdict,
+    accepted_form,
+    compile_fast,
+    to_draft7,
+    without_undocumented,
+)
 from traces import Trace, payload
 
 PROFILE = load_profile()
@@ -179,3 +188,46 @@ def test_deeply_nested_payloads_never_crash_the_engine(depth: int, rule: str) ->
     (finding,) = tr.check()
     assert (finding.rule, finding.command) == (rule, "0x4808")
     assert len(finding.message) < 500  # the offending value is quoted, cut short
+
+
+REQUESTS = [s for s in SPECS if s.kind == "request"]
+
+
+@given(mutated_example())
+def test_request_verdict_splits_issues_and_deviations_like_jsonschema(case: tuple[int, Any]) -> None:
+    """A request's issues are exactly its accepted form's (the fast path agrees), and a payload
+    valid as written has neither issues nor deviations."""
+    command, value = case
+    spec = PROFILE.messages[command]
+    verdict = CHECKERS[command].judge(value)
+    if spec.kind != "request":
+        assert verdict.deviations == ()
+        return
+    accepted = Draft202012Validator(accepted_form(spec.schema, spec.identity_fields))
+    assert bool(verdict.issues) == (not accepted.is_valid(value)), (spec.hex, value)
+    if spec.validator.is_valid(value):
+        assert verdict == Verdict()
+    elif not verdict.issues:
+        assert verdict.deviations, (spec.hex, value)  # differs from the documented shape only
+
+
+def test_accepted_form_keeps_identity_types_and_ranges() -> None:
+    form = accepted_form(PROFILE.messages[0x4811].schema, PROFILE.messages[0x4811].identity_fields)
+    assert form["required"] == ["robot", "conveyorID", "posNum"]
+    assert "additionalProperties" not in form
+    assert form["properties"]["posNum"]["maximum"] == 3
+    form = accepted_form(PROFILE.messages[0x4801].schema, ("robot", "conveyorID"))
+    assert form["required"] == ["conveyorID", "robot"]
+    assert "required" not in form["properties"]["conveyor"]
+    assert form["properties"]["conveyor"]["properties"]["posRecordMode"]["enum"] == [0, 1]
+    for spec in REQUESTS:
+        assert compile_fast(accepted_form(spec.schema, spec.identity_fields)) is not None, spec.hex
+
+
+def test_without_undocumented_drops_only_the_undocumented_fields() -> None:
+    body = {"robot": 1, "conveyorID": 1, "conveyor": {"userCoord": 2, "checkSpeed": 0}, "x": [1]}
+    verdict = CHECKERS[0x4801].judge(body)
+    assert [(d.path, d.kind) for d in verdict.deviations if d.kind == "undocumented"] == [
+        ("conveyor.checkSpeed", "undocumented"), ("x", "undocumented")]
+    assert without_undocumented(body, verdict.deviations) == {"robot": 1, "conveyorID": 1, "conveyor": {"userCoord": 2}}
+    assert body["conveyor"] == {"userCoord": 2, "checkSpeed": 0}  # the payload is untouched

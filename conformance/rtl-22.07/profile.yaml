@@ -15,6 +15,9 @@
 #   moves_robot  true for commands that move the robot (sent by certify only with --allow-motion)
 #   conveyor_fields  request fields that name a conveyor id (default [conveyorID]); certify only
 #             ever sends ids it was given
+#   identity_fields  for a request: the fields that say which thing it is about (default: robot
+#             and the conveyor_fields). A request leaving one out breaks its schema (REQUEST-SCHEMA);
+#             leaving out any other documented field is a partial set (REQUEST-PARTIAL, a warning)
 profile: rtl-22.07
 description: NRC controller firmware RTL-22.07, conveyor tracking (0x48xx)
 spec: spec/conveyor-tracking-protocol.txt
@@ -61,13 +64,16 @@ messages:
   - {command: 0x4810, name: TRACK_CONVEYOR_USERCOORD_CALCULATE, kind: request, replies: [0x3C02],
      schema: rtl-22.07/0x4810.json, section: 传送带坐标系标定/计算用户坐标系, title: calculate user frame from the 3 points}
   - {command: 0x4811, name: TRACK_CONVEYOR_USERCOORD_CALIBRATION, kind: request, replies: [],
+     identity_fields: [robot, conveyorID, posNum],
      schema: rtl-22.07/0x4811.json, section: 传送带坐标系标定/标定取坐标, title: record calibration point posNum}
   - {command: 0x4812, name: RACK_CONVEYOR_CALIBRATION_INQUIRE, kind: request, replies: [0x4813],
+     identity_fields: [robot, conveyorID, posNum],
      schema: rtl-22.07/0x4812.json, section: 传送带坐标系标定/查询已标定的点坐标, title: inquire a recorded calibration point,
      note: "the spec's name lacks the leading T (RACK_ for TRACK_); kept as documented"}
   - {command: 0x4813, name: TRACK_CONVEYOR_CALIBRATION_RESPOND, kind: reply,
      schema: rtl-22.07/0x4813.json, section: 传送带坐标系标定/返回标定的点坐标, title: a recorded calibration point}
   - {command: 0x4814, name: TRACK_CONVEYOR_CALIBRATION_CLEAR, kind: request, replies: [0x4813],
+     identity_fields: [robot, conveyorID, posNum],
      schema: rtl-22.07/0x4814.json, section: 传送带坐标系标定/清空标定值, title: clear calibration point posNum}
   - {command: 0x4815, name: TRACK_CONVEYOR_CALIBRATION_CANCEL, kind: request, replies: [],
      schema: rtl-22.07/0x4815.json, section: 传送带坐标系标定/取消标定, title: cancel the calibration in progress}
@@ -90,6 +96,7 @@ messages:
      schema: rtl-22.07/0x481E.json, section: 传感器位置标定/传感器跟踪抓取姿态标定, title: record grab pose from the current pose}
   - {command: 0x4820, name: TRACK_CONVEYOR_SENSORPOS_CALIBRATION_CLEAR, kind: request,
      replies_by: {field: type, map: {0: 0x4819, 1: 0x481D}},
+     identity_fields: [robot, conveyorID, type],
      schema: rtl-22.07/0x4820.json, section: 传感器位置标定/清空标定值, title: clear sensor position (type 0) or grab pose (type 1)}
   - {command: 0x4821, name: TRACK_CONVEYOR_SENSORPOS_CALIBRATION_CANCEL, kind: request, replies: [],
      schema: rtl-22.07/0x4821.json, section: 传感器位置标定/取消标定, title: cancel the sensor calibration in progress}
@@ -105,10 +112,12 @@ messages:
   - {command: 0x4832, name: TRACK_CONVEYOR_POSITION_RESPOND, kind: reply,
      schema: rtl-22.07/0x4832.json, section: 传送带跟踪位置参数/返回传送带跟踪位置参数, title: tracking range with taught poses}
   - {command: 0x4833, name: TRACK_CONVEYOR_POSITION_CALIBRATION, kind: request, replies: [0x4834],
+     identity_fields: [robot, conveyorID, type],
      schema: rtl-22.07/0x4833.json, section: 传送带跟踪位置参数/标定位置, title: teach one tracking limit from the current pose}
   - {command: 0x4834, name: TRACK_CONVEYOR_POSITION_CALIBRATION_RESPOND, kind: reply,
      schema: rtl-22.07/0x4834.json, section: 传送带跟踪位置参数/返回标定位置, title: taught limit value}
   - {command: 0x4837, name: TRACK_CONVEYOR_POSITION_TO_MOVE, kind: request, replies: [], moves_robot: true,
+     identity_fields: [robot, conveyorID, type],
      schema: rtl-22.07/0x4837.json, section: 传送带跟踪位置参数/运动到指定的位置, title: move the robot to a taught pose}
 
   - {command: 0x4835, name: TRACK_CONVEYOR_PARAM_COPY, kind: request, replies: [],
@@ -134,6 +143,7 @@ messages:
   - {command: 0x3C02, name: USERCALIBRATION_RESULT, kind: reply,
      schema: rtl-22.07/0x3C02.json, section: 传送带坐标系标定/计算用户坐标系, title: user-frame calibration result}
   - {command: 0x7266, name: HEARTBEAT, kind: request, replies: [0x7267],
+     identity_fields: [time],
      schema: rtl-22.07/0x7266.json, section: wire-format/heartbeat, title: heartbeat (client, epoch ms)}
   - {command: 0x7267, name: HEARTBEAT_RESPOND, kind: reply,
      schema: rtl-22.07/0x7267.json, section: wire-format/heartbeat, title: heartbeat answer, same time echoed}

@@ -123,8 +123,37 @@ rules:
     section: every request's spec section (schemas/rtl-22.07/0xNNNN.json)
     messages: all
     description: >
-      Every request the client sent matches its schema (closed: only documented fields). A
+      Every request the client sent matches what its schema makes it get right: the types,
+      ranges and enums of the fields it carries, and its identity fields (robot, the conveyor
+      ids, and what the request is about: 0x4811/0x4812/0x4814 posNum, 0x4820/0x4833/0x4837
+      type, 0x7266 time; profile.yaml identity_fields). Documented fields left out and
+      undocumented fields added are REQUEST-PARTIAL's and REQUEST-UNDOCUMENTED-FIELD's. A
       failure is the client's fault.
+  - id: REQUEST-PARTIAL
+    kind: request-deviation
+    severity: warning
+    section: every request's spec section (schemas/rtl-22.07/0xNNNN.json; the spec's examples carry every field)
+    messages: all
+    description: >
+      Every request that matches its schema carries every documented field (a set of only some
+      of them is a partial set). The spec shows full examples but does not say a set must carry
+      every field, and the vendor's own HMI saves partial sets, so this is a client deviation.
+      Conditional fields count only with their condition (0x4804 detectSrc: visionID for type
+      0, DI_capturePos for 1, globalVar for 2). The STATE-* rules compare what a partial set
+      carried. One finding per command word and set of fields left out; every such request
+      counts as failed in the coverage.
+    params: {kind: missing, once: true}
+  - id: REQUEST-UNDOCUMENTED-FIELD
+    kind: request-deviation
+    severity: warning
+    section: every request's spec section (schemas/rtl-22.07/0xNNNN.json)
+    messages: all
+    description: >
+      Every request that matches its schema carries only documented fields. The controller's
+      reaction to an unknown field is undocumented (ignoring it is the likely one), so this is a
+      client deviation; the STATE-* rules ignore undocumented fields. One finding per command
+      word and set of undocumented fields; every such request counts as failed in the coverage.
+    params: {kind: undocumented, once: true}
   - id: REQUEST-UNKNOWN
     kind: unknown-request
     severity: warning
@@ -294,9 +323,11 @@ rules:
     description: >
       What a set stored (0x4801, 0x4804, 0x4823, 0x4830, 0x483A), the next matching inquiry of the
       same robot and conveyor returns, on any connection of the capture (groups and masked live
-      fields: parameters.groups). Numbers compare within parameters.tolerance; a reply may carry
-      more than the set (extra fields, 0x483C's 7th entry). Not checked: an inquiry whose group
-      was never set in the capture, or was changed since by a request with unpredictable effect
+      fields: parameters.groups). A partial set asserts only the documented fields it carried
+      (nested too: a 0x4801 carrying only conveyor.userCoord asserts just that); undocumented
+      fields are ignored. Numbers compare within parameters.tolerance; a reply may carry more
+      than the set (extra fields, 0x483C's 7th entry). Not checked: an inquiry whose group was
+      never set in the capture, or was changed since by a request with unpredictable effect
       (changed_by), a malformed set, or a gap in the client's stream.
   - id: STATE-COPY
     kind: copy

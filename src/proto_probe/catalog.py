@@ -57,6 +57,9 @@ class MessageSpec:
     replies_by: tuple[str, Mapping[Any, int]] | None = None
     moves_robot: bool = False
     conveyor_fields: tuple[str, ...] = ("conveyorID",)
+    #: request fields that say which thing the request is about: leaving one out is an error,
+    #: leaving out any other documented field only a deviation (validation.py)
+    identity_fields: tuple[str, ...] = ()
 
     @property
     def hex(self) -> str:
@@ -196,6 +199,9 @@ def _message(entry: Mapping[str, Any]) -> MessageSpec:
     if "replies_by" in entry:
         rb = entry["replies_by"]
         replies_by = (str(rb["field"]), {int(k): int(v) for k, v in rb["map"].items()})
+    conveyor_fields = tuple(entry.get("conveyor_fields", ("conveyorID",)))
+    properties = schema.get("properties", {})
+    default_identity = [f for f in ("robot", *conveyor_fields) if f in properties]
     return MessageSpec(
         command=int(entry["command"]),
         name=str(entry["name"]),
@@ -208,5 +214,6 @@ def _message(entry: Mapping[str, Any]) -> MessageSpec:
         replies=tuple(int(r) for r in entry.get("replies", ())),
         replies_by=replies_by,
         moves_robot=bool(entry.get("moves_robot", False)),
-        conveyor_fields=tuple(entry.get("conveyor_fields", ("conveyorID",))),
+        conveyor_fields=conveyor_fields,
+        identity_fields=tuple(entry.get("identity_fields", default_identity)),
     )

@@ -6,8 +6,10 @@ What is sent (every case built from the plan, through the safety gate):
   unknown command words, invalid JSON, a payload that is not UTF-8, an empty payload, each
   built from a read-only inquiry of the touched ids;
 - value cases: for every non-moving request, requests breaking one location of its schema
-  (wrong type, out of range, not in the enum, a required field left out, an undocumented field,
-  too few or too many items), never the robot or conveyor ids, drawn from ``--seed``.
+  (wrong type, out of range, not in the enum, too few or too many items), never the robot or
+  conveyor ids, drawn from ``--seed``.  A documented field left out or an undocumented one
+  added is no such case: the spec does not forbid either (partial sets are what real HMIs
+  send), so a controller accepting them is not judged.
 
 Before the cases every stored group of every touched conveyor is set to valid values and read
 back; after each case a probe shows the controller still answers (a second probe tells a lost

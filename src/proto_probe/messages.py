@@ -1,7 +1,9 @@
 """Frame -> Message: the payload parsed once and validated once, for every consumer of a record.
 
 A `Message` is what the rules and the session pairing look at: the record it came from, the
-command's entry in the profile, the parsed payload and its schema issues.  Payloads repeat (an
+command's entry in the profile, the parsed payload, its schema issues (errors) and, for a
+request, its deviations from the documented shape (a partial set, an undocumented field:
+warnings; such a request is still valid).  Payloads repeat (an
 idle belt answers the same 0x4808 thousands of times), so parse results and schema verdicts are
 cached by payload bytes.  Cached payloads are shared between messages: consumers never mutate
 them.
@@ -17,7 +19,7 @@ import orjson
 from .catalog import MessageSpec, Profile, SchemaIssue, hexword
 from .frame import Frame, PayloadError, PayloadNotJson, parse_payload
 from .trace import Direction, Record
-from .validation import SchemaChecker
+from .validation import VALID, Deviation, SchemaChecker, Verdict, without_undocumented
 
 #: bounded caches: a recording of unique payloads must not grow memory without limit
 CACHE_LIMIT: Final = 65536
@@ -42,6 +44,8 @@ class Message:
     payload: Any  #: the parsed JSON (None for an empty or unparsable payload)
     issues: tuple[SchemaIssue, ...] = ()  #: schema violations; () when valid or not validated
     error: PayloadError | None = None  #: set when the payload is not UTF-8 JSON
+    #: a request's documented fields left out and undocumented ones added (not issues)
+    deviations: tuple[Deviation, ...] = ()
 
     @property
     def seq(self) -> int:
@@ -65,8 +69,15 @@ class Message:
 
     @property
     def valid(self) -> bool:
-        """A known command whose payload parsed and matches its schema."""
+        """A known command whose payload parsed and has no schema issue (deviations allowed)."""
         return self.spec is not None and self.error is None and not self.issues
+
+    @property
+    def documented(self) -> Any:
+        """The payload without the undocumented fields a request carried (what a set stores)."""
+        if not self.deviations:
+            return self.payload
+        return without_undocumented(self.payload, self.deviations)
 
     def get(self, name: str) -> Any:
         payload = self.payload
@@ -100,7 +111,7 @@ class MessageReader:
         self._profile = profile
         self._checkers: dict[int, SchemaChecker] = {}
         self._parsed: dict[bytes, tuple[Any, PayloadError | None]] = {}
-        self._verdicts: dict[tuple[int, bytes], tuple[SchemaIssue, ...]] = {}
+        self._verdicts: dict[tuple[int, bytes], Verdict] = {}
         self._limit = cache_limit
 
     def checker(self, spec: MessageSpec) -> SchemaChecker:
@@ -120,23 +131,24 @@ class MessageReader:
         if spec is None:
             return Message(record, command, None, payload)
         key = (command, item.payload)
-        issues = self._verdicts.get(key)
+        verdict = self._verdicts.get(key)
         try:
-            if issues is None:
-                issues = () if self.checker(spec).accepts(payload) else None
-            if issues != ():
+            if verdict is None and self.checker(spec).accepts(payload):
+                verdict = VALID
+            if verdict is not VALID:
                 # a rejected payload is read again with the json module (exact integers beyond
                 # 64 bits) and explained by jsonschema
                 payload = parse_payload(item)[0]
-                if issues is None:
-                    issues = tuple(_shorten(i) for i in self.checker(spec).explain(payload))
+                if verdict is None:
+                    judged = self.checker(spec).judge_rejected(payload)
+                    verdict = Verdict(tuple(_shorten(i) for i in judged.issues), judged.deviations)
         except RecursionError:  # validators recurse with the payload's nesting
-            issues = (TOO_DEEP,)
+            verdict = Verdict((TOO_DEEP,))
         if key not in self._verdicts:
             if len(self._verdicts) >= self._limit:
                 self._verdicts.clear()
-            self._verdicts[key] = issues
-        return Message(record, command, spec, payload, issues)
+            self._verdicts[key] = verdict
+        return Message(record, command, spec, payload, verdict.issues, deviations=verdict.deviations)
 
     def _parse(self, frame: Frame) -> tuple[Any, PayloadError | None]:
         data = frame.payload

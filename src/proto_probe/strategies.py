@@ -2,13 +2,17 @@
 
 ``from_schema(schema)`` turns a schema into a strategy of values that validate against it;
 ``invalid_from_schema(schema)`` one of values that break exactly one of its constraints (one
-instance location fails, e.g. one property out of range), for the certifier's robustness phase.
+instance location fails, e.g. one property out of range), for the certifier's robustness phase:
+only constraints a request must get right (a documented field left out or an undocumented one
+added is a deviation the spec does not forbid, not invalid input).
 
 Supported keywords: ``type`` (a name or a list), ``enum``, ``const``, ``minimum``, ``maximum``,
 ``exclusiveMinimum``, ``exclusiveMaximum``, ``properties``, ``required``,
 ``additionalProperties``, ``prefixItems``, ``items``, ``minItems``, ``maxItems``, ``anyOf`` and
-``oneOf``; annotations (``title``, ``description``, ``examples``, ...) are ignored.  Any other
-keyword raises `UnsupportedSchema`, so a profile that needs more fails loudly, not silently.
+``oneOf``, and conditional fields (``allOf`` of ``if``/``then``/``else`` whose branches only
+name ``required`` fields: generated values carry them all, as the spec's examples do);
+annotations (``title``, ``description``, ``examples``, ...) are ignored.  Any other keyword
+raises `UnsupportedSchema`, so a profile that needs more fails loudly, not silently.
 
 Values are JSON-ready: integers within int64, floats finite, strings UTF-8 encodable, objects
 with their properties in schema order (the order the certifier sends them in).  Everything
@@ -91,6 +95,7 @@ def from_schema(schema: Mapping[str, Any] | bool, where: Path = ()) -> st.Search
         return json_values()
     if schema is False:
         return st.nothing()
+    schema = _unconditional(schema)
     _check(schema, where)
     if "const" in schema:
         return st.just(schema["const"])
@@ -100,6 +105,26 @@ def from_schema(schema: Mapping[str, Any] | bool, where: Path = ()) -> st.Search
         if key in schema:
             return _alternatives(schema, key, where)
     return st.one_of([_typed(schema, t, where) for t in _types(schema)])
+
+
+def _unconditional(schema: Mapping[str, Any]) -> Mapping[str, Any]:
+    """A schema whose conditional fields (``allOf`` of ``if``/``then``/``else`` naming only
+    ``required`` fields) are all required: every value of it satisfies the conditions.  Any other
+    ``allOf`` is left for `_check` to refuse."""
+    members = schema.get("allOf")
+    if not isinstance(members, list) or not all(_conditional(m) for m in members):
+        return schema
+    required = list(schema.get("required", ()))
+    for m in members:
+        for branch in ("then", "else"):
+            required += [name for name in m.get(branch, {}).get("required", ()) if name not in required]
+    return {**{k: v for k, v in schema.items() if k != "allOf"}, "required": required}
+
+
+def _conditional(member: Any) -> bool:
+    return (isinstance(member, Mapping) and set(member) <= {"if", "then", "else"} and "if" in member
+            and all(isinstance(member.get(b, {}), Mapping) and set(member.get(b, {})) <= {"required"}
+                    for b in ("then", "else")))
 
 
 def _alternatives(schema: Mapping[str, Any], key: str, where: Path) -> st.SearchStrategy[Any]:
@@ -217,8 +242,8 @@ def pinned(schema: Mapping[str, Any], pins: Mapping[str, Sequence[Any]]) -> dict
 class Violation:
     """The one constraint an invalid value breaks: where, which keyword, and how."""
 
-    path: Path  #: the instance location that fails (the object, for required/additionalProperties)
-    keyword: str  #: type | enum | minimum | maximum | required | additionalProperties | minItems | maxItems
+    path: Path  #: the instance location that fails
+    keyword: str  #: type | enum | minimum | maximum | minItems | maxItems
     detail: str
 
     def __str__(self) -> str:
@@ -227,15 +252,14 @@ class Violation:
 
 @dataclass(frozen=True)
 class Site:
-    """One way to break a schema: replace (or drop) the value at ``path``."""
+    """One way to break a schema: replace the value at ``path``."""
 
     violation: Violation
-    #: the valid value found at ``path`` -> a strategy of the broken replacement (``_DROP`` deletes)
+    #: the valid value found at ``path`` -> a strategy of the broken replacement
     breaker: Callable[[Any], st.SearchStrategy[Any]]
 
 
 _DROP: Final = object()
-EXTRA_KEY: Final = "unexpectedField"  #: the property name added to break additionalProperties: false
 
 
 def invalid_from_schema(schema: Mapping[str, Any],
@@ -326,16 +350,10 @@ def _collect(schema: Mapping[str, Any] | bool, path: Path, protected: frozenset[
 def _collect_object(schema: Mapping[str, Any], path: Path, protected: frozenset[str], out: list[Site]) -> None:
     props: Mapping[str, Any] = schema.get("properties", {})
     guarded = protected if not path else frozenset()
+    # a documented field left out and an undocumented one added are deviations, not invalid input
     for name in props:
-        if name in guarded:
-            continue
-        if name in schema.get("required", ()):
-            out.append(Site(Violation(path, "required", f"required property {name!r} left out"),
-                             partial(_without, name)))
-        _collect(props[name], (*path, name), protected, out)
-    if schema.get("additionalProperties") is False and EXTRA_KEY not in props:
-        out.append(Site(Violation(path, "additionalProperties", f"undocumented property {EXTRA_KEY!r} added"),
-                         _with_extra))
+        if name not in guarded:
+            _collect(props[name], (*path, name), protected, out)
 
 
 def _collect_array(schema: Mapping[str, Any], path: Path, protected: frozenset[str], out: list[Site]) -> None:
@@ -360,14 +378,6 @@ def _not_in(allowed: list[Any], _value: Any) -> st.SearchStrategy[Any]:
 
 def _int_range(lo: int, hi: int, _value: Any) -> st.SearchStrategy[Any]:
     return st.integers(lo, hi)
-
-
-def _without(name: str, value: dict[str, Any]) -> st.SearchStrategy[Any]:
-    return st.just({k: v for k, v in value.items() if k != name})
-
-
-def _with_extra(value: dict[str, Any]) -> st.SearchStrategy[Any]:
-    return json_values().map(lambda extra: {**value, EXTRA_KEY: extra})
 
 
 def _shorter(lo: int, value: list[Any]) -> st.SearchStrategy[Any]:

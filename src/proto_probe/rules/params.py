@@ -188,8 +188,8 @@ class ParameterModel:
         for g in self._by_set.get(command, ()):
             if key is None:
                 continue
-            if msg.valid:
-                self._known[(key, g.name)] = Known(g.extract(msg.payload), "set", (msg.seq,))
+            if msg.valid:  # a partial set asserts only the documented fields it carried
+                self._known[(key, g.name)] = Known(g.extract(msg.documented), "set", (msg.seq,))
             else:  # the controller's reaction to a malformed set is undocumented
                 self._known.pop((key, g.name), None)
         for g in self._by_change.get(command, ()):

@@ -1,8 +1,12 @@
 """Schema rules: every request and every reply against its JSON Schema, undocumented reply
-fields, and command words the client should not send.
+fields, requests deviating from their documented shape, and command words the client should
+not send.
 
 A request that breaks its schema is the client's fault and its finding says so ("client
-sent ..."): checking a capture of an HMI is as useful as checking a controller.  Payloads that are
+sent ..."): checking a capture of an HMI is as useful as checking a controller.  What a request
+must get right is its accepted form (types, ranges, enums, identity fields: validation.py);
+leaving documented fields out or adding undocumented ones only deviates from the documented
+shape, which the spec does not forbid: warnings of their own rules.  Payloads that are
 not JSON at all are FRAME-JSON's, never reported twice.
 """
 
@@ -19,7 +23,7 @@ from ..messages import Message
 from ..session import Answered, Late, PairEvent, Unsolicited, WrongReply
 from ..trace import Direction
 from ..validation import closed, compile_fast
-from .registry import Rule, RuleContext, RuleSpec, rule_kind
+from .registry import Rule, RuleConfigError, RuleContext, RuleSpec, rule_kind
 
 #: how many schema issues one finding lists before "and N more"
 ISSUE_LIMIT = 5
@@ -162,6 +166,47 @@ class ExtraFields(_ReplyContent):
                             (msg.seq,))
         if self.params["once"]:
             mark = (msg.command, extra)
+            if mark in self._reported:
+                return ()
+            self._reported.add(mark)
+        return [finding]
+
+
+@rule_kind("request-deviation")
+class RequestDeviation(Rule):
+    """Requests carrying every documented field (``kind: missing``) or only documented fields
+    (``kind: undocumented``); judged only on requests that match their accepted form.
+
+    One finding per command word and set of fields (a client that leaves a field out leaves it
+    out of every save); every such request counts as failed in the coverage.
+    """
+
+    DIRECTIONS: ClassVar[frozenset[Direction]] = frozenset({Direction.C2S})
+    PARAMS: ClassVar[Mapping[str, Any]] = {"kind": "missing", "once": True}
+
+    def __init__(self, spec: RuleSpec, ctx: RuleContext) -> None:
+        super().__init__(spec, ctx)
+        if self.params["kind"] not in ("missing", "undocumented"):
+            raise RuleConfigError(f"kind must be missing or undocumented, got {self.params['kind']!r}")
+        self._reported: set[tuple[int, tuple[str, ...]]] = set()
+
+    def on_message(self, msg: Message) -> Iterable[Finding]:
+        spec = msg.spec
+        if spec is None or spec.kind != "request" or msg.error is not None or msg.issues:
+            return ()  # REQUEST-SCHEMA's, FRAME-JSON's or REQUEST-UNKNOWN's
+        fields = tuple(d.path for d in msg.deviations if d.kind == self.params["kind"])
+        if not fields:
+            self.passed()
+            return ()
+        if self.params["kind"] == "missing":
+            text = (f"client sent {msg.hex} {spec.name} without documented field(s) {', '.join(fields)} "
+                    f"(a partial set); expected every field of {spec.schema_file}")
+        else:
+            text = (f"client sent {msg.hex} {spec.name} with undocumented field(s) {', '.join(fields)}; "
+                    f"expected only the fields of {spec.schema_file}")
+        finding = self.fail(msg.command, text, (msg.seq,))
+        if self.params["once"]:
+            mark = (msg.command, fields)
             if mark in self._reported:
                 return ()
             self._reported.add(mark)

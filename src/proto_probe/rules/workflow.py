@@ -264,7 +264,9 @@ class RequiresSetting(_KeyedRule):
             return ()
         if msg.command == self.set:
             if msg.valid:
-                self.known[key] = (_lookup(msg.payload, self.path), msg.seq, msg.command)
+                value = _lookup(msg.documented, self.path)
+                if value is not None:  # a partial set without the setting leaves it as it was
+                    self.known[key] = (value, msg.seq, msg.command)
             else:
                 self.forget(key)
             return ()
