@@ -10,8 +10,8 @@ from traces import Trace, found, ident, payload, waitpoint_reply
 
 WAIT = payload(0x483A)
 OTHER_WAIT = {**WAIT, "delayDetectTime": 2.5, "isWait": False}
-#: an undocumented field: REQUEST-SCHEMA (client's fault), the controller may ignore the request
-BROKEN = {**ident(), "unexpectedField": 1}
+#: REQUEST-SCHEMA (client's fault), the controller may ignore the request
+BROKEN = {"robot": 1}  #: conveyorID left out: a missing identity field is an error
 CLIENT_FAULT = {("REQUEST-SCHEMA", "0x483B")}
 
 

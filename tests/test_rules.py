@@ -126,6 +126,26 @@ def request_schema(broken: bool) -> Trace:
     return tr
 
 
+def request_partial(broken: bool) -> Trace:
+    """The vendor HMI's tracking-range save of one release: receLatestPos left out."""
+    tr = Trace()
+    body = payload(0x4830)
+    if broken:
+        del body["position"]["receLatestPos"]
+    for _ in range(2):  # one finding per command word and set of fields
+        tr.request(0x4830, body)
+    return tr
+
+
+def request_undocumented(broken: bool) -> Trace:
+    tr = Trace()
+    body = payload(0x4801)
+    if broken:
+        body["conveyor"]["checkSpeed"] = 0  # the vendor HMI's field of another release
+    tr.request(0x4801, body)
+    return tr
+
+
 def request_unknown(broken: bool) -> Trace:
     tr = Trace()
     tr.request(0x9999 if broken else 0x4807, ident())
@@ -411,6 +431,8 @@ CASES: dict[str, tuple[Builder, Expected, Expected]] = {
                                  {("FRAME-CRC", "0x4802")}),
     "REQUEST-SCHEMA": (request_schema, {("REQUEST-SCHEMA", "0x4802")}, set()),
     "REQUEST-UNKNOWN": (request_unknown, {("REQUEST-UNKNOWN", "0x9999")}, set()),
+    "REQUEST-PARTIAL": (request_partial, {("REQUEST-PARTIAL", "0x4830")}, set()),
+    "REQUEST-UNDOCUMENTED-FIELD": (request_undocumented, {("REQUEST-UNDOCUMENTED-FIELD", "0x4801")}, set()),
     "REPLY-SCHEMA": (reply_schema, {("REPLY-SCHEMA", "0x4808")}, set()),
     "REPLY-EXTRA-FIELD": (reply_extra, {("REPLY-EXTRA-FIELD", "0x4808")}, set()),
     "PAIR-REPLY wrong": (pair_wrong, {("PAIR-REPLY", "0x4805")}, set()),
@@ -721,26 +743,27 @@ def test_a_later_clear_that_resets_shows_an_earlier_one_did_not() -> None:
     assert first in f.frames
 
 
-def test_malformed_clear_makes_state_unknown() -> None:
-    # the controller's reaction to a malformed request is undocumented: it may ignore it
+def test_clear_with_an_undocumented_field_is_still_a_clear() -> None:
+    # an undocumented field is a client deviation (a warning), not a malformed request: the
+    # clear counts, and values that come back unchanged after it fail STATE-CLEAR
     tr = Trace()
     learn_defaults(tr)
     tr.request(0x483A, WAIT)
     tr.request(0x4836, {**ident(), "unexpectedField": {}})
     tr.request(0x483B, ident())
     tr.reply(0x483C, waitpoint_reply(WAIT))
-    assert found(tr.check()) == {("REQUEST-SCHEMA", "0x4836")}
+    assert found(tr.check()) == {("REQUEST-UNDOCUMENTED-FIELD", "0x4836"), ("STATE-CLEAR", "0x4836")}
 
 
 def test_malformed_copy_makes_the_destination_unknown() -> None:
     tr = Trace()
     learn_defaults(tr)
     tr.request(0x483A, WAIT)
-    tr.request(0x4835, {"robot": 1, "srcConveyorID": 1, "dstConveyorID": 2, "unexpectedField": {}})
+    tr.request(0x4835, {"robot": 1, "srcConveyorID": "1", "dstConveyorID": 2})  # a string id: malformed
     tr.request(0x4836, ident(1, 2))  # conveyor 2's values before the clear are not known
     tr.request(0x483B, ident(1, 2))
     tr.reply(0x483C, waitpoint_reply({**WAIT_DEFAULTS, "conveyorID": 2}))
-    tr.request(0x4835, {"robot": 1, "srcConveyorID": 1, "dstConveyorID": 2, "unexpectedField": {}})
+    tr.request(0x4835, {"robot": 1, "srcConveyorID": "1", "dstConveyorID": 2})
     tr.request(0x483B, ident(1, 2))
     tr.reply(0x483C, waitpoint_reply({**WAIT_DEFAULTS, "conveyorID": 2}))  # ignored: fine
     findings, engine = tr.run()

@@ -291,7 +291,7 @@ def test_timeout_must_be_positive() -> None:
 
 
 # -- a reply that may answer an invalid request or a valid one after it ---------------------------
-BROKEN = {**ident(), "unexpectedField": 1}
+BROKEN = {"robot": 1}  #: conveyorID left out: a missing identity field is an error
 
 
 def test_held_reply_is_the_valid_requests_at_its_deadline() -> None:
