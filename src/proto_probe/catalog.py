@@ -202,6 +202,10 @@ def _message(entry: Mapping[str, Any]) -> MessageSpec:
     conveyor_fields = tuple(entry.get("conveyor_fields", ("conveyorID",)))
     properties = schema.get("properties", {})
     default_identity = [f for f in ("robot", *conveyor_fields) if f in properties]
+    identity_fields = tuple(entry.get("identity_fields", default_identity))
+    if not set(identity_fields) <= set(properties):
+        raise ValueError(f"{entry['command']:#06x}: identity_fields {sorted(set(identity_fields) - set(properties))} "
+                         "are not properties of its schema")
     return MessageSpec(
         command=int(entry["command"]),
         name=str(entry["name"]),
@@ -215,5 +219,5 @@ def _message(entry: Mapping[str, Any]) -> MessageSpec:
         replies_by=replies_by,
         moves_robot=bool(entry.get("moves_robot", False)),
         conveyor_fields=conveyor_fields,
-        identity_fields=tuple(entry.get("identity_fields", default_identity)),
+        identity_fields=identity_fields,
     )
