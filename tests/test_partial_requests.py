@@ -210,3 +210,18 @@ def test_certify_model_asserts_only_what_a_partial_set_carried() -> None:
     model.apply(Exchange(0x4801, {**ident(), "conveyor": {"userCoord": 7}}, frames=(3,)))
     (m,) = model.apply(Exchange(0x4802, ident(), 0x4803, stored, (4, 5)))
     assert m.rule == "MODEL-SET-INQUIRE" and "conveyor.userCoord: expected 7, got 4" in m.message
+
+
+def test_request_with_only_deviations_is_paired_like_a_valid_one() -> None:
+    tr = Trace()
+    tr.open()
+    tr.request(0x4802, {**ident(), "source": "hmi"})
+    tr.reply(0x4803, conveyor_reply(FULL_4801))
+    findings, engine = tr.run()
+    assert found(findings) == {("REQUEST-UNDOCUMENTED-FIELD", "0x4802")}
+    assert engine.coverage.rules["PAIR-REPLY"]["checked"] == 1
+    tr.request(0x4802, {**ident(), "source": "hmi"})  # this time never answered: owed a reply
+    tr.wait(3)
+    tr.request(0x7266, {"time": 1})
+    tr.reply(0x7267, {"time": 1})
+    assert ("PAIR-REPLY", "0x4802") in found(tr.check())
