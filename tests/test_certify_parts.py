@@ -96,7 +96,7 @@ def test_every_rule_of_the_plan_is_declared_with_its_section() -> None:
 
 
 def finding(rule: str, command: str | None, message: str, frames: tuple[int, ...], severity: str = "error") -> Finding:
-    return Finding(rule, severity, command, message, frames)  # type: ignore[arg-type]
+    return Finding(rule, severity, command, message, frames, side="controller")  # type: ignore[arg-type]
 
 
 def test_the_roll_up_merges_repeats_and_folds_ours_into_the_shared_finding() -> None:

@@ -120,11 +120,16 @@ def test_timeout_option(cli: CliRunner, tmp_path: Path) -> None:
 
 def test_custom_rules_file(cli: CliRunner, files: dict[str, Path], tmp_path: Path) -> None:
     rules = tmp_path / "rules.yaml"
-    rules.write_text("rules:\n  - {id: ONLY-SCHEMA, kind: reply-schema, severity: error, section: s, "
-                     "messages: all, description: d}\n")
+    rules.write_text("rules:\n  - {id: ONLY-SCHEMA, kind: reply-schema, severity: error, side: controller, "
+                     "section: s, messages: all, description: d}\n")
     proc = cli("check", str(files["broken"]), "--rules", str(rules))
     assert proc.returncode == 0, proc.stdout + proc.stderr
-    rules.write_text("rules:\n  - {id: X, kind: no-such-kind, severity: error, section: s, description: d}\n")
+    rules.write_text("rules:\n  - {id: NO-SIDE, kind: reply-schema, severity: error, section: s, description: d}\n")
+    proc = cli("check", str(files["broken"]), "--rules", str(rules))  # whose fault a finding is: never guessed
+    assert proc.returncode == 2 and "rule NO-SIDE: side must be controller, client or sender" in proc.stderr
+    assert proc.stderr.count("\n") == 1
+    rules.write_text("rules:\n  - {id: X, kind: no-such-kind, severity: error, side: client, section: s, "
+                     "description: d}\n")
     proc = cli("check", str(files["broken"]), "--rules", str(rules))
     assert proc.returncode == 2 and "unknown kind 'no-such-kind'" in proc.stderr
 

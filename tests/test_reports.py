@@ -52,14 +52,16 @@ def result(strict: bool = False, tr: Trace | None = None) -> CheckResult:
 
 def test_json_is_exactly_interface_md_shape() -> None:
     doc = json.loads(render(result().report, "json"))
-    assert list(doc) == ["tool", "version", "command", "target", "profile", "seed", "verdict", "findings",
-                         "coverage"]
+    assert list(doc) == ["tool", "version", "command", "target", "profile", "seed", "verdict", "sides", "judge",
+                         "findings", "coverage"]
+    assert doc["sides"] == {"controller": "fail", "client": "pass"} and doc["judge"] == "both"
     assert doc["tool"] == "proto-probe" and doc["command"] == "check" and doc["seed"] is None
     assert doc["target"] == "session.mcap" and doc["profile"] == "rtl-22.07" and doc["verdict"] == "fail"
     assert [(f["rule"], f["command"]) for f in doc["findings"]] == [
         ("PAIR-REPLY", "0x4805"), ("REPLY-SCHEMA", "0x4808"), ("PAIR-REPLY", "0x4805"), ("PAIR-UNSOLICITED", "0x4808")]
     for f in doc["findings"]:
-        assert list(f) == ["rule", "severity", "command", "message", "evidence"]
+        assert [k for k in f if k != "details"] == ["rule", "severity", "side", "command", "message", "evidence"]
+        assert f["side"] == "controller"
         assert f["severity"] in ("error", "warning") and WORD.match(f["command"])
         assert list(f["evidence"]) == ["recording", "frames"]
         assert f["evidence"]["recording"] == "session.mcap" and all(isinstance(n, int) for n in f["evidence"]["frames"])
@@ -89,11 +91,12 @@ def test_terminal_groups_by_rule_and_ends_with_the_verdict() -> None:
     r = result()
     lines = render_terminal(r.report, r.rules, records=len(session().records)).splitlines()
     assert lines[0] == "PAIR-REPLY (error, 2 findings): behavior.md/Request -> reply"
-    assert lines[1].startswith("  0x4805  0x4805 answered by 0x4803, expected 0x4806  [session.mcap #")
+    assert lines[1].startswith("  0x4805  controller  0x4805 answered by 0x4803, expected 0x4806  [session.mcap #")
     assert lines[3].startswith("REPLY-SCHEMA (error, 1 finding)")
     assert lines[5].startswith("PAIR-UNSOLICITED (warning, 1 finding)")  # errors' rules first
     assert lines[-2].startswith("coverage: 11 records, 9 frames of 6 command words;")
-    assert lines[-1] == "verdict: FAIL: 3 errors, 1 warning (session.mcap, profile rtl-22.07)"
+    assert lines[-1] == ("verdict: FAIL: 3 errors, 1 warning (session.mcap, profile rtl-22.07); "
+                         "controller: FAIL, 3 errors, 1 warning; client: PASS")
 
 
 def test_terminal_limits_findings_per_rule() -> None:
@@ -103,7 +106,8 @@ def test_terminal_limits_findings_per_rule() -> None:
     r = result(tr=tr)
     text = render_terminal(r.report, r.rules)
     assert "  ... and 10 more (see --report)" in text
-    assert text.splitlines()[-1] == "verdict: PASS: 0 errors, 30 warnings (session.mcap, profile rtl-22.07)"
+    assert text.splitlines()[-1] == ("verdict: PASS: 0 errors, 30 warnings (session.mcap, profile rtl-22.07); "
+                                     "controller: PASS, 30 warnings; client: PASS")
 
 
 def test_markdown() -> None:
@@ -112,7 +116,8 @@ def test_markdown() -> None:
     assert text.startswith("# proto-probe check: FAIL\n")
     assert "- findings: 3 errors, 1 warning" in text
     assert "### PAIR-REPLY (error, 2 findings)" in text
-    assert "| 0x4805 | 0x4805 answered by 0x4803, expected 0x4806 | session.mcap #1, #2 |" in text
+    assert "- sides: controller: FAIL, 3 errors, 1 warning; client: PASS" in text
+    assert "| controller | 0x4805 | 0x4805 answered by 0x4803, expected 0x4806 | session.mcap #1, #2 |" in text
     assert "| 0x4805 | 2 | 0 |  |" in text
     assert "| PAIR-REPLY | error | 3 | 2 | 0 |" in text
     clean = Trace()

@@ -772,7 +772,7 @@ class Crashing(Rule):
 
 def test_a_crashing_rule_is_a_finding_and_the_run_goes_on() -> None:
     profile = load_profile()
-    crash = RuleSpec("TEST-CRASH", "test-crashing", "error", "tests", (), "always raises")
+    crash = RuleSpec("TEST-CRASH", "test-crashing", "error", "tests", (), "always raises", side="client")
     pair = next(s for s in _specs() if s.id == "PAIR-REPLY")
     tr = pair_wrong(True)
     tr.request(0x4807, ident())

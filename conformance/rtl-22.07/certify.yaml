@@ -9,37 +9,39 @@
 # schema's first example instead (its ids replaced); `payload` is merged over that start.
 
 rules:
-  # the model's checks; `same_as` names the shared rule that reports the same defect, so that a
-  # defect both catch is reported once (the shared rule's finding, with ours merged as evidence)
-  - {id: MODEL-SET-INQUIRE, severity: error, section: behavior/workflows-4, same_as: STATE-SET-INQUIRE,
+  # `side` (required, as in rules.yaml): whose behaviour a rule judges; certify's own checks all
+  # judge the controller.  The model's checks: `same_as` names the shared rule that reports the same
+  # defect, so that a defect both catch is reported once (the shared rule's finding, with ours merged
+  # as evidence)
+  - {id: MODEL-SET-INQUIRE, severity: error, side: controller, section: behavior/workflows-4, same_as: STATE-SET-INQUIRE,
      description: "what 0x4801/0x4804/0x4823/0x4830/0x483A stored, the matching inquiry returns (live fields masked)"}
-  - {id: MODEL-COPY, severity: error, section: behavior/workflows-5, same_as: STATE-COPY,
+  - {id: MODEL-COPY, severity: error, side: controller, section: behavior/workflows-5, same_as: STATE-COPY,
      description: "after 0x4835 the destination conveyor's parameters equal the source's"}
-  - {id: MODEL-CLEAR, severity: error, section: behavior/workflows-5, same_as: STATE-CLEAR,
+  - {id: MODEL-CLEAR, severity: error, side: controller, section: behavior/workflows-5, same_as: STATE-CLEAR,
      description: "after 0x4836 the conveyor's parameters are back to the defaults it showed after the first clear"}
-  - {id: MODEL-CALC, severity: error, section: behavior/workflows-1, same_as: WF-CALC-3POINTS,
+  - {id: MODEL-CALC, severity: error, side: controller, section: behavior/workflows-1, same_as: WF-CALC-3POINTS,
      description: "0x3C02 result is true exactly when points 1, 2 and 3 are recorded; status O/X/Y says which are"}
-  - {id: MODEL-TEACH, severity: error, section: behavior/workflows-3, same_as: WF-POSITION-PERSIST,
+  - {id: MODEL-TEACH, severity: error, side: controller, section: behavior/workflows-3, same_as: WF-POSITION-PERSIST,
      description: "0x4833 changes nothing 0x4831 returns until 0x4830; then posToMove[type-1] holds the taught coordinate"}
-  - {id: MODEL-STABLE, severity: warning, section: behavior/request-reply,
+  - {id: MODEL-STABLE, severity: warning, side: controller, section: behavior/request-reply,
      description: "stored data read twice with nothing in between that changes it reads the same (inferred)"}
-  - {id: MODEL-REPLY, severity: error, section: wire-format/replies-and-errors, same_as: PAIR-REPLY,
+  - {id: MODEL-REPLY, severity: error, side: controller, section: wire-format/replies-and-errors, same_as: PAIR-REPLY,
      description: "a request with a documented reply gets that reply, as a valid frame, within the timeout"}
-  - {id: MODEL-HEARTBEAT, severity: error, section: wire-format/heartbeat, same_as: HEARTBEAT-ECHO,
+  - {id: MODEL-HEARTBEAT, severity: error, side: controller, section: wire-format/heartbeat, same_as: HEARTBEAT-ECHO,
      description: "every heartbeat is answered by 0x7267 with the same time, and keeps an idle connection open"}
-  - {id: SCENARIO-EXPECT, severity: error, section: behavior/workflows,
+  - {id: SCENARIO-EXPECT, severity: error, side: controller, section: behavior/workflows,
      description: "a step of a named scenario gets the answer the spec documents for it"}
   # the robustness phase's checks: what a controller does with malformed or invalid input is not
   # documented (behavior.md: observe and report, never assume), hence warnings (errors with --strict)
-  - {id: ROBUST-DISCONNECT, severity: warning, section: wire-format/receiving, same_as: CONN-CLOSED-ON-MALFORMED,
+  - {id: ROBUST-DISCONNECT, severity: warning, side: controller, section: wire-format/receiving, same_as: CONN-CLOSED-ON-MALFORMED,
      description: "the controller keeps the connection open after malformed or invalid input"}
-  - {id: ROBUST-UNRESPONSIVE, severity: warning, section: wire-format/receiving,
+  - {id: ROBUST-UNRESPONSIVE, severity: warning, side: controller, section: wire-format/receiving,
      description: "the controller still answers requests after malformed or invalid input"}
-  - {id: ROBUST-STATE, severity: warning, section: wire-format/replies-and-errors,
+  - {id: ROBUST-STATE, severity: warning, side: controller, section: wire-format/replies-and-errors,
      description: "malformed or invalid input changes none of the controller's stored state"}
-  - {id: ROBUST-RESYNC, severity: warning, section: wire-format/receiving,
+  - {id: ROBUST-RESYNC, severity: warning, side: controller, section: wire-format/receiving,
      description: "the valid request right after malformed bytes is not lost (the receiver resynchronises)"}
-  - {id: ROBUST-ACCEPTED, severity: warning, section: wire-format/replies-and-errors,
+  - {id: ROBUST-ACCEPTED, severity: warning, side: controller, section: wire-format/replies-and-errors,
      description: "a frame with a bad CRC or a request breaking its schema is not answered as if it were valid"}
 
 # Before every scenario and every exploration example, on every touched conveyor: a known state

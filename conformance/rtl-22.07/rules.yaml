@@ -4,6 +4,9 @@
 #   id           stable name (reports, tests and the certifier rely on it)
 #   kind         the rule kind
 #   severity     error: what the spec documents; warning: what is inferred or only observed
+#   side         whose behaviour the rule judges (required): controller (replies, pushes, stored
+#                state, connection handling), client (requests, workflow order), or sender
+#                (bytes either side may send, the frame rules: the side that sent them)
 #   section      where the rule comes from: a heading of spec/conveyor-tracking-protocol.txt,
 #                or the project's notes (wire-format.md / behavior.md) and their section
 #   messages     the command words the rule concerns ('all' = every message); the engine shows
@@ -66,6 +69,7 @@ rules:
   - id: FRAME-SYNC
     kind: decode-error
     severity: error
+    side: sender
     section: wire-format.md/Frame (sync 4E 66)
     messages: all
     description: >
@@ -78,6 +82,7 @@ rules:
   - id: FRAME-LENGTH
     kind: decode-error
     severity: error
+    side: sender
     section: wire-format.md/Frame (length)
     messages: all
     description: >
@@ -89,6 +94,7 @@ rules:
   - id: FRAME-CRC
     kind: decode-error
     severity: error
+    side: sender
     section: wire-format.md/Frame (crc)
     messages: all
     description: >
@@ -99,6 +105,7 @@ rules:
   - id: FRAME-JSON
     kind: decode-error
     severity: error
+    side: sender
     section: wire-format.md/Frame (payload)
     messages: all
     description: >
@@ -108,6 +115,7 @@ rules:
   - id: CONN-CLOSED-ON-MALFORMED
     kind: closed-on-malformed
     severity: warning
+    side: controller
     section: wire-format.md/Replies and errors (reaction to a bad frame not documented)
     messages: all
     description: >
@@ -120,6 +128,7 @@ rules:
   - id: REQUEST-SCHEMA
     kind: request-schema
     severity: error
+    side: client
     section: every request's spec section (schemas/rtl-22.07/0xNNNN.json)
     messages: all
     description: >
@@ -128,6 +137,7 @@ rules:
   - id: REQUEST-UNKNOWN
     kind: unknown-request
     severity: warning
+    side: client
     section: conveyor-tracking-protocol.txt (the command words of the profile)
     messages: all
     description: >
@@ -137,6 +147,7 @@ rules:
   - id: REPLY-SCHEMA
     kind: reply-schema
     severity: error
+    side: controller
     section: every reply's spec section (schemas/rtl-22.07/0xNNNN.json)
     messages: all
     description: >
@@ -145,6 +156,7 @@ rules:
   - id: REPLY-EXTRA-FIELD
     kind: extra-fields
     severity: warning
+    side: controller
     section: every reply's spec section (schemas/rtl-22.07/0xNNNN.json)
     messages: all
     description: >
@@ -156,6 +168,7 @@ rules:
   - id: PAIR-REPLY
     kind: reply-pairing
     severity: error
+    side: controller
     section: behavior.md/Request -> reply
     messages: all
     description: >
@@ -171,6 +184,7 @@ rules:
   - id: PAIR-ECHO
     kind: echo
     severity: error
+    side: controller
     section: behavior.md/Identity and ranges
     messages: all
     description: >
@@ -184,6 +198,7 @@ rules:
   - id: PAIR-UNSOLICITED
     kind: unsolicited
     severity: warning
+    side: controller
     section: wire-format.md/Replies and errors
     messages: all
     description: >
@@ -194,6 +209,7 @@ rules:
   - id: HEARTBEAT-ECHO
     kind: heartbeat-echo
     severity: error
+    side: controller
     section: wire-format.md/Heartbeat
     messages: [0x7266, 0x7267]
     description: >
@@ -204,6 +220,7 @@ rules:
   - id: WF-CALC-3POINTS
     kind: calc-three-points
     severity: error
+    side: controller
     section: 传送带坐标系标定/计算用户坐标系 (behavior.md/Workflows 1)
     messages: [0x4810, 0x3C02, 0x4811, 0x4814, 0x4815, 0x4835, 0x4836]
     description: >
@@ -229,6 +246,7 @@ rules:
   - id: WF-MOVE-AFTER-INQUIRE
     kind: requires-prior
     severity: error
+    side: client
     section: 传送带跟踪位置参数/运动到指定的位置 (注:先0x4831再0x4837)
     messages: [0x4837, 0x4831]
     description: >
@@ -241,6 +259,7 @@ rules:
   - id: WF-POSITION-PERSIST
     kind: persist-after-write
     severity: error
+    side: controller
     section: 传送带跟踪位置参数/标定位置 (注:需要用0x4830写入保持)
     messages: [0x4833, 0x4834, 0x4830, 0x4831, 0x4832, 0x4835, 0x4836]
     description: >
@@ -266,6 +285,7 @@ rules:
   - id: WF-SENSOR-IDENT
     kind: requires-setting
     severity: warning
+    side: client
     section: 传感器位置标定 (behavior.md/Workflows 2)
     messages: [0x4818, 0x481A, 0x481E, 0x4822, 0x4823, 0x4804, 0x4805, 0x4806, 0x4835, 0x4836]
     description: >
@@ -288,6 +308,7 @@ rules:
   - id: STATE-SET-INQUIRE
     kind: set-inquire
     severity: error
+    side: controller
     section: behavior.md/Workflows 4 (set then inquire)
     messages: [0x4801, 0x4802, 0x4803, 0x4804, 0x4805, 0x4806, 0x4823, 0x4816, 0x4817, 0x4822, 0x4820,
                0x4830, 0x4831, 0x4832, 0x483A, 0x483B, 0x483C, 0x483D, 0x4835, 0x4836]
@@ -301,6 +322,7 @@ rules:
   - id: STATE-COPY
     kind: copy
     severity: error
+    side: controller
     section: 传送带参数管理/复制传送带参数 (behavior.md/Workflows 5)
     messages: [0x4801, 0x4802, 0x4803, 0x4804, 0x4805, 0x4806, 0x4823, 0x4816, 0x4817, 0x4822, 0x4820,
                0x4830, 0x4831, 0x4832, 0x483A, 0x483B, 0x483C, 0x483D, 0x4835, 0x4836]
@@ -311,6 +333,7 @@ rules:
   - id: STATE-CLEAR
     kind: clear
     severity: warning
+    side: controller
     section: 传送带参数管理/清空传送带参数 (behavior.md/Workflows 5)
     messages: [0x4801, 0x4802, 0x4803, 0x4804, 0x4805, 0x4806, 0x4823, 0x4816, 0x4817, 0x4822, 0x4820,
                0x4830, 0x4831, 0x4832, 0x483A, 0x483B, 0x483C, 0x483D, 0x4835, 0x4836]
@@ -327,6 +350,7 @@ rules:
   - id: STATE-DEG-RAD
     kind: deg-rad-twins
     severity: error
+    side: controller
     section: behavior.md/Identity and ranges (angles; 弧度制 and 角度制 fields)
     messages: [0x480F, 0x4817, 0x481D, 0x483C, 0x483E]
     description: >

@@ -25,7 +25,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any, Literal
 
-from .catalog import Profile, load_profile
+from .catalog import Profile, hexword, load_profile
 from .certify_driver import Driver, Sent, TargetLost
 from .certify_findings import FindingLog
 from .certify_machine import ExplorationResult, Explorer
@@ -150,10 +150,20 @@ class Certification:
                                                         "seed": str(self.seed)})
         self._stack.callback(writer.close)
         self._stack.callback(self.client.close)  # before the recording closes: its last records go in
-        sink.attach([writer.add, self._engine_feed])
+        lock = threading.Lock()  # the client's records and our marks of deliberate ones share the writer
+
+        def record(item: Any) -> None:
+            with lock:
+                writer.add(item)
+
+        def mark(m: Any) -> None:
+            with lock:
+                writer.add_deliberate(time.time(), m)
+
+        sink.attach([record, self._engine_feed])
         self.model = ControllerModel(self.plan.model, o.robot, o.conveyors)
         self.driver = Driver(self.plan, self.ids, self.gate, self.client, self.model, self.log,
-                             recording=str(self.record), progress=self._progress)
+                             recording=str(self.record), progress=self._progress, on_mark=mark)
         self._emit("start", f"certify {self.target} profile {self.profile.name} seed {self.seed} "
                             f"recording {self.record}")
 
@@ -303,8 +313,10 @@ class Certification:
             d.idle(step.idle)
         elif step.raw is not None:
             d.send_raw(step.raw, step.label)
+            d.mark(step.label or "raw bytes", None)
         elif step.command is not None and step.invalid:
             d.send_invalid(step.command, step.payload)
+            d.mark(f"{hexword(step.command)} breaking its schema", step.command)
         elif step.command is not None:
             d.request(Request(step.command, step.payload), expect=step.expect)
 
@@ -328,10 +340,11 @@ class Certification:
                 and bool(self.driver.deliberate.intersection(f.frames)))
 
     def failing(self, findings: list[Finding]) -> list[Finding]:
+        """The findings that fail certify: the controller's (certify judges the controller only)."""
         out, seen = [], set()
         for f in findings:
             key = self.log.key(f)
-            if self._ours(f):
+            if self._ours(f) or f.side != "controller":
                 continue
             if (self.options.strict or f.severity == "error") and key not in seen:
                 seen.add(key)
@@ -367,6 +380,7 @@ class Certification:
         if self._report is not None:
             return self._report
         self._end_phase()
+        self.driver.mark("certify", None)  # anything deliberate not marked with its case yet
         self.log.add(self.driver.check_heartbeats(), "certify")
         self.log.add(self.engine.finish(), "engine")
         findings, aside = self.log.roll_up(frozenset(self.driver.deliberate), self.plan.robustness.shared_rules_kept)
@@ -384,7 +398,8 @@ class Certification:
         for entry in self.robustness:
             entry_frames = set(entry.frames)
             entry.findings += sorted({f"{f.rule} (our own bytes)" for f in aside if entry_frames & set(f.frames)})
-        report = Report("certify", self.target, self.profile.name, findings, coverage, self.seed, self.options.strict)
+        report = Report("certify", self.target, self.profile.name, findings, coverage, self.seed, self.options.strict,
+                        judge="controller")
         report.extra.update(self._extra())
         report.extra["verdicts"] = {self.profile.name: report.verdict}
         if report.failing and self.repro_cases:

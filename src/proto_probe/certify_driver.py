@@ -18,6 +18,7 @@ from .catalog import Profile, hexword
 from .certify_findings import FindingLog
 from .certify_plan import Expect, Ids, Plan, Request, build_request
 from .client import Answer, Client, NotConnected, TargetUnreachable, header_command, json_bytes
+from .deliberate import Deliberate
 from .findings import Coverage, Finding, Severity
 from .frame import DecodeError, Frame, PayloadError, parse_payload
 from .model import ControllerModel, Exchange, differences
@@ -104,7 +105,8 @@ class StepResult:
 class Driver:
     def __init__(self, plan: Plan, ids: Ids, gate: Gate, client: Client, model: ControllerModel,
                  log: FindingLog, *, recording: str | None = None,
-                 progress: Callable[[str], None] = lambda message: None) -> None:
+                 progress: Callable[[str], None] = lambda message: None,
+                 on_mark: Callable[[Deliberate], None] = lambda mark: None) -> None:
         self.plan = plan
         self.profile: Profile = plan.profile
         self.ids = ids
@@ -119,6 +121,8 @@ class Driver:
         self.timeouts: Counter[int] = Counter()
         self.sent: list[Sent] = []
         self.deliberate: set[int] = set()
+        self.on_mark = on_mark  #: writes a `Deliberate` into the recording
+        self._marked: set[int] = set()
         self.steps = 0
         self._heartbeats_checked = 0
 
@@ -150,7 +154,8 @@ class Driver:
         spec = self.plan.rules[rule]
         word = hexword(command) if isinstance(command, int) else command
         self.coverage.count_rule(rule, failed=True)
-        return Finding(rule, severity or spec.severity, word, message, tuple(sorted(set(frames))), self.recording)
+        return Finding(rule, severity or spec.severity, word, message, tuple(sorted(set(frames))), self.recording,
+                       side=spec.side)
 
     def report(self, findings: list[Finding]) -> list[Finding]:
         self.log.add(findings, "certify")
@@ -305,6 +310,13 @@ class Driver:
         self.deliberate.update(r.seq for r in records)
         self.steps += 1
         return records
+
+    def mark(self, case: str, command: int | None) -> None:
+        """Mark in the recording the deliberate records not marked yet, as one case's."""
+        new = self.deliberate - self._marked
+        if new:
+            self._marked |= new
+            self.on_mark(Deliberate(case, None if command is None else hexword(command), tuple(sorted(new))))
 
     def send_invalid(self, command: int, payload: Any) -> list[Record]:
         """A request breaking its schema (robustness): sent, not applied to the model."""

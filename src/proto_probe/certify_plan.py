@@ -17,7 +17,7 @@ import yaml
 
 from .catalog import Profile, hexword, load_profile
 from .errors import UsageError
-from .findings import Severity
+from .findings import SIDES, Severity, Side
 
 PLAN_FILE = "certify.yaml"
 DottedPath = tuple[str, ...]
@@ -30,6 +30,7 @@ class CertifyRule:
     section: str
     description: str
     same_as: str | None = None  #: the shared rule that reports the same defect
+    side: Side = field(kw_only=True)  #: whose behaviour it judges (required in certify.yaml)
 
 
 @dataclass(frozen=True, slots=True)
@@ -327,10 +328,12 @@ def _load_plan(name: str) -> Plan:
 
 def _plan(profile: Profile, data: Mapping[str, Any]) -> Plan:
     rules = {r["id"]: CertifyRule(r["id"], r["severity"], r.get("section", ""), r.get("description", ""),
-                                  r.get("same_as")) for r in data["rules"]}
+                                  r.get("same_as"), side=r.get("side")) for r in data["rules"]}
     for r in rules.values():
         if r.severity not in ("error", "warning"):
             raise ValueError(f"rule {r.id}: severity must be error or warning, got {r.severity!r}")
+        if r.side not in SIDES:  # required: whose fault a finding is, never guessed
+            raise ValueError(f"rule {r.id}: side must be controller or client, got {r.side!r}")
     model = data["model"]
     groups = {name: _group(name, g) for name, g in model["groups"].items()}
     effects: dict[int, list[Effect]] = {}

@@ -250,6 +250,7 @@ class Robustness:
             shown = ", ".join(dict.fromkeys(hexword(r.command or 0) for r in answers))
             entry.reaction = f"answered {shown}" if answers else "ignored it"
         d.report(own)
+        d.mark(case.name, case.command)  # in the recording, so that a check of it agrees with us
         if d.client.connected:
             findings += self._read_back(self.plan.affected(command) if command is not None else [],
                                         Blame("ROBUST-STATE", command, f"after {case.name}"))

@@ -3,6 +3,10 @@
 Each file is one capture, hence one controller state: a fresh `RuleEngine` reads it from start
 to end, and its findings point into it (``evidence.recording``, ``evidence.frames``).  The
 findings of all files go into one `Report`, their coverage is summed.
+
+A certify recording marks the frames certify broke on purpose: their client-side findings are
+set aside and the controller's reaction to them is at most a warning (`deliberate`), so that
+its check agrees with certify.  ``judge`` picks the side(s) the verdict follows (``--judge``).
 """
 
 from __future__ import annotations
@@ -10,9 +14,12 @@ from __future__ import annotations
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 from .catalog import Profile
-from .findings import Coverage, Finding, Report
+from .deliberate import Deliberate
+from .deliberate import judge as judge_deliberate
+from .findings import Coverage, Finding, Judge, Report
 from .rules import RuleEngine, RulesArg
 from .rules.registry import Rule
 from .trace import Record
@@ -26,6 +33,8 @@ class Recording:
     records: int = 0
     findings: list[Finding] = field(default_factory=list)
     coverage: Coverage = field(default_factory=Coverage)
+    deliberate: list[Deliberate] = field(default_factory=list)  #: certify's marks of its broken frames
+    summary: dict[str, Any] = field(default_factory=dict)  #: what the marks set aside and softened
 
 
 @dataclass
@@ -40,8 +49,13 @@ class CheckResult:
 
 
 def check_records(records: Iterable[Record], profile: Profile, *, recording: str | None = None,
-                  reply_timeout: float | None = None, rules: RulesArg = None) -> tuple[Recording, RuleEngine]:
-    """Check one capture's records (in time order) and return what was found."""
+                  reply_timeout: float | None = None, rules: RulesArg = None,
+                  deliberate: Sequence[Deliberate] = ()) -> tuple[Recording, RuleEngine]:
+    """Check one capture's records (in time order) and return what was found.
+
+    ``deliberate``: the marks of a certify recording (`recording.read_deliberate`); the summary of
+    what they changed is `Recording.summary`.
+    """
     engine = RuleEngine(profile, recording=recording, reply_timeout=reply_timeout, rules=rules)
     result = Recording(recording or "")
     feed = engine.feed
@@ -53,24 +67,34 @@ def check_records(records: Iterable[Record], profile: Profile, *, recording: str
             findings.extend(found)
     findings.extend(engine.finish())
     result.coverage = engine.coverage
+    if deliberate:
+        coverage = Coverage()
+        coverage.merge(engine.coverage)  # a copy: the engine's counts stay what its rules counted
+        judged = judge_deliberate(findings, deliberate, coverage)
+        result.findings, result.coverage, result.deliberate = judged.findings, coverage, list(deliberate)
+        result.summary = judged.summary(result.path, deliberate)
     return result, engine
 
 
 def check_files(paths: Sequence[str | Path], profile: Profile, *, reply_timeout: float | None = None,
-                rules: RulesArg = None, strict: bool = False) -> CheckResult:
+                rules: RulesArg = None, strict: bool = False, judge: Judge = "both") -> CheckResult:
     """Check every file (UsageError when one cannot be read) and roll the findings into a report."""
+    from .recording import read_deliberate
     from .sources import file_kind, read_records
 
-    for path in paths:  # every file readable before any is checked: a bad name fails fast
-        file_kind(path)
-    report = Report("check", ", ".join(str(p) for p in paths), profile.name, strict=strict)
+    kinds = [file_kind(path) for path in paths]  # every file readable before any is checked: a bad name fails fast
+    report = Report("check", ", ".join(str(p) for p in paths), profile.name, strict=strict, judge=judge)
     recordings: list[Recording] = []
     applied: Sequence[Rule] = ()
-    for path in paths:
+    for path, kind in zip(paths, kinds, strict=True):
+        marks = read_deliberate(path) if kind == "mcap" else []
         recording, engine = check_records(read_records(path, profile), profile, recording=str(path),
-                                          reply_timeout=reply_timeout, rules=rules)
+                                          reply_timeout=reply_timeout, rules=rules, deliberate=marks)
         recordings.append(recording)
         report.add(recording.findings)
         report.coverage.merge(recording.coverage)
         applied = engine.rules
+    summaries = [r.summary for r in recordings if r.summary]
+    if summaries:
+        report.extra["deliberate"] = summaries
     return CheckResult(report, recordings, applied)

@@ -13,6 +13,12 @@ from typing import Any, Literal
 from . import __version__
 
 Severity = Literal["error", "warning"]
+#: whose behaviour a finding is about: the controller's (replies, state) or the client's (requests)
+Side = Literal["controller", "client"]
+SIDES: tuple[Side, ...] = ("controller", "client")
+#: which side(s) a report's verdict and exit code follow (`check --judge`)
+Judge = Literal["controller", "client", "both"]
+JUDGES: tuple[Judge, ...] = ("controller", "client", "both")
 
 
 @dataclass(frozen=True, slots=True)
@@ -23,13 +29,21 @@ class Finding:
     message: str  #: what was expected and what arrived
     frames: tuple[int, ...] = ()  #: seq numbers of the records behind the finding
     recording: str | None = None  #: the recording those seq numbers refer to
+    #: whose behaviour it is about; no default: every rule states its side as data
+    side: Side = field(kw_only=True)
+    #: every issue behind the finding in full (the message may abbreviate them)
+    details: tuple[str, ...] = field(default=(), kw_only=True)
 
     def to_json(self) -> dict[str, Any]:
         evidence: dict[str, Any] = {"frames": list(self.frames)}
         if self.recording is not None:
             evidence = {"recording": self.recording, **evidence}
-        return {"rule": self.rule, "severity": self.severity, "command": self.command,
-                "message": self.message, "evidence": evidence}
+        doc: dict[str, Any] = {"rule": self.rule, "severity": self.severity, "side": self.side,
+                               "command": self.command, "message": self.message}
+        if self.details:
+            doc["details"] = list(self.details)
+        doc["evidence"] = evidence
+        return doc
 
 
 @dataclass
@@ -84,13 +98,28 @@ class Report:
     coverage: Coverage = field(default_factory=Coverage)
     seed: int | None = None
     strict: bool = False
+    #: the side(s) whose findings make the verdict: check --judge (default both); certify: controller
+    judge: Judge = "both"
     #: extra top-level keys (recording path, phases, reproduction file, ...)
     extra: dict[str, Any] = field(default_factory=dict)
 
+    def fails(self, finding: Finding) -> bool:
+        """Whether a finding fails its side (errors; with strict, warnings too)."""
+        return self.strict or finding.severity == "error"
+
+    def judged(self, side: Side) -> bool:
+        return self.judge in ("both", side)
+
     @property
     def failing(self) -> list[Finding]:
-        """Findings that make the verdict fail (errors; with strict, warnings too)."""
-        return [f for f in self.findings if self.strict or f.severity == "error"]
+        """Findings that make the verdict fail: those failing a judged side."""
+        return [f for f in self.findings if self.fails(f) and self.judged(f.side)]
+
+    @property
+    def sides(self) -> dict[Side, Literal["pass", "fail"]]:
+        """Each side's own verdict, judged or not."""
+        failed = {f.side for f in self.findings if self.fails(f)}
+        return {side: "fail" if side in failed else "pass" for side in SIDES}
 
     @property
     def verdict(self) -> Literal["pass", "fail"]:
@@ -107,7 +136,7 @@ class Report:
         doc: dict[str, Any] = {
             "tool": "proto-probe", "version": __version__, "command": self.command,
             "target": self.target, "profile": self.profile, "seed": self.seed,
-            "verdict": self.verdict,
+            "verdict": self.verdict, "sides": dict(self.sides), "judge": self.judge,
             "findings": [f.to_json() for f in self.findings],
             "coverage": self.coverage.to_json(),
         }

@@ -19,11 +19,13 @@ from mcap.reader import make_reader
 from mcap.records import Channel, Message, Metadata
 from mcap.stream_reader import StreamReader
 
+from .deliberate import Deliberate
 from .errors import UsageError
 from .frame import HEADER_SIZE, MAX_PAYLOAD, DecodeError, Frame, PayloadError
 from .observer import Observer
 from .recording import (
     CONNECTIONS_TOPIC,
+    DELIBERATE_TOPIC,
     ERROR_KINDS,
     ERRORS_TOPIC,
     MCAP_MAGIC,
@@ -53,6 +55,20 @@ def read_records(path: Path) -> Iterator[Record]:
             yield record
 
 
+def deliberate_of(path: Path) -> list[Deliberate]:
+    """The marks certify wrote of the records it broke on purpose (only certify writes them)."""
+    if metadata_of(path).get("command") != "certify":
+        return []
+    out = []
+    for channel, message in _messages(path, (DELIBERATE_TOPIC,)):
+        if channel.topic == DELIBERATE_TOPIC:
+            try:
+                out.append(Deliberate.from_json(json.loads(message.data)))
+            except (ValueError, KeyError, TypeError):  # a damaged mark: its frames are judged as any
+                log.warning("warning: %s: an unreadable %s message is ignored", path, DELIBERATE_TOPIC)
+    return out
+
+
 def metadata_of(path: Path) -> dict[str, str]:
     """The ``proto-probe`` metadata record of a recording ({} when it has none)."""
     with _open(path) as f:
@@ -75,7 +91,8 @@ def _open(path: Path) -> IO[bytes]:
         raise UsageError(f"cannot read {path}: {exc.strerror or exc}") from None
 
 
-def _messages(path: Path) -> Iterator[tuple[Channel, Message]]:
+def _messages(path: Path, topics: tuple[str, ...] | None = None) -> Iterator[tuple[Channel, Message]]:
+    """Every message (of ``topics`` when given: the indexed reader skips the other chunks)."""
     with _open(path) as f:
         summary = None
         if _ends_with_magic(f):
@@ -87,7 +104,7 @@ def _messages(path: Path) -> Iterator[tuple[Channel, Message]]:
         if summary is not None and summary.chunk_indexes:
             count = 0
             try:
-                for _, channel, message in reader.iter_messages(log_time_order=False):
+                for _, channel, message in reader.iter_messages(topics=topics, log_time_order=False):
                     count += 1
                     yield channel, message
             except Exception as exc:

@@ -21,12 +21,13 @@ from .validation import SchemaChecker
 
 #: bounded caches: a recording of unique payloads must not grow memory without limit
 CACHE_LIMIT: Final = 65536
-#: an issue's text is cut here (jsonschema quotes the offending value whole)
+#: an issue's text is cut here in messages (jsonschema quotes the offending value whole); a
+#: `Message` keeps it whole (a finding's details)
 ISSUE_TEXT_LIMIT: Final = 300
 TOO_DEEP: Final = SchemaIssue("", "payload nested too deeply to validate")
 
 
-def _shorten(issue: SchemaIssue) -> SchemaIssue:
+def shorten(issue: SchemaIssue) -> SchemaIssue:
     if len(issue.message) <= ISSUE_TEXT_LIMIT:
         return issue
     return SchemaIssue(issue.path, issue.message[:ISSUE_TEXT_LIMIT] + "...")
@@ -129,7 +130,7 @@ class MessageReader:
                 # 64 bits) and explained by jsonschema
                 payload = parse_payload(item)[0]
                 if issues is None:
-                    issues = tuple(_shorten(i) for i in self.checker(spec).explain(payload))
+                    issues = tuple(self.checker(spec).explain(payload))
         except RecursionError:  # validators recurse with the payload's nesting
             issues = (TOO_DEEP,)
         if key not in self._verdicts:

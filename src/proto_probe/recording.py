@@ -13,6 +13,9 @@ the time the bytes were received, in ns since the epoch)::
     /errors         json                      proto-probe.DecodeError  decode error: kind, message,
                                                                      offset, expected, actual, raw hex
     /connections    json                      proto-probe.ConnEvent  connection event
+    /certify/       json                      proto-probe.Deliberate robustness case of certify: the
+    deliberate                                                       records it broke on purpose
+                                                                     (`deliberate.Deliberate`)
 
 /c2s and /s2c have one channel per command word (its schema and spec name in the channel's
 metadata); the raw topics have one channel per connection and direction (``conn`` in the
@@ -40,6 +43,7 @@ from typing import IO, Any, Final
 
 from . import __version__
 from .catalog import Profile, hexword
+from .deliberate import Deliberate
 from .errors import UsageError
 from .frame import (
     SYNC,
@@ -61,6 +65,7 @@ METADATA_NAME: Final = "proto-probe"
 RAW_ENCODING: Final = "application/octet-stream"
 ERRORS_TOPIC: Final = "/errors"
 CONNECTIONS_TOPIC: Final = "/connections"
+DELIBERATE_TOPIC: Final = "/certify/deliberate"
 RAW_PREFIX: Final = "/raw/"
 MCAP_MAGIC: Final = b"\x89MCAP0\r\n"
 RAW_LAYOUT: Final = "raw"  #: metadata key saying what a raw topic's message is
@@ -87,6 +92,12 @@ EVENT_SCHEMA: Final = {
                    "event": {"enum": ["open", "close", "half_close", "refused", "gap"]},
                    "detail": {"type": "string"}, "missing": {"type": "integer"}},
     "required": ["seq", "conn", "dir", "event", "detail", "missing"]}
+DELIBERATE_SCHEMA: Final = {
+    "$schema": "https://json-schema.org/draft/2020-12/schema", "title": "proto-probe deliberately broken frames",
+    "type": "object",
+    "properties": {"case": {"type": "string"}, "command": {"type": ["string", "null"]},
+                   "frames": {"type": "array", "items": {"type": "integer"}}},
+    "required": ["case", "command", "frames"]}
 
 
 def to_ns(t: float) -> int:
@@ -142,6 +153,7 @@ class McapWriter:
             "proto-probe.DecodeError", "jsonschema", _json(ERROR_SCHEMA)))
         self._events = w.register_channel(CONNECTIONS_TOPIC, "json", w.register_schema(
             "proto-probe.ConnEvent", "jsonschema", _json(EVENT_SCHEMA)))
+        self._deliberate = 0  #: its channel, registered with the first mark
         self._schemas: dict[int, int] = {}
         self._frames: dict[tuple[Direction, int], int] = {}
         self._raw: dict[tuple[int, Direction], int] = {}
@@ -189,6 +201,15 @@ class McapWriter:
         self._dirty = True
         if time.monotonic() - self._last_flush >= self.flush_interval:
             self.flush()
+
+    def add_deliberate(self, t: float, mark: Deliberate) -> None:
+        """Mark records certify broke on purpose (after them: ``t`` no earlier than theirs)."""
+        if not self._deliberate:
+            w = self._writer
+            self._deliberate = w.register_channel(DELIBERATE_TOPIC, "json", w.register_schema(
+                "proto-probe.Deliberate", "jsonschema", _json(DELIBERATE_SCHEMA)))
+        self._writer.add_message(self._deliberate, to_ns(t), _json(mark.to_json()), 0)
+        self._dirty = True
 
     def add_frames(self, t: float, direction: Direction, data: bytes | memoryview, pos: int, seq: int,
                    max_payload: int) -> tuple[int, int, int, int]:
@@ -312,6 +333,13 @@ def read_mcap(path: str | Path) -> Iterator[Record]:
     from .mcapread import read_records
 
     return read_records(Path(path))
+
+
+def read_deliberate(path: str | Path) -> list[Deliberate]:
+    """The marks of the records certify broke on purpose ([] in any other recording)."""
+    from .mcapread import deliberate_of
+
+    return deliberate_of(Path(path))
 
 
 def mcap_metadata(path: str | Path) -> dict[str, str]:

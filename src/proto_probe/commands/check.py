@@ -7,6 +7,7 @@ import math
 from pathlib import Path
 
 from ..errors import UsageError
+from ..findings import JUDGES
 from ._common import add_profile_option, profile_of
 
 HELP = "check recorded sessions (.mcap, .pcap, .pcapng) against the profile's rules"
@@ -29,6 +30,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help="write the report: JSON for .json, Markdown for .md, HTML for .html")
     parser.add_argument("--junit", metavar="F", help="write JUnit XML: one test case per rule, a failure per finding")
     parser.add_argument("--strict", action="store_true", help="warnings fail too (exit 1 on any finding)")
+    parser.add_argument("--judge", choices=JUDGES, default="both",
+                        help="whose findings set the verdict and the exit code: the controller's, the client's "
+                             "or both (default); the report carries both sides' verdicts")
     parser.add_argument("--timeout", metavar="S", type=_seconds, default=None,
                         help="reply timeout in seconds (default: the profile's, 2 s for rtl-22.07)")
     parser.add_argument("--rules", metavar="F", default=None,
@@ -49,7 +53,8 @@ def run(args: argparse.Namespace) -> int:
             raise UsageError(f"cannot write {out}: no such directory")
     if args.rules is not None and not _is_file(args.rules):
         raise UsageError(f"cannot read rules file {args.rules}: no such file")
-    result = check_files(args.files, profile, reply_timeout=args.timeout, rules=args.rules, strict=args.strict)
+    result = check_files(args.files, profile, reply_timeout=args.timeout, rules=args.rules, strict=args.strict,
+                         judge=args.judge)
     report = result.report
     text = render_terminal(report, result.rules, records=result.records)
     print(text.splitlines()[-1] if args.quiet else text, end="\n" if args.quiet else "")

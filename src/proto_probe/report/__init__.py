@@ -12,7 +12,7 @@ from pathlib import Path
 from typing import Protocol
 
 from ..errors import UsageError
-from ..findings import Finding, Report, Severity
+from ..findings import SIDES, Finding, Report, Severity, Side
 
 
 class RuleInfo(Protocol):
@@ -58,6 +58,36 @@ def severity_counts(findings: Iterable[Finding]) -> Mapping[str, int]:
 
 def plural(n: int, word: str) -> str:
     return f"{n} {word}" if n == 1 else f"{n} {word}s"
+
+
+def side_text(report: Report, side: Side) -> str:
+    """One side's verdict and counts: ``client: FAIL, 3 errors, 1 warning``."""
+    counts = severity_counts(f for f in report.findings if f.side == side)
+    shown = [plural(counts[k], k) for k in ("error", "warning") if counts[k]]
+    return ", ".join([f"{side}: {report.sides[side].upper()}", *shown])
+
+
+def sides_text(report: Report) -> str:
+    """Both sides' verdicts: ``controller: PASS; client: FAIL, 3 errors``."""
+    return "; ".join(side_text(report, side) for side in SIDES)
+
+
+def judged_text(report: Report) -> str:
+    """`` (judged: controller)`` when the verdict follows one side only, else ''."""
+    return "" if report.judge == "both" else f" (judged: {report.judge})"
+
+
+def hidden_details(f: Finding) -> int:
+    """How many of a finding's details its message does not show in full."""
+    return sum(1 for d in f.details if d not in f.message)
+
+
+def details_hint(f: Finding, where: str = "--report F.json") -> str:
+    """What an abbreviating renderer appends: where to see every issue ('' when nothing is hidden)."""
+    hidden = hidden_details(f)
+    if not hidden:
+        return ""
+    return f"({hidden} of {plural(len(f.details), 'issue')} not shown in full: see {where})"
 
 
 def render(report: Report, fmt: str, rules: Iterable[RuleInfo] | None = None) -> str:

@@ -6,8 +6,8 @@ from collections.abc import Iterable
 from html import escape
 
 from .. import __version__
-from ..findings import Report
-from . import RuleInfo, by_rule, evidence_text, plural, rule_index, severity_counts
+from ..findings import Finding, Report
+from . import RuleInfo, by_rule, evidence_text, judged_text, plural, rule_index, severity_counts, sides_text
 
 STYLE = """
 body{font:14px/1.45 system-ui,sans-serif;margin:2em auto;max-width:72em;padding:0 1em;color:#222}
@@ -28,6 +28,15 @@ def _td(text: object, numeric: bool = False) -> str:
     return f'<td class="n">{escape(str(text))}</td>' if numeric else f"<td>{escape(str(text))}</td>"
 
 
+def _message(f: Finding) -> str:
+    """The message, and every issue behind it in a closed <details> (no script needed)."""
+    cell = escape(f.message)
+    if f.details:
+        items = "".join(f"<li><code>{escape(d)}</code></li>" for d in f.details)
+        cell += f"<details><summary>all {plural(len(f.details), 'issue')}</summary><ul>{items}</ul></details>"
+    return f"<td>{cell}</td>"
+
+
 def render_html(report: Report, rules: Iterable[RuleInfo] | None = None) -> str:
     info = rule_index(rules)
     counts = severity_counts(report.findings)
@@ -35,7 +44,9 @@ def render_html(report: Report, rules: Iterable[RuleInfo] | None = None) -> str:
     parts = [
         "<!DOCTYPE html>", '<html lang="en"><head><meta charset="utf-8">',
         f"<title>proto-probe {escape(report.command)}: {verdict}</title><style>{STYLE}</style></head><body>",
-        f'<h1>proto-probe {escape(report.command)}: <span class="{verdict}">{verdict.upper()}</span></h1>',
+        f'<h1>proto-probe {escape(report.command)}: <span class="{verdict}">{verdict.upper()}</span>'
+        f"{escape(judged_text(report))}</h1>",
+        f"<p>{escape(sides_text(report))}</p>",
         f'<p class="meta">target <code>{escape(report.target)}</code> &middot; profile {escape(report.profile)} '
         f"&middot; proto-probe {escape(__version__)} &middot; {plural(counts['error'], 'error')}, "
         f"{plural(counts['warning'], 'warning')}{' (strict)' if report.strict else ''}</p>",
@@ -51,8 +62,9 @@ def render_html(report: Report, rules: Iterable[RuleInfo] | None = None) -> str:
         meta = info.get(rule)
         if meta is not None:
             parts.append(f"<p>{escape(meta.description)}<br><small>Source: {escape(meta.section)}</small></p>")
-        parts.append("<table><tr><th>command</th><th>message</th><th>evidence</th></tr>"
-                     + _rows((_td(f.command or "-"), _td(f.message), _td(evidence_text(f))) for f in findings)
+        parts.append("<table><tr><th>side</th><th>command</th><th>message</th><th>evidence</th></tr>"
+                     + _rows((_td(f.side), _td(f.command or "-"), _message(f), _td(evidence_text(f)))
+                             for f in findings)
                      + "</table>")
     cov = report.coverage.to_json()
     parts.append("<h2>Coverage</h2><h3>Commands</h3>"

@@ -6,7 +6,17 @@ from collections.abc import Iterable
 
 from .. import __version__
 from ..findings import Report
-from . import RuleInfo, by_rule, evidence_text, plural, rule_index, severity_counts
+from . import (
+    RuleInfo,
+    by_rule,
+    details_hint,
+    evidence_text,
+    judged_text,
+    plural,
+    rule_index,
+    severity_counts,
+    sides_text,
+)
 
 
 def cell(text: object) -> str:
@@ -17,7 +27,8 @@ def cell(text: object) -> str:
 def render_markdown(report: Report, rules: Iterable[RuleInfo] | None = None) -> str:
     info = rule_index(rules)
     counts = severity_counts(report.findings)
-    out = [f"# proto-probe {report.command}: {report.verdict.upper()}", "",
+    out = [f"# proto-probe {report.command}: {report.verdict.upper()}{judged_text(report)}", "",
+           f"- sides: {sides_text(report)}",
            f"- target: {cell(report.target)}",
            f"- profile: {report.profile}",
            f"- tool: proto-probe {__version__}",
@@ -33,8 +44,9 @@ def render_markdown(report: Report, rules: Iterable[RuleInfo] | None = None) -> 
         out.append("")
         if meta is not None:
             out += [f"{meta.description}", "", f"Source: {meta.section}", ""]
-        out += ["| command | message | evidence |", "|---|---|---|"]
-        out += [f"| {f.command or '-'} | {cell(f.message)} | {cell(evidence_text(f))} |" for f in findings]
+        out += ["| side | command | message | evidence |", "|---|---|---|---|"]
+        out += [f"| {f.side} | {f.command or '-'} | {cell(' '.join(filter(None, (f.message, details_hint(f)))))} | "
+                f"{cell(evidence_text(f))} |" for f in findings]
         out.append("")
     out += ["## Coverage", "", "### Commands", "", "| command | sent | answered | seen |", "|---|---:|---:|---:|"]
     for command, c in report.coverage.to_json()["commands"].items():

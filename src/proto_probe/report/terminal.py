@@ -1,11 +1,22 @@
-"""The terminal summary: one line per finding, grouped by rule, a verdict line at the end."""
+"""The terminal summary: one line per finding (its side, command, message), grouped by rule, and a
+verdict line at the end that ends with both sides' verdicts."""
 
 from __future__ import annotations
 
 from collections.abc import Iterable
 
 from ..findings import Report
-from . import RuleInfo, by_rule, evidence_text, plural, rule_index, severity_counts
+from . import (
+    RuleInfo,
+    by_rule,
+    details_hint,
+    evidence_text,
+    judged_text,
+    plural,
+    rule_index,
+    severity_counts,
+    sides_text,
+)
 
 #: findings shown per rule before "... and N more" (the JSON report has them all)
 PER_RULE = 20
@@ -21,7 +32,9 @@ def render_terminal(report: Report, rules: Iterable[RuleInfo] | None = None, *, 
         head = f"{rule} ({severity}, {plural(len(findings), 'finding')})"
         lines.append(f"{head}: {section}" if section else head)
         for f in findings[:per_rule]:
-            lines.append(f"  {f.command or '-':6}  {f.message}  [{evidence_text(f)}]")
+            hint = details_hint(f)
+            lines.append(f"  {f.command or '-':6}  {f.side:10}  {f.message}{' ' + hint if hint else ''}  "
+                         f"[{evidence_text(f)}]")
         if len(findings) > per_rule:
             lines.append(f"  ... and {len(findings) - per_rule} more (see --report)")
     rules_cov = report.coverage.rules
@@ -33,6 +46,7 @@ def render_terminal(report: Report, rules: Iterable[RuleInfo] | None = None, *, 
                  f"{checked} of {len(rules_cov)} rules checked, {undecided:,} cases not checked")
     counts = severity_counts(report.findings)
     strict = " (strict)" if report.strict else ""
-    lines.append(f"verdict: {report.verdict.upper()}{strict}: {plural(counts['error'], 'error')}, "
-                 f"{plural(counts['warning'], 'warning')} ({report.target}, profile {report.profile})")
+    lines.append(f"verdict: {report.verdict.upper()}{strict}{judged_text(report)}: {plural(counts['error'], 'error')}, "
+                 f"{plural(counts['warning'], 'warning')} ({report.target}, profile {report.profile}); "
+                 f"{sides_text(report)}")
     return "\n".join(lines) + "\n"

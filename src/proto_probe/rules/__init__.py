@@ -37,6 +37,7 @@ from .registry import (
     load_rules_file,
     rule_kind,
     rules_path,
+    side_of,
 )
 
 __all__ = ["CRASH_RULE", "KINDS", "Rule", "RuleEngine", "RuleSpec", "rule_kind"]
@@ -139,10 +140,12 @@ class RuleEngine:
         self.coverage.count_rule(CRASH_RULE, failed=True)
         command = None if record is None else record.command
         where = "at the end of the session" if record is None else f"on record {record.seq}"
+        # the side the crashed rule judges: that side's verdict cannot be trusted without it
+        side = side_of(None if record is None else record.dir) if rule.side == "sender" else rule.side
         return Finding(CRASH_RULE, "error", None if command is None else hexword(command),
                        f"rule {rule.id} ({rule.spec.kind}) crashed {where}: {type(exc).__name__}: {exc}; "
                        "the rule is disabled for the rest of the session",
-                       () if record is None else (record.seq,), self.recording)
+                       () if record is None else (record.seq,), self.recording, side=side)
 
     # -- feeding ---------------------------------------------------------------------------------
     def feed(self, record: Record) -> list[Finding]:

@@ -109,7 +109,7 @@ class DecodeErrorRule(Rule):
         return ()
 
     def _finding(self, record: Record, error: DecodeError) -> Finding:
-        return self.fail(header_command(error), describe(record, error), (record.seq,))
+        return self.fail(header_command(error), describe(record, error), (record.seq,), direction=record.dir)
 
 
 @dataclass(slots=True)

@@ -21,7 +21,7 @@ import yaml
 
 from ..catalog import Profile, hexword
 from ..errors import UsageError
-from ..findings import Finding, Severity
+from ..findings import Finding, Severity, Side
 from ..frame import DecodeError
 from ..messages import Message
 from ..session import PairEvent
@@ -29,6 +29,16 @@ from ..trace import ConnEvent, Direction, Record
 
 Hook = Literal["on_message", "on_pair", "on_decode_error", "on_connection", "on_finish"]
 HOOKS: tuple[Hook, ...] = get_args(Hook)
+
+
+#: whose behaviour a rule judges, as rules.yaml states it: one side, or ``sender`` for rules about
+#: bytes either side may send (the frame rules): the side that sent them (c2s client, s2c controller)
+RuleSide = Literal["controller", "client", "sender"]
+
+
+def side_of(direction: Direction | None) -> Side:
+    """The side that sent bytes of this direction (a record without one: the controller's)."""
+    return "client" if direction == Direction.C2S else "controller"
 
 
 class RuleConfigError(ValueError):
@@ -46,6 +56,7 @@ class RuleSpec:
     messages: tuple[int, ...]  #: command words the rule concerns; () = every message
     description: str
     params: Mapping[str, Any] = field(default_factory=dict)
+    side: RuleSide = field(kw_only=True)  #: required, in rules.yaml too (`parse_rule`)
 
 
 class StreamState:
@@ -165,6 +176,10 @@ class Rule:
     def description(self) -> str:
         return self.spec.description
 
+    @property
+    def side(self) -> RuleSide:
+        return self.spec.side
+
     def __repr__(self) -> str:
         return f"<{type(self).__name__} {self.id} ({self.severity})>"
 
@@ -195,12 +210,23 @@ class Rule:
     def not_checked(self, n: int = 1) -> None:
         self.counts["not_checked"] += n
 
-    def fail(self, command: int | str | None, message: str, frames: Iterable[int] = ()) -> Finding:
-        """A finding of this rule (counted as checked and failed)."""
+    def fail(self, command: int | str | None, message: str, frames: Iterable[int] = (), *,
+             direction: Direction | None = None, details: Iterable[str] = ()) -> Finding:
+        """A finding of this rule (counted as checked and failed).
+
+        Its side is the rule's; a ``sender`` rule passes the ``direction`` of the bytes it judges.
+        """
+        if self.side == "sender":
+            if direction is None:
+                raise ValueError(f"rule {self.id} judges the sender's bytes: fail() needs their direction")
+            side: Side = side_of(direction)
+        else:
+            side = self.side
         self.counts["checked"] += 1
         self.counts["failed"] += 1
         word = hexword(command) if isinstance(command, int) else command
-        return Finding(self.id, self.severity, word, message, tuple(sorted(set(frames))), self.ctx.recording)
+        return Finding(self.id, self.severity, word, message, tuple(sorted(set(frames))), self.ctx.recording,
+                       side=side, details=tuple(details))
 
     # -- helpers for parameters ----------------------------------------------------------------
     def command_param(self, name: str) -> int:
@@ -247,7 +273,8 @@ def _command(value: Any, what: str) -> int:
 
 # -- rules.yaml ------------------------------------------------------------------------------
 _SEVERITIES = frozenset(get_args(Severity))
-_RULE_KEYS = frozenset({"id", "kind", "severity", "section", "messages", "description", "params"})
+_RULE_SIDES = frozenset(get_args(RuleSide))
+_RULE_KEYS = frozenset({"id", "kind", "severity", "side", "section", "messages", "description", "params"})
 
 
 def rules_path(profile: Profile) -> Path:
@@ -283,6 +310,9 @@ def parse_rule(entry: Any, where: str) -> RuleSpec:
             raise UsageError(f"{where}: rule {rid}: '{key}' must be a non-empty string")
     if entry["severity"] not in _SEVERITIES:
         raise UsageError(f"{where}: rule {rid}: severity must be error or warning, got {entry['severity']!r}")
+    if entry.get("side") not in _RULE_SIDES:  # required: whose fault a finding is, never guessed
+        raise UsageError(f"{where}: rule {rid}: side must be controller, client or sender "
+                         f"(whose behaviour the rule judges), got {entry.get('side')!r}")
     messages = entry.get("messages", [])
     if messages == "all":
         messages = []
@@ -296,7 +326,8 @@ def parse_rule(entry: Any, where: str) -> RuleSpec:
     except RuleConfigError as exc:
         raise UsageError(f"{where}: rule {rid}: {exc}") from None
     return RuleSpec(rid, entry["kind"], cast(Severity, entry["severity"]), entry["section"].strip(), words,
-                    " ".join(entry["description"].split()), params)
+                    " ".join(entry["description"].split()), params,
+                    side=cast(RuleSide, entry["side"]))
 
 
 def instantiate(specs: Sequence[RuleSpec], ctx: RuleContext, where: str = "rules") -> list[Rule]:

@@ -15,22 +15,28 @@ from fastjsonschema import JsonSchemaException
 
 from ..catalog import MessageSpec
 from ..findings import Finding
-from ..messages import Message
+from ..messages import Message, shorten
 from ..session import Answered, Late, PairEvent, Unsolicited, WrongReply
 from ..trace import Direction
 from ..validation import closed, compile_fast
 from .registry import Rule, RuleContext, RuleSpec, rule_kind
 
-#: how many schema issues one finding lists before "and N more"
+#: how many schema issues a finding's message lists before "and N more" (its details hold them all)
 ISSUE_LIMIT = 5
 
 
 def list_issues(msg: Message) -> str:
-    issues = [str(i) for i in msg.issues]
+    """The first issues, each shortened, for a readable message (`issue_details` has them all)."""
+    issues = [str(shorten(i)) for i in msg.issues]
     text = "; ".join(issues[:ISSUE_LIMIT])
     if len(issues) > ISSUE_LIMIT:
         text += f"; and {len(issues) - ISSUE_LIMIT} more"
     return text
+
+
+def issue_details(msg: Message) -> tuple[str, ...]:
+    """Every schema issue of a message, in full (a finding's ``details``)."""
+    return tuple(str(i) for i in msg.issues)
 
 
 @rule_kind("request-schema")
@@ -47,7 +53,8 @@ class RequestSchema(Rule):
             self.passed()
             return ()
         return [self.fail(msg.command, f"client sent {msg.hex} {spec.name} breaking its schema "
-                                       f"({spec.schema_file}): {list_issues(msg)}", (msg.seq,))]
+                                       f"({spec.schema_file}): {list_issues(msg)}", (msg.seq,),
+                          details=issue_details(msg))]
 
 
 def judged_reply(event: PairEvent) -> Message | None:
@@ -96,7 +103,8 @@ class ReplySchema(_ReplyContent):
             self.passed()
             return ()
         return [self.fail(msg.command, f"controller sent {msg.hex} {spec.name} breaking its schema "
-                                       f"({spec.schema_file}): {list_issues(msg)}", (msg.seq,))]
+                                       f"({spec.schema_file}): {list_issues(msg)}", (msg.seq,),
+                          details=issue_details(msg))]
 
 
 def undocumented(value: Any, schema: Mapping[str, Any], path: str = "") -> list[str]:
