@@ -24,12 +24,13 @@ from .validation import VALID, Deviation, SchemaChecker, Verdict, without_undocu
 
 #: bounded caches: a recording of unique payloads must not grow memory without limit
 CACHE_LIMIT: Final = 65536
-#: an issue's text is cut here (jsonschema quotes the offending value whole)
+#: an issue's text is cut here in messages (jsonschema quotes the offending value whole); a
+#: `Message` keeps it whole (a finding's details)
 ISSUE_TEXT_LIMIT: Final = 300
 TOO_DEEP: Final = SchemaIssue("", "payload nested too deeply to validate")
 
 
-def _shorten(issue: SchemaIssue) -> SchemaIssue:
+def shorten(issue: SchemaIssue) -> SchemaIssue:
     if len(issue.message) <= ISSUE_TEXT_LIMIT:
         return issue
     return SchemaIssue(issue.path, issue.message[:ISSUE_TEXT_LIMIT] + "...")
@@ -143,7 +144,7 @@ class MessageReader:
                 payload = parse_payload(item)[0]
                 if verdict is None:
                     judged = self.checker(spec).judge_rejected(payload)
-                    verdict = Verdict(tuple(_shorten(i) for i in judged.issues), judged.deviations)
+                    verdict = Verdict(judged.issues, judged.deviations)
         except RecursionError:  # validators recurse with the payload's nesting
             verdict = Verdict((TOO_DEEP,))
         if key not in self._verdicts:
