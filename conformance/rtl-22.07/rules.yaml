@@ -4,6 +4,9 @@
 #   id           stable name (reports, tests and the certifier rely on it)
 #   kind         the rule kind
 #   severity     error: what the spec documents; warning: what is inferred or only observed
+#   side         whose behaviour the rule judges (required): controller (replies, pushes, stored
+#                state, connection handling), client (requests, workflow order), or sender
+#                (bytes either side may send, the frame rules: the side that sent them)
 #   section      where the rule comes from: a heading of spec/conveyor-tracking-protocol.txt,
 #                or the project's notes (wire-format.md / behavior.md) and their section
 #   messages     the command words the rule concerns ('all' = every message); the engine shows
@@ -23,7 +26,7 @@ parameters:
   copy: {command: 0x4835, src: srcConveyorID, dst: dstConveyorID}
   clear: 0x4836
   # numbers read back equal what was written within max(abs, rel * magnitude): controllers may
-  # store doubles as floats
+  # store doubles as floats.  The one tolerance of stored numbers: certify's model reads it too.
   tolerance: {abs: 1.0e-6, rel: 1.0e-6}
   groups:
     conveyor:
@@ -66,6 +69,7 @@ rules:
   - id: FRAME-SYNC
     kind: decode-error
     severity: error
+    side: sender
     section: wire-format.md/Frame (sync 4E 66)
     messages: all
     description: >
@@ -78,6 +82,7 @@ rules:
   - id: FRAME-LENGTH
     kind: decode-error
     severity: error
+    side: sender
     section: wire-format.md/Frame (length)
     messages: all
     description: >
@@ -89,6 +94,7 @@ rules:
   - id: FRAME-CRC
     kind: decode-error
     severity: error
+    side: sender
     section: wire-format.md/Frame (crc)
     messages: all
     description: >
@@ -99,6 +105,7 @@ rules:
   - id: FRAME-JSON
     kind: decode-error
     severity: error
+    side: sender
     section: wire-format.md/Frame (payload)
     messages: all
     description: >
@@ -108,6 +115,7 @@ rules:
   - id: CONN-CLOSED-ON-MALFORMED
     kind: closed-on-malformed
     severity: warning
+    side: controller
     section: wire-format.md/Replies and errors (reaction to a bad frame not documented)
     messages: all
     description: >
@@ -120,14 +128,47 @@ rules:
   - id: REQUEST-SCHEMA
     kind: request-schema
     severity: error
+    side: client
     section: every request's spec section (schemas/rtl-22.07/0xNNNN.json)
     messages: all
     description: >
-      Every request the client sent matches its schema (closed: only documented fields). A
+      Every request the client sent matches what its schema makes it get right: the types,
+      ranges and enums of the fields it carries, and its identity fields (robot, the conveyor
+      ids, and what the request is about: 0x4811/0x4812/0x4814 posNum, 0x4820/0x4833/0x4837
+      type, 0x7266 time; profile.yaml identity_fields). Documented fields left out and
+      undocumented fields added are REQUEST-PARTIAL's and REQUEST-UNDOCUMENTED-FIELD's. A
       failure is the client's fault.
+  - id: REQUEST-PARTIAL
+    kind: request-deviation
+    severity: warning
+    side: client
+    section: every request's spec section (schemas/rtl-22.07/0xNNNN.json; the spec's examples carry every field)
+    messages: all
+    description: >
+      Every request that matches its schema carries every documented field (a set of only some
+      of them is a partial set). The spec shows full examples but does not say a set must carry
+      every field, and the vendor's own HMI saves partial sets, so this is a client deviation.
+      Conditional fields count only with their condition (0x4804 detectSrc: visionID for type
+      0, DI_capturePos for 1, globalVar for 2). The STATE-* rules compare what a partial set
+      carried. One finding per command word and set of fields left out; every such request
+      counts as failed in the coverage.
+    params: {kind: missing, once: true}
+  - id: REQUEST-UNDOCUMENTED-FIELD
+    kind: request-deviation
+    severity: warning
+    side: client
+    section: every request's spec section (schemas/rtl-22.07/0xNNNN.json)
+    messages: all
+    description: >
+      Every request that matches its schema carries only documented fields. The controller's
+      reaction to an unknown field is undocumented (ignoring it is the likely one), so this is a
+      client deviation; the STATE-* rules ignore undocumented fields. One finding per command
+      word and set of undocumented fields; every such request counts as failed in the coverage.
+    params: {kind: undocumented, once: true}
   - id: REQUEST-UNKNOWN
     kind: unknown-request
     severity: warning
+    side: client
     section: conveyor-tracking-protocol.txt (the command words of the profile)
     messages: all
     description: >
@@ -137,6 +178,7 @@ rules:
   - id: REPLY-SCHEMA
     kind: reply-schema
     severity: error
+    side: controller
     section: every reply's spec section (schemas/rtl-22.07/0xNNNN.json)
     messages: all
     description: >
@@ -145,6 +187,7 @@ rules:
   - id: REPLY-EXTRA-FIELD
     kind: extra-fields
     severity: warning
+    side: controller
     section: every reply's spec section (schemas/rtl-22.07/0xNNNN.json)
     messages: all
     description: >
@@ -156,6 +199,7 @@ rules:
   - id: PAIR-REPLY
     kind: reply-pairing
     severity: error
+    side: controller
     section: behavior.md/Request -> reply
     messages: all
     description: >
@@ -171,6 +215,7 @@ rules:
   - id: PAIR-ECHO
     kind: echo
     severity: error
+    side: controller
     section: behavior.md/Identity and ranges
     messages: all
     description: >
@@ -184,6 +229,7 @@ rules:
   - id: PAIR-UNSOLICITED
     kind: unsolicited
     severity: warning
+    side: controller
     section: wire-format.md/Replies and errors
     messages: all
     description: >
@@ -194,6 +240,7 @@ rules:
   - id: HEARTBEAT-ECHO
     kind: heartbeat-echo
     severity: error
+    side: controller
     section: wire-format.md/Heartbeat
     messages: [0x7266, 0x7267]
     description: >
@@ -204,6 +251,7 @@ rules:
   - id: WF-CALC-3POINTS
     kind: calc-three-points
     severity: error
+    side: controller
     section: 传送带坐标系标定/计算用户坐标系 (behavior.md/Workflows 1)
     messages: [0x4810, 0x3C02, 0x4811, 0x4814, 0x4815, 0x4835, 0x4836]
     description: >
@@ -229,6 +277,7 @@ rules:
   - id: WF-MOVE-AFTER-INQUIRE
     kind: requires-prior
     severity: error
+    side: client
     section: 传送带跟踪位置参数/运动到指定的位置 (注:先0x4831再0x4837)
     messages: [0x4837, 0x4831]
     description: >
@@ -241,6 +290,7 @@ rules:
   - id: WF-POSITION-PERSIST
     kind: persist-after-write
     severity: error
+    side: controller
     section: 传送带跟踪位置参数/标定位置 (注:需要用0x4830写入保持)
     messages: [0x4833, 0x4834, 0x4830, 0x4831, 0x4832, 0x4835, 0x4836]
     description: >
@@ -266,6 +316,7 @@ rules:
   - id: WF-SENSOR-IDENT
     kind: requires-setting
     severity: warning
+    side: client
     section: 传感器位置标定 (behavior.md/Workflows 2)
     messages: [0x4818, 0x481A, 0x481E, 0x4822, 0x4823, 0x4804, 0x4805, 0x4806, 0x4835, 0x4836]
     description: >
@@ -288,19 +339,23 @@ rules:
   - id: STATE-SET-INQUIRE
     kind: set-inquire
     severity: error
+    side: controller
     section: behavior.md/Workflows 4 (set then inquire)
     messages: [0x4801, 0x4802, 0x4803, 0x4804, 0x4805, 0x4806, 0x4823, 0x4816, 0x4817, 0x4822, 0x4820,
                0x4830, 0x4831, 0x4832, 0x483A, 0x483B, 0x483C, 0x483D, 0x4835, 0x4836]
     description: >
       What a set stored (0x4801, 0x4804, 0x4823, 0x4830, 0x483A), the next matching inquiry of the
       same robot and conveyor returns, on any connection of the capture (groups and masked live
-      fields: parameters.groups). Numbers compare within parameters.tolerance; a reply may carry
-      more than the set (extra fields, 0x483C's 7th entry). Not checked: an inquiry whose group
-      was never set in the capture, or was changed since by a request with unpredictable effect
+      fields: parameters.groups). A partial set asserts only the documented fields it carried
+      (nested too: a 0x4801 carrying only conveyor.userCoord asserts just that); undocumented
+      fields are ignored. Numbers compare within parameters.tolerance; a reply may carry more
+      than the set (extra fields, 0x483C's 7th entry). Not checked: an inquiry whose group was
+      never set in the capture, or was changed since by a request with unpredictable effect
       (changed_by), a malformed set, or a gap in the client's stream.
   - id: STATE-COPY
     kind: copy
     severity: error
+    side: controller
     section: 传送带参数管理/复制传送带参数 (behavior.md/Workflows 5)
     messages: [0x4801, 0x4802, 0x4803, 0x4804, 0x4805, 0x4806, 0x4823, 0x4816, 0x4817, 0x4822, 0x4820,
                0x4830, 0x4831, 0x4832, 0x483A, 0x483B, 0x483C, 0x483D, 0x4835, 0x4836]
@@ -311,6 +366,7 @@ rules:
   - id: STATE-CLEAR
     kind: clear
     severity: warning
+    side: controller
     section: 传送带参数管理/清空传送带参数 (behavior.md/Workflows 5)
     messages: [0x4801, 0x4802, 0x4803, 0x4804, 0x4805, 0x4806, 0x4823, 0x4816, 0x4817, 0x4822, 0x4820,
                0x4830, 0x4831, 0x4832, 0x483A, 0x483B, 0x483C, 0x483D, 0x4835, 0x4836]
@@ -327,15 +383,20 @@ rules:
   - id: STATE-DEG-RAD
     kind: deg-rad-twins
     severity: error
+    side: controller
     section: behavior.md/Identity and ranges (angles; 弧度制 and 角度制 fields)
     messages: [0x480F, 0x4817, 0x481D, 0x483C, 0x483E]
     description: >
       A field without Deg is in radians and its ...Deg twin is the same quantity in degrees:
-      angles agree within angle_deg (modulo 360), lengths (x, y, z) are equal within linear.
-      Entries beyond the documented six (0x483C's 7th) are not compared.
+      angles agree by either standard conversion (x*180/pi or math.degrees) within rel of their
+      magnitude, or, below 1e15 degrees, within angle_deg modulo 360; a degree twin that is
+      infinite because the conversion overflows agrees. Lengths (x, y, z) are equal within
+      max(linear, rel * magnitude). Entries beyond the documented six (0x483C's 7th) are not
+      compared.
     params:
       angle_deg: 0.01
       linear: 0.001
+      rel: 1.0e-6
       twins:
         0x480F: [{rad: userFrame, deg: userFrameDeg, linear: [0, 1, 2], angular: [3, 4, 5]}]
         0x4817: [{rad: sensorPos, deg: sensorPosDeg, linear: [X, Y, Z], angular: [A, B, C]}]

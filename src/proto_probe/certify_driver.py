@@ -18,9 +18,11 @@ from .catalog import Profile, hexword
 from .certify_findings import FindingLog
 from .certify_plan import Expect, Ids, Plan, Request, build_request
 from .client import Answer, Client, NotConnected, TargetUnreachable, header_command, json_bytes
+from .deliberate import Deliberate
 from .findings import Coverage, Finding, Severity
 from .frame import DecodeError, Frame, PayloadError, parse_payload
-from .model import ControllerModel, Exchange, differences
+from .model import ControllerModel, Exchange
+from .numeric import differences, same, summarize
 from .safety import Gate
 from .trace import Record
 
@@ -104,7 +106,8 @@ class StepResult:
 class Driver:
     def __init__(self, plan: Plan, ids: Ids, gate: Gate, client: Client, model: ControllerModel,
                  log: FindingLog, *, recording: str | None = None,
-                 progress: Callable[[str], None] = lambda message: None) -> None:
+                 progress: Callable[[str], None] = lambda message: None,
+                 on_mark: Callable[[Deliberate], None] = lambda mark: None) -> None:
         self.plan = plan
         self.profile: Profile = plan.profile
         self.ids = ids
@@ -119,6 +122,8 @@ class Driver:
         self.timeouts: Counter[int] = Counter()
         self.sent: list[Sent] = []
         self.deliberate: set[int] = set()
+        self.on_mark = on_mark  #: writes a `Deliberate` into the recording
+        self._marked: set[int] = set()
         self.steps = 0
         self._heartbeats_checked = 0
 
@@ -143,14 +148,15 @@ class Driver:
         if command not in self.plan.sensor_calibration:
             return True
         group, path, value = self.plan.sensor_identification
-        return bool(self.model.value_of(conveyor, group, path) == value)
+        return same(self.model.value_of(conveyor, group, path), value)
 
     def finding(self, rule: str, command: int | str | None, message: str, frames: tuple[int, ...] = (),
                 severity: Severity | None = None) -> Finding:
         spec = self.plan.rules[rule]
         word = hexword(command) if isinstance(command, int) else command
         self.coverage.count_rule(rule, failed=True)
-        return Finding(rule, severity or spec.severity, word, message, tuple(sorted(set(frames))), self.recording)
+        return Finding(rule, severity or spec.severity, word, message, tuple(sorted(set(frames))), self.recording,
+                       side=spec.side)
 
     def report(self, findings: list[Finding]) -> list[Finding]:
         self.log.add(findings, "certify")
@@ -249,10 +255,9 @@ class Driver:
             return [self.finding("SCENARIO-EXPECT", request.command,
                                  f"{name} expected {hexword(expect.reply)}, got {got}", answer.frames, severity)]
         if expect.payload is not None and answer.outcome == "answered":
-            tol = self.plan.model
-            diffs = differences(dict(expect.payload), answer.payload, tol.rel_tol, tol.abs_tol)
+            diffs = differences(dict(expect.payload), answer.payload, self.plan.model.tolerance)
             if diffs:
-                shown = "; ".join(f"{'.'.join(map(str, p))}: expected {_js(e)}, got {_js(a)}" for p, e, a in diffs)
+                shown = summarize(diffs, len(diffs))
                 return [self.finding("SCENARIO-EXPECT", request.command,
                                      f"{name} answered {hexword(expect.reply or 0)} with {shown}", answer.frames,
                                      severity)]
@@ -306,6 +311,13 @@ class Driver:
         self.steps += 1
         return records
 
+    def mark(self, case: str, command: int | None) -> None:
+        """Mark in the recording the deliberate records not marked yet, as one case's."""
+        new = self.deliberate - self._marked
+        if new:
+            self._marked |= new
+            self.on_mark(Deliberate(case, None if command is None else hexword(command), tuple(sorted(new))))
+
     def send_invalid(self, command: int, payload: Any) -> list[Record]:
         """A request breaking its schema (robustness): sent, not applied to the model."""
         self.ensure_connected()
@@ -326,6 +338,3 @@ def _payload(record: Record) -> str:
         return json_bytes(parse_payload(item)[0]).decode("utf-8", "replace")
     return ""
 
-
-def _js(value: Any) -> str:
-    return json_bytes(value).decode("utf-8", "replace") if value is not None else "null"

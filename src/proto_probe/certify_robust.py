@@ -6,8 +6,10 @@ What is sent (every case built from the plan, through the safety gate):
   unknown command words, invalid JSON, a payload that is not UTF-8, an empty payload, each
   built from a read-only inquiry of the touched ids;
 - value cases: for every non-moving request, requests breaking one location of its schema
-  (wrong type, out of range, not in the enum, a required field left out, an undocumented field,
-  too few or too many items), never the robot or conveyor ids, drawn from ``--seed``;
+  (wrong type, out of range, not in the enum, too few or too many items), never the robot or
+  conveyor ids, drawn from ``--seed``.  A documented field left out or an undocumented one
+  added is no such case: the spec does not forbid either (partial sets are what real HMIs
+  send), so a controller accepting them is not judged.
 - out-of-domain cases: requests the schema allows with one value outside the profile's domain
   of valid input (domain.yaml: an encoder limit beyond 2**53, an angle with no finite degree
   twin, a minimum above its maximum).  They are sent as ordinary requests: the model forgets the
@@ -275,6 +277,7 @@ class Robustness:
             shown = ", ".join(dict.fromkeys(hexword(r.command or 0) for r in answers))
             entry.reaction = f"answered {shown}" if answers else "ignored it"
         d.report(own)
+        d.mark(case.name, case.command)  # in the recording, so that a check of it agrees with us
         if d.client.connected:
             findings += self._read_back(self.plan.affected(command) if command is not None else [],
                                         Blame("ROBUST-STATE", command, f"after {case.name}"))

@@ -1,8 +1,12 @@
 """Schema rules: every request and every reply against its JSON Schema, undocumented reply
-fields, and command words the client should not send.
+fields, requests deviating from their documented shape, and command words the client should
+not send.
 
 A request that breaks its schema is the client's fault and its finding says so ("client
-sent ..."): checking a capture of an HMI is as useful as checking a controller.  Payloads that are
+sent ..."): checking a capture of an HMI is as useful as checking a controller.  What a request
+must get right is its accepted form (types, ranges, enums, identity fields: validation.py);
+leaving documented fields out or adding undocumented ones only deviates from the documented
+shape, which the spec does not forbid: warnings of their own rules.  Payloads that are
 not JSON at all are FRAME-JSON's, never reported twice.
 """
 
@@ -15,22 +19,28 @@ from fastjsonschema import JsonSchemaException
 
 from ..catalog import MessageSpec
 from ..findings import Finding
-from ..messages import Message
+from ..messages import Message, shorten
 from ..session import Answered, Late, PairEvent, Unsolicited, WrongReply
 from ..trace import Direction
 from ..validation import closed, compile_fast
-from .registry import Rule, RuleContext, RuleSpec, rule_kind
+from .registry import Rule, RuleConfigError, RuleContext, RuleSpec, rule_kind
 
-#: how many schema issues one finding lists before "and N more"
+#: how many schema issues a finding's message lists before "and N more" (its details hold them all)
 ISSUE_LIMIT = 5
 
 
 def list_issues(msg: Message) -> str:
-    issues = [str(i) for i in msg.issues]
+    """The first issues, each shortened, for a readable message (`issue_details` has them all)."""
+    issues = [str(shorten(i)) for i in msg.issues]
     text = "; ".join(issues[:ISSUE_LIMIT])
     if len(issues) > ISSUE_LIMIT:
         text += f"; and {len(issues) - ISSUE_LIMIT} more"
     return text
+
+
+def issue_details(msg: Message) -> tuple[str, ...]:
+    """Every schema issue of a message, in full (a finding's ``details``)."""
+    return tuple(str(i) for i in msg.issues)
 
 
 @rule_kind("request-schema")
@@ -47,7 +57,8 @@ class RequestSchema(Rule):
             self.passed()
             return ()
         return [self.fail(msg.command, f"client sent {msg.hex} {spec.name} breaking its schema "
-                                       f"({spec.schema_file}): {list_issues(msg)}", (msg.seq,))]
+                                       f"({spec.schema_file}): {list_issues(msg)}", (msg.seq,),
+                          details=issue_details(msg))]
 
 
 def judged_reply(event: PairEvent) -> Message | None:
@@ -96,7 +107,8 @@ class ReplySchema(_ReplyContent):
             self.passed()
             return ()
         return [self.fail(msg.command, f"controller sent {msg.hex} {spec.name} breaking its schema "
-                                       f"({spec.schema_file}): {list_issues(msg)}", (msg.seq,))]
+                                       f"({spec.schema_file}): {list_issues(msg)}", (msg.seq,),
+                          details=issue_details(msg))]
 
 
 def undocumented(value: Any, schema: Mapping[str, Any], path: str = "") -> list[str]:
@@ -162,6 +174,47 @@ class ExtraFields(_ReplyContent):
                             (msg.seq,))
         if self.params["once"]:
             mark = (msg.command, extra)
+            if mark in self._reported:
+                return ()
+            self._reported.add(mark)
+        return [finding]
+
+
+@rule_kind("request-deviation")
+class RequestDeviation(Rule):
+    """Requests carrying every documented field (``kind: missing``) or only documented fields
+    (``kind: undocumented``); judged only on requests that match their accepted form.
+
+    One finding per command word and set of fields (a client that leaves a field out leaves it
+    out of every save); every such request counts as failed in the coverage.
+    """
+
+    DIRECTIONS: ClassVar[frozenset[Direction]] = frozenset({Direction.C2S})
+    PARAMS: ClassVar[Mapping[str, Any]] = {"kind": "missing", "once": True}
+
+    def __init__(self, spec: RuleSpec, ctx: RuleContext) -> None:
+        super().__init__(spec, ctx)
+        if self.params["kind"] not in ("missing", "undocumented"):
+            raise RuleConfigError(f"kind must be missing or undocumented, got {self.params['kind']!r}")
+        self._reported: set[tuple[int, tuple[str, ...]]] = set()
+
+    def on_message(self, msg: Message) -> Iterable[Finding]:
+        spec = msg.spec
+        if spec is None or spec.kind != "request" or msg.error is not None or msg.issues:
+            return ()  # REQUEST-SCHEMA's, FRAME-JSON's or REQUEST-UNKNOWN's
+        fields = tuple(d.path for d in msg.deviations if d.kind == self.params["kind"])
+        if not fields:
+            self.passed()
+            return ()
+        if self.params["kind"] == "missing":
+            text = (f"client sent {msg.hex} {spec.name} without documented field(s) {', '.join(fields)} "
+                    f"(a partial set); expected every field of {spec.schema_file}")
+        else:
+            text = (f"client sent {msg.hex} {spec.name} with undocumented field(s) {', '.join(fields)}; "
+                    f"expected only the fields of {spec.schema_file}")
+        finding = self.fail(msg.command, text, (msg.seq,))
+        if self.params["once"]:
+            mark = (msg.command, fields)
             if mark in self._reported:
                 return ()
             self._reported.add(mark)

@@ -14,7 +14,8 @@ from typing import Any, ClassVar
 
 from ..catalog import hexword
 from ..findings import Finding
-from ..messages import Message, identity, is_int
+from ..messages import Message, identity
+from ..numeric import as_int, render, same
 from ..session import Answered, PairEvent
 from ..trace import ConnEvent, Direction, Record
 from .params import Key, parse_path
@@ -111,8 +112,8 @@ class CalcThreePoints(_KeyedRule):
             return ()
         if command not in (self.calibrate, self.clear):
             return ()
-        point = msg.get(self.point_field)
-        if not is_int(point) or point not in self.flags:
+        point = as_int(msg.get(self.point_field))
+        if point is None or point not in self.flags:
             return ()
         if msg.valid:
             self.points.setdefault(key, {})[point] = (command == self.calibrate, msg.seq)
@@ -264,7 +265,9 @@ class RequiresSetting(_KeyedRule):
             return ()
         if msg.command == self.set:
             if msg.valid:
-                self.known[key] = (_lookup(msg.payload, self.path), msg.seq, msg.command)
+                value = _lookup(msg.documented, self.path)
+                if value is not None:  # a partial set without the setting leaves it as it was
+                    self.known[key] = (value, msg.seq, msg.command)
             else:
                 self.forget(key)
             return ()
@@ -278,13 +281,13 @@ class RequiresSetting(_KeyedRule):
             self.not_checked()
             return ()
         value, frame, source = known
-        if value == self.value and type(value) is type(self.value):
+        if same(value, self.value):  # JSON equality: 1.0 is 1, true is not
             self.passed()
             return ()
         meaning = f" ({self.params['meaning']})" if self.params["meaning"] else ""
         return [self.fail(msg.command, f"client sent {msg.hex} for {where(key)} while {_name(self.path)} is "
-                                       f"{value!r} (from {hexword(source)}, frame {frame}); expected it only with "
-                                       f"{_name(self.path)} {self.value!r}{meaning}", (frame, msg.seq))]
+                                       f"{render(value)} (from {hexword(source)}, frame {frame}); expected it only "
+                                       f"with {_name(self.path)} {render(self.value)}{meaning}", (frame, msg.seq))]
 
     def on_pair(self, event: PairEvent) -> Iterable[Finding]:
         request = getattr(event, "request", None)
