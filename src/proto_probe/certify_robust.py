@@ -150,6 +150,8 @@ def drawn_values(plan: Plan, ids: Ids, gate: Gate, seed_value: int) -> tuple[lis
             if m.command not in domain or not rob.out_of_domain:
                 continue
             inside = data.draw(within_domain(domain, m.command, pinned(m.schema, pins)))
+            if m.command == sensor_set:  # a controller storing it keeps the sensor workflow allowed
+                inside = merged(inside, sensor_on)
             breaches = list(domain.breaches(m.command, inside))
             order = data.draw(st.permutations(range(len(breaches)))) if breaches else []
             for i in order[:rob.out_of_domain]:
