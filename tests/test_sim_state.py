@@ -546,7 +546,7 @@ def test_the_sim_documentation_lists_every_fault_with_its_command() -> None:
         assert rows[fault.name] == word or (word is None and rows[fault.name] in ("(any)", "(all)"))
 
 
-PURE_SIM = ("state", "handlers", "params", "belt", "calibration", "faults", "reply", "wire")
+PURE_SIM = ("state", "handlers", "params", "belt", "calibration", "faults", "reply", "wire", "variation")
 IO_MODULES = {"socket", "asyncio", "selectors", "threading", "time", "mcap", "scapy", "hypothesis", "subprocess"}
 
 

@@ -14,7 +14,8 @@ if TYPE_CHECKING:
     from ..sim.state import Controller
 
 HELP = ("run the reference controller simulator (default 127.0.0.1:6001) until interrupted; "
-        "--fault injects a named firmware defect, --list-faults names them")
+        "--fault injects a named firmware defect, --list-faults names them; --vary switches on another "
+        "legitimate reading of the spec, --list-variations names them")
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -23,6 +24,10 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--fault", action="append", default=[], metavar="NAME",
                         help="inject a named firmware defect (repeatable); see --list-faults")
     parser.add_argument("--list-faults", action="store_true", help="print the known faults, one per line")
+    parser.add_argument("--vary", action="append", default=[], metavar="NAME[=VALUE]",
+                        help="switch on a legitimate variation, not a defect (repeatable), e.g. latency=0.3; "
+                             "see --list-variations")
+    parser.add_argument("--list-variations", action="store_true", help="print the known variations, one per line")
     parser.add_argument("--idle-timeout", type=float, default=None, metavar="S",
                         help="drop a connection silent for S seconds (default: the profile's, 6 s like the "
                              "controller; 0 never)")
@@ -37,12 +42,16 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from ..sim.faults import FAULTS, FaultSet, fault_line
+    from ..sim.variation import VARIATIONS, parse_variations, variation_line
 
-    if args.list_faults:
-        for fault in FAULTS:
+    if args.list_faults or args.list_variations:
+        for fault in FAULTS if args.list_faults else ():
             print(fault_line(fault))
+        for spec in VARIATIONS if args.list_variations else ():
+            print(variation_line(spec))
         return 0
     faults = FaultSet(args.fault)
+    variation = parse_variations(args.vary)
     if args.idle_timeout is not None and args.idle_timeout < 0:
         raise UsageError(f"--idle-timeout must be >= 0 seconds, got {args.idle_timeout:g}")
     if args.reply_delay < 0:
@@ -56,7 +65,7 @@ def run(args: argparse.Namespace) -> int:
     from ..sim.server import make_controller
 
     jog = load_scenario(args.poses) if args.poses else DEFAULT_JOG
-    controller = make_controller(faults, jog, args.profile)
+    controller = make_controller(faults, jog, args.profile, variation)
     if args.idle_timeout is None:
         args.idle_timeout = float(controller.profile.heartbeat.get("idle_timeout_s", 6.0))
     handler = logging.StreamHandler(sys.stderr)

@@ -31,6 +31,7 @@ from .faults import BY_NAME, FaultSet
 from .poses import DEFAULT_JOG, JogScript
 from .reply import Reply
 from .state import Controller
+from .variation import Variation
 from .wire import ResyncDecoder
 
 log = logging.getLogger("proto_probe.sim")
@@ -64,25 +65,31 @@ def corrupt_crc(frame: bytes) -> bytes:
 
 @dataclass(slots=True)
 class _Outbox:
-    """Serialises one connection's writes (a split reply is never interleaved with another)."""
+    """Serialises one connection's writes (a split reply is never interleaved with another).
+
+    Each queued write carries the loop time it is due at; with a latency every reply waits for
+    its own due time, and since they are queued in order they also go out in order.
+    """
 
     writer: asyncio.StreamWriter
     split: bool
     coalesce: bool
-    queue: asyncio.Queue[bytes | None] = field(default_factory=asyncio.Queue)
+    latency: float = 0.0
+    queue: asyncio.Queue[tuple[float, bytes] | None] = field(default_factory=asyncio.Queue)
     timers: set[asyncio.TimerHandle] = field(default_factory=set)
 
     def put(self, data: bytes) -> None:
-        self.queue.put_nowait(data)
+        self.queue.put_nowait((asyncio.get_running_loop().time() + self.latency, data))
 
     def put_later(self, delay: float, data: bytes) -> None:
+        """Queue ``data`` after ``delay`` seconds (plus the latency): later replies overtake it."""
         loop = asyncio.get_running_loop()
 
         def fire() -> None:
             self.timers.discard(handle)
-            self.queue.put_nowait(data)
+            self.queue.put_nowait((loop.time(), data))
 
-        handle = loop.call_later(delay, fire)
+        handle = loop.call_later(delay + self.latency, fire)
         self.timers.add(handle)
 
     def cancel_timers(self) -> None:
@@ -91,11 +98,13 @@ class _Outbox:
         self.timers.clear()
 
     async def pump(self) -> None:
-        """Write queued replies until a None arrives (the end of the connection)."""
+        """Write queued replies, each at its due time, until a None arrives (the end of the connection)."""
+        loop = asyncio.get_running_loop()
         while True:
-            data = await self.queue.get()
-            if data is None:
+            item = await self.queue.get()
+            if item is None:
                 return
+            due, data = item
             stop = False
             if self.coalesce:
                 await asyncio.sleep(COALESCE_WINDOW)
@@ -105,7 +114,11 @@ class _Outbox:
                     if more is None:
                         stop = True
                         break
-                    data += more
+                    due = max(due, more[0])
+                    data += more[1]
+            wait = due - loop.time()
+            if wait > 0:
+                await asyncio.sleep(wait)
             if self.split:
                 for i in range(len(data)):
                     self.writer.write(data[i:i + 1])
@@ -157,7 +170,8 @@ class SimServer:
         except (OSError, OverflowError) as exc:
             raise UsageError(f"cannot listen on {host}:{port}: {exc.strerror or exc}"
                              if isinstance(exc, OSError) else f"cannot listen on {host}:{port}: {exc}") from None
-        log.info("listening on %s:%d, faults: %s", *self.address, ", ".join(self.faults.names) or "none")
+        log.info("listening on %s:%d, faults: %s, variations: %s", *self.address,
+                 ", ".join(self.faults.names) or "none", ", ".join(self.controller.variation.names) or "none")
         return self.address
 
     async def close(self) -> None:
@@ -250,7 +264,8 @@ class _Connection:
         self.writer = writer
         self.faults = server.faults
         self.decoder = ResyncDecoder(server.controller.profile.max_payload, check_payload=True)
-        self.outbox = _Outbox(writer, "split-replies" in self.faults, "coalesce-replies" in self.faults)
+        self.outbox = _Outbox(writer, "split-replies" in self.faults, "coalesce-replies" in self.faults,
+                              server.controller.variation.latency)
         self.pump: asyncio.Task[None] | None = None
         peer = writer.get_extra_info("peername")
         self.peer = f"{peer[0]}:{peer[1]}" if isinstance(peer, tuple) else str(peer)
@@ -336,7 +351,7 @@ class _Connection:
             self._send(frame.command, reply)
 
     def _send(self, request: int, reply: Reply) -> None:
-        body = reply.text()
+        body = reply.text(self.server.controller.variation)
         data = encode(reply.command, body)
         notes = []
         if "bad-reply-crc" in self.faults and reply.command == BY_NAME["bad-reply-crc"].command:
@@ -366,6 +381,10 @@ class RunningSim:
     @property
     def faults(self) -> tuple[str, ...]:
         return self.controller.faults.names
+
+    @property
+    def variation(self) -> Variation:
+        return self.controller.variation
 
 
 class _SimThread(threading.Thread):
@@ -410,8 +429,8 @@ class _SimThread(threading.Thread):
 
 
 def make_controller(faults: Sequence[str] | FaultSet = (), poses: Sequence[Sequence[float]] | JogScript | None = None,
-                    profile: str = DEFAULT_PROFILE) -> Controller:
-    """A controller with these faults and this jog scenario; UsageError on unknown names."""
+                    profile: str = DEFAULT_PROFILE, variation: Variation | None = None) -> Controller:
+    """A controller with these faults, this jog scenario and variation; UsageError on unknown names."""
     fault_set = faults if isinstance(faults, FaultSet) else FaultSet(faults)
     if poses is None:
         jog = DEFAULT_JOG
@@ -422,20 +441,23 @@ def make_controller(faults: Sequence[str] | FaultSet = (), poses: Sequence[Seque
             jog = JogScript.of(poses)
         except ValueError as exc:
             raise UsageError(f"bad poses: {exc}") from None
-    return Controller(load_profile(profile), jog=jog, faults=fault_set)
+    return Controller(load_profile(profile), jog=jog, faults=fault_set, variation=variation)
 
 
 @contextlib.contextmanager
 def running_sim(faults: Sequence[str] | FaultSet = (), host: str = "127.0.0.1", port: int = 0,
                 idle_timeout: float = 6.0, reply_delay: float = 3.0,
                 poses: Sequence[Sequence[float]] | JogScript | None = None,
-                profile: str = DEFAULT_PROFILE) -> Iterator[RunningSim]:
+                profile: str = DEFAULT_PROFILE, variation: Variation | None = None) -> Iterator[RunningSim]:
     """Run a sim in a background thread for the duration of the ``with`` block.
+
+    ``variation`` switches on legitimate readings of the spec other than the sim's own
+    (sim/variation.py), e.g. ``Variation(latency=0.3)`` for replies 300 ms late.
 
     Start-up waits until the server listens (a bind failure is a UsageError); leaving the
     block stops accepting, cuts every connection off (`SimServer.close`) and joins the thread.
     """
-    controller = make_controller(faults, poses, profile)
+    controller = make_controller(faults, poses, profile, variation)
     server = SimServer(controller, idle_timeout=idle_timeout, reply_delay=reply_delay)
     thread = _SimThread(server, host, port)
     thread.start()

@@ -26,6 +26,7 @@ from .handlers import HANDLERS, Refused
 from .params import Conveyor, Json, Params, Robot, belt_for
 from .poses import DEFAULT_JOG, JogScript
 from .reply import Reply
+from .variation import DEFAULT, Variation
 
 CHOICES = """\
 - An invalid request (unknown command, a reply or push word sent as a request, bad frame, bad
@@ -88,10 +89,11 @@ class Controller:
     """One simulated controller: every robot 1-4 and conveyor 1-9, shared by all clients."""
 
     def __init__(self, profile: Profile | None = None, *, jog: JogScript = DEFAULT_JOG,
-                 faults: FaultSet | None = None) -> None:
+                 faults: FaultSet | None = None, variation: Variation | None = None) -> None:
         self.profile = profile if profile is not None else load_profile()
         self.jog = jog
         self.faults = faults if faults is not None else FaultSet()
+        self.variation = variation if variation is not None else DEFAULT
         self._conveyors: dict[tuple[int, int], Conveyor] = {}
         self._robots: dict[int, Robot] = {}
 
