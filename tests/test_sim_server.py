@@ -202,6 +202,24 @@ def test_a_second_client_sees_the_first_clients_state(sim: RunningSim) -> None:
         assert second.request(0x4802, ids(1, 3), 0x4803)["conveyor"]["userCoord"] == 8
 
 
+def test_a_partial_set_like_the_vendor_hmis_is_stored(client: SimClient) -> None:
+    """The vendor HMI's conveyor page saves 0x4801 without posRecordMode, speed and track (and adds
+    nothing the sim knows): the fields it carries are stored, the others keep their values."""
+    before = client.request(0x4802, R1C1, 0x4803)
+    saved = {**R1C1, "compensation": {"encoderVal": 3.0, "time": 1.5},
+             "conveyor": {"encoderDirection": -1, "encoderResolution": 20.0, "maxEncoderVal": 1e9,
+                          "minEncoderVal": -1e9, "userCoord": 5, "hmiOnly": 1}}
+    client.send(0x4801, saved)
+    after = client.request(0x4802, R1C1, 0x4803)
+    assert after["compensation"] == saved["compensation"]
+    assert {k: after["conveyor"][k] for k in saved["conveyor"] if k != "hmiOnly"} == \
+        {k: v for k, v in saved["conveyor"].items() if k != "hmiOnly"}
+    assert "hmiOnly" not in after["conveyor"]
+    for kept in ("posRecordMode", "speed"):
+        assert after["conveyor"][kept] == before["conveyor"][kept]
+    assert after["track"] == before["track"]
+
+
 # -- bad input never kills it --------------------------------------------------------------
 
 GOOD = encode(0x4802, json.dumps(R1C1).encode())
@@ -216,7 +234,7 @@ BAD_INPUT = {
     "wrong types": encode(0x4801, json.dumps({**example(0x4801), "robot": "1"}).encode()),
     "out of range": encode(0x4801, json.dumps({**example(0x4801), "conveyorID": 10}).encode()),
     "beyond a double": encode(0x483A, json.dumps(example(0x483A)).replace("0.5", "1e999").encode()),
-    "unknown field": encode(0x4801, json.dumps({**example(0x4801), "extra": True}).encode()),
+    "wrong type in a partial set": encode(0x4830, json.dumps({**R1C1, "position": {"receLatestPos": "1"}}).encode()),
 }
 
 

@@ -21,6 +21,7 @@ from proto_probe.sim.faults import FAULTS, FaultSet
 from proto_probe.sim.poses import DEFAULT_JOG, JogScript, parse_scenario
 from proto_probe.sim.reply import Reply, json_text
 from proto_probe.sim.state import Controller
+from proto_probe.sim.variation import Variation
 from proto_probe.sim.wire import ResyncDecoder
 
 PROFILE = load_profile()
@@ -404,7 +405,12 @@ BAD = [
     (0x4801, conveyor_param(encoderDirection=2), "enum"),
     (0x4811, {**R1C1, "posNum": 4}, "posNum out of range"),
     (0x483A, {**PROFILE.messages[0x483A].schema["examples"][0], "pos": [1, 2, 3]}, "short pose"),
-    (0x4802, {**R1C1, "extra": 1}, "undocumented field"),
+    (0x4801, {**R1C1, "conveyor": {"userCoord": "3"}}, "wrong type in a partial set"),
+    (0x4801, {**R1C1, "conveyor": {"userCoord": 10}}, "out of range in a partial set"),
+    (0x4830, {**R1C1, "position": {"trackRangeXMax": None}}, "null in a partial set"),
+    (0x4823, {"robot": 1, "sensorPos": {"X": 1.0}}, "a set without its conveyorID"),
+    (0x4814, R1C1, "a request that is not a set leaves out a field"),
+    (0x4802, {**R1C1, "extra": "x" * 3, "robot": 0}, "undocumented field beside an out-of-range id"),
     (0x483A, {**PROFILE.messages[0x483A].schema["examples"][0], "pos": [0, 0, 0, math.inf, 0, 0]}, "1e999"),
     (0x4823, {**R1C1, "sensorPos": {"X": 10**400, "Y": 0, "Z": 0, "A": 0, "B": 0, "C": 0}}, "huge integer"),
     (0x4801, conveyor_param(speed=-math.inf), "infinite speed"),
@@ -422,6 +428,73 @@ def test_invalid_requests_are_ignored_without_state_change(command: int, payload
     outcome = ctl.receive(command, payload, 0.0)
     assert outcome.replies == () and outcome.ignored
     assert snapshot(ctl) == before
+
+
+# -- partial sets and undocumented fields (docs/sim.md, "Partial sets") -------------------------
+
+#: (set, the fields it carries, the inquiry, what changes in its reply: the fields and their twins)
+PARTIAL = [
+    (0x4801, {"conveyor": {"userCoord": 7}}, 0x4802, {"conveyor": {"userCoord": 7}}),  # 0x480F shows it too
+    # the vendor HMI's basic page saves 0x4801 without posRecordMode, speed and track
+    (0x4801, {"compensation": {"encoderVal": 5.0, "time": 2.0},
+              "conveyor": {"encoderDirection": -1, "encoderResolution": 2.5, "maxEncoderVal": 1e6,
+                           "minEncoderVal": -1e6, "userCoord": 2}}, 0x4802,
+     {"compensation": {"encoderVal": 5.0, "time": 2.0},
+      "conveyor": {"encoderDirection": -1, "encoderResolution": 2.5, "maxEncoderVal": 1e6, "minEncoderVal": -1e6,
+                   "userCoord": 2}}),
+    # 0x4804 with only the fields of detect type 1 (IO)
+    (0x4804, {"detectSrc": {"type": 1, "DI_capturePos": 4}, "identification": {"type": 1}}, 0x4805,
+     {"detectSrc": {"type": 1, "DI_capturePos": 4}, "identification": {"type": 1}}),
+    (0x4823, {"sensorPos": {"X": 12.5, "C": 0.25}}, 0x4816,
+     {"sensorPos": {"X": 12.5, "C": 0.25}, "sensorPosDeg": {"X": 12.5, "C": math.degrees(0.25)}}),
+    (0x4830, {"position": {"trackRangeYMin": -40.0}}, 0x4831, {"position": {"trackRangeYMin": -40.0}}),
+    (0x483A, {"isWait": True}, 0x483B, {"isWait": True}),
+    (0x483A, {"pos": [1.0, 2.0, 3.0, 0.0, 0.0, 0.5]}, 0x483B,
+     {"pos": [1.0, 2.0, 3.0, 0.0, 0.0, 0.5, None], "posDeg": [1.0, 2.0, 3.0, 0.0, 0.0, math.degrees(0.5), 0.0]}),
+]
+
+
+def _overlay(tree: Any, changes: Any) -> Any:
+    if isinstance(tree, dict) and isinstance(changes, dict):
+        return {**tree, **{k: _overlay(tree.get(k), v) for k, v in changes.items()}}
+    return changes
+
+
+@pytest.mark.parametrize(("command", "carried", "inquiry", "changes"), PARTIAL,
+                         ids=[f"{hexword(p[0])}-{i}" for i, p in enumerate(PARTIAL)])
+def test_a_partial_set_stores_what_it_carries_and_nothing_else(command: int, carried: dict[str, Any],
+                                                               inquiry: int, changes: dict[str, Any]) -> None:
+    ctl = Controller()
+    configure(ctl)
+    before = snapshot(ctl)
+    assert ask(ctl, command, {**R1C1, **carried}) == []
+    after = snapshot(ctl)
+    key = hexword(inquiry)
+    assert after[key] == _overlay(before[key], changes)
+    if "userCoord" in carried.get("conveyor", {}):  # the user frame's inquiry names the frame number
+        before["0x480E"]["userCoord"] = carried["conveyor"]["userCoord"]
+    assert {k: v for k, v in after.items() if k != key} == {k: v for k, v in before.items() if k != key}
+
+
+def test_undocumented_fields_are_ignored_at_every_level() -> None:
+    ctl = Controller()
+    configure(ctl)
+    plain = one(ctl, 0x4802, R1C1)
+    assert one(ctl, 0x4802, {**R1C1, "extra": {"any": [1, "x"]}}) == plain
+    ask(ctl, 0x4801, {**R1C1, "conveyor": {"userCoord": 3, "vendorOnly": True}, "hmiVersion": "1.2"})
+    got = one(ctl, 0x4802, R1C1)
+    assert got["conveyor"]["userCoord"] == 3 and "vendorOnly" not in got["conveyor"] and "hmiVersion" not in got
+
+
+def test_the_reject_variation_ignores_a_partial_set_whole() -> None:
+    ctl = Controller(variation=Variation(partial_sets="reject"))
+    configure(ctl)
+    before = snapshot(ctl)
+    outcome = ctl.receive(0x4801, {**R1C1, "conveyor": {"userCoord": 7}}, 0.0)
+    assert outcome.replies == () and outcome.ignored and "partial" in outcome.ignored
+    assert snapshot(ctl) == before
+    ask(ctl, 0x4801, {**conveyor_param(userCoord=7), "extra": 1})  # a whole set is stored, extras or not
+    assert one(ctl, 0x4802, R1C1)["conveyor"]["userCoord"] == 7
 
 
 JSON = st.recursive(st.none() | st.booleans() | st.integers() | st.floats(allow_nan=False, allow_infinity=False)
@@ -546,7 +619,7 @@ def test_the_sim_documentation_lists_every_fault_with_its_command() -> None:
         assert rows[fault.name] == word or (word is None and rows[fault.name] in ("(any)", "(all)"))
 
 
-PURE_SIM = ("state", "handlers", "params", "belt", "calibration", "faults", "reply", "wire", "variation")
+PURE_SIM = ("state", "handlers", "params", "belt", "calibration", "faults", "reply", "wire", "variation", "partial")
 IO_MODULES = {"socket", "asyncio", "selectors", "threading", "time", "mcap", "scapy", "hypothesis", "subprocess"}
 
 

@@ -8,7 +8,7 @@ that order, i.e. ``R = Rz(c) @ Ry(b) @ Rx(a)`` (intrinsic Z-Y'-X'').  Pure maths
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 Vec = tuple[float, float, float]
 Pose = tuple[float, float, float, float, float, float]
@@ -32,9 +32,9 @@ def pose_of(values: Sequence[float]) -> Pose:
     return pose
 
 
-def degrees_of(pose: Sequence[float]) -> list[float]:
-    """The pose with its angles (entries 3..5) in degrees, positions unchanged."""
-    return [*(float(v) for v in pose[:3]), *(math.degrees(v) for v in pose[3:6])]
+def degrees_of(pose: Sequence[float], to_degrees: Callable[[float], float] = math.degrees) -> list[float]:
+    """The pose with its angles (entries 3..5) in degrees (by ``to_degrees``), positions unchanged."""
+    return [*(float(v) for v in pose[:3]), *(to_degrees(v) for v in pose[3:6])]
 
 
 def _sub(p: Vec, q: Vec) -> Vec:

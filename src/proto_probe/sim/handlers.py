@@ -1,19 +1,22 @@
 """The controller's answer to each request, keyed by the spec's message name.
 
-A handler gets the controller, a request that is valid against its schema and the time; it
-changes the state of its (robot, conveyorID) and returns the reply payloads, in the order of the
-reply commands the catalog documents for that request (`state.Controller` pairs them).  Pure.
+A handler gets the controller, a request that is valid against its (lenient) schema, with the
+undocumented fields left out, and the time; it changes the state of its (robot, conveyorID)
+(a set stores the fields it carries, which may be only some: sim/partial.py) and returns the
+reply payloads, in the order of the reply commands the catalog documents for that request
+(`state.Controller` pairs them).  Pure.
 """
 
 from __future__ import annotations
 
 import copy
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING
 
 from .calibration import degrees_of, pose_of, three_point_frame, to_frame
-from .params import LIMIT_AXIS, POSITION_FIELDS, SENSOR_KEYS, CalibPoint, Conveyor, Json, Params, SensorRecord, belt_for
+from .params import LIMIT_AXIS, CalibPoint, Conveyor, Json, Params, SensorRecord, belt_for
+from .partial import IDENTITY, merged
 
 if TYPE_CHECKING:
     from .state import Controller
@@ -33,8 +36,17 @@ class Refused(Exception):
     """A valid request the controller can do nothing with (it is logged and ignored)."""
 
 
+def _deg(ctl: Controller, pose: Sequence[float]) -> list[float]:
+    return degrees_of(pose, ctl.variation.to_degrees)
+
+
 def _ids(req: Json) -> Json:
     return {"robot": int(req["robot"]), "conveyorID": int(req["conveyorID"])}
+
+
+def _carried(req: Json) -> Json:
+    """The parameters a set carries: everything but the ids (a partial set carries fewer)."""
+    return {k: v for k, v in req.items() if k not in IDENTITY}
 
 
 # -- conveyor and identification parameters (0x4801-0x4808) ---------------------------------
@@ -42,7 +54,7 @@ def _ids(req: Json) -> Json:
 @handles("TRACK_CONVEYOR_CONVEYORPARAM_SET")
 def _conveyor_set(ctl: Controller, req: Json, now: float) -> list[Json]:
     conv = ctl.conv(req, now)
-    conv.params.conveyor = {k: copy.deepcopy(req[k]) for k in ("compensation", "conveyor", "track")}
+    conv.params.conveyor = merged(conv.params.conveyor, _carried(req))
     conv.belt = belt_for(conv.params, now, conv.belt)
     return []
 
@@ -58,7 +70,8 @@ def _conveyor_inquire(ctl: Controller, req: Json, now: float) -> list[Json]:
 
 @handles("TRACK_CONVEYOR_POSCHECKPARAM_SET")
 def _poscheck_set(ctl: Controller, req: Json, now: float) -> list[Json]:
-    ctl.conv(req, now).params.poscheck = {k: copy.deepcopy(req[k]) for k in ("detectSrc", "identification")}
+    params = ctl.conv(req, now).params
+    params.poscheck = merged(params.poscheck, _carried(req))
     return []
 
 
@@ -78,15 +91,15 @@ def _realtime(ctl: Controller, req: Json, now: float) -> list[Json]:
 
 # -- user frame calibration (0x480E-0x4815) -------------------------------------------------
 
-def _user_frame_reply(req: Json, conv: Conveyor) -> Json:
+def _user_frame_reply(ctl: Controller, req: Json, conv: Conveyor) -> Json:
     frame = list(conv.params.user_frame)
     return {**_ids(req), "userCoord": int(conv.params.conveyor["conveyor"]["userCoord"]),
-            "userFrame": frame, "userFrameDeg": degrees_of(frame)}
+            "userFrame": frame, "userFrameDeg": _deg(ctl, frame)}
 
 
 @handles("TRACK_CONVEYOR_USERCOORD_INQUIRE")
 def _user_frame(ctl: Controller, req: Json, now: float) -> list[Json]:
-    return [_user_frame_reply(req, ctl.conv(req, now))]
+    return [_user_frame_reply(ctl, req, ctl.conv(req, now))]
 
 
 @handles("TRACK_CONVEYOR_USERCOORD_CALIBRATION")
@@ -141,21 +154,21 @@ def _points_cancel(ctl: Controller, req: Json, now: float) -> list[Json]:
 
 # -- sensor position calibration (0x4816-0x4823) --------------------------------------------
 
-def _sensor_reply(req: Json, conv: Conveyor) -> Json:
+def _sensor_reply(ctl: Controller, req: Json, conv: Conveyor) -> Json:
     pos = dict(conv.params.sensor_pos)
-    deg = {k: (math.degrees(v) if k in "ABC" else v) for k, v in pos.items()}
+    deg = {k: (ctl.variation.to_degrees(v) if k in "ABC" else v) for k, v in pos.items()}
     return {**_ids(req), "sensorPos": pos, "sensorPosDeg": deg}
 
 
-def _grab_reply(req: Json, conv: Conveyor) -> Json:
+def _grab_reply(ctl: Controller, req: Json, conv: Conveyor) -> Json:
     grab = dict(conv.params.grab)
-    deg = {k: (math.degrees(v) if k in "ABC" else v) for k, v in grab.items()}
+    deg = {k: (ctl.variation.to_degrees(v) if k in "ABC" else v) for k, v in grab.items()}
     return {**_ids(req), "grabGesture": grab, "grabGestureDeg": deg}
 
 
 @handles("TRACK_CONVEYOR_SENSORPOS_INQUIRE")
 def _sensor_inquire(ctl: Controller, req: Json, now: float) -> list[Json]:
-    return [_sensor_reply(req, ctl.conv(req, now))]
+    return [_sensor_reply(ctl, req, ctl.conv(req, now))]
 
 
 @handles("TRACK_CONVEYOR_SENSORPOS_CALIBRATION_INQUIRE")
@@ -183,7 +196,7 @@ def _sensor_sample(ctl: Controller, req: Json, now: float) -> list[Json]:
 
 @handles("TRACK_CONVEYOR_SENSOR_GRABGESTURE_INQUIRE")
 def _grab_inquire(ctl: Controller, req: Json, now: float) -> list[Json]:
-    return [_grab_reply(req, ctl.conv(req, now))]
+    return [_grab_reply(ctl, req, ctl.conv(req, now))]
 
 
 @handles("TRACK_CONVEYOR_SENSOR_GRABGESTURE_CALIBRATE")
@@ -191,7 +204,7 @@ def _grab_calibrate(ctl: Controller, req: Json, now: float) -> list[Json]:
     conv = ctl.conv(req, now)
     pose = ctl.sample_pose(req["robot"])
     conv.params.grab = {"Z": pose[2], "A": pose[3], "B": pose[4], "C": pose[5]}
-    return [_grab_reply(req, conv)]
+    return [_grab_reply(ctl, req, conv)]
 
 
 @handles("TRACK_CONVEYOR_SENSORPOS_CALIBRATION_CLEAR")
@@ -201,7 +214,7 @@ def _sensor_clear(ctl: Controller, req: Json, now: float) -> list[Json]:
         conv.params.sensor_record = SensorRecord()
         return [conv.params.sensor_record.payload()]
     conv.params.grab = dict.fromkeys(conv.params.grab, 0.0)
-    return [_grab_reply(req, conv)]
+    return [_grab_reply(ctl, req, conv)]
 
 
 @handles("TRACK_CONVEYOR_SENSORPOS_CALIBRATION_CANCEL")
@@ -228,7 +241,8 @@ def _sensor_calculate(ctl: Controller, req: Json, now: float) -> list[Json]:
 
 @handles("TRACK_CONVEYOR_SENSORPOS_SET")
 def _sensor_set(ctl: Controller, req: Json, now: float) -> list[Json]:
-    ctl.conv(req, now).params.sensor_pos = {k: req["sensorPos"][k] for k in SENSOR_KEYS}
+    params = ctl.conv(req, now).params
+    params.sensor_pos = {**params.sensor_pos, **req.get("sensorPos", {})}
     return []
 
 
@@ -237,7 +251,7 @@ def _sensor_set(ctl: Controller, req: Json, now: float) -> list[Json]:
 @handles("TRACK_CONVEYOR_POSITION_SET")
 def _position_set(ctl: Controller, req: Json, now: float) -> list[Json]:
     conv = ctl.conv(req, now)
-    conv.params.position = {k: req["position"][k] for k in POSITION_FIELDS}
+    conv.params.position = {**conv.params.position, **req.get("position", {})}
     for limit_type, pose in conv.taught.items():
         conv.params.pos_to_move[limit_type - 1] = pose
     conv.taught.clear()
@@ -293,7 +307,12 @@ def _clear(ctl: Controller, req: Json, now: float) -> list[Json]:
 @handles("TRACK_CONVEYOR_WAITPOINT_SET")
 def _wait_set(ctl: Controller, req: Json, now: float) -> list[Json]:
     p = ctl.conv(req, now).params
-    p.wait_delay, p.wait_is_wait, p.wait_pos = req["delayDetectTime"], bool(req["isWait"]), pose_of(req["pos"])
+    if "delayDetectTime" in req:
+        p.wait_delay = req["delayDetectTime"]
+    if "isWait" in req:
+        p.wait_is_wait = bool(req["isWait"])
+    if "pos" in req:
+        p.wait_pos = pose_of(req["pos"])
     return []
 
 
@@ -301,14 +320,14 @@ def _wait_set(ctl: Controller, req: Json, now: float) -> list[Json]:
 def _wait_inquire(ctl: Controller, req: Json, now: float) -> list[Json]:
     p = ctl.conv(req, now).params
     return [{"conveyorID": int(req["conveyorID"]), "delayDetectTime": p.wait_delay, "isWait": p.wait_is_wait,
-             "pos": [*p.wait_pos, None], "posDeg": [*degrees_of(p.wait_pos), 0.0], "robot": int(req["robot"])}]
+             "pos": [*p.wait_pos, None], "posDeg": [*_deg(ctl, p.wait_pos), 0.0], "robot": int(req["robot"])}]
 
 
 @handles("TRACK_CONVEYOR_WAITPOINT_CALIBRATE")
 def _wait_calibrate(ctl: Controller, req: Json, now: float) -> list[Json]:
     p = ctl.conv(req, now).params
     p.wait_pos = ctl.sample_pose(req["robot"])
-    return [{**_ids(req), "pos": [*p.wait_pos, 0.0], "posDeg": [*degrees_of(p.wait_pos), 0.0]}]
+    return [{**_ids(req), "pos": [*p.wait_pos, 0.0], "posDeg": [*_deg(ctl, p.wait_pos), 0.0]}]
 
 
 @handles("TRACK_CONVEYOR_WAITPOINT_CALIBRATE_MOVE")

@@ -1,7 +1,8 @@
 """The reference controller's behaviour, pure: requests in, replies out.
 
-`Controller.receive(command, payload, now)` validates the request against the profile's
-schema, applies it to the state of its (robot, conveyorID) and returns the replies.  The time
+`Controller.receive(command, payload, now)` validates the request against a lenient copy of
+the profile's schema (undocumented fields ignored, a set may carry only some fields:
+sim/partial.py), applies it to the state of its (robot, conveyorID) and returns the replies.  The time
 and the robot's jogging come in as arguments and data; nothing here reads a clock, opens a
 socket or prints.  State is shared by every client of one controller.
 
@@ -16,21 +17,30 @@ from __future__ import annotations
 
 import math
 import sys
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
+
+from jsonschema import Draft202012Validator
 
 from ..catalog import Profile, hexword, load_profile
 from .calibration import Pose
 from .faults import FaultSet
 from .handlers import HANDLERS, Refused
 from .params import Conveyor, Json, Params, Robot, belt_for
+from .partial import is_set, known_fields, lenient_schema, missing_fields
 from .poses import DEFAULT_JOG, JogScript
 from .reply import Reply
 from .variation import DEFAULT, Variation
 
 CHOICES = """\
 - An invalid request (unknown command, a reply or push word sent as a request, bad frame, bad
-  JSON, schema violation incl. out-of-range values) is logged and ignored: no state change, no reply.
+  JSON, a wrong type or out-of-range value, a missing field of a request that is not a set) is
+  logged and ignored: no state change, no reply.
+- Undocumented request fields are ignored (the request is read as if they were not there).
+- A set (0x4801, 0x4804, 0x4823, 0x4830, 0x483A) that carries only some documented fields stores
+  those (nested too: 0x4801 with only conveyor.userCoord changes only that); the others keep
+  their values.  It must carry robot and conveyorID.
 - 0x4814 answers with the point as it is after clearing (zeros).
 - 0x4815 discards all recorded user-frame points; 0x4821 discards the sensor samples (0x4819
   record), not the grab pose nor the sensor position.
@@ -71,6 +81,9 @@ def _outsized(value: Any, path: str = "") -> str | None:
 
 _DOUBLE_MAX = int(sys.float_info.max)
 
+#: why a request lies outside the domain of valid input (empty: inside), as the domain says
+Outside = Callable[[int, Any], Sequence[object]]
+
 
 @dataclass(frozen=True, slots=True)
 class Outcome:
@@ -89,11 +102,17 @@ class Controller:
     """One simulated controller: every robot 1-4 and conveyor 1-9, shared by all clients."""
 
     def __init__(self, profile: Profile | None = None, *, jog: JogScript = DEFAULT_JOG,
-                 faults: FaultSet | None = None, variation: Variation | None = None) -> None:
+                 faults: FaultSet | None = None, variation: Variation | None = None,
+                 outside: Outside | None = None) -> None:
         self.profile = profile if profile is not None else load_profile()
         self.jog = jog
         self.faults = faults if faults is not None else FaultSet()
         self.variation = variation if variation is not None else DEFAULT
+        if self.variation.ignore_outside_domain and outside is None:
+            raise ValueError("the ignore-outside-domain variation needs the domain's `outside` predicate")
+        #: the domain of valid input's judgement, used by the ignore-outside-domain variation
+        self.outside = outside
+        self._validators: dict[int, Draft202012Validator] = {}
         self._conveyors: dict[tuple[int, int], Conveyor] = {}
         self._robots: dict[int, Robot] = {}
 
@@ -121,13 +140,31 @@ class Controller:
             return f"{spec.hex} {spec.name} is a {spec.kind}, not a request"
         if spec.name not in HANDLERS:
             return f"{spec.hex} {spec.name} is not simulated"
-        issues = spec.validate(payload)
+        validator = self._validators.get(command)
+        if validator is None:
+            schema = lenient_schema(spec.schema, partial=is_set(spec))
+            validator = self._validators[command] = Draft202012Validator(schema)
+        issues = sorted(validator.iter_errors(payload), key=lambda e: [str(p) for p in e.absolute_path])
         if issues:
+            first = issues[0]
+            where = ".".join(str(p) for p in first.absolute_path)
             more = f" (+{len(issues) - 1} more)" if len(issues) > 1 else ""
-            return f"{spec.hex} schema violation: {issues[0]}{more}"
+            return f"{spec.hex} schema violation: {where + ': ' if where else ''}{first.message}{more}"
         outsized = _outsized(payload)
         if outsized is not None:
             return f"{spec.hex} out of range: {outsized} is beyond the range of a double"
+        carried = known_fields(spec.schema, payload)
+        if is_set(spec) and self.variation.partial_sets == "reject":
+            missing = missing_fields(spec.schema, carried)
+            if missing:
+                more = f" (+{len(missing) - 1} more)" if len(missing) > 1 else ""
+                return f"{spec.hex} partial set rejected (variation partial-sets=reject): leaves out {missing[0]}{more}"
+        if self.variation.ignore_outside_domain and self.outside is not None:
+            outside = self.outside(command, carried)
+            if outside:
+                more = f" (+{len(outside) - 1} more)" if len(outside) > 1 else ""
+                return f"{spec.hex} outside the domain of valid input (variation ignore-outside-domain): " \
+                       f"{outside[0]}{more}"
         return None
 
     def receive(self, command: int, payload: Any, now: float) -> Outcome:
@@ -138,6 +175,7 @@ class Controller:
         if self.faults.swallows(command):
             return Outcome(note=f"{hexword(command)} swallowed by an injected fault")
         spec = self.profile.messages[command]
+        payload = known_fields(spec.schema, payload)
         try:
             payloads = HANDLERS[spec.name](self, payload, now)
         except Refused as exc:
