@@ -56,7 +56,8 @@ def test_installed_layout_finds_its_data(wheel: Path, tmp_path: Path) -> None:
 CORE = ["frame.py", "catalog.py", "trace.py", "findings.py", "messages.py", "validation.py", "session.py",
         "model.py", "safety.py", "certify_plan.py", "strategies.py", "domain.py", "reassembly.py", "flows.py",
         "streams.py", "observer.py", "feed.py", "rules/*.py", "sim/state.py", "sim/handlers.py", "sim/params.py",
-        "sim/belt.py", "sim/calibration.py", "sim/faults.py", "sim/reply.py", "sim/wire.py", "sim/poses.py"]
+        "sim/belt.py", "sim/calibration.py", "sim/faults.py", "sim/reply.py", "sim/wire.py", "sim/poses.py",
+        "sim/variation.py", "sim/partial.py"]
 FORBIDDEN = {"socket", "asyncio", "selectors", "threading", "time", "mcap", "scapy", "hypothesis", "click",
              "subprocess"}
 

@@ -410,7 +410,8 @@ BAD = [
     (0x4830, {**R1C1, "position": {"trackRangeXMax": None}}, "null in a partial set"),
     (0x4823, {"robot": 1, "sensorPos": {"X": 1.0}}, "a set without its conveyorID"),
     (0x4814, R1C1, "a request that is not a set leaves out a field"),
-    (0x4802, {**R1C1, "extra": "x" * 3, "robot": 0}, "undocumented field beside an out-of-range id"),
+    (0x4802, {**R1C1, "extra": 1}, "undocumented field of a request that is not a set"),
+    (0x4801, {**R1C1, "extra": "x" * 3, "robot": 0}, "undocumented field beside an out-of-range id"),
     (0x483A, {**PROFILE.messages[0x483A].schema["examples"][0], "pos": [0, 0, 0, math.inf, 0, 0]}, "1e999"),
     (0x4823, {**R1C1, "sensorPos": {"X": 10**400, "Y": 0, "Z": 0, "A": 0, "B": 0, "C": 0}}, "huge integer"),
     (0x4801, conveyor_param(speed=-math.inf), "infinite speed"),
@@ -476,11 +477,9 @@ def test_a_partial_set_stores_what_it_carries_and_nothing_else(command: int, car
     assert {k: v for k, v in after.items() if k != key} == {k: v for k, v in before.items() if k != key}
 
 
-def test_undocumented_fields_are_ignored_at_every_level() -> None:
+def test_undocumented_fields_of_a_set_are_ignored_at_every_level() -> None:
     ctl = Controller()
     configure(ctl)
-    plain = one(ctl, 0x4802, R1C1)
-    assert one(ctl, 0x4802, {**R1C1, "extra": {"any": [1, "x"]}}) == plain
     ask(ctl, 0x4801, {**R1C1, "conveyor": {"userCoord": 3, "vendorOnly": True}, "hmiVersion": "1.2"})
     got = one(ctl, 0x4802, R1C1)
     assert got["conveyor"]["userCoord"] == 3 and "vendorOnly" not in got["conveyor"] and "hmiVersion" not in got

@@ -6,11 +6,12 @@ what a controller does with such a request, and the vendor's own HMI sends parti
 without ``posRecordMode``, ``speed`` and ``track``; 0x4804 with only the fields of the chosen
 detect type).  So the sim judges a request by a *lenient* copy of its schema:
 
-- undocumented fields (at any level) are ignored: `known_fields` drops them;
 - a set (a request whose spec name ends in ``_SET``: 0x4801, 0x4804, 0x4823, 0x4830, 0x483A)
-  may leave out any documented field but the ids (robot, conveyorID); the fields it carries
-  are stored and the others keep their values (`merged`); every other request needs all of its
-  documented fields, as before;
+  may leave out any documented field but the ids (robot, conveyorID), and its undocumented
+  fields (at any level) are ignored (`known_fields` drops them); the fields it carries are
+  stored and the others keep their values (`merged`);
+- every other request is judged by its schema as it is: all of its documented fields and no
+  other (an inquiry with an extra field is not answered);
 - the fields carried are still checked: a wrong type or an out-of-range value makes the whole
   request invalid (ignored: no reply, no state change).
 
@@ -34,23 +35,22 @@ def is_set(spec: MessageSpec) -> bool:
     return spec.kind == "request" and spec.name.upper().endswith("_SET")
 
 
-def lenient_schema(schema: Mapping[str, Any], *, partial: bool) -> dict[str, Any]:
-    """The schema with undocumented fields allowed everywhere, and (``partial``) every field
-    optional except the top-level ids."""
-    out: dict[str, Any] = _open(schema, partial)
-    if partial:
-        out["required"] = [name for name in schema.get("required", ()) if name in IDENTITY]
+def lenient_schema(schema: Mapping[str, Any]) -> dict[str, Any]:
+    """The schema of a set with undocumented fields allowed everywhere and every field optional
+    except the top-level ids."""
+    out: dict[str, Any] = _open(schema)
+    out["required"] = [name for name in schema.get("required", ()) if name in IDENTITY]
     return out
 
 
-def _open(node: Any, partial: bool) -> Any:
+def _open(node: Any) -> Any:
     if isinstance(node, list):
-        return [_open(item, partial) for item in node]
+        return [_open(item) for item in node]
     if not isinstance(node, Mapping):
         return node
-    out = {key: _open(value, partial) for key, value in node.items()
+    out = {key: _open(value) for key, value in node.items()
            if not (key == "additionalProperties" and value is False)}
-    if partial and "properties" in out:
+    if "properties" in out:
         out.pop("required", None)
     return out
 

@@ -1,8 +1,8 @@
 """The reference controller's behaviour, pure: requests in, replies out.
 
-`Controller.receive(command, payload, now)` validates the request against a lenient copy of
-the profile's schema (undocumented fields ignored, a set may carry only some fields:
-sim/partial.py), applies it to the state of its (robot, conveyorID) and returns the replies.  The time
+`Controller.receive(command, payload, now)` validates the request against the profile's
+schema (a set against a lenient copy: it may carry only some fields, undocumented ones are
+ignored: sim/partial.py), applies it to the state of its (robot, conveyorID) and returns the replies.  The time
 and the robot's jogging come in as arguments and data; nothing here reads a clock, opens a
 socket or prints.  State is shared by every client of one controller.
 
@@ -24,6 +24,7 @@ from typing import Any
 from jsonschema import Draft202012Validator
 
 from ..catalog import Profile, hexword, load_profile
+from ..domain import load_domain
 from .calibration import Pose
 from .faults import FaultSet
 from .handlers import HANDLERS, Refused
@@ -37,10 +38,10 @@ CHOICES = """\
 - An invalid request (unknown command, a reply or push word sent as a request, bad frame, bad
   JSON, a wrong type or out-of-range value, a missing field of a request that is not a set) is
   logged and ignored: no state change, no reply.
-- Undocumented request fields are ignored (the request is read as if they were not there).
 - A set (0x4801, 0x4804, 0x4823, 0x4830, 0x483A) that carries only some documented fields stores
   those (nested too: 0x4801 with only conveyor.userCoord changes only that); the others keep
-  their values.  It must carry robot and conveyorID.
+  their values.  It must carry robot and conveyorID; its undocumented fields are ignored.
+- Any other request with a field missing or an undocumented one is invalid (ignored).
 - 0x4814 answers with the point as it is after clearing (zeros).
 - 0x4815 discards all recorded user-frame points; 0x4821 discards the sensor samples (0x4819
   record), not the grab pose nor the sensor position.
@@ -109,8 +110,9 @@ class Controller:
         self.faults = faults if faults is not None else FaultSet()
         self.variation = variation if variation is not None else DEFAULT
         if self.variation.ignore_outside_domain and outside is None:
-            raise ValueError("the ignore-outside-domain variation needs the domain's `outside` predicate")
-        #: the domain of valid input's judgement, used by the ignore-outside-domain variation
+            outside = load_domain(self.profile).outside
+        #: the domain of valid input's judgement (the profile's domain.yaml unless given), used by
+        #: the ignore-outside-domain variation
         self.outside = outside
         self._validators: dict[int, Draft202012Validator] = {}
         self._conveyors: dict[tuple[int, int], Conveyor] = {}
@@ -142,7 +144,7 @@ class Controller:
             return f"{spec.hex} {spec.name} is not simulated"
         validator = self._validators.get(command)
         if validator is None:
-            schema = lenient_schema(spec.schema, partial=is_set(spec))
+            schema = lenient_schema(spec.schema) if is_set(spec) else spec.schema
             validator = self._validators[command] = Draft202012Validator(schema)
         issues = sorted(validator.iter_errors(payload), key=lambda e: [str(p) for p in e.absolute_path])
         if issues:
