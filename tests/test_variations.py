@@ -56,6 +56,24 @@ def test_the_cli_lists_and_refuses_variations(cli: CliRunner) -> None:
     assert bad.returncode == 2 and "unknown variation 'nope'" in bad.stderr and "Traceback" not in bad.stderr
 
 
+def test_the_sim_process_takes_variations() -> None:
+    """``proto-probe sim --vary``: the latency and the pretty replies end to end, from the process."""
+    from test_sim_server import start_sim
+
+    proc, address = start_sim("--vary", "latency=0.2", "--vary", "pretty")
+    try:
+        with SimClient(address) as client:
+            start = time.monotonic()
+            client.send(HEARTBEAT, {"time": 5})
+            got = client.read()
+            elapsed = time.monotonic() - start
+    finally:
+        proc.terminate()
+        proc.communicate(timeout=30)
+    assert got.frame.payload == b'{\n  "time": 5\n}\n' and elapsed >= 0.2
+    assert proc.returncode == 0
+
+
 # -- each variation on the wire ---------------------------------------------------------------------
 
 def test_latency_delays_every_reply_and_keeps_their_order() -> None:
