@@ -397,3 +397,42 @@ def test_the_echoed_point_number_tells_which_request_a_reply_answers() -> None:
     r2 = tr.reply(0x4813, {**payload(0x4813), "posNum": 2})
     # answered as they come: 0x4813 names its point, the invalid request's is none of them
     assert kinds(Driver().feed(tr.records)) == [("Answered", v1, r1), ("Answered", v2, r2)]
+
+
+# -- a late reply after a newer request of the same command was sent ----------------------------
+def test_late_reply_then_the_newer_requests_own_reply_pair_exactly() -> None:
+    tr = Trace()
+    old = tr.request(0x4831, ident())
+    tr.wait(2.5)
+    new = tr.request(0x4831, ident())
+    late = tr.reply(0x4832)  # same identity: could be either request's
+    own = tr.reply(0x4832)
+    assert run(tr) == [("TimedOut", old, None), ("Late", old, late), ("Answered", new, own)]
+
+
+def test_a_lost_late_reply_leaves_the_newer_request_its_reply_at_its_deadline() -> None:
+    tr = Trace()
+    old = tr.request(0x4831, ident())
+    tr.wait(2.5)
+    new = tr.request(0x4831, ident())
+    own = tr.reply(0x4832, dt=0.3)
+    d = Driver()
+    assert kinds(d.feed(tr.records)) == [("TimedOut", old, None)]
+    events = d.session.advance(tr.t + 2.0)
+    assert kinds(events) == [("Answered", new, own)]
+    assert isinstance(events[0], Answered) and events[0].delay == pytest.approx(0.3)
+    # the old request is forgotten: the next one is answered as its reply comes
+    tr.wait(2.5)
+    nxt = tr.request(0x4831, ident())
+    r = tr.reply(0x4832)
+    assert kinds(d.feed(tr.records[-2:])) == [("Answered", nxt, r)]
+
+
+def test_late_replies_of_another_command_in_order_are_not_the_next_requests() -> None:
+    tr = Trace()
+    a = tr.request(0x4812, ident(posNum=1))
+    tr.wait(2.5)
+    b = tr.request(0x4816, ident())
+    ra = tr.reply(0x4813, {**payload(0x4813), "posNum": 1})
+    rb = tr.reply(0x4817)
+    assert run(tr) == [("TimedOut", a, None), ("Late", a, ra), ("Answered", b, rb)]

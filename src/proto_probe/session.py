@@ -15,7 +15,12 @@ Decisions:
   request is pending, is that oldest request's *wrong* reply (0x4805 answered by 0x4803): it is
   consumed, so the request is reported once (wrong reply), not twice (wrong + timeout).
 - A reply arriving after its request timed out is `Late` (the timeout was already reported), not
-  unsolicited.
+  unsolicited.  Once a newer request of the same command (and identity) waits, its first reply
+  is in doubt the same way as after an invalid request (below): the timed-out request's late
+  reply, if a second reply follows; the newer request's own, at its deadline or when the
+  controller moves on.  A controller that answers in order but late is paired exactly; one that
+  lost the old reply costs the newer request a wait until its deadline, and the old request is
+  forgotten (the controller answered past it).
 - A reply that arrives with a bad CRC but a readable header answers its request as `Corrupted`.
 - A request whose payload breaks its schema or is not JSON may be answered or not (the
   controller's reaction is undocumented): it is paired like any other, but its timeout is not a
@@ -64,7 +69,7 @@ class Pending:
 
 
 class Doubt:
-    """Replies that answer either ``valid`` in order, or ``rival`` (an older invalid request)
+    """Replies that answer either ``valid`` in order, or ``rival`` (an older invalid or timed-out request)
     first and then ``valid`` (the last of which still waits for its own)."""
 
     __slots__ = ("replies", "rival", "valid")
@@ -204,10 +209,11 @@ class Session:
             out.append(TimedOut(p.request, p.expects, self._now - p.request.t, p.optional))
         return out
 
-    def sent(self, request: Message, expects: tuple[int, ...]) -> None:
-        """The client sent a request documented to be answered by one of ``expects``."""
+    def sent(self, request: Message, expects: tuple[int, ...], timeout: float | None = None) -> None:
+        """The client sent a request documented to be answered by one of ``expects`` (within
+        ``timeout``, default the session's)."""
         conn = self._conn(request.conn)
-        p = Pending(request, expects, request.t + self.timeout, not request.valid)
+        p = Pending(request, expects, request.t + (self.timeout if timeout is None else timeout), not request.valid)
         conn.pending.append(p)
         self._deadlines.append(p)
 
@@ -234,6 +240,10 @@ class Session:
                     conn.doubts.append(Doubt(p, valid, reply))
                     return []
             if not p.resolved:
+                rival = next((q for q in candidates if q.resolved and q.request.seq < p.request.seq), None)
+                if rival is not None:  # the late reply of the timed-out request, or this one's
+                    conn.doubts.append(Doubt(rival, p, reply))
+                    return []
                 return [*self._settle(conn, before=p.request.seq), self._answer(conn, p, reply)]
             conn.expired.remove(p)
             return [Late(p.request, reply, reply.t - p.request.t)]
@@ -323,6 +333,8 @@ class Session:
         for p in (rival, *valid):
             p.doubt = None
         if extra is None:
+            if rival.resolved and rival in conn.expired:  # answered past: its reply will not come
+                conn.expired.remove(rival)
             return [self._answer(conn, p, r) for p, r in zip(valid, replies, strict=True)]
         first = replies[0]
         out: list[PairEvent] = []
