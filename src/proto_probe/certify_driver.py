@@ -17,12 +17,13 @@ from typing import Any
 from .catalog import Profile, hexword
 from .certify_findings import FindingLog
 from .certify_plan import Expect, Ids, Plan, Request, build_request
-from .client import Answer, Client, NotConnected, TargetUnreachable, header_command, json_bytes
+from .client import Answer, Client, NotConnected, TargetUnreachable, json_bytes
 from .findings import Coverage, Finding, Severity
-from .frame import DecodeError, Frame, PayloadError, parse_payload
+from .frame import DecodeError, Frame, parse_payload
 from .model import ControllerModel, Exchange, differences
+from .rules.frame import header_command
 from .safety import Gate
-from .trace import Record
+from .trace import ConnEvent, Record
 
 MAX_FAILURES = 2  #: requests of one command left unanswered (or answered broken) before it is quarantined
 
@@ -223,12 +224,12 @@ class Driver:
                                  answer.frames)]
         if answer.outcome == "corrupt" and answer.reply is not None:
             item = answer.reply.item
-            word = item.command if isinstance(item, PayloadError) else _header(item)
+            word = header_command(item) if isinstance(item, DecodeError) else None
             problem = item.message if isinstance(item, DecodeError) else "not a valid frame"
             return [self.finding("MODEL-REPLY", word if word is not None else request.command,
                                  f"the reply {hexword(word or 0)} to {name} is not a valid frame: {problem}",
                                  answer.frames)]
-        closes = tuple(r.seq for r in answer.seen)
+        closes = tuple(r.seq for r in answer.seen if isinstance(r.item, ConnEvent))
         return [self.finding("MODEL-REPLY", request.command,
                              f"the controller closed the connection instead of answering {name}",
                              (answer.request.seq, *closes))]
@@ -314,10 +315,6 @@ class Driver:
         self.deliberate.update(r.seq for r in records)
         self.steps += 1
         return records
-
-
-def _header(item: Any) -> int | None:
-    return header_command(item) if isinstance(item, DecodeError) else None
 
 
 def _payload(record: Record) -> str:

@@ -7,9 +7,11 @@ error it is.  A background reader thread decodes the controller's bytes and send
 (0x7266 with the epoch-ms time) whenever nothing was written for the heartbeat interval, so a
 connection stays open across idle periods longer than the controller's timeout.
 
-`Client.request()` sends a request and waits, with a per-request timeout, for the reply the
-catalog pairs with it.  Waiting ends early on a wrong reply (another reply command), a reply that
-is not a valid frame (bad CRC, bad JSON), or the connection closing.
+`Client.request()` sends a request and waits for what `session.Session` (the pairing `check`
+uses) says of it: every record the client makes or reads is fed, as it is numbered and with its
+own time, to one Session, and a request's `Answer` is the `PairEvent` the Session gives for that
+request (answered, wrong reply, corrupt reply, timed out, unanswered when the connection
+closed), never a reply the Session paired with another request (a late one, say).
 """
 
 from __future__ import annotations
@@ -20,19 +22,22 @@ import select
 import socket
 import threading
 import time
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, replace
 from typing import Any, Literal
 
 from .catalog import Profile
-from .frame import SYNC, DecodeError, Frame, FrameDecoder, PayloadError, encode, parse_payload
+from .frame import DecodeError, Frame, FrameDecoder, PayloadError, encode, parse_payload
+from .messages import MessageReader
+from .rules.frame import header_command
+from .session import Answered, Corrupted, PairEvent, Session, TimedOut, Unanswered, WrongReply
 from .trace import ConnEvent, Direction, Item, Record
 
 Observer = Callable[[Record], None]
 Outcome = Literal["answered", "wrong", "corrupt", "timeout", "closed", "sent"]
 _READ_SIZE = 65536
 _POLL = 0.1  #: longest uninterrupted wait (Ctrl-C and heartbeats are looked at this often)
-_LATE_FOR = 3.0  #: a timed-out request's reply is taken for a late one this many timeouts after
+_INBOX = 4096  #: s2c records kept for the next answer's `seen`
 
 
 class Interrupted(KeyboardInterrupt):
@@ -98,15 +103,17 @@ class TraceSink:
 
 @dataclass(frozen=True, slots=True)
 class Answer:
-    """How one request went."""
+    """How one request went: the Session's event for it, in the driver's words."""
 
     request: Record  #: the request's c2s record
     outcome: Outcome
     reply: Record | None = None  #: the reply (or what was meant to be it: a corrupt frame)
     payload: Any = None  #: the reply's parsed payload, when answered
-    seen: tuple[Record, ...] = ()  #: every s2c record and connection event seen while waiting
+    #: every s2c record and connection event since the previous answer, up to this one's reply
+    seen: tuple[Record, ...] = ()
     waited: float = 0.0
     sent: tuple[Record, ...] = ()  #: every c2s record the request's bytes made (a broken frame before it)
+    event: PairEvent | None = None  #: what the Session said of the request (None: nothing to wait for)
 
     @property
     def frames(self) -> tuple[int, ...]:
@@ -122,14 +129,6 @@ class Heartbeat:
     sent_at: float
     answer: Record | None = None
     wrong: list[Record] | None = None  #: 0x7267s carrying another time
-
-
-def header_command(item: DecodeError) -> int | None:
-    """The command word in the header of a failed frame candidate, if it has one."""
-    raw = item.raw
-    if len(raw) >= 6 and raw[:2] == SYNC:
-        return int.from_bytes(raw[4:6], "big")
-    return None
 
 
 class Client:
@@ -164,9 +163,11 @@ class Client:
         self._s2c = FrameDecoder(profile.max_payload, check_payload=True)
         self._last_write = 0.0
         self._last_request = 0.0
-        #: reply command -> when each late reply stops being expected (requests that timed out)
-        self._overdue: dict[int, list[float]] = {}
-        self._kinds = {m.command: m.kind for m in profile}
+        self._messages = MessageReader(profile)
+        self._session = Session(self.timeout)
+        #: request seq -> what the Session said of it, until `request()` takes it (or the next starts)
+        self._events: dict[int, PairEvent] = {}
+        self._awaited: set[int] = set()  #: the requests the Session waits for a reply to (since the last request)
 
     # -- connection -------------------------------------------------------------------------------
 
@@ -191,8 +192,7 @@ class Client:
         self._c2s = FrameDecoder(self.profile.max_payload, check_payload=True)
         self._s2c = FrameDecoder(self.profile.max_payload, check_payload=True)
         self._sock, self._ended, self._closing = sock, False, False
-        self._overdue.clear()
-        self.sink.emit(self.conn, None, ConnEvent("open", self.address))
+        self._emit(None, ConnEvent("open", self.address))
         self._last_write = time.monotonic()
         self._reader = threading.Thread(target=self._read_loop, name=f"proto-probe-client-{self.conn}", daemon=True)
         self._reader.start()
@@ -205,7 +205,7 @@ class Client:
         self._closing = True
         if not self._ended:  # our side ends first: an observer must not take it for the controller's doing
             with self._send_lock:
-                self.sink.emit(self.conn, Direction.C2S, ConnEvent("half_close", "certify closed its side"))
+                self._emit(Direction.C2S, ConnEvent("half_close", "certify closed its side"))
         with contextlib.suppress(OSError):
             sock.shutdown(socket.SHUT_RDWR)
         if reader is not None and reader is not threading.current_thread():
@@ -220,30 +220,34 @@ class Client:
                 return
             self._ended = True
             for item in self._c2s.close():
-                self.sink.emit(self.conn, Direction.C2S, item)
+                self._emit(Direction.C2S, item)
             for item in self._s2c.close():
-                self._inbox.append(self.sink.emit(self.conn, Direction.S2C, item))
-            self._inbox.append(self.sink.emit(self.conn, None, ConnEvent("close", why)))
-            self._cond.notify_all()
+                self._emit(Direction.S2C, item)
+            self._emit(None, ConnEvent("close", why))
 
     # -- sending ----------------------------------------------------------------------------------
 
-    def send(self, command: int, payload: Any = None, *, raw: bytes | None = None) -> list[Record]:
-        """Send one frame (``raw``: these payload bytes as they are); the c2s records it made."""
+    def send(self, command: int, payload: Any = None, *, raw: bytes | None = None,
+             timeout: float | None = None) -> list[Record]:
+        """Send one frame (``raw``: these payload bytes as they are); the c2s records it made.
+
+        A request is paired all the same (``timeout``: its reply timeout, default the client's).
+        """
         body = json_bytes(payload) if raw is None else raw
         if self.guard is not None:
             self.guard(command, body)
         self._pace()
         value = payload.get(self.heartbeat_field) if isinstance(payload, dict) else None
         if command == self.heartbeat_request and isinstance(value, int):
-            return self._write_heartbeat(value, encode(command, body), blocking=True)
-        return self._write(encode(command, body))
+            return self._write_heartbeat(value, encode(command, body), blocking=True, timeout=timeout)
+        return self._write(encode(command, body), timeout=timeout)
 
-    def _write_heartbeat(self, time_ms: int, data: bytes, *, blocking: bool) -> list[Record]:
+    def _write_heartbeat(self, time_ms: int, data: bytes, *, blocking: bool,
+                         timeout: float | None = None) -> list[Record]:
         # listed before the bytes leave: the answer may arrive before _write returns
         hb = Heartbeat(time_ms, None, time.monotonic())
         self.heartbeats.append(hb)
-        records = self._write(data, blocking=blocking)
+        records = self._write(data, blocking=blocking, timeout=timeout)
         if records:
             hb.sent = records[-1]
         else:
@@ -263,7 +267,7 @@ class Client:
                 self._sleep(wait)
             self._last_request = time.monotonic()
 
-    def _write(self, data: bytes, *, blocking: bool = True) -> list[Record]:
+    def _write(self, data: bytes, *, blocking: bool = True, timeout: float | None = None) -> list[Record]:
         if not self._send_lock.acquire(blocking=blocking):
             return []
         try:
@@ -271,7 +275,7 @@ class Client:
             if sock is None or self._ended:
                 return []
             # records before the bytes leave: a reply can never be numbered before its request
-            records = [self.sink.emit(self.conn, Direction.C2S, item) for item in self._c2s.feed(data)]
+            records = [self._emit(Direction.C2S, item, timeout) for item in self._c2s.feed(data)]
             self._last_write = time.monotonic()
             with contextlib.suppress(OSError):  # the reader sees the connection end and records it
                 sock.sendall(data)
@@ -279,80 +283,108 @@ class Client:
         finally:
             self._send_lock.release()
 
-    # -- requests ---------------------------------------------------------------------------------
+    # -- requests and their pairing ---------------------------------------------------------------
 
-    def request(self, command: int, payload: Any = None, replies: Sequence[int] | None = None, *,
-                timeout: float | None = None, raw: bytes | None = None) -> Answer:
-        """Send a request and wait for its reply (``replies``: default the catalog's pairing)."""
-        if replies is None:
-            spec = self.profile.get(command)
-            replies = () if spec is None else spec.replies_for(payload)
+    def request(self, command: int, payload: Any = None, *, timeout: float | None = None,
+                raw: bytes | None = None) -> Answer:
+        """Send a request and wait for what the Session says of it (``timeout``: its own)."""
         if not self.connected:
             raise NotConnected(f"not connected to {self.address}")
-        with self._cond:
-            for record in self._inbox:  # late replies that came between two requests
-                if isinstance(record.item, Frame):
-                    self._late(record.item.command)
-            self._inbox.clear()
-        records = self.send(command, payload, raw=raw)
+        wait = self.timeout if timeout is None else timeout
+        with self._cond:  # older requests' events: nobody waits for them any more
+            self._events.clear()
+            self._awaited.clear()
+        records = self.send(command, payload, raw=raw, timeout=wait)
         request = next((r for r in records if r.command == command), records[-1] if records else None)
         if request is None:
             raise NotConnected(f"not connected to {self.address}")
-        if not replies:
+        with self._cond:
+            awaited = request.seq in self._awaited
+        if not awaited:  # no reply documented: nothing to wait for
             return Answer(request, "sent", sent=tuple(records))
-        answer = self._wait(request, frozenset(replies), self.timeout if timeout is None else timeout)
-        return replace(answer, sent=tuple(records))
+        return replace(self._wait(request, wait), sent=tuple(records))
 
-    def _wait(self, request: Record, replies: frozenset[int], timeout: float) -> Answer:
+    def _wait(self, request: Record, timeout: float) -> Answer:
         start = time.monotonic()
-        deadline = start + timeout
-        seen: list[Record] = []
-        index = 0
         while True:
             with self._cond:
-                while index < len(self._inbox):
-                    record = self._inbox[index]
-                    index += 1
-                    seen.append(record)
-                    outcome = self._judge(record, replies)
-                    if outcome is not None:
-                        payload = parse_payload(record.item)[0] if outcome == "answered" and \
-                            isinstance(record.item, Frame) else None
-                        return Answer(request, outcome, None if outcome == "closed" else record, payload,
-                                      tuple(seen), time.monotonic() - start)
-                remaining = deadline - time.monotonic()
-                if remaining <= 0:
-                    for reply in replies:  # its reply may still come: not an answer to the next request
-                        self._overdue.setdefault(reply, []).append(time.monotonic() + _LATE_FOR * self.timeout)
-                    return Answer(request, "timeout", None, None, tuple(seen), time.monotonic() - start)
-                self._cond.wait(min(remaining, _POLL))
+                event = self._events.pop(request.seq, None)
+                now = self.sink.clock()
+                left = request.t + timeout - now
+                if event is None and left < 0:  # the deadline passed with no record to say so
+                    for e in self._session.advance(now):
+                        self._settled(e)
+                    event = self._events.pop(request.seq, None)
+                    if event is None and left < -timeout:  # never: the Session settles every deadline
+                        return Answer(request, "timeout", None, None, (), time.monotonic() - start)
+                if event is not None:
+                    return self._answer(request, event, time.monotonic() - start)
+                self._cond.wait(min(max(left, 0.001), _POLL))
             self._check_stop()
 
-    def _judge(self, record: Record, replies: frozenset[int]) -> Outcome | None:
-        item = record.item
-        if isinstance(item, ConnEvent):
-            return "closed" if item.kind in ("close", "half_close") else None
-        if isinstance(item, Frame):
-            if self._late(item.command):  # the late reply of a request that timed out, not this one's
-                return None
-            if item.command in replies:
-                return "answered"
-            if item.command != self.heartbeat_reply and self._kinds.get(item.command) == "reply":
-                return "wrong"
-            return None
-        command = item.command if isinstance(item, PayloadError) else header_command(item)
-        return "corrupt" if command in replies else None
+    def _answer(self, request: Record, event: PairEvent, waited: float) -> Answer:
+        reply: Record | None = None
+        payload = None
+        if isinstance(event, Answered):
+            reply = event.reply.record
+            outcome: Outcome = "answered" if event.reply.error is None else "corrupt"
+            if outcome == "answered" and isinstance(reply.item, Frame):
+                payload = parse_payload(reply.item)[0]  # our own copy: the Session's is shared
+        elif isinstance(event, WrongReply):
+            outcome, reply = "wrong", event.reply.record
+        elif isinstance(event, Corrupted):
+            outcome, reply = "corrupt", event.record
+        elif isinstance(event, TimedOut):
+            outcome = "timeout"
+        else:
+            outcome = "closed"
+        last = reply.seq if reply is not None else self.sink.count
+        seen = tuple(r for r in self._inbox if r.seq <= last)
+        del self._inbox[:len(seen)]
+        return Answer(request, outcome, reply, payload, seen, waited, event=event)
 
-    def _late(self, command: int) -> bool:
-        """Whether a frame of this command is the late reply of an earlier request (consumes it)."""
-        waiting = self._overdue.get(command)
-        now = time.monotonic()
-        while waiting and waiting[0] < now:
-            waiting.pop(0)
-        if waiting:
-            waiting.pop(0)
-            return True
-        return False
+    def _emit(self, direction: Direction | None, item: Item, timeout: float | None = None) -> Record:
+        """Number a record, hand it to the observers and to the Session, in one step (so that
+        the Session sees the records in order and no later than the time they were made)."""
+        with self._cond:
+            record = self.sink.emit(self.conn, direction, item)
+            for event in self._pair(record, timeout):
+                self._settled(event)
+            if direction != Direction.C2S:
+                self._inbox.append(record)
+                if len(self._inbox) > _INBOX:  # nobody asked for a while: the oldest go
+                    del self._inbox[:len(self._inbox) - _INBOX]
+            self._cond.notify_all()
+            return record
+
+    def _pair(self, record: Record, timeout: float | None) -> list[PairEvent]:
+        """Feed one record to the Session as the rule engine feeds it (requests, replies, corrupt
+        replies, connection events), after the time it was made."""
+        session = self._session
+        events = session.advance(record.t)
+        item = record.item
+        if isinstance(item, Frame | PayloadError):
+            msg = self._messages.read(record, item)
+            if record.dir == Direction.C2S:
+                spec = msg.spec
+                expects = spec.replies_for(msg.payload) if spec is not None and spec.kind == "request" else ()
+                if expects:
+                    session.sent(msg, expects, timeout)
+                    self._awaited.add(record.seq)
+            else:
+                events += session.received(msg)
+        elif isinstance(item, DecodeError):
+            command = header_command(item) if record.dir == Direction.S2C and item.kind == "crc" else None
+            broken = None if command is None else session.corrupted(record, item, command)
+            if broken is not None:
+                events.append(broken)
+        elif isinstance(item, ConnEvent):
+            events += session.connection(record, item)
+        return events
+
+    def _settled(self, event: PairEvent) -> None:
+        if isinstance(event, Answered | WrongReply | TimedOut | Corrupted | Unanswered):
+            self._events[event.request.seq] = event
 
     # -- idling and the heartbeat -----------------------------------------------------------------
 
@@ -396,12 +428,9 @@ class Client:
 
     def _received(self, data: bytes) -> None:
         for item in self._s2c.feed(data):
-            record = self.sink.emit(self.conn, Direction.S2C, item)
+            record = self._emit(Direction.S2C, item)
             if isinstance(item, Frame) and item.command == self.heartbeat_reply:
                 self._heartbeat_answered(record, item)
-            with self._cond:
-                self._inbox.append(record)
-                self._cond.notify_all()
 
     def _heartbeat(self) -> None:
         now_ms = int(time.time() * 1000)
