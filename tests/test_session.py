@@ -436,3 +436,26 @@ def test_late_replies_of_another_command_in_order_are_not_the_next_requests() ->
     ra = tr.reply(0x4813, {**payload(0x4813), "posNum": 1})
     rb = tr.reply(0x4817)
     assert run(tr) == [("TimedOut", a, None), ("Late", a, ra), ("Answered", b, rb)]
+
+
+def test_no_doubt_once_a_newer_request_was_answered() -> None:
+    # the robustness phase's shape: an invalid request, a probe of another command, a read-back
+    tr = Trace()
+    bad = tr.request(0x4802, BROKEN)
+    probe = tr.request(0x4807, ident())
+    r_probe = tr.reply(0x4808)
+    good = tr.request(0x4802, ident())
+    r = tr.reply(0x4803)
+    d = Driver()
+    assert kinds(d.feed(tr.records)) == [("Answered", probe, r_probe), ("Answered", good, r)]
+    assert kinds(d.session.finish(tr.t + 5)) == [("TimedOut", bad, None)]
+    # and after a timeout
+    tr = Trace()
+    old = tr.request(0x4831, ident())
+    tr.wait(2.5)
+    probe = tr.request(0x4807, ident())
+    r_probe = tr.reply(0x4808)
+    new = tr.request(0x4831, ident())
+    r = tr.reply(0x4832)
+    assert kinds(Driver().feed(tr.records)) == [("TimedOut", old, None), ("Answered", probe, r_probe),
+                                                ("Answered", new, r)]

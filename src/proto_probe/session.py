@@ -30,7 +30,8 @@ Decisions:
   reply more than the valid requests waiting shows the latter; the last valid request's
   deadline, a reply to a newer request, a wrong reply or the end of the connection settle it
   the former way (the benefit of the doubt goes to the controller).  Their events come when
-  the doubt is settled.
+  the doubt is settled.  There is no doubt when a request newer than the invalid (or
+  timed-out) one was already answered: a controller answers in order, so it moved past it.
 - A request still pending when the capture ends, less than the timeout after it was sent, is
   `Unanswered("end")`: not checked.  One pending when the connection closes is
   `Unanswered("closed")`, or ``"client_closed"`` when the client had ended its side first; one
@@ -154,13 +155,14 @@ def _same_identity(request: Message, reply: Message) -> bool:
 
 
 class _Conn:
-    __slots__ = ("client_closed", "doubts", "expired", "gap_seq", "pending")
+    __slots__ = ("answered", "client_closed", "doubts", "expired", "gap_seq", "pending")
 
     def __init__(self) -> None:
         self.pending: list[Pending] = []
         self.doubts: list[Doubt] = []
         self.expired: deque[Pending] = deque(maxlen=LATE_MEMORY)
         self.client_closed = False
+        self.answered = -1  #: seq of the newest request answered (the controller has moved past the older ones)
         #: seq of the last gap in the client's stream while its replies may still come
         self.gap_seq: int | None = None
 
@@ -236,11 +238,14 @@ class Session:
                 return self._doubted(conn, doubt, candidates, reply)
             if not p.resolved and not p.request.valid:
                 valid = next((q for q in candidates if not q.resolved and q.request.valid), None)
-                if valid is not None:  # the invalid request's reply, or the valid one's: not known yet
+                if valid is not None and conn.answered > p.request.seq:
+                    p = valid  # a newer request was answered: the invalid one was ignored
+                elif valid is not None:  # the invalid request's reply, or the valid one's: not known yet
                     conn.doubts.append(Doubt(p, valid, reply))
                     return []
             if not p.resolved:
-                rival = next((q for q in candidates if q.resolved and q.request.seq < p.request.seq), None)
+                rival = next((q for q in candidates if q.resolved and conn.answered < q.request.seq < p.request.seq),
+                             None)
                 if rival is not None:  # the late reply of the timed-out request, or this one's
                     conn.doubts.append(Doubt(rival, p, reply))
                     return []
@@ -312,6 +317,7 @@ class Session:
         if conn.gap_seq is not None and p.request.seq > conn.gap_seq:
             conn.gap_seq = None  # answering requests sent after the gap: all are seen again
         self._resolve(conn, p)
+        conn.answered = max(conn.answered, p.request.seq)
         return Answered(p.request, reply, reply.t - p.request.t)
 
     def _doubted(self, conn: _Conn, doubt: Doubt, candidates: list[Pending], reply: Message) -> list[PairEvent]:
