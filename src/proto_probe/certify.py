@@ -13,6 +13,10 @@ Everything sent and received is recorded to MCAP and fed, as it happens, to the 
 engine (the rules of ``check``) and to the expected-state model.  The core prints nothing: it
 emits `Event`s, and the CLI (or the pytest plugin) renders them.  `Certification` is a context
 manager holding the connection, the recording, and (without a target) the built-in sim.
+
+``--max-time`` bounds the run (`certify_budget`): each phase stops between two units of work once
+the budget is spent, exploration leaves the robustness phase the time it is expected to need, and
+the report says what was cut.  A reproduction is replayed whole.
 """
 
 from __future__ import annotations
@@ -26,6 +30,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 from .catalog import Profile, load_profile
+from .certify_budget import Budget
 from .certify_driver import Driver, Sent, TargetLost
 from .certify_findings import FindingLog
 from .certify_machine import ExplorationResult, Explorer
@@ -52,7 +57,7 @@ class Certification:
     """One certification run against one target; see the module docstring."""
 
     def __init__(self, options: CertifyOptions, *, on_event: Callable[[Event], None] | None = None,
-                 stop: threading.Event | None = None) -> None:
+                 stop: threading.Event | None = None, clock: Callable[[], float] = time.monotonic) -> None:
         self.options = options
         self.profile: Profile = load_profile(options.profile)
         self.plan: Plan = load_plan(self.profile)
@@ -76,7 +81,9 @@ class Certification:
         self._announced: set[Any] = set()
         self._seen_mark = 0
         self._report: Report | None = None
+        self._robustness: Robustness | None = None
         self._check_options()
+        self.budget = Budget(options.max_time, clock)  #: ``clock``: what the budget is measured by
 
     def _check_options(self) -> None:
         ident = self.profile.settings.get("identity", {})
@@ -99,6 +106,8 @@ class Certification:
             raise UsageError(f"unknown scenario(s) {', '.join(bad)}: expected {', '.join(sorted(known))}")
         if o.examples < 1 or o.steps < 1:
             raise UsageError("--examples and --steps must be at least 1")
+        if o.max_time is not None and not o.max_time > 0:
+            raise UsageError(f"--max-time must be a positive number of seconds, got {o.max_time:g}")
 
     # -- setting up and tearing down ----------------------------------------------------------------
 
@@ -172,13 +181,15 @@ class Certification:
 
     # -- events -------------------------------------------------------------------------------------
 
-    def _emit(self, kind: Literal["start", "phase", "progress", "finding", "done"], message: str) -> None:
+    def _emit(self, kind: Literal["start", "phase", "progress", "finding", "done"], message: str,
+              left: float | None = None) -> None:
         driver = getattr(self, "driver", None)
         self.on_event(Event(kind, message, self._phase, driver.steps if driver else 0,
-                            len(self._announced)))
+                            len(self._announced), left))
 
-    def _progress(self, message: str) -> None:
-        """Announce the findings new since the last call, then the message."""
+    def _progress(self, message: str, left: float | None = None) -> None:
+        """Announce the findings new since the last call, then the message (``left``: the
+        estimate, in seconds, of what is left of the run)."""
         for f in self.log.since(self._seen_mark):
             key = self.log.key(f)
             if self._ours(f):
@@ -188,7 +199,7 @@ class Certification:
                 self._emit("finding", f"{f.severity} {f.rule} {f.command or '-'}: {f.message}")
         self._seen_mark = self.log.mark()
         if message:
-            self._emit("progress", message)
+            self._emit("progress", message, left)
 
     # -- phases -------------------------------------------------------------------------------------
 
@@ -200,6 +211,8 @@ class Certification:
             return f"needs {scenario.conveyors} --conveyor ids"
         if self.options.scenarios is not None and scenario.id not in self.options.scenarios:
             return "not selected"
+        if self.budget.spent():
+            return "not run: the time budget (--max-time) was spent"
         return ""
 
     def run_scenario(self, scenario: Scenario) -> UnitResult:
@@ -209,6 +222,9 @@ class Certification:
         if why:
             result = UnitResult(scenario.id, scenario.title, "skipped", why)
             self.units.append(result)
+            if why.startswith("not run"):
+                cut = sum(u.reason == why for u in self.units)
+                self.budget.cut_short("scenarios", f"{cut} of {len(self.plan.scenarios)} scenarios not run")
             return result
         d = self.driver
         d.begin_unit(f"scenario {scenario.id}")
@@ -234,8 +250,13 @@ class Certification:
         if failing:
             self.repro_cases.append(case_of(f"scenario {scenario.id}", d.sent, failing))
         self.units.append(result)
-        self._progress(f"scenario {scenario.id}: {result.status}")
+        done = sum(u.id in self._scenario_ids for u in self.units)
+        self._progress(f"scenario {scenario.id}: {result.status} ({done} of {len(self.plan.scenarios)})")
         return result
+
+    @property
+    def _scenario_ids(self) -> set[str]:
+        return {s.id for s in self.plan.scenarios}
 
     def run_scenarios(self) -> list[UnitResult]:
         return [self.run_scenario(s) for s in self.plan.scenarios]
@@ -244,10 +265,13 @@ class Certification:
         self._start_phase("exploration")
         o = self.options
         mark = self.log.mark()
+        reserve = self._reserve()
         explorer = Explorer(self.driver, self.plan, examples=o.examples, steps=o.steps, seed=self.seed,
                             allow_motion=o.allow_motion, strict=o.strict, shrink_time=o.shrink_time,
-                            progress=self._progress)
+                            progress=self._progress, budget=self.budget, reserve=reserve)
         self.exploration = result = explorer.run()
+        if result.cut:
+            self.budget.cut_short("exploration", f"{result.examples} of {o.examples} examples run")
         failing = self.failing(self.log.since(mark))
         if result.reproduction is not None and result.failing:
             self.repro_cases.append(case_of("exploration (shrunk)", result.reproduction, result.failing))
@@ -256,10 +280,29 @@ class Certification:
         self._progress(f"exploration: {result.examples} examples")
         return result
 
+    def _robustness_runner(self) -> Robustness:
+        if self._robustness is None:
+            self._robustness = Robustness(self.driver, self.plan, self.gate, self.seed, progress=self._progress,
+                                          budget=self.budget)
+        return self._robustness
+
+    def _reserve(self) -> Callable[[], float]:
+        """The time the phases after exploration are expected to need, as it is measured."""
+        if "robustness" not in self.options.phases or not self.budget.limited:
+            return lambda: 0.0
+        runner = self._robustness_runner()
+        planned = runner.planned_requests()
+        return lambda: runner.estimate(planned)
+
     def run_robustness(self) -> list[CaseLog]:
         self._start_phase("robustness")
         mark = self.log.mark()
-        runner = Robustness(self.driver, self.plan, self.gate, self.seed, progress=self._progress)
+        runner = self._robustness_runner()
+        if self.budget.spent():
+            self.budget.cut_short("robustness", "not run")
+            self.units.append(UnitResult("robustness", "not run", "skipped",
+                                         "the time budget (--max-time) was spent"))
+            return []
         try:
             runner.run()
         finally:
@@ -347,7 +390,7 @@ class Certification:
                 if reproduce is not None or phase not in self.options.phases:
                     continue
                 getattr(self, f"run_{phase}")()
-                self.phase_status[phase] = "done"
+                self.phase_status[phase] = "cut" if phase in self.budget.cut else "done"
         except KeyboardInterrupt:
             self.interrupted = True
             self._mark_running("interrupted")
@@ -407,14 +450,16 @@ class Certification:
             "builtin_sim": self.builtin,
             "options": {"robot": o.robot, "conveyors": list(o.conveyors), "allow_motion": o.allow_motion,
                         "examples": o.examples, "steps": o.steps, "timeout": self.client.timeout,
-                        "rate": o.rate, "idle": self.ids.idle},
+                        "rate": o.rate, "idle": self.ids.idle, "max_time": o.max_time},
             "phases": {name: {"status": status, **self.phase_times.get(name, {})}
                        for name, status in self.phase_status.items()},
             "units": [u.to_json() for u in self.units],
             "requests": self.driver.steps,
+            "budget": self.budget.to_json(),
         }
         if self.exploration is not None:
-            extra["exploration"] = {"examples": self.exploration.examples, "note": self.exploration.note}
+            e = self.exploration
+            extra["exploration"] = {"examples": e.examples, "requests": e.requests, "cut": e.cut, "note": e.note}
         if self.robustness:
             extra["robustness"] = [c.to_json() for c in self.robustness]
         if self.driver.quarantined:

@@ -9,12 +9,14 @@ what it sent per unit of work for reproduction files.
 
 from __future__ import annotations
 
+import time
 from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
 from .catalog import Profile, hexword
+from .certify_budget import per_unit
 from .certify_findings import FindingLog
 from .certify_plan import Expect, Ids, Plan, Request, build_request
 from .client import Answer, Client, NotConnected, TargetUnreachable, json_bytes
@@ -121,7 +123,14 @@ class Driver:
         self.sent: list[Sent] = []
         self.deliberate: set[int] = set()
         self.steps = 0
+        self.requests = 0  #: requests sent and waited for (what `per_request` is measured over)
+        self.request_time = 0.0  #: seconds spent on them: round trip, model and shared rules
         self._heartbeats_checked = 0
+
+    @property
+    def per_request(self) -> float:
+        """The mean time a request has taken so far (a first guess before any)."""
+        return per_unit(self.request_time, self.requests)
 
     # -- units of work ----------------------------------------------------------------------------
 
@@ -181,6 +190,7 @@ class Driver:
         if command in self.quarantined:
             return StepResult(None, skipped=self.quarantined[command])
         self.ensure_connected()
+        started = time.monotonic()
         try:
             answer = self.client.request(command, request.payload)
         except NotConnected:
@@ -198,6 +208,8 @@ class Driver:
                 findings.append(self.finding(blame.rule, blame.command, f"{blame.what}: {m.message}", m.frames))
         if expect is not None:
             findings += self._expectation(request, answer, expect)
+        self.requests += 1
+        self.request_time += time.monotonic() - started
         return StepResult(answer, self.report(findings))
 
     def _reply_findings(self, request: Request, answer: Answer) -> list[Finding]:

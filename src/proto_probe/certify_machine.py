@@ -13,10 +13,14 @@ check every exchange; a new error finding (any finding with
 --strict) fails the example, Hypothesis shrinks it to a minimal sequence, and the requests of the
 last failing run, reset included, become the reproduction.  Shrinking re-runs examples against
 the live target, so it has a time budget; after it, only the final replay talks to the target.
+
+The run's time budget (`certify_budget`) ends exploration between two steps or examples, leaving
+``reserve()`` seconds for the phases after it; the result says how far it got.
 """
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -29,6 +33,7 @@ from hypothesis.errors import Flaky
 from hypothesis.stateful import RuleBasedStateMachine, initialize, precondition, rule, run_state_machine_as_test
 
 from .catalog import hexword
+from .certify_budget import Budget, BudgetSpent, left_for, per_unit
 from .certify_driver import Driver, Sent
 from .certify_plan import Plan, Request, ordered
 from .findings import Finding
@@ -43,18 +48,26 @@ class ConformanceFailure(AssertionError):
         self.findings = findings
 
 
+#: a progress line at least every this many examples, or this many seconds
+PROGRESS_EXAMPLES = 10
+PROGRESS_SECONDS = 10.0
+
+
 @dataclass
 class ExplorationResult:
     examples: int = 0
     failing: list[Finding] = field(default_factory=list)
     reproduction: list[Sent] | None = None
     note: str = ""
+    requests: int = 0  #: requests sent by the exploration (resets and read-backs included)
+    cut: bool = False  #: the time budget ended it before its examples were done
 
 
 class Explorer:
     def __init__(self, driver: Driver, plan: Plan, *, examples: int, steps: int, seed: int,
                  allow_motion: bool, strict: bool, shrink_time: float,
-                 progress: Callable[[str], None] = lambda message: None) -> None:
+                 progress: Callable[..., None] = lambda message, left=None: None,
+                 budget: Budget | None = None, reserve: Callable[[], float] = lambda: 0.0) -> None:
         self.driver = driver
         self.plan = plan
         self.ids = driver.ids
@@ -64,6 +77,11 @@ class Explorer:
         self.strict = strict
         self.shrink_time = shrink_time
         self.progress = progress
+        self.budget = budget or Budget(None)
+        self.reserve = reserve
+        self._started = time.monotonic()
+        self._steps_at_start = driver.steps
+        self._last_progress = 0.0
         profile = plan.profile
         copy_command = plan.model.copy[0]
         self.kinds = [m.command for m in profile if m.kind == "request"
@@ -111,6 +129,7 @@ class Explorer:
         return ordered(payload, schema)
 
     def step(self, kind: int, data: st.DataObject) -> None:
+        self._within_budget()
         conveyor = data.draw(st.sampled_from(self.eligible(kind)), label="conveyor")
         payload = self._payload(kind, conveyor, data)
         mark = self.driver.log.mark()
@@ -133,13 +152,14 @@ class Explorer:
                     self.driver.request(request)
 
     def begin_example(self, data: st.DataObject) -> set[int]:
-        ctx = current_build_context()
-        if self._first_failure is not None and not ctx.is_final and \
-                time.monotonic() - self._first_failure > self.shrink_time:
-            reject()  # the shrinking budget is spent: only the final replay talks to the target
+        self._within_budget()
         self.result.examples += 1
-        if self._first_failure is None and self.result.examples % 10 == 0:
-            self.progress(f"exploration: example {self.result.examples}, {self.driver.steps} requests")
+        now = time.monotonic()
+        if self._first_failure is None and (self.result.examples % PROGRESS_EXAMPLES == 0
+                                            or now - self._last_progress >= PROGRESS_SECONDS):
+            self._last_progress = now
+            self.progress(f"exploration: example {self.result.examples} of {max(self.examples, self.result.examples)}, "
+                          f"{self.driver.steps - self._steps_at_start} requests", left=self.left())
         self.driver.begin_unit("exploration")
         mark = self.driver.log.mark()
         self.driver.reset()
@@ -147,6 +167,34 @@ class Explorer:
         # swarm: each kind is switched off with probability 1/2 (shrinks towards all switched on)
         enabled = {k for k in self.kinds if not data.draw(st.booleans(), label=f"off {hexword(k)}")}
         return enabled or set(self.kinds)
+
+    # -- the time budget ---------------------------------------------------------------------------
+
+    def available(self) -> float:
+        """Seconds exploration may still take (inf without a budget)."""
+        return self.budget.left() - self.reserve() if self.budget.limited else math.inf
+
+    def left(self) -> float:
+        """The estimate of what is left of the run: the examples still to go (at the rate so far,
+        within what the budget gives exploration), then the phases after it."""
+        done = self.result.examples
+        each = per_unit(time.monotonic() - self._started, done, math.inf)
+        explore = left_for(self.examples - done, each, self.available()) if done else self.available()
+        return explore + self.reserve()
+
+    def _within_budget(self) -> None:
+        """Before a step or an example: stop cleanly when exploration's time is spent.
+
+        While a failure shrinks, the shrinking time (and the budget) only stops the re-runs: the
+        final replay still runs, so the reproduction is the one that failed last."""
+        out_of_time = self.budget.limited and self.available() <= 0
+        if self._first_failure is None:
+            if out_of_time:
+                raise BudgetSpent
+            return
+        if not current_build_context().is_final and \
+                (out_of_time or time.monotonic() - self._first_failure > self.shrink_time):
+            reject()  # the shrinking budget is spent: only the final replay talks to the target
 
     def _judge(self, mark: int) -> None:
         fresh = self.driver.log.since(mark)
@@ -183,6 +231,8 @@ class Explorer:
 
     def run(self) -> ExplorationResult:
         self._known = self.driver.log.keys()
+        self._started = self._last_progress = time.monotonic()
+        self._steps_at_start = self.driver.steps
         machine = self.machine()
         seeded = seed(self.seed)(machine)
         config = settings(max_examples=self.examples, stateful_step_count=self.steps, database=None, deadline=None,
@@ -190,16 +240,22 @@ class Explorer:
                           suppress_health_check=list(HealthCheck), verbosity=Verbosity.quiet,
                           report_multiple_bugs=False)
         try:
-            with private_storage():
-                run_state_machine_as_test(seeded, settings=config)  # type: ignore[no-untyped-call, unused-ignore]  # typed in newer Hypothesis
-        except ConformanceFailure as exc:
-            self.result.failing = exc.findings
-        except Flaky as exc:
-            stop = _stopping(exc)
-            if stop is not None:  # Hypothesis saw the run cut short mid-draw and called it flaky
-                raise stop from None
-            self.result.note = ("the failing example did not fail again when replayed: the reproduction is the "
-                                "smallest sequence that failed")
+            try:
+                with private_storage():
+                    run_state_machine_as_test(seeded, settings=config)  # type: ignore[no-untyped-call, unused-ignore]  # typed in newer Hypothesis
+            except ConformanceFailure as exc:
+                self.result.failing = exc.findings
+            except Flaky as exc:
+                stop = _stopping(exc)
+                if stop is not None:  # Hypothesis saw the run cut short mid-draw and called it flaky
+                    raise stop from None
+                self.result.note = ("the failing example did not fail again when replayed: the reproduction is "
+                                    "the smallest sequence that failed")
+        except BudgetSpent:
+            self.result.cut = True
+            self.result.note = (f"cut by the time budget after {self.result.examples} of {self.examples} examples "
+                                "(the last one cut short)")
+        self.result.requests = self.driver.steps - self._steps_at_start
         return self.result
 
 

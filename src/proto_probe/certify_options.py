@@ -18,6 +18,9 @@ DEFAULT_CONVEYORS = (8, 9)
 DEFAULT_EXAMPLES = 100
 DEFAULT_STEPS = 30
 DEFAULT_SHRINK_TIME = 10.0
+#: the whole run's time budget: within 5 minutes against a controller answering every request
+#: 300 ms late (docs/certify.md); the default run against the built-in sim takes ~15 s of it
+DEFAULT_MAX_TIME = 270.0
 #: the built-in sim drops idle connections sooner than a controller (6 s), so the keep-alive
 #: scenario can idle for longer than its timeout and the default run stays fast
 BUILTIN_IDLE_TIMEOUT = 2.0
@@ -44,6 +47,7 @@ class CertifyOptions:
     shrink_time: float = DEFAULT_SHRINK_TIME
     reproduction: Path | None = None  #: where a failure's reproduction goes (default beside the recording)
     heartbeat_interval: float | None = None
+    max_time: float | None = DEFAULT_MAX_TIME  #: the whole run's time budget in seconds (None: unbounded)
 
 
 @dataclass(frozen=True, slots=True)
@@ -53,6 +57,7 @@ class Event:
     phase: str = ""
     requests: int = 0
     findings: int = 0
+    left: float | None = None  #: progress: the estimate, in seconds, of what is left of the run
 
 
 @dataclass

@@ -14,6 +14,9 @@ back; after each case a probe shows the controller still answers (a second probe
 request from a deaf controller), the groups the case's command could change are read again, and
 at the end everything is read again.  The controller staying connected, answering, and
 unchanged is the expectation; each case's reaction is logged for the report.
+
+With a time budget the phase stops between two cases once only its closing read-back fits in
+what is left; `planned_requests` counts what the phase sends, before it runs, for the estimate.
 """
 
 from __future__ import annotations
@@ -27,6 +30,7 @@ from hypothesis import HealthCheck, Phase, Verbosity, given, seed, settings
 from hypothesis import strategies as st
 
 from .catalog import hexword
+from .certify_budget import MARGIN, Budget, left_for
 from .certify_driver import Blame, Driver
 from .certify_plan import FramingCase, Ids, Plan, Request, Step, build_request, fill, merged, ordered
 from .client import json_bytes
@@ -153,27 +157,67 @@ def drawn_values(plan: Plan, ids: Ids, gate: Gate, seed_value: int) -> tuple[lis
 
 class Robustness:
     def __init__(self, driver: Driver, plan: Plan, gate: Gate, seed_value: int,
-                 progress: Callable[[str], None] = lambda message: None) -> None:
+                 progress: Callable[..., None] = lambda message, left=None: None,
+                 budget: Budget | None = None) -> None:
         self.driver = driver
         self.plan = plan
         self.ids = driver.ids
         self.gate = gate
         self.seed = seed_value
         self.progress = progress
+        self.budget = budget or Budget(None)
         self.log: list[CaseLog] = []
+        self.cut = 0  #: cases left out by the time budget
+        self._drawn: tuple[list[Case], list[Request]] | None = None
+
+    def drawn(self) -> tuple[list[Case], list[Request]]:
+        """The cases and the valid setup requests (drawn from the seed once)."""
+        if self._drawn is None:
+            cases, setup = drawn_values(self.plan, self.ids, self.gate, self.seed)
+            cases = framing_cases(self.plan, self.ids, self.gate, random.Random(self.seed)) + cases
+            self._drawn = cases, setup
+        return self._drawn
+
+    def _all_groups(self) -> int:
+        groups = self.plan.model.groups.values()
+        return sum(len(self.plan.inquiries(g, self.ids, c)) for g in groups for c in self.ids.conveyors)
+
+    def _case_requests(self, case: Case) -> int:
+        groups = self.plan.affected(case.command) if case.command is not None else []
+        return 1 + sum(len(self.plan.inquiries(g, self.ids, c)) for g in groups for c in self.ids.conveyors)
+
+    def _closing(self) -> int:
+        """The requests of the closing read-back and reset."""
+        return self._all_groups() + len(self.plan.reset) * len(self.ids.conveyors)
+
+    def planned_requests(self) -> int:
+        """What the phase sends, counted from the plan (an upper bound: workflow preconditions
+        may skip some read-backs, a probe may need a second try)."""
+        cases, setup = self.drawn()
+        opening = len(self.plan.reset) * len(self.ids.conveyors) + len(setup) + self._all_groups()
+        return opening + sum(self._case_requests(c) for c in cases) + self._closing()
+
+    def estimate(self, requests: int) -> float:
+        """Seconds ``requests`` take at the mean round trip so far."""
+        return left_for(requests, self.driver.per_request * MARGIN)
 
     def run(self) -> list[CaseLog]:
         d = self.driver
         d.begin_unit("robustness")
-        cases, setup = drawn_values(self.plan, self.ids, self.gate, self.seed)
-        cases = framing_cases(self.plan, self.ids, self.gate, random.Random(self.seed)) + cases
+        cases, setup = self.drawn()
         d.reset()
         for request in setup:
             d.request(request)
         self._read_back(self.plan.model.groups.values(), None)
+        closing = self._closing()
         for i, case in enumerate(cases, 1):
+            if self.budget.spent(self.estimate(closing + self._case_requests(case))):
+                self.cut = len(cases) - i + 1
+                self.budget.cut_short("robustness", f"{self.cut} of {len(cases)} cases not run")
+                break
             if i % 10 == 0:
-                self.progress(f"robustness: case {i} of {len(cases)}")
+                rest = sum(self._case_requests(c) for c in cases[i - 1:]) + closing
+                self.progress(f"robustness: case {i} of {len(cases)}", left=self.estimate(rest))
             self.log.append(self._run(case))
         self._read_back(self.plan.model.groups.values(),
                         Blame("ROBUST-STATE", None, "stored state changed during the robustness phase"))

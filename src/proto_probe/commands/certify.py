@@ -43,7 +43,14 @@ def _number(kind: type, minimum: float, what: str) -> Any:
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
-    from ..certify_options import BUILTIN_IDLE, DEFAULT_EXAMPLES, DEFAULT_SHRINK_TIME, DEFAULT_STEPS, PHASES
+    from ..certify_options import (
+        BUILTIN_IDLE,
+        DEFAULT_EXAMPLES,
+        DEFAULT_MAX_TIME,
+        DEFAULT_SHRINK_TIME,
+        DEFAULT_STEPS,
+        PHASES,
+    )
 
     seconds = _number(float, 0.001, "a positive number of seconds")
     parser.add_argument("target", metavar="HOST:PORT", nargs="?",
@@ -78,6 +85,10 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--phases", metavar="LIST", default=",".join(PHASES),
                         help=f"comma-separated phases to run (default {','.join(PHASES)})")
     parser.add_argument("--scenario", action="append", metavar="ID", help="run only these scenarios (repeatable)")
+    parser.add_argument("--max-time", type=_number(float, 0.0, "seconds"), default=DEFAULT_MAX_TIME, metavar="S",
+                        help=f"the whole run's time budget: exploration gets what the other phases leave, and "
+                             f"each phase stops between two requests once it is spent (default {DEFAULT_MAX_TIME:g}; "
+                             "0: no limit)")
     parser.add_argument("--shrink-time", type=_number(float, 0.0, "seconds"), default=DEFAULT_SHRINK_TIME,
                         metavar="S", help=f"time spent shrinking a failing example (default {DEFAULT_SHRINK_TIME:g})")
     parser.add_argument("--quiet", action="store_true", help="no progress; print only the verdict line")
@@ -107,7 +118,8 @@ def run(args: argparse.Namespace) -> int:
         strict=args.strict, record=Path(args.record) if args.record else None, timeout=args.timeout,
         rate=args.rate, idle=args.idle, phases=tuple(p.strip() for p in args.phases.split(",") if p.strip()),
         scenarios=tuple(args.scenario) if args.scenario else None, shrink_time=args.shrink_time,
-        reproduction=Path(args.save_reproduction) if args.save_reproduction else None)
+        reproduction=Path(args.save_reproduction) if args.save_reproduction else None,
+        max_time=args.max_time or None)
     stop = threading.Event()
     progress = Progress(sys.stderr, quiet=args.quiet)
     previous = _install_interrupt(stop)
@@ -151,6 +163,14 @@ def _install_interrupt(stop: threading.Event) -> Any:
         return signal.getsignal(signal.SIGINT)
 
 
+def _left(event: Any) -> str:
+    """The estimate of what is left, as a progress line says it: ", ~40 s left"."""
+    left = getattr(event, "left", None)
+    if left is None or math.isinf(left):
+        return ""
+    return f", ~{left / 60:.0f} min left" if left >= 600 else f", ~{left:.0f} s left"
+
+
 class Progress:
     """Renders the certifier's events on the terminal (one updating line on a TTY)."""
 
@@ -166,11 +186,12 @@ class Progress:
         if event.kind == "finding":
             self._line(f"  finding: {event.message}")
         elif event.kind == "progress" and self.tty:
-            self._status(f"[{event.phase}] {event.message} ({event.requests} requests, {event.findings} findings)")
+            self._status(f"[{event.phase}] {event.message}{_left(event)} ({event.requests} requests, "
+                         f"{event.findings} findings)")
         elif event.kind in ("start", "phase", "progress"):
             prefix = "" if event.kind == "start" else f"[{event.phase}] "
-            self._line(f"{prefix}{event.message}" + (f" ({event.requests} requests, {event.findings} findings)"
-                                                      if event.kind == "progress" else ""))
+            counts = f"{_left(event)} ({event.requests} requests, {event.findings} findings)"
+            self._line(f"{prefix}{event.message}" + (counts if event.kind == "progress" else ""))
 
     def _status(self, text: str) -> None:
         self.stream.write("\r\x1b[K" + text[:150])
