@@ -82,6 +82,7 @@ def test_the_default_run_passes_the_built_in_sim(tmp_path: Path) -> None:
     assert doc["builtin_sim"] is True and doc["target"].startswith("127.0.0.1:")
     assert {p: v["status"] for p, v in doc["phases"].items()} == dict.fromkeys(
         ("scenarios", "exploration", "robustness"), "done")
+    assert doc["budget"]["cut"] == {} and doc["exploration"]["examples"] >= 100  # the time budget cuts nothing
     sent = {k for k, v in doc["coverage"]["commands"].items() if v.get("sent")}
     requests = {m.hex for m in PROFILE if m.kind == "request" and not m.moves_robot}
     assert requests <= sent  # every request the robot allows was exercised

@@ -123,13 +123,15 @@ class Driver:
         self.sent: list[Sent] = []
         self.deliberate: set[int] = set()
         self.steps = 0
-        self.requests = 0  #: requests sent and waited for (what `per_request` is measured over)
+        self.requests = 0  #: requests that waited for a reply (what `per_request` is measured over)
         self.request_time = 0.0  #: seconds spent on them: round trip, model and shared rules
         self._heartbeats_checked = 0
 
     @property
     def per_request(self) -> float:
-        """The mean time a request has taken so far (a first guess before any)."""
+        """The mean time a request waiting for its reply has taken so far (a first guess before
+        any); requests without a documented reply cost next to nothing and are not counted, so
+        an estimate by this mean errs on the long side."""
         return per_unit(self.request_time, self.requests)
 
     # -- units of work ----------------------------------------------------------------------------
@@ -208,8 +210,9 @@ class Driver:
                 findings.append(self.finding(blame.rule, blame.command, f"{blame.what}: {m.message}", m.frames))
         if expect is not None:
             findings += self._expectation(request, answer, expect)
-        self.requests += 1
-        self.request_time += time.monotonic() - started
+        if answer.outcome != "sent":
+            self.requests += 1
+            self.request_time += time.monotonic() - started
         return StepResult(answer, self.report(findings))
 
     def _reply_findings(self, request: Request, answer: Answer) -> list[Finding]:

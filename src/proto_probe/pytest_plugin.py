@@ -43,6 +43,8 @@ def pytest_addoption(parser: pytest.Parser) -> None:
     group.addoption("--proto-probe-timeout", metavar="S", type=float, default=None, help="per-request timeout")
     group.addoption("--proto-probe-idle", metavar="S", type=float, default=None,
                     help="the keep-alive scenario's idle period")
+    group.addoption("--proto-probe-max-time", metavar="S", type=float, default=None,
+                    help="the certification's time budget (default certify's; 0: no limit)")
 
 
 def pytest_report_header(config: pytest.Config) -> list[str]:
@@ -70,7 +72,7 @@ class _Run:
 
     def __init__(self, config: pytest.Config) -> None:
         from .catalog import DEFAULT_PROFILE, load_profile
-        from .certify_options import DEFAULT_EXAMPLES, CertifyOptions
+        from .certify_options import DEFAULT_EXAMPLES, DEFAULT_MAX_TIME, CertifyOptions
         from .certify_plan import load_plan
         from .commands.certify import parse_target
 
@@ -82,7 +84,8 @@ class _Run:
                 examples=o("proto_probe_examples") or DEFAULT_EXAMPLES, robot=o("proto_probe_robot"),
                 conveyors=tuple(o("proto_probe_conveyor") or (8, 9)), allow_motion=o("proto_probe_allow_motion"),
                 strict=o("proto_probe_strict"), timeout=o("proto_probe_timeout"), idle=o("proto_probe_idle"),
-                record=Path(o("proto_probe_record")) if o("proto_probe_record") else None)
+                record=Path(o("proto_probe_record")) if o("proto_probe_record") else None,
+                max_time=_max_time(o("proto_probe_max_time"), DEFAULT_MAX_TIME))
         except UsageError as exc:
             raise pytest.UsageError(f"proto-probe: {exc}") from None
         self.plan = load_plan(profile)
@@ -187,3 +190,11 @@ class RuleGroupItem(_CertifyItem):
 
     def reportinfo(self) -> tuple[Path, int | None, str]:
         return self.run.plan.profile.data_file("rules.yaml"), None, f"proto-probe {self.name}"
+
+
+def _max_time(value: float | None, default: float) -> float | None:
+    if value is None:
+        return default
+    if value < 0:
+        raise UsageError(f"--proto-probe-max-time must be seconds >= 0, got {value:g}")
+    return value or None
