@@ -15,7 +15,12 @@ Decisions:
   request is pending, is that oldest request's *wrong* reply (0x4805 answered by 0x4803): it is
   consumed, so the request is reported once (wrong reply), not twice (wrong + timeout).
 - A reply arriving after its request timed out is `Late` (the timeout was already reported), not
-  unsolicited.
+  unsolicited.  Once a newer request of the same command (and identity) waits, its first reply
+  is in doubt the same way as after an invalid request (below): the timed-out request's late
+  reply, if a second reply follows; the newer request's own, at its deadline or when the
+  controller moves on.  A controller that answers in order but late is paired exactly; one that
+  lost the old reply costs the newer request a wait until its deadline, and the old request is
+  forgotten (the controller answered past it).
 - A reply that arrives with a bad CRC but a readable header answers its request as `Corrupted`.
 - A request whose payload breaks its schema or is not JSON may be answered or not (the
   controller's reaction is undocumented): it is paired like any other, but its timeout is not a
@@ -25,7 +30,8 @@ Decisions:
   reply more than the valid requests waiting shows the latter; the last valid request's
   deadline, a reply to a newer request, a wrong reply or the end of the connection settle it
   the former way (the benefit of the doubt goes to the controller).  Their events come when
-  the doubt is settled.
+  the doubt is settled.  There is no doubt when a request newer than the invalid (or
+  timed-out) one was already answered: a controller answers in order, so it moved past it.
 - A request still pending when the capture ends, less than the timeout after it was sent, is
   `Unanswered("end")`: not checked.  One pending when the connection closes is
   `Unanswered("closed")`, or ``"client_closed"`` when the client had ended its side first; one
@@ -64,7 +70,7 @@ class Pending:
 
 
 class Doubt:
-    """Replies that answer either ``valid`` in order, or ``rival`` (an older invalid request)
+    """Replies that answer either ``valid`` in order, or ``rival`` (an older invalid or timed-out request)
     first and then ``valid`` (the last of which still waits for its own)."""
 
     __slots__ = ("replies", "rival", "valid")
@@ -149,13 +155,14 @@ def _same_identity(request: Message, reply: Message) -> bool:
 
 
 class _Conn:
-    __slots__ = ("client_closed", "doubts", "expired", "gap_seq", "pending")
+    __slots__ = ("answered", "client_closed", "doubts", "expired", "gap_seq", "pending")
 
     def __init__(self) -> None:
         self.pending: list[Pending] = []
         self.doubts: list[Doubt] = []
         self.expired: deque[Pending] = deque(maxlen=LATE_MEMORY)
         self.client_closed = False
+        self.answered = -1  #: seq of the newest request answered (the controller has moved past the older ones)
         #: seq of the last gap in the client's stream while its replies may still come
         self.gap_seq: int | None = None
 
@@ -204,10 +211,11 @@ class Session:
             out.append(TimedOut(p.request, p.expects, self._now - p.request.t, p.optional))
         return out
 
-    def sent(self, request: Message, expects: tuple[int, ...]) -> None:
-        """The client sent a request documented to be answered by one of ``expects``."""
+    def sent(self, request: Message, expects: tuple[int, ...], timeout: float | None = None) -> None:
+        """The client sent a request documented to be answered by one of ``expects`` (within
+        ``timeout``, default the session's)."""
         conn = self._conn(request.conn)
-        p = Pending(request, expects, request.t + self.timeout, not request.valid)
+        p = Pending(request, expects, request.t + (self.timeout if timeout is None else timeout), not request.valid)
         conn.pending.append(p)
         self._deadlines.append(p)
 
@@ -230,10 +238,17 @@ class Session:
                 return self._doubted(conn, doubt, candidates, reply)
             if not p.resolved and not p.request.valid:
                 valid = next((q for q in candidates if not q.resolved and q.request.valid), None)
-                if valid is not None:  # the invalid request's reply, or the valid one's: not known yet
+                if valid is not None and conn.answered > p.request.seq:
+                    p = valid  # a newer request was answered: the invalid one was ignored
+                elif valid is not None:  # the invalid request's reply, or the valid one's: not known yet
                     conn.doubts.append(Doubt(p, valid, reply))
                     return []
             if not p.resolved:
+                rival = next((q for q in candidates if q.resolved and conn.answered < q.request.seq < p.request.seq),
+                             None)
+                if rival is not None:  # the late reply of the timed-out request, or this one's
+                    conn.doubts.append(Doubt(rival, p, reply))
+                    return []
                 return [*self._settle(conn, before=p.request.seq), self._answer(conn, p, reply)]
             conn.expired.remove(p)
             return [Late(p.request, reply, reply.t - p.request.t)]
@@ -302,6 +317,7 @@ class Session:
         if conn.gap_seq is not None and p.request.seq > conn.gap_seq:
             conn.gap_seq = None  # answering requests sent after the gap: all are seen again
         self._resolve(conn, p)
+        conn.answered = max(conn.answered, p.request.seq)
         return Answered(p.request, reply, reply.t - p.request.t)
 
     def _doubted(self, conn: _Conn, doubt: Doubt, candidates: list[Pending], reply: Message) -> list[PairEvent]:
@@ -323,6 +339,8 @@ class Session:
         for p in (rival, *valid):
             p.doubt = None
         if extra is None:
+            if rival.resolved and rival in conn.expired:  # answered past: its reply will not come
+                conn.expired.remove(rival)
             return [self._answer(conn, p, r) for p, r in zip(valid, replies, strict=True)]
         first = replies[0]
         out: list[PairEvent] = []
