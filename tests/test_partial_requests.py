@@ -162,17 +162,51 @@ def test_partial_set_then_inquiry_holding_the_carried_field_passes() -> None:
     stored["conveyor"]["userCoord"] = 7  # everything else as the controller held it before
     findings, engine = _partial_4801_then_inquire(conveyor_reply(stored))
     assert found(findings) == {("REQUEST-PARTIAL", "0x4801"), ("REQUEST-UNDOCUMENTED-FIELD", "0x4801")}
-    counts = engine.coverage.rules["STATE-SET-INQUIRE"]
+    counts = engine.coverage.rules["STATE-PARTIAL-SET"]
     assert (counts["checked"], counts["failed"]) == (1, 0)
+    assert engine.coverage.rules["STATE-SET-INQUIRE"]["not_checked"] == 1  # the partial set is not its business
 
 
-def test_partial_set_then_inquiry_differing_in_the_carried_field_fails() -> None:
+def test_partial_set_then_inquiry_differing_in_the_carried_field_is_a_warning() -> None:
+    # a controller that ignores sets leaving fields out (a legitimate reading: the spec shows full
+    # examples but does not say a partial set is stored) answers with what it held before
     stored = copy.deepcopy(FULL_4801)
     stored["conveyor"]["userCoord"] = 3
     findings, _ = _partial_4801_then_inquire(conveyor_reply(stored))
-    (f,) = [f for f in findings if f.rule == "STATE-SET-INQUIRE"]
-    assert f.severity == "error" and "conveyor.userCoord: expected 7, got 3" in f.message
+    assert not [f for f in findings if f.severity == "error"], [str(f) for f in findings]
+    (f,) = [f for f in findings if f.rule == "STATE-PARTIAL-SET"]
+    assert f.severity == "warning" and f.side == "controller"
+    assert "conveyor.userCoord: expected 7, got 3" in f.message
     assert "checkSpeed" not in f.message and "track" not in f.message
+
+
+def test_partial_set_read_back_as_carried_counts_as_stored() -> None:
+    tr = Trace()
+    tr.open()
+    tr.request(0x4801, {**ident(), "conveyor": {"userCoord": 7}})
+    stored = copy.deepcopy(FULL_4801)
+    stored["conveyor"]["userCoord"] = 7
+    tr.request(0x4802, ident())
+    tr.reply(0x4803, conveyor_reply(stored))
+    tr.request(0x4802, ident())  # nothing in between changes it, yet it is lost
+    stored["conveyor"]["userCoord"] = 2
+    tr.reply(0x4803, conveyor_reply(stored))
+    findings, _ = tr.run()
+    (f,) = [f for f in findings if f.severity == "error"]
+    assert (f.rule, f.command) == ("STATE-SET-INQUIRE", "0x4801")
+    assert "conveyor.userCoord: expected 7, got 2" in f.message
+
+
+def test_a_copy_of_a_partial_set_not_read_back_is_not_checked() -> None:
+    tr = Trace()
+    tr.open()
+    tr.request(0x4801, {**ident(), "conveyor": {"userCoord": 7}})
+    tr.request(0x4835, {"robot": 1, "srcConveyorID": 1, "dstConveyorID": 2})
+    tr.request(0x4802, ident(conveyor=2))
+    tr.reply(0x4803, {**conveyor_reply(FULL_4801), "conveyorID": 2})  # the source ignored the partial set
+    findings, engine = tr.run()
+    assert not [f for f in findings if f.severity == "error"], [str(f) for f in findings]
+    assert engine.coverage.rules["STATE-COPY"]["not_checked"] >= 1
 
 
 def test_partial_range_set_asserts_only_its_fields() -> None:
@@ -212,7 +246,7 @@ def test_certify_model_asserts_only_what_a_partial_set_carried() -> None:
     assert m.rule == "MODEL-SET-INQUIRE" and "conveyor.userCoord: expected 7, got 4" in m.message
 
 
-def test_request_with_only_deviations_is_paired_like_a_valid_one() -> None:
+def test_request_with_only_deviations_may_be_answered_or_ignored() -> None:
     tr = Trace()
     tr.open()
     tr.request(0x4802, {**ident(), "source": "hmi"})
@@ -220,8 +254,15 @@ def test_request_with_only_deviations_is_paired_like_a_valid_one() -> None:
     findings, engine = tr.run()
     assert found(findings) == {("REQUEST-UNDOCUMENTED-FIELD", "0x4802")}
     assert engine.coverage.rules["PAIR-REPLY"]["checked"] == 1
-    tr.request(0x4802, {**ident(), "source": "hmi"})  # this time never answered: owed a reply
+    # never answered: the reaction to an undocumented field is the controller's choice
+    tr.request(0x4802, {**ident(), "source": "hmi"})
     tr.wait(3)
     tr.request(0x7266, {"time": 1})
     tr.reply(0x7267, {"time": 1})
+    assert ("PAIR-REPLY", "0x4802") not in found(tr.check())
+    # a valid request of the same command is still owed its reply
+    tr.request(0x4802, ident())
+    tr.wait(3)
+    tr.request(0x7266, {"time": 2})
+    tr.reply(0x7267, {"time": 2})
     assert ("PAIR-REPLY", "0x4802") in found(tr.check())

@@ -344,6 +344,16 @@ def set_inquire_sensor(broken: bool) -> Trace:
     return tr
 
 
+def partial_set(broken: bool) -> Trace:
+    tr = Trace()
+    tr.request(0x483A, {**ident(), "delayDetectTime": 2.5})  # pos and isWait left out
+    tr.request(0x483B, ident())
+    stored = copy.deepcopy(WAIT)
+    stored["delayDetectTime"] = 2.0 if broken else 2.5
+    tr.reply(0x483C, waitpoint_reply(stored))
+    return tr
+
+
 def copy_params(broken: bool) -> Trace:
     tr = Trace()
     src = payload(0x4804, conveyorID=1)
@@ -450,6 +460,8 @@ CASES: dict[str, tuple[Builder, Expected, Expected]] = {
     "STATE-SET-INQUIRE": (set_inquire, {("STATE-SET-INQUIRE", "0x483A")}, set()),
     "STATE-SET-INQUIRE conveyor": (set_inquire_conveyor, {("STATE-SET-INQUIRE", "0x4801")}, set()),
     "STATE-SET-INQUIRE sensor": (set_inquire_sensor, {("STATE-SET-INQUIRE", "0x4823")}, set()),
+    "STATE-PARTIAL-SET": (partial_set, {("STATE-PARTIAL-SET", "0x483A"), ("REQUEST-PARTIAL", "0x483A")},
+                          {("REQUEST-PARTIAL", "0x483A")}),
     "STATE-COPY": (copy_params, {("STATE-COPY", "0x4835")}, set()),
     "STATE-CLEAR": (clear_params, {("STATE-CLEAR", "0x4836")}, set()),
     "STATE-CLEAR defaults": (clear_defaults, {("STATE-CLEAR", "0x4836")}, set()),

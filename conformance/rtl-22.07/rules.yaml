@@ -346,12 +346,27 @@ rules:
     description: >
       What a set stored (0x4801, 0x4804, 0x4823, 0x4830, 0x483A), the next matching inquiry of the
       same robot and conveyor returns, on any connection of the capture (groups and masked live
-      fields: parameters.groups). A partial set asserts only the documented fields it carried
-      (nested too: a 0x4801 carrying only conveyor.userCoord asserts just that); undocumented
-      fields are ignored. Numbers compare within parameters.tolerance; a reply may carry more
-      than the set (extra fields, 0x483C's 7th entry). Not checked: an inquiry whose group was
-      never set in the capture, or was changed since by a request with unpredictable effect
-      (changed_by), a malformed set, or a gap in the client's stream.
+      fields: parameters.groups); undocumented fields of the set are ignored. Numbers compare
+      within parameters.tolerance; a reply may carry more than the set (extra fields, 0x483C's
+      7th entry). Not checked: an inquiry whose group was never set in the capture, or was
+      changed since by a request with unpredictable effect (changed_by), a malformed set, a set
+      outside the domain of valid input (domain.yaml), a partial set (STATE-PARTIAL-SET's), or a
+      gap in the client's stream.
+  - id: STATE-PARTIAL-SET
+    kind: set-inquire
+    severity: warning
+    side: controller
+    section: behavior.md/Workflows 4 (set then inquire); the spec does not say a set must carry every field
+    messages: [0x4801, 0x4802, 0x4803, 0x4804, 0x4805, 0x4806, 0x4823, 0x4816, 0x4817, 0x4822, 0x4820,
+               0x4830, 0x4831, 0x4832, 0x483A, 0x483B, 0x483C, 0x483D, 0x4835, 0x4836]
+    description: >
+      After a partial set (documented fields left out, REQUEST-PARTIAL), the next matching
+      inquiry returns the documented fields it carried (nested too: a 0x4801 carrying only
+      conveyor.userCoord asserts just that). Whether a controller stores a partial set or
+      ignores it is not documented, so a reply without the carried values is an observation.
+      A partial set read back as carried counts as stored from then on (for STATE-SET-INQUIRE,
+      STATE-COPY, STATE-CLEAR); one not read back makes a copy of the group not checked.
+    params: {partial: true}
   - id: STATE-COPY
     kind: copy
     severity: error

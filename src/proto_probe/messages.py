@@ -75,6 +75,11 @@ class Message:
         return self.spec is not None and self.error is None and not self.issues
 
     @property
+    def partial(self) -> bool:
+        """A request that leaves documented fields out (a partial set)."""
+        return any(d.kind == "missing" for d in self.deviations)
+
+    @property
     def documented(self) -> Any:
         """The payload without the undocumented fields a request carried (what a set stores)."""
         if not self.deviations:

@@ -215,7 +215,10 @@ class Session:
         """The client sent a request documented to be answered by one of ``expects`` (within
         ``timeout``, default the session's)."""
         conn = self._conn(request.conn)
-        p = Pending(request, expects, request.t + (self.timeout if timeout is None else timeout), not request.valid)
+        # whether a controller answers a request that breaks its schema, or deviates from its
+        # documented shape (fields left out or added), is undocumented: its reply is optional
+        optional = not request.valid or bool(request.deviations)
+        p = Pending(request, expects, request.t + (self.timeout if timeout is None else timeout), optional)
         conn.pending.append(p)
         self._deadlines.append(p)
 

@@ -21,7 +21,9 @@ from ..numeric import Path, Tolerance, differences, tolerance
 from .registry import RuleConfigError, _command
 
 Key = tuple[int, int]  #: (robot, conveyorID)
-Origin = Literal["set", "reply", "copy", "clear"]
+#: "partial": stored by a set that left documented fields out; the spec does not say whether a
+#: controller stores such a set or ignores it, so what it carried is asserted at warning level only
+Origin = Literal["set", "partial", "reply", "copy", "clear"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -175,7 +177,8 @@ class ParameterModel:
             if key is None:
                 continue
             if msg.valid and inside:  # a partial set asserts only the documented fields it carried
-                self._known[(key, g.name)] = Known(g.extract(msg.documented), "set", (msg.seq,))
+                origin: Origin = "partial" if msg.partial else "set"
+                self._known[(key, g.name)] = Known(g.extract(msg.documented), origin, (msg.seq,))
             else:  # the reaction to a malformed set, or one outside the domain, is undocumented
                 self._known.pop((key, g.name), None)
         for g in self._by_change.get(command, ()):
@@ -193,7 +196,8 @@ class ParameterModel:
                 self._known.pop((dst, g.name), None)
                 continue
             known = None if src is None else self._known.get((src, g.name))
-            value = None if known is None else known.value
+            # a partial set the source may have ignored: what it holds is not known
+            value = None if known is None or known.origin == "partial" else known.value
             self._known[(dst, g.name)] = Known(value, "copy", (msg.seq, *(known.frames if known else ())))
 
     def observe(self, key: Key, group: Group, reply: Message) -> None:
@@ -204,9 +208,11 @@ class ParameterModel:
         """
         value = group.extract(reply.payload)
         prev = self._known.get((key, group.name))
-        if (prev is not None and prev.origin in ("set", "copy") and prev.value is not None
+        if (prev is not None and prev.origin in ("set", "partial", "copy") and prev.value is not None
                 and not differences(prev.value, value, self.config.tolerance)):
-            self._known[(key, group.name)] = Known(value, prev.origin, prev.frames)
+            # a partial set read back as carried was stored: from now on it is as good as a set
+            origin: Origin = "set" if prev.origin == "partial" else prev.origin
+            self._known[(key, group.name)] = Known(value, origin, prev.frames)
         else:
             self._known[(key, group.name)] = Known(value, "reply", (reply.seq,))
 

@@ -101,20 +101,37 @@ class _ModelRule(Rule):
 
 @rule_kind("set-inquire")
 class SetInquire(_ModelRule):
-    """After a set, the group's next inquiry returns what was stored (masked fields aside)."""
+    """After a set, the group's next inquiry returns what was stored (masked fields aside).
+
+    ``partial: false`` judges sets that carried every documented field; ``partial: true`` judges
+    only partial sets (documented fields left out), whose storing the spec leaves open: a
+    controller may store the fields carried or ignore the set, so that rule is a warning.
+    """
+
+    PARAMS: ClassVar[Mapping[str, Any]] = {"groups": None, "partial": False}
 
     def judge(self, key: Key, group: Group, known: Known | None, event: Answered) -> Iterable[Finding]:
         if group.set is None:
             return ()
+        judged = "partial" if self.params["partial"] else "set"
         if known is None or known.origin == "reply":
+            if judged == "set":
+                self.not_checked()
+            return ()
+        if known.origin == "partial" and judged == "set":  # the partial rule's, at warning level
             self.not_checked()
             return ()
-        if known.origin != "set" or known.value is None:
+        if known.origin != judged or known.value is None:
             return ()
         diffs = differences(known.value, group.extract(event.reply.payload), self.config.tolerance)
         if not diffs:
             self.passed()
             return ()
+        if judged == "partial":
+            return [self.fail(group.set, f"{event.reply.hex} answering {event.request.hex} for {where(key)} does not "
+                                         f"return what the partial {hexword(group.set)} (frame {known.frames[0]}) "
+                                         f"carried: {summarize(diffs)}; the spec does not say whether a set that "
+                                         "leaves fields out is stored or ignored", self.frames(known, event))]
         return [self.fail(group.set, f"{event.reply.hex} answering {event.request.hex} for {where(key)} does not "
                                      f"return what {hexword(group.set)} (frame {known.frames[0]}) stored: "
                                      f"{summarize(diffs)}", self.frames(known, event))]
