@@ -57,7 +57,7 @@ CORE = ["frame.py", "catalog.py", "trace.py", "findings.py", "deliberate.py", "m
         "validation.py", "session.py", "model.py", "safety.py", "certify_plan.py", "strategies.py", "domain.py",
         "reassembly.py", "flows.py", "streams.py", "observer.py", "feed.py", "rules/*.py", "sim/state.py",
         "sim/handlers.py", "sim/params.py", "sim/belt.py", "sim/calibration.py", "sim/faults.py", "sim/reply.py",
-        "sim/wire.py", "sim/poses.py"]
+        "sim/wire.py", "sim/poses.py", "sim/variation.py", "sim/partial.py"]
 FORBIDDEN = {"socket", "asyncio", "selectors", "threading", "time", "mcap", "scapy", "hypothesis", "click",
              "subprocess"}
 

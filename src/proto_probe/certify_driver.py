@@ -9,22 +9,25 @@ what it sent per unit of work for reproduction files.
 
 from __future__ import annotations
 
+import time
 from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
 from .catalog import Profile, hexword
+from .certify_budget import per_unit
 from .certify_findings import FindingLog
 from .certify_plan import Expect, Ids, Plan, Request, build_request
-from .client import Answer, Client, NotConnected, TargetUnreachable, header_command, json_bytes
+from .client import Answer, Client, NotConnected, TargetUnreachable, json_bytes
 from .deliberate import Deliberate
 from .findings import Coverage, Finding, Severity
-from .frame import DecodeError, Frame, PayloadError, parse_payload
+from .frame import DecodeError, Frame, parse_payload
 from .model import ControllerModel, Exchange
 from .numeric import differences, same, summarize
+from .rules.frame import header_command
 from .safety import Gate
-from .trace import Record
+from .trace import ConnEvent, Record
 
 MAX_FAILURES = 2  #: requests of one command left unanswered (or answered broken) before it is quarantined
 
@@ -125,7 +128,16 @@ class Driver:
         self.on_mark = on_mark  #: writes a `Deliberate` into the recording
         self._marked: set[int] = set()
         self.steps = 0
+        self.requests = 0  #: requests that waited for a reply (what `per_request` is measured over)
+        self.request_time = 0.0  #: seconds spent on them: round trip, model and shared rules
         self._heartbeats_checked = 0
+
+    @property
+    def per_request(self) -> float:
+        """The mean time a request waiting for its reply has taken so far (a first guess before
+        any); requests without a documented reply cost next to nothing and are not counted, so
+        an estimate by this mean errs on the long side."""
+        return per_unit(self.request_time, self.requests)
 
     # -- units of work ----------------------------------------------------------------------------
 
@@ -186,6 +198,7 @@ class Driver:
         if command in self.quarantined:
             return StepResult(None, skipped=self.quarantined[command])
         self.ensure_connected()
+        started = time.monotonic()
         try:
             answer = self.client.request(command, request.payload)
         except NotConnected:
@@ -203,6 +216,9 @@ class Driver:
                 findings.append(self.finding(blame.rule, blame.command, f"{blame.what}: {m.message}", m.frames))
         if expect is not None:
             findings += self._expectation(request, answer, expect)
+        if answer.outcome != "sent":
+            self.requests += 1
+            self.request_time += time.monotonic() - started
         return StepResult(answer, self.report(findings))
 
     def _reply_findings(self, request: Request, answer: Answer) -> list[Finding]:
@@ -229,12 +245,12 @@ class Driver:
                                  answer.frames)]
         if answer.outcome == "corrupt" and answer.reply is not None:
             item = answer.reply.item
-            word = item.command if isinstance(item, PayloadError) else _header(item)
+            word = header_command(item) if isinstance(item, DecodeError) else None
             problem = item.message if isinstance(item, DecodeError) else "not a valid frame"
             return [self.finding("MODEL-REPLY", word if word is not None else request.command,
                                  f"the reply {hexword(word or 0)} to {name} is not a valid frame: {problem}",
                                  answer.frames)]
-        closes = tuple(r.seq for r in answer.seen)
+        closes = tuple(r.seq for r in answer.seen if isinstance(r.item, ConnEvent))
         return [self.finding("MODEL-REPLY", request.command,
                              f"the controller closed the connection instead of answering {name}",
                              (answer.request.seq, *closes))]
@@ -326,10 +342,6 @@ class Driver:
         self.deliberate.update(r.seq for r in records)
         self.steps += 1
         return records
-
-
-def _header(item: Any) -> int | None:
-    return header_command(item) if isinstance(item, DecodeError) else None
 
 
 def _payload(record: Record) -> str:

@@ -10,10 +10,10 @@ Supported keywords: ``type`` (a name or a list), ``enum``, ``const``, ``minimum`
 ``exclusiveMinimum``, ``exclusiveMaximum``, ``multipleOf`` (whole multiples), ``pattern``,
 ``maxLength``, ``properties``, ``required``, ``additionalProperties``, ``prefixItems``, ``items``,
 ``minItems``, ``maxItems``, ``anyOf`` and ``oneOf``, and conditional fields (``allOf`` of
-``if``/``then``/``else`` whose branches only name ``required`` fields: generated values carry them
-all, as the spec's examples do); annotations (``title``, ``description``, ``examples``, ...) are
-ignored.  Any other keyword raises `UnsupportedSchema`, so a profile that needs more fails loudly,
-not silently.
+``if``/``then``/``else`` whose branches only name ``required`` fields: generated values carry
+them all, as the spec's examples do); annotations (``title``, ``description``, ``examples``,
+...) are ignored.  Any other keyword raises `UnsupportedSchema`, so a profile that needs more
+fails loudly, not silently.
 
 Values are JSON-ready: integers within int64, floats finite, strings UTF-8 encodable, objects
 with their properties in schema order (the order the certifier sends them in).  Everything
