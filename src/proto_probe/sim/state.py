@@ -21,15 +21,14 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from jsonschema import Draft202012Validator
-
 from ..catalog import Profile, hexword, load_profile
 from ..domain import load_domain
+from ..validation import SchemaChecker, without_undocumented
 from .calibration import Pose
 from .faults import FaultSet
 from .handlers import HANDLERS, Refused
 from .params import Conveyor, Json, Params, Robot, belt_for
-from .partial import is_set, known_fields, lenient_schema, missing_fields
+from .partial import is_set
 from .poses import DEFAULT_JOG, JogScript
 from .reply import Reply
 from .variation import DEFAULT, Variation
@@ -114,7 +113,7 @@ class Controller:
         #: the domain of valid input's judgement (the profile's domain.yaml unless given), used by
         #: the ignore-outside-domain variation
         self.outside = outside
-        self._validators: dict[int, Draft202012Validator] = {}
+        self._checkers: dict[int, SchemaChecker] = {}
         self._conveyors: dict[tuple[int, int], Conveyor] = {}
         self._robots: dict[int, Robot] = {}
 
@@ -135,49 +134,55 @@ class Controller:
 
     def check(self, command: int, payload: Any) -> str | None:
         """Why this request would be ignored, or None when it is a valid request."""
+        return self._judge(command, payload)[0]
+
+    def _judge(self, command: int, payload: Any) -> tuple[str | None, Any]:
+        """Why the request is ignored (None: it is not), and the documented fields it carries."""
         spec = self.profile.get(command)
         if spec is None:
-            return f"unknown command {hexword(command)}"
+            return f"unknown command {hexword(command)}", None
         if spec.kind != "request":
-            return f"{spec.hex} {spec.name} is a {spec.kind}, not a request"
+            return f"{spec.hex} {spec.name} is a {spec.kind}, not a request", None
         if spec.name not in HANDLERS:
-            return f"{spec.hex} {spec.name} is not simulated"
-        validator = self._validators.get(command)
-        if validator is None:
-            schema = lenient_schema(spec.schema) if is_set(spec) else spec.schema
-            validator = self._validators[command] = Draft202012Validator(schema)
-        issues = sorted(validator.iter_errors(payload), key=lambda e: [str(p) for p in e.absolute_path])
-        if issues:
-            first = issues[0]
-            where = ".".join(str(p) for p in first.absolute_path)
-            more = f" (+{len(issues) - 1} more)" if len(issues) > 1 else ""
-            return f"{spec.hex} schema violation: {where + ': ' if where else ''}{first.message}{more}"
+            return f"{spec.hex} {spec.name} is not simulated", None
+        checker = self._checkers.get(command)
+        if checker is None:
+            checker = self._checkers[command] = SchemaChecker(spec)
+        verdict = checker.judge(payload)  # what check judges: errors, and deviations from the documented shape
+        if verdict.issues:
+            first = verdict.issues[0]
+            more = f" (+{len(verdict.issues) - 1} more)" if len(verdict.issues) > 1 else ""
+            return f"{spec.hex} schema violation: {first}{more}", None
+        # the sim's reading where the spec is silent: a set may leave documented fields out (the
+        # vendor's HMI saves partial sets) and its undocumented fields are ignored; every other
+        # request is answered only in its documented shape
+        if verdict.deviations and not is_set(spec):
+            return f"{spec.hex} not in its documented shape: {verdict.deviations[0]}", None
         outsized = _outsized(payload)
         if outsized is not None:
-            return f"{spec.hex} out of range: {outsized} is beyond the range of a double"
-        carried = known_fields(spec.schema, payload)
-        if is_set(spec) and self.variation.partial_sets == "reject":
-            missing = missing_fields(spec.schema, carried)
-            if missing:
-                more = f" (+{len(missing) - 1} more)" if len(missing) > 1 else ""
-                return f"{spec.hex} partial set rejected (variation partial-sets=reject): leaves out {missing[0]}{more}"
+            return f"{spec.hex} out of range: {outsized} is beyond the range of a double", None
+        carried = without_undocumented(payload, verdict.deviations)
+        missing = [d.path for d in verdict.deviations if d.kind == "missing"]
+        if missing and self.variation.partial_sets == "reject":
+            more = f" (+{len(missing) - 1} more)" if len(missing) > 1 else ""
+            why = f"partial set rejected (variation partial-sets=reject): leaves out {missing[0]}{more}"
+            return f"{spec.hex} {why}", None
         if self.variation.ignore_outside_domain and self.outside is not None:
             outside = self.outside(command, carried)
             if outside:
                 more = f" (+{len(outside) - 1} more)" if len(outside) > 1 else ""
                 return f"{spec.hex} outside the domain of valid input (variation ignore-outside-domain): " \
-                       f"{outside[0]}{more}"
-        return None
+                       f"{outside[0]}{more}", None
+        return None, carried
 
     def receive(self, command: int, payload: Any, now: float) -> Outcome:
         """Apply one request at time ``now`` (seconds) and return its replies."""
-        reason = self.check(command, payload)
+        reason, payload = self._judge(command, payload)
         if reason is not None:
             return Outcome(ignored=reason)
         if self.faults.swallows(command):
             return Outcome(note=f"{hexword(command)} swallowed by an injected fault")
         spec = self.profile.messages[command]
-        payload = known_fields(spec.schema, payload)
         try:
             payloads = HANDLERS[spec.name](self, payload, now)
         except Refused as exc:
