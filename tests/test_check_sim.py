@@ -17,8 +17,9 @@ from proto_probe.check import check_files
 from proto_probe.findings import Finding
 from proto_probe.sim.faults import FAULTS
 from proto_probe.sim.server import running_sim
+from proto_probe.sim.variation import Variation
 from proto_probe.trace import Record
-from sim_session import CHECK_TIMEOUT, commissioning, run_session
+from sim_session import CHECK_TIMEOUT, RecordingClient, commissioning, ident, run_session
 
 pytestmark = pytest.mark.slow
 
@@ -88,7 +89,8 @@ def test_clean_sim_session_gives_no_finding(clean_files: tuple[Path, Path]) -> N
     rules = report.coverage.rules
     # the session exercises every rule of the profile except the frame-level reaction one
     unexercised = {r for r, c in rules.items() if not c["checked"]}
-    assert unexercised <= {"CONN-CLOSED-ON-MALFORMED"}, unexercised
+    # (STATE-PARTIAL-SET needs a client sending partial sets: test_an_hmi_saving_partial_sets_...)
+    assert unexercised <= {"CONN-CLOSED-ON-MALFORMED", "STATE-PARTIAL-SET"}, unexercised
 
 
 @pytest.mark.parametrize("fault", [f.name for f in FAULTS])
@@ -135,3 +137,34 @@ def test_recorded_through_the_proxy(fault: str, tmp_path: Path) -> None:
     findings = check(path)
     expected = EXPECTED[fault] if fault else set()
     assert found(findings) == expected, [str(f) for f in findings]
+
+
+def hmi_saves(c: RecordingClient) -> None:
+    """Saves shaped like the vendor HMI's (inexbot/Robot-HMI-React, src/layout/pages/craft/
+    ConveyorBeltTracking/conveyor/Basic/index.js and Setsite/index.js): partial sets, one
+    undocumented field, each read back."""
+    c.ask(0x4801, {**ident(), "conveyor": {"userCoord": 3, "encoderDirection": -1, "checkSpeed": 1}})
+    c.ask(0x4802, ident())
+    c.ask(0x4830, ident(position={"trackStartXPoint": 12.5, "trackRangeXMax": 800.0}))
+    c.ask(0x4831, ident())
+
+
+@pytest.mark.parametrize("partial_sets", ["store", "reject"])
+def test_an_hmi_saving_partial_sets_is_judged_fairly_on_both_sides(partial_sets: str, tmp_path: Path) -> None:
+    with running_sim(variation=Variation(partial_sets=partial_sets)) as sim:
+        records = run_session((sim.host, sim.port), hmi_saves)
+    report = check_files([write_mcap(records, tmp_path / "hmi.mcap")], load_profile(),
+                         reply_timeout=CHECK_TIMEOUT).report
+    # the client deviates (warnings of its side); the controller, storing or not, is not wrong
+    assert [f for f in report.findings if f.severity == "error"] == [], [str(f) for f in report.findings]
+    assert {(f.rule, f.side) for f in report.findings if f.side == "client"} == {
+        ("REQUEST-PARTIAL", "client"), ("REQUEST-UNDOCUMENTED-FIELD", "client")}
+    partial = report.coverage.rules["STATE-PARTIAL-SET"]
+    assert partial["checked"] == 2
+    if partial_sets == "store":  # what the sets carried reads back
+        assert partial["failed"] == 0 and not [f for f in report.findings if f.side == "controller"]
+    else:  # ignored: an observation of the controller's choice, never a FAIL
+        assert partial["failed"] == 2
+        assert {(f.rule, f.severity) for f in report.findings if f.side == "controller"} == {
+            ("STATE-PARTIAL-SET", "warning")}
+    assert report.sides == {"controller": "pass", "client": "pass"}

@@ -69,14 +69,16 @@ def buffering(request: pytest.FixtureRequest, monkeypatch: pytest.MonkeyPatch) -
 
 
 def check_buffering(proxy: RunningProxy, buffering: str) -> None:
-    """The reads went where the configuration says (so that each path is the one tested)."""
+    """The configured path was the one exercised (so that each path is tested).  Which path a
+    given read takes depends on timing (a busy machine fills the shared buffer, and reads then
+    go to the spare one), so only what the configuration guarantees is asserted."""
     counts = proxy.relay.recorder.reads
     if buffering == "pipe":
         assert counts["shared"] == 0 and counts["spare"] > 0
     elif buffering == "tiny":  # more went through than it holds: it was used again, or it was full
         assert counts["shared"] > 0 and (counts["shared_bytes"] > 96 << 10 or counts["spare"] > 0)
-    else:  # small reads are copied out of it
-        assert counts["shared"] + counts["small"] > 0 and counts["spare"] == 0
+    else:  # the shared buffer carried reads (small ones are copied out of it)
+        assert counts["shared"] + counts["small"] > 0
 
 
 def run_exchange(port: int, c2s: bytes, s2c_expected_len: int, rng: random.Random) -> Peer:
