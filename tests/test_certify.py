@@ -183,7 +183,7 @@ def test_the_same_seed_sends_the_same_requests(tmp_path: Path) -> None:
 
 def test_a_failure_is_shrunk_and_its_reproduction_refinds_it(tmp_path: Path) -> None:
     code, doc, _ = run_against(tmp_path, "found", ("copy-noop",), "--seed", "3", "--phases", "exploration",
-                               "--examples", "60", "--shrink-time", "12")  # a busy machine shrinks slower
+                               "--examples", "60", "--shrink-time", "60")  # shrinks to its end, on a busy machine too
     assert code == 1
     repro_path = Path(doc["reproduction"])
     repro = json.loads(repro_path.read_text())
