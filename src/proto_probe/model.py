@@ -26,7 +26,7 @@ from typing import Any
 
 from .catalog import hexword
 from .certify_plan import DottedPath, Group, ModelPlan
-from .numeric import Difference, Path, as_float, as_int, differences, render, summarize
+from .numeric import Difference, Path, as_float, as_int, differences, render, summarize, without_path
 
 MAX_EVIDENCE = 24  #: frames kept as evidence of one expectation
 MAX_SHOWN = 3  #: differing fields spelled out in one message
@@ -354,19 +354,8 @@ def _cap(frames: tuple[int, ...]) -> tuple[int, ...]:
 
 def _without(value: Any, paths: Sequence[DottedPath]) -> Any:
     for p in paths:
-        value = _drop(value, p)
+        value = without_path(value, p)
     return value
-
-
-def _drop(value: Any, path: DottedPath) -> Any:
-    if not path or not isinstance(value, dict) or path[0] not in value:
-        return value
-    out = dict(value)
-    if len(path) == 1:
-        del out[path[0]]
-    else:
-        out[path[0]] = _drop(value[path[0]], path[1:])
-    return out
 
 
 def _at(value: Any, path: DottedPath) -> Any:

@@ -223,6 +223,26 @@ def format_path(path: Path) -> str:
     return out
 
 
+def without_path(value: Any, path: Path) -> Any:
+    """``value`` with the member at ``path`` removed (a copy along the path; untouched elsewhere).
+    Object keys and list indexes; a path that is not there leaves ``value`` as it is."""
+    if not path:
+        return value
+    head, rest = path[0], path[1:]
+    if isinstance(value, dict) and head in value:
+        out = dict(value)
+        if rest:
+            out[head] = without_path(value[head], rest)
+        else:
+            del out[head]
+        return out
+    if isinstance(value, list) and isinstance(head, int) and 0 <= head < len(value) and rest:
+        items = list(value)
+        items[head] = without_path(value[head], rest)
+        return items
+    return value
+
+
 # -- radians and degrees ------------------------------------------------------------------------
 
 def to_degrees(rad: float) -> float:

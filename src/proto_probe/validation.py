@@ -35,6 +35,7 @@ from jsonschema import Draft202012Validator
 from jsonschema.exceptions import ValidationError
 
 from .catalog import MessageSpec, SchemaIssue
+from .numeric import without_path
 
 DRAFT7: Final = "http://json-schema.org/draft-07/schema#"
 
@@ -180,24 +181,9 @@ def without_undocumented(payload: Any, found: Iterable[Deviation]) -> Any:
     out = payload
     for d in found:
         if d.kind == "undocumented":
-            out = _drop(out, d.location)
+            out = without_path(out, d.location)
     return out
 
-
-def _drop(value: Any, location: tuple[str | int, ...]) -> Any:
-    head, rest = location[0], location[1:]
-    if isinstance(value, dict) and isinstance(head, str) and head in value:
-        out = dict(value)
-        if rest:
-            out[head] = _drop(value[head], rest)
-        else:
-            del out[head]
-        return out
-    if isinstance(value, list) and isinstance(head, int) and head < len(value) and rest:
-        items = list(value)
-        items[head] = _drop(value[head], rest)
-        return items
-    return value
 
 
 @dataclass(frozen=True, slots=True)

@@ -17,7 +17,7 @@ from typing import Any, Literal
 
 from ..domain import Domain
 from ..messages import Message, identity
-from ..numeric import Path, Tolerance, differences, tolerance
+from ..numeric import Path, Tolerance, differences, tolerance, without_path
 from .registry import RuleConfigError, _command
 
 Key = tuple[int, int]  #: (robot, conveyorID)
@@ -41,22 +41,8 @@ class Group:
         """The group's fields of a payload, masked fields removed (a copy; the payload is untouched)."""
         value = {f: payload[f] for f in self.fields if f in payload} if isinstance(payload, dict) else {}
         for path in self.masked:
-            value = _without(value, path)
+            value = without_path(value, path)
         return value
-
-
-def _without(value: Any, path: Path) -> Any:
-    if not path:
-        return value
-    head, rest = path[0], path[1:]
-    if isinstance(value, dict) and head in value:
-        out = dict(value)
-        if rest:
-            out[head] = _without(value[head], rest)
-        else:
-            del out[head]
-        return out
-    return value
 
 
 def parse_path(text: str) -> Path:
