@@ -1,4 +1,4 @@
-"""Build hook: compiles the recorder's native fast path (src/proto_probe/_native.c) into the wheel.
+"""Build hook: compiles the recorder's native fast path (src/proto_probe/native/_native.c) into the wheel.
 
 The extension is optional.  When there is no C compiler (or ``PROTO_PROBE_NATIVE=0`` is set
 at build time), the build says so in one warning line and the package is pure Python: the
@@ -16,7 +16,7 @@ from typing import Any
 
 from hatchling.builders.hooks.plugin.interface import BuildHookInterface
 
-SOURCE = Path("src") / "proto_probe" / "_native.c"
+SOURCE = Path("src") / "proto_probe" / "native" / "_native.c"
 
 
 def compile_native(root: Path, out_dir: Path) -> Path:
@@ -24,7 +24,7 @@ def compile_native(root: Path, out_dir: Path) -> Path:
     from setuptools import Distribution, Extension
     from setuptools.command.build_ext import build_ext
 
-    ext = Extension("proto_probe._native", [str(root / SOURCE)], extra_compile_args=["-O2", "-std=c99"])
+    ext = Extension("proto_probe.native._native", [str(root / SOURCE)], extra_compile_args=["-O2", "-std=c99"])
     dist = Distribution({"name": "proto-probe", "ext_modules": [ext]})
     cmd = build_ext(dist)
     cmd.build_lib = str(out_dir)
@@ -32,7 +32,7 @@ def compile_native(root: Path, out_dir: Path) -> Path:
         cmd.build_temp = tmp
         cmd.ensure_finalized()
         cmd.run()
-    return Path(cmd.get_ext_fullpath("proto_probe._native"))
+    return Path(cmd.get_ext_fullpath("proto_probe.native._native"))
 
 
 class NativeBuildHook(BuildHookInterface):  # type: ignore[type-arg]
@@ -53,4 +53,4 @@ class NativeBuildHook(BuildHookInterface):  # type: ignore[type-arg]
         build_data["pure_python"] = False
         build_data["infer_tag"] = True
         if not editable:
-            build_data["force_include"][str(module)] = f"proto_probe/{module.name}"
+            build_data["force_include"][str(module)] = f"proto_probe/native/{module.name}"

@@ -22,12 +22,12 @@ from pathlib import Path
 from hypothesis import HealthCheck, Phase, given, settings
 from hypothesis import strategies as st
 
-from proto_probe.catalog import load_profile
-from proto_probe.certify import Certification
-from proto_probe.certify_options import CertifyOptions
-from proto_probe.client import Client, TraceSink
+from proto_probe.certify.client import Client, TraceSink
+from proto_probe.certify.options import CertifyOptions
+from proto_probe.certify.run import Certification
+from proto_probe.certify.strategies import from_schema
+from proto_probe.protocol.catalog import load_profile
 from proto_probe.sim.server import running_sim
-from proto_probe.strategies import from_schema
 
 TARGET_RATE = 500.0
 TARGET_WALL = 60.0

@@ -26,10 +26,11 @@ import time
 from collections.abc import Iterator
 from pathlib import Path
 
-from proto_probe.catalog import load_profile
-from proto_probe.check import check_files, check_records
-from proto_probe.frame import FrameDecoder, encode
-from proto_probe.trace import ConnEvent, Direction, Record
+from proto_probe.check.files import check_files
+from proto_probe.check.run import check_records
+from proto_probe.protocol.catalog import load_profile
+from proto_probe.trace.records import ConnEvent, Direction, Record
+from proto_probe.wire.frame import FrameDecoder, encode
 
 TARGET_FPS = 20_000
 T0 = 1765600000.0
@@ -156,7 +157,7 @@ def main() -> int:
 
     ok = engine_fps >= TARGET_FPS and not result.findings
     if not args.skip_mcap:
-        from proto_probe.recording import McapWriter
+        from proto_probe.recording.writer import McapWriter
 
         tmp = None
         path = args.mcap

@@ -14,7 +14,7 @@ import time
 import zlib
 from collections.abc import Callable
 
-from proto_probe.frame import FrameDecoder, encode
+from proto_probe.wire.frame import FrameDecoder, encode
 
 CHUNK = 1 << 16
 

@@ -21,9 +21,9 @@ from pathlib import Path
 
 from scapy.utils import RawPcapNgWriter, RawPcapWriter
 
-from proto_probe.catalog import load_profile
-from proto_probe.frame import encode
-from proto_probe.pcap import read_capture
+from proto_probe.capture.pcap import read_capture
+from proto_probe.protocol.catalog import load_profile
+from proto_probe.wire.frame import encode
 
 ETH = bytes.fromhex("020000000002" "020000000001" "0800")
 

@@ -53,9 +53,9 @@ from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from proto_probe.frame import DecodeError, Frame, encode
-from proto_probe.recording import read_mcap
-from proto_probe.trace import Direction
+from proto_probe.recording.writer import read_mcap
+from proto_probe.trace.records import Direction
+from proto_probe.wire.frame import DecodeError, Frame, encode
 
 SRC = Path(__file__).resolve().parents[1] / "src"
 

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from conftest import CliRunner
+from tests.helpers.cli import CliRunner
 
 V4802 = "4e66001a48027b22726f626f74223a312c22636f6e7665796f724944223a317dbc32da21"
 

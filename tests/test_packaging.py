@@ -36,13 +36,13 @@ def test_wheel_ships_every_schema_and_profile(wheel: Path) -> None:
             assert f"proto_probe/_data/conformance/{data.relative_to(REPO / 'conformance').as_posix()}" in names
     assert any(n.endswith("entry_points.txt") for n in names)
     if os.environ.get("CI"):  # CI has a C compiler: the wheel carries the native fast path, built
-        assert any(n.startswith("proto_probe/_native.") and n.endswith((".so", ".pyd")) for n in names), names
+        assert any(n.startswith("proto_probe/native/_native.") and n.endswith((".so", ".pyd")) for n in names), names
 
 
 def test_installed_layout_finds_its_data(wheel: Path, tmp_path: Path) -> None:
     """Unpacked away from the checkout, the package loads the catalog from its own _data."""
     zipfile.ZipFile(wheel).extractall(tmp_path)
-    code = ("import proto_probe.resources as r, proto_probe.catalog as c;"
+    code = ("import proto_probe.protocol.resources as r, proto_probe.protocol.catalog as c;"
             "p = c.load_profile(); print(r.data_root()); print(len(p.messages))")
     env = {**os.environ, "PYTHONPATH": str(tmp_path)}
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, cwd=tmp_path)
@@ -53,11 +53,10 @@ def test_installed_layout_finds_its_data(wheel: Path, tmp_path: Path) -> None:
 
 
 # modules of the pure core: no sockets, event loops, clocks, files of captures or test generators
-CORE = ["frame.py", "catalog.py", "trace.py", "findings.py", "deliberate.py", "messages.py", "numeric.py",
-        "validation.py", "session.py", "model.py", "safety.py", "certify_plan.py", "strategies.py", "domain.py",
-        "reassembly.py", "flows.py", "streams.py", "observer.py", "feed.py", "rules/*.py", "sim/state.py",
-        "sim/handlers.py", "sim/params.py", "sim/belt.py", "sim/calibration.py", "sim/faults.py", "sim/reply.py",
-        "sim/wire.py", "sim/poses.py", "sim/variation.py", "sim/partial.py"]
+CORE = ["wire/*.py", "protocol/*.py", "trace/*.py", "check/*.py", "check/kinds/*.py", "capture/flows.py",
+        "capture/reassembly.py", "proxy/feed.py", "certify/expected.py", "certify/gate.py", "certify/plan.py",
+        "certify/strategies.py", "sim/*.py"]
+SHELL_FILES = {"check/files.py", "sim/server.py", "protocol/resources.py"}
 FORBIDDEN = {"socket", "asyncio", "selectors", "threading", "time", "mcap", "scapy", "hypothesis", "click",
              "subprocess"}
 
@@ -67,7 +66,7 @@ def allowed(path: Path) -> set[str]:
 
 
 def core_files() -> list[Path]:
-    return sorted({p for pattern in CORE for p in SRC.glob(pattern)})
+    return sorted({p for pattern in CORE for p in SRC.glob(pattern)} - {SRC / f for f in SHELL_FILES})
 
 
 def imported_roots(path: Path) -> set[str]:
@@ -82,7 +81,7 @@ def imported_roots(path: Path) -> set[str]:
 
 def test_core_is_pure() -> None:
     files = core_files()
-    assert SRC / "frame.py" in files
+    assert SRC / "wire" / "frame.py" in files
     # strategies.py exists to build Hypothesis strategies: it is pure, Hypothesis is its point
     offenders = {str(p.relative_to(SRC)): sorted(imported_roots(p) & FORBIDDEN - allowed(p)) for p in files}
     assert {k: v for k, v in offenders.items() if v} == {}

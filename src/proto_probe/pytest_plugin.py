@@ -18,8 +18,8 @@ from typing import Any
 
 import pytest
 
+from .check.findings import Finding
 from .errors import UsageError
-from .findings import Finding
 
 _RUN = pytest.StashKey["_Run"]()
 GROUP_ORDER = ("FRAME", "REQUEST", "REPLY", "PAIR", "WF", "STATE", "HEARTBEAT", "CONN", "MODEL", "ROBUST",
@@ -71,10 +71,10 @@ class _Run:
     """The one certification of a pytest session, opened by the first item that needs it."""
 
     def __init__(self, config: pytest.Config) -> None:
-        from .catalog import DEFAULT_PROFILE, load_profile
-        from .certify_options import DEFAULT_EXAMPLES, DEFAULT_MAX_TIME, CertifyOptions
-        from .certify_plan import load_plan
+        from .certify.options import DEFAULT_EXAMPLES, DEFAULT_MAX_TIME, CertifyOptions
+        from .certify.plan import load_plan
         from .commands.certify import parse_target
+        from .protocol.catalog import DEFAULT_PROFILE, load_profile
 
         o = config.getoption
         try:
@@ -94,7 +94,7 @@ class _Run:
 
     def certification(self) -> Any:
         if self.cert is None:
-            from .certify import Certification
+            from .certify.run import Certification
 
             cert = Certification(self.options)
             try:

@@ -8,8 +8,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from ..catalog import DEFAULT_PROFILE, Profile, load_profile
 from ..errors import UsageError
+from ..protocol.catalog import DEFAULT_PROFILE, Profile, load_profile
 
 
 def add_profile_option(parser: argparse.ArgumentParser) -> None:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 
-from ..catalog import MessageSpec, hexword
+from ..protocol.catalog import MessageSpec, hexword
 from ._common import add_profile_option, profile_of
 
 HELP = "list every message of the profile: command word, spec name, kind, paired replies, schema"

@@ -43,7 +43,7 @@ def _number(kind: type, minimum: float, what: str) -> Any:
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
-    from ..certify_options import (
+    from ..certify.options import (
         BUILTIN_IDLE,
         DEFAULT_EXAMPLES,
         DEFAULT_MAX_TIME,
@@ -95,8 +95,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..certify import Certification
-    from ..certify_options import CertifyOptions
+    from ..certify.options import CertifyOptions
+    from ..certify.run import Certification
     from ..report import report_format, write_junit, write_report
     from ..report.terminal import render_terminal
 
@@ -108,7 +108,7 @@ def run(args: argparse.Namespace) -> int:
             raise UsageError(f"cannot write {out}: no such directory")
     seed = args.seed
     if args.reproduce is not None:
-        from ..certify_repro import read_reproduction
+        from ..certify.reproduction import read_reproduction
 
         repro = read_reproduction(args.reproduce)  # a bad file is a usage error before connecting
         seed = repro.seed if seed is None else seed

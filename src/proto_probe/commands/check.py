@@ -6,8 +6,8 @@ import argparse
 import math
 from pathlib import Path
 
+from ..check.findings import JUDGES
 from ..errors import UsageError
-from ..findings import JUDGES
 from ._common import add_profile_option, profile_of
 
 HELP = "check recorded sessions (.mcap, .pcap, .pcapng) against the profile's rules"
@@ -41,7 +41,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..check import check_files
+    from ..check.files import check_files
     from ..report import report_format, write_junit, write_report
     from ..report.terminal import render_terminal
 

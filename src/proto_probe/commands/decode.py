@@ -6,9 +6,9 @@ import argparse
 import json
 from collections.abc import Iterable
 
-from ..catalog import Profile
 from ..errors import UsageError
-from ..trace import Record, decode_stream, record_json, record_text
+from ..protocol.catalog import Profile
+from ..trace.records import Record, decode_stream, record_json, record_text
 from ._common import add_profile_option, parse_hex, profile_of
 
 HELP = ("decode .mcap, .pcap and .pcapng files, or one hex string with --hex; exit 1 when the input "
@@ -43,14 +43,14 @@ def run(args: argparse.Namespace) -> int:
     if args.hex is not None and args.files:
         raise UsageError("give either --hex HEX or FILE..., not both")
     if args.hex is not None:
-        from ..trace import Direction
+        from ..trace.records import Direction
 
         data = parse_hex(args.hex)
         records = decode_stream(data, direction=Direction(args.dir), max_payload=profile.max_payload)
         return 0 if emit(records, profile, args.format) else 1
     if not args.files:
         raise UsageError("nothing to decode: give FILE... or --hex HEX")
-    from ..sources import file_kind, read_records
+    from ..capture.sources import file_kind, read_records
 
     for path in args.files:  # every file is checked before anything is printed
         file_kind(path)

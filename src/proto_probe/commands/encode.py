@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 
 from ..errors import UsageError
-from ..frame import MAX_PAYLOAD, encode
+from ..wire.frame import MAX_PAYLOAD, encode
 from ._common import add_profile_option, parse_json_arg, profile_of, read_text_arg
 
 HELP = "print the frame for COMMAND (hex word or spec name) with PAYLOAD (JSON text, - for stdin) as hex"

@@ -59,7 +59,7 @@ def run(args: argparse.Namespace) -> int:
     import asyncio
     import signal
 
-    from ..proxy import Relay, addr_text, new_event_loop, serve
+    from ..proxy.relay import Relay, addr_text, new_event_loop, serve
 
     async def main() -> str:
         stop = asyncio.Event()

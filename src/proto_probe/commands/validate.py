@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import argparse
 
-from ..validation import SchemaChecker
+from ..protocol.validation import SchemaChecker
 from ._common import add_profile_option, parse_json_arg, profile_of, read_text_arg
 
 HELP = ("validate PAYLOAD (JSON text, - for stdin, or a file path) against COMMAND's schema; exit 1 if invalid "

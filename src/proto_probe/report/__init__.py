@@ -11,8 +11,8 @@ from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Protocol
 
+from ..check.findings import SIDES, Finding, Report, Severity, Side
 from ..errors import UsageError
-from ..findings import SIDES, Finding, Report, Severity, Side
 
 
 class RuleInfo(Protocol):

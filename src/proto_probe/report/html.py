@@ -6,7 +6,7 @@ from collections.abc import Iterable
 from html import escape
 
 from .. import __version__
-from ..findings import Finding, Report
+from ..check.findings import Finding, Report
 from . import RuleInfo, by_rule, evidence_text, judged_text, plural, rule_index, severity_counts, sides_text
 
 STYLE = """

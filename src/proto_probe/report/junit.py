@@ -17,7 +17,7 @@ from __future__ import annotations
 import xml.etree.ElementTree as ET
 from collections.abc import Iterable
 
-from ..findings import Report
+from ..check.findings import Report
 from . import RuleInfo, by_rule, evidence_text, rule_index
 
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 from collections.abc import Iterable
 
 from .. import __version__
-from ..findings import Report
+from ..check.findings import Report
 from . import (
     RuleInfo,
     by_rule,

@@ -15,8 +15,8 @@ from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING
 
 from .calibration import degrees_of, pose_of, three_point_frame, to_frame
-from .params import LIMIT_AXIS, CalibPoint, Conveyor, Json, Params, SensorRecord, belt_for
 from .partial import IDENTITY, merged
+from .store import LIMIT_AXIS, CalibPoint, Conveyor, Json, Params, SensorRecord, belt_for
 
 if TYPE_CHECKING:
     from .state import Controller

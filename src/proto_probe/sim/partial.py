@@ -24,7 +24,7 @@ import copy
 from collections.abc import Mapping
 from typing import Any
 
-from ..catalog import MessageSpec
+from ..protocol.catalog import MessageSpec
 
 #: the fields that say whose state a set changes: never optional
 IDENTITY = frozenset({"robot", "conveyorID"})

@@ -24,9 +24,9 @@ import time
 from collections.abc import Awaitable, Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 
-from ..catalog import DEFAULT_PROFILE, hexword, load_profile
 from ..errors import UsageError
-from ..frame import DecodeError, Frame, encode, parse_payload
+from ..protocol.catalog import DEFAULT_PROFILE, hexword, load_profile
+from ..wire.frame import DecodeError, Frame, encode, parse_payload
 from .faults import BY_NAME, FaultSet
 from .poses import DEFAULT_JOG, JogScript
 from .reply import Reply

@@ -21,16 +21,16 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from ..catalog import Profile, hexword, load_profile
-from ..domain import load_domain
-from ..validation import SchemaChecker, without_undocumented
+from ..protocol.catalog import Profile, hexword, load_profile
+from ..protocol.domain import load_domain
+from ..protocol.validation import SchemaChecker, without_undocumented
 from .calibration import Pose
 from .faults import FaultSet
 from .handlers import HANDLERS, Refused
-from .params import Conveyor, Json, Params, Robot, belt_for
 from .partial import is_set
 from .poses import DEFAULT_JOG, JogScript
 from .reply import Reply
+from .store import Conveyor, Json, Params, Robot, belt_for
 from .variation import DEFAULT, Variation
 
 CHOICES = """\

@@ -14,7 +14,7 @@ import dataclasses
 import struct
 import zlib
 
-from ..frame import MAX_PAYLOAD, OVERHEAD, SYNC, Event, FrameDecoder, GarbageSkipped
+from ..wire.frame import MAX_PAYLOAD, OVERHEAD, SYNC, Event, FrameDecoder, GarbageSkipped
 
 _LEN_CMD = struct.Struct(">HH")
 _CRC = struct.Struct(">I")

@@ -1,0 +1,212 @@
+"""tcpdump / Wireshark captures (.pcap, .pcapng) as records.
+
+scapy's raw readers (`RawPcapReader`, `RawPcapNgReader`) deliver each packet's bytes, time and
+link type; the link, IP and TCP headers are parsed here with `struct`, because dissecting every
+packet with scapy's layers is about a hundred times slower.  `flows.CaptureFlows` turns the TCP
+segments into records.
+
+Link types: Ethernet (with 802.1Q / QinQ tags), Linux cooked capture v1 (SLL) and v2 (SLL2),
+raw IP (LINKTYPE_RAW and the old DLT 12/14 values, LINKTYPE_IPV4/IPV6), BSD loopback (NULL,
+host byte order) and OpenBSD loopback (LOOP).  IPv4 and IPv6 (extension headers skipped).
+IP fragments are not reassembled (TCP on the protocol's links does not fragment): they are
+counted and noted.  TCP checksums are not checked: captures on the sending host carry
+unfinished checksums (offloading).
+"""
+
+from __future__ import annotations
+
+import logging
+import struct
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any, Final
+
+from ..errors import UsageError
+from ..protocol.catalog import Profile
+from ..trace.records import Record
+from .flows import CaptureFlows
+
+log = logging.getLogger("proto_probe")
+
+LINKTYPE_NULL: Final = 0
+LINKTYPE_ETHERNET: Final = 1
+LINKTYPE_RAW: Final = 101
+LINKTYPE_LOOP: Final = 108
+LINKTYPE_LINUX_SLL: Final = 113
+LINKTYPE_IPV4: Final = 228
+LINKTYPE_IPV6: Final = 229
+LINKTYPE_LINUX_SLL2: Final = 276
+_RAW_IP: Final = frozenset({LINKTYPE_RAW, 12, 14, LINKTYPE_IPV4, LINKTYPE_IPV6})
+_LOOPBACK: Final = frozenset({LINKTYPE_NULL, LINKTYPE_LOOP})
+SUPPORTED_LINKTYPES: Final = frozenset({LINKTYPE_ETHERNET, LINKTYPE_LINUX_SLL, LINKTYPE_LINUX_SLL2}) \
+    | _RAW_IP | _LOOPBACK
+
+ETH_IPV4: Final = 0x0800
+ETH_IPV6: Final = 0x86DD
+_VLAN: Final = frozenset({0x8100, 0x88A8, 0x9100})
+_ETH_IP: Final = frozenset({b"\x08\x00", b"\x86\xdd"})
+_IPV6_EXT: Final = frozenset({0, 43, 60})  #: hop-by-hop, routing, destination options
+_IPV6_FRAGMENT: Final = 44
+_IPV6_AH: Final = 51
+TCP: Final = 6
+MAX_PACKET: Final = 1 << 18  #: read whole packets (scapy's default cuts at 65535; loopback goes beyond)
+
+_U16 = struct.Struct(">H")
+_IPV4 = struct.Struct(">BxHxxHxB")  # version/ihl, total length, flags/fragment, protocol
+_IPV6 = struct.Struct(">4xHB")  # payload length, next header
+_TCP = struct.Struct(">HHIIBB")  # ports, seq, ack, data offset, flags
+
+
+class Stats:
+    """What the packet parser skipped, for the end-of-file note."""
+
+    __slots__ = ("fragments", "non_tcp", "packets", "unsupported_link")
+
+    def __init__(self) -> None:
+        self.packets = 0
+        self.non_tcp = 0
+        self.fragments = 0
+        self.unsupported_link: set[int] = set()
+
+
+Segment = tuple[bytes, int, bytes, int, int, int, int, bytes]
+
+
+def ip_offset(linktype: int, data: bytes) -> int:
+    """Where the IP header starts in a packet of ``linktype``; -1 when it carries no IP."""
+    if linktype == LINKTYPE_ETHERNET:
+        off = 12
+        if len(data) < 14:
+            return -1
+        ethertype = _U16.unpack_from(data, off)[0]
+        while ethertype in _VLAN and len(data) >= off + 6:
+            off += 4
+            ethertype = _U16.unpack_from(data, off)[0]
+        return off + 2 if ethertype in (ETH_IPV4, ETH_IPV6) else -1
+    if linktype in _RAW_IP:
+        return 0
+    if linktype == LINKTYPE_LINUX_SLL:
+        return 16 if len(data) >= 16 and _U16.unpack_from(data, 14)[0] in (ETH_IPV4, ETH_IPV6) else -1
+    if linktype == LINKTYPE_LINUX_SLL2:
+        return 20 if len(data) >= 20 and _U16.unpack_from(data, 0)[0] in (ETH_IPV4, ETH_IPV6) else -1
+    if linktype in _LOOPBACK:
+        # the 4-byte address family is in host byte order (NULL) or network order (LOOP), and
+        # its IPv6 value differs between systems: the IP version nibble says it all
+        return 4
+    return -1
+
+
+def tcp_segment(linktype: int, data: bytes, stats: Stats) -> Segment | None:
+    """(src, sport, dst, dport, seq, ack, flags, payload) of a TCP packet, else None."""
+    if linktype == LINKTYPE_ETHERNET and len(data) >= 14 and data[12:14] in _ETH_IP:
+        off = 14  # the common case, without the call
+    else:
+        off = ip_offset(linktype, data)
+    if off < 0 or len(data) < off + 20:
+        stats.non_tcp += 1
+        return None
+    version = data[off] >> 4
+    if version == 4:
+        vihl, total, frag, proto = _IPV4.unpack_from(data, off)
+        if proto != TCP:
+            stats.non_tcp += 1
+            return None
+        if frag & 0x3FFF:  # more-fragments flag or a fragment offset
+            stats.fragments += 1
+            return None
+        src, dst = data[off + 12:off + 16], data[off + 16:off + 20]
+        end = off + total if total else len(data)
+        off += (vihl & 0x0F) * 4
+    elif version == 6:
+        if len(data) < off + 40:
+            stats.non_tcp += 1
+            return None
+        plen, nxt = _IPV6.unpack_from(data, off)
+        src, dst = data[off + 8:off + 24], data[off + 24:off + 40]
+        end = off + 40 + plen if plen else len(data)  # 0: jumbogram, take what was captured
+        off += 40
+        while nxt in _IPV6_EXT or nxt == _IPV6_AH:
+            if len(data) < off + 2:
+                stats.non_tcp += 1
+                return None
+            size = (data[off + 1] + 2) * 4 if nxt == _IPV6_AH else (data[off + 1] + 1) * 8
+            nxt = data[off]
+            off += size
+        if nxt == _IPV6_FRAGMENT:
+            stats.fragments += 1
+            return None
+        if nxt != TCP:
+            stats.non_tcp += 1
+            return None
+    else:
+        stats.non_tcp += 1
+        return None
+    if len(data) < off + 20:
+        stats.non_tcp += 1
+        return None
+    sport, dport, seq, ack, doff, flags = _TCP.unpack_from(data, off)
+    return src, sport, dst, dport, seq, ack, flags, data[off + (doff >> 4) * 4:end]
+
+
+def _packets(path: Path) -> Iterator[tuple[float, int, bytes]]:
+    """(time, link type, bytes) of every packet; a cut-off last packet ends the file with a warning."""
+    from scapy.error import Scapy_Exception
+    from scapy.utils import RawPcapNgReader, RawPcapReader
+
+    try:
+        reader: Any = RawPcapReader(str(path))  # picks the pcapng reader by the magic bytes
+    except (Scapy_Exception, OSError, EOFError) as exc:
+        raise UsageError(f"cannot read capture {path}: {exc}") from None
+    with reader:
+        pcapng = isinstance(reader, RawPcapNgReader)
+        scale = 1e-9 if getattr(reader, "nano", False) else 1e-6
+        linktype = getattr(reader, "linktype", LINKTYPE_ETHERNET)
+        last_t = 0.0
+        while True:
+            try:
+                data, meta = reader._read_packet(MAX_PACKET)
+            except EOFError:
+                return
+            except Exception as exc:  # a malformed block in the middle: stop there, keep what was read
+                log.warning("warning: %s: capture unreadable after %.6f (%s); decoded up to there", path,
+                            last_t, exc)
+                return
+            if pcapng:
+                if meta.tshigh is not None:
+                    last_t = ((meta.tshigh << 32) | meta.tslow) / meta.tsresol
+                yield last_t, meta.linktype, data
+            else:
+                if len(data) < meta.caplen:
+                    log.warning("warning: %s: capture ends inside a packet (file cut off?); decoded up to "
+                                "%.6f", path, last_t)
+                    return
+                last_t = meta.sec + meta.usec * scale
+                yield last_t, linktype, data
+
+
+def read_capture(path: str | Path, profile: Profile) -> Iterator[Record]:
+    """Every record of the protocol's connections in a .pcap / .pcapng file, in time order."""
+    path = Path(path)
+    flows = CaptureFlows(profile)
+    stats = Stats()
+    feed = flows.packet
+    for t, linktype, data in _packets(path):
+        stats.packets += 1
+        if linktype not in SUPPORTED_LINKTYPES:
+            stats.unsupported_link.add(linktype)
+            continue
+        seg = tcp_segment(linktype, data, stats)
+        if seg is None:
+            continue
+        feed(t, *seg)
+        if flows.ready:
+            yield from flows.drain()
+    flows.finish()
+    yield from flows.drain()
+    for note in flows.notes:
+        log.warning("note: %s: %s", path, note)
+    if stats.unsupported_link:
+        kinds = ", ".join(str(k) for k in sorted(stats.unsupported_link))
+        log.warning("note: %s: packets of unsupported link type(s) %s skipped", path, kinds)
+    if stats.fragments:
+        log.warning("note: %s: %d IP fragments skipped (not reassembled)", path, stats.fragments)

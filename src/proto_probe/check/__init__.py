@@ -1,0 +1,3 @@
+"""Checking: the rule engine, the registry of rule kinds, the parameter-group state model and the
+findings and report they produce.
+"""

@@ -1,0 +1,1 @@
+"""The rule kinds of the registry (`@rule_kind`); conformance/<profile>/rules.yaml instantiates them."""

@@ -1,0 +1,378 @@
+"""Request/reply pairing over a stream of messages with timestamps: pure, no clocks.
+
+Per connection, requests that the profile says are answered wait in a FIFO.  A frame from the
+controller matches the oldest pending request whose documented replies include its command word
+(matching is by command first; whether the reply echoes robot/conveyorID is a rule's business,
+not the pairing's).  Time comes only from the records: `advance(now)` expires the requests whose
+timeout has passed, so a recording is paired exactly as the live session was.
+
+Decisions:
+
+- Among several pending (or timed-out) requests a reply may answer, it answers the oldest whose
+  identity (`IDENTITY_FIELDS`) it echoes; when none matches, the oldest (its echo is then
+  PAIR-ECHO's business).  A late reply thus goes to its own request, not to a newer one of the same command.
+- A controller frame of a reply (or unknown) command that no pending request expects, while a
+  request is pending, is that oldest request's *wrong* reply (0x4805 answered by 0x4803): it is
+  consumed, so the request is reported once (wrong reply), not twice (wrong + timeout).
+- A reply arriving after its request timed out is `Late` (the timeout was already reported), not
+  unsolicited.  Once a newer request of the same command (and identity) waits, its first reply
+  is in doubt the same way as after an invalid request (below): the timed-out request's late
+  reply, if a second reply follows; the newer request's own, at its deadline or when the
+  controller moves on.  A controller that answers in order but late is paired exactly; one that
+  lost the old reply costs the newer request a wait until its deadline, and the old request is
+  forgotten (the controller answered past it).
+- A reply that arrives with a bad CRC but a readable header answers its request as `Corrupted`.
+- A request whose payload breaks its schema or is not JSON may be answered or not (the
+  controller's reaction is undocumented): it is paired like any other, but its timeout is not a
+  failure (`optional`).  While such a request waits, replies that could answer it or the valid
+  requests of that command after it are *in doubt*: in order, they answer either the valid
+  requests (the invalid one was ignored) or the invalid one first and then the valid ones.  A
+  reply more than the valid requests waiting shows the latter; the last valid request's
+  deadline, a reply to a newer request, a wrong reply or the end of the connection settle it
+  the former way (the benefit of the doubt goes to the controller).  Their events come when
+  the doubt is settled.  There is no doubt when a request newer than the invalid (or
+  timed-out) one was already answered: a controller answers in order, so it moved past it.
+- A request still pending when the capture ends, less than the timeout after it was sent, is
+  `Unanswered("end")`: not checked.  One pending when the connection closes is
+  `Unanswered("closed")`, or ``"client_closed"`` when the client had ended its side first; one
+  pending across a gap in the controller's stream becomes optional (its reply may be lost).
+- After a gap in the client's stream, a reply matching no pending request is unsolicited only
+  "after a gap" (it most likely answers a lost request) until the controller answers a request
+  sent after the gap.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass
+from typing import Literal
+
+from ..wire.frame import DecodeError
+from .messages import Message
+from .records import ConnEvent, Direction, Record
+
+#: late replies are matched against this many timed-out requests per connection
+LATE_MEMORY = 32
+
+
+class Pending:
+    """A request waiting for its reply (mutable: resolved in place, expired lazily)."""
+
+    __slots__ = ("deadline", "doubt", "expects", "optional", "request", "resolved")
+
+    def __init__(self, request: Message, expects: tuple[int, ...], deadline: float, optional: bool) -> None:
+        self.request = request
+        self.expects = expects
+        self.deadline = deadline
+        self.optional = optional
+        self.resolved = False
+        self.doubt: Doubt | None = None
+
+
+class Doubt:
+    """Replies that answer either ``valid`` in order, or ``rival`` (an older invalid or timed-out request)
+    first and then ``valid`` (the last of which still waits for its own)."""
+
+    __slots__ = ("replies", "rival", "valid")
+
+    def __init__(self, rival: Pending, first: Pending, reply: Message) -> None:
+        self.rival = rival
+        self.valid = [first]
+        self.replies = [reply]
+        rival.doubt = first.doubt = self
+
+
+@dataclass(frozen=True, slots=True)
+class Answered:
+    request: Message
+    reply: Message
+    delay: float
+
+
+@dataclass(frozen=True, slots=True)
+class Late:
+    request: Message
+    reply: Message
+    delay: float
+
+
+@dataclass(frozen=True, slots=True)
+class WrongReply:
+    request: Message
+    reply: Message
+    expected: tuple[int, ...]
+    optional: bool
+
+
+@dataclass(frozen=True, slots=True)
+class TimedOut:
+    request: Message
+    expected: tuple[int, ...]
+    waited: float
+    optional: bool
+
+
+@dataclass(frozen=True, slots=True)
+class Corrupted:
+    request: Message
+    record: Record  #: the decode error record holding the reply's bytes
+    expected: tuple[int, ...]
+    error: DecodeError
+
+
+UnansweredReason = Literal["end", "closed", "client_closed"]
+
+
+@dataclass(frozen=True, slots=True)
+class Unanswered:
+    request: Message
+    expected: tuple[int, ...]
+    reason: UnansweredReason
+    waited: float
+    optional: bool
+
+
+@dataclass(frozen=True, slots=True)
+class Unsolicited:
+    reply: Message
+    #: the client's stream lost bytes earlier: the request may simply not be in the capture
+    after_gap: bool
+
+
+PairEvent = Answered | Late | WrongReply | TimedOut | Corrupted | Unanswered | Unsolicited
+
+#: the fields by which a reply names the request it answers, where it carries them (0x4813
+#: carries no robot/conveyorID but the point number, 0x4834 the limit type, 0x7267 the time)
+IDENTITY_FIELDS = ("robot", "conveyorID", "posNum", "type", "time")
+
+
+def _same_identity(request: Message, reply: Message) -> bool:
+    """The reply carries the request's identity fields back (those both payloads have)."""
+    asked, told = request.payload, reply.payload
+    if not isinstance(asked, dict) or not isinstance(told, dict):
+        return False
+    return all(asked[f] == told[f] for f in IDENTITY_FIELDS if f in asked and f in told)
+
+
+class _Conn:
+    __slots__ = ("answered", "client_closed", "doubts", "expired", "gap_seq", "pending")
+
+    def __init__(self) -> None:
+        self.pending: list[Pending] = []
+        self.doubts: list[Doubt] = []
+        self.expired: deque[Pending] = deque(maxlen=LATE_MEMORY)
+        self.client_closed = False
+        self.answered = -1  #: seq of the newest request answered (the controller has moved past the older ones)
+        #: seq of the last gap in the client's stream while its replies may still come
+        self.gap_seq: int | None = None
+
+
+class Session:
+    """Pairs the requests and replies of every connection of one capture."""
+
+    def __init__(self, timeout: float) -> None:
+        if timeout <= 0:
+            raise ValueError(f"reply timeout must be positive, got {timeout}")
+        self.timeout = timeout
+        self._conns: dict[int, _Conn] = {}
+        self._deadlines: deque[Pending] = deque()
+        self._now = float("-inf")
+
+    def _conn(self, conn: int) -> _Conn:
+        c = self._conns.get(conn)
+        if c is None:
+            c = self._conns[conn] = _Conn()
+        return c
+
+    @property
+    def pending(self) -> int:
+        return sum(len(c.pending) for c in self._conns.values())
+
+    def advance(self, now: float) -> list[PairEvent]:
+        """Time moved to ``now``: every request whose deadline has passed times out."""
+        if now > self._now:
+            self._now = now
+        out: list[PairEvent] = []
+        deadlines = self._deadlines
+        while deadlines and deadlines[0].deadline < self._now:
+            p = deadlines.popleft()
+            if p.resolved:
+                continue
+            conn = self._conns.get(p.request.conn)
+            doubt = p.doubt
+            if doubt is not None and conn is not None and p is not doubt.rival:
+                if p is doubt.valid[-1]:  # no reply beyond the valid requests': the rival was ignored
+                    out.extend(self._decide(conn, doubt))
+                continue  # answered either way
+            p.resolved = True
+            if conn is not None:
+                conn.pending.remove(p)
+                conn.expired.append(p)
+            out.append(TimedOut(p.request, p.expects, self._now - p.request.t, p.optional))
+        return out
+
+    def sent(self, request: Message, expects: tuple[int, ...], timeout: float | None = None) -> None:
+        """The client sent a request documented to be answered by one of ``expects`` (within
+        ``timeout``, default the session's)."""
+        conn = self._conn(request.conn)
+        # whether a controller answers a request that breaks its schema, or deviates from its
+        # documented shape (fields left out or added), is undocumented: its reply is optional
+        optional = not request.valid or bool(request.deviations)
+        p = Pending(request, expects, request.t + (self.timeout if timeout is None else timeout), optional)
+        conn.pending.append(p)
+        self._deadlines.append(p)
+
+    def received(self, reply: Message) -> list[PairEvent]:
+        """The controller sent ``reply`` (a reply, push or unknown command): what it settles."""
+        conn = self._conn(reply.conn)
+        command = reply.command
+        pending = [p for p in conn.pending if command in p.expects]
+        candidates = pending + [p for p in conn.expired if command in p.expects]
+        if len(candidates) > 1:
+            # several requests this reply may answer: the oldest whose identity it echoes
+            same = [p for p in candidates if _same_identity(p.request, reply)]
+            if same:
+                candidates = same
+        if candidates:
+            p = candidates[0]
+            doubt = next((q.doubt for q in candidates if q.doubt is not None), None)
+            if doubt is not None and (p.doubt is not None or p.resolved or not p.request.valid
+                                      or p.request.seq > doubt.rival.request.seq):
+                return self._doubted(conn, doubt, candidates, reply)
+            if not p.resolved and not p.request.valid:
+                valid = next((q for q in candidates if not q.resolved and q.request.valid), None)
+                if valid is not None and conn.answered > p.request.seq:
+                    p = valid  # a newer request was answered: the invalid one was ignored
+                elif valid is not None:  # the invalid request's reply, or the valid one's: not known yet
+                    conn.doubts.append(Doubt(p, valid, reply))
+                    return []
+            if not p.resolved:
+                rival = next((q for q in candidates if q.resolved and conn.answered < q.request.seq < p.request.seq),
+                             None)
+                if rival is not None:  # the late reply of the timed-out request, or this one's
+                    conn.doubts.append(Doubt(rival, p, reply))
+                    return []
+                return [*self._settle(conn, before=p.request.seq), self._answer(conn, p, reply)]
+            conn.expired.remove(p)
+            return [Late(p.request, reply, reply.t - p.request.t)]
+        spec = reply.spec
+        if spec is not None and spec.kind == "push":
+            return []
+        if conn.gap_seq is not None:
+            # most likely the answer to a request the capture lost
+            return [Unsolicited(reply, True)]
+        if conn.pending and (spec is None or spec.kind == "reply"):
+            out = self._settle(conn)  # the controller moved on: what was in doubt is settled
+            if conn.pending:
+                p = self._resolve(conn, conn.pending[0])
+                out.append(WrongReply(p.request, reply, p.expects, p.optional))
+            else:
+                out.append(Unsolicited(reply, False))
+            return out
+        return [Unsolicited(reply, False)]
+
+    def corrupted(self, record: Record, error: DecodeError, command: int) -> PairEvent | None:
+        """A controller frame with a readable header but a bad CRC: it answers its request."""
+        conn = self._conns.get(record.conn)
+        if conn is None:
+            return None
+        for p in conn.pending:
+            if command in p.expects:
+                return Corrupted(self._resolve(conn, p).request, record, p.expects, error)
+        return None
+
+    def connection(self, record: Record, event: ConnEvent) -> list[PairEvent]:
+        """An open/close/half_close/gap event of one connection."""
+        kind = event.kind
+        if kind == "gap" and record.dir == Direction.C2S:
+            self._conn(record.conn).gap_seq = record.seq
+            return []
+        conn = self._conns.get(record.conn)
+        if conn is None:
+            return []
+        if kind == "half_close" and record.dir == Direction.C2S:
+            conn.client_closed = True
+            return []
+        if kind == "gap":
+            # the reply may be in the lost bytes: waiting requests can no longer fail
+            for p in conn.pending:
+                p.optional = True
+            return []
+        if kind in ("close", "half_close", "refused"):
+            reason: UnansweredReason = "client_closed" if conn.client_closed else "closed"
+            return self._drop(record.conn, conn, reason, record.t, keep=kind == "half_close")
+        return []
+
+    def finish(self, now: float | None = None) -> list[PairEvent]:
+        """End of the capture (at ``now``, default the last time seen)."""
+        end = self._now if now is None else max(now, self._now)
+        out = self.advance(end) if now is not None else []
+        for number in list(self._conns):
+            out.extend(self._drop(number, self._conns[number], "end", end, keep=False))
+        return out
+
+    def _resolve(self, conn: _Conn, p: Pending) -> Pending:
+        p.resolved = True
+        conn.pending.remove(p)
+        return p
+
+    def _answer(self, conn: _Conn, p: Pending, reply: Message) -> Answered:
+        if conn.gap_seq is not None and p.request.seq > conn.gap_seq:
+            conn.gap_seq = None  # answering requests sent after the gap: all are seen again
+        self._resolve(conn, p)
+        conn.answered = max(conn.answered, p.request.seq)
+        return Answered(p.request, reply, reply.t - p.request.t)
+
+    def _doubted(self, conn: _Conn, doubt: Doubt, candidates: list[Pending], reply: Message) -> list[PairEvent]:
+        """Another reply of a run in doubt: the next valid request's either way, or one too many."""
+        last = doubt.valid[-1].request.seq
+        after = next((q for q in candidates if not q.resolved and q.request.valid and q.doubt is None
+                      and q.request.seq > last), None)
+        if after is not None:
+            after.doubt = doubt
+            doubt.valid.append(after)
+            doubt.replies.append(reply)
+            return []
+        return self._decide(conn, doubt, extra=reply)
+
+    def _decide(self, conn: _Conn, doubt: Doubt, extra: Message | None = None) -> list[PairEvent]:
+        """Settle a doubt: without ``extra`` the rival was ignored; with it, the rival was answered."""
+        conn.doubts.remove(doubt)
+        rival, valid, replies = doubt.rival, doubt.valid, doubt.replies
+        for p in (rival, *valid):
+            p.doubt = None
+        if extra is None:
+            if rival.resolved and rival in conn.expired:  # answered past: its reply will not come
+                conn.expired.remove(rival)
+            return [self._answer(conn, p, r) for p, r in zip(valid, replies, strict=True)]
+        first = replies[0]
+        out: list[PairEvent] = []
+        if rival.resolved:  # its (optional) timeout was already settled
+            if rival in conn.expired:
+                conn.expired.remove(rival)
+            out.append(Late(rival.request, first, first.t - rival.request.t))
+        else:
+            out.append(self._answer(conn, rival, first))
+        out += [self._answer(conn, p, r) for p, r in zip(valid, [*replies[1:], extra], strict=True)]
+        return out
+
+    def _settle(self, conn: _Conn, before: int | None = None) -> list[PairEvent]:
+        """Doubts whose valid requests are all older than ``before`` (all: None): the controller
+        answers in order and has moved on past them, so the rival was ignored."""
+        out: list[PairEvent] = []
+        for doubt in list(conn.doubts):
+            if before is None or doubt.valid[-1].request.seq < before:
+                out += self._decide(conn, doubt)
+        return out
+
+    def _drop(self, number: int, conn: _Conn, reason: UnansweredReason, now: float,
+              *, keep: bool) -> list[PairEvent]:
+        out: list[PairEvent] = self._settle(conn)
+        for p in conn.pending:
+            p.resolved = True
+            out.append(Unanswered(p.request, p.expects, reason, now - p.request.t, p.optional))
+        conn.pending.clear()
+        conn.expired.clear()
+        if not keep:
+            del self._conns[number]
+        return out

@@ -1,0 +1,143 @@
+"""The observed session: one record per frame, decode error or connection event.
+
+Every source of traffic (the recording proxy, the certifier's client, an MCAP recording, a
+pcap capture, a single hex string) produces `Record`s; every consumer (decode output, the
+checker, reports) reads them.  ``seq`` numbers records in the order they were observed and is
+what a finding's evidence points at.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Iterable, Iterator
+from dataclasses import dataclass
+from datetime import UTC, datetime
+from enum import StrEnum
+from typing import Any, Literal
+
+from ..protocol.catalog import Profile, hexword
+from ..wire.frame import DecodeError, Frame, FrameDecoder, PayloadError, parse_payload
+
+
+class Direction(StrEnum):
+    C2S = "c2s"  #: client (HMI, host PC, certifier) to controller
+    S2C = "s2c"  #: controller to client
+
+    @property
+    def other(self) -> Direction:
+        return Direction.S2C if self is Direction.C2S else Direction.C2S
+
+
+ConnKind = Literal["open", "close", "half_close", "refused", "gap"]
+
+
+@dataclass(frozen=True, slots=True)
+class ConnEvent:
+    """Something that happened to a connection rather than inside its byte stream.
+
+    ``gap`` (with ``dir`` set on the record) says ``missing`` bytes of that direction were
+    never seen (a capture lost segments); decoding resumes at the next sync after it.  A gap
+    with ``missing`` 0 marks a direction whose capture started mid-stream (what came before
+    is unknown; the bytes up to the first sync belong to a frame not captured).
+    """
+
+    kind: ConnKind
+    detail: str = ""
+    missing: int = 0
+
+
+Item = Frame | DecodeError | ConnEvent
+
+
+@dataclass(frozen=True, slots=True)
+class Record:
+    seq: int
+    t: float  #: seconds since the epoch when the bytes were received / captured
+    conn: int  #: 1, 2, ... in order of first appearance
+    dir: Direction | None  #: None for open/close events of the whole connection
+    item: Item
+
+    @property
+    def frame(self) -> Frame | None:
+        return self.item if isinstance(self.item, Frame) else None
+
+    @property
+    def command(self) -> int | None:
+        if isinstance(self.item, Frame):
+            return self.item.command
+        if isinstance(self.item, PayloadError):
+            return self.item.command
+        return None
+
+
+def decode_stream(data: bytes, *, t: float = 0.0, conn: int = 1, direction: Direction = Direction.C2S,
+                  max_payload: int = 65535, first_seq: int = 0) -> list[Record]:
+    """All records of one direction's complete byte stream (payload JSON checked)."""
+    decoder = FrameDecoder(max_payload, check_payload=True)
+    items = decoder.feed(data) + decoder.close()
+    return [Record(first_seq + i, t, conn, direction, item) for i, item in enumerate(items)]
+
+
+def record_json(record: Record, profile: Profile) -> dict[str, Any]:
+    """The ``decode --format jsonl`` object of one record (see INTERFACE.md)."""
+    out: dict[str, Any] = {"t": record.t, "conn": record.conn,
+                           "dir": None if record.dir is None else str(record.dir)}
+    item = record.item
+    if isinstance(item, Frame):
+        payload, error = parse_payload(item)
+        out.update(command=hexword(item.command), name=profile.name_of(item.command),
+                   payload=payload, error=None if error is None else error.message)
+        if error is not None:
+            out["raw"] = item.raw.hex()
+    elif isinstance(item, PayloadError):
+        out.update(command=hexword(item.command), name=profile.name_of(item.command), payload=None,
+                   error=item.message, raw=item.raw.hex())
+    elif isinstance(item, DecodeError):
+        out.update(command=None, name=None, payload=None, error=item.message, raw=item.raw.hex(),
+                   offset=item.offset)
+    else:
+        out.update(command=None, name=None, payload=None, error=None, event=item.kind)
+        if item.detail:
+            out["detail"] = item.detail
+        if item.kind == "gap":
+            # missing 0: the capture started mid-stream, how much came before is unknown
+            if item.missing:
+                out["error"] = f"gap: {item.missing} bytes missing from the capture"
+            out["missing"] = item.missing
+    out["seq"] = record.seq
+    return out
+
+
+def when_text(t: float) -> str:
+    """A receive time for people: UTC ISO 8601 to the microsecond (seconds as such before 2001,
+    e.g. the 0.0 of ``decode --hex``)."""
+    if t < 1e9:
+        return f"{t:.6f}"
+    return datetime.fromtimestamp(t, UTC).strftime("%Y-%m-%dT%H:%M:%S.%fZ")
+
+
+def record_text(record: Record, profile: Profile) -> str:
+    """One human-readable line: time, seq, connection, direction, command word, spec name, payload."""
+    d = record_json(record, profile)
+    head = f"{when_text(record.t)} {record.seq:>6} #{record.conn:<3} {d['dir'] or '---':3}"
+    if "event" in d:
+        tail = d.get("error") or d.get("detail") or ""
+        return f"{head} [{d['event']}] {tail}".rstrip()
+    if d["command"] is None:
+        return f"{head} !! {d['error']} raw={_short_hex(d['raw'])}"
+    payload = "" if d["payload"] is None else json.dumps(d["payload"], separators=(",", ":"),
+                                                          ensure_ascii=False)
+    text = f"{head} {d['command']} {d['name'] or '(unknown command)'} {payload}".rstrip()
+    if d["error"]:
+        text += f" !! {d['error']}"
+    return text
+
+
+def _short_hex(raw: str, limit: int = 64) -> str:
+    return raw if len(raw) <= limit else f"{raw[:limit]}...({len(raw) // 2} bytes)"
+
+
+def renumber(records: Iterable[Record], first: int = 0) -> Iterator[Record]:
+    """The same records with consecutive sequence numbers (after merging sources)."""
+    for i, r in enumerate(records, first):
+        yield Record(i, r.t, r.conn, r.dir, r.item)

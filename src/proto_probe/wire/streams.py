@@ -1,0 +1,72 @@
+"""One direction's byte stream decoded for an observer: frames and errors, never an exception.
+
+`StreamDecoder` is a `FrameDecoder` whose frames have their payload checked (not UTF-8 JSON:
+`PayloadNotUtf8` / `PayloadNotJson`, carrying the command) in a way that cannot raise: a
+payload nested too deeply for the JSON parser (``[[[[...``) is a `PayloadNotJson` too, where
+``parse_payload`` alone would raise `RecursionError` and stop the observer.  ``base`` shifts the
+offsets, for a decoder restarted after a gap in a capture.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import orjson
+
+from ..native import NATIVE
+from .frame import DecodeError, Frame, FrameDecoder, PayloadNotJson, parse_payload
+
+Item = Frame | DecodeError
+_json_valid = None if NATIVE is None else NATIVE.json_valid
+
+
+def check_payload(frame: Frame) -> Item:
+    """The frame, or the `PayloadError` its payload makes of it."""
+    if not frame.payload:
+        return frame
+    if _json_valid is not None and _json_valid(frame.payload):  # certainly JSON (native; not sure: below)
+        return frame
+    try:  # the fast path: valid JSON, as almost every payload is
+        orjson.loads(frame.payload)
+        return frame
+    except orjson.JSONDecodeError:
+        # orjson is stricter than the json module in corners (lone surrogates, integers beyond
+        # 64 bits, its nesting limit): parse_payload has the last word and the precise message
+        pass
+    try:
+        _, error = parse_payload(frame)
+    except RecursionError:
+        error = PayloadNotJson(frame.offset, frame.raw, "JSON text", "nesting too deep to parse", frame.command)
+    return frame if error is None else error
+
+
+def checked(items: list[Item]) -> list[Item]:
+    """A decoder's items with each frame's payload checked (`check_payload`)."""
+    return [check_payload(i) if type(i) is Frame else i for i in items]
+
+
+class StreamDecoder:
+    """``feed(bytes)`` / ``close()`` -> frames and decode errors, offsets counted from ``base``."""
+
+    __slots__ = ("_decoder", "base")
+
+    def __init__(self, max_payload: int, base: int = 0) -> None:
+        self._decoder = FrameDecoder(max_payload)
+        self.base = base
+
+    @property
+    def pending(self) -> int:
+        return self._decoder.pending
+
+    def feed(self, data: bytes | memoryview) -> list[Item]:
+        items = self._decoder.feed(data)
+        return self._finish(items) if items else items
+
+    def close(self) -> list[Item]:
+        return self._finish(self._decoder.close())
+
+    def _finish(self, items: list[Item]) -> list[Item]:
+        out = checked(items)
+        if self.base:
+            out = [dataclasses.replace(i, offset=i.offset + self.base) for i in out]
+        return out
