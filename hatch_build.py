@@ -47,8 +47,10 @@ class NativeBuildHook(BuildHookInterface):  # type: ignore[type-arg]
         try:
             module = compile_native(root, out_dir)
         except Exception as exc:  # no compiler, no headers: the pure-Python path
-            self.app.display_warning(f"proto-probe: native fast path not built ({type(exc).__name__}: {exc}); "
-                                     "the recorder will use its pure-Python path")
+            self.app.display_warning(
+                f"proto-probe: native fast path not built ({type(exc).__name__}: {exc}); "
+                "the recorder will use its pure-Python path"
+            )
             return
         build_data["pure_python"] = False
         build_data["infer_tag"] = True

@@ -39,8 +39,13 @@ def generation_rate(examples: int) -> float:
     strategies = [from_schema(m.schema) for m in profile if m.kind == "request"]
     count = 0
 
-    @settings(max_examples=examples, database=None, deadline=None, phases=[Phase.generate],
-              suppress_health_check=list(HealthCheck))
+    @settings(
+        max_examples=examples,
+        database=None,
+        deadline=None,
+        phases=[Phase.generate],
+        suppress_health_check=list(HealthCheck),
+    )
     @given(st.data())
     def draw(data: st.DataObject) -> None:
         nonlocal count
@@ -67,8 +72,13 @@ def round_trip_rate(address: tuple[str, int], seconds: float) -> float:
 
 def exploration_rate(examples: int, folder: Path) -> tuple[float, int, float]:
     with running_sim() as sim:
-        options = CertifyOptions(target=(sim.host, sim.port), seed=1, examples=examples, phases=("exploration",),
-                                 record=folder / "bench.mcap")
+        options = CertifyOptions(
+            target=(sim.host, sim.port),
+            seed=1,
+            examples=examples,
+            phases=("exploration",),
+            record=folder / "bench.mcap",
+        )
         with Certification(options) as cert:
             report = cert.run()
     phase = report.extra["phases"]["exploration"]
@@ -78,8 +88,13 @@ def exploration_rate(examples: int, folder: Path) -> tuple[float, int, float]:
 def default_run(folder: Path) -> tuple[float, int]:
     env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1] / "src")}
     t0 = time.perf_counter()
-    proc = subprocess.run([sys.executable, "-m", "proto_probe", "certify", "--quiet", "--record",
-                           str(folder / "default.mcap")], capture_output=True, text=True, env=env, cwd=folder)
+    proc = subprocess.run(
+        [sys.executable, "-m", "proto_probe", "certify", "--quiet", "--record", str(folder / "default.mcap")],
+        capture_output=True,
+        text=True,
+        env=env,
+        cwd=folder,
+    )
     return time.perf_counter() - t0, proc.returncode
 
 
@@ -95,13 +110,17 @@ def main() -> None:
     print(f"bare request/reply round trips (client and sim only): {rtt:,.0f} requests/s")
     with tempfile.TemporaryDirectory() as tmp:
         rate, requests, seconds = exploration_rate(args.examples, Path(tmp))
-        print(f"exploration, {args.examples} examples: {requests:,} requests in {seconds:.2f} s = {rate:,.0f} "
-              f"requests/s (target >= {TARGET_RATE:.0f}: {rate / TARGET_RATE:.2f}x; "
-              f"{rate / rtt:.0%} of bare round trips)")
+        print(
+            f"exploration, {args.examples} examples: {requests:,} requests in {seconds:.2f} s = {rate:,.0f} "
+            f"requests/s (target >= {TARGET_RATE:.0f}: {rate / TARGET_RATE:.2f}x; "
+            f"{rate / rtt:.0%} of bare round trips)"
+        )
         if not args.no_default_run:
             wall, code = default_run(Path(tmp))
-            print(f"default run (built-in sim): {wall:.1f} s wall, exit {code} "
-                  f"(target < {TARGET_WALL:.0f} s: {TARGET_WALL / wall:.1f}x headroom)")
+            print(
+                f"default run (built-in sim): {wall:.1f} s wall, exit {code} "
+                f"(target < {TARGET_WALL:.0f} s: {TARGET_WALL / wall:.1f}x headroom)"
+            )
 
 
 if __name__ == "__main__":

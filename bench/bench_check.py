@@ -57,8 +57,11 @@ def session_bytes(pairs: int) -> Iterator[tuple[float, int, Direction, bytes]]:
     frame_user = dict(ex[0x480F])  # type: ignore[call-overload]
     frame_user["userFrameDeg"] = [*frame_user["userFrame"][:3], *map(math.degrees, frame_user["userFrame"][3:])]
     wait = ex[0x483A]
-    wait_reply = {**wait, "pos": [*wait["pos"], None],  # type: ignore[dict-item]
-                  "posDeg": [*wait["pos"][:3], *map(math.degrees, wait["pos"][3:]), 0.0]}  # type: ignore[index]
+    wait_reply = {
+        **wait,
+        "pos": [*wait["pos"], None],  # type: ignore[dict-item]
+        "posDeg": [*wait["pos"][:3], *map(math.degrees, wait["pos"][3:]), 0.0],
+    }  # type: ignore[index]
     conveyor = ex[0x4801]
     conveyor_reply = json.loads(json.dumps(conveyor))
     fixed = {
@@ -77,8 +80,14 @@ def session_bytes(pairs: int) -> Iterator[tuple[float, int, Direction, bytes]]:
         if k < 36:  # belt polling
             encoder += 37.0
             yield t, conn, C2S, encode(0x4807, b'{"robot":1,"conveyorID":1}')
-            yield t + 0.001, conn, S2C, encode(0x4808, _dumps(
-                {"conveyor": {"encoderValue": encoder, "speed": 12.5}, "conveyorID": 1, "robot": 1}))
+            yield (
+                t + 0.001,
+                conn,
+                S2C,
+                encode(
+                    0x4808, _dumps({"conveyor": {"encoderValue": encoder, "speed": 12.5}, "conveyorID": 1, "robot": 1})
+                ),
+            )
         elif k < 42:  # heartbeat
             stamp = int(t * 1000)
             yield t, conn, C2S, encode(0x7266, _dumps({"time": stamp}))
@@ -115,8 +124,10 @@ def session_records(frames: int) -> list[Record]:
 
 def measure(label: str, frames: int, seconds: float, findings: int) -> float:
     fps = frames / seconds
-    print(f"{label:>16}: {frames:,} frames in {seconds:6.2f} s = {fps:10,.0f} frames/s "
-          f"({fps / TARGET_FPS:4.1f}x the target), {findings} findings")
+    print(
+        f"{label:>16}: {frames:,} frames in {seconds:6.2f} s = {fps:10,.0f} frames/s "
+        f"({fps / TARGET_FPS:4.1f}x the target), {findings} findings"
+    )
     return fps
 
 
@@ -173,8 +184,7 @@ def main() -> int:
         report = check_files([path], profile).report
         elapsed = time.perf_counter() - t0
         mcap_fps = measure("MCAP check", frames, elapsed, len(report.findings))
-        print(f"{'':>16}  total {elapsed:.1f} s for {frames:,} frames (target: under "
-              f"{frames / TARGET_FPS:.0f} s)")
+        print(f"{'':>16}  total {elapsed:.1f} s for {frames:,} frames (target: under {frames / TARGET_FPS:.0f} s)")
         ok = ok and mcap_fps >= TARGET_FPS and not report.findings
         if tmp is not None and not args.keep:
             tmp.cleanup()

@@ -33,14 +33,14 @@ def decode_chunks(stream: memoryview) -> int:
     decoder = FrameDecoder()
     frames = 0
     for i in range(0, len(stream), CHUNK):
-        frames += len(decoder.feed(stream[i:i + CHUNK]))
+        frames += len(decoder.feed(stream[i : i + CHUNK]))
     return frames + len(decoder.close())
 
 
 def crc_chunks(stream: memoryview) -> int:
     crc = 0
     for i in range(0, len(stream), CHUNK):
-        crc = zlib.crc32(stream[i:i + CHUNK], crc)
+        crc = zlib.crc32(stream[i : i + CHUNK], crc)
     return crc
 
 
@@ -52,8 +52,10 @@ def run_case(label: str, frame: bytes, count: int, repeat: int) -> dict[str, flo
     fps = frames / t_dec
     gbps = len(stream) / t_dec / 1e9
     crc_gbps = len(stream) / t_crc / 1e9
-    print(f"{label:>14}: {len(frame):6d} B/frame  {fps:12,.0f} frames/s  {gbps:6.3f} GB/s  "
-          f"crc32 alone {crc_gbps:6.3f} GB/s  ratio to crc32 {gbps / crc_gbps:5.1%}")
+    print(
+        f"{label:>14}: {len(frame):6d} B/frame  {fps:12,.0f} frames/s  {gbps:6.3f} GB/s  "
+        f"crc32 alone {crc_gbps:6.3f} GB/s  ratio to crc32 {gbps / crc_gbps:5.1%}"
+    )
     return {"frames_per_s": fps, "gb_per_s": gbps, "crc_gb_per_s": crc_gbps}
 
 
@@ -67,8 +69,10 @@ def main() -> int:
     big = run_case("60 kB frames", large, 2_000, args.repeat)
     ok_small = s["frames_per_s"] >= 300_000
     ok_big = big["gb_per_s"] >= 1.0
-    print(f"target small >= 300,000 frames/s: {'met' if ok_small else 'NOT met'}; "
-          f"target large >= 1 GB/s: {'met' if ok_big else 'NOT met'}")
+    print(
+        f"target small >= 300,000 frames/s: {'met' if ok_small else 'NOT met'}; "
+        f"target large >= 1 GB/s: {'met' if ok_big else 'NOT met'}"
+    )
     return 0
 
 

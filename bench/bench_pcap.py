@@ -25,7 +25,7 @@ from proto_probe.capture.pcap import read_capture
 from proto_probe.protocol.catalog import load_profile
 from proto_probe.wire.frame import encode
 
-ETH = bytes.fromhex("020000000002" "020000000001" "0800")
+ETH = bytes.fromhex("0200000000020200000000010800")
 
 
 def packet(src: int, dst: int, sport: int, dport: int, seq: int, ack: int, flags: int, data: bytes) -> bytes:
@@ -93,8 +93,10 @@ def main() -> int:
                 best = min(best, time.perf_counter() - t0)
             rate = count / best
             verdict = "meets" if rate >= 100_000 else "MISSES"
-            print(f"{path.suffix:8} {count:,} packets ({path.stat().st_size / 1e6:.1f} MB), {records:,} records: "
-                  f"{rate:,.0f} packets/s, {records / best:,.0f} records/s (target >= 100,000 packets/s: {verdict})")
+            print(
+                f"{path.suffix:8} {count:,} packets ({path.stat().st_size / 1e6:.1f} MB), {records:,} records: "
+                f"{rate:,.0f} packets/s, {records / best:,.0f} records/s (target >= 100,000 packets/s: {verdict})"
+            )
     return 0
 
 

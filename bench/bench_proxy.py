@@ -120,8 +120,18 @@ def relay(kind: str, upstream: int, workdir: Path, asyncio_only: bool = False) -
         cmd = ["socat", f"TCP-LISTEN:{port},bind=127.0.0.1,reuseaddr,fork", f"TCP:127.0.0.1:{upstream}"]
         env = None
     else:
-        cmd = [sys.executable, "-m", "proto_probe", "proxy", "--listen", f"127.0.0.1:{port}",
-               "--upstream", f"127.0.0.1:{upstream}", "--record", str(workdir / "bench.mcap")]
+        cmd = [
+            sys.executable,
+            "-m",
+            "proto_probe",
+            "proxy",
+            "--listen",
+            f"127.0.0.1:{port}",
+            "--upstream",
+            f"127.0.0.1:{upstream}",
+            "--record",
+            str(workdir / "bench.mcap"),
+        ]
         env = {**os.environ, "PYTHONPATH": str(SRC), "PROTO_PROBE_UVLOOP": "0" if asyncio_only else "1"}
     with (workdir / f"{kind}.out").open("wb") as out:
         proc = subprocess.Popen(cmd, stdout=out, stderr=subprocess.STDOUT, env=env)
@@ -155,7 +165,7 @@ class RecordedFrames:
             body = pos + 9
             if opcode == 0x04:  # channel: id, schema id, topic
                 channel, _, size = struct.unpack_from("<HHI", data, body)
-                if data[body + 8:body + 8 + size] in (b"/c2s", b"/s2c"):
+                if data[body + 8 : body + 8 + size] in (b"/c2s", b"/s2c"):
                     self._frame_channels.add(channel)
             elif opcode == 0x07:  # message index: channel, entries (16 bytes each)
                 channel, size = struct.unpack_from("<HI", data, body)
@@ -194,7 +204,7 @@ def throughput(port: int, stream: bytes) -> float:
     th.start()
     view = memoryview(stream)
     for i in range(0, len(stream), 1 << 16):
-        sock.sendall(view[i:i + (1 << 16)])
+        sock.sendall(view[i : i + (1 << 16)])
     th.join(120)
     dt = time.perf_counter() - t0
     sock.close()
@@ -292,8 +302,13 @@ class Recorded:
         self.row.recorded[label] = max(self.row.recorded.get(label, 0.0), amount / (seconds + lag))
 
 
-def streamed(ports: dict[str, int], cases: dict[str, tuple[bytes, int]], args: argparse.Namespace,
-             results: dict[str, Figures], recorded: Recorded) -> None:
+def streamed(
+    ports: dict[str, int],
+    cases: dict[str, tuple[bytes, int]],
+    args: argparse.Namespace,
+    results: dict[str, Figures],
+    recorded: Recorded,
+) -> None:
     """The streamed cases, round after round, each round over every path in turn: the paths are
     measured close together in time (this machine's speed drifts), each case's figure is the
     median of its rounds."""
@@ -333,8 +348,10 @@ def verify(path: Path, sent: int) -> str:
         elif isinstance(record.item, DecodeError):
             errors += 1
     ok = frames[Direction.C2S] == frames[Direction.S2C] == sent and errors == 0
-    return (f"recording read back: c2s {frames[Direction.C2S]:,} and s2c {frames[Direction.S2C]:,} frames of "
-            f"{sent:,} sent each way, {errors} decode errors: {'complete' if ok else 'INCOMPLETE'}")
+    return (
+        f"recording read back: c2s {frames[Direction.C2S]:,} and s2c {frames[Direction.S2C]:,} frames of "
+        f"{sent:,} sent each way, {errors} decode errors: {'complete' if ok else 'INCOMPLETE'}"
+    )
 
 
 def traffic() -> dict[str, tuple[bytes, int]]:
@@ -342,21 +359,46 @@ def traffic() -> dict[str, tuple[bytes, int]]:
     over: every payload differs from the ones around it, as in real traffic (one frame repeated
     would flatter the recorder's compression), and a pool is larger than zstd's window."""
     rng = random.Random(2026)
-    small = [encode(0x4803, json.dumps({"robot": 1, "conveyorID": rng.randint(1, 9), "conveyor": {
-        "encoderValue": round(rng.uniform(0, 1e6), 1), "userCoord": rng.randint(0, 9), "encoderDirection": 1,
-        "encoderResolution": round(rng.uniform(0, 1), 4), "maxEncoderValue": 2147483647,
-        "minEncoderValue": -2147483648, "posRecordMode": 0, "speed": round(rng.uniform(0, 500), 2)},
-        "detectSrc": {"type": 1, "DINum": rng.randint(0, 15), "globalVarNum": 0},
-        "pad": "x" * rng.randint(250, 350)}).encode()) for _ in range(4096)]
+    small = [
+        encode(
+            0x4803,
+            json.dumps(
+                {
+                    "robot": 1,
+                    "conveyorID": rng.randint(1, 9),
+                    "conveyor": {
+                        "encoderValue": round(rng.uniform(0, 1e6), 1),
+                        "userCoord": rng.randint(0, 9),
+                        "encoderDirection": 1,
+                        "encoderResolution": round(rng.uniform(0, 1), 4),
+                        "maxEncoderValue": 2147483647,
+                        "minEncoderValue": -2147483648,
+                        "posRecordMode": 0,
+                        "speed": round(rng.uniform(0, 500), 2),
+                    },
+                    "detectSrc": {"type": 1, "DINum": rng.randint(0, 15), "globalVarNum": 0},
+                    "pad": "x" * rng.randint(250, 350),
+                }
+            ).encode(),
+        )
+        for _ in range(4096)
+    ]
 
     def positions() -> bytes:
-        text = json.dumps({"robot": 1, "conveyorID": 1, "posToMove": [
-            [round(rng.uniform(-2000, 2000), 3) for _ in range(7)] for _ in range(1100)]}).encode()
+        text = json.dumps(
+            {
+                "robot": 1,
+                "conveyorID": 1,
+                "posToMove": [[round(rng.uniform(-2000, 2000), 3) for _ in range(7)] for _ in range(1100)],
+            }
+        ).encode()
         return encode(0x4832, text[:60000].rsplit(b"]", 1)[0] + b"]]}")
 
     large = [positions() for _ in range(64)]
-    return {f"{name} frames ({sum(map(len, pool)) // len(pool)} B)": (b"".join(pool), len(pool))
-            for name, pool in (("small", small), ("large", large))}
+    return {
+        f"{name} frames ({sum(map(len, pool)) // len(pool)} B)": (b"".join(pool), len(pool))
+        for name, pool in (("small", small), ("large", large))
+    }
 
 
 def main() -> int:
@@ -396,19 +438,36 @@ def main() -> int:
     return 0
 
 
-def report(results: dict[str, Figures], cases: dict[str, tuple[bytes, int]], args: argparse.Namespace, size: int,
-           summary: str, check: str) -> None:
-    print(f"{'path':8} " + "  ".join(f"{label:>24}" for label in cases)
-          + f"  {f'{args.clients} clients req/s':>18}  {'p50 ms':>8}  {'p99 ms':>8}")
+def report(
+    results: dict[str, Figures],
+    cases: dict[str, tuple[bytes, int]],
+    args: argparse.Namespace,
+    size: int,
+    summary: str,
+    check: str,
+) -> None:
+    print(
+        f"{'path':8} "
+        + "  ".join(f"{label:>24}" for label in cases)
+        + f"  {f'{args.clients} clients req/s':>18}  {'p50 ms':>8}  {'p99 ms':>8}"
+    )
     for kind, row in results.items():
-        print(f"{kind:8} " + "  ".join(f"{row.rates[label]:>19.1f} MB/s" for label in cases)
-              + f"  {row.rates['req/s']:>18,.0f}  {row.p50_ms:8.3f}  {row.p99_ms:8.3f}")
+        print(
+            f"{kind:8} "
+            + "  ".join(f"{row.rates[label]:>19.1f} MB/s" for label in cases)
+            + f"  {row.rates['req/s']:>18,.0f}  {row.p50_ms:8.3f}  {row.p99_ms:8.3f}"
+        )
     proxy, socat, direct = results["proxy"], results["socat"], results["direct"]
-    print(f"{'recorded':8} " + "  ".join(f"{proxy.recorded[label]:>19.1f} MB/s" for label in cases)
-          + f"  {proxy.recorded['req/s']:>18,.0f}   (proxy, counted until the recording on disk had every frame)")
-    print("recording complete on disk after the relay: "
-          + ", ".join(f"{label} +{lag:.2f} s" for label, lag in proxy.lags.items())
-          + f" (flushed every 0.5 s); file {size / 1e6:.1f} MB")
+    print(
+        f"{'recorded':8} "
+        + "  ".join(f"{proxy.recorded[label]:>19.1f} MB/s" for label in cases)
+        + f"  {proxy.recorded['req/s']:>18,.0f}   (proxy, counted until the recording on disk had every frame)"
+    )
+    print(
+        "recording complete on disk after the relay: "
+        + ", ".join(f"{label} +{lag:.2f} s" for label, lag in proxy.lags.items())
+        + f" (flushed every 0.5 s); file {size / 1e6:.1f} MB"
+    )
     print(f"proxy on {event_loop(args.asyncio)}: {summary}")
     print(check)
     for label in [*cases, "req/s"]:
@@ -418,12 +477,16 @@ def report(results: dict[str, Figures], cases: dict[str, tuple[bytes, int]], arg
         verdict = "met" if ratio >= 0.5 else "MISSED"
         name = f"request/reply, {args.clients} clients" if label == "req/s" else label
         rounds = f" (rounds: {', '.join(f'{x:.0%}' for x in per_round)})" if per_round else ""
-        print(f"{name}: proxy/socat {ratio:.0%}{rounds} (target >= 50 %: {verdict}), proxy/direct {p / d:.0%}; "
-              f"recorded/socat {r / s:.0%}")
+        print(
+            f"{name}: proxy/socat {ratio:.0%}{rounds} (target >= 50 %: {verdict}), proxy/direct {p / d:.0%}; "
+            f"recorded/socat {r / s:.0%}"
+        )
     added = proxy.p99_ms - direct.p99_ms
     verdict = "met" if added < 1.0 else "MISSED"
-    print(f"added p99 latency at 1,000 requests/s: proxy {added:.3f} ms (target < 1 ms: {verdict}), "
-          f"socat {socat.p99_ms - direct.p99_ms:.3f} ms")
+    print(
+        f"added p99 latency at 1,000 requests/s: proxy {added:.3f} ms (target < 1 ms: {verdict}), "
+        f"socat {socat.p99_ms - direct.p99_ms:.3f} ms"
+    )
 
 
 if __name__ == "__main__":

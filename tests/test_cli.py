@@ -45,12 +45,15 @@ def test_unknown_profile_is_a_usage_error(cli: CliRunner) -> None:
     assert proc.stderr.count("\n") == 1 and "unknown profile 'rtl-99.99'" in proc.stderr
 
 
-@pytest.mark.parametrize(("args", "expected"), [
-    (("0x4802", '{"robot":1,"conveyorID":1}'), V4802),
-    (("TRACK_CONVEYOR_CONVEYORPARAM_INQUIRE", '{"robot":1,"conveyorID":1}'), V4802),
-    (("4815",), "4e66000048157439fefa"),
-    (("0x3c02", '{"result":true}'), "4e66000f3c027b22726573756c74223a747275657d28881408"),
-])
+@pytest.mark.parametrize(
+    ("args", "expected"),
+    [
+        (("0x4802", '{"robot":1,"conveyorID":1}'), V4802),
+        (("TRACK_CONVEYOR_CONVEYORPARAM_INQUIRE", '{"robot":1,"conveyorID":1}'), V4802),
+        (("4815",), "4e66000048157439fefa"),
+        (("0x3c02", '{"result":true}'), "4e66000f3c027b22726573756c74223a747275657d28881408"),
+    ],
+)
 def test_encode_prints_the_vector(cli: CliRunner, args: tuple[str, ...], expected: str) -> None:
     proc = cli("encode", *args)
     assert proc.returncode == 0, proc.stderr
@@ -66,16 +69,19 @@ def test_encode_from_stdin_keeps_the_newline(cli: CliRunner) -> None:
     assert bytes.fromhex(proc.stdout.strip())[2:4] == b"\x00\x1b"
 
 
-@pytest.mark.parametrize(("args", "needle"), [
-    (("encode", "NOT_A_COMMAND"), "unknown command 'NOT_A_COMMAND'"),
-    (("encode", "0x4802", "{robot: 1}"), "invalid JSON in payload"),
-    (("validate", "0x9999", "{}"), "unknown command '0x9999'"),
-    (("validate", "0x4802", "{oops"), "invalid JSON in payload"),
-    (("decode", "--hex", "4e6g"), "malformed hex: non-hex character 'g'"),
-    (("decode", "--hex", "4e6"), "malformed hex: odd number of hex digits"),
-    (("decode",), "nothing to decode"),
-    (("catalog", "--bogus"), "unrecognized arguments: --bogus"),
-])
+@pytest.mark.parametrize(
+    ("args", "needle"),
+    [
+        (("encode", "NOT_A_COMMAND"), "unknown command 'NOT_A_COMMAND'"),
+        (("encode", "0x4802", "{robot: 1}"), "invalid JSON in payload"),
+        (("validate", "0x9999", "{}"), "unknown command '0x9999'"),
+        (("validate", "0x4802", "{oops"), "invalid JSON in payload"),
+        (("decode", "--hex", "4e6g"), "malformed hex: non-hex character 'g'"),
+        (("decode", "--hex", "4e6"), "malformed hex: odd number of hex digits"),
+        (("decode",), "nothing to decode"),
+        (("catalog", "--bogus"), "unrecognized arguments: --bogus"),
+    ],
+)
 def test_bad_input_is_one_line_and_exit_2(cli: CliRunner, args: tuple[str, ...], needle: str) -> None:
     proc = cli(*args)
     assert proc.returncode == 2, (proc.stdout, proc.stderr)
@@ -122,7 +128,7 @@ def test_validate_lists_a_partial_set_as_warnings_and_exits_0(cli: CliRunner) ->
 def test_decode_hex_text_and_jsonl(cli: CliRunner) -> None:
     text = cli("decode", "--hex", V4802)
     assert text.returncode == 0
-    assert "0x4802 TRACK_CONVEYOR_CONVEYORPARAM_INQUIRE {\"robot\":1,\"conveyorID\":1}" in text.stdout
+    assert '0x4802 TRACK_CONVEYOR_CONVEYORPARAM_INQUIRE {"robot":1,"conveyorID":1}' in text.stdout
     jl = cli("decode", "--hex", "ff " + V4802 + " 4e66", "--format", "jsonl")
     assert jl.returncode == 1  # the input held bytes that form no frame
     rows = [json.loads(line) for line in jl.stdout.splitlines()]

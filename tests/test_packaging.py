@@ -18,8 +18,12 @@ SRC = REPO / "src" / "proto_probe"
 @pytest.fixture(scope="module")
 def wheel(tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("wheel")
-    proc = subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q",
-                           "-w", str(out), str(REPO)], capture_output=True, text=True, timeout=300)
+    proc = subprocess.run(
+        [sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q", "-w", str(out), str(REPO)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     if proc.returncode != 0 and "No module named 'hatchling'" in proc.stderr:
         pytest.fail("hatchling missing: install the dev extra (pip install -e '.[dev]')")
     assert proc.returncode == 0, proc.stderr
@@ -42,8 +46,10 @@ def test_wheel_ships_every_schema_and_profile(wheel: Path) -> None:
 def test_installed_layout_finds_its_data(wheel: Path, tmp_path: Path) -> None:
     """Unpacked away from the checkout, the package loads the catalog from its own _data."""
     zipfile.ZipFile(wheel).extractall(tmp_path)
-    code = ("import proto_probe.protocol.resources as r, proto_probe.protocol.catalog as c;"
-            "p = c.load_profile(); print(r.data_root()); print(len(p.messages))")
+    code = (
+        "import proto_probe.protocol.resources as r, proto_probe.protocol.catalog as c;"
+        "p = c.load_profile(); print(r.data_root()); print(len(p.messages))"
+    )
     env = {**os.environ, "PYTHONPATH": str(tmp_path)}
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr
@@ -53,12 +59,34 @@ def test_installed_layout_finds_its_data(wheel: Path, tmp_path: Path) -> None:
 
 
 # modules of the pure core: no sockets, event loops, clocks, files of captures or test generators
-CORE = ["wire/*.py", "protocol/*.py", "trace/*.py", "check/*.py", "check/kinds/*.py", "capture/flows.py",
-        "capture/reassembly.py", "proxy/feed.py", "certify/expected.py", "certify/gate.py", "certify/plan.py",
-        "certify/strategies.py", "sim/*.py"]
+CORE = [
+    "wire/*.py",
+    "protocol/*.py",
+    "trace/*.py",
+    "check/*.py",
+    "check/kinds/*.py",
+    "capture/flows.py",
+    "capture/reassembly.py",
+    "proxy/feed.py",
+    "certify/expected.py",
+    "certify/gate.py",
+    "certify/plan.py",
+    "certify/strategies.py",
+    "sim/*.py",
+]
 SHELL_FILES = {"check/files.py", "sim/server.py", "protocol/resources.py"}
-FORBIDDEN = {"socket", "asyncio", "selectors", "threading", "time", "mcap", "scapy", "hypothesis", "click",
-             "subprocess"}
+FORBIDDEN = {
+    "socket",
+    "asyncio",
+    "selectors",
+    "threading",
+    "time",
+    "mcap",
+    "scapy",
+    "hypothesis",
+    "click",
+    "subprocess",
+}
 
 
 def allowed(path: Path) -> set[str]:
@@ -88,8 +116,20 @@ def test_core_is_pure() -> None:
 
 
 def test_core_never_imports_the_shells() -> None:
-    shells = {"cli", "commands", "proxy", "client", "recording", "pcap", "sources", "certify", "replay",
-              "pytest_plugin", "report", "server"}
+    shells = {
+        "cli",
+        "commands",
+        "proxy",
+        "client",
+        "recording",
+        "pcap",
+        "sources",
+        "certify",
+        "replay",
+        "pytest_plugin",
+        "report",
+        "server",
+    }
     bad = {}
     for path in core_files():
         tree = ast.parse(path.read_text(encoding="utf-8"))

@@ -16,8 +16,9 @@ pytest_plugins = ["pytester"]
 
 #: the plugin comes in through its pytest11 entry point once proto-probe is installed with it;
 #: a checkout not installed that way loads it by name
-PLUGIN = [] if any(e.name == "proto_probe" for e in entry_points(group="pytest11")) \
-    else ["-p", "proto_probe.pytest_plugin"]
+PLUGIN = (
+    [] if any(e.name == "proto_probe" for e in entry_points(group="pytest11")) else ["-p", "proto_probe.pytest_plugin"]
+)
 QUICK = ["--proto-probe-examples", "3", "--proto-probe-idle", "0.2", "--proto-probe-seed", "1"]
 
 
@@ -33,11 +34,25 @@ def test_without_a_target_the_plugin_does_nothing(pytester: pytest.Pytester) -> 
 def test_a_clean_controller_passes_every_item(pytester: pytest.Pytester, tmp_path: Path) -> None:
     junit = tmp_path / "junit.xml"
     with running_sim() as sim:
-        result = pytester.runpytest(*PLUGIN, *QUICK, "--proto-probe-target", sim.address,
-                                    "--proto-probe-record", str(tmp_path / "s.mcap"), f"--junitxml={junit}", "-v")
+        result = pytester.runpytest(
+            *PLUGIN,
+            *QUICK,
+            "--proto-probe-target",
+            sim.address,
+            "--proto-probe-record",
+            str(tmp_path / "s.mcap"),
+            f"--junitxml={junit}",
+            "-v",
+        )
     result.assert_outcomes(passed=10 + 2 + 11 - 1, skipped=1)  # move-to-taught needs --allow-motion
-    result.stdout.fnmatch_lines(["*proto-probe: certifying 127.0.0.1:*", "*scenario?sweep? PASSED*",
-                                 "*scenario?move-to-taught? SKIPPED*", "*rules?PAIR? PASSED*"])
+    result.stdout.fnmatch_lines(
+        [
+            "*proto-probe: certifying 127.0.0.1:*",
+            "*scenario?sweep? PASSED*",
+            "*scenario?move-to-taught? SKIPPED*",
+            "*rules?PAIR? PASSED*",
+        ]
+    )
     cases = {c.get("name"): c for c in ET.parse(junit).getroot().iter("testcase")}
     assert {"scenario[sweep]", "exploration", "robustness", "rules[STATE]", "rules[MODEL]"} <= set(cases)
     assert (tmp_path / "s.mcap").stat().st_size > 1000
@@ -46,8 +61,15 @@ def test_a_clean_controller_passes_every_item(pytester: pytest.Pytester, tmp_pat
 def test_failures_show_the_findings_and_their_evidence(pytester: pytest.Pytester, tmp_path: Path) -> None:
     junit = tmp_path / "junit.xml"
     with running_sim(faults=["set-not-persisted"]) as sim:
-        result = pytester.runpytest(*PLUGIN, *QUICK, "--proto-probe-target", sim.address,
-                                    "--proto-probe-record", str(tmp_path / "f.mcap"), f"--junitxml={junit}")
+        result = pytester.runpytest(
+            *PLUGIN,
+            *QUICK,
+            "--proto-probe-target",
+            sim.address,
+            "--proto-probe-record",
+            str(tmp_path / "f.mcap"),
+            f"--junitxml={junit}",
+        )
     assert result.ret == 1
     outcomes = result.parseoutcomes()
     assert outcomes["failed"] >= 2  # the wait-point scenario and the STATE rule group at least

@@ -27,9 +27,11 @@ class _Parser(argparse.ArgumentParser):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog="proto-probe",
-                     description="Conformance test harness and recorder for the NRC conveyor-tracking "
-                                 "protocol (command words 0x4801-0x483F).")
+    parser = _Parser(
+        prog="proto-probe",
+        description="Conformance test harness and recorder for the NRC conveyor-tracking "
+        "protocol (command words 0x4801-0x483F).",
+    )
     parser.add_argument("--version", action="version", version=f"proto-probe {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     for name in COMMANDS:
@@ -67,8 +69,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     except Exception as exc:  # a bug of ours: one line, the traceback only on request
         if os.environ.get("PROTO_PROBE_DEBUG"):
             raise
-        print(f"proto-probe {args.command}: internal error: {type(exc).__name__}: {exc} "
-              "(set PROTO_PROBE_DEBUG=1 for the traceback)", file=sys.stderr)
+        print(
+            f"proto-probe {args.command}: internal error: {type(exc).__name__}: {exc} "
+            "(set PROTO_PROBE_DEBUG=1 for the traceback)",
+            file=sys.stderr,
+        )
         return EXIT_USAGE
 
 

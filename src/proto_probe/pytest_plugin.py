@@ -22,29 +22,48 @@ from .check.findings import Finding
 from .errors import UsageError
 
 _RUN = pytest.StashKey["_Run"]()
-GROUP_ORDER = ("FRAME", "REQUEST", "REPLY", "PAIR", "WF", "STATE", "HEARTBEAT", "CONN", "MODEL", "ROBUST",
-               "SCENARIO")
+GROUP_ORDER = ("FRAME", "REQUEST", "REPLY", "PAIR", "WF", "STATE", "HEARTBEAT", "CONN", "MODEL", "ROBUST", "SCENARIO")
 
 
 def pytest_addoption(parser: pytest.Parser) -> None:
     group = parser.getgroup("proto-probe", "certify a controller (proto-probe certify as test items)")
-    group.addoption("--proto-probe-target", metavar="HOST:PORT", default=None,
-                    help="certify the controller at HOST:PORT (nothing happens without this option)")
+    group.addoption(
+        "--proto-probe-target",
+        metavar="HOST:PORT",
+        default=None,
+        help="certify the controller at HOST:PORT (nothing happens without this option)",
+    )
     group.addoption("--proto-probe-profile", metavar="P", default=None, help="firmware profile (default rtl-22.07)")
     group.addoption("--proto-probe-seed", metavar="N", type=int, default=None, help="exploration seed")
     group.addoption("--proto-probe-examples", metavar="N", type=int, default=None, help="exploration examples")
-    group.addoption("--proto-probe-conveyor", metavar="ID", type=int, action="append", default=None,
-                    help="a conveyor id certify may touch (repeatable; default 8 and 9)")
+    group.addoption(
+        "--proto-probe-conveyor",
+        metavar="ID",
+        type=int,
+        action="append",
+        default=None,
+        help="a conveyor id certify may touch (repeatable; default 8 and 9)",
+    )
     group.addoption("--proto-probe-robot", metavar="N", type=int, default=1, help="the robot certify may touch")
-    group.addoption("--proto-probe-allow-motion", action="store_true", default=False,
-                    help="also send the commands that move the robot")
+    group.addoption(
+        "--proto-probe-allow-motion",
+        action="store_true",
+        default=False,
+        help="also send the commands that move the robot",
+    )
     group.addoption("--proto-probe-strict", action="store_true", default=False, help="warnings fail too")
     group.addoption("--proto-probe-record", metavar="F.mcap", default=None, help="the recording of the session")
     group.addoption("--proto-probe-timeout", metavar="S", type=float, default=None, help="per-request timeout")
-    group.addoption("--proto-probe-idle", metavar="S", type=float, default=None,
-                    help="the keep-alive scenario's idle period")
-    group.addoption("--proto-probe-max-time", metavar="S", type=float, default=None,
-                    help="the certification's time budget (default certify's; 0: no limit)")
+    group.addoption(
+        "--proto-probe-idle", metavar="S", type=float, default=None, help="the keep-alive scenario's idle period"
+    )
+    group.addoption(
+        "--proto-probe-max-time",
+        metavar="S",
+        type=float,
+        default=None,
+        help="the certification's time budget (default certify's; 0: no limit)",
+    )
 
 
 def pytest_report_header(config: pytest.Config) -> list[str]:
@@ -80,12 +99,19 @@ class _Run:
         try:
             profile = load_profile(o("proto_probe_profile") or DEFAULT_PROFILE)
             self.options = CertifyOptions(
-                target=parse_target(o("proto_probe_target")), profile=profile.name, seed=o("proto_probe_seed"),
-                examples=o("proto_probe_examples") or DEFAULT_EXAMPLES, robot=o("proto_probe_robot"),
-                conveyors=tuple(o("proto_probe_conveyor") or (8, 9)), allow_motion=o("proto_probe_allow_motion"),
-                strict=o("proto_probe_strict"), timeout=o("proto_probe_timeout"), idle=o("proto_probe_idle"),
+                target=parse_target(o("proto_probe_target")),
+                profile=profile.name,
+                seed=o("proto_probe_seed"),
+                examples=o("proto_probe_examples") or DEFAULT_EXAMPLES,
+                robot=o("proto_probe_robot"),
+                conveyors=tuple(o("proto_probe_conveyor") or (8, 9)),
+                allow_motion=o("proto_probe_allow_motion"),
+                strict=o("proto_probe_strict"),
+                timeout=o("proto_probe_timeout"),
+                idle=o("proto_probe_idle"),
                 record=Path(o("proto_probe_record")) if o("proto_probe_record") else None,
-                max_time=_max_time(o("proto_probe_max_time"), DEFAULT_MAX_TIME))
+                max_time=_max_time(o("proto_probe_max_time"), DEFAULT_MAX_TIME),
+            )
         except UsageError as exc:
             raise pytest.UsageError(f"proto-probe: {exc}") from None
         self.plan = load_plan(profile)

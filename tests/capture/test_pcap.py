@@ -40,8 +40,13 @@ def summary(recs: list[Record]) -> list[tuple[int, str | None, str]]:
     out = []
     for r in recs:
         item = r.item
-        what = (f"{item.command:#06x}" if isinstance(item, Frame)
-                else f"!{item.kind}" if isinstance(item, ConnEvent) else f"?{item.kind}")
+        what = (
+            f"{item.command:#06x}"
+            if isinstance(item, Frame)
+            else f"!{item.kind}"
+            if isinstance(item, ConnEvent)
+            else f"?{item.kind}"
+        )
         out.append((r.conn, None if r.dir is None else str(r.dir), what))
     return out
 
@@ -58,9 +63,17 @@ def request_reply_session(**kw: object) -> Session:
     return s
 
 
-EXPECTED = [(1, None, "!open"), (1, "c2s", "0x4802"), (1, "s2c", "0x4803"), (1, "c2s", "0x7266"),
-            (1, "c2s", "0x4815"), (1, "s2c", "0x7267"), (1, "c2s", "!half_close"), (1, "s2c", "!half_close"),
-            (1, None, "!close")]
+EXPECTED = [
+    (1, None, "!open"),
+    (1, "c2s", "0x4802"),
+    (1, "s2c", "0x4803"),
+    (1, "c2s", "0x7266"),
+    (1, "c2s", "0x4815"),
+    (1, "s2c", "0x7267"),
+    (1, "c2s", "!half_close"),
+    (1, "s2c", "!half_close"),
+    (1, None, "!close"),
+]
 
 
 @pytest.mark.parametrize("pcapng", [False, True], ids=["pcap", "pcapng"])
@@ -72,24 +85,40 @@ def test_every_link_type_and_ip_version(tmp_path: Path, link: str, ipv6: bool, p
     recs = records(write(tmp_path / "x.pcap", s.packets, link, pcapng=pcapng))
     assert summary(recs) == EXPECTED
     assert [r.seq for r in recs] == list(range(len(recs)))
-    assert recs[0].item == ConnEvent("open", "[fd00::1]:40000 -> [fd00::2]:6001" if ipv6
-                                     else "10.0.0.1:40000 -> 10.0.0.2:6001")
+    assert recs[0].item == ConnEvent(
+        "open", "[fd00::1]:40000 -> [fd00::2]:6001" if ipv6 else "10.0.0.1:40000 -> 10.0.0.2:6001"
+    )
     assert recs[1].item == Frame(0x4802, REQ[6:-4]) and recs[1].t == pytest.approx(T0 + 0.004, abs=1e-6)
     assert [r.t for r in recs] == sorted(r.t for r in recs)
 
 
 def test_decode_jsonl_field_by_field(tmp_path: Path, cli: CliRunner) -> None:
-    path = write(tmp_path / "session.pcapng", request_reply_session(server=("10.0.0.2", 23456)).packets,
-                 pcapng=True)
+    path = write(tmp_path / "session.pcapng", request_reply_session(server=("10.0.0.2", 23456)).packets, pcapng=True)
     proc = cli("decode", str(path), "--format", "jsonl")
     assert proc.returncode == 0, proc.stderr
     rows = [json.loads(line) for line in proc.stdout.splitlines()]
-    assert rows[0] == {"t": pytest.approx(T0 + 0.001), "conn": 1, "dir": None, "command": None, "name": None,
-                       "payload": None, "error": None, "event": "open",
-                       "detail": "10.0.0.1:40000 -> 10.0.0.2:23456", "seq": 0}
-    assert rows[1] == {"t": pytest.approx(T0 + 0.004), "conn": 1, "dir": "c2s", "command": "0x4802",
-                       "name": "TRACK_CONVEYOR_CONVEYORPARAM_INQUIRE", "payload": {"robot": 1, "conveyorID": 1},
-                       "error": None, "seq": 1}
+    assert rows[0] == {
+        "t": pytest.approx(T0 + 0.001),
+        "conn": 1,
+        "dir": None,
+        "command": None,
+        "name": None,
+        "payload": None,
+        "error": None,
+        "event": "open",
+        "detail": "10.0.0.1:40000 -> 10.0.0.2:23456",
+        "seq": 0,
+    }
+    assert rows[1] == {
+        "t": pytest.approx(T0 + 0.004),
+        "conn": 1,
+        "dir": "c2s",
+        "command": "0x4802",
+        "name": "TRACK_CONVEYOR_CONVEYORPARAM_INQUIRE",
+        "payload": {"robot": 1, "conveyorID": 1},
+        "error": None,
+        "seq": 1,
+    }
     assert rows[2]["payload"] == {"robot": 1, "conveyorID": 1, "conveyor": {"encoderValue": 72361.0}}
     assert rows[4]["command"] == "0x4815" and rows[4]["payload"] is None and rows[4]["error"] is None
     assert [r["seq"] for r in rows] == list(range(len(rows)))
@@ -104,22 +133,33 @@ def test_decode_jsonl_field_by_field(tmp_path: Path, cli: CliRunner) -> None:
 @pytest.mark.skipif(shutil.which("tshark") is None, reason="tshark not installed")
 def test_tshark_reads_our_captures_as_valid_tcp(tmp_path: Path) -> None:
     for name, pcapng, link in (("a.pcap", False, "sll2"), ("b.pcapng", True, "ethernet")):
-        path = write(tmp_path / name, request_reply_session(client=("fd00::1", 40000),
-                                                            server=("fd00::2", 6001)).packets, link,
-                     pcapng=pcapng)
-        proc = subprocess.run(["tshark", "-r", str(path), "-Y", "tcp.len > 0", "-T", "fields",
-                               "-e", "tcp.srcport", "-e", "tcp.payload"], capture_output=True, text=True,
-                              timeout=60)
+        path = write(
+            tmp_path / name,
+            request_reply_session(client=("fd00::1", 40000), server=("fd00::2", 6001)).packets,
+            link,
+            pcapng=pcapng,
+        )
+        proc = subprocess.run(
+            ["tshark", "-r", str(path), "-Y", "tcp.len > 0", "-T", "fields", "-e", "tcp.srcport", "-e", "tcp.payload"],
+            capture_output=True,
+            text=True,
+            timeout=60,
+        )
         assert proc.returncode == 0, proc.stderr
         rows = [line.split("\t") for line in proc.stdout.splitlines()]
-        assert rows == [["40000", REQ.hex()], ["6001", REP.hex()], ["40000", (HB + CANCEL).hex()],
-                        ["6001", HB_REPLY[:5].hex()], ["6001", HB_REPLY[5:].hex()]]
+        assert rows == [
+            ["40000", REQ.hex()],
+            ["6001", REP.hex()],
+            ["40000", (HB + CANCEL).hex()],
+            ["6001", HB_REPLY[:5].hex()],
+            ["6001", HB_REPLY[5:].hex()],
+        ]
 
 
 def test_out_of_order_and_retransmitted_segments(tmp_path: Path) -> None:
     s = Session().handshake()
     data = REQ + HB + CANCEL
-    pieces = [s.send(s.c, data[i:i + 7]) for i in range(0, len(data), 7)]
+    pieces = [s.send(s.c, data[i : i + 7]) for i in range(0, len(data), 7)]
     n = len(s.packets) - len(pieces)
     reordered = s.packets[:n] + pieces[::-1] + [pieces[2], pieces[0]]  # reversed, then two retransmissions
     recs = records(write(tmp_path / "x.pcap", reordered))
@@ -134,8 +174,14 @@ def test_a_lost_segment_is_a_gap_and_decoding_resumes_at_the_next_sync(tmp_path:
     s.ack(s.s)  # the controller acknowledges everything: the loss is the capture's
     s.send(s.c, REQ)
     recs = records(write(tmp_path / "x.pcap", s.packets))
-    assert summary(recs) == [(1, None, "!open"), (1, "c2s", "0x4802"), (1, "c2s", "!gap"),
-                             (1, "c2s", "?garbage"), (1, "c2s", "0x4815"), (1, "c2s", "0x4802")]
+    assert summary(recs) == [
+        (1, None, "!open"),
+        (1, "c2s", "0x4802"),
+        (1, "c2s", "!gap"),
+        (1, "c2s", "?garbage"),
+        (1, "c2s", "0x4815"),
+        (1, "c2s", "0x4802"),
+    ]
     gap, garbage, cancel = recs[2].item, recs[3].item, recs[4].item
     assert gap == ConnEvent("gap", "", 10)
     assert isinstance(garbage, GarbageSkipped) and garbage.raw == HB[10:]
@@ -151,21 +197,32 @@ def test_capture_starting_mid_stream_on_an_unknown_port(tmp_path: Path) -> None:
     s.send(s.s, REP)
     s.send(s.c, REQ)
     recs = records(write(tmp_path / "x.pcap", s.packets))
-    assert summary(recs) == [(1, None, "!open"), (1, "s2c", "!gap"), (1, "s2c", "?garbage"), (1, "s2c", "0x4803"),
-                             (1, "c2s", "!gap"), (1, "c2s", "0x4802")]
-    assert recs[0].item.detail == ("10.0.0.1:40000 -> 10.0.0.2:50000 (no handshake captured: controller side "
-                                   "chosen by reply 0x4803)")
+    assert summary(recs) == [
+        (1, None, "!open"),
+        (1, "s2c", "!gap"),
+        (1, "s2c", "?garbage"),
+        (1, "s2c", "0x4803"),
+        (1, "c2s", "!gap"),
+        (1, "c2s", "0x4802"),
+    ]
+    assert recs[0].item.detail == (
+        "10.0.0.1:40000 -> 10.0.0.2:50000 (no handshake captured: controller side chosen by reply 0x4803)"
+    )
     assert recs[1].item == ConnEvent("gap", "capture starts mid-stream", 0)
 
 
-@pytest.mark.parametrize(("client", "server", "first", "rule"), [
-    (("10.0.0.1", 6001), ("10.0.0.2", 40000), "c2s", "port 6001"),  # the port beats the framing
-    (("10.0.0.1", 40000), ("10.0.0.2", 50000), "c2s", "request 0x4802"),
-    (("10.0.0.1", 40000), ("10.0.0.2", 50000), "s2c", "reply 0x4803"),
-    (("10.0.0.1", 50000), ("10.0.0.2", 40000), "unknown", "lower port"),
-])
-def test_orientation_without_handshake(tmp_path: Path, client: tuple[str, int], server: tuple[str, int],
-                                       first: str, rule: str) -> None:
+@pytest.mark.parametrize(
+    ("client", "server", "first", "rule"),
+    [
+        (("10.0.0.1", 6001), ("10.0.0.2", 40000), "c2s", "port 6001"),  # the port beats the framing
+        (("10.0.0.1", 40000), ("10.0.0.2", 50000), "c2s", "request 0x4802"),
+        (("10.0.0.1", 40000), ("10.0.0.2", 50000), "s2c", "reply 0x4803"),
+        (("10.0.0.1", 50000), ("10.0.0.2", 40000), "unknown", "lower port"),
+    ],
+)
+def test_orientation_without_handshake(
+    tmp_path: Path, client: tuple[str, int], server: tuple[str, int], first: str, rule: str
+) -> None:
     s = Session(client=client, server=server)
     frame = {"c2s": REQ, "s2c": REP, "unknown": encode(0x1234, b"{}")}[first]
     s.send(s.s if first == "s2c" else s.c, frame)
@@ -186,8 +243,7 @@ def test_sequence_numbers_wrapping_around(tmp_path: Path) -> None:
     assert [w for _, _, w in summary(recs)] == ["!open"] + ["0x4802", "0x4803"] * 3
 
 
-def test_streams_that_are_not_ours_are_skipped_with_a_note(tmp_path: Path,
-                                                          caplog: pytest.LogCaptureFixture) -> None:
+def test_streams_that_are_not_ours_are_skipped_with_a_note(tmp_path: Path, caplog: pytest.LogCaptureFixture) -> None:
     cap = Capture()
     web = cap.session(client=("10.0.0.1", 41000), server=("10.0.0.3", 80)).handshake()
     ours = cap.session(client=("10.0.0.1", 42000), server=("10.0.0.2", 9999), t=T0 + 0.0005).handshake()
@@ -208,8 +264,7 @@ def test_streams_that_are_not_ours_are_skipped_with_a_note(tmp_path: Path,
 def test_connections_numbered_by_first_appearance_and_records_in_time_order(tmp_path: Path) -> None:
     cap = Capture()
     first = cap.session(client=("10.0.0.1", 41000), server=("10.0.0.2", 7777), step=0.01).handshake()
-    second = cap.session(client=("10.0.0.1", 42000), server=("10.0.0.2", 7777), t=T0 + 0.001,
-                         step=0.01).handshake()
+    second = cap.session(client=("10.0.0.1", 42000), server=("10.0.0.2", 7777), t=T0 + 0.001, step=0.01).handshake()
     second.send(second.c, REQ)  # the second connection shows a frame first ...
     first.send(first.c, b"\x00" * 5 + HB)  # ... the first only after some garbage
     first.send(first.s, HB_REPLY)
@@ -219,9 +274,18 @@ def test_connections_numbered_by_first_appearance_and_records_in_time_order(tmp_
     assert [r.t for r in recs] == sorted(r.t for r in recs)
     assert [r.conn for r in recs if isinstance(r.item, ConnEvent) and r.item.kind == "open"] == [1, 2]
     assert recs[0].item.detail.startswith("10.0.0.1:41000")
-    assert sorted(summary(recs), key=str) == sorted([
-        (1, None, "!open"), (2, None, "!open"), (2, "c2s", "0x4802"), (1, "c2s", "?garbage"),
-        (1, "c2s", "0x7266"), (1, "s2c", "0x7267"), (2, "s2c", "0x4803")], key=str)
+    assert sorted(summary(recs), key=str) == sorted(
+        [
+            (1, None, "!open"),
+            (2, None, "!open"),
+            (2, "c2s", "0x4802"),
+            (1, "c2s", "?garbage"),
+            (1, "c2s", "0x7266"),
+            (1, "s2c", "0x7267"),
+            (2, "s2c", "0x4803"),
+        ],
+        key=str,
+    )
 
 
 def test_bad_crc_and_reset(tmp_path: Path, cli: CliRunner) -> None:
@@ -259,10 +323,13 @@ def test_a_cut_off_capture_decodes_up_to_the_cut(tmp_path: Path, caplog: pytest.
     assert any("cut off" in r.getMessage() for r in caplog.records)
 
 
-@pytest.mark.parametrize(("content", "needle"), [
-    (b"", "it is empty"),
-    (b"hello world, not a capture", "not an MCAP recording, pcap or pcapng capture (it starts with 68 65"),
-])
+@pytest.mark.parametrize(
+    ("content", "needle"),
+    [
+        (b"", "it is empty"),
+        (b"hello world, not a capture", "not an MCAP recording, pcap or pcapng capture (it starts with 68 65"),
+    ],
+)
 def test_unknown_files_are_usage_errors(tmp_path: Path, cli: CliRunner, content: bytes, needle: str) -> None:
     path = tmp_path / "x.pcap"
     path.write_bytes(content)
@@ -283,7 +350,6 @@ def test_direction_enum_values() -> None:
 # -- robustness: whatever a capture holds, decoding goes on ----------------------------------
 
 
-
 @given(st.sampled_from(sorted(SUPPORTED_LINKTYPES)), st.binary(max_size=120))
 def test_header_parsing_never_raises(linktype: int, data: bytes) -> None:
     seg = tcp_segment(linktype, data, Stats())
@@ -291,17 +357,24 @@ def test_header_parsing_never_raises(linktype: int, data: bytes) -> None:
 
 
 ENDPOINTS = [(b"\x0a\x00\x00\x01", 40000), (b"\x0a\x00\x00\x02", 6001), (b"\x0a\x00\x00\x03", 50000)]
-segments = st.lists(st.tuples(st.sampled_from(ENDPOINTS), st.sampled_from(ENDPOINTS),
-                              st.integers(0, 3000) | st.integers(0, 0xFFFFFFFF), st.integers(0, 0xFFFFFFFF),
-                              st.sampled_from([0x02, 0x12, 0x10, 0x18, 0x11, 0x04, 0x14, 0x19]),
-                              st.sampled_from([b"", REQ, REP[:7], REP[7:], b"\xff" * 9, HB + CANCEL])),
-                    max_size=40)
+segments = st.lists(
+    st.tuples(
+        st.sampled_from(ENDPOINTS),
+        st.sampled_from(ENDPOINTS),
+        st.integers(0, 3000) | st.integers(0, 0xFFFFFFFF),
+        st.integers(0, 0xFFFFFFFF),
+        st.sampled_from([0x02, 0x12, 0x10, 0x18, 0x11, 0x04, 0x14, 0x19]),
+        st.sampled_from([b"", REQ, REP[:7], REP[7:], b"\xff" * 9, HB + CANCEL]),
+    ),
+    max_size=40,
+)
 
 
 @settings(max_examples=200)
 @given(segments)
-def test_flows_take_any_segment_sequence(segs: list[tuple[tuple[bytes, int], tuple[bytes, int], int, int, int,
-                                                            bytes]]) -> None:
+def test_flows_take_any_segment_sequence(
+    segs: list[tuple[tuple[bytes, int], tuple[bytes, int], int, int, int, bytes]],
+) -> None:
     flows = CaptureFlows(PROFILE, max_hold=0.5)
     out: list[Record] = []
     for i, (src, dst, seq, ack, flags, payload) in enumerate(segs):
@@ -356,7 +429,7 @@ def test_decode_several_files_of_both_kinds(tmp_path: Path, cli: CliRunner) -> N
     assert proc.returncode == 0, proc.stderr
     rows = [json.loads(line) for line in proc.stdout.splitlines()]
     assert len(rows) == 2 * len(EXPECTED)
-    assert rows[:len(EXPECTED)] == rows[len(EXPECTED):]  # the recording of a capture decodes as the capture
+    assert rows[: len(EXPECTED)] == rows[len(EXPECTED) :]  # the recording of a capture decodes as the capture
     bad = tmp_path / "c.txt"
     bad.write_text("not a capture")
     proc = cli("decode", str(pcap), str(bad))

@@ -45,25 +45,38 @@ def test_in_order_stream_with_syn_and_fin() -> None:
 
 def test_out_of_order_segments_are_delivered_in_order_at_the_time_the_hole_fills() -> None:
     r = Reassembler()
-    pieces = feed(r, [(0, b"", SYN), (100, STREAM[100:200], ACK), (200, STREAM[200:250], ACK),
-                      (0, STREAM[:100], ACK)])
+    pieces = feed(r, [(0, b"", SYN), (100, STREAM[100:200], ACK), (200, STREAM[200:250], ACK), (0, STREAM[:100], ACK)])
     assert [type(p) for p in pieces] == [Data]
     assert pieces[0] == Data(0, STREAM[:250], 3.0)
 
 
 def test_retransmissions_and_overlaps_never_replace_delivered_bytes() -> None:
     r = Reassembler()
-    pieces = feed(r, [(0, b"", SYN), (0, STREAM[:100], ACK), (0, STREAM[:100], ACK),  # plain retransmission
-                      (50, b"X" * 100, ACK)])  # overlaps delivered bytes: only the 50 new ones count
+    pieces = feed(
+        r,
+        [
+            (0, b"", SYN),
+            (0, STREAM[:100], ACK),
+            (0, STREAM[:100], ACK),  # plain retransmission
+            (50, b"X" * 100, ACK),
+        ],
+    )  # overlaps delivered bytes: only the 50 new ones count
     assert layout(pieces)[0] == STREAM[:100] + b"X" * 50
     assert r.retransmitted == 150
 
 
 def test_overlapping_copies_behind_a_hole() -> None:
     r = Reassembler()
-    pieces = feed(r, [(0, b"", SYN), (20, b"Y" * 10, ACK), (20, b"y" * 10, ACK),  # same place: first wins
-                      (10, b"Z" * 15, ACK),  # starts earlier: wins over the Y bytes it overlaps
-                      (0, STREAM[:10], ACK)])
+    pieces = feed(
+        r,
+        [
+            (0, b"", SYN),
+            (20, b"Y" * 10, ACK),
+            (20, b"y" * 10, ACK),  # same place: first wins
+            (10, b"Z" * 15, ACK),  # starts earlier: wins over the Y bytes it overlaps
+            (0, STREAM[:10], ACK),
+        ],
+    )
     assert layout(pieces) == (STREAM[:10] + b"Z" * 15 + b"Y" * 5, [], [])
 
 
@@ -133,7 +146,7 @@ def test_capture_starting_mid_stream() -> None:
 def test_sequence_numbers_wrap_around() -> None:
     isn = 0xFFFFFF00
     r = Reassembler()
-    segs = [(0, b"", SYN)] + [(off, STREAM[off:off + 64], ACK) for off in range(0, 1024, 64)]
+    segs = [(0, b"", SYN)] + [(off, STREAM[off : off + 64], ACK) for off in range(0, 1024, 64)]
     segs[3], segs[5] = segs[5], segs[3]  # and out of order across the wrap
     pieces = feed(r, segs, isn=isn)
     assert layout(pieces)[0] == STREAM

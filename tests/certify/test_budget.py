@@ -54,6 +54,7 @@ def errors(report: Any) -> list[str]:
 
 # -- the budget itself ------------------------------------------------------------------------------
 
+
 def test_budget_arithmetic() -> None:
     now = [100.0]
     budget = Budget(30.0, lambda: now[0])
@@ -73,6 +74,7 @@ def test_budget_arithmetic() -> None:
 
 
 # -- each phase stops between units of work -----------------------------------------------------------
+
 
 def test_exploration_stops_between_steps_and_the_report_says_how_far_it_got(tmp_path: Path) -> None:
     cert, report, events = run_until(tmp_path, "exploration: example 10 ", phases=("exploration", "robustness"))
@@ -117,9 +119,22 @@ def test_the_default_budget_does_not_cut_the_built_in_sims_run(tmp_path: Path) -
 
 # -- the command line -------------------------------------------------------------------------------
 
+
 def test_progress_shows_an_estimate_and_bad_budgets_are_usage_errors(cli: CliRunner, tmp_path: Path) -> None:
-    proc = cli("certify", "--seed", "1", "--phases", "exploration", "--examples", "20", "--max-time", "0",
-               "--record", str(tmp_path / "r.mcap"), timeout=240)
+    proc = cli(
+        "certify",
+        "--seed",
+        "1",
+        "--phases",
+        "exploration",
+        "--examples",
+        "20",
+        "--max-time",
+        "0",
+        "--record",
+        str(tmp_path / "r.mcap"),
+        timeout=240,
+    )
     assert proc.returncode == 0, proc.stderr
     assert "[exploration] exploration: example 10 of 20, " in proc.stderr and " s left (" in proc.stderr
     bad = cli("certify", "--max-time", "-1")
@@ -127,6 +142,7 @@ def test_progress_shows_an_estimate_and_bad_budgets_are_usage_errors(cli: CliRun
 
 
 # -- a slow controller -------------------------------------------------------------------------------
+
 
 @pytest.mark.slow
 def test_the_default_run_against_a_controller_300_ms_late_ends_within_the_budget(tmp_path: Path) -> None:
@@ -136,8 +152,10 @@ def test_the_default_run_against_a_controller_300_ms_late_ends_within_the_budget
         with Certification(options) as cert:
             report = cert.run()
         took = time.monotonic() - started
-    print(f"default run against a 300 ms-late sim: {took:.0f} s; {report.extra['phases']}; "
-          f"exploration {report.extra['exploration']}")
+    print(
+        f"default run against a 300 ms-late sim: {took:.0f} s; {report.extra['phases']}; "
+        f"exploration {report.extra['exploration']}"
+    )
     assert took <= DEFAULT_MAX_TIME + 10 < 300
     assert errors(report) == [] and report.verdict == "pass"
     phases = report.extra["phases"]

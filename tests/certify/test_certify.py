@@ -49,6 +49,7 @@ def run_against(tmp: Path, name: str, faults: tuple[str, ...], *args: str) -> tu
 
 # -- the clean sim ----------------------------------------------------------------------------------
 
+
 def test_the_default_run_passes_the_built_in_sim(tmp_path: Path) -> None:
     report, junit, md = tmp_path / "r.json", tmp_path / "r.xml", tmp_path / "r.md"
     work = tmp_path / "work"
@@ -62,11 +63,17 @@ def test_the_default_run_passes_the_built_in_sim(tmp_path: Path) -> None:
     assert "seed 7" in proc.stderr.splitlines()[0]  # printed at the start
     doc = json.loads(report.read_text())
     assert [f for f in doc["findings"] if f["severity"] == "error"] == []
-    assert (doc["tool"], doc["command"], doc["profile"], doc["seed"], doc["verdict"]) == \
-        ("proto-probe", "certify", "rtl-22.07", 7, "pass")
+    assert (doc["tool"], doc["command"], doc["profile"], doc["seed"], doc["verdict"]) == (
+        "proto-probe",
+        "certify",
+        "rtl-22.07",
+        7,
+        "pass",
+    )
     assert doc["builtin_sim"] is True and doc["target"].startswith("127.0.0.1:")
     assert {p: v["status"] for p, v in doc["phases"].items()} == dict.fromkeys(
-        ("scenarios", "exploration", "robustness"), "done")
+        ("scenarios", "exploration", "robustness"), "done"
+    )
     assert doc["budget"]["cut"] == {} and doc["exploration"]["examples"] >= 100  # the time budget cuts nothing
     sent = {k for k, v in doc["coverage"]["commands"].items() if v.get("sent")}
     requests = {m.hex for m in PROFILE if m.kind == "request" and not m.moves_robot}
@@ -78,8 +85,21 @@ def test_the_default_run_passes_the_built_in_sim(tmp_path: Path) -> None:
     suite = ET.parse(junit).getroot()
     assert suite.tag == "testsuites" and int(suite.get("failures", "-1")) == 0
     assert {c.get("name") for c in suite.iter("testcase")} >= {"REPLY-SCHEMA", "MODEL-COPY", "ROBUST-STATE"}
-    assert certify_proc("--seed", "7", "--phases", "scenarios", "--scenario", "sweep",
-                        "--record", str(tmp_path / "m.mcap"), "--report", str(md)).returncode == 0
+    assert (
+        certify_proc(
+            "--seed",
+            "7",
+            "--phases",
+            "scenarios",
+            "--scenario",
+            "sweep",
+            "--record",
+            str(tmp_path / "m.mcap"),
+            "--report",
+            str(md),
+        ).returncode
+        == 0
+    )
     assert md.read_text().startswith("#")
 
 
@@ -87,8 +107,9 @@ def test_robustness_needs_no_new_connection_after_an_ignored_invalid_request(tmp
     # the sim ignores every invalid request; the read-back right after asks the same inquiry
     # again on the same connection: its reply is its own, nothing fails, nothing is unsolicited
     report, record = tmp_path / "r.json", tmp_path / "r.mcap"
-    proc = certify_proc("--seed", "3", "--phases", "robustness", "--strict", "--record", str(record),
-                        "--report", str(report))
+    proc = certify_proc(
+        "--seed", "3", "--phases", "robustness", "--strict", "--record", str(record), "--report", str(report)
+    )
     doc = json.loads(report.read_text())
     assert proc.returncode == 0 and doc["findings"] == [], doc["findings"]
     records = list(read_records(record, PROFILE))
@@ -154,6 +175,7 @@ def test_evidence_frames_are_in_the_recording(fault_runs: dict[str, Any], tmp_pa
 
 # -- seeds and reproduction -------------------------------------------------------------------------
 
+
 def test_the_same_seed_sends_the_same_requests(tmp_path: Path) -> None:
     args = ("--examples", "6", "--phases", "exploration,robustness", "--idle", "0.2")
     runs = {}
@@ -167,8 +189,19 @@ def test_the_same_seed_sends_the_same_requests(tmp_path: Path) -> None:
 
 
 def test_a_failure_is_shrunk_and_its_reproduction_refinds_it(tmp_path: Path) -> None:
-    code, doc, _ = run_against(tmp_path, "found", ("copy-noop",), "--seed", "3", "--phases", "exploration",
-                               "--examples", "60", "--shrink-time", "60")  # shrinks to its end, on a busy machine too
+    code, doc, _ = run_against(
+        tmp_path,
+        "found",
+        ("copy-noop",),
+        "--seed",
+        "3",
+        "--phases",
+        "exploration",
+        "--examples",
+        "60",
+        "--shrink-time",
+        "60",
+    )  # shrinks to its end, on a busy machine too
     assert code == 1
     repro_path = Path(doc["reproduction"])
     repro = json.loads(repro_path.read_text())
@@ -192,15 +225,23 @@ def test_a_bad_reproduction_file_is_a_usage_error(tmp_path: Path, cli: CliRunner
     proc = cli("certify", "127.0.0.1:1", "--reproduce", str(bad))
     assert proc.returncode == 2 and proc.stderr.count("\n") == 1 and "not a certify reproduction" in proc.stderr
     other = tmp_path / "other.json"
-    other.write_text(json.dumps({"kind": "certify-reproduction", "version": 1, "profile": "rtl-22.07",
-                                 "cases": [{"name": "x", "steps": [{"command": "0x4836",
-                                                                     "payload": {"robot": 1, "conveyorID": 3}}]}]}))
+    other.write_text(
+        json.dumps(
+            {
+                "kind": "certify-reproduction",
+                "version": 1,
+                "profile": "rtl-22.07",
+                "cases": [{"name": "x", "steps": [{"command": "0x4836", "payload": {"robot": 1, "conveyorID": 3}}]}],
+            }
+        )
+    )
     with sim_target() as address:
         proc = cli("certify", address, "--reproduce", str(other), "--record", str(tmp_path / "o.mcap"))
     assert proc.returncode == 2 and "conveyorID 3" in proc.stderr and "Traceback" not in proc.stderr
 
 
 # -- safety -----------------------------------------------------------------------------------------
+
 
 def _ids_of(record: Record) -> tuple[int, Any]:
     """A c2s record's command and payload; for broken frames the payload their header declares."""
@@ -214,7 +255,7 @@ def _ids_of(record: Record) -> tuple[int, Any]:
         return -1, None
     length = int.from_bytes(raw[2:4], "big")
     try:
-        payload = json.loads(raw[HEADER_SIZE:HEADER_SIZE + length])
+        payload = json.loads(raw[HEADER_SIZE : HEADER_SIZE + length])
     except ValueError:
         payload = None
     return int.from_bytes(raw[4:6], "big"), payload
@@ -243,15 +284,18 @@ def test_only_the_given_ids_are_ever_touched(motion: bool, tmp_path: Path) -> No
 
 
 def test_ids_outside_the_profile_range_are_refused(cli: CliRunner) -> None:
-    for args, needle in ((("--conveyor", "10"), "--conveyor 10 is out of range 1-9"),
-                         (("--robot", "5"), "--robot 5 is out of range 1-4"),
-                         (("--conveyor", "8", "--conveyor", "8"), "each only once"),
-                         (("--phases", "bogus"), "unknown phase(s) bogus")):
+    for args, needle in (
+        (("--conveyor", "10"), "--conveyor 10 is out of range 1-9"),
+        (("--robot", "5"), "--robot 5 is out of range 1-4"),
+        (("--conveyor", "8", "--conveyor", "8"), "each only once"),
+        (("--phases", "bogus"), "unknown phase(s) bogus"),
+    ):
         proc = cli("certify", "127.0.0.1:1", *args)
         assert proc.returncode == 2 and needle in proc.stderr and proc.stderr.count("\n") == 1, proc.stderr
 
 
 # -- the command line -------------------------------------------------------------------------------
+
 
 def test_an_unreachable_target_is_one_line_and_exit_2(cli: CliRunner, tmp_path: Path) -> None:
     import socket
@@ -271,9 +315,27 @@ def test_an_unreachable_target_is_one_line_and_exit_2(cli: CliRunner, tmp_path: 
 def test_ctrl_c_stops_and_still_writes_the_report(tmp_path: Path) -> None:
     report = tmp_path / "r.json"
     env = {**os.environ, "PYTHONPATH": str(SRC)}
-    proc = subprocess.Popen([sys.executable, "-m", "proto_probe", "certify", "--seed", "1", "--examples", "100000",
-                             "--record", str(tmp_path / "i.mcap"), "--report", str(report)],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, cwd=REPO)
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "proto_probe",
+            "certify",
+            "--seed",
+            "1",
+            "--examples",
+            "100000",
+            "--record",
+            str(tmp_path / "i.mcap"),
+            "--report",
+            str(report),
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env,
+        cwd=REPO,
+    )
     assert proc.stderr is not None
     for line in proc.stderr:  # wait until exploration is under way
         if "exploration: example 10" in line:
@@ -292,15 +354,36 @@ def test_ctrl_c_stops_and_still_writes_the_report(tmp_path: Path) -> None:
 def test_a_target_that_goes_away_ends_the_run_with_a_report(tmp_path: Path) -> None:
     report = tmp_path / "r.json"
     env = {**os.environ, "PYTHONPATH": str(SRC)}
-    sim = subprocess.Popen([sys.executable, "-m", "proto_probe", "sim", "--port", "0"], stdout=subprocess.PIPE,
-                           text=True, env=env)
+    sim = subprocess.Popen(
+        [sys.executable, "-m", "proto_probe", "sim", "--port", "0"], stdout=subprocess.PIPE, text=True, env=env
+    )
     try:
         assert sim.stdout is not None
         address = sim.stdout.readline().split()[-1]  # "sim listening on HOST:PORT"
-        proc = subprocess.Popen([sys.executable, "-m", "proto_probe", "certify", address, "--seed", "1",
-                                 "--examples", "100000", "--idle", "0.2", "--record", str(tmp_path / "g.mcap"),
-                                 "--report", str(report)],
-                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, cwd=REPO)
+        proc = subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "proto_probe",
+                "certify",
+                address,
+                "--seed",
+                "1",
+                "--examples",
+                "100000",
+                "--idle",
+                "0.2",
+                "--record",
+                str(tmp_path / "g.mcap"),
+                "--report",
+                str(report),
+            ],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+            env=env,
+            cwd=REPO,
+        )
         assert proc.stderr is not None
         for line in proc.stderr:
             if "exploration: example 10" in line:

@@ -64,17 +64,21 @@ def test_request_gets_its_reply_and_every_record_is_observed_in_order(sim: tuple
     assert answer.frames == (1, 2)
 
 
-@pytest.mark.parametrize(("fault", "command", "outcome", "reply"), [
-    ("no-reply", 0x4807, "timeout", None),
-    ("reply-wrong-command", 0x4805, "wrong", 0x4803),
-    # a bad frame is known once the next frame's sync shows where it ends: here the heartbeat's answer
-    ("bad-reply-crc", 0x4831, "corrupt", None),
-    ("split-replies", 0x4802, "answered", 0x4803),
-])
+@pytest.mark.parametrize(
+    ("fault", "command", "outcome", "reply"),
+    [
+        ("no-reply", 0x4807, "timeout", None),
+        ("reply-wrong-command", 0x4805, "wrong", 0x4803),
+        # a bad frame is known once the next frame's sync shows where it ends: here the heartbeat's answer
+        ("bad-reply-crc", 0x4831, "corrupt", None),
+        ("split-replies", 0x4802, "answered", 0x4803),
+    ],
+)
 def test_outcomes(fault: str, command: int, outcome: str, reply: int | None, seen: Recorder) -> None:
     with running_sim(faults=[fault]) as s:
-        client = client_for((s.host, s.port), seen, timeout=0.3 if outcome == "timeout" else 2.0,
-                            heartbeat_interval=0.1)
+        client = client_for(
+            (s.host, s.port), seen, timeout=0.3 if outcome == "timeout" else 2.0, heartbeat_interval=0.1
+        )
         t0 = time.monotonic()
         answer = client.request(command, IDS)
         assert answer.outcome == outcome

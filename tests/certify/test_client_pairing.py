@@ -143,8 +143,9 @@ def test_a_reply_at_the_deadline_is_in_time() -> None:
     assert answer.outcome == "answered" and answer.reply is records.replies(0x4832)[0]
 
 
-def late_in_order(first: tuple[int, Any, int, Any], second: tuple[int, Any, int, Any]) -> tuple[
-        Answer, Answer, Records]:
+def late_in_order(
+    first: tuple[int, Any, int, Any], second: tuple[int, Any, int, Any]
+) -> tuple[Answer, Answer, Records]:
     """Two requests; the controller answers the first only after the second came, both in order."""
     clock, records = Clock(), Records()
     held: list[tuple[int, Any]] = []
@@ -166,8 +167,9 @@ def late_in_order(first: tuple[int, Any, int, Any], second: tuple[int, Any, int,
 
 
 def test_a_late_reply_followed_by_the_next_requests_reply_answers_nothing_else() -> None:
-    a, b, records = late_in_order((0x4831, ident(conveyor=8), 0x4832, inquiry_reply(1.0)),
-                                  (0x4831, ident(conveyor=8), 0x4832, inquiry_reply(2.0)))
+    a, b, records = late_in_order(
+        (0x4831, ident(conveyor=8), 0x4832, inquiry_reply(1.0)), (0x4831, ident(conveyor=8), 0x4832, inquiry_reply(2.0))
+    )
     late, own = records.replies(0x4832)
     assert a.outcome == "timeout"
     assert b.outcome == "answered" and b.reply is own and b.payload["position"]["posX"] == 2.0
@@ -178,8 +180,10 @@ def test_a_late_reply_followed_by_the_next_requests_reply_answers_nothing_else()
 
 def test_late_in_order_replies_of_two_commands_are_not_mispaired() -> None:
     point = {**payload(0x4813), **ident(conveyor=8), "posNum": 1}
-    a, b, records = late_in_order((0x4812, ident(conveyor=8, posNum=1), 0x4813, point),
-                                  (0x4816, ident(conveyor=8), 0x4817, {**payload(0x4817), **ident(conveyor=8)}))
+    a, b, records = late_in_order(
+        (0x4812, ident(conveyor=8, posNum=1), 0x4813, point),
+        (0x4816, ident(conveyor=8), 0x4817, {**payload(0x4817), **ident(conveyor=8)}),
+    )
     (late,), (own,) = records.replies(0x4813), records.replies(0x4817)
     assert a.outcome == "timeout" and b.outcome == "answered"
     assert b.reply is own and isinstance(b.event, Answered) and b.event.reply.record is own

@@ -14,8 +14,20 @@ DOMAIN = load_domain(PROFILE)
 
 def test_exploration_sends_only_input_inside_the_domain(tmp_path: Path) -> None:
     report, record = tmp_path / "r.json", tmp_path / "r.mcap"
-    proc = certify_proc("--seed", "5", "--examples", "8", "--phases", "scenarios,exploration", "--idle", "0.2",
-                        "--record", str(record), "--report", str(report))
+    proc = certify_proc(
+        "--seed",
+        "5",
+        "--examples",
+        "8",
+        "--phases",
+        "scenarios,exploration",
+        "--idle",
+        "0.2",
+        "--record",
+        str(record),
+        "--report",
+        str(report),
+    )
     doc = json.loads(report.read_text())
     assert proc.returncode == 0 and [f for f in doc["findings"] if f["severity"] == "error"] == [], doc["findings"]
     sent = c2s_payloads(record)

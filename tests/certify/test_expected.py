@@ -29,8 +29,9 @@ class Session:
         self.seq = itertools.count()
         self.found: list[Mismatch] = []
 
-    def send(self, command: int, on: int = 8, reply_command: int | None = None, reply: Any = None,
-             **fields: Any) -> list[Mismatch]:
+    def send(
+        self, command: int, on: int = 8, reply_command: int | None = None, reply: Any = None, **fields: Any
+    ) -> list[Mismatch]:
         payload = {"robot": ROBOT, "conveyorID": on, **fields}
         frames = (next(self.seq),) if reply_command is None else (next(self.seq), next(self.seq))
         out = self.model.apply(Exchange(command, payload, reply_command, reply, frames))
@@ -59,12 +60,22 @@ def reply_of(command: int, on: int = 8, **over: Any) -> dict[str, Any]:
 def test_set_then_inquire_returns_what_was_set() -> None:
     s = Session()
     sent = s.set(0x483A)
-    assert s.send(0x483B, reply_command=0x483C, reply=reply_of(0x483C, pos=[*sent["pos"], None],
-                                                                 delayDetectTime=sent["delayDetectTime"],
-                                                                 isWait=sent["isWait"])) == []
+    assert (
+        s.send(
+            0x483B,
+            reply_command=0x483C,
+            reply=reply_of(
+                0x483C, pos=[*sent["pos"], None], delayDetectTime=sent["delayDetectTime"], isWait=sent["isWait"]
+            ),
+        )
+        == []
+    )
     s.set(0x483A, delayDetectTime=2.5)
-    [m] = s.send(0x483B, reply_command=0x483C, reply=reply_of(0x483C, pos=sent["pos"], delayDetectTime=0.5,
-                                                              isWait=sent["isWait"]))
+    [m] = s.send(
+        0x483B,
+        reply_command=0x483C,
+        reply=reply_of(0x483C, pos=sent["pos"], delayDetectTime=0.5, isWait=sent["isWait"]),
+    )
     assert (m.rule, m.command) == ("MODEL-SET-INQUIRE", 0x483A)
     assert "delayDetectTime: expected 2.5, got 0.5" in m.message and "set by 0x483A" in m.message
     assert m.frames == (3, 4, 5)  # the set, then the inquiry and its reply
@@ -73,8 +84,12 @@ def test_set_then_inquire_returns_what_was_set() -> None:
 def test_live_fields_are_masked_and_numbers_compared_with_tolerance() -> None:
     s = Session()
     sent = s.set(0x4801)
-    reply = reply_of(0x4803, compensation={"encoderVal": 66.0000000001, "time": 10},
-                     conveyor={**sent["conveyor"], "encoderValue": 72361}, track=sent["track"])
+    reply = reply_of(
+        0x4803,
+        compensation={"encoderVal": 66.0000000001, "time": 10},
+        conveyor={**sent["conveyor"], "encoderValue": 72361},
+        track=sent["track"],
+    )
     assert s.send(0x4802, reply_command=0x4803, reply=reply) == []
     reply["conveyor"] = {**reply["conveyor"], "encoderValue": 99, "speed": 3.5}
     assert s.send(0x4802, reply_command=0x4803, reply=reply) == []
@@ -158,8 +173,7 @@ def test_three_points_give_true_when_they_span_a_plane() -> None:
     [m] = s.send(0x4810, reply_command=0x3C02, reply={"result": False})
     assert m.rule == "MODEL-CALC" and "expected true" in m.message
     s.send(0x4811, posNum=3)  # re-recorded where point 2 is: on one line, false is fine
-    s.send(0x4812, reply_command=0x4813, reply={"posNum": 3, "posX": 200.0, "posY": 0.0, "encodorValue": 0},
-           posNum=3)
+    s.send(0x4812, reply_command=0x4813, reply={"posNum": 3, "posX": 200.0, "posY": 0.0, "encodorValue": 0}, posNum=3)
     assert s.send(0x4810, reply_command=0x3C02, reply={"result": False}) == []
 
 
@@ -233,23 +247,27 @@ def test_identification_type_follows_sets_and_copies() -> None:
     assert s.model.value_of(9, "identification", path) == 1
 
 
-@pytest.mark.parametrize(("expected", "actual", "diffs"), [
-    ({"a": 1}, {"a": 1.0, "b": 2}, []),
-    ({"a": [1, 2]}, {"a": [1, 2, None]}, []),
-    ({"a": [1, 2]}, {"a": [1, 3]}, [(("a", 1), 2, 3)]),
-    ({"p": {2: {1: 5.0}}}, {"p": [[0], [0], [0, 5.0000001, 0]]}, []),
-    ({"p": {2: {1: 5.0}}}, {"p": [[0], [0], [0, 6, 0]]}, [(("p", 2, 1), 5.0, 6)]),
-    ({"a": True}, {"a": 1}, []),
-    ({"a": "x"}, {"a": "y"}, [(("a",), "x", "y")]),
-    ({"a": 1e9}, {"a": 1e9 + 100}, []),
-    ({"a": 1e9}, {"a": 1e9 + 10000}, [(("a",), 1e9, 1e9 + 10000)]),
-])
+@pytest.mark.parametrize(
+    ("expected", "actual", "diffs"),
+    [
+        ({"a": 1}, {"a": 1.0, "b": 2}, []),
+        ({"a": [1, 2]}, {"a": [1, 2, None]}, []),
+        ({"a": [1, 2]}, {"a": [1, 3]}, [(("a", 1), 2, 3)]),
+        ({"p": {2: {1: 5.0}}}, {"p": [[0], [0], [0, 5.0000001, 0]]}, []),
+        ({"p": {2: {1: 5.0}}}, {"p": [[0], [0], [0, 6, 0]]}, [(("p", 2, 1), 5.0, 6)]),
+        ({"a": True}, {"a": 1}, []),
+        ({"a": "x"}, {"a": "y"}, [(("a",), "x", "y")]),
+        ({"a": 1e9}, {"a": 1e9 + 100}, []),
+        ({"a": 1e9}, {"a": 1e9 + 10000}, [(("a",), 1e9, 1e9 + 10000)]),
+    ],
+)
 def test_differences(expected: Any, actual: Any, diffs: list[Any]) -> None:
     assert differences(expected, actual, PLAN.tolerance) == [Difference(*d) for d in diffs]
 
 
 def test_the_model_is_written_from_the_spec_not_from_the_sim() -> None:
     tree = ast.parse((Path(__file__).resolve().parents[2] / "src/proto_probe/certify/expected.py").read_text())
-    imported = {n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)} | \
-        {a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names}
+    imported = {n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)} | {
+        a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names
+    }
     assert not any(m and ("sim" in m or "socket" in m or "hypothesis" in m) for m in imported), imported

@@ -22,17 +22,20 @@ def body(value: object) -> bytes:
     return json.dumps(value).encode()
 
 
-@pytest.mark.parametrize(("command", "payload", "needle"), [
-    (0x4836, {"robot": 1, "conveyorID": 3}, "conveyorID 3"),
-    (0x4836, {"robot": 2, "conveyorID": 8}, "robot 2"),
-    (0x4836, {"robot": True, "conveyorID": 8}, "robot True"),
-    (0x4836, {"robot": 1, "conveyorID": 8.0}, "conveyorID 8.0"),
-    (0x4836, {"robot": 1}, "without conveyorID"),
-    (0x4835, {"robot": 1, "srcConveyorID": 8, "dstConveyorID": 1}, "dstConveyorID 1"),
-    (0x4837, {"robot": 1, "conveyorID": 8, "type": 1}, "moves the robot"),
-    (0x483F, {"robot": 1, "conveyorID": 8}, "moves the robot"),
-    (0x48FF, {"robot": 1}, "without conveyorID"),
-])
+@pytest.mark.parametrize(
+    ("command", "payload", "needle"),
+    [
+        (0x4836, {"robot": 1, "conveyorID": 3}, "conveyorID 3"),
+        (0x4836, {"robot": 2, "conveyorID": 8}, "robot 2"),
+        (0x4836, {"robot": True, "conveyorID": 8}, "robot True"),
+        (0x4836, {"robot": 1, "conveyorID": 8.0}, "conveyorID 8.0"),
+        (0x4836, {"robot": 1}, "without conveyorID"),
+        (0x4835, {"robot": 1, "srcConveyorID": 8, "dstConveyorID": 1}, "dstConveyorID 1"),
+        (0x4837, {"robot": 1, "conveyorID": 8, "type": 1}, "moves the robot"),
+        (0x483F, {"robot": 1, "conveyorID": 8}, "moves the robot"),
+        (0x48FF, {"robot": 1}, "without conveyorID"),
+    ],
+)
 def test_the_gate_refuses(command: int, payload: dict[str, object], needle: str) -> None:
     with pytest.raises(UnsafeRequest, match=needle):
         GATE.check(command, body(payload))
@@ -51,7 +54,7 @@ def test_malformed_payloads_only_for_read_only_inquiries_and_only_with_our_ids()
     with pytest.raises(UnsafeRequest, match="only read-only inquiries"):
         GATE.check(0x4836, b'{"robot":1,"conveyorID":8')
     with pytest.raises(UnsafeRequest, match="spells conveyorID 3"):
-        GATE.check(0x4812, b'{robot:1,conveyorID:3,posNum:2}')
+        GATE.check(0x4812, b"{robot:1,conveyorID:3,posNum:2}")
 
 
 def test_raw_bytes_are_judged_by_every_header_they_hold() -> None:
@@ -91,8 +94,9 @@ def test_the_sweep_sends_every_request_of_the_catalog() -> None:
 def test_every_rule_of_the_plan_is_declared_with_its_section() -> None:
     for rule in PLAN.rules.values():
         assert rule.id.split("-")[0] in ("MODEL", "ROBUST", "SCENARIO") and rule.section and rule.description
-    assert {r.id for r in PLAN.rules.values() if r.id.startswith("ROBUST-")} and \
-        all(r.severity == "warning" for r in PLAN.rules.values() if r.id.startswith("ROBUST-"))
+    assert {r.id for r in PLAN.rules.values() if r.id.startswith("ROBUST-")} and all(
+        r.severity == "warning" for r in PLAN.rules.values() if r.id.startswith("ROBUST-")
+    )
 
 
 def finding(rule: str, command: str | None, message: str, frames: tuple[int, ...], severity: str = "error") -> Finding:

@@ -73,9 +73,17 @@ def test_values_shrink_to_the_simplest_document() -> None:
     schema = PROFILE.messages[0x4801].schema
     assert find(from_schema(schema), lambda v: True) == {
         "compensation": {"encoderVal": 0.0, "time": 0.0},
-        "conveyor": {"encoderDirection": 1, "encoderResolution": 0.0, "maxEncoderVal": 0.0,
-                     "minEncoderVal": 0.0, "posRecordMode": 0, "speed": 0.0, "userCoord": 1},
-        "conveyorID": 1, "robot": 1,
+        "conveyor": {
+            "encoderDirection": 1,
+            "encoderResolution": 0.0,
+            "maxEncoderVal": 0.0,
+            "minEncoderVal": 0.0,
+            "posRecordMode": 0,
+            "speed": 0.0,
+            "userCoord": 1,
+        },
+        "conveyorID": 1,
+        "robot": 1,
         "track": {"height": 0, "track_on_run_mode_with_target_overrun": 0},
     }
 
@@ -93,8 +101,7 @@ def test_shrinking_finds_the_boundary_and_keeps_the_rest_simple() -> None:
 @given(st.data())
 def test_pinned_ids_take_only_the_given_values(data: st.DataObject) -> None:
     spec = data.draw(st.sampled_from(REQUESTS))
-    schema = pinned(spec.schema, {"robot": [2], "conveyorID": [8, 9], "srcConveyorID": [8, 9],
-                                  "dstConveyorID": [8, 9]})
+    schema = pinned(spec.schema, {"robot": [2], "conveyorID": [8, 9], "srcConveyorID": [8, 9], "dstConveyorID": [8, 9]})
     value = data.draw(from_schema(schema))
     assert spec.validator.is_valid(value)
     if "robot" in spec.properties:
@@ -156,8 +163,9 @@ def test_unsupported_keywords_fail_loudly() -> None:
 
 
 def test_any_of_and_one_of() -> None:
-    schema = {"oneOf": [{"type": "integer", "minimum": 0, "maximum": 5},
-                        {"type": "integer", "minimum": 3, "maximum": 9}]}
+    schema = {
+        "oneOf": [{"type": "integer", "minimum": 0, "maximum": 5}, {"type": "integer", "minimum": 3, "maximum": 9}]
+    }
     validator = Draft202012Validator(schema)
 
     @QUICK
@@ -173,7 +181,13 @@ def test_conditional_fields_are_all_generated_like_the_spec_example() -> None:
     """0x4804's detectSrc documents visionID, DI_capturePos and globalVar each with its type;
     certify sends them all, as the spec's example does, whatever the type drawn."""
     value = find(from_schema(PROFILE.messages[0x4804].schema), lambda v: v["detectSrc"]["type"] == 2)
-    assert list(value["detectSrc"]) == ["type", "globalVar", "DI_capturePos", "visionID", "vision_io_filter_type",
-                                        "vision_latch_encoder_value_type"]
+    assert list(value["detectSrc"]) == [
+        "type",
+        "globalVar",
+        "DI_capturePos",
+        "visionID",
+        "vision_io_filter_type",
+        "vision_latch_encoder_value_type",
+    ]
     with pytest.raises(UnsupportedSchema, match="allOf"):
         from_schema({"type": "object", "allOf": [{"if": {}, "then": {"minProperties": 1}}]})

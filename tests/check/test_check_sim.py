@@ -113,8 +113,7 @@ def test_recorded_through_the_proxy(fault: str, tmp_path: Path) -> None:
 
     faults = (fault,) if fault else ()
     path = tmp_path / "proxy.mcap"
-    with running_sim(faults=faults, reply_delay=1.5) as sim, \
-            running_proxy((sim.host, sim.port), path) as proxy:
+    with running_sim(faults=faults, reply_delay=1.5) as sim, running_proxy((sim.host, sim.port), path) as proxy:
         run_session((proxy.host, proxy.port), lambda c: commissioning(c, malformed=fault in MALFORMED))
     findings = check(path)
     expected = EXPECTED[fault] if fault else set()
@@ -135,12 +134,15 @@ def hmi_saves(c: RecordingClient) -> None:
 def test_an_hmi_saving_partial_sets_is_judged_fairly_on_both_sides(partial_sets: str, tmp_path: Path) -> None:
     with running_sim(variation=Variation(partial_sets=partial_sets)) as sim:
         records = run_session((sim.host, sim.port), hmi_saves)
-    report = check_files([write_mcap(records, tmp_path / "hmi.mcap")], load_profile(),
-                         reply_timeout=CHECK_TIMEOUT).report
+    report = check_files(
+        [write_mcap(records, tmp_path / "hmi.mcap")], load_profile(), reply_timeout=CHECK_TIMEOUT
+    ).report
     # the client deviates (warnings of its side); the controller, storing or not, is not wrong
     assert [f for f in report.findings if f.severity == "error"] == [], [str(f) for f in report.findings]
     assert {(f.rule, f.side) for f in report.findings if f.side == "client"} == {
-        ("REQUEST-PARTIAL", "client"), ("REQUEST-UNDOCUMENTED-FIELD", "client")}
+        ("REQUEST-PARTIAL", "client"),
+        ("REQUEST-UNDOCUMENTED-FIELD", "client"),
+    }
     partial = report.coverage.rules["STATE-PARTIAL-SET"]
     assert partial["checked"] == 2
     if partial_sets == "store":  # what the sets carried reads back
@@ -148,5 +150,6 @@ def test_an_hmi_saving_partial_sets_is_judged_fairly_on_both_sides(partial_sets:
     else:  # ignored: an observation of the controller's choice, never a FAIL
         assert partial["failed"] == 2
         assert {(f.rule, f.severity) for f in report.findings if f.side == "controller"} == {
-            ("STATE-PARTIAL-SET", "warning")}
+            ("STATE-PARTIAL-SET", "warning")
+        }
     assert report.sides == {"controller": "pass", "client": "pass"}

@@ -436,9 +436,11 @@ CASES: dict[str, tuple[Builder, Expected, Expected]] = {
     "FRAME-JSON": (frame_json, {("FRAME-JSON", "0x4803")}, set()),
     "FRAME-JSON client": (frame_json_client, {("FRAME-JSON", "0x4807")}, set()),
     # the client's malformed frame is in both traces: only the controller's reaction differs
-    "CONN-CLOSED-ON-MALFORMED": (closed_on_malformed,
-                                 {("FRAME-CRC", "0x4802"), ("CONN-CLOSED-ON-MALFORMED", "0x4802")},
-                                 {("FRAME-CRC", "0x4802")}),
+    "CONN-CLOSED-ON-MALFORMED": (
+        closed_on_malformed,
+        {("FRAME-CRC", "0x4802"), ("CONN-CLOSED-ON-MALFORMED", "0x4802")},
+        {("FRAME-CRC", "0x4802")},
+    ),
     "REQUEST-SCHEMA": (request_schema, {("REQUEST-SCHEMA", "0x4802")}, set()),
     "REQUEST-UNKNOWN": (request_unknown, {("REQUEST-UNKNOWN", "0x9999")}, set()),
     "REQUEST-PARTIAL": (request_partial, {("REQUEST-PARTIAL", "0x4830")}, set()),
@@ -460,8 +462,11 @@ CASES: dict[str, tuple[Builder, Expected, Expected]] = {
     "STATE-SET-INQUIRE": (set_inquire, {("STATE-SET-INQUIRE", "0x483A")}, set()),
     "STATE-SET-INQUIRE conveyor": (set_inquire_conveyor, {("STATE-SET-INQUIRE", "0x4801")}, set()),
     "STATE-SET-INQUIRE sensor": (set_inquire_sensor, {("STATE-SET-INQUIRE", "0x4823")}, set()),
-    "STATE-PARTIAL-SET": (partial_set, {("STATE-PARTIAL-SET", "0x483A"), ("REQUEST-PARTIAL", "0x483A")},
-                          {("REQUEST-PARTIAL", "0x483A")}),
+    "STATE-PARTIAL-SET": (
+        partial_set,
+        {("STATE-PARTIAL-SET", "0x483A"), ("REQUEST-PARTIAL", "0x483A")},
+        {("REQUEST-PARTIAL", "0x483A")},
+    ),
     "STATE-COPY": (copy_params, {("STATE-COPY", "0x4835")}, set()),
     "STATE-CLEAR": (clear_params, {("STATE-CLEAR", "0x4836")}, set()),
     "STATE-CLEAR defaults": (clear_defaults, {("STATE-CLEAR", "0x4836")}, set()),
@@ -870,16 +875,45 @@ def test_every_case_helper_payload_is_schema_valid() -> None:
     assert profile.messages[0x483C].validate(waitpoint_reply(payload(0x483A))) == []
 
 
-
 # -- robustness: whatever arrives, findings and never an exception ------------------------------
 _WORDS = [*sorted(load_profile().messages), 0x9999, 0x0000]
 _json_values = st.recursive(
-    st.one_of(st.none(), st.booleans(), st.integers(-5, 2**64), st.floats(allow_nan=False, allow_infinity=False),
-              st.text(max_size=4)),
-    lambda inner: st.one_of(st.lists(inner, max_size=7), st.dictionaries(
-        st.sampled_from(["robot", "conveyorID", "posNum", "type", "time", "result", "status", "pos", "posDeg",
-                         "position", "posToMove", "value", "conveyor", "sensorPos", "identification", "x"]),
-        inner, max_size=6)), max_leaves=12)
+    st.one_of(
+        st.none(),
+        st.booleans(),
+        st.integers(-5, 2**64),
+        st.floats(allow_nan=False, allow_infinity=False),
+        st.text(max_size=4),
+    ),
+    lambda inner: st.one_of(
+        st.lists(inner, max_size=7),
+        st.dictionaries(
+            st.sampled_from(
+                [
+                    "robot",
+                    "conveyorID",
+                    "posNum",
+                    "type",
+                    "time",
+                    "result",
+                    "status",
+                    "pos",
+                    "posDeg",
+                    "position",
+                    "posToMove",
+                    "value",
+                    "conveyor",
+                    "sensorPos",
+                    "identification",
+                    "x",
+                ]
+            ),
+            inner,
+            max_size=6,
+        ),
+    ),
+    max_leaves=12,
+)
 
 
 @st.composite
@@ -896,11 +930,18 @@ def _bodies(draw: st.DrawFn, command: int) -> object:
 
 
 _steps = st.one_of(
-    st.tuples(st.just("frame"), st.sampled_from(_WORDS), st.sampled_from([C2S, S2C]), st.integers(1, 3),
-              st.floats(0, 3)).flatmap(lambda t: st.tuples(st.just(t), _bodies(t[1]))),
+    st.tuples(
+        st.just("frame"), st.sampled_from(_WORDS), st.sampled_from([C2S, S2C]), st.integers(1, 3), st.floats(0, 3)
+    ).flatmap(lambda t: st.tuples(st.just(t), _bodies(t[1]))),
     st.tuples(st.just(("raw",)), st.binary(max_size=40)),
-    st.tuples(st.just(("event",)), st.tuples(st.sampled_from(["open", "close", "half_close", "gap", "refused"]),
-                                             st.integers(1, 3), st.sampled_from([None, C2S, S2C]))),
+    st.tuples(
+        st.just(("event",)),
+        st.tuples(
+            st.sampled_from(["open", "close", "half_close", "gap", "refused"]),
+            st.integers(1, 3),
+            st.sampled_from([None, C2S, S2C]),
+        ),
+    ),
 )
 
 

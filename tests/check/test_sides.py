@@ -70,6 +70,7 @@ def report_of(tr: Trace, **kw: Any) -> Report:
 
 # -- whose finding it is -----------------------------------------------------------------------
 
+
 def test_every_rule_states_its_side_as_data() -> None:
     specs = load_rules_file(rules_path(PROFILE))[0]
     sides = {s.id: s.side for s in specs}
@@ -77,8 +78,15 @@ def test_every_rule_states_its_side_as_data() -> None:
     assert {r for r, s in sides.items() if s == "sender"} == {r for r in sides if r.startswith("FRAME-")}
     for rule in ("REQUEST-SCHEMA", "WF-MOVE-AFTER-INQUIRE", "WF-SENSOR-IDENT"):
         assert sides[rule] == "client"
-    for rule in ("REPLY-SCHEMA", "PAIR-REPLY", "HEARTBEAT-ECHO", "STATE-SET-INQUIRE", "WF-CALC-3POINTS",
-                 "WF-POSITION-PERSIST", "CONN-CLOSED-ON-MALFORMED"):
+    for rule in (
+        "REPLY-SCHEMA",
+        "PAIR-REPLY",
+        "HEARTBEAT-ECHO",
+        "STATE-SET-INQUIRE",
+        "WF-CALC-3POINTS",
+        "WF-POSITION-PERSIST",
+        "CONN-CLOSED-ON-MALFORMED",
+    ):
         assert sides[rule] == "controller"
     assert {r.side for r in load_plan(PROFILE).rules.values()} == {"controller"}
 
@@ -115,11 +123,16 @@ def test_each_side_has_its_verdict_and_judge_picks_which_one_counts() -> None:
 
 # -- check --judge, through the CLI ------------------------------------------------------------
 
-@pytest.mark.parametrize(("trace", "expected"), [
-    (client_fault, {"both": 1, "client": 1, "controller": 0}),
-    (controller_fault, {"both": 1, "client": 0, "controller": 1}),
-    (clean, {"both": 0, "client": 0, "controller": 0}),
-], ids=["client-fault", "controller-fault", "clean"])
+
+@pytest.mark.parametrize(
+    ("trace", "expected"),
+    [
+        (client_fault, {"both": 1, "client": 1, "controller": 0}),
+        (controller_fault, {"both": 1, "client": 0, "controller": 1}),
+        (clean, {"both": 0, "client": 0, "controller": 0}),
+    ],
+    ids=["client-fault", "controller-fault", "clean"],
+)
 def test_judge_sets_the_exit_code(trace: Any, expected: dict[str, int], cli: CliRunner, tmp_path: Path) -> None:
     path = write_mcap(trace().records, tmp_path / "s.mcap")
     for judge, code in expected.items():
@@ -131,9 +144,12 @@ def test_judge_sets_the_exit_code(trace: Any, expected: dict[str, int], cli: Cli
         assert doc["judge"] == judge and doc["verdict"] == ("fail" if code else "pass")
     last = proc.stdout.splitlines()[-1]
     sides = json.loads(report.read_text())["sides"]
-    assert last.endswith(f"controller: {sides['controller'].upper()}" + (", 1 error" if trace is controller_fault
-                                                                          else "")
-                         + f"; client: {sides['client'].upper()}" + (", 1 error" if trace is client_fault else ""))
+    assert last.endswith(
+        f"controller: {sides['controller'].upper()}"
+        + (", 1 error" if trace is controller_fault else "")
+        + f"; client: {sides['client'].upper()}"
+        + (", 1 error" if trace is client_fault else "")
+    )
 
 
 def test_judge_takes_only_the_two_sides_or_both(cli: CliRunner, tmp_path: Path) -> None:
@@ -143,6 +159,7 @@ def test_judge_takes_only_the_two_sides_or_both(cli: CliRunner, tmp_path: Path) 
 
 
 # -- every report format shows the side --------------------------------------------------------
+
 
 def test_every_report_format_shows_the_side() -> None:
     tr = controller_fault()
@@ -171,14 +188,24 @@ def test_every_report_format_shows_the_side() -> None:
     assert side["FRAME-CRC"] == {"sender"}  # no finding: the rule's own side
     assert "error client 0x4802" in (cases["REQUEST-SCHEMA"].find("failure").text or "")  # type: ignore[union-attr]
     doc = json.loads(render(report, "json"))
-    assert {(f["rule"], f["side"]) for f in doc["findings"]} == {("PAIR-REPLY", "controller"),
-                                                                 ("REQUEST-SCHEMA", "client")}
+    assert {(f["rule"], f["side"]) for f in doc["findings"]} == {
+        ("PAIR-REPLY", "controller"),
+        ("REQUEST-SCHEMA", "client"),
+    }
 
 
 # -- every schema issue (item 8) ---------------------------------------------------------------
 
-EIGHT = ("compensation.encoderVal", "compensation.time", "conveyor.encoderResolution", "conveyor.encoderValue",
-         "conveyor.maxEncoderVal", "conveyor.minEncoderVal", "conveyor.speed", "conveyor.userCoord")
+EIGHT = (
+    "compensation.encoderVal",
+    "compensation.time",
+    "conveyor.encoderResolution",
+    "conveyor.encoderValue",
+    "conveyor.maxEncoderVal",
+    "conveyor.minEncoderVal",
+    "conveyor.speed",
+    "conveyor.userCoord",
+)
 
 
 def eight_issues() -> Trace:
@@ -217,6 +244,7 @@ def test_a_finding_without_details_has_none_in_json() -> None:
 
 # -- marks of deliberately broken frames ---------------------------------------------------------
 
+
 def test_marks_round_trip_and_check_sets_aside_the_clients_findings(tmp_path: Path) -> None:
     tr = Trace()
     tr.open()
@@ -238,8 +266,9 @@ def test_marks_round_trip_and_check_sets_aside_the_clients_findings(tmp_path: Pa
     assert [(f.rule, f.side, f.severity) for f in report.findings] == [("PAIR-REPLY", "controller", "warning")]
     assert "certify broke on purpose (0x4802 with robot a string)" in report.findings[0].message
     assert report.sides == {"controller": "pass", "client": "pass"} and report.exit_code == 0
-    assert report.extra["deliberate"] == [{"recording": str(path), "cases": 1, "frames": 2,
-                                           "set_aside": {"REQUEST-SCHEMA": 1}, "softened": 1}]
+    assert report.extra["deliberate"] == [
+        {"recording": str(path), "cases": 1, "frames": 2, "set_aside": {"REQUEST-SCHEMA": 1}, "softened": 1}
+    ]
     assert report.coverage.rules["REQUEST-SCHEMA"]["failed"] == 0
     # the same records, not written by certify: nothing is deliberate
     plain = write_mcap(tr.records, tmp_path / "p.mcap")
@@ -249,20 +278,36 @@ def test_marks_round_trip_and_check_sets_aside_the_clients_findings(tmp_path: Pa
 
 # -- check of a certify recording agrees with certify --------------------------------------------
 
-def certify_then_check(tmp: Path, fault: str | None) -> tuple[subprocess.CompletedProcess[str], dict[str, Any],
-                                                            subprocess.CompletedProcess[str], dict[str, Any]]:
+
+def certify_then_check(
+    tmp: Path, fault: str | None
+) -> tuple[subprocess.CompletedProcess[str], dict[str, Any], subprocess.CompletedProcess[str], dict[str, Any]]:
     env = {**os.environ, "PYTHONPATH": str(SRC)}
     env.pop("PROTO_PROBE_DEBUG", None)
     name = fault or "clean"
     recording, creport, kreport = tmp / f"{name}.mcap", tmp / f"{name}.json", tmp / f"{name}-check.json"
 
     def run(*args: str) -> subprocess.CompletedProcess[str]:
-        return subprocess.run([sys.executable, "-m", "proto_probe", *args], capture_output=True, text=True,
-                              timeout=240, env=env, cwd=REPO)
+        return subprocess.run(
+            [sys.executable, "-m", "proto_probe", *args], capture_output=True, text=True, timeout=240, env=env, cwd=REPO
+        )
 
     with running_sim(faults=(fault,) if fault else ()) as sim:
-        cert = run("certify", sim.address, "--seed", "1", "--examples", "3", "--idle", "0.2", "--record",
-                   str(recording), "--report", str(creport), "--quiet")
+        cert = run(
+            "certify",
+            sim.address,
+            "--seed",
+            "1",
+            "--examples",
+            "3",
+            "--idle",
+            "0.2",
+            "--record",
+            str(recording),
+            "--report",
+            str(creport),
+            "--quiet",
+        )
     check = run("check", str(recording), "--judge", "controller", "--report", str(kreport), "--quiet")
     assert "Traceback" not in cert.stderr + check.stderr
     return cert, json.loads(creport.read_text()), check, json.loads(kreport.read_text())

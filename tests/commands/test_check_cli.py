@@ -44,10 +44,12 @@ def warning_only() -> Trace:
 
 @pytest.fixture
 def files(tmp_path: Path) -> dict[str, Path]:
-    return {"clean": write_mcap(clean().records, tmp_path / "clean.mcap"),
-            "broken": write_mcap(broken().records, tmp_path / "broken.mcap"),
-            "warning": write_mcap(warning_only().records, tmp_path / "warning.mcap"),
-            "broken_pcap": write_pcap(broken().records, tmp_path / "broken.pcap")}
+    return {
+        "clean": write_mcap(clean().records, tmp_path / "clean.mcap"),
+        "broken": write_mcap(broken().records, tmp_path / "broken.mcap"),
+        "warning": write_mcap(warning_only().records, tmp_path / "warning.mcap"),
+        "broken_pcap": write_pcap(broken().records, tmp_path / "broken.pcap"),
+    }
 
 
 def test_clean_recording_exits_0(cli: CliRunner, files: dict[str, Path]) -> None:
@@ -78,8 +80,9 @@ def test_pcap_gives_the_same_findings(cli: CliRunner, files: dict[str, Path], tm
     assert cli("check", str(files["broken"]), "--report", str(a)).returncode == 1
     assert cli("check", str(files["broken_pcap"]), "--report", str(b)).returncode == 1
     fa, fb = (json.loads(p.read_text())["findings"] for p in (a, b))
-    assert [(f["rule"], f["command"], f["message"]) for f in fa] == [(f["rule"], f["command"], f["message"])
-                                                                      for f in fb]
+    assert [(f["rule"], f["command"], f["message"]) for f in fa] == [
+        (f["rule"], f["command"], f["message"]) for f in fb
+    ]
     assert fb[0]["evidence"]["recording"] == str(files["broken_pcap"])
 
 
@@ -120,35 +123,42 @@ def test_timeout_option(cli: CliRunner, tmp_path: Path) -> None:
 
 def test_custom_rules_file(cli: CliRunner, files: dict[str, Path], tmp_path: Path) -> None:
     rules = tmp_path / "rules.yaml"
-    rules.write_text("rules:\n  - {id: ONLY-SCHEMA, kind: reply-schema, severity: error, side: controller, "
-                     "section: s, messages: all, description: d}\n")
+    rules.write_text(
+        "rules:\n  - {id: ONLY-SCHEMA, kind: reply-schema, severity: error, side: controller, "
+        "section: s, messages: all, description: d}\n"
+    )
     proc = cli("check", str(files["broken"]), "--rules", str(rules))
     assert proc.returncode == 0, proc.stdout + proc.stderr
     rules.write_text("rules:\n  - {id: NO-SIDE, kind: reply-schema, severity: error, section: s, description: d}\n")
     proc = cli("check", str(files["broken"]), "--rules", str(rules))  # whose fault a finding is: never guessed
     assert proc.returncode == 2 and "rule NO-SIDE: side must be controller, client or sender" in proc.stderr
     assert proc.stderr.count("\n") == 1
-    rules.write_text("rules:\n  - {id: X, kind: no-such-kind, severity: error, side: client, section: s, "
-                     "description: d}\n")
+    rules.write_text(
+        "rules:\n  - {id: X, kind: no-such-kind, severity: error, side: client, section: s, description: d}\n"
+    )
     proc = cli("check", str(files["broken"]), "--rules", str(rules))
     assert proc.returncode == 2 and "unknown kind 'no-such-kind'" in proc.stderr
 
 
-@pytest.mark.parametrize(("args", "needle"), [
-    (("check",), "the following arguments are required: FILE"),
-    (("check", "/nonexistent/x.mcap"), "cannot read /nonexistent/x.mcap"),
-    (("check", "{garbage}"), "not an MCAP recording, pcap or pcapng capture"),
-    (("check", "{dir}"), "it is a directory"),
-    (("check", "{clean}", "--report", "out.txt"), "unknown report format '.txt'"),
-    (("check", "{clean}", "--report", "/nonexistent/dir/r.json"), "cannot write /nonexistent/dir/r.json"),
-    (("check", "{clean}", "--timeout", "0"), "expected a positive number of seconds, got '0'"),
-    (("check", "{clean}", "--timeout", "soon"), "expected a number of seconds, got 'soon'"),
-    (("check", "{clean}", "--profile", "rtl-99.99"), "unknown profile 'rtl-99.99'"),
-    (("check", "{clean}", "--rules", "/nonexistent/rules.yaml"), "cannot read rules file"),
-    (("check", "{clean}", "{garbage}"), "not an MCAP recording"),
-])
-def test_usage_errors_exit_2_with_one_line(cli: CliRunner, files: dict[str, Path], tmp_path: Path,
-                                           args: tuple[str, ...], needle: str) -> None:
+@pytest.mark.parametrize(
+    ("args", "needle"),
+    [
+        (("check",), "the following arguments are required: FILE"),
+        (("check", "/nonexistent/x.mcap"), "cannot read /nonexistent/x.mcap"),
+        (("check", "{garbage}"), "not an MCAP recording, pcap or pcapng capture"),
+        (("check", "{dir}"), "it is a directory"),
+        (("check", "{clean}", "--report", "out.txt"), "unknown report format '.txt'"),
+        (("check", "{clean}", "--report", "/nonexistent/dir/r.json"), "cannot write /nonexistent/dir/r.json"),
+        (("check", "{clean}", "--timeout", "0"), "expected a positive number of seconds, got '0'"),
+        (("check", "{clean}", "--timeout", "soon"), "expected a number of seconds, got 'soon'"),
+        (("check", "{clean}", "--profile", "rtl-99.99"), "unknown profile 'rtl-99.99'"),
+        (("check", "{clean}", "--rules", "/nonexistent/rules.yaml"), "cannot read rules file"),
+        (("check", "{clean}", "{garbage}"), "not an MCAP recording"),
+    ],
+)
+def test_usage_errors_exit_2_with_one_line(
+    cli: CliRunner, files: dict[str, Path], tmp_path: Path, args: tuple[str, ...], needle: str
+) -> None:
     garbage = tmp_path / "garbage.mcap"
     garbage.write_bytes(b"this is not a recording")
     subs = {"{garbage}": str(garbage), "{dir}": str(tmp_path), "{clean}": str(files["clean"])}

@@ -41,8 +41,11 @@ class _TcpConn:
     def packet(self, d: Direction, flags: str, data: bytes = b"") -> Packet:
         src, dst = (self.client, self.server) if d == Direction.C2S else (self.server, self.client)
         seq, ack = self.seq[d], self.seq[d.other]
-        pkt = (Ether() / IP(src=src[0], dst=dst[0]) /
-               TCP(sport=src[1], dport=dst[1], flags=flags, seq=seq, ack=ack, window=65535))
+        pkt = (
+            Ether()
+            / IP(src=src[0], dst=dst[0])
+            / TCP(sport=src[1], dport=dst[1], flags=flags, seq=seq, ack=ack, window=65535)
+        )
         if data:
             pkt = pkt / data
         self.seq[d] = (seq + len(data) + (1 if "S" in flags or "F" in flags else 0)) & 0xFFFFFFFF

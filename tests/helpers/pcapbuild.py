@@ -19,8 +19,10 @@ T0 = 1765600000.0
 LINKS: dict[str, tuple[Callable[[Packet], Packet], int]] = {
     "ethernet": (lambda ip: Ether(src="02:00:00:00:00:01", dst="02:00:00:00:00:02") / ip, 1),
     "vlan": (lambda ip: Ether(src="02:00:00:00:00:01", dst="02:00:00:00:00:02") / Dot1Q(vlan=100) / ip, 1),
-    "sll": (lambda ip: CookedLinux(pkttype=0, lladdrtype=1, lladdrlen=6, src=b"\x02\0\0\0\0\1\0\0",
-                                   proto=_proto(ip)) / ip, 113),
+    "sll": (
+        lambda ip: CookedLinux(pkttype=0, lladdrtype=1, lladdrlen=6, src=b"\x02\0\0\0\0\1\0\0", proto=_proto(ip)) / ip,
+        113,
+    ),
     "sll2": (lambda ip: CookedLinuxV2(proto=_proto(ip), ifindex=2, lladdrtype=1, lladdrlen=6) / ip, 276),
     "raw": (lambda ip: ip, 101),
     "loopback": (lambda ip: Loopback(type=2 if ip.version == 4 else 24) / ip, 0),
@@ -65,8 +67,17 @@ class Session:
             return IPv6(src=src.addr, dst=dst.addr)
         return IP(src=src.addr, dst=dst.addr)
 
-    def packet(self, src: Side, dst: Side, flags: str, data: bytes = b"", *, seq: int | None = None,
-               ack: int | None = None, keep: bool = True) -> Packet:
+    def packet(
+        self,
+        src: Side,
+        dst: Side,
+        flags: str,
+        data: bytes = b"",
+        *,
+        seq: int | None = None,
+        ack: int | None = None,
+        keep: bool = True,
+    ) -> Packet:
         seq = src.next_seq if seq is None else seq
         ack = dst.next_seq if ack is None else ack
         pkt = self._ip(src, dst) / TCP(sport=src.port, dport=dst.port, seq=seq, ack=ack, flags=flags)

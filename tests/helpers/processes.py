@@ -22,8 +22,14 @@ def certify_proc(*args: str, timeout: float = 240, cwd: Path = REPO) -> subproce
     env = {**os.environ, "PYTHONPATH": str(SRC)}
     env.pop("PROTO_PROBE_DEBUG", None)
     env.pop("HYPOTHESIS_STORAGE_DIRECTORY", None)
-    return subprocess.run([sys.executable, "-m", "proto_probe", "certify", *args], capture_output=True, text=True,
-                          timeout=timeout, env=env, cwd=cwd)
+    return subprocess.run(
+        [sys.executable, "-m", "proto_probe", "certify", *args],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        env=env,
+        cwd=cwd,
+    )
 
 
 def c2s_payloads(path: Path) -> list[tuple[int, Any]]:
@@ -36,8 +42,13 @@ def c2s_payloads(path: Path) -> list[tuple[int, Any]]:
 
 def start_sim(*args: str) -> tuple[subprocess.Popen[str], str]:
     env = {**os.environ, "PYTHONPATH": str(SRC)}
-    proc = subprocess.Popen([sys.executable, "-m", "proto_probe", "sim", "--port", "0", *args],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "proto_probe", "sim", "--port", "0", *args],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env,
+    )
     assert proc.stdout is not None
     ready, _, _ = select.select([proc.stdout], [], [], 30)
     assert ready, "the sim printed nothing"

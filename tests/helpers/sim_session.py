@@ -111,24 +111,61 @@ def ident(robot: int = 1, conveyor: int = 1, **more: Any) -> dict[str, Any]:
     return {"robot": robot, "conveyorID": conveyor, **more}
 
 
-CONVEYOR_1 = {"compensation": {"encoderVal": 66, "time": 10.0},
-              "conveyor": {"encoderDirection": 1, "encoderResolution": 44.33, "maxEncoderVal": 2147483647.0,
-                           "minEncoderVal": -2147483648.0, "posRecordMode": 0, "speed": 9.0, "userCoord": 4},
-              "conveyorID": 1, "robot": 1, "track": {"height": 1, "track_on_run_mode_with_target_overrun": 1}}
-CONVEYOR_2 = {**CONVEYOR_1, "conveyorID": 2, "compensation": {"encoderVal": 12, "time": 3.5},
-              "track": {"height": 0, "track_on_run_mode_with_target_overrun": 0}}
-IDENT_1 = {"conveyorID": 1, "robot": 1,
-           "detectSrc": {"type": 1, "globalVar": "GB018", "DI_capturePos": 9, "visionID": 3,
-                         "vision_io_filter_type": 0, "vision_latch_encoder_value_type": 1},
-           "identification": {"communication": 1, "sensorTrg": 1, "type": 1}}
-IDENT_2 = {**IDENT_1, "conveyorID": 2,
-           "detectSrc": {**IDENT_1["detectSrc"], "type": 2, "globalVar": "GB001"}}  # type: ignore[dict-item]
-RANGE_1 = {"robot": 1, "conveyorID": 1,
-           "position": {"trackStartXPoint": 460.0, "trackRangeXMax": 673.357, "trackRangeYMin": -18.08,
-                        "trackRangeYMax": 52.92, "trackRangeZMin": 624.779, "trackRangeZMax": 653.67,
-                        "receLatestPos": 504.164}}
-WAIT_1 = {"conveyorID": 1, "robot": 1, "delayDetectTime": 0.5, "isWait": False,
-          "pos": [679.543, -229.902, -25.272, 3.1415926, 0.0, 0.436454478601]}
+CONVEYOR_1 = {
+    "compensation": {"encoderVal": 66, "time": 10.0},
+    "conveyor": {
+        "encoderDirection": 1,
+        "encoderResolution": 44.33,
+        "maxEncoderVal": 2147483647.0,
+        "minEncoderVal": -2147483648.0,
+        "posRecordMode": 0,
+        "speed": 9.0,
+        "userCoord": 4,
+    },
+    "conveyorID": 1,
+    "robot": 1,
+    "track": {"height": 1, "track_on_run_mode_with_target_overrun": 1},
+}
+CONVEYOR_2 = {
+    **CONVEYOR_1,
+    "conveyorID": 2,
+    "compensation": {"encoderVal": 12, "time": 3.5},
+    "track": {"height": 0, "track_on_run_mode_with_target_overrun": 0},
+}
+IDENT_1 = {
+    "conveyorID": 1,
+    "robot": 1,
+    "detectSrc": {
+        "type": 1,
+        "globalVar": "GB018",
+        "DI_capturePos": 9,
+        "visionID": 3,
+        "vision_io_filter_type": 0,
+        "vision_latch_encoder_value_type": 1,
+    },
+    "identification": {"communication": 1, "sensorTrg": 1, "type": 1},
+}
+IDENT_2 = {**IDENT_1, "conveyorID": 2, "detectSrc": {**IDENT_1["detectSrc"], "type": 2, "globalVar": "GB001"}}  # type: ignore[dict-item]
+RANGE_1 = {
+    "robot": 1,
+    "conveyorID": 1,
+    "position": {
+        "trackStartXPoint": 460.0,
+        "trackRangeXMax": 673.357,
+        "trackRangeYMin": -18.08,
+        "trackRangeYMax": 52.92,
+        "trackRangeZMin": 624.779,
+        "trackRangeZMax": 653.67,
+        "receLatestPos": 504.164,
+    },
+}
+WAIT_1 = {
+    "conveyorID": 1,
+    "robot": 1,
+    "delayDetectTime": 0.5,
+    "isWait": False,
+    "pos": [679.543, -229.902, -25.272, 3.1415926, 0.0, 0.436454478601],
+}
 SENSOR_1 = {"conveyorID": 1, "robot": 1, "sensorPos": {"X": 300.0, "Y": 500.0, "Z": 0.0, "A": 2.0, "B": 3.0, "C": 1.0}}
 
 
@@ -203,8 +240,9 @@ def commissioning(c: RecordingClient, *, malformed: bool = False) -> None:
             c.ask(0x7266, {"time": int(time.time() * 1000)})
 
 
-def run_session(address: tuple[str, int], script: Callable[[RecordingClient], None] = commissioning,
-                connections: int = 1) -> list[Record]:
+def run_session(
+    address: tuple[str, int], script: Callable[[RecordingClient], None] = commissioning, connections: int = 1
+) -> list[Record]:
     """The records of ``script`` run on ``connections`` connections in turn (one controller)."""
     records: list[Record] = []
     for conn in range(1, connections + 1):

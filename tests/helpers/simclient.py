@@ -36,8 +36,7 @@ class Received:
 class SimClient:
     """One TCP connection to a sim, reading and validating what comes back."""
 
-    def __init__(self, address: tuple[str, int] | str, *, profile: Profile | None = None,
-                 timeout: float = 5.0) -> None:
+    def __init__(self, address: tuple[str, int] | str, *, profile: Profile | None = None, timeout: float = 5.0) -> None:
         if isinstance(address, str):
             host, _, port = address.rpartition(":")
             address = (host, int(port))
@@ -68,6 +67,7 @@ class SimClient:
             body = payload
         else:
             import json
+
             body = json.dumps(payload, separators=(",", ":")).encode()
         self.sock.sendall(encode(command, body))
 
@@ -109,8 +109,9 @@ class SimClient:
         else:
             issues.extend(spec.validate(payload))
         if issues and not allow_invalid:
-            raise AssertionError(f"invalid reply {hexword(frame.command)} {frame.payload!r}: "
-                                 + "; ".join(map(str, issues)))
+            raise AssertionError(
+                f"invalid reply {hexword(frame.command)} {frame.payload!r}: " + "; ".join(map(str, issues))
+            )
         return Received(frame, payload, tuple(issues), len(self.chunks))
 
     def request(self, command: int, payload: Any, reply: int, *, allow_invalid: bool = False) -> Any:
@@ -126,8 +127,9 @@ class SimClient:
         stamp = next(_probe_times)
         self.send(HEARTBEAT, {"time": stamp})
         got = self.read()
-        assert (got.command, got.payload) == (HEARTBEAT_REPLY, {"time": stamp}), \
+        assert (got.command, got.payload) == (HEARTBEAT_REPLY, {"time": stamp}), (
             f"expected the probe's 0x7267, got {hexword(got.command)} {got.payload!r}"
+        )
 
     def assert_unanswered(self, command: int, payload: Any) -> None:
         """Send a request; the next frame must be the probe's answer (no reply, in order)."""

@@ -62,7 +62,7 @@ def send_chunked(sock: socket.socket, data: bytes, rng: random.Random, max_chunk
     pos = 0
     while pos < len(data):
         n = rng.randint(1, max_chunk)
-        sock.sendall(view[pos:pos + n])
+        sock.sendall(view[pos : pos + n])
         pos += n
 
 
@@ -159,7 +159,7 @@ def mixed_stream(rng: random.Random, size: int) -> bytes:
         elif kind < 0.96:
             out += encode(0x4815)  # empty payload
         else:
-            out += encode(0x4802, b'{"robot":1}')[:rng.randint(1, 10)]  # a partial frame
+            out += encode(0x4802, b'{"robot":1}')[: rng.randint(1, 10)]  # a partial frame
     return bytes(out)
 
 
@@ -167,9 +167,14 @@ def start_proxy_cli(*args: str, session: bool = False) -> tuple[subprocess.Popen
     """``proto-probe proxy --listen 127.0.0.1:0 ARGS...`` as a process on this checkout's sources,
     and the port it says it listens on."""
     env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[2] / "src")}
-    proc = subprocess.Popen([sys.executable, "-m", "proto_probe", "proxy", "--listen", "127.0.0.1:0", *args],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
-                            start_new_session=session)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "proto_probe", "proxy", "--listen", "127.0.0.1:0", *args],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env,
+        start_new_session=session,
+    )
     assert proc.stdout is not None
     line = proc.stdout.readline()
     match = re.search(r"listening on 127\.0\.0\.1:(\d+)", line)

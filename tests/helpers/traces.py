@@ -85,8 +85,9 @@ class Trace:
         self.t += self.step if dt is None else dt
         return self.t
 
-    def event(self, kind: str, conn: int = 1, direction: Direction | None = None, *, dt: float | None = None,
-              missing: int = 0) -> int:
+    def event(
+        self, kind: str, conn: int = 1, direction: Direction | None = None, *, dt: float | None = None, missing: int = 0
+    ) -> int:
         t = self._tick(dt)
         return self._add([Record(0, t, conn, direction, ConnEvent(kind, missing=missing))])[0]  # type: ignore[arg-type]
 
@@ -109,11 +110,9 @@ class Trace:
     def raw(self, data: bytes, direction: Direction, conn: int = 1, *, dt: float | None = None) -> list[int]:
         """Bytes as a stream delivers them: frames and decode errors."""
         t = self._tick(dt)
-        return self._add(decode_stream(data, t=t, conn=conn, direction=direction,
-                                       max_payload=self.profile.max_payload))
+        return self._add(decode_stream(data, t=t, conn=conn, direction=direction, max_payload=self.profile.max_payload))
 
-    def frame(self, command: int, body: Any, direction: Direction, conn: int = 1, *,
-              dt: float | None = None) -> int:
+    def frame(self, command: int, body: Any, direction: Direction, conn: int = 1, *, dt: float | None = None) -> int:
         if conn not in self._opened:
             self.open(conn)
         if body is None:
@@ -172,21 +171,27 @@ def conveyor_reply(stored: dict[str, Any], encoder: float = 1000.0) -> dict[str,
 def sensor_reply(stored: dict[str, Any]) -> dict[str, Any]:
     """0x4817 for what 0x4823 stored."""
     pos = stored["sensorPos"]
-    return {**ident(stored["robot"], stored["conveyorID"]), "sensorPos": dict(pos),
-            "sensorPosDeg": {k: math.degrees(v) if k in "ABC" else v for k, v in pos.items()}}
+    return {
+        **ident(stored["robot"], stored["conveyorID"]),
+        "sensorPos": dict(pos),
+        "sensorPosDeg": {k: math.degrees(v) if k in "ABC" else v for k, v in pos.items()},
+    }
 
 
 def position_reply(stored: dict[str, Any], poses: list[list[float]] | None = None) -> dict[str, Any]:
     """0x4832 for what 0x4830 stored, with the taught poses."""
     if poses is None:
         poses = copy.deepcopy(payload(0x4832)["position"]["posToMove"])
-    return {**ident(stored["robot"], stored["conveyorID"]),
-            "position": {**stored["position"], "posToMove": poses}}
+    return {**ident(stored["robot"], stored["conveyorID"]), "position": {**stored["position"], "posToMove": poses}}
 
 
 def waitpoint_reply(stored: dict[str, Any]) -> dict[str, Any]:
     """0x483C for what 0x483A stored (pos with the undocumented 7th entry null)."""
     pos = stored["pos"]
-    return {**ident(stored["robot"], stored["conveyorID"]), "delayDetectTime": stored["delayDetectTime"],
-            "isWait": stored["isWait"], "pos": [*pos, None],
-            "posDeg": [*pos[:3], *map(math.degrees, pos[3:6]), 0.0]}
+    return {
+        **ident(stored["robot"], stored["conveyorID"]),
+        "delayDetectTime": stored["delayDetectTime"],
+        "isWait": stored["isWait"],
+        "pos": [*pos, None],
+        "posDeg": [*pos[:3], *map(math.degrees, pos[3:6]), 0.0],
+    }

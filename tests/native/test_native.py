@@ -55,10 +55,14 @@ def test_crc32_at_block_boundaries(size: int) -> None:
 
 
 json_values = st.recursive(
-    st.none() | st.booleans() | st.integers(-(10**18) + 1, 10**18 - 1)
-    | st.floats(allow_nan=False, allow_infinity=False) | st.text(),
+    st.none()
+    | st.booleans()
+    | st.integers(-(10**18) + 1, 10**18 - 1)
+    | st.floats(allow_nan=False, allow_infinity=False)
+    | st.text(),
     lambda inner: st.lists(inner, max_size=5) | st.dictionaries(st.text(max_size=8), inner, max_size=5),
-    max_leaves=30)
+    max_leaves=30,
+)
 
 
 @settings(max_examples=300, deadline=None)
@@ -71,10 +75,49 @@ def test_json_valid_accepts_what_json_dumps_writes(value: Any, ascii_only: bool,
 
 
 # bytes JSON is made of, and the ones that break it
-_alphabet = st.sampled_from([b"{", b"}", b"[", b"]", b",", b":", b'"', b"\\", b"u", b"0", b"1", b"9", b"-", b"+",
-                             b".", b"e", b"E", b" ", b"\n", b"\t", b"true", b"false", b"null", b"NaN", b"Infinity",
-                             b"a", b"\x00", b"\x1f", b"\x7f", b"\xc3\xa9", b"\xed\xa0\x80", b"\xc0\x80", b"\xf4\x90",
-                             b"\xe4\xb8\xad", b"\xff", b"\\ud800", b"\\n", b'"k"', b"12345678901234567890"])
+_alphabet = st.sampled_from(
+    [
+        b"{",
+        b"}",
+        b"[",
+        b"]",
+        b",",
+        b":",
+        b'"',
+        b"\\",
+        b"u",
+        b"0",
+        b"1",
+        b"9",
+        b"-",
+        b"+",
+        b".",
+        b"e",
+        b"E",
+        b" ",
+        b"\n",
+        b"\t",
+        b"true",
+        b"false",
+        b"null",
+        b"NaN",
+        b"Infinity",
+        b"a",
+        b"\x00",
+        b"\x1f",
+        b"\x7f",
+        b"\xc3\xa9",
+        b"\xed\xa0\x80",
+        b"\xc0\x80",
+        b"\xf4\x90",
+        b"\xe4\xb8\xad",
+        b"\xff",
+        b"\\ud800",
+        b"\\n",
+        b'"k"',
+        b"12345678901234567890",
+    ]
+)
 
 
 @settings(max_examples=2000, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -88,10 +131,19 @@ def test_json_valid_is_sound(parts: list[bytes]) -> None:
 
 
 _numbers = st.integers(-(10**12), 10**12) | st.floats(-1e6, 1e6, allow_nan=False).map(lambda f: round(f, 3))
-_number_arrays = st.recursive(st.lists(_numbers, min_size=1, max_size=12),
-                              lambda inner: st.lists(inner | _numbers, min_size=0, max_size=8), max_leaves=120)
-_mutations = st.lists(st.tuples(st.floats(0, 1), st.sampled_from(["replace", "insert", "delete"]),
-                                st.sampled_from(list(b"0123456789.-,[] eE+\n}{\":"))), max_size=3)
+_number_arrays = st.recursive(
+    st.lists(_numbers, min_size=1, max_size=12),
+    lambda inner: st.lists(inner | _numbers, min_size=0, max_size=8),
+    max_leaves=120,
+)
+_mutations = st.lists(
+    st.tuples(
+        st.floats(0, 1),
+        st.sampled_from(["replace", "insert", "delete"]),
+        st.sampled_from(list(b'0123456789.-,[] eE+\n}{":')),
+    ),
+    max_size=3,
+)
 
 
 def _mutated(text: bytes, mutations: list[tuple[float, str, int]]) -> bytes:
@@ -110,10 +162,10 @@ def _mutated(text: bytes, mutations: list[tuple[float, str, int]]) -> bytes:
 
 
 @settings(max_examples=1500, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(value=_number_arrays, compact=st.booleans(), wrap=st.sampled_from(["", "object", "array"]),
-       mutations=_mutations)
-def test_number_arrays_are_judged_as_python_judges_them(value: Any, compact: bool, wrap: str,
-                                                        mutations: list[tuple[float, str, int]]) -> None:
+@given(value=_number_arrays, compact=st.booleans(), wrap=st.sampled_from(["", "object", "array"]), mutations=_mutations)
+def test_number_arrays_are_judged_as_python_judges_them(
+    value: Any, compact: bool, wrap: str, mutations: list[tuple[float, str, int]]
+) -> None:
     """Arrays of numbers are checked 64 bytes at a time: long ones, in every separator style, inside an
     object or an array, broken by a few bytes anywhere: exactly Python's verdict (outside the corners it
     leaves to Python: runs of more than 18 digits, nesting deeper than 256)."""
@@ -131,11 +183,36 @@ def test_number_arrays_are_judged_as_python_judges_them(value: Any, compact: boo
         assert _python_accepts(payload), payload
 
 
-@pytest.mark.parametrize("broken", [
-    b"1..2", b"1.2.3", b"01", b"-01", b"00", b".5", b"5.", b"-", b"--1", b"1-2", b"1 2", b"1,,2", b"1, ,2",
-    b"[,1]", b"[1,]", b"1]2", b"][", b"1[", b"[1]1", b"- 1", b"+1", b"1e", b"1.e5", b"1]]",
-    b"12345678901234567890",  # valid, but more than 18 digits: left to Python (False means "not sure")
-])
+@pytest.mark.parametrize(
+    "broken",
+    [
+        b"1..2",
+        b"1.2.3",
+        b"01",
+        b"-01",
+        b"00",
+        b".5",
+        b"5.",
+        b"-",
+        b"--1",
+        b"1-2",
+        b"1 2",
+        b"1,,2",
+        b"1, ,2",
+        b"[,1]",
+        b"[1,]",
+        b"1]2",
+        b"][",
+        b"1[",
+        b"[1]1",
+        b"- 1",
+        b"+1",
+        b"1e",
+        b"1.e5",
+        b"1]]",
+        b"12345678901234567890",  # valid, but more than 18 digits: left to Python (False means "not sure")
+    ],
+)
 def test_each_rule_of_the_64_byte_check_rejects_what_python_rejects(broken: bytes) -> None:
     """Each condition of the block check, with the break far into a long array (well past the first
     64 bytes) and at every alignment to the blocks."""
@@ -146,8 +223,25 @@ def test_each_rule_of_the_64_byte_check_rejects_what_python_rejects(broken: byte
         assert _python_accepts(payload) is (broken == b"12345678901234567890")
 
 
-@pytest.mark.parametrize("fine", [b"3.5", b"-0.0", b"0", b"[]", b"[[], [1]]", b"1,  2", b"1 ,2", b"1,\n2", b"[ 1 ]",
-                                  b"1e5", b"1E-7", b'"s"', b"{}", b"123456789012345678"])
+@pytest.mark.parametrize(
+    "fine",
+    [
+        b"3.5",
+        b"-0.0",
+        b"0",
+        b"[]",
+        b"[[], [1]]",
+        b"1,  2",
+        b"1 ,2",
+        b"1,\n2",
+        b"[ 1 ]",
+        b"1e5",
+        b"1E-7",
+        b'"s"',
+        b"{}",
+        b"123456789012345678",
+    ],
+)
 def test_what_the_64_byte_check_leaves_to_the_byte_wise_parser_is_still_accepted(fine: bytes) -> None:
     assert NATIVE is not None
     for shift in range(64):
@@ -155,8 +249,24 @@ def test_what_the_64_byte_check_leaves_to_the_byte_wise_parser_is_still_accepted
         assert NATIVE.json_valid(payload) is _python_accepts(payload) is True, (shift, payload)
 
 
-@pytest.mark.parametrize("special", [b'"', b"\\", b"\\n", b"\\u00e9", b"\\x", b"\x00", b"\x1f", b"\x7f",
-                                     b"\xc3\xa9", b"\xc3", b"\xed\xa0\x80", b"\xff", b"\xe4\xb8\xad"])
+@pytest.mark.parametrize(
+    "special",
+    [
+        b'"',
+        b"\\",
+        b"\\n",
+        b"\\u00e9",
+        b"\\x",
+        b"\x00",
+        b"\x1f",
+        b"\x7f",
+        b"\xc3\xa9",
+        b"\xc3",
+        b"\xed\xa0\x80",
+        b"\xff",
+        b"\xe4\xb8\xad",
+    ],
+)
 def test_strings_are_judged_as_python_judges_them_at_every_position(special: bytes) -> None:
     """Strings are scanned 16 bytes at a time: a byte that matters, at every position of a long string."""
     assert NATIVE is not None
@@ -165,17 +275,29 @@ def test_strings_are_judged_as_python_judges_them_at_every_position(special: byt
         assert NATIVE.json_valid(payload) is _python_accepts(payload), payload
 
 
-@pytest.mark.parametrize(("payload", "native"), [
-    (b'{"robot":1,"speed":-1.5e3}', True),
-    (b' [1, 2.0, "x", null, true, false, {}] \n', True),
-    (b'"\\ud800"', True),  # a lone surrogate escape: Python's json accepts it
-    ('{"名":"é"}'.encode(), True),
-    (b"NaN", False), (b"[Infinity]", False), (b"[1,]", False), (b'{"a":1,}', False), (b"01", False),
-    (b'"\x01"', False), (b'"\xed\xa0\x80"', False), (b'"\xc0\x80"', False), (b'"\xf4\x90\x80\x80"', False),
-    (b"1234567890123456789", False),  # 19 digits: left to Python (its int() digit limit is its own)
-    (b"[" * 257 + b"]" * 257, True), (b"[" * 258 + b"]" * 258, False),  # deeper: left to Python
-    (b"", False), (b"\xef\xbb\xbf{}", False),
-])
+@pytest.mark.parametrize(
+    ("payload", "native"),
+    [
+        (b'{"robot":1,"speed":-1.5e3}', True),
+        (b' [1, 2.0, "x", null, true, false, {}] \n', True),
+        (b'"\\ud800"', True),  # a lone surrogate escape: Python's json accepts it
+        ('{"名":"é"}'.encode(), True),
+        (b"NaN", False),
+        (b"[Infinity]", False),
+        (b"[1,]", False),
+        (b'{"a":1,}', False),
+        (b"01", False),
+        (b'"\x01"', False),
+        (b'"\xed\xa0\x80"', False),
+        (b'"\xc0\x80"', False),
+        (b'"\xf4\x90\x80\x80"', False),
+        (b"1234567890123456789", False),  # 19 digits: left to Python (its int() digit limit is its own)
+        (b"[" * 257 + b"]" * 257, True),
+        (b"[" * 258 + b"]" * 258, False),  # deeper: left to Python
+        (b"", False),
+        (b"\xef\xbb\xbf{}", False),
+    ],
+)
 def test_json_valid_cases(payload: bytes, native: bool) -> None:
     assert NATIVE is not None
     assert NATIVE.json_valid(payload) is native
@@ -186,25 +308,43 @@ def test_json_valid_cases(payload: bytes, native: bool) -> None:
 # -- the fast path records what the Python path records ---------------------------------------
 
 _frames = st.one_of(
-    st.builds(lambda c, v: encode(c, json.dumps(v).encode()), st.sampled_from([0x4801, 0x4803, 0x4832, 0x7777]),
-              json_values),
+    st.builds(
+        lambda c, v: encode(c, json.dumps(v).encode()), st.sampled_from([0x4801, 0x4803, 0x4832, 0x7777]), json_values
+    ),
     st.builds(lambda c: encode(c, b""), st.sampled_from([0x4807, 0x2B03])),  # empty payload
-    st.builds(lambda p: encode(0x4803, p), st.sampled_from([b"{bad", b"\xff\xfe", b"NaN", b"[" * 300 + b"]" * 300,
-                                                            b"12345678901234567890123", b'"\\ud800"'])),
+    st.builds(
+        lambda p: encode(0x4803, p),
+        st.sampled_from(
+            [b"{bad", b"\xff\xfe", b"NaN", b"[" * 300 + b"]" * 300, b"12345678901234567890123", b'"\\ud800"']
+        ),
+    ),
     st.builds(lambda f: f[:-1] + bytes([f[-1] ^ 1]), st.just(encode(0x4802, b'{"robot":1}'))),  # bad CRC
     st.binary(min_size=1, max_size=40),  # garbage
     st.just(b"Nf\xff\xff\x48\x01"),  # a length over the limit
 )
 
 
-def _record(tmp_path: Path, name: str, messages: list[Message], native: bool,
-            monkeypatch: pytest.MonkeyPatch, max_payload: int = 2000) -> list[tuple[Any, ...]]:
+def _record(
+    tmp_path: Path,
+    name: str,
+    messages: list[Message],
+    native: bool,
+    monkeypatch: pytest.MonkeyPatch,
+    max_payload: int = 2000,
+) -> list[tuple[Any, ...]]:
     from mcap.reader import make_reader
 
     path = tmp_path / name
     fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC)
-    config = {"profile": "rtl-22.07", "max_payload": max_payload, "metadata": {}, "flush_interval": 3600.0,
-              "records": False, "path": str(path), "fd": fd}
+    config = {
+        "profile": "rtl-22.07",
+        "max_payload": max_payload,
+        "metadata": {},
+        "flush_interval": 3600.0,
+        "records": False,
+        "path": str(path),
+        "fd": fd,
+    }
     with monkeypatch.context() as m:
         if not native:
             m.setattr(recorder_child, "native_observer", lambda *a, **k: None)
@@ -215,16 +355,21 @@ def _record(tmp_path: Path, name: str, messages: list[Message], native: bool,
     session.end(True)
     with path.open("rb") as f:
         reader = make_reader(f, validate_crcs=True)
-        return [(ch.topic, tuple(sorted(ch.metadata.items())), msg.sequence, msg.log_time, msg.data)
-                for _, ch, msg in reader.iter_messages(log_time_order=False)]
+        return [
+            (ch.topic, tuple(sorted(ch.metadata.items())), msg.sequence, msg.log_time, msg.data)
+            for _, ch, msg in reader.iter_messages(log_time_order=False)
+        ]
 
 
 @settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
-@given(streams=st.lists(st.lists(_frames, max_size=25), min_size=2, max_size=2),
-       cuts=st.lists(st.integers(1, 700), min_size=1, max_size=8), tail=st.booleans())
+@given(
+    streams=st.lists(st.lists(_frames, max_size=25), min_size=2, max_size=2),
+    cuts=st.lists(st.integers(1, 700), min_size=1, max_size=8),
+    tail=st.booleans(),
+)
 def test_fast_path_records_exactly_what_the_python_path_records(
-        tmp_path: Path, monkeypatch: pytest.MonkeyPatch, streams: list[list[bytes]], cuts: list[int],
-        tail: bool) -> None:
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, streams: list[list[bytes]], cuts: list[int], tail: bool
+) -> None:
     messages = [Message(Kind.OPEN, 1, None, 1.0, b"a -> b")]
     t = 1.0
     for d, parts in zip((Direction.C2S, Direction.S2C), streams, strict=True):
@@ -233,7 +378,7 @@ def test_fast_path_records_exactly_what_the_python_path_records(
         while pos < len(data):
             size = cuts[i % len(cuts)]
             t += 0.001
-            messages.append(Message(Kind.DATA, 1, d, t, memoryview(data[pos:pos + size])))
+            messages.append(Message(Kind.DATA, 1, d, t, memoryview(data[pos : pos + size])))
             pos, i = pos + size, i + 1
     messages.append(Message(Kind.END, 1, Direction.C2S, t + 1, b""))
     messages.append(Message(Kind.CLOSE, 1, None, t + 2, b"closed"))
@@ -243,16 +388,24 @@ def test_fast_path_records_exactly_what_the_python_path_records(
 
 
 def test_large_frames_in_large_reads_record_the_same_both_ways_with_right_crcs(
-        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     """60 kB frames in 256 KiB reads (the proxy's bulk case): chunks fill within one native call and
     their CRCs are brought up to date as they are packed; the library's reader checks every one."""
     rng = random.Random(9)
-    frames = [encode(0x4832, json.dumps([rng.uniform(-2000, 2000) for _ in range(3000)]).encode()[:59000]
-                     .rsplit(b",", 1)[0] + b"]") for _ in range(60)]
+    frames = [
+        encode(
+            0x4832,
+            json.dumps([rng.uniform(-2000, 2000) for _ in range(3000)]).encode()[:59000].rsplit(b",", 1)[0] + b"]",
+        )
+        for _ in range(60)
+    ]
     data = b"".join(frames)
     messages = [Message(Kind.OPEN, 1, None, 1.0, b"a -> b")]
-    messages += [Message(Kind.DATA, 1, Direction.C2S, 1.0 + i / 1e4, memoryview(data[i:i + (256 << 10)]))
-                 for i in range(0, len(data), 256 << 10)]
+    messages += [
+        Message(Kind.DATA, 1, Direction.C2S, 1.0 + i / 1e4, memoryview(data[i : i + (256 << 10)]))
+        for i in range(0, len(data), 256 << 10)
+    ]
     messages.append(Message(Kind.CLOSE, 1, None, 9.0, b"closed"))
     slow = _record(tmp_path, "python.mcap", messages, False, monkeypatch, max_payload=65535)
     fast = _record(tmp_path, "native.mcap", messages, True, monkeypatch, max_payload=65535)
@@ -268,6 +421,12 @@ def test_chunk_head_is_the_librarys_chunk_record() -> None:
 
     records = os.urandom(300)
     builder = RecordBuilder()
-    Chunk(message_start_time=5, message_end_time=9, uncompressed_size=1000, uncompressed_crc=1234,
-          compression="lz4", data=records).write(builder)
+    Chunk(
+        message_start_time=5,
+        message_end_time=9,
+        uncompressed_size=1000,
+        uncompressed_crc=1234,
+        compression="lz4",
+        data=records,
+    ).write(builder)
     assert chunk_head(5, 9, 1000, 1234, "lz4", len(records)) + records == builder.end()

@@ -43,6 +43,7 @@ def with_value(doc: Any, path: str, value: Any) -> Any:
 
 # -- loading ------------------------------------------------------------------------------------
 
+
 def test_the_profile_has_a_domain_naming_only_its_requests() -> None:
     assert set(DOMAIN.commands) >= {0x4801, 0x4804, 0x4823, 0x4830, 0x483A}
     for command, cd in DOMAIN.commands.items():
@@ -53,12 +54,16 @@ def test_the_profile_has_a_domain_naming_only_its_requests() -> None:
 
 def test_every_unbounded_number_of_a_request_has_a_domain() -> None:
     """A number field the schema leaves unbounded (no enum, no range) is narrowed by the domain."""
+
     def walk(schema: Any, path: tuple[Any, ...]) -> list[tuple[Any, ...]]:
         if not isinstance(schema, dict):
             return []
         out = []
-        if schema.get("type") in ("number", "integer") and "enum" not in schema and \
-                not ("minimum" in schema and "maximum" in schema):
+        if (
+            schema.get("type") in ("number", "integer")
+            and "enum" not in schema
+            and not ("minimum" in schema and "maximum" in schema)
+        ):
             out.append(path)
         for k, v in schema.get("properties", {}).items():
             out += walk(v, (*path, k))
@@ -74,23 +79,31 @@ def test_every_unbounded_number_of_a_request_has_a_domain() -> None:
             assert path in fields, f"{m.hex} {path} has no domain"
 
 
-@pytest.mark.parametrize(("change", "match"), [
-    ({"requests": {"0x4801": {"fields": {"conveyor.maxEncoderVl": "encoder-count"}}}}, "maxEncoderVl: no such field"),
-    ({"requests": {"0x4802": {"fields": {"robott": {"maximum": 1}}}}}, "robott: no such field"),
-    ({"requests": {"0x4803": {"fields": {}}}}, "0x4803 is not a request"),
-    ({"requests": {"0x9999": {"fields": {}}}}, "0x9999 is not a request"),
-    ({"requests": {"0x4801": {"fields": {"conveyor.speed": {"maximun": 5}}}}}, "unknown key"),
-    ({"requests": {"0x4801": {"fields": {"conveyor.speed": "no-such-kind"}}}}, "unknown kind"),
-    ({"requests": {"0x4801": {"fields": {"conveyor.speed": {"minimum": 5, "maximum": 1}}}}}, "empty range"),
-    ({"requests": {"0x4801": {"fields": {"conveyor.speed": {"maximum": "1.0e6"}}}}}, "must be a number"),
-    ({"requests": {"0x4801": {"fields": {"conveyor.speed": {"pattern": "x"}}}}}, "do not apply"),
-    ({"requests": {"0x4801": {"fields": {"track": {"maximum": 1}}}}}, "type 'object'"),
-    ({"requests": {"0x4801": {"ordered": [{"fields": ["conveyor.minEncoderVal", "conveyor.maxEncoderVl"]}]}}},
-     "maxEncoderVl: no such field"),
-    ({"requests": {"0x4801": {"ordered": [{"fields": ["conveyor.minEncoderVal"]}]}}}, "expected"),
-    ({"requests": {"0x4801": {"field": {}}}}, "expected 'fields'"),
-    ({"request": {}}, "expected a mapping"),
-])
+@pytest.mark.parametrize(
+    ("change", "match"),
+    [
+        (
+            {"requests": {"0x4801": {"fields": {"conveyor.maxEncoderVl": "encoder-count"}}}},
+            "maxEncoderVl: no such field",
+        ),
+        ({"requests": {"0x4802": {"fields": {"robott": {"maximum": 1}}}}}, "robott: no such field"),
+        ({"requests": {"0x4803": {"fields": {}}}}, "0x4803 is not a request"),
+        ({"requests": {"0x9999": {"fields": {}}}}, "0x9999 is not a request"),
+        ({"requests": {"0x4801": {"fields": {"conveyor.speed": {"maximun": 5}}}}}, "unknown key"),
+        ({"requests": {"0x4801": {"fields": {"conveyor.speed": "no-such-kind"}}}}, "unknown kind"),
+        ({"requests": {"0x4801": {"fields": {"conveyor.speed": {"minimum": 5, "maximum": 1}}}}}, "empty range"),
+        ({"requests": {"0x4801": {"fields": {"conveyor.speed": {"maximum": "1.0e6"}}}}}, "must be a number"),
+        ({"requests": {"0x4801": {"fields": {"conveyor.speed": {"pattern": "x"}}}}}, "do not apply"),
+        ({"requests": {"0x4801": {"fields": {"track": {"maximum": 1}}}}}, "type 'object'"),
+        (
+            {"requests": {"0x4801": {"ordered": [{"fields": ["conveyor.minEncoderVal", "conveyor.maxEncoderVl"]}]}}},
+            "maxEncoderVl: no such field",
+        ),
+        ({"requests": {"0x4801": {"ordered": [{"fields": ["conveyor.minEncoderVal"]}]}}}, "expected"),
+        ({"requests": {"0x4801": {"field": {}}}}, "expected 'fields'"),
+        ({"request": {}}, "expected a mapping"),
+    ],
+)
 def test_a_typo_is_an_error_at_load(change: dict[str, Any], match: str) -> None:
     data = {"kinds": {"encoder-count": {"integral": True}}, **change}
     with pytest.raises(DomainConfigError, match=match):
@@ -173,8 +186,9 @@ def test_every_breach_of_an_inside_payload_is_outside_and_schema_valid() -> None
 # -- valid mode draws from schema ∩ domain ------------------------------------------------------
 
 REQUESTS = [m for m in PROFILE if m.kind == "request"]
-ROUND_TRIP = settings(max_examples=80, derandomize=True, deadline=None, database=None,
-                      suppress_health_check=list(HealthCheck))
+ROUND_TRIP = settings(
+    max_examples=80, derandomize=True, deadline=None, database=None, suppress_health_check=list(HealthCheck)
+)
 
 
 @pytest.mark.parametrize("spec", REQUESTS, ids=lambda m: m.hex)
@@ -209,25 +223,27 @@ def drawn(command: int) -> list[Any]:
     return out
 
 
-@pytest.mark.parametrize(("command", "path", "wanted"), [
-    (0x4801, "conveyor.maxEncoderVal", 2**53),
-    (0x4801, "conveyor.minEncoderVal", -(2**53)),
-    (0x4801, "compensation.encoderVal", 0),
-    (0x4801, "conveyor.encoderResolution", 1.0e-6),
-    (0x483A, "pos.3", math.pi),
-    (0x483A, "pos.4", -math.pi),
-    (0x483A, "delayDetectTime", 86400),
-    (0x4830, "position.trackRangeXMax", 1.0e6),
-    (0x4804, "detectSrc.DI_capturePos", 4096),
-])
+@pytest.mark.parametrize(
+    ("command", "path", "wanted"),
+    [
+        (0x4801, "conveyor.maxEncoderVal", 2**53),
+        (0x4801, "conveyor.minEncoderVal", -(2**53)),
+        (0x4801, "compensation.encoderVal", 0),
+        (0x4801, "conveyor.encoderResolution", 1.0e-6),
+        (0x483A, "pos.3", math.pi),
+        (0x483A, "pos.4", -math.pi),
+        (0x483A, "delayDetectTime", 86400),
+        (0x4830, "position.trackRangeXMax", 1.0e6),
+        (0x4804, "detectSrc.DI_capturePos", 4096),
+    ],
+)
 def test_the_domains_edges_are_drawn(command: int, path: str, wanted: Any) -> None:
     assert any(_leaf(v, path) == wanted for v in drawn(command))
 
 
 def test_integral_numbers_are_also_drawn_as_floats() -> None:
     values = drawn(0x4801)
-    assert any(isinstance(x := v["conveyor"]["maxEncoderVal"], float) and x.is_integer() and abs(x) > 1
-               for v in values)
+    assert any(isinstance(x := v["conveyor"]["maxEncoderVal"], float) and x.is_integer() and abs(x) > 1 for v in values)
     assert any(isinstance(x := v["conveyor"]["speed"], float) and x.is_integer() and x > 1 for v in values)
     assert all(float(v["compensation"]["encoderVal"]).is_integer() for v in values)
 
@@ -269,6 +285,7 @@ def test_an_encoder_limit_beyond_int64_is_not_judged_either_way() -> None:
 
 
 # -- certify's model forgets the group ----------------------------------------------------------
+
 
 def test_the_model_forgets_a_group_set_outside_the_domain() -> None:
     model = ControllerModel(PLAN.model, 1, (1,))

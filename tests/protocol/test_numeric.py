@@ -37,11 +37,12 @@ ANGLE, REL = 0.01, 1e-6  #: rules.yaml STATE-DEG-RAD angle_deg and rel
 
 finite = st.floats(allow_nan=False, allow_infinity=False)
 any_float = st.floats()
-exact_ints = st.integers(-(2 ** 53), 2 ** 53)
+exact_ints = st.integers(-(2**53), 2**53)
 json_values = st.recursive(
     st.none() | st.booleans() | exact_ints | finite | st.text(max_size=4),
     lambda inner: st.lists(inner, max_size=4) | st.dictionaries(st.text(max_size=3), inner, max_size=4),
-    max_leaves=20)
+    max_leaves=20,
+)
 
 
 def floatify(value: Any) -> Any:
@@ -63,6 +64,7 @@ def beyond(a: float, tol: Tolerance) -> float:
 
 
 # -- stored numbers ---------------------------------------------------------------------------
+
 
 @given(finite, st.floats(-0.4, 0.4))
 def test_numbers_within_the_relative_tolerance_are_equal_at_any_magnitude(a: float, r: float) -> None:
@@ -91,10 +93,10 @@ def test_infinities_and_huge_integers() -> None:
     assert TOL.close(inf, inf) and TOL.close(-inf, -inf)
     assert not TOL.close(inf, -inf) and not TOL.close(inf, sys.float_info.max) and not TOL.close(1e308, inf)
     assert not TOL.close(1.7e308, -1.7e308)  # the difference overflows: still a difference
-    assert TOL.close(10 ** 400, 10 ** 400 + 1) and not TOL.close(10 ** 400, 10 ** 401)
-    assert not TOL.close(10 ** 400, inf) and not TOL.close(2 ** 1100, 1e308)
-    assert not EXACT.close(2 ** 60, 2 ** 60 + 1) and EXACT.close(2 ** 60, float(2 ** 60))
-    assert TOL.close(2 ** 1024 - 1, sys.float_info.max)  # beyond the doubles, exact arithmetic
+    assert TOL.close(10**400, 10**400 + 1) and not TOL.close(10**400, 10**401)
+    assert not TOL.close(10**400, inf) and not TOL.close(2**1100, 1e308)
+    assert not EXACT.close(2**60, 2**60 + 1) and EXACT.close(2**60, float(2**60))
+    assert TOL.close(2**1024 - 1, sys.float_info.max)  # beyond the doubles, exact arithmetic
 
 
 @given(st.one_of(any_float, st.integers()), st.one_of(any_float, st.integers()))
@@ -116,6 +118,7 @@ def test_nan_equals_only_nan() -> None:
 
 # -- JSON equality -----------------------------------------------------------------------------
 
+
 @given(json_values)
 def test_integral_floats_equal_integers_everywhere(value: Any) -> None:
     spelled = floatify(value)
@@ -127,7 +130,7 @@ def test_integral_floats_equal_integers_everywhere(value: Any) -> None:
 @given(exact_ints)
 def test_an_integer_and_its_float_are_one_enum_member(n: int) -> None:
     assert member(float(n), [n]) and member(n, [float(n)])
-    assert not member(n + 0.5, [n]) or abs(n) >= 2 ** 52  # beyond 2**52 doubles have no halves
+    assert not member(n + 0.5, [n]) or abs(n) >= 2**52  # beyond 2**52 doubles have no halves
     assert differences({"a": {"b": [n]}}, {"a": {"b": [float(n)]}}, EXACT) == []
     assert differences({"a": {"b": [n]}}, {"a": {"b": [n + 1]}}, EXACT) == [Difference(("a", "b", 0), n, n + 1)]
 
@@ -138,25 +141,29 @@ def test_a_bool_is_never_a_number() -> None:
     assert as_int(True) is None and as_int(False) is None
 
 
-@pytest.mark.parametrize(("expected", "actual", "diffs"), [
-    ({"a": 1}, {}, []),  # a missing field is the schema rules' finding
-    ({"a": [1, 2, 3]}, {"a": [1, 2]}, []),  # so is a missing entry
-    ({"a": True}, {"a": 1}, []),  # and a value of another type
-    ({"a": {"b": 1}}, {"a": [1]}, []),
-    ({"a": "x"}, {"a": "y"}, [(("a",), "x", "y")]),
-    ({"a": None}, {"a": None}, []),
-    ({"a": [1, 2]}, {"a": [1, 2, None]}, []),  # a longer list: 0x483C's 7th entry
-    ({"p": {2: {1: 5.0}}}, {"p": [[0], [0], [0, 6, 0]]}, [(("p", 2, 1), 5.0, 6)]),
-    ({"e": [8, 0]}, {"e": [8.0, 0.0]}, []),
-])
+@pytest.mark.parametrize(
+    ("expected", "actual", "diffs"),
+    [
+        ({"a": 1}, {}, []),  # a missing field is the schema rules' finding
+        ({"a": [1, 2, 3]}, {"a": [1, 2]}, []),  # so is a missing entry
+        ({"a": True}, {"a": 1}, []),  # and a value of another type
+        ({"a": {"b": 1}}, {"a": [1]}, []),
+        ({"a": "x"}, {"a": "y"}, [(("a",), "x", "y")]),
+        ({"a": None}, {"a": None}, []),
+        ({"a": [1, 2]}, {"a": [1, 2, None]}, []),  # a longer list: 0x483C's 7th entry
+        ({"p": {2: {1: 5.0}}}, {"p": [[0], [0], [0, 6, 0]]}, [(("p", 2, 1), 5.0, 6)]),
+        ({"e": [8, 0]}, {"e": [8.0, 0.0]}, []),
+    ],
+)
 def test_a_state_comparison_judges_what_both_sides_have(expected: Any, actual: Any, diffs: list[Any]) -> None:
     assert differences(expected, actual, TOL) == [Difference(*d) for d in diffs]
 
 
 # -- identifiers -------------------------------------------------------------------------------
 
+
 def test_integral_floats_are_identifiers() -> None:
-    assert as_int(1.0) == 1 and as_int(-3) == -3 and as_int(2 ** 70) == 2 ** 70
+    assert as_int(1.0) == 1 and as_int(-3) == -3 and as_int(2**70) == 2**70
     assert as_int(1.5) is None and as_int(math.inf) is None and as_int(math.nan) is None and as_int("1") is None
     assert identity({"robot": 1.0, "conveyorID": 2.0}) == (1, 2)
     assert identity({"robot": True, "conveyorID": 2}) is None
@@ -164,6 +171,7 @@ def test_integral_floats_are_identifiers() -> None:
 
 
 # -- radians and degrees -----------------------------------------------------------------------
+
 
 @given(finite)
 def test_both_degree_formulas_agree_with_any_radian_value(rad: float) -> None:
@@ -203,16 +211,24 @@ def test_huge_angles_compare_relatively(deg: float, negative: bool) -> None:
 
 # -- rendering ---------------------------------------------------------------------------------
 
+
 @given(finite)
 def test_rendered_floats_round_trip(x: float) -> None:
     assert json.loads(render(x)) == x and float(render(x)) == x
 
 
 def test_values_render_as_json_spells_them() -> None:
-    assert [render(v) for v in (True, False, None, "a\"b", 2.5, [1, 2.0], {"k": "v"})] == \
-        ["true", "false", "null", '"a\\"b"', "2.5", "[1, 2.0]", '{"k": "v"}']
-    assert render(-8.250810000000001e+254) == "-8.250810000000001e+254"
-    assert render(10 ** 5000).startswith("an integer of") and render(-math.inf) == "-Infinity"
+    assert [render(v) for v in (True, False, None, 'a"b', 2.5, [1, 2.0], {"k": "v"})] == [
+        "true",
+        "false",
+        "null",
+        '"a\\"b"',
+        "2.5",
+        "[1, 2.0]",
+        '{"k": "v"}',
+    ]
+    assert render(-8.250810000000001e254) == "-8.250810000000001e+254"
+    assert render(10**5000).startswith("an integer of") and render(-math.inf) == "-Infinity"
     assert str(Difference(("pos", 3), 1.0000001, 1.0000002)) == "pos[3]: expected 1.0000001, got 1.0000002"
 
 
@@ -225,6 +241,7 @@ def test_tolerance_data() -> None:
 
 # -- through the rule engine -------------------------------------------------------------------
 
+
 def _raw(body: dict[str, Any]) -> bytes:
     """JSON as the sim writes it: an infinity as 1e+9999 (JSON has no Infinity)."""
     text = json.dumps(body, separators=(",", ":"))
@@ -235,12 +252,12 @@ def _huge_twins_trace(deg_of: Any) -> Trace:
     tr = Trace()
     tr.request(0x483B, ident())
     wait = payload(0x483C)
-    wait["pos"][3:6] = [-1.44004e+253, 3.3e200, -1.5e308]
+    wait["pos"][3:6] = [-1.44004e253, 3.3e200, -1.5e308]
     wait["posDeg"][3:6] = [deg_of(v) for v in wait["pos"][3:6]]
     tr.reply(0x483C, _raw(wait))
     tr.request(0x4816, ident())
     sensor = payload(0x4817)
-    sensor["sensorPos"].update(A=-1.44004e+253, B=7.1e-300, C=2e306)
+    sensor["sensorPos"].update(A=-1.44004e253, B=7.1e-300, C=2e306)
     sensor["sensorPosDeg"].update({k: deg_of(sensor["sensorPos"][k]) for k in "ABC"})
     tr.reply(0x4817, _raw(sensor))
     return tr
@@ -259,7 +276,7 @@ def test_huge_twins_that_disagree_are_found_and_shown_with_every_digit() -> None
     f = next(f for f in findings if f.command == "0x483C")
     assert "posDeg[3] is -8.25164e+254 deg" not in f.message
     shown = f.message.split("posDeg[3] is ")[1].split(" deg")[0]
-    assert float(shown) == math.degrees(-1.44004e+253) * (1 + 1e-4)
+    assert float(shown) == math.degrees(-1.44004e253) * (1 + 1e-4)
 
 
 def test_the_sims_deg_mismatch_fault_is_still_caught() -> None:

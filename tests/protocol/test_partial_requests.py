@@ -29,40 +29,85 @@ DEVIATIONS = {"REQUEST-PARTIAL", "REQUEST-UNDOCUMENTED-FIELD"}
 #: (source, command, payload, the (rule, command) findings expected); never an error
 VENDOR_HMI: list[tuple[str, int, dict[str, Any], set[tuple[str, str]]]] = [
     # the save of the basic page: no posRecordMode, speed or track, and a checkSpeed of its own
-    (HMI + "Basic/index.js", 0x4801, {
-        **ident(), "conveyor": {"maxEncoderVal": 2147483647, "minEncoderVal": -2147483648, "encoderDirection": 1,
-                                "encoderResolution": 44.33, "userCoord": 4, "checkSpeed": 0},
-        "compensation": {"time": 10, "encoderVal": 66}},
-     {("REQUEST-PARTIAL", "0x4801"), ("REQUEST-UNDOCUMENTED-FIELD", "0x4801")}),
+    (
+        HMI + "Basic/index.js",
+        0x4801,
+        {
+            **ident(),
+            "conveyor": {
+                "maxEncoderVal": 2147483647,
+                "minEncoderVal": -2147483648,
+                "encoderDirection": 1,
+                "encoderResolution": 44.33,
+                "userCoord": 4,
+                "checkSpeed": 0,
+            },
+            "compensation": {"time": 10, "encoderVal": 66},
+        },
+        {("REQUEST-PARTIAL", "0x4801"), ("REQUEST-UNDOCUMENTED-FIELD", "0x4801")},
+    ),
     # the identification page sends only the chosen detect type's field (type 0 misspelt visinoID)
-    (HMI + "Discern/index.js", 0x4804, {
-        **ident(), "detectSrc": {"type": 0, "visinoID": 3}, "identification": IDENTIFICATION},
-     {("REQUEST-PARTIAL", "0x4804"), ("REQUEST-UNDOCUMENTED-FIELD", "0x4804")}),
-    (HMI + "Discern/index.js", 0x4804, {
-        **ident(), "detectSrc": {"type": 1, "DI_capturePos": 0}, "identification": IDENTIFICATION},
-     {("REQUEST-PARTIAL", "0x4804")}),
-    (HMI + "Discern/index.js", 0x4804, {
-        **ident(), "detectSrc": {"type": 2, "globalVar": "GB001"}, "identification": IDENTIFICATION},
-     {("REQUEST-PARTIAL", "0x4804")}),
+    (
+        HMI + "Discern/index.js",
+        0x4804,
+        {**ident(), "detectSrc": {"type": 0, "visinoID": 3}, "identification": IDENTIFICATION},
+        {("REQUEST-PARTIAL", "0x4804"), ("REQUEST-UNDOCUMENTED-FIELD", "0x4804")},
+    ),
+    (
+        HMI + "Discern/index.js",
+        0x4804,
+        {**ident(), "detectSrc": {"type": 1, "DI_capturePos": 0}, "identification": IDENTIFICATION},
+        {("REQUEST-PARTIAL", "0x4804")},
+    ),
+    (
+        HMI + "Discern/index.js",
+        0x4804,
+        {**ident(), "detectSrc": {"type": 2, "globalVar": "GB001"}, "identification": IDENTIFICATION},
+        {("REQUEST-PARTIAL", "0x4804")},
+    ),
     # the position page: one release sends the whole range, another grabheight for receLatestPos
     (HMI + "Setsite/index.js", 0x4830, payload(0x4830), set()),
-    (HMI + "Setsite/index.js (an earlier release)", 0x4830, {
-        **ident(), "position": {"trackStartXPoint": 1.0, "trackRangeXMax": 2.0, "trackRangeYMin": -3.0,
-                                "trackRangeYMax": 3.0, "trackRangeZMin": 0.0, "trackRangeZMax": 5.0,
-                                "grabheight": 7.0}},
-     {("REQUEST-PARTIAL", "0x4830"), ("REQUEST-UNDOCUMENTED-FIELD", "0x4830")}),
+    (
+        HMI + "Setsite/index.js (an earlier release)",
+        0x4830,
+        {
+            **ident(),
+            "position": {
+                "trackStartXPoint": 1.0,
+                "trackRangeXMax": 2.0,
+                "trackRangeYMin": -3.0,
+                "trackRangeYMax": 3.0,
+                "trackRangeZMin": 0.0,
+                "trackRangeZMax": 5.0,
+                "grabheight": 7.0,
+            },
+        },
+        {("REQUEST-PARTIAL", "0x4830"), ("REQUEST-UNDOCUMENTED-FIELD", "0x4830")},
+    ),
     (HMI + "Setsite/index.js (标记, 至此)", 0x4833, {**ident(), "type": 3}, set()),
     (HMI + "Basic/index.js (polled)", 0x4807, ident(), set()),
     (HMI + "Basic/index.js (复制参数)", 0x4835, {"robot": 1, "srcConveyorID": 1, "dstConveyorID": 2}, set()),
     (HMI + "Basic/index.js (清空参数)", 0x4836, ident(), set()),
     # no save of 0x4823 or 0x483A is in the HMI sources read: these are shaped like its other
     # saves (the fields of one form, the rest left out)
-    ("shaped like the HMI's saves", 0x4823, {**ident(), "sensorPos": {"X": 1.0, "Y": 2.0, "Z": 3.0}},
-     {("REQUEST-PARTIAL", "0x4823")}),
-    ("shaped like the HMI's saves", 0x483A, {**ident(), "isWait": True, "delayDetectTime": 0.5},
-     {("REQUEST-PARTIAL", "0x483A")}),
-    ("shaped like the HMI's saves", 0x4830, {**ident(), "position": {"trackStartXPoint": 120.5}},
-     {("REQUEST-PARTIAL", "0x4830")}),
+    (
+        "shaped like the HMI's saves",
+        0x4823,
+        {**ident(), "sensorPos": {"X": 1.0, "Y": 2.0, "Z": 3.0}},
+        {("REQUEST-PARTIAL", "0x4823")},
+    ),
+    (
+        "shaped like the HMI's saves",
+        0x483A,
+        {**ident(), "isWait": True, "delayDetectTime": 0.5},
+        {("REQUEST-PARTIAL", "0x483A")},
+    ),
+    (
+        "shaped like the HMI's saves",
+        0x4830,
+        {**ident(), "position": {"trackStartXPoint": 120.5}},
+        {("REQUEST-PARTIAL", "0x4830")},
+    ),
 ]
 
 
@@ -73,10 +118,14 @@ def _check(command: int, body: Any) -> tuple[list[Finding], Any]:
     return tr.run()
 
 
-@pytest.mark.parametrize(("source", "command", "body", "expected"), VENDOR_HMI,
-                         ids=[f"{hexword(c)}-{i}" for i, (_, c, _, _) in enumerate(VENDOR_HMI)])
-def test_vendor_hmi_requests_are_warnings_never_errors(source: str, command: int, body: dict[str, Any],
-                                                       expected: set[tuple[str, str]]) -> None:
+@pytest.mark.parametrize(
+    ("source", "command", "body", "expected"),
+    VENDOR_HMI,
+    ids=[f"{hexword(c)}-{i}" for i, (_, c, _, _) in enumerate(VENDOR_HMI)],
+)
+def test_vendor_hmi_requests_are_warnings_never_errors(
+    source: str, command: int, body: dict[str, Any], expected: set[tuple[str, str]]
+) -> None:
     findings, engine = _check(command, body)
     assert found(findings) == expected, (source, [str(f) for f in findings])
     assert all(f.severity == "warning" for f in findings), source
@@ -88,10 +137,12 @@ def test_deviation_findings_name_the_fields() -> None:
     by_rule = {f.rule: f for f in _check(command, body)[0]}
     assert by_rule["REQUEST-PARTIAL"].message == (
         "client sent 0x4801 TRACK_CONVEYOR_CONVEYORPARAM_SET without documented field(s) conveyor.posRecordMode, "
-        "conveyor.speed, track (a partial set); expected every field of rtl-22.07/0x4801.json")
+        "conveyor.speed, track (a partial set); expected every field of rtl-22.07/0x4801.json"
+    )
     assert by_rule["REQUEST-UNDOCUMENTED-FIELD"].message == (
         "client sent 0x4801 TRACK_CONVEYOR_CONVEYORPARAM_SET with undocumented field(s) conveyor.checkSpeed; "
-        "expected only the fields of rtl-22.07/0x4801.json")
+        "expected only the fields of rtl-22.07/0x4801.json"
+    )
 
 
 ERRORS: list[tuple[str, int, dict[str, Any]]] = [
@@ -128,8 +179,11 @@ FULL_DETECT = payload(0x4804)["detectSrc"]
 
 
 @pytest.mark.parametrize("kind", sorted(CONDITIONAL))
-@pytest.mark.parametrize("left_out", [frozenset(s) for n in range(4) for s in itertools.combinations(
-    sorted(CONDITIONAL.values()), n)], ids=lambda s: "+".join(sorted(s)) or "none")
+@pytest.mark.parametrize(
+    "left_out",
+    [frozenset(s) for n in range(4) for s in itertools.combinations(sorted(CONDITIONAL.values()), n)],
+    ids=lambda s: "+".join(sorted(s)) or "none",
+)
 def test_0x4804_conditional_fields_follow_the_detect_type(kind: int, left_out: frozenset[str]) -> None:
     detect = {k: v for k, v in FULL_DETECT.items() if k not in left_out}
     detect["type"] = kind
@@ -239,8 +293,12 @@ def test_certify_model_asserts_only_what_a_partial_set_carried() -> None:
     model = ControllerModel(load_plan(PROFILE).model, 1, (1,))
     model.apply(Exchange(0x4801, {**ident(), "conveyor": {"userCoord": 7}}, frames=(0,)))
     stored = conveyor_reply(FULL_4801)
-    assert model.apply(Exchange(0x4802, ident(), 0x4803, {**stored, "conveyor": {**stored["conveyor"],
-                                                                                "userCoord": 7}}, (1, 2))) == []
+    assert (
+        model.apply(
+            Exchange(0x4802, ident(), 0x4803, {**stored, "conveyor": {**stored["conveyor"], "userCoord": 7}}, (1, 2))
+        )
+        == []
+    )
     model.apply(Exchange(0x4801, {**ident(), "conveyor": {"userCoord": 7}}, frames=(3,)))
     (m,) = model.apply(Exchange(0x4802, ident(), 0x4803, stored, (4, 5)))
     assert m.rule == "MODEL-SET-INQUIRE" and "conveyor.userCoord: expected 7, got 4" in m.message

@@ -160,8 +160,7 @@ def test_additional_properties_policy_at_every_level(cmd: str) -> None:
     objects = [
         (path, node)
         for path, node in _walk(schema(cmd))
-        if isinstance(node, dict) and (node.get("type") == "object" or "properties" in node)
-        and "/if" not in path
+        if isinstance(node, dict) and (node.get("type") == "object" or "properties" in node) and "/if" not in path
     ]
     assert objects
     for path, node in objects:

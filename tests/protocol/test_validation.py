@@ -31,12 +31,18 @@ SPECS = list(PROFILE)
 CHECKERS = {s.command: SchemaChecker(s) for s in SPECS}
 
 scalars = st.one_of(
-    st.none(), st.booleans(), st.integers(-(2**70), 2**70), st.floats(allow_nan=False, allow_infinity=False),
+    st.none(),
+    st.booleans(),
+    st.integers(-(2**70), 2**70),
+    st.floats(allow_nan=False, allow_infinity=False),
     st.sampled_from([0, 1, -1, 1.0, 2.0, 9, 10, 0.5, 2**63 - 1, 2**63, -(2**63), -(2**63) - 1, "", "1", "GB018"]),
     st.text(max_size=5),
 )
-json_values = st.recursive(scalars, lambda inner: st.one_of(
-    st.lists(inner, max_size=8), st.dictionaries(st.text(max_size=6), inner, max_size=5)), max_leaves=20)
+json_values = st.recursive(
+    scalars,
+    lambda inner: st.one_of(st.lists(inner, max_size=8), st.dictionaries(st.text(max_size=6), inner, max_size=5)),
+    max_leaves=20,
+)
 
 
 def _paths(value: Any, path: tuple[Any, ...] = ()) -> list[tuple[Any, ...]]:
@@ -143,7 +149,8 @@ def test_reader_uses_the_json_module_for_big_integers_and_messages() -> None:
     msg = _read(0x4808, body)
     assert msg.payload["conveyor"]["encoderValue"] == 18446744073709551616  # exact, not a float
     assert [str(i) for i in msg.issues] == [
-        "conveyor.encoderValue: 18446744073709551616 is greater than the maximum of 9223372036854775807"]
+        "conveyor.encoderValue: 18446744073709551616 is greater than the maximum of 9223372036854775807"
+    ]
 
 
 def test_reader_reports_payload_errors_like_the_decoder() -> None:
@@ -173,8 +180,11 @@ def test_message_layer_is_pure() -> None:
     for name in ("trace/messages.py", "protocol/validation.py"):
         tree = ast.parse((src / name).read_text("utf-8"))
         roots = {a.name.split(".")[0] for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names}
-        roots |= {n.module.split(".")[0] for n in ast.walk(tree)
-                  if isinstance(n, ast.ImportFrom) and n.level == 0 and n.module}
+        roots |= {
+            n.module.split(".")[0]
+            for n in ast.walk(tree)
+            if isinstance(n, ast.ImportFrom) and n.level == 0 and n.module
+        }
         assert not roots & forbidden, (name, roots & forbidden)
 
 
@@ -228,6 +238,8 @@ def test_without_undocumented_drops_only_the_undocumented_fields() -> None:
     body = {"robot": 1, "conveyorID": 1, "conveyor": {"userCoord": 2, "checkSpeed": 0}, "x": [1]}
     verdict = CHECKERS[0x4801].judge(body)
     assert [(d.path, d.kind) for d in verdict.deviations if d.kind == "undocumented"] == [
-        ("conveyor.checkSpeed", "undocumented"), ("x", "undocumented")]
+        ("conveyor.checkSpeed", "undocumented"),
+        ("x", "undocumented"),
+    ]
     assert without_undocumented(body, verdict.deviations) == {"robot": 1, "conveyorID": 1, "conveyor": {"userCoord": 2}}
     assert body["conveyor"] == {"userCoord": 2, "checkSpeed": 0}  # the payload is untouched

@@ -40,7 +40,7 @@ def test_whole_messages_come_out_as_they_went_in() -> None:
 
 def test_one_byte_at_a_time_gives_the_same_messages() -> None:
     reader = FeedReader()
-    out = [m for i in range(len(STREAM)) for m in reader.feed(STREAM[i:i + 1])]
+    out = [m for i in range(len(STREAM)) for m in reader.feed(STREAM[i : i + 1])]
     assert out == MESSAGES and reader.pending == 0
 
 
@@ -60,11 +60,13 @@ def test_a_message_not_yet_whole_waits() -> None:
 
 
 def test_replies_carry_records_exactly() -> None:
-    records = [Record(0, T, 1, None, ConnEvent("open", "a -> b")),
-               Record(1, T + 1, 1, Direction.C2S, Frame(0x4802, b'{"robot":1}', 0))]
+    records = [
+        Record(0, T, 1, None, ConnEvent("open", "a -> b")),
+        Record(1, T + 1, 1, Direction.C2S, Frame(0x4802, b'{"robot":1}', 0)),
+    ]
     data = reply("records", records) + reply("closed", 1, 3, 2, 0) + reply("done", 2)
     reader = ReplyReader()
-    out = [r for i in range(0, len(data), 7) for r in reader.feed(data[i:i + 7])]
+    out = [r for i in range(0, len(data), 7) for r in reader.feed(data[i : i + 7])]
     assert out == [("records", records), ("closed", 1, 3, 2, 0), ("done", 2)]
     frame = out[0][1][1].item
     assert isinstance(frame, Frame) and frame.offset == 0  # offset is not part of equality: checked apart
@@ -80,7 +82,7 @@ def test_shared_messages_come_out_as_data_with_a_view_of_the_shared_buffer() -> 
     buffer[10] = ord("x")  # a view, not a copy
     assert bytes(out[0].body)[:1] == b"x"
     reader = FeedReader(memoryview(buffer))  # cut anywhere: the same
-    cut = [m for i in range(len(stream)) for m in reader.feed(stream[i:i + 1])]
+    cut = [m for i in range(len(stream)) for m in reader.feed(stream[i : i + 1])]
     assert [bytes(m.body) for m in cut] == [b"x123456789", MESSAGES[1].body, b""] and cut[1] == MESSAGES[1]
 
 

@@ -37,8 +37,11 @@ def connect(port: int) -> socket.socket:
 
 
 def events(records: list[Record], conn: int | None = None) -> list[tuple[str | None, str]]:
-    return [(None if r.dir is None else str(r.dir), r.item.kind) for r in records
-            if isinstance(r.item, ConnEvent) and (conn is None or r.conn == conn)]
+    return [
+        (None if r.dir is None else str(r.dir), r.item.kind)
+        for r in records
+        if isinstance(r.item, ConnEvent) and (conn is None or r.conn == conn)
+    ]
 
 
 def stream_of(records: list[Record], conn: int, direction: Direction) -> bytes:
@@ -134,15 +137,16 @@ def test_relay_is_byte_exact_both_ways_and_everything_is_recorded(tmp_path: Path
                 raw[channel.metadata["dir"]].append(message.data)
     assert b"".join(raw["c2s"]) == c2s and b"".join(raw["s2c"]) == s2c
     assert len(raw["c2s"]) < sum(1 for r in back if r.dir == Direction.C2S and not isinstance(r.item, ConnEvent))
-    assert events(back) == [(None, "open"), ("c2s", "half_close"), ("s2c", "half_close"), (None, "close")] \
-        or sorted(events(back), key=str) == sorted([(None, "open"), ("c2s", "half_close"), ("s2c", "half_close"),
-                                                   (None, "close")], key=str)
+    assert events(back) == [(None, "open"), ("c2s", "half_close"), ("s2c", "half_close"), (None, "close")] or sorted(
+        events(back), key=str
+    ) == sorted([(None, "open"), ("c2s", "half_close"), ("s2c", "half_close"), (None, "close")], key=str)
     assert [r.seq for r in back] == list(range(len(back)))
 
 
 @pytest.mark.parametrize("loop", ["asyncio", "uvloop"])
-def test_first_bytes_and_fin_before_the_upstream_is_connected(tmp_path: Path, loop: str,
-                                                              monkeypatch: pytest.MonkeyPatch) -> None:
+def test_first_bytes_and_fin_before_the_upstream_is_connected(
+    tmp_path: Path, loop: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
     """A client that sends and half-closes at once: asyncio holds its bytes in the kernel until the
     upstream is connected; uvloop reads them anyway, and the relay must keep them, in order."""
     if loop == "uvloop":
@@ -210,10 +214,17 @@ def test_half_close_from_the_client_reaches_the_controller_and_the_reply_still_c
         sock.close()
         assert bytes(got.received) == REP and got.error is None
     back = list(read_mcap(rec))
-    assert [(None if r.dir is None else str(r.dir),
-             r.item.kind if isinstance(r.item, ConnEvent) else f"{r.command:#06x}") for r in back] == [
-        (None, "open"), ("c2s", "0x4802"), ("c2s", "half_close"), ("s2c", "0x4803"), ("s2c", "half_close"),
-        (None, "close")]
+    assert [
+        (None if r.dir is None else str(r.dir), r.item.kind if isinstance(r.item, ConnEvent) else f"{r.command:#06x}")
+        for r in back
+    ] == [
+        (None, "open"),
+        ("c2s", "0x4802"),
+        ("c2s", "half_close"),
+        ("s2c", "0x4803"),
+        ("s2c", "half_close"),
+        (None, "close"),
+    ]
 
 
 def test_half_close_from_the_controller_leaves_the_client_sending(tmp_path: Path) -> None:
@@ -326,7 +337,8 @@ def test_a_slow_reader_is_relayed_with_flow_control_and_no_loss(tmp_path: Path, 
 
 @pytest.mark.parametrize("loop", ["asyncio", "uvloop"])
 def test_bytes_a_transport_still_holds_are_not_overwritten_by_other_traffic(
-        tmp_path: Path, loop: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    tmp_path: Path, loop: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
     """A client that reads nothing: the relay's transport to it keeps part of what it was given (uvloop
     keeps a view of the shared buffer itself).  Meanwhile a second connection streams more than the
     shared buffer holds through it; the first client must still get its bytes exactly."""
@@ -433,8 +445,9 @@ def echo_upstream() -> Iterator[tuple[str, int]]:
 
 
 @pytest.mark.parametrize(("sig", "group"), [(signal.SIGTERM, False), (signal.SIGINT, False), (signal.SIGINT, True)])
-def test_cli_stops_on_a_signal_and_finishes_the_recording(tmp_path: Path, echo_upstream: tuple[str, int],
-                                                         sig: int, group: bool) -> None:
+def test_cli_stops_on_a_signal_and_finishes_the_recording(
+    tmp_path: Path, echo_upstream: tuple[str, int], sig: int, group: bool
+) -> None:
     """SIGTERM, SIGINT, and a terminal's Ctrl-C (SIGINT to the whole process group)."""
     rec = tmp_path / "cli.mcap"
     proc, port = start_proxy_cli("--upstream", f"127.0.0.1:{echo_upstream[1]}", "--record", str(rec), session=group)
@@ -477,8 +490,15 @@ def test_cli_usage_errors(tmp_path: Path, cli: CliRunner) -> None:
     busy.bind(("127.0.0.1", 0))
     busy.listen()
     try:
-        proc = cli("proxy", "--listen", f"127.0.0.1:{busy.getsockname()[1]}", "--upstream", "127.0.0.1:1",
-                   "--record", str(tmp_path / "x.mcap"))
+        proc = cli(
+            "proxy",
+            "--listen",
+            f"127.0.0.1:{busy.getsockname()[1]}",
+            "--upstream",
+            "127.0.0.1:1",
+            "--record",
+            str(tmp_path / "x.mcap"),
+        )
     finally:
         busy.close()
     assert proc.returncode == 2 and "cannot listen on" in proc.stderr
@@ -494,8 +514,13 @@ def test_a_full_disk_stops_the_recording_not_the_relay(tmp_path: Path) -> None:
         again = run_exchange(proxy.port, REQ, len(REQ), random.Random(3))  # and it goes on serving
         assert bytes(again.received) == REQ
     assert proxy.relay.recorder.failed is not None and "No space left on device" in proxy.relay.recorder.failed
-    assert sum("recording stopped (OSError: [Errno 28] No space left on device); relaying goes on" in line
-               for line in lines) == 1
+    assert (
+        sum(
+            "recording stopped (OSError: [Errno 28] No space left on device); relaying goes on" in line
+            for line in lines
+        )
+        == 1
+    )
 
 
 def test_a_killed_recorder_stops_the_recording_not_the_relay(tmp_path: Path) -> None:
@@ -509,8 +534,13 @@ def test_a_killed_recorder_stops_the_recording_not_the_relay(tmp_path: Path) -> 
         for seed in range(3):
             after = run_exchange(proxy.port, REQ * 50, len(REQ) * 50, random.Random(seed))
             assert bytes(after.received) == REQ * 50
-    assert sum("recording stopped (the recorder process ended unexpectedly (exit status -9)); relaying goes on"
-               in line for line in lines) == 1
+    assert (
+        sum(
+            "recording stopped (the recorder process ended unexpectedly (exit status -9)); relaying goes on" in line
+            for line in lines
+        )
+        == 1
+    )
     assert any(re.search(r"conn \d closed: .*\(not recorded\)", line) for line in lines)
     recorded = [r.conn for r in read_mcap(tmp_path / "x.mcap") if isinstance(r.item, Frame)]
     assert set(recorded) <= {1} and len(recorded) <= 10  # what the recorder had written before it died
@@ -536,8 +566,10 @@ def test_running_proxy_on_a_busy_port_is_a_usage_error(tmp_path: Path) -> None:
     busy.bind(("127.0.0.1", 0))
     busy.listen()
     try:
-        with pytest.raises(UsageError, match=r"cannot listen on 127\.0\.0\.1"), \
-                running_proxy(("127.0.0.1", 1), tmp_path / "x.mcap", listen=busy.getsockname()[:2]):
+        with (
+            pytest.raises(UsageError, match=r"cannot listen on 127\.0\.0\.1"),
+            running_proxy(("127.0.0.1", 1), tmp_path / "x.mcap", listen=busy.getsockname()[:2]),
+        ):
             pass
     finally:
         busy.close()

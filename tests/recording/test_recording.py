@@ -48,18 +48,24 @@ def sample_records() -> list[Record]:
     bad = bytearray(req)
     bad[-2] ^= 1
     items: list[tuple[int, Direction | None, object]] = [
-        (1, None, ConnEvent("open", "127.0.0.1:5000 -> 10.0.0.2:6001"))]
+        (1, None, ConnEvent("open", "127.0.0.1:5000 -> 10.0.0.2:6001"))
+    ]
     items += [(1, C2S, r.item) for r in decode_stream(stream)]
-    items += [(2, None, ConnEvent("open", "127.0.0.1:5001 -> 10.0.0.2:6001")),
-              (1, S2C, Frame(0x4803, b'{"robot":1,"conveyorID":1}\n', 0)),
-              (2, C2S, CrcMismatch(0, bytes(bad), "0x12345678", "0x9abcdef0")),
-              (2, C2S, LengthExceeded(len(bad), b"Nf\xff\xff\x48\x02", "length <= 2000", "65535")),
-              (1, S2C, Frame(0x9999, b'{"unknown":true}', len(encode(0x4803, b'{"robot":1,"conveyorID":1}\n')))),
-              (1, C2S, ConnEvent("half_close", "FIN")), (1, S2C, ConnEvent("half_close", "FIN")),
-              (1, None, ConnEvent("close", "closed")), (2, C2S, ConnEvent("gap", "", 1234)),
-              (2, C2S, Frame(0x7266, b'{"time":1}', len(bad) + 6 + 1234)),
-              (2, None, ConnEvent("close", "reset by client: [Errno 104] Connection reset by peer")),
-              (3, None, ConnEvent("open", "x")), (3, None, ConnEvent("refused", "upstream unreachable"))]
+    items += [
+        (2, None, ConnEvent("open", "127.0.0.1:5001 -> 10.0.0.2:6001")),
+        (1, S2C, Frame(0x4803, b'{"robot":1,"conveyorID":1}\n', 0)),
+        (2, C2S, CrcMismatch(0, bytes(bad), "0x12345678", "0x9abcdef0")),
+        (2, C2S, LengthExceeded(len(bad), b"Nf\xff\xff\x48\x02", "length <= 2000", "65535")),
+        (1, S2C, Frame(0x9999, b'{"unknown":true}', len(encode(0x4803, b'{"robot":1,"conveyorID":1}\n')))),
+        (1, C2S, ConnEvent("half_close", "FIN")),
+        (1, S2C, ConnEvent("half_close", "FIN")),
+        (1, None, ConnEvent("close", "closed")),
+        (2, C2S, ConnEvent("gap", "", 1234)),
+        (2, C2S, Frame(0x7266, b'{"time":1}', len(bad) + 6 + 1234)),
+        (2, None, ConnEvent("close", "reset by client: [Errno 104] Connection reset by peer")),
+        (3, None, ConnEvent("open", "x")),
+        (3, None, ConnEvent("refused", "upstream unreachable")),
+    ]
     return [Record(seq, T0 + seq * 0.000_731, conn, d, item) for seq, (conn, d, item) in enumerate(items)]  # type: ignore[arg-type]
 
 
@@ -73,8 +79,16 @@ def write(path: Path, records: list[Record], **kw: object) -> Path:
 def test_records_written_are_the_records_read_back(tmp_path: Path) -> None:
     records = sample_records()
     kinds = {type(r.item) for r in records}
-    assert {Frame, GarbageSkipped, Truncated, PayloadNotJson, PayloadNotUtf8, CrcMismatch, LengthExceeded,
-            ConnEvent} <= kinds
+    assert {
+        Frame,
+        GarbageSkipped,
+        Truncated,
+        PayloadNotJson,
+        PayloadNotUtf8,
+        CrcMismatch,
+        LengthExceeded,
+        ConnEvent,
+    } <= kinds
     back = list(read_mcap(write(tmp_path / "x.mcap", records)))
     assert back == records
     # Frame offsets are not part of equality: check them too
@@ -100,8 +114,10 @@ def test_the_mcap_library_reads_our_layout(tmp_path: Path) -> None:
             topics[channel.topic] = topics.get(channel.topic, 0) + count
         assert topics == {"/c2s": 3, "/s2c": 2, "/raw/c2s": 9, "/raw/s2c": 2, "/errors": 6, "/connections": 9}
         by_topic = {c.topic: c for c in summary.channels.values()}
-        assert by_topic["/c2s"].message_encoding == "json" and by_topic["/raw/c2s"].message_encoding \
-            == "application/octet-stream"
+        assert (
+            by_topic["/c2s"].message_encoding == "json"
+            and by_topic["/raw/c2s"].message_encoding == "application/octet-stream"
+        )
         schemas = {s.name: s for s in summary.schemas.values()}
         inquire = schemas["TRACK_CONVEYOR_CONVEYORPARAM_INQUIRE"]
         assert inquire.encoding == "jsonschema"
@@ -131,8 +147,10 @@ def test_chunks_are_zstd_and_read_back_whatever_the_size_of_their_messages(tmp_p
     """Chunks of small and of large messages (compressed at different zstd levels) read back exactly,
     by us and by the mcap library."""
     rng = random.Random(payload_size)
-    payloads = [json.dumps([round(rng.uniform(-2000, 2000), 3) for _ in range(payload_size // 9)]).encode()
-                for _ in range(3_000_000 // payload_size)]
+    payloads = [
+        json.dumps([round(rng.uniform(-2000, 2000), 3) for _ in range(payload_size // 9)]).encode()
+        for _ in range(3_000_000 // payload_size)
+    ]
     records = [Record(i, T0 + i * 1e-4, 1, C2S, Frame(0x4832, p, 0)) for i, p in enumerate(payloads)]
     path = write(tmp_path / "x.mcap", records)
     assert [r.item for r in read_mcap(path)] == [r.item for r in records]
@@ -149,8 +167,10 @@ def test_zstd_finds_the_payload_repeated_beyond_lz4s_window(tmp_path: Path) -> N
     from proto_probe.recording.chunked import McapFile
 
     rng = random.Random(3)
-    payloads = [json.dumps([[round(rng.uniform(-2000, 2000), 3) for _ in range(7)] for _ in range(800)]).encode()
-                for _ in range(40)]
+    payloads = [
+        json.dumps([[round(rng.uniform(-2000, 2000), 3) for _ in range(7)] for _ in range(800)]).encode()
+        for _ in range(40)
+    ]
     sizes = {}
     for compression in ("zstd", "lz4"):
         path = tmp_path / f"{compression}.mcap"
@@ -159,8 +179,8 @@ def test_zstd_finds_the_payload_repeated_beyond_lz4s_window(tmp_path: Path) -> N
             raw = mcap.register_channel("/raw/c2s", "application/octet-stream")
             frames = mcap.register_channel("/c2s", "json")
             for i in range(0, len(payloads), 4):
-                mcap.add_message(raw, i, b"".join(encode(0x4832, p) for p in payloads[i:i + 4]), i)
-                for j, p in enumerate(payloads[i:i + 4]):
+                mcap.add_message(raw, i, b"".join(encode(0x4832, p) for p in payloads[i : i + 4]), i)
+                for j, p in enumerate(payloads[i : i + 4]):
                     mcap.add_message(frames, i + j, p, i + j)
             mcap.finish()
         with path.open("rb") as f:
@@ -208,8 +228,10 @@ def test_a_long_recording_lets_the_page_cache_go_and_reads_back_whole(tmp_path: 
 def test_a_cut_recording_reads_a_prefix_with_a_warning(tmp_path: Path, caplog: pytest.LogCaptureFixture) -> None:
     records = sample_records() * 1
     rng = random.Random(5)
-    more = [Record(len(records) + i, T0 + 1 + i * 0.01, 9, C2S, Frame(0x4802, b'{"robot":%d}' % i, i * 21))
-            for i in range(400)]
+    more = [
+        Record(len(records) + i, T0 + 1 + i * 0.01, 9, C2S, Frame(0x4802, b'{"robot":%d}' % i, i * 21))
+        for i in range(400)
+    ]
     path = tmp_path / "x.mcap"
     with McapWriter(path, PROFILE, chunk_size=2000) as w:  # many small chunks
         for r in records + more:
@@ -226,15 +248,18 @@ def test_a_cut_recording_reads_a_prefix_with_a_warning(tmp_path: Path, caplog: p
             except Exception as exc:  # only a file cut inside the magic bytes may be refused
                 assert cut < 16, exc
                 continue
-        assert got == full[:len(got)]
+        assert got == full[: len(got)]
         assert any("truncated" in r.getMessage() for r in caplog.records)
 
 
 def test_live_sim_session_through_the_proxy(tmp_path: Path, cli: CliRunner) -> None:
     rec = tmp_path / "session.mcap"
     live: list[Record] = []
-    with running_sim() as sim, running_proxy((sim.host, sim.port), rec, sinks=[live.append]) as proxy, \
-            SimClient((proxy.host, proxy.port)) as client:
+    with (
+        running_sim() as sim,
+        running_proxy((sim.host, sim.port), rec, sinks=[live.append]) as proxy,
+        SimClient((proxy.host, proxy.port)) as client,
+    ):
         params = client.request(0x4802, ids(), 0x4803)
         client.request(0x4807, ids(), 0x4808)
         for pos in (1, 2, 3):
@@ -247,9 +272,19 @@ def test_live_sim_session_through_the_proxy(tmp_path: Path, cli: CliRunner) -> N
     assert proc.returncode == 1  # the session held garbage
     rows = [json.loads(line) for line in proc.stdout.splitlines()]
     frames = [(r["dir"], r["command"]) for r in rows if r["command"] is not None]
-    assert frames == [("c2s", "0x4802"), ("s2c", "0x4803"), ("c2s", "0x4807"), ("s2c", "0x4808"),
-                      ("c2s", "0x4811"), ("c2s", "0x4811"), ("c2s", "0x4811"), ("c2s", "0x4810"),
-                      ("s2c", "0x3C02"), ("c2s", "0x7266"), ("s2c", "0x7267")]
+    assert frames == [
+        ("c2s", "0x4802"),
+        ("s2c", "0x4803"),
+        ("c2s", "0x4807"),
+        ("s2c", "0x4808"),
+        ("c2s", "0x4811"),
+        ("c2s", "0x4811"),
+        ("c2s", "0x4811"),
+        ("c2s", "0x4810"),
+        ("s2c", "0x3C02"),
+        ("c2s", "0x7266"),
+        ("s2c", "0x7267"),
+    ]
     assert rows[2]["payload"] == params and rows[2]["name"] == "TRACK_CONVEYOR_CONVEYORPARAM_RESPOND"
     garbage = next(r for r in rows if r["command"] is None and r.get("raw"))
     assert garbage["raw"] == "dead" and garbage["dir"] == "c2s"
@@ -259,8 +294,9 @@ def test_live_sim_session_through_the_proxy(tmp_path: Path, cli: CliRunner) -> N
     assert f"0x3C02 {PROFILE.name_of(0x3C02)} " in text.stdout
 
 
-def test_sigkilled_recording_keeps_all_but_the_last_second(tmp_path: Path, cli: CliRunner,
-                                                           caplog: pytest.LogCaptureFixture) -> None:
+def test_sigkilled_recording_keeps_all_but_the_last_second(
+    tmp_path: Path, cli: CliRunner, caplog: pytest.LogCaptureFixture
+) -> None:
     rec = tmp_path / "killed.mcap"
     with upstream(echo) as up:
         proc, port = start_proxy_cli("--upstream", f"127.0.0.1:{up.address[1]}", "--record", str(rec))
@@ -334,5 +370,6 @@ def test_a_killed_relay_leaves_its_recorder_to_save_everything(tmp_path: Path, c
     assert "truncated" in out.stderr and out.stderr.count("\n") == 1
     rows = [json.loads(line) for line in out.stdout.splitlines()]
     for direction in ("c2s", "s2c"):
-        assert [r["payload"] for r in rows if r["command"] == "0x7266" and r["dir"] == direction] == \
-            [{"time": i} for i in range(500)]
+        assert [r["payload"] for r in rows if r["command"] == "0x7266" and r["dir"] == direction] == [
+            {"time": i} for i in range(500)
+        ]

@@ -52,13 +52,28 @@ def result(strict: bool = False, tr: Trace | None = None) -> CheckResult:
 
 def test_json_is_exactly_interface_md_shape() -> None:
     doc = json.loads(render(result().report, "json"))
-    assert list(doc) == ["tool", "version", "command", "target", "profile", "seed", "verdict", "sides", "judge",
-                         "findings", "coverage"]
+    assert list(doc) == [
+        "tool",
+        "version",
+        "command",
+        "target",
+        "profile",
+        "seed",
+        "verdict",
+        "sides",
+        "judge",
+        "findings",
+        "coverage",
+    ]
     assert doc["sides"] == {"controller": "fail", "client": "pass"} and doc["judge"] == "both"
     assert doc["tool"] == "proto-probe" and doc["command"] == "check" and doc["seed"] is None
     assert doc["target"] == "session.mcap" and doc["profile"] == "rtl-22.07" and doc["verdict"] == "fail"
     assert [(f["rule"], f["command"]) for f in doc["findings"]] == [
-        ("PAIR-REPLY", "0x4805"), ("REPLY-SCHEMA", "0x4808"), ("PAIR-REPLY", "0x4805"), ("PAIR-UNSOLICITED", "0x4808")]
+        ("PAIR-REPLY", "0x4805"),
+        ("REPLY-SCHEMA", "0x4808"),
+        ("PAIR-REPLY", "0x4805"),
+        ("PAIR-UNSOLICITED", "0x4808"),
+    ]
     for f in doc["findings"]:
         assert [k for k in f if k != "details"] == ["rule", "severity", "side", "command", "message", "evidence"]
         assert f["side"] == "controller"
@@ -74,8 +89,11 @@ def test_json_is_exactly_interface_md_shape() -> None:
     assert commands["0x4808"] == {"seen": 2} and commands["0x7266"] == {"sent": 1, "answered": 1}
     rules = doc["coverage"]["rules"]
     assert rules["PAIR-REPLY"] == {"checked": 3, "failed": 2, "not_checked": 0}
-    assert rules["REPLY-SCHEMA"]["failed"] == 1 and rules["HEARTBEAT-ECHO"] == {"checked": 1, "failed": 0,
-                                                                                   "not_checked": 0}
+    assert rules["REPLY-SCHEMA"]["failed"] == 1 and rules["HEARTBEAT-ECHO"] == {
+        "checked": 1,
+        "failed": 0,
+        "not_checked": 0,
+    }
     assert set(rules) == {r.id for r in result().rules}
 
 
@@ -95,8 +113,10 @@ def test_terminal_groups_by_rule_and_ends_with_the_verdict() -> None:
     assert lines[3].startswith("REPLY-SCHEMA (error, 1 finding)")
     assert lines[5].startswith("PAIR-UNSOLICITED (warning, 1 finding)")  # errors' rules first
     assert lines[-2].startswith("coverage: 11 records, 9 frames of 6 command words;")
-    assert lines[-1] == ("verdict: FAIL: 3 errors, 1 warning (session.mcap, profile rtl-22.07); "
-                         "controller: FAIL, 3 errors, 1 warning; client: PASS")
+    assert lines[-1] == (
+        "verdict: FAIL: 3 errors, 1 warning (session.mcap, profile rtl-22.07); "
+        "controller: FAIL, 3 errors, 1 warning; client: PASS"
+    )
 
 
 def test_terminal_limits_findings_per_rule() -> None:
@@ -106,8 +126,10 @@ def test_terminal_limits_findings_per_rule() -> None:
     r = result(tr=tr)
     text = render_terminal(r.report, r.rules)
     assert "  ... and 10 more (see --report)" in text
-    assert text.splitlines()[-1] == ("verdict: PASS: 0 errors, 30 warnings (session.mcap, profile rtl-22.07); "
-                                     "controller: PASS, 30 warnings; client: PASS")
+    assert text.splitlines()[-1] == (
+        "verdict: PASS: 0 errors, 30 warnings (session.mcap, profile rtl-22.07); "
+        "controller: PASS, 30 warnings; client: PASS"
+    )
 
 
 def test_markdown() -> None:

@@ -56,11 +56,36 @@ def client(sim: RunningSim) -> Iterator[SimClient]:
 
 #: behavior.md "Request -> reply", restated: request -> (reply, or None for no reply)
 TABLE: dict[int, int | None] = {
-    0x4801: None, 0x4802: 0x4803, 0x4804: None, 0x4805: 0x4806, 0x4807: 0x4808, 0x480E: 0x480F,
-    0x4811: None, 0x4810: 0x3C02, 0x4812: 0x4813, 0x4814: 0x4813, 0x4815: None, 0x4816: 0x4817,
-    0x4818: 0x4819, 0x481A: 0x4819, 0x481C: 0x481D, 0x481E: 0x481D, 0x4821: None, 0x4822: None,
-    0x4823: None, 0x4830: None, 0x4831: 0x4832, 0x4833: 0x4834, 0x4837: None, 0x4835: None, 0x4836: None,
-    0x483A: None, 0x483B: 0x483C, 0x483D: 0x483E, 0x483F: None, 0x7266: 0x7267,
+    0x4801: None,
+    0x4802: 0x4803,
+    0x4804: None,
+    0x4805: 0x4806,
+    0x4807: 0x4808,
+    0x480E: 0x480F,
+    0x4811: None,
+    0x4810: 0x3C02,
+    0x4812: 0x4813,
+    0x4814: 0x4813,
+    0x4815: None,
+    0x4816: 0x4817,
+    0x4818: 0x4819,
+    0x481A: 0x4819,
+    0x481C: 0x481D,
+    0x481E: 0x481D,
+    0x4821: None,
+    0x4822: None,
+    0x4823: None,
+    0x4830: None,
+    0x4831: 0x4832,
+    0x4833: 0x4834,
+    0x4837: None,
+    0x4835: None,
+    0x4836: None,
+    0x483A: None,
+    0x483B: 0x483C,
+    0x483D: 0x483E,
+    0x483F: None,
+    0x7266: 0x7267,
 }
 
 
@@ -92,6 +117,7 @@ def test_heartbeat_echoes_the_time(client: SimClient) -> None:
 
 
 # -- workflows ------------------------------------------------------------------------------
+
 
 def test_user_frame_calibration_over_the_wire(client: SimClient) -> None:
     assert client.request(0x4810, R1C1, 0x3C02) == {"result": False, "status": {"O": False, "X": False, "Y": False}}
@@ -138,8 +164,15 @@ def test_tracking_range_teaching_over_the_wire(client: SimClient) -> None:
     before = client.request(0x4831, R1C1, 0x4832)
     values = [client.request(0x4833, {**R1C1, "type": t}, 0x4834)["value"] for t in range(1, 8)]
     assert client.request(0x4831, R1C1, 0x4832) == before
-    fields = ("trackStartXPoint", "trackRangeXMax", "trackRangeYMin", "trackRangeYMax", "trackRangeZMin",
-              "trackRangeZMax", "receLatestPos")
+    fields = (
+        "trackStartXPoint",
+        "trackRangeXMax",
+        "trackRangeYMin",
+        "trackRangeYMax",
+        "trackRangeZMin",
+        "trackRangeZMax",
+        "receLatestPos",
+    )
     client.send(0x4830, {**R1C1, "position": dict(zip(fields, values, strict=True))})
     position = client.request(0x4831, R1C1, 0x4832)["position"]
     axis = (0, 0, 1, 1, 2, 2, 0)
@@ -148,9 +181,16 @@ def test_tracking_range_teaching_over_the_wire(client: SimClient) -> None:
     client.assert_unanswered(0x4837, {**R1C1, "type": 4})
 
 
-@pytest.mark.parametrize(("command", "inquiry", "reply"), [
-    (0x4801, 0x4802, 0x4803), (0x4804, 0x4805, 0x4806), (0x4823, 0x4816, 0x4817),
-    (0x4830, 0x4831, 0x4832), (0x483A, 0x483B, 0x483C)])
+@pytest.mark.parametrize(
+    ("command", "inquiry", "reply"),
+    [
+        (0x4801, 0x4802, 0x4803),
+        (0x4804, 0x4805, 0x4806),
+        (0x4823, 0x4816, 0x4817),
+        (0x4830, 0x4831, 0x4832),
+        (0x483A, 0x483B, 0x483C),
+    ],
+)
 def test_set_then_inquire(client: SimClient, command: int, inquiry: int, reply: int) -> None:
     sent = example(command)
     client.send(command, sent)
@@ -204,14 +244,24 @@ def test_a_partial_set_like_the_vendor_hmis_is_stored(client: SimClient) -> None
     """The vendor HMI's conveyor page saves 0x4801 without posRecordMode, speed and track (and adds
     nothing the sim knows): the fields it carries are stored, the others keep their values."""
     before = client.request(0x4802, R1C1, 0x4803)
-    saved = {**R1C1, "compensation": {"encoderVal": 3.0, "time": 1.5},
-             "conveyor": {"encoderDirection": -1, "encoderResolution": 20.0, "maxEncoderVal": 1e9,
-                          "minEncoderVal": -1e9, "userCoord": 5, "hmiOnly": 1}}
+    saved = {
+        **R1C1,
+        "compensation": {"encoderVal": 3.0, "time": 1.5},
+        "conveyor": {
+            "encoderDirection": -1,
+            "encoderResolution": 20.0,
+            "maxEncoderVal": 1e9,
+            "minEncoderVal": -1e9,
+            "userCoord": 5,
+            "hmiOnly": 1,
+        },
+    }
     client.send(0x4801, saved)
     after = client.request(0x4802, R1C1, 0x4803)
     assert after["compensation"] == saved["compensation"]
-    assert {k: after["conveyor"][k] for k in saved["conveyor"] if k != "hmiOnly"} == \
-        {k: v for k, v in saved["conveyor"].items() if k != "hmiOnly"}
+    assert {k: after["conveyor"][k] for k in saved["conveyor"] if k != "hmiOnly"} == {
+        k: v for k, v in saved["conveyor"].items() if k != "hmiOnly"
+    }
     assert "hmiOnly" not in after["conveyor"]
     for kept in ("posRecordMode", "speed"):
         assert after["conveyor"][kept] == before["conveyor"][kept]
@@ -255,7 +305,7 @@ def test_the_decoder_resynchronises_on_the_next_frame(client: SimClient, junk: b
 
 def test_a_frame_fed_byte_by_byte_is_answered(client: SimClient) -> None:
     for i in range(len(GOOD)):
-        client.send_raw(GOOD[i:i + 1])
+        client.send_raw(GOOD[i : i + 1])
     assert client.read().command == 0x4803
 
 
@@ -293,8 +343,10 @@ def test_a_client_that_does_not_read_holds_up_nobody(sim: RunningSim) -> None:
 
 
 def test_a_client_vanishing_mid_reply_leaves_no_error(caplog: pytest.LogCaptureFixture) -> None:
-    with caplog.at_level("DEBUG", logger="proto_probe.sim"), faulty("split-replies", "slow-reply",
-                                                                    reply_delay=0.05) as sim:
+    with (
+        caplog.at_level("DEBUG", logger="proto_probe.sim"),
+        faulty("split-replies", "slow-reply", reply_delay=0.05) as sim,
+    ):
         for _ in range(3):
             c = SimClient(sim.address)
             c.send(0x4831, R1C1)  # delayed 0.05 s, then written byte by byte
@@ -310,6 +362,7 @@ def test_a_client_vanishing_mid_reply_leaves_no_error(caplog: pytest.LogCaptureF
 
 
 # -- heartbeat and idle drop ----------------------------------------------------------------
+
 
 def test_a_silent_connection_is_dropped() -> None:
     with running_sim(idle_timeout=0.3) as sim, SimClient(sim.address) as c:
@@ -381,6 +434,7 @@ def test_running_sim_reports_a_busy_port_and_an_unknown_fault() -> None:
 
 
 # -- every fault, observable on the wire ----------------------------------------------------
+
 
 def faulty(*names: str, **options: Any) -> Any:
     return running_sim(faults=names, **options)
@@ -522,6 +576,7 @@ def test_every_fault_has_a_test_here() -> None:
 
 # -- the command line -----------------------------------------------------------------------
 
+
 def test_list_faults(cli: CliRunner) -> None:
     proc = cli("sim", "--list-faults")
     assert proc.returncode == 0, proc.stderr
@@ -530,13 +585,16 @@ def test_list_faults(cli: CliRunner) -> None:
     assert lines[0].split()[1] == "0x4808" and "(any)" in lines[11]
 
 
-@pytest.mark.parametrize(("args", "needle"), [
-    (("--fault", "bogus"), "unknown fault 'bogus': known faults are reply-wrong-type, "),
-    (("--idle-timeout", "-1"), "--idle-timeout must be >= 0"),
-    (("--port", "70000"), "--port must be 0-65535"),
-    (("--poses", "/nonexistent/poses.yaml"), "cannot read poses file"),
-    (("--profile", "rtl-99.99"), "unknown profile"),
-])
+@pytest.mark.parametrize(
+    ("args", "needle"),
+    [
+        (("--fault", "bogus"), "unknown fault 'bogus': known faults are reply-wrong-type, "),
+        (("--idle-timeout", "-1"), "--idle-timeout must be >= 0"),
+        (("--port", "70000"), "--port must be 0-65535"),
+        (("--poses", "/nonexistent/poses.yaml"), "cannot read poses file"),
+        (("--profile", "rtl-99.99"), "unknown profile"),
+    ],
+)
 def test_bad_options_are_one_line_and_exit_2(cli: CliRunner, args: tuple[str, ...], needle: str) -> None:
     proc = cli("sim", *args)
     assert proc.returncode == 2

@@ -93,6 +93,7 @@ def test_identity_is_echoed_except_where_documented_absent() -> None:
 
 # -- set then inquire -----------------------------------------------------------------------
 
+
 def test_conveyor_parameters_round_trip_with_live_encoder() -> None:
     ctl = Controller()
     param = conveyor_param(speed=0.0)
@@ -140,6 +141,7 @@ def test_state_is_per_robot_and_conveyor() -> None:
 
 # -- the belt -------------------------------------------------------------------------------
 
+
 def test_encoder_counts_speed_times_resolution() -> None:
     ctl = Controller()
     ask(ctl, 0x4801, conveyor_param(speed=9.0, encoderResolution=44.33), now=100.0)
@@ -173,8 +175,9 @@ FINITE = st.floats(allow_nan=False, allow_infinity=False)
 
 
 @given(FINITE, FINITE, FINITE, FINITE, st.floats(min_value=-1e12, max_value=1e12))
-def test_any_belt_parameters_give_a_schema_valid_count(speed: float, resolution: float, lo: float, hi: float,
-                                                       t: float) -> None:
+def test_any_belt_parameters_give_a_schema_valid_count(
+    speed: float, resolution: float, lo: float, hi: float, t: float
+) -> None:
     ctl = Controller()
     ask(ctl, 0x4801, conveyor_param(speed=speed, encoderResolution=resolution, minEncoderVal=lo, maxEncoderVal=hi))
     one(ctl, 0x4807, R1C1, now=t)
@@ -240,8 +243,7 @@ def test_point_records_the_encoder() -> None:
     ctl = Controller(jog=jog(P1))
     ask(ctl, 0x4801, conveyor_param(speed=1.0, encoderResolution=100.0))
     ask(ctl, 0x4811, {**R1C1, "posNum": 1}, now=7.0)
-    assert one(ctl, 0x4812, {**R1C1, "posNum": 1}) == {"posNum": 1, "posX": P1[0], "posY": P1[1],
-                                                          "encodorValue": 700.0}
+    assert one(ctl, 0x4812, {**R1C1, "posNum": 1}) == {"posNum": 1, "posX": P1[0], "posY": P1[1], "encodorValue": 700.0}
 
 
 def test_default_jog_makes_any_three_samples_a_real_frame() -> None:
@@ -259,10 +261,10 @@ def test_default_jog_makes_any_three_samples_a_real_frame() -> None:
     assert all(abs(v) > 1e-3 for v in frame), frame  # origin off zero, rotated about all 3 axes
 
 
-@given(st.floats(-3.1, 3.1), st.floats(-1.5, 1.5), st.floats(-3.1, 3.1),
-       st.tuples(*[st.floats(-1000, 1000)] * 3))
-def test_frame_of_rotated_axes_recovers_the_rotation(a: float, b: float, c: float,
-                                                     origin: tuple[float, float, float]) -> None:
+@given(st.floats(-3.1, 3.1), st.floats(-1.5, 1.5), st.floats(-3.1, 3.1), st.tuples(*[st.floats(-1000, 1000)] * 3))
+def test_frame_of_rotated_axes_recovers_the_rotation(
+    a: float, b: float, c: float, origin: tuple[float, float, float]
+) -> None:
     m = rotation(a, b, c)
     ex, ey = (m[0][0], m[1][0], m[2][0]), (m[0][1], m[1][1], m[2][1])
     p2 = tuple(o + 100 * e for o, e in zip(origin, ex, strict=True))
@@ -277,11 +279,18 @@ def test_frame_of_rotated_axes_recovers_the_rotation(a: float, b: float, c: floa
 
 # -- sensor calibration ---------------------------------------------------------------------
 
+
 def test_sensor_calibration_computes_the_position_from_belt_travel() -> None:
     ctl = Controller(jog=jog((0.0, 0.0, 0.0), (650.0, 40.0, 10.0)))
     ask(ctl, 0x4801, conveyor_param(speed=20.0, encoderResolution=5.0))  # 100 counts/s
-    ask(ctl, 0x4804, {**PROFILE.messages[0x4804].schema["examples"][0],
-                      "identification": {"communication": 0, "sensorTrg": 1, "type": 1}})
+    ask(
+        ctl,
+        0x4804,
+        {
+            **PROFILE.messages[0x4804].schema["examples"][0],
+            "identification": {"communication": 0, "sensorTrg": 1, "type": 1},
+        },
+    )
     first = one(ctl, 0x481A, R1C1, now=2.0)["sensorCalibration"]  # the piece passes the sensor
     assert first["IO_encodorValue"] == 200.0 and first["IO_time"] == 2000
     second = one(ctl, 0x481A, R1C1, now=6.0)["sensorCalibration"]  # the robot touches it 80 mm later
@@ -323,8 +332,15 @@ def test_sensor_cancel_discards_the_samples() -> None:
 
 # -- tracking range -------------------------------------------------------------------------
 
-TEACH = [(460.0, 0.0, 637.0), (673.4, 0.0, 637.0), (673.4, -18.1, 637.0), (673.4, 52.9, 637.0),
-         (673.4, 52.9, 624.8), (460.0, 0.0, 653.7), (504.2, 0.0, 637.0)]
+TEACH = [
+    (460.0, 0.0, 637.0),
+    (673.4, 0.0, 637.0),
+    (673.4, -18.1, 637.0),
+    (673.4, 52.9, 637.0),
+    (673.4, 52.9, 624.8),
+    (460.0, 0.0, 653.7),
+    (504.2, 0.0, 637.0),
+]
 
 
 def test_teach_limits_persist_only_with_position_set() -> None:
@@ -337,8 +353,15 @@ def test_teach_limits_persist_only_with_position_set() -> None:
         assert got["type"] == t
     assert values == [460.0, 673.4, -18.1, 52.9, 624.8, 653.7, 504.2]  # x, x, y, y, z, z, x
     assert one(ctl, 0x4831, R1C1) == empty  # nothing changes before 0x4830
-    fields = ("trackStartXPoint", "trackRangeXMax", "trackRangeYMin", "trackRangeYMax", "trackRangeZMin",
-              "trackRangeZMax", "receLatestPos")
+    fields = (
+        "trackStartXPoint",
+        "trackRangeXMax",
+        "trackRangeYMin",
+        "trackRangeYMax",
+        "trackRangeZMin",
+        "trackRangeZMax",
+        "receLatestPos",
+    )
     ask(ctl, 0x4830, {**R1C1, "position": dict(zip(fields, values, strict=True))})
     got = one(ctl, 0x4831, R1C1)["position"]
     assert [got[f] for f in fields] == values
@@ -362,6 +385,7 @@ def test_move_goes_to_the_taught_pose_and_the_wait_point() -> None:
 
 
 # -- copy and clear -------------------------------------------------------------------------
+
 
 def configure(ctl: Controller, robot: int = 1, conveyor: int = 1) -> None:
     ids = {"robot": robot, "conveyorID": conveyor}
@@ -437,21 +461,51 @@ def test_invalid_requests_are_ignored_without_state_change(command: int, payload
 PARTIAL = [
     (0x4801, {"conveyor": {"userCoord": 7}}, 0x4802, {"conveyor": {"userCoord": 7}}),  # 0x480F shows it too
     # the vendor HMI's basic page saves 0x4801 without posRecordMode, speed and track
-    (0x4801, {"compensation": {"encoderVal": 5.0, "time": 2.0},
-              "conveyor": {"encoderDirection": -1, "encoderResolution": 2.5, "maxEncoderVal": 1e6,
-                           "minEncoderVal": -1e6, "userCoord": 2}}, 0x4802,
-     {"compensation": {"encoderVal": 5.0, "time": 2.0},
-      "conveyor": {"encoderDirection": -1, "encoderResolution": 2.5, "maxEncoderVal": 1e6, "minEncoderVal": -1e6,
-                   "userCoord": 2}}),
+    (
+        0x4801,
+        {
+            "compensation": {"encoderVal": 5.0, "time": 2.0},
+            "conveyor": {
+                "encoderDirection": -1,
+                "encoderResolution": 2.5,
+                "maxEncoderVal": 1e6,
+                "minEncoderVal": -1e6,
+                "userCoord": 2,
+            },
+        },
+        0x4802,
+        {
+            "compensation": {"encoderVal": 5.0, "time": 2.0},
+            "conveyor": {
+                "encoderDirection": -1,
+                "encoderResolution": 2.5,
+                "maxEncoderVal": 1e6,
+                "minEncoderVal": -1e6,
+                "userCoord": 2,
+            },
+        },
+    ),
     # 0x4804 with only the fields of detect type 1 (IO)
-    (0x4804, {"detectSrc": {"type": 1, "DI_capturePos": 4}, "identification": {"type": 1}}, 0x4805,
-     {"detectSrc": {"type": 1, "DI_capturePos": 4}, "identification": {"type": 1}}),
-    (0x4823, {"sensorPos": {"X": 12.5, "C": 0.25}}, 0x4816,
-     {"sensorPos": {"X": 12.5, "C": 0.25}, "sensorPosDeg": {"X": 12.5, "C": math.degrees(0.25)}}),
+    (
+        0x4804,
+        {"detectSrc": {"type": 1, "DI_capturePos": 4}, "identification": {"type": 1}},
+        0x4805,
+        {"detectSrc": {"type": 1, "DI_capturePos": 4}, "identification": {"type": 1}},
+    ),
+    (
+        0x4823,
+        {"sensorPos": {"X": 12.5, "C": 0.25}},
+        0x4816,
+        {"sensorPos": {"X": 12.5, "C": 0.25}, "sensorPosDeg": {"X": 12.5, "C": math.degrees(0.25)}},
+    ),
     (0x4830, {"position": {"trackRangeYMin": -40.0}}, 0x4831, {"position": {"trackRangeYMin": -40.0}}),
     (0x483A, {"isWait": True}, 0x483B, {"isWait": True}),
-    (0x483A, {"pos": [1.0, 2.0, 3.0, 0.0, 0.0, 0.5]}, 0x483B,
-     {"pos": [1.0, 2.0, 3.0, 0.0, 0.0, 0.5, None], "posDeg": [1.0, 2.0, 3.0, 0.0, 0.0, math.degrees(0.5), 0.0]}),
+    (
+        0x483A,
+        {"pos": [1.0, 2.0, 3.0, 0.0, 0.0, 0.5]},
+        0x483B,
+        {"pos": [1.0, 2.0, 3.0, 0.0, 0.0, 0.5, None], "posDeg": [1.0, 2.0, 3.0, 0.0, 0.0, math.degrees(0.5), 0.0]},
+    ),
 ]
 
 
@@ -461,10 +515,12 @@ def _overlay(tree: Any, changes: Any) -> Any:
     return changes
 
 
-@pytest.mark.parametrize(("command", "carried", "inquiry", "changes"), PARTIAL,
-                         ids=[f"{hexword(p[0])}-{i}" for i, p in enumerate(PARTIAL)])
-def test_a_partial_set_stores_what_it_carries_and_nothing_else(command: int, carried: dict[str, Any],
-                                                               inquiry: int, changes: dict[str, Any]) -> None:
+@pytest.mark.parametrize(
+    ("command", "carried", "inquiry", "changes"), PARTIAL, ids=[f"{hexword(p[0])}-{i}" for i, p in enumerate(PARTIAL)]
+)
+def test_a_partial_set_stores_what_it_carries_and_nothing_else(
+    command: int, carried: dict[str, Any], inquiry: int, changes: dict[str, Any]
+) -> None:
     ctl = Controller()
     configure(ctl)
     before = snapshot(ctl)
@@ -496,9 +552,11 @@ def test_the_reject_variation_ignores_a_partial_set_whole() -> None:
     assert one(ctl, 0x4802, R1C1)["conveyor"]["userCoord"] == 7
 
 
-JSON = st.recursive(st.none() | st.booleans() | st.integers() | st.floats(allow_nan=False, allow_infinity=False)
-                    | st.text(max_size=5), lambda inner: st.lists(inner, max_size=4)
-                    | st.dictionaries(st.text(max_size=8), inner, max_size=4), max_leaves=12)
+JSON = st.recursive(
+    st.none() | st.booleans() | st.integers() | st.floats(allow_nan=False, allow_infinity=False) | st.text(max_size=5),
+    lambda inner: st.lists(inner, max_size=4) | st.dictionaries(st.text(max_size=8), inner, max_size=4),
+    max_leaves=12,
+)
 
 
 @given(st.sampled_from([m.command for m in PROFILE] + [0x0000, 0x4800, 0xFFFF]), JSON)
@@ -528,14 +586,27 @@ def test_absurd_angles_still_encode_as_json() -> None:
 
 # -- faults on the pure layer ---------------------------------------------------------------
 
+
 def test_fault_registry_is_complete_and_unique() -> None:
     names = [f.name for f in FAULTS]
     assert len(names) == len(set(names))
-    shared = {"reply-wrong-type": 0x4808, "reply-missing-field": 0x4803, "reply-wrong-command": 0x4805,
-              "no-reply": 0x4807, "calc-early": 0x4810, "set-not-persisted": 0x483A, "copy-noop": 0x4835,
-              "bad-reply-crc": 0x4832, "wrong-conveyor-id": 0x4817, "no-heartbeat": 0x7266,
-              "deg-mismatch": 0x480F, "close-on-malformed": None, "slow-reply": 0x4831, "split-replies": None,
-              "coalesce-replies": None}
+    shared = {
+        "reply-wrong-type": 0x4808,
+        "reply-missing-field": 0x4803,
+        "reply-wrong-command": 0x4805,
+        "no-reply": 0x4807,
+        "calc-early": 0x4810,
+        "set-not-persisted": 0x483A,
+        "copy-noop": 0x4835,
+        "bad-reply-crc": 0x4832,
+        "wrong-conveyor-id": 0x4817,
+        "no-heartbeat": 0x7266,
+        "deg-mismatch": 0x480F,
+        "close-on-malformed": None,
+        "slow-reply": 0x4831,
+        "split-replies": None,
+        "coalesce-replies": None,
+    }
     by = {f.name: f.command for f in FAULTS}
     assert {n: by[n] for n in shared} == shared
 
@@ -586,7 +657,7 @@ def decode_all(data: bytes, step: int) -> list[Any]:
     decoder = ResyncDecoder()
     events: list[Any] = []
     for i in range(0, len(data), step):
-        events.extend(decoder.feed(data[i:i + step]))
+        events.extend(decoder.feed(data[i : i + step]))
     return events + decoder.close()
 
 
@@ -610,8 +681,11 @@ def test_a_bogus_header_is_skipped_as_garbage() -> None:
 
 def test_the_sim_documentation_lists_every_fault_with_its_command() -> None:
     doc = (Path(__file__).resolve().parents[2] / "docs" / "sim.md").read_text(encoding="utf-8")
-    rows = {line.split("|")[1].strip(): line.split("|")[2].strip() for line in doc.splitlines()
-            if line.startswith("| ") and line.count("|") == 4}
+    rows = {
+        line.split("|")[1].strip(): line.split("|")[2].strip()
+        for line in doc.splitlines()
+        if line.startswith("| ") and line.count("|") == 4
+    }
     for fault in FAULTS:
         word = f"0x{fault.command:04X}" if fault.command is not None else None
         assert fault.name in rows, fault.name

@@ -75,6 +75,7 @@ def test_the_sim_process_takes_variations() -> None:
 
 # -- each variation on the wire ---------------------------------------------------------------------
 
+
 def test_latency_delays_every_reply_and_keeps_their_order() -> None:
     latency = 0.2
     with running_sim(variation=Variation(latency=latency)) as sim, SimClient(sim.address) as client:
@@ -154,8 +155,10 @@ def _partial_sets() -> None:
 def _degrees() -> None:
     angle = 0.1  # 5.729577951308233 by math.degrees, 5.729577951308232 by x * 180 / pi
     assert math.degrees(angle) != angle * 180 / math.pi
-    for variation, expected in ((Variation(), math.degrees(angle)),
-                                (Variation(degrees="ratio"), angle * 180 / math.pi)):
+    for variation, expected in (
+        (Variation(), math.degrees(angle)),
+        (Variation(degrees="ratio"), angle * 180 / math.pi),
+    ):
         with running_sim(variation=variation) as sim, SimClient(sim.address) as client:
             client.send(0x4823, {**ids(), "sensorPos": {"X": 0.0, "Y": 0.0, "Z": 0.0, "A": angle, "B": 0.0, "C": 0.0}})
             got = client.request(0x4816, ids(), 0x4817)
@@ -164,8 +167,13 @@ def _degrees() -> None:
 
 #: each variation's effect on the wire; a variation added to the registry without one fails below
 ON_THE_WIRE: dict[str, Callable[[], None]] = {
-    "pretty": _pretty, "key-order": _key_order, "float-ints": _float_ints, "extra-field": _extra_field,
-    "latency": _latency, "ignore-outside-domain": _ignore_outside_domain, "partial-sets": _partial_sets,
+    "pretty": _pretty,
+    "key-order": _key_order,
+    "float-ints": _float_ints,
+    "extra-field": _extra_field,
+    "latency": _latency,
+    "ignore-outside-domain": _ignore_outside_domain,
+    "partial-sets": _partial_sets,
     "degrees": _degrees,
 }
 
@@ -197,12 +205,17 @@ def switched(spec: VariationSpec) -> dict[str, object]:
     return {spec.field: MATRIX_LATENCY if spec.name == "latency" else spec.value(None)}
 
 
-COMBINATIONS = (("pretty", "float-ints", "extra-field"), ("key-order", "latency"),
-                ("degrees", "partial-sets", "ignore-outside-domain"))
+COMBINATIONS = (
+    ("pretty", "float-ints", "extra-field"),
+    ("key-order", "latency"),
+    ("degrees", "partial-sets", "ignore-outside-domain"),
+)
 MATRIX: dict[str, Variation] = {
     **{spec.name: Variation(**switched(spec)) for spec in VARIATIONS},  # type: ignore[arg-type]
-    **{"+".join(names): Variation(**{k: v for n in names for k, v in switched(BY_NAME[n]).items()})  # type: ignore[arg-type]
-       for names in COMBINATIONS},
+    **{
+        "+".join(names): Variation(**{k: v for n in names for k, v in switched(BY_NAME[n]).items()})  # type: ignore[arg-type]
+        for names in COMBINATIONS
+    },
 }
 #: certify, reduced: a fixed seed, few examples and steps, a short keep-alive idle
 CERTIFY = {"seed": 11, "examples": 3, "steps": 10, "idle": 0.2}
@@ -213,8 +226,14 @@ CERTIFY = {"seed": 11, "examples": 3, "steps": 10, "idle": 0.2}
 #: inquiry of the copied or cleared conveyor, so those two keep clear of reply-breaking faults
 #: and of each other).  A fault named in no group runs alone (a new fault too).
 SHARED_SESSIONS = (
-    ("reply-wrong-type", "reply-missing-field", "wrong-conveyor-id", "heartbeat-wrong-time", "set-not-persisted",
-     "close-on-malformed"),
+    (
+        "reply-wrong-type",
+        "reply-missing-field",
+        "wrong-conveyor-id",
+        "heartbeat-wrong-time",
+        "set-not-persisted",
+        "close-on-malformed",
+    ),
     ("no-reply", "reply-wrong-command", "bad-reply-crc", "no-heartbeat"),
     ("wrong-robot", "slow-reply"),
     ("copy-noop", "deg-mismatch", "calc-early"),
@@ -240,8 +259,11 @@ def test_the_matrix_switches_every_variation_on() -> None:
 def errors(findings: list[Finding], *, side: str | None = None) -> list[str]:
     """The error findings, as text; with ``side``, only those of that side (a finding without a
     side counts for every side: nothing is left out by a missing field)."""
-    return [f"{f.rule} {f.command}: {f.message}" for f in findings if f.severity == "error"
-            and (side is None or getattr(f, "side", side) == side)]
+    return [
+        f"{f.rule} {f.command}: {f.message}"
+        for f in findings
+        if f.severity == "error" and (side is None or getattr(f, "side", side) == side)
+    ]
 
 
 @dataclass(frozen=True)
@@ -315,8 +337,11 @@ def test_every_fault_is_still_caught_under_the_variation(name: str, matrix: dict
             missing = EXPECTED[fault] - found
             if missing:
                 problems.append(f"{fault}: {sorted(missing)} not found")
-        unexplained = [f"{f.rule} {f.command}: {f.message}" for f in findings
-                       if f.severity == "error" and (f.rule, f.command) not in explained]
+        unexplained = [
+            f"{f.rule} {f.command}: {f.message}"
+            for f in findings
+            if f.severity == "error" and (f.rule, f.command) not in explained
+        ]
         if unexplained:
             problems.append(f"{'+'.join(group)}: errors no fault of the session explains: {unexplained}")
     assert problems == []

@@ -457,5 +457,8 @@ def test_no_doubt_once_a_newer_request_was_answered() -> None:
     r_probe = tr.reply(0x4808)
     new = tr.request(0x4831, ident())
     r = tr.reply(0x4832)
-    assert kinds(Driver().feed(tr.records)) == [("TimedOut", old, None), ("Answered", probe, r_probe),
-                                                ("Answered", new, r)]
+    assert kinds(Driver().feed(tr.records)) == [
+        ("TimedOut", old, None),
+        ("Answered", probe, r_probe),
+        ("Answered", new, r),
+    ]

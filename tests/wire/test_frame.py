@@ -25,15 +25,26 @@ from proto_probe.wire.frame import (
 
 # (command, payload, frame) exactly as wire-format.md lists them
 VECTORS = [
-    (0x2001, b'{"robot":1,"status":0}\n',
-     "4e 66 00 17 20 01 7b 22 72 6f 62 6f 74 22 3a 31 2c 22 73 74 61 74 75 73 22 3a 30 7d 0a 6b 92 6d ff"),
-    (0x2001, b'{"robot":1,"status":0}',
-     "4e 66 00 16 20 01 7b 22 72 6f 62 6f 74 22 3a 31 2c 22 73 74 61 74 75 73 22 3a 30 7d 53 dd eb 72"),
-    (0x4802, b'{"robot":1,"conveyorID":1}',
-     "4e 66 00 1a 48 02 7b 22 72 6f 62 6f 74 22 3a 31 2c 22 63 6f 6e 76 65 79 6f 72 49 44 22 3a 31 7d"
-     " bc 32 da 21"),
-    (0x7266, b'{"time":1765600000000}',
-     "4e 66 00 16 72 66 7b 22 74 69 6d 65 22 3a 31 37 36 35 36 30 30 30 30 30 30 30 30 7d 84 13 9f f0"),
+    (
+        0x2001,
+        b'{"robot":1,"status":0}\n',
+        "4e 66 00 17 20 01 7b 22 72 6f 62 6f 74 22 3a 31 2c 22 73 74 61 74 75 73 22 3a 30 7d 0a 6b 92 6d ff",
+    ),
+    (
+        0x2001,
+        b'{"robot":1,"status":0}',
+        "4e 66 00 16 20 01 7b 22 72 6f 62 6f 74 22 3a 31 2c 22 73 74 61 74 75 73 22 3a 30 7d 53 dd eb 72",
+    ),
+    (
+        0x4802,
+        b'{"robot":1,"conveyorID":1}',
+        "4e 66 00 1a 48 02 7b 22 72 6f 62 6f 74 22 3a 31 2c 22 63 6f 6e 76 65 79 6f 72 49 44 22 3a 31 7d bc 32 da 21",
+    ),
+    (
+        0x7266,
+        b'{"time":1765600000000}',
+        "4e 66 00 16 72 66 7b 22 74 69 6d 65 22 3a 31 37 36 35 36 30 30 30 30 30 30 30 30 7d 84 13 9f f0",
+    ),
     (0x4815, b"", "4e 66 00 00 48 15 74 39 fe fa"),
     (0x3C02, b'{"result":true}', "4e 66 00 0f 3c 02 7b 22 72 65 73 75 6c 74 22 3a 74 72 75 65 7d 28 88 14 08"),
 ]
@@ -46,7 +57,7 @@ def decode_all(data: bytes, chunk: int | None = None, **kw: object) -> list[Fram
         return decoder.feed(data) + decoder.close()
     out: list[Frame | DecodeError] = []
     for i in range(0, len(data), chunk):
-        out += decoder.feed(data[i:i + chunk])
+        out += decoder.feed(data[i : i + chunk])
     return out + decoder.close()
 
 
@@ -56,7 +67,7 @@ def assert_tiles(events: list[Frame | DecodeError], data: bytes) -> None:
     for ev in events:
         assert ev.offset == pos, (ev, pos)
         assert ev.size > 0
-        chunk = data[pos:pos + ev.size]
+        chunk = data[pos : pos + ev.size]
         assert chunk == ev.raw
         pos += ev.size
     assert pos == len(data)
@@ -78,7 +89,7 @@ def test_vector_decodes(command: int, payload: bytes, hexframe: str, mode: str) 
     elif mode == "byte-by-byte":
         events = []
         for i in range(len(data)):
-            events += decoder.feed(data[i:i + 1])
+            events += decoder.feed(data[i : i + 1])
             if i < len(data) - 1:
                 assert events == [], "no event before the frame is complete"
     else:
@@ -230,10 +241,13 @@ def test_roundtrip_streams_in_any_chunking(frames: list[tuple[int, bytes]], chun
     assert decode_all(data, chunk) == [Frame(c, p) for c, p in frames]
 
 
-@given(st.binary(max_size=600), st.integers(1, 50), st.sampled_from([0, 8, 300, MAX_PAYLOAD]),
-       st.sampled_from([2, 7, 100, 65546]))
-def test_arbitrary_bytes_give_frames_or_typed_errors_only(data: bytes, chunk: int, limit: int,
-                                                          run: int) -> None:
+@given(
+    st.binary(max_size=600),
+    st.integers(1, 50),
+    st.sampled_from([0, 8, 300, MAX_PAYLOAD]),
+    st.sampled_from([2, 7, 100, 65546]),
+)
+def test_arbitrary_bytes_give_frames_or_typed_errors_only(data: bytes, chunk: int, limit: int, run: int) -> None:
     whole = decode_all(data, max_payload=limit, max_run=run)
     assert all(isinstance(e, Frame | DecodeError) for e in whole)
     assert_tiles(whole, data)
@@ -252,7 +266,7 @@ def corrupted_streams(draw: st.DrawFn) -> bytes:
         elif op == "insert":
             data[at:at] = draw(st.binary(min_size=1, max_size=12))
         elif op == "delete":
-            del data[at:at + draw(st.integers(1, 12))]
+            del data[at : at + draw(st.integers(1, 12))]
         else:
             data[at:at] = b"Nf" + draw(st.binary(max_size=4))
     return bytes(data)

@@ -71,8 +71,19 @@ class _Side:
 
 
 class _Conn:
-    __slots__ = ("a", "b", "client_is_a", "decided_by", "ended", "first_t", "held", "number", "sides",
-                 "state", "syn_isn")
+    __slots__ = (
+        "a",
+        "b",
+        "client_is_a",
+        "decided_by",
+        "ended",
+        "first_t",
+        "held",
+        "number",
+        "sides",
+        "state",
+        "syn_isn",
+    )
 
     def __init__(self, a: Endpoint, b: Endpoint, t: float, max_payload: int) -> None:
         self.a, self.b = a, b
@@ -113,8 +124,9 @@ class CaptureFlows:
 
     # -- input -----------------------------------------------------------------------------
 
-    def packet(self, t: float, src: bytes, sport: int, dst: bytes, dport: int, seq: int, ack: int,
-               flags: int, payload: bytes) -> None:
+    def packet(
+        self, t: float, src: bytes, sport: int, dst: bytes, dport: int, seq: int, ack: int, flags: int, payload: bytes
+    ) -> None:
         self._now = t
         entry = self._conns.get((src, sport, dst, dport))
         if flags & SYN and not flags & ACK and (entry is None or entry[0].ended or entry[0].syn_isn != seq):
@@ -325,7 +337,6 @@ class CaptureFlows:
             if conn.decided_by not in ("SYN", "SYN-ACK"):
                 detail += f" (no handshake captured: controller side chosen by {conn.decided_by})"
             item = ConnEvent("open", detail)
-        direction = None if side_is_a is None else (
-            Direction.C2S if side_is_a == conn.client_is_a else Direction.S2C)
+        direction = None if side_is_a is None else (Direction.C2S if side_is_a == conn.client_is_a else Direction.S2C)
         self._seq += 1
         return Record(self._seq - 1, t, conn.number, direction, item)

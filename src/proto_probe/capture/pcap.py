@@ -38,8 +38,9 @@ LINKTYPE_IPV6: Final = 229
 LINKTYPE_LINUX_SLL2: Final = 276
 _RAW_IP: Final = frozenset({LINKTYPE_RAW, 12, 14, LINKTYPE_IPV4, LINKTYPE_IPV6})
 _LOOPBACK: Final = frozenset({LINKTYPE_NULL, LINKTYPE_LOOP})
-SUPPORTED_LINKTYPES: Final = frozenset({LINKTYPE_ETHERNET, LINKTYPE_LINUX_SLL, LINKTYPE_LINUX_SLL2}) \
-    | _RAW_IP | _LOOPBACK
+SUPPORTED_LINKTYPES: Final = (
+    frozenset({LINKTYPE_ETHERNET, LINKTYPE_LINUX_SLL, LINKTYPE_LINUX_SLL2}) | _RAW_IP | _LOOPBACK
+)
 
 ETH_IPV4: Final = 0x0800
 ETH_IPV6: Final = 0x86DD
@@ -114,7 +115,7 @@ def tcp_segment(linktype: int, data: bytes, stats: Stats) -> Segment | None:
         if frag & 0x3FFF:  # more-fragments flag or a fragment offset
             stats.fragments += 1
             return None
-        src, dst = data[off + 12:off + 16], data[off + 16:off + 20]
+        src, dst = data[off + 12 : off + 16], data[off + 16 : off + 20]
         end = off + total if total else len(data)
         off += (vihl & 0x0F) * 4
     elif version == 6:
@@ -122,7 +123,7 @@ def tcp_segment(linktype: int, data: bytes, stats: Stats) -> Segment | None:
             stats.non_tcp += 1
             return None
         plen, nxt = _IPV6.unpack_from(data, off)
-        src, dst = data[off + 8:off + 24], data[off + 24:off + 40]
+        src, dst = data[off + 8 : off + 24], data[off + 24 : off + 40]
         end = off + 40 + plen if plen else len(data)  # 0: jumbogram, take what was captured
         off += 40
         while nxt in _IPV6_EXT or nxt == _IPV6_AH:
@@ -145,7 +146,7 @@ def tcp_segment(linktype: int, data: bytes, stats: Stats) -> Segment | None:
         stats.non_tcp += 1
         return None
     sport, dport, seq, ack, doff, flags = _TCP.unpack_from(data, off)
-    return src, sport, dst, dport, seq, ack, flags, data[off + (doff >> 4) * 4:end]
+    return src, sport, dst, dport, seq, ack, flags, data[off + (doff >> 4) * 4 : end]
 
 
 def _packets(path: Path) -> Iterator[tuple[float, int, bytes]]:
@@ -168,8 +169,7 @@ def _packets(path: Path) -> Iterator[tuple[float, int, bytes]]:
             except EOFError:
                 return
             except Exception as exc:  # a malformed block in the middle: stop there, keep what was read
-                log.warning("warning: %s: capture unreadable after %.6f (%s); decoded up to there", path,
-                            last_t, exc)
+                log.warning("warning: %s: capture unreadable after %.6f (%s); decoded up to there", path, last_t, exc)
                 return
             if pcapng:
                 if meta.tshigh is not None:
@@ -177,8 +177,9 @@ def _packets(path: Path) -> Iterator[tuple[float, int, bytes]]:
                 yield last_t, meta.linktype, data
             else:
                 if len(data) < meta.caplen:
-                    log.warning("warning: %s: capture ends inside a packet (file cut off?); decoded up to "
-                                "%.6f", path, last_t)
+                    log.warning(
+                        "warning: %s: capture ends inside a packet (file cut off?); decoded up to %.6f", path, last_t
+                    )
                     return
                 last_t = meta.sec + meta.usec * scale
                 yield last_t, linktype, data

@@ -192,7 +192,7 @@ class Reassembler:
             return
         if start < self._next:
             self.retransmitted += self._next - start
-            data = data[self._next - start:]
+            data = data[self._next - start :]
             start = self._next
         if not self._heap:
             self._hole_since = t
@@ -213,7 +213,7 @@ class Reassembler:
                 continue
             if start < self._next:
                 self.retransmitted += self._next - start
-                data = data[self._next - start:]
+                data = data[self._next - start :]
             chunks.append(data)
             self._next = end
         if chunks:

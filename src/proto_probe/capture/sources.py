@@ -16,8 +16,14 @@ from ..protocol.catalog import Profile
 from ..trace.records import Record
 
 MCAP_MAGIC: Final = b"\x89MCAP0\r\n"
-PCAP_MAGICS: Final = frozenset({b"\xa1\xb2\xc3\xd4", b"\xd4\xc3\xb2\xa1",  # microseconds, both byte orders
-                                b"\xa1\xb2\x3c\x4d", b"\x4d\x3c\xb2\xa1"})  # nanoseconds
+PCAP_MAGICS: Final = frozenset(
+    {
+        b"\xa1\xb2\xc3\xd4",
+        b"\xd4\xc3\xb2\xa1",  # microseconds, both byte orders
+        b"\xa1\xb2\x3c\x4d",
+        b"\x4d\x3c\xb2\xa1",
+    }
+)  # nanoseconds
 PCAPNG_MAGIC: Final = b"\x0a\x0d\x0d\x0a"  #: section header block type
 GZIP_MAGIC: Final = b"\x1f\x8b"  #: a gzip-compressed capture (scapy reads it)
 

@@ -132,18 +132,29 @@ class Heartbeat:
 
 
 class Client:
-    def __init__(self, host: str, port: int, profile: Profile, sink: TraceSink, *, timeout: float | None = None,
-                 rate: float | None = None, heartbeat_interval: float | None = None,
-                 connect_timeout: float = 5.0, guard: Callable[[int, bytes], None] | None = None,
-                 stop: threading.Event | None = None) -> None:
+    def __init__(
+        self,
+        host: str,
+        port: int,
+        profile: Profile,
+        sink: TraceSink,
+        *,
+        timeout: float | None = None,
+        rate: float | None = None,
+        heartbeat_interval: float | None = None,
+        connect_timeout: float = 5.0,
+        guard: Callable[[int, bytes], None] | None = None,
+        stop: threading.Event | None = None,
+    ) -> None:
         hb = profile.heartbeat
         self.host, self.port = host, port
         self.profile = profile
         self.sink = sink
         self.timeout = profile.reply_timeout if timeout is None else timeout
         self.min_gap = 0.0 if not rate else 1.0 / rate
-        self.heartbeat_interval = float(heartbeat_interval if heartbeat_interval is not None
-                                        else hb.get("client_interval_s", 1.5))
+        self.heartbeat_interval = float(
+            heartbeat_interval if heartbeat_interval is not None else hb.get("client_interval_s", 1.5)
+        )
         self.heartbeat_request = int(hb.get("request", 0x7266))
         self.heartbeat_reply = int(hb.get("reply", 0x7267))
         self.heartbeat_field = str(hb.get("field", "time"))
@@ -227,8 +238,9 @@ class Client:
 
     # -- sending ----------------------------------------------------------------------------------
 
-    def send(self, command: int, payload: Any = None, *, raw: bytes | None = None,
-             timeout: float | None = None) -> list[Record]:
+    def send(
+        self, command: int, payload: Any = None, *, raw: bytes | None = None, timeout: float | None = None
+    ) -> list[Record]:
         """Send one frame (``raw``: these payload bytes as they are); the c2s records it made.
 
         A request is paired all the same (``timeout``: its reply timeout, default the client's).
@@ -242,8 +254,9 @@ class Client:
             return self._write_heartbeat(value, encode(command, body), blocking=True, timeout=timeout)
         return self._write(encode(command, body), timeout=timeout)
 
-    def _write_heartbeat(self, time_ms: int, data: bytes, *, blocking: bool,
-                         timeout: float | None = None) -> list[Record]:
+    def _write_heartbeat(
+        self, time_ms: int, data: bytes, *, blocking: bool, timeout: float | None = None
+    ) -> list[Record]:
         # listed before the bytes leave: the answer may arrive before _write returns
         hb = Heartbeat(time_ms, None, time.monotonic())
         self.heartbeats.append(hb)
@@ -285,8 +298,9 @@ class Client:
 
     # -- requests and their pairing ---------------------------------------------------------------
 
-    def request(self, command: int, payload: Any = None, *, timeout: float | None = None,
-                raw: bytes | None = None) -> Answer:
+    def request(
+        self, command: int, payload: Any = None, *, timeout: float | None = None, raw: bytes | None = None
+    ) -> Answer:
         """Send a request and wait for what the Session says of it (``timeout``: its own)."""
         if not self.connected:
             raise NotConnected(f"not connected to {self.address}")
@@ -340,7 +354,7 @@ class Client:
             outcome = "closed"
         last = reply.seq if reply is not None else self.sink.count
         seen = tuple(r for r in self._inbox if r.seq <= last)
-        del self._inbox[:len(seen)]
+        del self._inbox[: len(seen)]
         return Answer(request, outcome, reply, payload, seen, waited, event=event)
 
     def _emit(self, direction: Direction | None, item: Item, timeout: float | None = None) -> Record:
@@ -353,7 +367,7 @@ class Client:
             if direction != Direction.C2S:
                 self._inbox.append(record)
                 if len(self._inbox) > _INBOX:  # nobody asked for a while: the oldest go
-                    del self._inbox[:len(self._inbox) - _INBOX]
+                    del self._inbox[: len(self._inbox) - _INBOX]
             self._cond.notify_all()
             return record
 
@@ -436,8 +450,9 @@ class Client:
         now_ms = int(time.time() * 1000)
         if self.heartbeats and self.heartbeats[-1].time_ms >= now_ms:
             now_ms = self.heartbeats[-1].time_ms + 1  # distinct times, so answers match one heartbeat
-        self._write_heartbeat(now_ms, encode(self.heartbeat_request, json_bytes({self.heartbeat_field: now_ms})),
-                              blocking=False)
+        self._write_heartbeat(
+            now_ms, encode(self.heartbeat_request, json_bytes({self.heartbeat_field: now_ms})), blocking=False
+        )
 
     def _heartbeat_answered(self, record: Record, frame: Frame) -> None:
         payload, _ = parse_payload(frame)
@@ -453,5 +468,4 @@ class Client:
     def unanswered_heartbeats(self, older_than: float | None = None) -> list[Heartbeat]:
         """Heartbeats sent at least ``older_than`` (default the reply timeout) ago and not answered."""
         limit = time.monotonic() - (self.timeout if older_than is None else older_than)
-        return [hb for hb in list(self.heartbeats) if hb.answer is None and hb.sent is not None
-                and hb.sent_at <= limit]
+        return [hb for hb in list(self.heartbeats) if hb.answer is None and hb.sent is not None and hb.sent_at <= limit]

@@ -65,8 +65,15 @@ class Sent:
             doc["invalid"] = True
         if self.expect is not None:
             e = self.expect
-            doc["expect"] = {k: v for k, v in (("reply", None if e.reply is None else hexword(e.reply)),
-                                                ("payload", e.payload), ("severity", e.severity)) if v is not None}
+            doc["expect"] = {
+                k: v
+                for k, v in (
+                    ("reply", None if e.reply is None else hexword(e.reply)),
+                    ("payload", e.payload),
+                    ("severity", e.severity),
+                )
+                if v is not None
+            }
         return doc
 
     @classmethod
@@ -80,10 +87,12 @@ class Sent:
         expect = None
         if isinstance(doc.get("expect"), dict):
             e = doc["expect"]
-            expect = Expect(None if e.get("reply") is None else int(str(e["reply"]), 16), e.get("payload"),
-                            e.get("severity"))
-        return cls(int(str(doc["command"]), 16), doc.get("payload"), invalid=bool(doc.get("invalid", False)),
-                   expect=expect)
+            expect = Expect(
+                None if e.get("reply") is None else int(str(e["reply"]), 16), e.get("payload"), e.get("severity")
+            )
+        return cls(
+            int(str(doc["command"]), 16), doc.get("payload"), invalid=bool(doc.get("invalid", False)), expect=expect
+        )
 
 
 @dataclass(frozen=True, slots=True)
@@ -107,10 +116,19 @@ class StepResult:
 
 
 class Driver:
-    def __init__(self, plan: Plan, ids: Ids, gate: Gate, client: Client, model: ControllerModel,
-                 log: FindingLog, *, recording: str | None = None,
-                 progress: Callable[[str], None] = lambda message: None,
-                 on_mark: Callable[[Deliberate], None] = lambda mark: None) -> None:
+    def __init__(
+        self,
+        plan: Plan,
+        ids: Ids,
+        gate: Gate,
+        client: Client,
+        model: ControllerModel,
+        log: FindingLog,
+        *,
+        recording: str | None = None,
+        progress: Callable[[str], None] = lambda message: None,
+        on_mark: Callable[[Deliberate], None] = lambda mark: None,
+    ) -> None:
         self.plan = plan
         self.profile: Profile = plan.profile
         self.ids = ids
@@ -162,13 +180,20 @@ class Driver:
         group, path, value = self.plan.sensor_identification
         return same(self.model.value_of(conveyor, group, path), value)
 
-    def finding(self, rule: str, command: int | str | None, message: str, frames: tuple[int, ...] = (),
-                severity: Severity | None = None) -> Finding:
+    def finding(
+        self,
+        rule: str,
+        command: int | str | None,
+        message: str,
+        frames: tuple[int, ...] = (),
+        severity: Severity | None = None,
+    ) -> Finding:
         spec = self.plan.rules[rule]
         word = hexword(command) if isinstance(command, int) else command
         self.coverage.count_rule(rule, failed=True)
-        return Finding(rule, severity or spec.severity, word, message, tuple(sorted(set(frames))), self.recording,
-                       side=spec.side)
+        return Finding(
+            rule, severity or spec.severity, word, message, tuple(sorted(set(frames))), self.recording, side=spec.side
+        )
 
     def report(self, findings: list[Finding]) -> list[Finding]:
         self.log.add(findings, "certify")
@@ -191,8 +216,9 @@ class Driver:
 
     # -- requests ---------------------------------------------------------------------------------
 
-    def request(self, request: Request, *, expect: Expect | None = None, blame: Blame | None = None,
-                probe: bool = False) -> StepResult:
+    def request(
+        self, request: Request, *, expect: Expect | None = None, blame: Blame | None = None, probe: bool = False
+    ) -> StepResult:
         """Send a request, check its reply and feed the model (``probe``: the caller judges the reply)."""
         command = request.command
         if command in self.quarantined:
@@ -230,30 +256,53 @@ class Driver:
         if answer.outcome in ("timeout", "corrupt"):
             self.timeouts[request.command] += 1
             if self.timeouts[request.command] >= MAX_FAILURES:
-                why = (f"{name} quarantined: {MAX_FAILURES} requests not answered by a valid reply "
-                       f"within {self.client.timeout:g} s")
+                why = (
+                    f"{name} quarantined: {MAX_FAILURES} requests not answered by a valid reply "
+                    f"within {self.client.timeout:g} s"
+                )
                 self.quarantined[request.command] = why
                 self.progress(why)
         spec = self.profile.get(request.command)
         wanted = " or ".join(hexword(r) for r in (spec.replies_for(request.payload) if spec else ()))
         if answer.outcome == "timeout":
-            return [self.finding("MODEL-REPLY", request.command,
-                                 f"{name} not answered by {wanted} within {self.client.timeout:g} s", answer.frames)]
+            return [
+                self.finding(
+                    "MODEL-REPLY",
+                    request.command,
+                    f"{name} not answered by {wanted} within {self.client.timeout:g} s",
+                    answer.frames,
+                )
+            ]
         if answer.outcome == "wrong" and answer.reply is not None:
-            return [self.finding("MODEL-REPLY", request.command,
-                                 f"{name} answered by {hexword(answer.reply.command or 0)} instead of {wanted}",
-                                 answer.frames)]
+            return [
+                self.finding(
+                    "MODEL-REPLY",
+                    request.command,
+                    f"{name} answered by {hexword(answer.reply.command or 0)} instead of {wanted}",
+                    answer.frames,
+                )
+            ]
         if answer.outcome == "corrupt" and answer.reply is not None:
             item = answer.reply.item
             word = header_command(item) if isinstance(item, DecodeError) else None
             problem = item.message if isinstance(item, DecodeError) else "not a valid frame"
-            return [self.finding("MODEL-REPLY", word if word is not None else request.command,
-                                 f"the reply {hexword(word or 0)} to {name} is not a valid frame: {problem}",
-                                 answer.frames)]
+            return [
+                self.finding(
+                    "MODEL-REPLY",
+                    word if word is not None else request.command,
+                    f"the reply {hexword(word or 0)} to {name} is not a valid frame: {problem}",
+                    answer.frames,
+                )
+            ]
         closes = tuple(r.seq for r in answer.seen if isinstance(r.item, ConnEvent))
-        return [self.finding("MODEL-REPLY", request.command,
-                             f"the controller closed the connection instead of answering {name}",
-                             (answer.request.seq, *closes))]
+        return [
+            self.finding(
+                "MODEL-REPLY",
+                request.command,
+                f"the controller closed the connection instead of answering {name}",
+                (answer.request.seq, *closes),
+            )
+        ]
 
     def _expectation(self, request: Request, answer: Answer, expect: Expect) -> list[Finding]:
         found = self._expected(request, answer, expect)
@@ -268,15 +317,28 @@ class Driver:
             got = "nothing" if answer.reply is None else hexword(answer.reply.command or 0)
             if answer.outcome != "answered":
                 return []  # MODEL-REPLY reports it
-            return [self.finding("SCENARIO-EXPECT", request.command,
-                                 f"{name} expected {hexword(expect.reply)}, got {got}", answer.frames, severity)]
+            return [
+                self.finding(
+                    "SCENARIO-EXPECT",
+                    request.command,
+                    f"{name} expected {hexword(expect.reply)}, got {got}",
+                    answer.frames,
+                    severity,
+                )
+            ]
         if expect.payload is not None and answer.outcome == "answered":
             diffs = differences(dict(expect.payload), answer.payload, self.plan.model.tolerance)
             if diffs:
                 shown = summarize(diffs, len(diffs))
-                return [self.finding("SCENARIO-EXPECT", request.command,
-                                     f"{name} answered {hexword(expect.reply or 0)} with {shown}", answer.frames,
-                                     severity)]
+                return [
+                    self.finding(
+                        "SCENARIO-EXPECT",
+                        request.command,
+                        f"{name} answered {hexword(expect.reply or 0)} with {shown}",
+                        answer.frames,
+                        severity,
+                    )
+                ]
         return []
 
     # -- idling, raw bytes and the heartbeat ------------------------------------------------------
@@ -289,10 +351,14 @@ class Driver:
         self.client.idle(seconds)
         findings = self.check_heartbeats()
         if not self.client.connected and self.client.conn == conn:
-            findings.append(self.finding(
-                "MODEL-HEARTBEAT", self.client.heartbeat_request,
-                f"the controller closed the connection during {seconds:g} s of idle although "
-                f"{hexword(self.client.heartbeat_request)} was sent every {self.client.heartbeat_interval:g} s"))
+            findings.append(
+                self.finding(
+                    "MODEL-HEARTBEAT",
+                    self.client.heartbeat_request,
+                    f"the controller closed the connection during {seconds:g} s of idle although "
+                    f"{hexword(self.client.heartbeat_request)} was sent every {self.client.heartbeat_interval:g} s",
+                )
+            )
         return self.report(findings)
 
     def check_heartbeats(self) -> list[Finding]:
@@ -311,10 +377,16 @@ class Driver:
             wrong = hb.wrong or []
             got = "; got " + ", ".join(f"{hexword(r.command or 0)} {_payload(r)}" for r in wrong) if wrong else ""
             frames = tuple(r.seq for r in (hb.sent, *wrong) if r is not None)
-            out.append(self.finding("MODEL-HEARTBEAT", self.client.heartbeat_request,
-                                    f"{hexword(self.client.heartbeat_request)} time {hb.time_ms} not answered by "
-                                    f"{hexword(self.client.heartbeat_reply)} with the same time within "
-                                    f"{self.client.timeout:g} s{got}", frames))
+            out.append(
+                self.finding(
+                    "MODEL-HEARTBEAT",
+                    self.client.heartbeat_request,
+                    f"{hexword(self.client.heartbeat_request)} time {hb.time_ms} not answered by "
+                    f"{hexword(self.client.heartbeat_reply)} with the same time within "
+                    f"{self.client.timeout:g} s{got}",
+                    frames,
+                )
+            )
         return out
 
     def send_raw(self, data: bytes, label: str) -> list[Record]:
@@ -349,4 +421,3 @@ def _payload(record: Record) -> str:
     if isinstance(item, Frame):
         return json_bytes(parse_payload(item)[0]).decode("utf-8", "replace")
     return ""
-

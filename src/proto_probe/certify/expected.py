@@ -204,8 +204,12 @@ class ControllerModel:
             if slot is None or slot.pattern is None:
                 target.slots.pop((group.name, None), None)
                 continue
-            why = _Expectation("MODEL-COPY", ex.command, f"copied from conveyor {src} by {hexword(ex.command)}",
-                               _cap(slot.because.frames + ex.frames))
+            why = _Expectation(
+                "MODEL-COPY",
+                ex.command,
+                f"copied from conveyor {src} by {hexword(ex.command)}",
+                _cap(slot.because.frames + ex.frames),
+            )
             target.slots[(group.name, None)] = _Slot(_without(slot.pattern, group.uncertain), why)
         for group in self.plan.groups.values():  # whatever else the copy carried: learnt again
             if not group.parameter:
@@ -217,9 +221,12 @@ class ControllerModel:
         for group in self.plan.groups.values():
             if not group.parameter:
                 continue
-            why = _Expectation("MODEL-CLEAR", ex.command,
-                               f"the defaults conveyor {conveyor} showed after its first {hexword(ex.command)}",
-                               ex.frames)
+            why = _Expectation(
+                "MODEL-CLEAR",
+                ex.command,
+                f"the defaults conveyor {conveyor} showed after its first {hexword(ex.command)}",
+                ex.frames,
+            )
             default = self.defaults.get((conveyor, group.name))
             state.slots[(group.name, None)] = _Slot(default, why, learning_defaults=default is None)
         state.points = None
@@ -252,21 +259,28 @@ class ControllerModel:
         if isinstance(result, bool) and result and not complete:
             problems.append(f"result true with points {recorded or 'none'} recorded, expected false")
         elif result is False and complete and self._spans_plane(state):
-            problems.append(f"result false with points {recorded} recorded, read back not on one line, "
-                            "expected true")
+            problems.append(f"result false with points {recorded} recorded, read back not on one line, expected true")
         status = ex.reply.get("status")
         if isinstance(status, dict):
             for key, point in sorted(cal.status.items()):
                 got = status.get(key)
                 if isinstance(got, bool) and got != (point in state.points):
-                    problems.append(f"status.{key} {render(got)} but point {point} is "
-                                    f"{'recorded' if point in state.points else 'not recorded'}")
+                    problems.append(
+                        f"status.{key} {render(got)} but point {point} is "
+                        f"{'recorded' if point in state.points else 'not recorded'}"
+                    )
         if not problems:
             self.checks["MODEL-CALC"] += 1
             return []
         reply = hexword(ex.reply_command or 0)
-        return [Mismatch("MODEL-CALC", ex.command, f"{reply} answering {hexword(ex.command)}: " + "; ".join(problems),
-                         _cap(state.points_frames + ex.frames))]
+        return [
+            Mismatch(
+                "MODEL-CALC",
+                ex.command,
+                f"{reply} answering {hexword(ex.command)}: " + "; ".join(problems),
+                _cap(state.points_frames + ex.frames),
+            )
+        ]
 
     def _spans_plane(self, state: _Conveyor) -> bool:
         """Whether the recorded points, as read back, are known and not on one line."""
@@ -299,9 +313,12 @@ class ControllerModel:
             state.taught_frames = _cap(state.taught_frames + ex.frames)
         slot = state.slots.get((teach.group, None))
         if slot is not None and slot.pattern is not None:
-            slot.because = _Expectation("MODEL-TEACH", ex.command,
-                                        f"unchanged: {hexword(ex.command)} taught without {hexword(teach.persist)}",
-                                        _cap(slot.because.frames + ex.frames))
+            slot.because = _Expectation(
+                "MODEL-TEACH",
+                ex.command,
+                f"unchanged: {hexword(ex.command)} taught without {hexword(teach.persist)}",
+                _cap(slot.because.frames + ex.frames),
+            )
 
     def _persist(self, state: _Conveyor, slot: _Slot, ex: Exchange) -> None:
         """0x4830: the range as sent, and posToMove[type-1] holding each coordinate taught since."""
@@ -323,33 +340,39 @@ class ControllerModel:
         if poses:
             slot.pattern = _put(slot.pattern, teach.poses, poses)
             slot.parts[teach.poses] = _Expectation(
-                "MODEL-TEACH", ex.command,
+                "MODEL-TEACH",
+                ex.command,
                 f"taught by {hexword(teach.command)} and persisted by {hexword(ex.command)}",
-                _cap(state.taught_frames + ex.frames))
+                _cap(state.taught_frames + ex.frames),
+            )
         state.taught, state.taught_exact, state.taught_frames = {}, True, ()
 
 
 # -- reporting ---------------------------------------------------------------------------------
+
 
 def _report(reply: str, slot: _Slot, diffs: list[Difference], frames: tuple[int, ...]) -> list[Mismatch]:
     by_reason: dict[_Expectation, list[Difference]] = {}
     for d in diffs:
         reason = slot.because
         for prefix, part in slot.parts.items():
-            if d.path[:len(prefix)] == prefix:
+            if d.path[: len(prefix)] == prefix:
                 reason = part
         by_reason.setdefault(reason, []).append(d)
     out = []
     for reason, ds in by_reason.items():
         shown = summarize(ds, MAX_SHOWN)
-        out.append(Mismatch(reason.rule, reason.command, f"{reply} differs from {reason.why}: {shown}",
-                            _cap(reason.frames + frames)))
+        out.append(
+            Mismatch(
+                reason.rule, reason.command, f"{reply} differs from {reason.why}: {shown}", _cap(reason.frames + frames)
+            )
+        )
     return out
 
 
 def _cap(frames: tuple[int, ...]) -> tuple[int, ...]:
     unique = tuple(dict.fromkeys(frames))
-    return unique if len(unique) <= MAX_EVIDENCE else unique[:MAX_EVIDENCE // 2] + unique[-MAX_EVIDENCE // 2:]
+    return unique if len(unique) <= MAX_EVIDENCE else unique[: MAX_EVIDENCE // 2] + unique[-MAX_EVIDENCE // 2 :]
 
 
 def _without(value: Any, paths: Sequence[DottedPath]) -> Any:
@@ -370,4 +393,3 @@ def _put(value: Any, path: DottedPath, new: Any) -> Any:
     out = dict(value) if isinstance(value, dict) else {}
     out[path[0]] = new if len(path) == 1 else _put(out.get(path[0]), path[1:], new)
     return out
-

@@ -66,10 +66,21 @@ class ExplorationResult:
 
 
 class Explorer:
-    def __init__(self, driver: Driver, plan: Plan, *, examples: int, steps: int, seed: int,
-                 allow_motion: bool, strict: bool, shrink_time: float,
-                 progress: Callable[..., None] = lambda message, left=None: None,
-                 budget: Budget | None = None, reserve: Callable[[], float] = lambda: 0.0) -> None:
+    def __init__(
+        self,
+        driver: Driver,
+        plan: Plan,
+        *,
+        examples: int,
+        steps: int,
+        seed: int,
+        allow_motion: bool,
+        strict: bool,
+        shrink_time: float,
+        progress: Callable[..., None] = lambda message, left=None: None,
+        budget: Budget | None = None,
+        reserve: Callable[[], float] = lambda: 0.0,
+    ) -> None:
         self.driver = driver
         self.plan = plan
         self.ids = driver.ids
@@ -86,9 +97,13 @@ class Explorer:
         self._last_progress = 0.0
         profile = plan.profile
         copy_command = plan.model.copy[0]
-        self.kinds = [m.command for m in profile if m.kind == "request"
-                      and (allow_motion or not m.moves_robot)
-                      and (m.command != copy_command or len(self.ids.conveyors) > 1)]
+        self.kinds = [
+            m.command
+            for m in profile
+            if m.kind == "request"
+            and (allow_motion or not m.moves_robot)
+            and (m.command != copy_command or len(self.ids.conveyors) > 1)
+        ]
         ids = self.ids
         pins: dict[str, list[int]] = {"robot": [ids.robot]}
         for m in profile:
@@ -158,11 +173,15 @@ class Explorer:
         self._within_budget()
         self.result.examples += 1
         now = time.monotonic()
-        if self._first_failure is None and (self.result.examples % PROGRESS_EXAMPLES == 0
-                                            or now - self._last_progress >= PROGRESS_SECONDS):
+        if self._first_failure is None and (
+            self.result.examples % PROGRESS_EXAMPLES == 0 or now - self._last_progress >= PROGRESS_SECONDS
+        ):
             self._last_progress = now
-            self.progress(f"exploration: example {self.result.examples} of {max(self.examples, self.result.examples)}, "
-                          f"{self.driver.steps - self._steps_at_start} requests", left=self.left())
+            self.progress(
+                f"exploration: example {self.result.examples} of {max(self.examples, self.result.examples)}, "
+                f"{self.driver.steps - self._steps_at_start} requests",
+                left=self.left(),
+            )
         self.driver.begin_unit("exploration")
         mark = self.driver.log.mark()
         self.driver.reset()
@@ -195,8 +214,9 @@ class Explorer:
             if out_of_time:
                 raise BudgetSpent
             return
-        if not current_build_context().is_final and \
-                (out_of_time or time.monotonic() - self._first_failure > self.shrink_time):
+        if not current_build_context().is_final and (
+            out_of_time or time.monotonic() - self._first_failure > self.shrink_time
+        ):
             reject()  # the shrinking budget is spent: only the final replay talks to the target
 
     def _judge(self, mark: int) -> None:
@@ -238,10 +258,18 @@ class Explorer:
         self._steps_at_start = self.driver.steps
         machine = self.machine()
         seeded = seed(self.seed)(machine)
-        config = settings(max_examples=self.examples, stateful_step_count=self.steps, database=None, deadline=None,
-                          derandomize=False, phases=[Phase.generate, Phase.shrink], print_blob=False,
-                          suppress_health_check=list(HealthCheck), verbosity=Verbosity.quiet,
-                          report_multiple_bugs=False)
+        config = settings(
+            max_examples=self.examples,
+            stateful_step_count=self.steps,
+            database=None,
+            deadline=None,
+            derandomize=False,
+            phases=[Phase.generate, Phase.shrink],
+            print_blob=False,
+            suppress_health_check=list(HealthCheck),
+            verbosity=Verbosity.quiet,
+            report_multiple_bugs=False,
+        )
         try:
             try:
                 with private_storage():
@@ -252,12 +280,16 @@ class Explorer:
                 stop = _stopping(exc)
                 if stop is not None:  # Hypothesis saw the run cut short mid-draw and called it flaky
                     raise stop from None
-                self.result.note = ("the failing example did not fail again when replayed: the reproduction is "
-                                    "the smallest sequence that failed")
+                self.result.note = (
+                    "the failing example did not fail again when replayed: the reproduction is "
+                    "the smallest sequence that failed"
+                )
         except BudgetSpent:
             self.result.cut = True
-            self.result.note = (f"cut by the time budget after {self.result.examples} of {self.examples} examples "
-                                "(the last one cut short)")
+            self.result.note = (
+                f"cut by the time budget after {self.result.examples} of {self.examples} examples "
+                "(the last one cut short)"
+            )
         self.result.requests = self.driver.steps - self._steps_at_start
         return self.result
 

@@ -41,11 +41,21 @@ class Gate:
     read_only: frozenset[int]
 
     @classmethod
-    def for_profile(cls, profile: Profile, robot: int, conveyors: Collection[int], *, allow_motion: bool,
-                    read_only: Collection[int] = ()) -> Gate:
+    def for_profile(
+        cls,
+        profile: Profile,
+        robot: int,
+        conveyors: Collection[int],
+        *,
+        allow_motion: bool,
+        read_only: Collection[int] = (),
+    ) -> Gate:
         fields = frozenset(f for m in profile for f in m.conveyor_fields)
-        ids = {m.command: frozenset(f for f in ("robot", *m.conveyor_fields) if f in m.properties)
-               for m in profile if m.kind == "request"}
+        ids = {
+            m.command: frozenset(f for f in ("robot", *m.conveyor_fields) if f in m.properties)
+            for m in profile
+            if m.kind == "request"
+        }
         moving = frozenset(m.command for m in profile if m.moves_robot)
         return cls(robot, frozenset(conveyors), allow_motion, fields, ids, moving, frozenset(read_only))
 
@@ -60,8 +70,10 @@ class Gate:
         value = _json_object(payload)
         if value is None:
             if command not in self.read_only:
-                raise UnsafeRequest(f"refusing to send {name} with a payload that is not a JSON object "
-                                    "naming its ids: only read-only inquiries may be malformed")
+                raise UnsafeRequest(
+                    f"refusing to send {name} with a payload that is not a JSON object "
+                    "naming its ids: only read-only inquiries may be malformed"
+                )
             self._check_spelled_ids(name, payload)
             return
         required = self.id_fields.get(command, frozenset({"robot", "conveyorID"}))
@@ -87,9 +99,9 @@ class Gate:
         start = data.find(SYNC)
         while start >= 0:
             if len(data) - start >= HEADER_SIZE:
-                length = int.from_bytes(data[start + 2:start + 4], "big")
-                command = int.from_bytes(data[start + 4:start + 6], "big")
-                self.check(command, data[start + HEADER_SIZE:start + HEADER_SIZE + length])
+                length = int.from_bytes(data[start + 2 : start + 4], "big")
+                command = int.from_bytes(data[start + 4 : start + 6], "big")
+                self.check(command, data[start + HEADER_SIZE : start + HEADER_SIZE + length])
             start = data.find(SYNC, start + 1)
 
     def _check_spelled_ids(self, name: str, payload: bytes) -> None:
@@ -97,8 +109,9 @@ class Gate:
         for key, number in _ID_SPELLED.findall(text):
             allowed = {self.robot} if key == "robot" else self.conveyors
             if key in ("robot", *self.conveyor_fields) and int(number) not in allowed:
-                raise UnsafeRequest(f"refusing to send {name}: its payload spells {key} {number}, "
-                                    f"only {self.allowed()}")
+                raise UnsafeRequest(
+                    f"refusing to send {name}: its payload spells {key} {number}, only {self.allowed()}"
+                )
 
 
 _ID_SPELLED = re.compile(r'"?([A-Za-z]+)"?\s*:\s*(-?\d+)')

@@ -232,8 +232,12 @@ class Ids:
         return self.conveyors[1] if len(self.conveyors) > 1 else None
 
     def placeholders(self, conveyor: int | None = None) -> dict[str, Any]:
-        return {"robot": self.robot, "conveyor": self.conveyor if conveyor is None else conveyor,
-                "conveyor2": self.conveyor2, "idle": self.idle}
+        return {
+            "robot": self.robot,
+            "conveyor": self.conveyor if conveyor is None else conveyor,
+            "conveyor2": self.conveyor2,
+            "idle": self.idle,
+        }
 
 
 @dataclass(frozen=True, slots=True)
@@ -246,6 +250,7 @@ class Request:
 
 
 # -- templates ----------------------------------------------------------------------------------
+
 
 def fill(template: Any, values: Mapping[str, Any]) -> Any:
     """Replace ``{name}`` placeholders: a whole-string placeholder takes the value's type."""
@@ -301,7 +306,7 @@ def build_request(step: Step, ids: Ids, profile: Profile, conveyor: int | None =
         start = copy.deepcopy(dict(schema["examples"][0]))
     if "robot" in props or spec is None:
         start["robot"] = ids.robot
-    for name in (spec.conveyor_fields if spec is not None else ("conveyorID",)):
+    for name in spec.conveyor_fields if spec is not None else ("conveyorID",):
         if name in props or spec is None:
             start[name] = conveyor
     payload = merged(start, fill(dict(step.payload), values))
@@ -319,6 +324,7 @@ def _mentions(template: Any, token: str) -> bool:
 
 
 # -- loading ------------------------------------------------------------------------------------
+
 
 def load_plan(profile: Profile) -> Plan:
     """The plan of a profile; UsageError when it has none or it is malformed."""
@@ -341,8 +347,12 @@ def _load_plan(name: str) -> Plan:
 
 
 def _plan(profile: Profile, data: Mapping[str, Any], tol: Tolerance = DEFAULT_TOLERANCE) -> Plan:
-    rules = {r["id"]: CertifyRule(r["id"], r["severity"], r.get("section", ""), r.get("description", ""),
-                                  r.get("same_as"), side=r.get("side")) for r in data["rules"]}
+    rules = {
+        r["id"]: CertifyRule(
+            r["id"], r["severity"], r.get("section", ""), r.get("description", ""), r.get("same_as"), side=r.get("side")
+        )
+        for r in data["rules"]
+    }
     for r in rules.values():
         if r.severity not in ("error", "warning"):
             raise ValueError(f"rule {r.id}: severity must be error or warning, got {r.severity!r}")
@@ -356,36 +366,62 @@ def _plan(profile: Profile, data: Mapping[str, Any], tol: Tolerance = DEFAULT_TO
             if name not in groups:
                 raise ValueError(f"effect of {hexword(e['command'])} names unknown group {name!r}")
         learn = (e["learn"]["group"], tuple(e["learn"]["fields"])) if "learn" in e else None
-        effects.setdefault(int(e["command"]), []).append(
-            Effect(int(e["command"]), tuple(e.get("forget", ())), learn))
+        effects.setdefault(int(e["command"]), []).append(Effect(int(e["command"]), tuple(e.get("forget", ())), learn))
     if "tolerance" in model:
         raise ValueError("model.tolerance is rules.yaml's parameters.tolerance (one tolerance for check and certify)")
     workflow = data.get("workflow", {})
     rob = data["robustness"]
     plan = Plan(
-        profile=profile, rules=rules,
+        profile=profile,
+        rules=rules,
         reset=tuple(_step(s) for s in data["reset"]),
-        model=ModelPlan(groups, {k: tuple(v) for k, v in effects.items()},
-                        (int(model["copy"]["command"]), model["copy"]["src"], model["copy"]["dst"]),
-                        int(model["clear"]), _calibration(model["calibration"]), _teach(model["teach"], groups),
-                        tol, load_domain(profile)),
+        model=ModelPlan(
+            groups,
+            {k: tuple(v) for k, v in effects.items()},
+            (int(model["copy"]["command"]), model["copy"]["src"], model["copy"]["dst"]),
+            int(model["clear"]),
+            _calibration(model["calibration"]),
+            _teach(model["teach"], groups),
+            tol,
+            load_domain(profile),
+        ),
         sensor_calibration=frozenset(int(c) for c in workflow.get("sensor_calibration", ())),
-        sensor_identification=(workflow["sensor_identification"]["group"],
-                               tuple(workflow["sensor_identification"]["path"].split(".")),
-                               workflow["sensor_identification"]["value"]),
+        sensor_identification=(
+            workflow["sensor_identification"]["group"],
+            tuple(workflow["sensor_identification"]["path"].split(".")),
+            workflow["sensor_identification"]["value"],
+        ),
         inquire_before_move={int(k): int(v) for k, v in workflow.get("inquire_before_move", {}).items()},
-        scenarios=tuple(Scenario(s["id"], s.get("title", s["id"]), tuple(_step(x) for x in s["steps"]),
-                                 bool(s.get("motion", False)), int(s.get("conveyors", 1)))
-                        for s in data["scenarios"]),
+        scenarios=tuple(
+            Scenario(
+                s["id"],
+                s.get("title", s["id"]),
+                tuple(_step(x) for x in s["steps"]),
+                bool(s.get("motion", False)),
+                int(s.get("conveyors", 1)),
+            )
+            for s in data["scenarios"]
+        ),
         robustness=RobustnessPlan(
             probes=tuple(_step(s) for s in rob["probes"]),
-            framing=tuple(FramingCase(c["case"], _opt_int(c.get("send", c.get("command"))),
-                                      dict(c.get("payload", {})), c.get("text"), c.get("hex"),
-                                      int(c.get("cut", 0)), int(c.get("length", 0))) for c in rob["framing"]),
-            per_command=int(rob["values"]["per_command"]), max_cases=int(rob["values"]["max_cases"]),
+            framing=tuple(
+                FramingCase(
+                    c["case"],
+                    _opt_int(c.get("send", c.get("command"))),
+                    dict(c.get("payload", {})),
+                    c.get("text"),
+                    c.get("hex"),
+                    int(c.get("cut", 0)),
+                    int(c.get("length", 0)),
+                )
+                for c in rob["framing"]
+            ),
+            per_command=int(rob["values"]["per_command"]),
+            max_cases=int(rob["values"]["max_cases"]),
             out_of_domain=int(rob["values"].get("out_of_domain", 0)),
             shared_rules_kept=frozenset(rob.get("shared_rules_kept", ())),
-            read_only=frozenset(int(c) for c in rob.get("read_only", ()))),
+            read_only=frozenset(int(c) for c in rob.get("read_only", ())),
+        ),
     )
     _check_commands(plan)
     return plan
@@ -400,22 +436,45 @@ def _dotted(paths: Sequence[str]) -> tuple[DottedPath, ...]:
 
 
 def _group(name: str, g: Mapping[str, Any]) -> Group:
-    return Group(name, int(g["inquire"]), int(g["reply"]), tuple(g["fields"]), _opt_int(g.get("set")),
-                 _dotted(g.get("live", ())), bool(g.get("parameter", False)), _dotted(g.get("uncertain", ())),
-                 g.get("key"))
+    return Group(
+        name,
+        int(g["inquire"]),
+        int(g["reply"]),
+        tuple(g["fields"]),
+        _opt_int(g.get("set")),
+        _dotted(g.get("live", ())),
+        bool(g.get("parameter", False)),
+        _dotted(g.get("uncertain", ())),
+        g.get("key"),
+    )
 
 
 def _calibration(c: Mapping[str, Any]) -> Calibration:
-    return Calibration(int(c["record"]), int(c["clear"]), int(c["cancel"]), int(c["calculate"]), c["field"],
-                       frozenset(int(p) for p in c["points"]), {k: int(v) for k, v in c["status"].items()},
-                       c["readback"], (c["xy"][0], c["xy"][1]))
+    return Calibration(
+        int(c["record"]),
+        int(c["clear"]),
+        int(c["cancel"]),
+        int(c["calculate"]),
+        c["field"],
+        frozenset(int(p) for p in c["points"]),
+        {k: int(v) for k, v in c["status"].items()},
+        c["readback"],
+        (c["xy"][0], c["xy"][1]),
+    )
 
 
 def _teach(t: Mapping[str, Any], groups: Mapping[str, Group]) -> Teach:
     if t["group"] not in groups:
         raise ValueError(f"teach names unknown group {t['group']!r}")
-    return Teach(int(t["command"]), int(t["persist"]), t["group"], tuple(t["poses"].split(".")), t["field"],
-                 t["value"], {int(k): int(v) for k, v in t["coordinate"].items()})
+    return Teach(
+        int(t["command"]),
+        int(t["persist"]),
+        t["group"],
+        tuple(t["poses"].split(".")),
+        t["field"],
+        t["value"],
+        {int(k): int(v) for k, v in t["coordinate"].items()},
+    )
 
 
 _STEP_KEYS = frozenset({"send", "payload", "example", "at", "expect", "idle"})
@@ -434,8 +493,9 @@ def _step(s: Mapping[str, Any]) -> Step:
     if "expect" in s:
         e = s["expect"]
         expect = Expect(_opt_int(e.get("reply")), e.get("payload"), e.get("severity"))
-    return Step(int(s["send"]), dict(s.get("payload", {})), bool(s.get("example", False)),
-                s.get("at", "conveyor"), expect)
+    return Step(
+        int(s["send"]), dict(s.get("payload", {})), bool(s.get("example", False)), s.get("at", "conveyor"), expect
+    )
 
 
 def _check_commands(plan: Plan) -> None:

@@ -49,15 +49,25 @@ class Reproduction:
     cases: tuple[ReproCase, ...] = ()
 
     def to_json(self) -> dict[str, Any]:
-        return {"tool": "proto-probe", "kind": KIND, "version": VERSION, "profile": self.profile,
-                "seed": self.seed, "target": self.target, "options": self.options,
-                "cases": [{"name": c.name, "findings": list(c.findings), "steps": [s.to_json() for s in c.steps]}
-                          for c in self.cases]}
+        return {
+            "tool": "proto-probe",
+            "kind": KIND,
+            "version": VERSION,
+            "profile": self.profile,
+            "seed": self.seed,
+            "target": self.target,
+            "options": self.options,
+            "cases": [
+                {"name": c.name, "findings": list(c.findings), "steps": [s.to_json() for s in c.steps]}
+                for c in self.cases
+            ],
+        }
 
 
 def case_of(name: str, steps: Sequence[Sent], findings: Sequence[Finding]) -> ReproCase:
-    return ReproCase(name, tuple(steps), tuple({"rule": f.rule, "command": f.command, "message": f.message}
-                                               for f in findings))
+    return ReproCase(
+        name, tuple(steps), tuple({"rule": f.rule, "command": f.command, "message": f.message} for f in findings)
+    )
 
 
 def write_reproduction(path: Path, repro: Reproduction) -> None:
@@ -76,13 +86,16 @@ def read_reproduction(path: str | Path) -> Reproduction:
     except (UnicodeDecodeError, ValueError) as exc:
         raise UsageError(f"reproduction file {path} is not JSON: {exc}") from None
     if not isinstance(doc, dict) or doc.get("kind") != KIND:
-        raise UsageError(f"{path} is not a certify reproduction file (no \"kind\": \"{KIND}\")")
+        raise UsageError(f'{path} is not a certify reproduction file (no "kind": "{KIND}")')
     if doc.get("version") != VERSION:
         raise UsageError(f"reproduction file {path} has version {doc.get('version')!r}, expected {VERSION}")
     try:
-        cases = tuple(ReproCase(str(c["name"]), tuple(Sent.from_json(s) for s in c["steps"]),
-                                tuple(c.get("findings", ()))) for c in doc["cases"])
-        return Reproduction(str(doc["profile"]), doc.get("seed"), str(doc.get("target", "")),
-                            dict(doc.get("options", {})), cases)
+        cases = tuple(
+            ReproCase(str(c["name"]), tuple(Sent.from_json(s) for s in c["steps"]), tuple(c.get("findings", ())))
+            for c in doc["cases"]
+        )
+        return Reproduction(
+            str(doc["profile"]), doc.get("seed"), str(doc.get("target", "")), dict(doc.get("options", {})), cases
+        )
     except (KeyError, TypeError, ValueError) as exc:
         raise UsageError(f"reproduction file {path} is malformed: {exc}") from None

@@ -107,8 +107,11 @@ class FindingLog:
         with self._lock:
             return sum(self._counts.values())
 
-    def roll_up(self, deliberate: frozenset[int] = frozenset(), kept_rules: frozenset[str] = frozenset(),
-                ) -> tuple[list[Finding], list[Finding]]:
+    def roll_up(
+        self,
+        deliberate: frozenset[int] = frozenset(),
+        kept_rules: frozenset[str] = frozenset(),
+    ) -> tuple[list[Finding], list[Finding]]:
         """(the report's findings, the shared rules' findings set aside as about our own bytes)."""
         engine: dict[Key, list[Finding]] = {}
         ours: dict[Key, list[Finding]] = {}

@@ -71,8 +71,13 @@ class CaseLog:
     findings: list[str] = field(default_factory=list)
 
     def to_json(self) -> dict[str, Any]:
-        return {"case": self.case, "command": self.command, "frames": self.frames, "reaction": self.reaction,
-                "findings": self.findings}
+        return {
+            "case": self.case,
+            "command": self.command,
+            "frames": self.frames,
+            "reaction": self.reaction,
+            "findings": self.findings,
+        }
 
 
 def _pins(plan: Plan, ids: Ids) -> dict[str, list[int]]:
@@ -104,14 +109,17 @@ def _framing(plan: Plan, ids: Ids, gate: Gate, fc: FramingCase, rng: random.Rand
         body, what = b"", f"{name} with an empty payload"
     else:
         body = json_bytes(request.payload)
-        what = {"bad-crc": f"a {name} frame with a bad CRC", "truncated": f"a {name} frame cut short by {fc.cut} bytes",
-                "unknown-command": f"the unknown command word {name}"}.get(fc.case, f"{fc.case} {name}")
+        what = {
+            "bad-crc": f"a {name} frame with a bad CRC",
+            "truncated": f"a {name} frame cut short by {fc.cut} bytes",
+            "unknown-command": f"the unknown command word {name}",
+        }.get(fc.case, f"{fc.case} {name}")
     gate.check(fc.command, body)
     frame = encode(fc.command, body)
     if fc.case == "bad-crc":
         frame = frame[:-1] + bytes([frame[-1] ^ 0xFF])
     elif fc.case == "truncated":
-        frame = frame[:-fc.cut]
+        frame = frame[: -fc.cut]
     spec = plan.profile.get(fc.command)
     replies = spec.replies_for(request.payload) if spec is not None else ()
     return Case(what, fc.command, ids.conveyor, frame, replies=tuple(replies))
@@ -129,8 +137,15 @@ def drawn_values(plan: Plan, ids: Ids, gate: Gate, seed_value: int) -> tuple[lis
     domain = plan.domain
     sensor_set, sensor_on = plan.sensor_setting
 
-    @settings(max_examples=1, database=None, phases=[Phase.generate], derandomize=False, deadline=None,
-              suppress_health_check=list(HealthCheck), verbosity=Verbosity.quiet)
+    @settings(
+        max_examples=1,
+        database=None,
+        phases=[Phase.generate],
+        derandomize=False,
+        deadline=None,
+        suppress_health_check=list(HealthCheck),
+        verbosity=Verbosity.quiet,
+    )
     @given(st.data())
     def draw(data: st.DataObject) -> None:
         cases.clear()
@@ -140,15 +155,16 @@ def drawn_values(plan: Plan, ids: Ids, gate: Gate, seed_value: int) -> tuple[lis
             sites = mutation_sites(schema, protected)
             valid = from_schema(schema)
             order = data.draw(st.permutations(range(len(sites)))) if sites else []
-            for i in order[:rob.per_command]:
+            for i in order[: rob.per_command]:
                 doc, violation = data.draw(broken_at(sites[i], valid))
                 doc = ordered(doc, m.schema)
                 gate.check(m.command, json_bytes(doc))
                 conveyor = doc.get("conveyorID", ids.conveyor) if isinstance(doc, dict) else ids.conveyor
-                cases.append(Case(f"{m.hex} with {violation}", m.command, conveyor, payload=doc,
-                                  replies=tuple(m.all_replies)))
+                cases.append(
+                    Case(f"{m.hex} with {violation}", m.command, conveyor, payload=doc, replies=tuple(m.all_replies))
+                )
         if len(cases) > rob.max_cases:
-            keep = sorted(data.draw(st.permutations(range(len(cases))))[:rob.max_cases])
+            keep = sorted(data.draw(st.permutations(range(len(cases))))[: rob.max_cases])
             cases[:] = [cases[i] for i in keep]
         for m in targets:
             if m.command not in domain or not rob.out_of_domain:
@@ -158,12 +174,19 @@ def drawn_values(plan: Plan, ids: Ids, gate: Gate, seed_value: int) -> tuple[lis
                 inside = merged(inside, sensor_on)
             breaches = list(domain.breaches(m.command, inside))
             order = data.draw(st.permutations(range(len(breaches)))) if breaches else []
-            for i in order[:rob.out_of_domain]:
+            for i in order[: rob.out_of_domain]:
                 doc, what = breaches[i]
                 doc = ordered(doc, m.schema)
                 gate.check(m.command, json_bytes(doc))
-                cases.append(Case(f"{m.hex} with {what} (outside the domain)", m.command,
-                                  doc.get("conveyorID", ids.conveyor), payload=doc, outside=True))
+                cases.append(
+                    Case(
+                        f"{m.hex} with {what} (outside the domain)",
+                        m.command,
+                        doc.get("conveyorID", ids.conveyor),
+                        payload=doc,
+                        outside=True,
+                    )
+                )
         for group in plan.model.groups.values():
             if group.set is None:
                 continue
@@ -181,9 +204,15 @@ def drawn_values(plan: Plan, ids: Ids, gate: Gate, seed_value: int) -> tuple[lis
 
 
 class Robustness:
-    def __init__(self, driver: Driver, plan: Plan, gate: Gate, seed_value: int,
-                 progress: Callable[..., None] = lambda message, left=None: None,
-                 budget: Budget | None = None) -> None:
+    def __init__(
+        self,
+        driver: Driver,
+        plan: Plan,
+        gate: Gate,
+        seed_value: int,
+        progress: Callable[..., None] = lambda message, left=None: None,
+        budget: Budget | None = None,
+    ) -> None:
         self.driver = driver
         self.plan = plan
         self.ids = driver.ids
@@ -241,11 +270,13 @@ class Robustness:
                 self.budget.cut_short("robustness", f"{self.cut} of {len(cases)} cases not run")
                 break
             if i % 10 == 0:
-                rest = sum(self._case_requests(c) for c in cases[i - 1:]) + closing
+                rest = sum(self._case_requests(c) for c in cases[i - 1 :]) + closing
                 self.progress(f"robustness: case {i} of {len(cases)}", left=self.estimate(rest))
             self.log.append(self._run(case))
-        self._read_back(self.plan.model.groups.values(),
-                        Blame("ROBUST-STATE", None, "stored state changed during the robustness phase"))
+        self._read_back(
+            self.plan.model.groups.values(),
+            Blame("ROBUST-STATE", None, "stored state changed during the robustness phase"),
+        )
         d.reset()  # leave the touched conveyors cleared
         return self.log
 
@@ -274,8 +305,12 @@ class Robustness:
             sent = d.send_invalid(case.command, case.payload)
         entry.frames = [r.seq for r in sent]
         findings: list[Finding] = []
-        probe = next(p for p in self._probes() if p.command not in case.replies and
-                     not set(self.plan.profile.messages[p.command].all_replies) & set(case.replies))
+        probe = next(
+            p
+            for p in self._probes()
+            if p.command not in case.replies
+            and not set(self.plan.profile.messages[p.command].all_replies) & set(case.replies)
+        )
         reaction: list[Record] = []
         outcomes = []
         for _ in range(2):
@@ -297,36 +332,60 @@ class Robustness:
                 break
         command = case.command
         own: list[Finding] = []
-        closed = any(isinstance(r.item, ConnEvent) and r.item.kind == "close" for r in reaction) or \
-            d.client.conn != conn or not d.client.connected
+        closed = (
+            any(isinstance(r.item, ConnEvent) and r.item.kind == "close" for r in reaction)
+            or d.client.conn != conn
+            or not d.client.connected
+        )
         answers = [r for r in reaction if isinstance(r.item, Frame) and r.command != d.client.heartbeat_reply]
         frames = tuple(entry.frames) + tuple(r.seq for r in reaction)
         if closed:
             entry.reaction = "closed the connection"
-            own.append(d.finding("ROBUST-DISCONNECT", command,
-                                      f"the controller closed the connection after {case.name}", frames))
+            own.append(
+                d.finding(
+                    "ROBUST-DISCONNECT", command, f"the controller closed the connection after {case.name}", frames
+                )
+            )
         elif outcomes == ["timeout", "answered"]:
             entry.reaction = "lost the request after it"
-            own.append(d.finding("ROBUST-RESYNC", command,
-                                      f"the request right after {case.name} was lost (a second one was answered)",
-                                      frames))
+            own.append(
+                d.finding(
+                    "ROBUST-RESYNC",
+                    command,
+                    f"the request right after {case.name} was lost (a second one was answered)",
+                    frames,
+                )
+            )
         elif outcomes and outcomes[-1] != "answered":
             entry.reaction = "stopped answering"
-            own.append(d.finding("ROBUST-UNRESPONSIVE", command,
-                                      f"no answer to {hexword(probe.command)} after {case.name}, twice", frames))
+            own.append(
+                d.finding(
+                    "ROBUST-UNRESPONSIVE",
+                    command,
+                    f"no answer to {hexword(probe.command)} after {case.name}, twice",
+                    frames,
+                )
+            )
         accepted = [r for r in answers if r.command in case.replies]
         if accepted:
-            own.append(d.finding("ROBUST-ACCEPTED", command,
-                                      f"{case.name} was answered with {hexword(accepted[0].command or 0)} "
-                                      "as if it were valid", frames))
+            own.append(
+                d.finding(
+                    "ROBUST-ACCEPTED",
+                    command,
+                    f"{case.name} was answered with {hexword(accepted[0].command or 0)} as if it were valid",
+                    frames,
+                )
+            )
         if not entry.reaction:
             shown = ", ".join(dict.fromkeys(hexword(r.command or 0) for r in answers))
             entry.reaction = f"answered {shown}" if answers else "ignored it"
         d.report(own)
         d.mark(case.name, case.command)  # in the recording, so that a check of it agrees with us
         if d.client.connected:
-            findings += self._read_back(self.plan.affected(command) if command is not None else [],
-                                        Blame("ROBUST-STATE", command, f"after {case.name}"))
+            findings += self._read_back(
+                self.plan.affected(command) if command is not None else [],
+                Blame("ROBUST-STATE", command, f"after {case.name}"),
+            )
         entry.findings = sorted({f.rule for f in own + findings})
         return entry
 

@@ -56,8 +56,14 @@ from .robustness import CaseLog, Robustness
 class Certification:
     """One certification run against one target; see the module docstring."""
 
-    def __init__(self, options: CertifyOptions, *, on_event: Callable[[Event], None] | None = None,
-                 stop: threading.Event | None = None, clock: Callable[[], float] = time.monotonic) -> None:
+    def __init__(
+        self,
+        options: CertifyOptions,
+        *,
+        on_event: Callable[[Event], None] | None = None,
+        stop: threading.Event | None = None,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
         self.options = options
         self.profile: Profile = load_profile(options.profile)
         self.plan: Plan = load_plan(self.profile)
@@ -95,8 +101,9 @@ class Certification:
             raise UsageError("--conveyor ids must be given at least once and each only once")
         for c in o.conveyors:
             if not conveyors.get("minimum", 1) <= c <= conveyors.get("maximum", 9):
-                raise UsageError(f"--conveyor {c} is out of range "
-                                 f"{conveyors.get('minimum', 1)}-{conveyors.get('maximum', 9)}")
+                raise UsageError(
+                    f"--conveyor {c} is out of range {conveyors.get('minimum', 1)}-{conveyors.get('maximum', 9)}"
+                )
         unknown = sorted(set(o.phases) - set(PHASES))
         if unknown:
             raise UsageError(f"unknown phase(s) {', '.join(unknown)}: expected {', '.join(PHASES)}")
@@ -143,20 +150,31 @@ class Certification:
             idle = o.idle if o.idle is not None else float(self.profile.heartbeat.get("idle_timeout_s", 6.0)) + 1.0
         self.target = f"{host}:{port}"
         self.ids = Ids(o.robot, tuple(o.conveyors), idle)
-        self.gate = Gate.for_profile(self.profile, o.robot, o.conveyors, allow_motion=o.allow_motion,
-                                     read_only=self.plan.robustness.read_only)
+        self.gate = Gate.for_profile(
+            self.profile, o.robot, o.conveyors, allow_motion=o.allow_motion, read_only=self.plan.robustness.read_only
+        )
         self.log = FindingLog(self.plan.rules)
         sink = TraceSink()
-        self.client = Client(host, port, self.profile, sink, timeout=timeout, rate=o.rate,
-                             heartbeat_interval=hb_interval, guard=self.gate.check, stop=self.stop)
+        self.client = Client(
+            host,
+            port,
+            self.profile,
+            sink,
+            timeout=timeout,
+            rate=o.rate,
+            heartbeat_interval=hb_interval,
+            guard=self.gate.check,
+            stop=self.stop,
+        )
         try:
             self.client.connect()
         except TargetUnreachable as exc:
             raise UsageError(str(exc)) from None
         self._stack.callback(self.client.close)
         self.engine = RuleEngine(self.profile, recording=str(self.record), reply_timeout=timeout)
-        writer = McapWriter(self.record, self.profile, {"command": "certify", "target": self.target,
-                                                        "seed": str(self.seed)})
+        writer = McapWriter(
+            self.record, self.profile, {"command": "certify", "target": self.target, "seed": str(self.seed)}
+        )
         self._stack.callback(writer.close)
         self._stack.callback(self.client.close)  # before the recording closes: its last records go in
         lock = threading.Lock()  # the client's records and our marks of deliberate ones share the writer
@@ -171,10 +189,20 @@ class Certification:
 
         sink.attach([record, self._engine_feed])
         self.model = ControllerModel(self.plan.model, o.robot, o.conveyors)
-        self.driver = Driver(self.plan, self.ids, self.gate, self.client, self.model, self.log,
-                             recording=str(self.record), progress=self._progress, on_mark=mark)
-        self._emit("start", f"certify {self.target} profile {self.profile.name} seed {self.seed} "
-                            f"recording {self.record}")
+        self.driver = Driver(
+            self.plan,
+            self.ids,
+            self.gate,
+            self.client,
+            self.model,
+            self.log,
+            recording=str(self.record),
+            progress=self._progress,
+            on_mark=mark,
+        )
+        self._emit(
+            "start", f"certify {self.target} profile {self.profile.name} seed {self.seed} recording {self.record}"
+        )
 
     @property
     def _shared_ids(self) -> set[str]:
@@ -191,11 +219,11 @@ class Certification:
 
     # -- events -------------------------------------------------------------------------------------
 
-    def _emit(self, kind: Literal["start", "phase", "progress", "finding", "done"], message: str,
-              left: float | None = None) -> None:
+    def _emit(
+        self, kind: Literal["start", "phase", "progress", "finding", "done"], message: str, left: float | None = None
+    ) -> None:
         driver = getattr(self, "driver", None)
-        self.on_event(Event(kind, message, self._phase, driver.steps if driver else 0,
-                            len(self._announced), left))
+        self.on_event(Event(kind, message, self._phase, driver.steps if driver else 0, len(self._announced), left))
 
     def _progress(self, message: str, left: float | None = None) -> None:
         """Announce the findings new since the last call, then the message (``left``: the
@@ -255,8 +283,13 @@ class Certification:
                 continue
             d.request(request, expect=step.expect)
         failing = self.failing(self.log.since(mark))
-        result = UnitResult(scenario.id, scenario.title, "fail" if failing else "pass",
-                            "; ".join(f"skipped {s}" for s in skipped), failing)
+        result = UnitResult(
+            scenario.id,
+            scenario.title,
+            "fail" if failing else "pass",
+            "; ".join(f"skipped {s}" for s in skipped),
+            failing,
+        )
         if failing:
             self.repro_cases.append(case_of(f"scenario {scenario.id}", d.sent, failing))
         self.units.append(result)
@@ -276,24 +309,42 @@ class Certification:
         o = self.options
         mark = self.log.mark()
         reserve = self._reserve()
-        explorer = Explorer(self.driver, self.plan, examples=o.examples, steps=o.steps, seed=self.seed,
-                            allow_motion=o.allow_motion, strict=o.strict, shrink_time=o.shrink_time,
-                            progress=self._progress, budget=self.budget, reserve=reserve)
+        explorer = Explorer(
+            self.driver,
+            self.plan,
+            examples=o.examples,
+            steps=o.steps,
+            seed=self.seed,
+            allow_motion=o.allow_motion,
+            strict=o.strict,
+            shrink_time=o.shrink_time,
+            progress=self._progress,
+            budget=self.budget,
+            reserve=reserve,
+        )
         self.exploration = result = explorer.run()
         if result.cut:
             self.budget.cut_short("exploration", f"{result.examples} of {o.examples} examples run")
         failing = self.failing(self.log.since(mark))
         if result.reproduction is not None and result.failing:
             self.repro_cases.append(case_of("exploration (shrunk)", result.reproduction, result.failing))
-        self.units.append(UnitResult("exploration", f"{result.examples} examples, seed {self.seed}",
-                                     "fail" if failing else "pass", result.note, failing))
+        self.units.append(
+            UnitResult(
+                "exploration",
+                f"{result.examples} examples, seed {self.seed}",
+                "fail" if failing else "pass",
+                result.note,
+                failing,
+            )
+        )
         self._progress(f"exploration: {result.examples} examples")
         return result
 
     def _robustness_runner(self) -> Robustness:
         if self._robustness is None:
-            self._robustness = Robustness(self.driver, self.plan, self.gate, self.seed, progress=self._progress,
-                                          budget=self.budget)
+            self._robustness = Robustness(
+                self.driver, self.plan, self.gate, self.seed, progress=self._progress, budget=self.budget
+            )
         return self._robustness
 
     def _reserve(self) -> Callable[[], float]:
@@ -310,8 +361,7 @@ class Certification:
         runner = self._robustness_runner()
         if self.budget.spent():
             self.budget.cut_short("robustness", "not run")
-            self.units.append(UnitResult("robustness", "not run", "skipped",
-                                         "the time budget (--max-time) was spent"))
+            self.units.append(UnitResult("robustness", "not run", "skipped", "the time budget (--max-time) was spent"))
             return []
         try:
             runner.run()
@@ -320,8 +370,9 @@ class Certification:
         failing = self.failing(self.log.since(mark))
         if failing:
             self.repro_cases.append(case_of("robustness", self.driver.sent, failing))
-        self.units.append(UnitResult("robustness", f"{len(runner.log)} cases", "fail" if failing else "pass",
-                                     "", failing))
+        self.units.append(
+            UnitResult("robustness", f"{len(runner.log)} cases", "fail" if failing else "pass", "", failing)
+        )
         self._progress(f"robustness: {len(runner.log)} cases")
         return runner.log
 
@@ -373,14 +424,19 @@ class Certification:
     def _end_phase(self) -> None:
         if self._phase_start is not None and self._phase in self.phase_status:
             t0, n0 = self._phase_start
-            self.phase_times[self._phase] = {"seconds": round(time.monotonic() - t0, 3),
-                                             "requests": self.driver.steps - n0}
+            self.phase_times[self._phase] = {
+                "seconds": round(time.monotonic() - t0, 3),
+                "requests": self.driver.steps - n0,
+            }
         self._phase_start = None
 
     def _ours(self, f: Finding) -> bool:
         """A shared rule's finding about bytes certify broke on purpose (not the controller's)."""
-        return (f.rule in self._shared_ids and f.rule not in self.plan.robustness.shared_rules_kept
-                and bool(self.driver.deliberate.intersection(f.frames)))
+        return (
+            f.rule in self._shared_ids
+            and f.rule not in self.plan.robustness.shared_rules_kept
+            and bool(self.driver.deliberate.intersection(f.frames))
+        )
 
     def failing(self, findings: list[Finding]) -> list[Finding]:
         """The findings that fail certify: the controller's (certify judges the controller only)."""
@@ -441,16 +497,37 @@ class Certification:
         for entry in self.robustness:
             entry_frames = set(entry.frames)
             entry.findings += sorted({f"{f.rule} (our own bytes)" for f in aside if entry_frames & set(f.frames)})
-        report = Report("certify", self.target, self.profile.name, findings, coverage, self.seed, self.options.strict,
-                        judge="controller")
+        report = Report(
+            "certify",
+            self.target,
+            self.profile.name,
+            findings,
+            coverage,
+            self.seed,
+            self.options.strict,
+            judge="controller",
+        )
         report.extra.update(self._extra())
         report.extra["verdicts"] = {self.profile.name: report.verdict}
         if report.failing and self.repro_cases:
             path = self.options.reproduction or self.record.with_suffix(".repro.json")
             o = self.options
-            write_reproduction(path, Reproduction(self.profile.name, self.seed, self.target, {
-                "robot": o.robot, "conveyors": list(o.conveyors), "allow_motion": o.allow_motion,
-                "timeout": self.client.timeout, "strict": o.strict}, tuple(self.repro_cases)))
+            write_reproduction(
+                path,
+                Reproduction(
+                    self.profile.name,
+                    self.seed,
+                    self.target,
+                    {
+                        "robot": o.robot,
+                        "conveyors": list(o.conveyors),
+                        "allow_motion": o.allow_motion,
+                        "timeout": self.client.timeout,
+                        "strict": o.strict,
+                    },
+                    tuple(self.repro_cases),
+                ),
+            )
             self.reproduction_path = path
             report.extra["reproduction"] = str(path)
         self._report = report
@@ -463,11 +540,20 @@ class Certification:
         extra: dict[str, Any] = {
             "recording": str(self.record),
             "builtin_sim": self.builtin,
-            "options": {"robot": o.robot, "conveyors": list(o.conveyors), "allow_motion": o.allow_motion,
-                        "examples": o.examples, "steps": o.steps, "timeout": self.client.timeout,
-                        "rate": o.rate, "idle": self.ids.idle, "max_time": o.max_time},
-            "phases": {name: {"status": status, **self.phase_times.get(name, {})}
-                       for name, status in self.phase_status.items()},
+            "options": {
+                "robot": o.robot,
+                "conveyors": list(o.conveyors),
+                "allow_motion": o.allow_motion,
+                "examples": o.examples,
+                "steps": o.steps,
+                "timeout": self.client.timeout,
+                "rate": o.rate,
+                "idle": self.ids.idle,
+                "max_time": o.max_time,
+            },
+            "phases": {
+                name: {"status": status, **self.phase_times.get(name, {})} for name, status in self.phase_status.items()
+            },
             "units": [u.to_json() for u in self.units],
             "requests": self.driver.steps,
             "budget": self.budget.to_json(),

@@ -46,12 +46,30 @@ INT64_MAX: Final = 2**63 - 1
 MAX_STRING: Final = 24  #: longest generated string (no catalog string has a documented limit)
 MAX_EXTRA_ITEMS: Final = 4  #: items generated beyond prefixItems when an array's length is open
 
-ANNOTATIONS: Final = frozenset({"$schema", "$id", "$comment", "title", "description", "examples",
-                                "default", "deprecated", "readOnly", "writeOnly"})
-SUPPORTED: Final = ANNOTATIONS | {"type", "enum", "const", "minimum", "maximum", "exclusiveMinimum",
-                                  "exclusiveMaximum", "multipleOf", "pattern", "maxLength", "properties",
-                                  "required", "additionalProperties", "prefixItems", "items", "minItems",
-                                  "maxItems", "anyOf", "oneOf"}
+ANNOTATIONS: Final = frozenset(
+    {"$schema", "$id", "$comment", "title", "description", "examples", "default", "deprecated", "readOnly", "writeOnly"}
+)
+SUPPORTED: Final = ANNOTATIONS | {
+    "type",
+    "enum",
+    "const",
+    "minimum",
+    "maximum",
+    "exclusiveMinimum",
+    "exclusiveMaximum",
+    "multipleOf",
+    "pattern",
+    "maxLength",
+    "properties",
+    "required",
+    "additionalProperties",
+    "prefixItems",
+    "items",
+    "minItems",
+    "maxItems",
+    "anyOf",
+    "oneOf",
+}
 JSON_TYPES: Final = ("null", "boolean", "integer", "number", "string", "array", "object")
 
 Path = tuple[str | int, ...]
@@ -98,6 +116,7 @@ def private_storage() -> Iterator[None]:
 
 # -- valid values -------------------------------------------------------------------------------
 
+
 def from_schema(schema: Mapping[str, Any] | bool, where: Path = ()) -> st.SearchStrategy[Any]:
     """A strategy of values that validate against ``schema``."""
     if schema is True:
@@ -131,9 +150,14 @@ def _unconditional(schema: Mapping[str, Any]) -> Mapping[str, Any]:
 
 
 def _conditional(member: Any) -> bool:
-    return (isinstance(member, Mapping) and set(member) <= {"if", "then", "else"} and "if" in member
-            and all(isinstance(member.get(b, {}), Mapping) and set(member.get(b, {})) <= {"required"}
-                    for b in ("then", "else")))
+    return (
+        isinstance(member, Mapping)
+        and set(member) <= {"if", "then", "else"}
+        and "if" in member
+        and all(
+            isinstance(member.get(b, {}), Mapping) and set(member.get(b, {})) <= {"required"} for b in ("then", "else")
+        )
+    )
 
 
 def _alternatives(schema: Mapping[str, Any], key: str, where: Path) -> st.SearchStrategy[Any]:
@@ -188,8 +212,14 @@ def _numbers(schema: Mapping[str, Any]) -> st.SearchStrategy[Any]:
         return _multiples(schema, as_floats=True)
     lo = schema.get("minimum", schema.get("exclusiveMinimum"))
     hi = schema.get("maximum", schema.get("exclusiveMaximum"))
-    floats = st.floats(lo, hi, allow_nan=False, allow_infinity=False,
-                       exclude_min="exclusiveMinimum" in schema, exclude_max="exclusiveMaximum" in schema)
+    floats = st.floats(
+        lo,
+        hi,
+        allow_nan=False,
+        allow_infinity=False,
+        exclude_min="exclusiveMinimum" in schema,
+        exclude_max="exclusiveMaximum" in schema,
+    )
     # JSON numbers are written with or without a fraction (the spec's own examples mix 66 and 10.0)
     try:
         ilo, ihi = integer_bounds(schema)
@@ -207,8 +237,11 @@ def _edges(schema: Mapping[str, Any], lo: int | None, hi: int | None) -> list[st
     if "minimum" not in schema and "maximum" not in schema and lo is None and hi is None:
         return []
     values = [v for v in (low, high) if v is not None]
-    if (low is None or low <= 0) and (high is None or high >= 0) and \
-            schema.get("exclusiveMinimum", -math.inf) < 0 < schema.get("exclusiveMaximum", math.inf):
+    if (
+        (low is None or low <= 0)
+        and (high is None or high >= 0)
+        and schema.get("exclusiveMinimum", -math.inf) < 0 < schema.get("exclusiveMaximum", math.inf)
+    ):
         values.append(0)
     if "integer" not in _types(schema):
         values += [float(v) for v in values if float(v) == v]
@@ -276,10 +309,18 @@ def _objects(schema: Mapping[str, Any], where: Path) -> st.SearchStrategy[dict[s
 
 def json_values() -> st.SearchStrategy[Any]:
     """Any small JSON value."""
-    scalars = st.none() | st.booleans() | st.integers(INT64_MIN, INT64_MAX) | \
-        st.floats(allow_nan=False, allow_infinity=False) | st.text(max_size=8)
-    return st.recursive(scalars, lambda inner: st.lists(inner, max_size=3) |
-                        st.dictionaries(st.text(max_size=8), inner, max_size=3), max_leaves=6)
+    scalars = (
+        st.none()
+        | st.booleans()
+        | st.integers(INT64_MIN, INT64_MAX)
+        | st.floats(allow_nan=False, allow_infinity=False)
+        | st.text(max_size=8)
+    )
+    return st.recursive(
+        scalars,
+        lambda inner: st.lists(inner, max_size=3) | st.dictionaries(st.text(max_size=8), inner, max_size=3),
+        max_leaves=6,
+    )
 
 
 def pinned(schema: Mapping[str, Any], pins: Mapping[str, Sequence[Any]]) -> dict[str, Any]:
@@ -295,12 +336,15 @@ def pinned(schema: Mapping[str, Any], pins: Mapping[str, Sequence[Any]]) -> dict
 def within_domain(domain: Domain, command: int, schema: Mapping[str, Any]) -> st.SearchStrategy[Any]:
     """Values valid against ``schema`` and inside ``domain`` for ``command``: the certifier's valid
     mode, the domain's edges (its bounds, 0, integral floats) included."""
-    return (from_schema(domain.narrowed(command, schema))
-            .map(partial(domain.arrange, command))
-            .filter(partial(domain.inside, command)))
+    return (
+        from_schema(domain.narrowed(command, schema))
+        .map(partial(domain.arrange, command))
+        .filter(partial(domain.inside, command))
+    )
 
 
 # -- invalid values -----------------------------------------------------------------------------
+
 
 @dataclass(frozen=True, slots=True)
 class Violation:
@@ -326,8 +370,9 @@ class Site:
 _DROP: Final = object()
 
 
-def invalid_from_schema(schema: Mapping[str, Any],
-                        protected: Collection[str] = ()) -> st.SearchStrategy[tuple[Any, Violation]]:
+def invalid_from_schema(
+    schema: Mapping[str, Any], protected: Collection[str] = ()
+) -> st.SearchStrategy[tuple[Any, Violation]]:
     """Values that break exactly one instance location of ``schema``, with what they break.
 
     Top-level properties named in ``protected`` are never broken nor dropped (the certifier's
@@ -400,11 +445,13 @@ def _collect(schema: Mapping[str, Any] | bool, path: Path, protected: frozenset[
     if types == ["integer"]:
         lo, hi = integer_bounds(schema)
         if lo > INT64_MIN:
-            out.append(Site(Violation(path, "minimum", f"below the minimum {lo}"),
-                             partial(_int_range, INT64_MIN, lo - 1)))
+            out.append(
+                Site(Violation(path, "minimum", f"below the minimum {lo}"), partial(_int_range, INT64_MIN, lo - 1))
+            )
         if hi < INT64_MAX:
-            out.append(Site(Violation(path, "maximum", f"above the maximum {hi}"),
-                             partial(_int_range, hi + 1, INT64_MAX)))
+            out.append(
+                Site(Violation(path, "maximum", f"above the maximum {hi}"), partial(_int_range, hi + 1, INT64_MAX))
+            )
     if types == ["object"]:
         _collect_object(schema, path, protected, out)
     if types == ["array"]:
@@ -435,6 +482,7 @@ def _collect_array(schema: Mapping[str, Any], path: Path, protected: frozenset[s
 
 
 # the breakers: (parameters..., the valid value at the site) -> strategy of its broken replacement
+
 
 def _not_in(allowed: list[Any], _value: Any) -> st.SearchStrategy[Any]:
     return st.integers(INT64_MIN, INT64_MAX).filter(lambda x: x not in allowed)

@@ -24,8 +24,7 @@ from ..trace.marks import Deliberate
 from .findings import Coverage, Finding
 
 #: appended to a controller finding about a deliberately broken frame
-REACTION_NOTE = ("reaction to a frame certify broke on purpose ({case}): not documented, "
-                 "hence at most a warning")
+REACTION_NOTE = "reaction to a frame certify broke on purpose ({case}): not documented, hence at most a warning"
 
 
 @dataclass
@@ -41,9 +40,13 @@ class Judged:
         by_rule: dict[str, int] = {}
         for f in self.aside:
             by_rule[f.rule] = by_rule.get(f.rule, 0) + 1
-        return {"recording": recording, "cases": len(marks),
-                "frames": len({n for m in marks for n in m.frames}),
-                "set_aside": dict(sorted(by_rule.items())), "softened": self.softened}
+        return {
+            "recording": recording,
+            "cases": len(marks),
+            "frames": len({n for m in marks for n in m.frames}),
+            "set_aside": dict(sorted(by_rule.items())),
+            "softened": self.softened,
+        }
 
 
 def judge(findings: Iterable[Finding], marks: Sequence[Deliberate], coverage: Coverage | None = None) -> Judged:

@@ -78,8 +78,14 @@ def _load(profile: Profile, rules: RulesArg) -> tuple[list[RuleSpec], dict[str, 
 class RuleEngine:
     """Feeds records to the profile's rules; see the module docstring."""
 
-    def __init__(self, profile: Profile, *, recording: str | None = None, reply_timeout: float | None = None,
-                 rules: RulesArg = None) -> None:
+    def __init__(
+        self,
+        profile: Profile,
+        *,
+        recording: str | None = None,
+        reply_timeout: float | None = None,
+        rules: RulesArg = None,
+    ) -> None:
         timeout = profile.reply_timeout if reply_timeout is None else float(reply_timeout)
         if not timeout > 0:
             raise UsageError(f"reply timeout must be a positive number of seconds, got {reply_timeout}")
@@ -106,26 +112,32 @@ class RuleEngine:
         self._active = active
         self._by_hook: dict[str, list[Handler]] = {
             hook: [(r, getattr(r, hook)) for r in active if hook in r.hooks()]
-            for hook in ("on_decode_error", "on_connection", "on_finish")}
+            for hook in ("on_decode_error", "on_connection", "on_finish")
+        }
         self._msg_handlers: dict[tuple[Direction | None, int], list[Handler]] = {}
         self._pair_handlers: dict[tuple[int | None, int | None], list[Handler]] = {}
         self._sent: dict[int, dict[str, int]] = {}
         self._seen: dict[int, dict[str, int]] = {}
 
     def _message_handlers(self, d: Direction | None, command: int) -> list[Handler]:
-        handlers = [(r, r.on_message) for r in self._active
-                    if "on_message" in r.hooks() and d in r.DIRECTIONS and (not r.messages or command in r.messages)]
+        handlers = [
+            (r, r.on_message)
+            for r in self._active
+            if "on_message" in r.hooks() and d in r.DIRECTIONS and (not r.messages or command in r.messages)
+        ]
         self._msg_handlers[(d, command)] = handlers
         return handlers
 
     def _pairing_handlers(self, key: tuple[int | None, int | None]) -> list[Handler]:
-        handlers = [(r, r.on_pair) for r in self._active if "on_pair" in r.hooks()
-                    and (not r.messages or key[0] in r.messages or key[1] in r.messages)]
+        handlers = [
+            (r, r.on_pair)
+            for r in self._active
+            if "on_pair" in r.hooks() and (not r.messages or key[0] in r.messages or key[1] in r.messages)
+        ]
         self._pair_handlers[key] = handlers
         return handlers
 
-    def _run(self, handlers: list[Handler], args: tuple[Any, ...], record: Record | None,
-             out: list[Finding]) -> None:
+    def _run(self, handlers: list[Handler], args: tuple[Any, ...], record: Record | None, out: list[Finding]) -> None:
         for rule, fn in handlers:
             try:
                 found = fn(*args)
@@ -142,10 +154,16 @@ class RuleEngine:
         where = "at the end of the session" if record is None else f"on record {record.seq}"
         # the side the crashed rule judges: that side's verdict cannot be trusted without it
         side = side_of(None if record is None else record.dir) if rule.side == "sender" else rule.side
-        return Finding(CRASH_RULE, "error", None if command is None else hexword(command),
-                       f"rule {rule.id} ({rule.spec.kind}) crashed {where}: {type(exc).__name__}: {exc}; "
-                       "the rule is disabled for the rest of the session",
-                       () if record is None else (record.seq,), self.recording, side=side)
+        return Finding(
+            CRASH_RULE,
+            "error",
+            None if command is None else hexword(command),
+            f"rule {rule.id} ({rule.spec.kind}) crashed {where}: {type(exc).__name__}: {exc}; "
+            "the rule is disabled for the rest of the session",
+            () if record is None else (record.seq,),
+            self.recording,
+            side=side,
+        )
 
     # -- feeding ---------------------------------------------------------------------------------
     def feed(self, record: Record) -> list[Finding]:

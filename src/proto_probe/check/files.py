@@ -17,8 +17,15 @@ from .registry import Rule
 from .run import CheckResult, Recording, check_records
 
 
-def check_files(paths: Sequence[str | Path], profile: Profile, *, reply_timeout: float | None = None,
-                rules: RulesArg = None, strict: bool = False, judge: Judge = "both") -> CheckResult:
+def check_files(
+    paths: Sequence[str | Path],
+    profile: Profile,
+    *,
+    reply_timeout: float | None = None,
+    rules: RulesArg = None,
+    strict: bool = False,
+    judge: Judge = "both",
+) -> CheckResult:
     """Check every file (UsageError when one cannot be read) and roll the findings into a report."""
     kinds = [file_kind(path) for path in paths]  # every file readable before any is checked: a bad name fails fast
     report = Report("check", ", ".join(str(p) for p in paths), profile.name, strict=strict, judge=judge)
@@ -26,8 +33,14 @@ def check_files(paths: Sequence[str | Path], profile: Profile, *, reply_timeout:
     applied: Sequence[Rule] = ()
     for path, kind in zip(paths, kinds, strict=True):
         marks = read_deliberate(path) if kind == "mcap" else []
-        recording, engine = check_records(read_records(path, profile), profile, recording=str(path),
-                                          reply_timeout=reply_timeout, rules=rules, deliberate=marks)
+        recording, engine = check_records(
+            read_records(path, profile),
+            profile,
+            recording=str(path),
+            reply_timeout=reply_timeout,
+            rules=rules,
+            deliberate=marks,
+        )
         recordings.append(recording)
         report.add(recording.findings)
         report.coverage.merge(recording.coverage)

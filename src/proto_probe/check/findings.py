@@ -38,8 +38,13 @@ class Finding:
         evidence: dict[str, Any] = {"frames": list(self.frames)}
         if self.recording is not None:
             evidence = {"recording": self.recording, **evidence}
-        doc: dict[str, Any] = {"rule": self.rule, "severity": self.severity, "side": self.side,
-                               "command": self.command, "message": self.message}
+        doc: dict[str, Any] = {
+            "rule": self.rule,
+            "severity": self.severity,
+            "side": self.side,
+            "command": self.command,
+            "message": self.message,
+        }
         if self.details:
             doc["details"] = list(self.details)
         doc["evidence"] = evidence
@@ -85,8 +90,10 @@ class Coverage:
                 entry[key] = entry.get(key, 0) + n
 
     def to_json(self) -> dict[str, Any]:
-        return {"commands": {k: dict(v) for k, v in sorted(self.commands.items())},
-                "rules": {k: dict(v) for k, v in sorted(self.rules.items())}}
+        return {
+            "commands": {k: dict(v) for k, v in sorted(self.commands.items())},
+            "rules": {k: dict(v) for k, v in sorted(self.rules.items())},
+        }
 
 
 @dataclass
@@ -134,9 +141,15 @@ class Report:
 
     def to_json(self) -> dict[str, Any]:
         doc: dict[str, Any] = {
-            "tool": "proto-probe", "version": __version__, "command": self.command,
-            "target": self.target, "profile": self.profile, "seed": self.seed,
-            "verdict": self.verdict, "sides": dict(self.sides), "judge": self.judge,
+            "tool": "proto-probe",
+            "version": __version__,
+            "command": self.command,
+            "target": self.target,
+            "profile": self.profile,
+            "seed": self.seed,
+            "verdict": self.verdict,
+            "sides": dict(self.sides),
+            "judge": self.judge,
             "findings": [f.to_json() for f in self.findings],
             "coverage": self.coverage.to_json(),
         }

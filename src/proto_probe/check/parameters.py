@@ -194,8 +194,12 @@ class ParameterModel:
         """
         value = group.extract(reply.payload)
         prev = self._known.get((key, group.name))
-        if (prev is not None and prev.origin in ("set", "partial", "copy") and prev.value is not None
-                and not differences(prev.value, value, self.config.tolerance)):
+        if (
+            prev is not None
+            and prev.origin in ("set", "partial", "copy")
+            and prev.value is not None
+            and not differences(prev.value, value, self.config.tolerance)
+        ):
             # a partial set read back as carried was stored: from now on it is as good as a set
             origin: Origin = "set" if prev.origin == "partial" else prev.origin
             self._known[(key, group.name)] = Known(value, origin, prev.frames)

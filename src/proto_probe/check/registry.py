@@ -122,8 +122,7 @@ class StreamState:
         only bytes sent before the capture started, which cannot hide a change after anything
         the capture shows.
         """
-        return (event.kind == "gap" and record.dir == Direction.C2S
-                and (record.conn, Direction.C2S) in self._framed)
+        return event.kind == "gap" and record.dir == Direction.C2S and (record.conn, Direction.C2S) in self._framed
 
 
 @dataclass(frozen=True)
@@ -210,8 +209,15 @@ class Rule:
     def not_checked(self, n: int = 1) -> None:
         self.counts["not_checked"] += n
 
-    def fail(self, command: int | str | None, message: str, frames: Iterable[int] = (), *,
-             direction: Direction | None = None, details: Iterable[str] = ()) -> Finding:
+    def fail(
+        self,
+        command: int | str | None,
+        message: str,
+        frames: Iterable[int] = (),
+        *,
+        direction: Direction | None = None,
+        details: Iterable[str] = (),
+    ) -> Finding:
         """A finding of this rule (counted as checked and failed).
 
         Its side is the rule's; a ``sender`` rule passes the ``direction`` of the bytes it judges.
@@ -225,8 +231,16 @@ class Rule:
         self.counts["checked"] += 1
         self.counts["failed"] += 1
         word = hexword(command) if isinstance(command, int) else command
-        return Finding(self.id, self.severity, word, message, tuple(sorted(set(frames))), self.ctx.recording,
-                       side=side, details=tuple(details))
+        return Finding(
+            self.id,
+            self.severity,
+            word,
+            message,
+            tuple(sorted(set(frames))),
+            self.ctx.recording,
+            side=side,
+            details=tuple(details),
+        )
 
     # -- helpers for parameters ----------------------------------------------------------------
     def command_param(self, name: str) -> int:
@@ -311,8 +325,10 @@ def parse_rule(entry: Any, where: str) -> RuleSpec:
     if entry["severity"] not in _SEVERITIES:
         raise UsageError(f"{where}: rule {rid}: severity must be error or warning, got {entry['severity']!r}")
     if entry.get("side") not in _RULE_SIDES:  # required: whose fault a finding is, never guessed
-        raise UsageError(f"{where}: rule {rid}: side must be controller, client or sender "
-                         f"(whose behaviour the rule judges), got {entry.get('side')!r}")
+        raise UsageError(
+            f"{where}: rule {rid}: side must be controller, client or sender "
+            f"(whose behaviour the rule judges), got {entry.get('side')!r}"
+        )
     messages = entry.get("messages", [])
     if messages == "all":
         messages = []
@@ -325,9 +341,16 @@ def parse_rule(entry: Any, where: str) -> RuleSpec:
         words = tuple(_command(m, "messages") for m in messages)
     except RuleConfigError as exc:
         raise UsageError(f"{where}: rule {rid}: {exc}") from None
-    return RuleSpec(rid, entry["kind"], cast(Severity, entry["severity"]), entry["section"].strip(), words,
-                    " ".join(entry["description"].split()), params,
-                    side=cast(RuleSide, entry["side"]))
+    return RuleSpec(
+        rid,
+        entry["kind"],
+        cast(Severity, entry["severity"]),
+        entry["section"].strip(),
+        words,
+        " ".join(entry["description"].split()),
+        params,
+        side=cast(RuleSide, entry["side"]),
+    )
 
 
 def instantiate(specs: Sequence[RuleSpec], ctx: RuleContext, where: str = "rules") -> list[Rule]:
@@ -339,8 +362,10 @@ def instantiate(specs: Sequence[RuleSpec], ctx: RuleContext, where: str = "rules
             raise UsageError(f"{where}: rule {spec.id}: unknown kind {spec.kind!r} (known: {known})")
         unknown = sorted(c for c in spec.messages if c not in ctx.profile)
         if unknown:
-            raise UsageError(f"{where}: rule {spec.id}: command(s) {', '.join(hexword(c) for c in unknown)} "
-                             f"not in profile {ctx.profile.name}")
+            raise UsageError(
+                f"{where}: rule {spec.id}: command(s) {', '.join(hexword(c) for c in unknown)} "
+                f"not in profile {ctx.profile.name}"
+            )
         try:
             rules.append(cls(spec, ctx))
         except (RuleConfigError, KeyError, TypeError, ValueError) as exc:

@@ -47,9 +47,15 @@ class CheckResult:
         return sum(r.records for r in self.recordings)
 
 
-def check_records(records: Iterable[Record], profile: Profile, *, recording: str | None = None,
-                  reply_timeout: float | None = None, rules: RulesArg = None,
-                  deliberate: Sequence[Deliberate] = ()) -> tuple[Recording, RuleEngine]:
+def check_records(
+    records: Iterable[Record],
+    profile: Profile,
+    *,
+    recording: str | None = None,
+    reply_timeout: float | None = None,
+    rules: RulesArg = None,
+    deliberate: Sequence[Deliberate] = (),
+) -> tuple[Recording, RuleEngine]:
     """Check one capture's records (in time order) and return what was found.
 
     ``deliberate``: the marks of a certify recording (`recording.read_deliberate`); the summary of

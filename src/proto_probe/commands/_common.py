@@ -13,8 +13,9 @@ from ..protocol.catalog import DEFAULT_PROFILE, Profile, load_profile
 
 
 def add_profile_option(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--profile", default=DEFAULT_PROFILE, metavar="P",
-                        help=f"firmware profile (default {DEFAULT_PROFILE})")
+    parser.add_argument(
+        "--profile", default=DEFAULT_PROFILE, metavar="P", help=f"firmware profile (default {DEFAULT_PROFILE})"
+    )
 
 
 def profile_of(args: argparse.Namespace) -> Profile:

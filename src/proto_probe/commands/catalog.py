@@ -28,16 +28,34 @@ def _replies(spec: MessageSpec) -> str:
 def run(args: argparse.Namespace) -> int:
     profile = profile_of(args)
     if args.json:
-        doc = {"profile": profile.name, "description": profile.description, "messages": [
-            {"command": m.hex, "name": m.name, "kind": m.kind,
-             "replies": [hexword(r) for r in m.all_replies],
-             **({"replies_by": {"field": m.replies_by[0],
-                                "map": {str(k): hexword(v) for k, v in m.replies_by[1].items()}}}
-                if m.replies_by else {}),
-             "schema": f"schemas/{m.schema_file}", "section": m.section, "title": m.title,
-             **({"moves_robot": True} if m.moves_robot else {}),
-             **({"note": m.note} if m.note else {})}
-            for m in profile]}
+        doc = {
+            "profile": profile.name,
+            "description": profile.description,
+            "messages": [
+                {
+                    "command": m.hex,
+                    "name": m.name,
+                    "kind": m.kind,
+                    "replies": [hexword(r) for r in m.all_replies],
+                    **(
+                        {
+                            "replies_by": {
+                                "field": m.replies_by[0],
+                                "map": {str(k): hexword(v) for k, v in m.replies_by[1].items()},
+                            }
+                        }
+                        if m.replies_by
+                        else {}
+                    ),
+                    "schema": f"schemas/{m.schema_file}",
+                    "section": m.section,
+                    "title": m.title,
+                    **({"moves_robot": True} if m.moves_robot else {}),
+                    **({"note": m.note} if m.note else {}),
+                }
+                for m in profile
+            ],
+        }
         print(json.dumps(doc, indent=2, ensure_ascii=False))
         return 0
     rows = [(m.hex, m.name, m.kind, _replies(m), f"schemas/{m.schema_file}") for m in profile]

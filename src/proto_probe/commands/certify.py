@@ -14,8 +14,10 @@ from typing import Any, TextIO
 from ..errors import UsageError
 from ._common import add_profile_option
 
-HELP = ("run the conformance suite against a live controller at HOST:PORT (default: the built-in sim) "
-        "and record the session; touches only the given robot and conveyor ids")
+HELP = (
+    "run the conformance suite against a live controller at HOST:PORT (default: the built-in sim) "
+    "and record the session; touches only the given robot and conveyor ids"
+)
 EXIT_INTERRUPTED = 130
 EXIT_UNREACHABLE = 2
 
@@ -53,44 +55,99 @@ def configure(parser: argparse.ArgumentParser) -> None:
     )
 
     seconds = _number(float, 0.001, "a positive number of seconds")
-    parser.add_argument("target", metavar="HOST:PORT", nargs="?",
-                        help="the controller (port 6001 for host PCs); omitted: start the built-in sim and certify it")
+    parser.add_argument(
+        "target",
+        metavar="HOST:PORT",
+        nargs="?",
+        help="the controller (port 6001 for host PCs); omitted: start the built-in sim and certify it",
+    )
     add_profile_option(parser)
-    parser.add_argument("--seed", type=_number(int, 0, "a non-negative integer"), metavar="N",
-                        help="the same N gives the same requests again (default: random, printed)")
-    parser.add_argument("--examples", type=_number(int, 1, "a positive integer"), default=DEFAULT_EXAMPLES,
-                        metavar="N", help=f"exploration examples (default {DEFAULT_EXAMPLES})")
-    parser.add_argument("--steps", type=_number(int, 1, "a positive integer"), default=DEFAULT_STEPS, metavar="N",
-                        help=f"requests per exploration example at most (default {DEFAULT_STEPS})")
-    parser.add_argument("--conveyor", type=_number(int, 1, "a conveyor id"), action="append", metavar="ID",
-                        help="a conveyor id certify may touch (repeatable; default 8 and 9)")
-    parser.add_argument("--robot", type=_number(int, 1, "a robot number"), default=1, metavar="N",
-                        help="the robot certify may touch (default 1)")
-    parser.add_argument("--allow-motion", action="store_true",
-                        help="also send the commands that move the robot (0x4837, 0x483F)")
+    parser.add_argument(
+        "--seed",
+        type=_number(int, 0, "a non-negative integer"),
+        metavar="N",
+        help="the same N gives the same requests again (default: random, printed)",
+    )
+    parser.add_argument(
+        "--examples",
+        type=_number(int, 1, "a positive integer"),
+        default=DEFAULT_EXAMPLES,
+        metavar="N",
+        help=f"exploration examples (default {DEFAULT_EXAMPLES})",
+    )
+    parser.add_argument(
+        "--steps",
+        type=_number(int, 1, "a positive integer"),
+        default=DEFAULT_STEPS,
+        metavar="N",
+        help=f"requests per exploration example at most (default {DEFAULT_STEPS})",
+    )
+    parser.add_argument(
+        "--conveyor",
+        type=_number(int, 1, "a conveyor id"),
+        action="append",
+        metavar="ID",
+        help="a conveyor id certify may touch (repeatable; default 8 and 9)",
+    )
+    parser.add_argument(
+        "--robot",
+        type=_number(int, 1, "a robot number"),
+        default=1,
+        metavar="N",
+        help="the robot certify may touch (default 1)",
+    )
+    parser.add_argument(
+        "--allow-motion", action="store_true", help="also send the commands that move the robot (0x4837, 0x483F)"
+    )
     parser.add_argument("--strict", action="store_true", help="every warning is a failure too")
     parser.add_argument("--record", metavar="F.mcap", help="the recording (default certify-YYYYmmdd-HHMMSS.mcap)")
     parser.add_argument("--report", metavar="F", help="write the report: JSON for .json, Markdown for .md")
     parser.add_argument("--junit", metavar="F", help="write JUnit XML: one test case per rule")
     parser.add_argument("--reproduce", metavar="FILE", help="re-send exactly the requests of a reproduction file")
-    parser.add_argument("--save-reproduction", metavar="FILE",
-                        help="where a failure's reproduction file goes (default beside the recording)")
-    parser.add_argument("--timeout", type=seconds, metavar="S",
-                        help="per-request reply timeout (default the profile's)")
-    parser.add_argument("--rate", type=_number(float, 0.001, "requests per second"), metavar="R",
-                        help="send at most R requests per second")
-    parser.add_argument("--idle", type=seconds, metavar="S",
-                        help="the keep-alive scenario's idle period (default the controller's timeout + 1 s; "
-                             f"{BUILTIN_IDLE:g} s against the built-in sim)")
-    parser.add_argument("--phases", metavar="LIST", default=",".join(PHASES),
-                        help=f"comma-separated phases to run (default {','.join(PHASES)})")
+    parser.add_argument(
+        "--save-reproduction",
+        metavar="FILE",
+        help="where a failure's reproduction file goes (default beside the recording)",
+    )
+    parser.add_argument(
+        "--timeout", type=seconds, metavar="S", help="per-request reply timeout (default the profile's)"
+    )
+    parser.add_argument(
+        "--rate",
+        type=_number(float, 0.001, "requests per second"),
+        metavar="R",
+        help="send at most R requests per second",
+    )
+    parser.add_argument(
+        "--idle",
+        type=seconds,
+        metavar="S",
+        help="the keep-alive scenario's idle period (default the controller's timeout + 1 s; "
+        f"{BUILTIN_IDLE:g} s against the built-in sim)",
+    )
+    parser.add_argument(
+        "--phases",
+        metavar="LIST",
+        default=",".join(PHASES),
+        help=f"comma-separated phases to run (default {','.join(PHASES)})",
+    )
     parser.add_argument("--scenario", action="append", metavar="ID", help="run only these scenarios (repeatable)")
-    parser.add_argument("--max-time", type=_number(float, 0.0, "seconds"), default=DEFAULT_MAX_TIME, metavar="S",
-                        help=f"the whole run's time budget: exploration gets what the other phases leave, and "
-                             f"each phase stops between two requests once it is spent (default {DEFAULT_MAX_TIME:g}; "
-                             "0: no limit)")
-    parser.add_argument("--shrink-time", type=_number(float, 0.0, "seconds"), default=DEFAULT_SHRINK_TIME,
-                        metavar="S", help=f"time spent shrinking a failing example (default {DEFAULT_SHRINK_TIME:g})")
+    parser.add_argument(
+        "--max-time",
+        type=_number(float, 0.0, "seconds"),
+        default=DEFAULT_MAX_TIME,
+        metavar="S",
+        help=f"the whole run's time budget: exploration gets what the other phases leave, and "
+        f"each phase stops between two requests once it is spent (default {DEFAULT_MAX_TIME:g}; "
+        "0: no limit)",
+    )
+    parser.add_argument(
+        "--shrink-time",
+        type=_number(float, 0.0, "seconds"),
+        default=DEFAULT_SHRINK_TIME,
+        metavar="S",
+        help=f"time spent shrinking a failing example (default {DEFAULT_SHRINK_TIME:g})",
+    )
     parser.add_argument("--quiet", action="store_true", help="no progress; print only the verdict line")
 
 
@@ -113,13 +170,25 @@ def run(args: argparse.Namespace) -> int:
         repro = read_reproduction(args.reproduce)  # a bad file is a usage error before connecting
         seed = repro.seed if seed is None else seed
     options = CertifyOptions(
-        target=target, profile=args.profile, seed=seed, examples=args.examples, steps=args.steps,
-        robot=args.robot, conveyors=tuple(args.conveyor or (8, 9)), allow_motion=args.allow_motion,
-        strict=args.strict, record=Path(args.record) if args.record else None, timeout=args.timeout,
-        rate=args.rate, idle=args.idle, phases=tuple(p.strip() for p in args.phases.split(",") if p.strip()),
-        scenarios=tuple(args.scenario) if args.scenario else None, shrink_time=args.shrink_time,
+        target=target,
+        profile=args.profile,
+        seed=seed,
+        examples=args.examples,
+        steps=args.steps,
+        robot=args.robot,
+        conveyors=tuple(args.conveyor or (8, 9)),
+        allow_motion=args.allow_motion,
+        strict=args.strict,
+        record=Path(args.record) if args.record else None,
+        timeout=args.timeout,
+        rate=args.rate,
+        idle=args.idle,
+        phases=tuple(p.strip() for p in args.phases.split(",") if p.strip()),
+        scenarios=tuple(args.scenario) if args.scenario else None,
+        shrink_time=args.shrink_time,
         reproduction=Path(args.save_reproduction) if args.save_reproduction else None,
-        max_time=args.max_time or None)
+        max_time=args.max_time or None,
+    )
     stop = threading.Event()
     progress = Progress(sys.stderr, quiet=args.quiet)
     previous = _install_interrupt(stop)
@@ -134,8 +203,10 @@ def run(args: argparse.Namespace) -> int:
     text = render_terminal(report, rules)
     print(text.splitlines()[-1] if args.quiet else text, end="\n" if args.quiet else "")
     if not args.quiet:
-        print(f"seed {report.seed}; recording {report.extra.get('recording')}"
-              + (f"; reproduction {report.extra['reproduction']}" if "reproduction" in report.extra else ""))
+        print(
+            f"seed {report.seed}; recording {report.extra.get('recording')}"
+            + (f"; reproduction {report.extra['reproduction']}" if "reproduction" in report.extra else "")
+        )
     if args.report is not None:
         write_report(report, args.report, rules)
     if args.junit is not None:
@@ -186,8 +257,9 @@ class Progress:
         if event.kind == "finding":
             self._line(f"  finding: {event.message}")
         elif event.kind == "progress" and self.tty:
-            self._status(f"[{event.phase}] {event.message}{_left(event)} ({event.requests} requests, "
-                         f"{event.findings} findings)")
+            self._status(
+                f"[{event.phase}] {event.message}{_left(event)} ({event.requests} requests, {event.findings} findings)"
+            )
         elif event.kind in ("start", "phase", "progress"):
             prefix = "" if event.kind == "start" else f"[{event.phase}] "
             counts = f"{_left(event)} ({event.requests} requests, {event.findings} findings)"

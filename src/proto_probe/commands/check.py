@@ -26,17 +26,31 @@ def _seconds(text: str) -> float:
 def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("files", metavar="FILE", nargs="+", help=".mcap recordings, .pcap or .pcapng captures")
     add_profile_option(parser)
-    parser.add_argument("--report", metavar="F",
-                        help="write the report: JSON for .json, Markdown for .md, HTML for .html")
+    parser.add_argument(
+        "--report", metavar="F", help="write the report: JSON for .json, Markdown for .md, HTML for .html"
+    )
     parser.add_argument("--junit", metavar="F", help="write JUnit XML: one test case per rule, a failure per finding")
     parser.add_argument("--strict", action="store_true", help="warnings fail too (exit 1 on any finding)")
-    parser.add_argument("--judge", choices=JUDGES, default="both",
-                        help="whose findings set the verdict and the exit code: the controller's, the client's "
-                             "or both (default); the report carries both sides' verdicts")
-    parser.add_argument("--timeout", metavar="S", type=_seconds, default=None,
-                        help="reply timeout in seconds (default: the profile's, 2 s for rtl-22.07)")
-    parser.add_argument("--rules", metavar="F", default=None,
-                        help="a rules file instead of the profile's conformance/<profile>/rules.yaml")
+    parser.add_argument(
+        "--judge",
+        choices=JUDGES,
+        default="both",
+        help="whose findings set the verdict and the exit code: the controller's, the client's "
+        "or both (default); the report carries both sides' verdicts",
+    )
+    parser.add_argument(
+        "--timeout",
+        metavar="S",
+        type=_seconds,
+        default=None,
+        help="reply timeout in seconds (default: the profile's, 2 s for rtl-22.07)",
+    )
+    parser.add_argument(
+        "--rules",
+        metavar="F",
+        default=None,
+        help="a rules file instead of the profile's conformance/<profile>/rules.yaml",
+    )
     parser.add_argument("--quiet", action="store_true", help="print only the verdict line")
 
 
@@ -53,8 +67,9 @@ def run(args: argparse.Namespace) -> int:
             raise UsageError(f"cannot write {out}: no such directory")
     if args.rules is not None and not _is_file(args.rules):
         raise UsageError(f"cannot read rules file {args.rules}: no such file")
-    result = check_files(args.files, profile, reply_timeout=args.timeout, rules=args.rules, strict=args.strict,
-                         judge=args.judge)
+    result = check_files(
+        args.files, profile, reply_timeout=args.timeout, rules=args.rules, strict=args.strict, judge=args.judge
+    )
     report = result.report
     text = render_terminal(report, result.rules, records=result.records)
     print(text.splitlines()[-1] if args.quiet else text, end="\n" if args.quiet else "")

@@ -11,16 +11,19 @@ from ..protocol.catalog import Profile
 from ..trace.records import Record, decode_stream, record_json, record_text
 from ._common import add_profile_option, parse_hex, profile_of
 
-HELP = ("decode .mcap, .pcap and .pcapng files, or one hex string with --hex; exit 1 when the input "
-        "held bytes that form no frame or missing data")
+HELP = (
+    "decode .mcap, .pcap and .pcapng files, or one hex string with --hex; exit 1 when the input "
+    "held bytes that form no frame or missing data"
+)
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("files", metavar="FILE", nargs="*", help=".mcap, .pcap or .pcapng files")
     parser.add_argument("--hex", metavar="HEX", help="decode one hex string (spaces and colons allowed)")
     parser.add_argument("--format", choices=("text", "jsonl"), default="text", help="output format")
-    parser.add_argument("--dir", choices=("c2s", "s2c"), default="c2s",
-                        help="direction to label --hex bytes with (default c2s)")
+    parser.add_argument(
+        "--dir", choices=("c2s", "s2c"), default="c2s", help="direction to label --hex bytes with (default c2s)"
+    )
     add_profile_option(parser)
 
 

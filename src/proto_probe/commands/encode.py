@@ -13,10 +13,16 @@ HELP = "print the frame for COMMAND (hex word or spec name) with PAYLOAD (JSON t
 
 def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("command_word", metavar="COMMAND", help="command word like 0x4802, or its spec name")
-    parser.add_argument("payload", metavar="PAYLOAD", nargs="?", default="",
-                        help="JSON text sent byte for byte, - for stdin, a file path; empty when omitted")
-    parser.add_argument("--raw", action="store_true",
-                        help="send PAYLOAD even when it is not JSON (to craft invalid frames)")
+    parser.add_argument(
+        "payload",
+        metavar="PAYLOAD",
+        nargs="?",
+        default="",
+        help="JSON text sent byte for byte, - for stdin, a file path; empty when omitted",
+    )
+    parser.add_argument(
+        "--raw", action="store_true", help="send PAYLOAD even when it is not JSON (to craft invalid frames)"
+    )
     parser.add_argument("--spaced", action="store_true", help="separate bytes with spaces")
     add_profile_option(parser)
 

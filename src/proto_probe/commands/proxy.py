@@ -9,8 +9,10 @@ from pathlib import Path
 from ..errors import UsageError
 from ._common import add_profile_option, profile_of
 
-HELP = ("passive recording proxy: relays bytes unchanged both ways between clients and the upstream "
-        "controller and records every frame, decode error and connection event to an MCAP file")
+HELP = (
+    "passive recording proxy: relays bytes unchanged both ways between clients and the upstream "
+    "controller and records every frame, decode error and connection event to an MCAP file"
+)
 
 
 def parse_address(text: str, *, what: str, default_host: str = "127.0.0.1") -> tuple[str, int]:
@@ -30,16 +32,27 @@ def parse_address(text: str, *, what: str, default_host: str = "127.0.0.1") -> t
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--listen", metavar="H:P", default="127.0.0.1:6001",
-                        help="address to accept clients on (default 127.0.0.1:6001; 0.0.0.0:P for every "
-                             "interface)")
+    parser.add_argument(
+        "--listen",
+        metavar="H:P",
+        default="127.0.0.1:6001",
+        help="address to accept clients on (default 127.0.0.1:6001; 0.0.0.0:P for every interface)",
+    )
     parser.add_argument("--upstream", metavar="H:P", required=True, help="the controller to relay to")
     parser.add_argument("--record", metavar="FILE.mcap", required=True, help="MCAP recording to write")
-    parser.add_argument("--connect-timeout", type=float, default=5.0, metavar="S",
-                        help="seconds to wait for the upstream to accept a connection (default 5)")
-    parser.add_argument("--max-payload", type=int, metavar="N",
-                        help="longest payload a frame may declare, in bytes (default: the profile's, 65535; "
-                             "one vendor page says 2000)")
+    parser.add_argument(
+        "--connect-timeout",
+        type=float,
+        default=5.0,
+        metavar="S",
+        help="seconds to wait for the upstream to accept a connection (default 5)",
+    )
+    parser.add_argument(
+        "--max-payload",
+        type=int,
+        metavar="N",
+        help="longest payload a frame may declare, in bytes (default: the profile's, 65535; one vendor page says 2000)",
+    )
     add_profile_option(parser)
 
 
@@ -68,12 +81,23 @@ def run(args: argparse.Namespace) -> int:
             loop.add_signal_handler(sig, stop.set)
 
         def started(relay: Relay) -> None:
-            _say(f"proto-probe proxy: listening on {addr_text(relay.address)}, relaying to {addr_text(upstream)}, "
-                 f"recording to {record} (Ctrl-C to stop)")
+            _say(
+                f"proto-probe proxy: listening on {addr_text(relay.address)}, relaying to {addr_text(upstream)}, "
+                f"recording to {record} (Ctrl-C to stop)"
+            )
 
         try:
-            stats = await serve(listen, upstream, record, profile, stop=stop, log=_say, started=started,
-                                connect_timeout=args.connect_timeout, max_payload=args.max_payload)
+            stats = await serve(
+                listen,
+                upstream,
+                record,
+                profile,
+                stop=stop,
+                log=_say,
+                started=started,
+                connect_timeout=args.connect_timeout,
+                max_payload=args.max_payload,
+            )
         except OSError as exc:
             raise UsageError(f"cannot listen on {addr_text(listen)}: {exc.strerror or exc}") from None
         return stats.summary()

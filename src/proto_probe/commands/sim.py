@@ -13,30 +13,55 @@ from ._common import add_profile_option
 if TYPE_CHECKING:
     from ..sim.state import Controller
 
-HELP = ("run the reference controller simulator (default 127.0.0.1:6001) until interrupted; "
-        "--fault injects a named firmware defect, --list-faults names them; --vary switches on another "
-        "legitimate reading of the spec, --list-variations names them")
+HELP = (
+    "run the reference controller simulator (default 127.0.0.1:6001) until interrupted; "
+    "--fault injects a named firmware defect, --list-faults names them; --vary switches on another "
+    "legitimate reading of the spec, --list-variations names them"
+)
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1)")
     parser.add_argument("--port", type=int, default=6001, help="port to listen on (default 6001; 0 picks one)")
-    parser.add_argument("--fault", action="append", default=[], metavar="NAME",
-                        help="inject a named firmware defect (repeatable); see --list-faults")
+    parser.add_argument(
+        "--fault",
+        action="append",
+        default=[],
+        metavar="NAME",
+        help="inject a named firmware defect (repeatable); see --list-faults",
+    )
     parser.add_argument("--list-faults", action="store_true", help="print the known faults, one per line")
-    parser.add_argument("--vary", action="append", default=[], metavar="NAME[=VALUE]",
-                        help="switch on a legitimate variation, not a defect (repeatable), e.g. latency=0.3; "
-                             "see --list-variations")
+    parser.add_argument(
+        "--vary",
+        action="append",
+        default=[],
+        metavar="NAME[=VALUE]",
+        help="switch on a legitimate variation, not a defect (repeatable), e.g. latency=0.3; see --list-variations",
+    )
     parser.add_argument("--list-variations", action="store_true", help="print the known variations, one per line")
-    parser.add_argument("--idle-timeout", type=float, default=None, metavar="S",
-                        help="drop a connection silent for S seconds (default: the profile's, 6 s like the "
-                             "controller; 0 never)")
-    parser.add_argument("--reply-delay", type=float, default=3.0, metavar="S",
-                        help="delay of the slow-reply fault, in seconds (default 3)")
-    parser.add_argument("--poses", metavar="FILE",
-                        help="YAML or JSON scenario of the poses the operator jogs to before each sample")
-    parser.add_argument("--verbose", "-v", action="store_true",
-                        help="log every frame received and sent, and every ignored input, on stderr")
+    parser.add_argument(
+        "--idle-timeout",
+        type=float,
+        default=None,
+        metavar="S",
+        help="drop a connection silent for S seconds (default: the profile's, 6 s like the controller; 0 never)",
+    )
+    parser.add_argument(
+        "--reply-delay",
+        type=float,
+        default=3.0,
+        metavar="S",
+        help="delay of the slow-reply fault, in seconds (default 3)",
+    )
+    parser.add_argument(
+        "--poses", metavar="FILE", help="YAML or JSON scenario of the poses the operator jogs to before each sample"
+    )
+    parser.add_argument(
+        "--verbose",
+        "-v",
+        action="store_true",
+        help="log every frame received and sent, and every ignored input, on stderr",
+    )
     add_profile_option(parser)
 
 

@@ -12,8 +12,10 @@ import argparse
 from ..protocol.validation import SchemaChecker
 from ._common import add_profile_option, parse_json_arg, profile_of, read_text_arg
 
-HELP = ("validate PAYLOAD (JSON text, - for stdin, or a file path) against COMMAND's schema; exit 1 if invalid "
-        "(a request's partial set or undocumented fields are warnings)")
+HELP = (
+    "validate PAYLOAD (JSON text, - for stdin, or a file path) against COMMAND's schema; exit 1 if invalid "
+    "(a request's partial set or undocumented fields are warnings)"
+)
 
 
 def configure(parser: argparse.ArgumentParser) -> None:

@@ -9,7 +9,18 @@ FULL: int
 MAX_DEPTH: int
 MAX_INT_DIGITS: int
 
-def add_frames(data: Buffer, pos: int, table: Buffer, raw_channel: int, max_payload: int, log_time: int, seq: int,
-               chunk: bytearray, indexes: list[bytearray | None], chunk_size: int, /) -> tuple[int, int, int, int]: ...
+def add_frames(
+    data: Buffer,
+    pos: int,
+    table: Buffer,
+    raw_channel: int,
+    max_payload: int,
+    log_time: int,
+    seq: int,
+    chunk: bytearray,
+    indexes: list[bytearray | None],
+    chunk_size: int,
+    /,
+) -> tuple[int, int, int, int]: ...
 def json_valid(data: Buffer, /) -> bool: ...
 def crc32(data: Buffer, value: int = 0, /) -> int: ...

@@ -146,8 +146,9 @@ class Profile:
         try:
             command = int(word, 16)
         except ValueError:
-            raise UsageError(f"unknown command {text!r}: expected a command word like 0x4802 "
-                             f"or a spec name of profile {self.name}") from None
+            raise UsageError(
+                f"unknown command {text!r}: expected a command word like 0x4802 or a spec name of profile {self.name}"
+            ) from None
         spec = self.messages.get(command)
         if spec is None:
             raise UsageError(f"unknown command {text!r}: not in profile {self.name}")
@@ -204,8 +205,10 @@ def _message(entry: Mapping[str, Any]) -> MessageSpec:
     default_identity = [f for f in ("robot", *conveyor_fields) if f in properties]
     identity_fields = tuple(entry.get("identity_fields", default_identity))
     if not set(identity_fields) <= set(properties):
-        raise ValueError(f"{entry['command']:#06x}: identity_fields {sorted(set(identity_fields) - set(properties))} "
-                         "are not properties of its schema")
+        raise ValueError(
+            f"{entry['command']:#06x}: identity_fields {sorted(set(identity_fields) - set(properties))} "
+            "are not properties of its schema"
+        )
     return MessageSpec(
         command=int(entry["command"]),
         name=str(entry["name"]),

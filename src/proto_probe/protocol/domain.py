@@ -103,7 +103,8 @@ class FieldDomain:
             (self.minimum, lambda b: value >= b, "below the minimum"),
             (self.maximum, lambda b: value <= b, "above the maximum"),
             (self.exclusive_minimum, lambda b: value > b, "not above"),
-            (self.exclusive_maximum, lambda b: value < b, "not below"))
+            (self.exclusive_maximum, lambda b: value < b, "not below"),
+        )
         for bound, ok, words in checks:
             if bound is not None and not ok(bound):
                 return f"{shown} is {words} {_show(bound)} for {self.what}"
@@ -121,9 +122,14 @@ class FieldDomain:
     def keywords(self) -> dict[str, Any]:
         """The JSON Schema keywords that narrow the field's schema to the domain (for generators)."""
         out: dict[str, Any] = {}
-        for key, value in (("minimum", self.minimum), ("maximum", self.maximum),
-                           ("exclusiveMinimum", self.exclusive_minimum), ("exclusiveMaximum", self.exclusive_maximum),
-                           ("pattern", self.pattern), ("maxLength", self.max_length)):
+        for key, value in (
+            ("minimum", self.minimum),
+            ("maximum", self.maximum),
+            ("exclusiveMinimum", self.exclusive_minimum),
+            ("exclusiveMaximum", self.exclusive_maximum),
+            ("pattern", self.pattern),
+            ("maxLength", self.max_length),
+        ):
             if value is not None:
                 out[key] = value
         if self.integral and self.json_type == "number":
@@ -138,13 +144,19 @@ class FieldDomain:
             far = 2**63 - 1
         hi = self.maximum if self.maximum is not None else self.exclusive_maximum
         if hi is not None:
-            just = hi if self.maximum is None else (hi + 1 if self.json_type == "integer" or self.integral
-                                                    else math.nextafter(hi, math.inf))
+            just = (
+                hi
+                if self.maximum is None
+                else (hi + 1 if self.json_type == "integer" or self.integral else math.nextafter(hi, math.inf))
+            )
             out += [(just, f"just above the maximum {_show(hi)}"), (max(far, 10 * abs(hi)), "far above the maximum")]
         lo = self.minimum if self.minimum is not None else self.exclusive_minimum
         if lo is not None:
-            just = lo if self.minimum is None else (lo - 1 if self.json_type == "integer" or self.integral
-                                                    else math.nextafter(lo, -math.inf))
+            just = (
+                lo
+                if self.minimum is None
+                else (lo - 1 if self.json_type == "integer" or self.integral else math.nextafter(lo, -math.inf))
+            )
             out += [(just, f"just below the minimum {_show(lo)}"), (-max(far, 10 * abs(lo)), "far below the minimum")]
         if self.integral and self.json_type == "number":
             base = 0 if lo is None or lo <= 0 else lo
@@ -211,7 +223,7 @@ class Domain:
         """A copy of the command's schema with the domain's bounds in it (what valid mode draws from)."""
         out = copy.deepcopy(dict(schema))
         cd = self.commands.get(command)
-        for path, fd in (cd.fields.items() if cd is not None else ()):
+        for path, fd in cd.fields.items() if cd is not None else ():
             node = _subschema(out, path)
             if node is not None:
                 node.update(fd.keywords())
@@ -296,6 +308,7 @@ def _subschema(schema: Any, path: Path) -> dict[str, Any] | None:
 
 
 # -- loading ------------------------------------------------------------------------------------
+
 
 def load_domain(profile: Profile | str) -> Domain:
     """The domain of a profile (empty without ``domain.yaml``); UsageError when it is malformed."""
@@ -412,10 +425,19 @@ def _field(path: Path, value: Any, kinds: Mapping[str, Any], schema: Mapping[str
             re.compile(str(entry["pattern"]))
         except re.error as exc:
             raise DomainConfigError(f"{where}: bad pattern: {exc}") from None
-    return FieldDomain(path, json_type, str(entry.get("what", "a value")), entry.get("minimum"), entry.get("maximum"),
-                       entry.get("exclusiveMinimum"), entry.get("exclusiveMaximum"), bool(entry.get("integral", False)),
-                       bool(entry.get("degrees", False)), entry.get("pattern"),
-                       None if entry.get("maxLength") is None else int(entry["maxLength"]))
+    return FieldDomain(
+        path,
+        json_type,
+        str(entry.get("what", "a value")),
+        entry.get("minimum"),
+        entry.get("maximum"),
+        entry.get("exclusiveMinimum"),
+        entry.get("exclusiveMaximum"),
+        bool(entry.get("integral", False)),
+        bool(entry.get("degrees", False)),
+        entry.get("pattern"),
+        None if entry.get("maxLength") is None else int(entry["maxLength"]),
+    )
 
 
 def issues_text(issues: Sequence[DomainIssue]) -> str:

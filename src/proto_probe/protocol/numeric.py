@@ -98,6 +98,7 @@ def tolerance(data: Any, default: Tolerance = DEFAULT_TOLERANCE) -> Tolerance:
 
 # -- JSON types and equality ---------------------------------------------------------------------
 
+
 def is_number(value: Any) -> bool:
     """A JSON number (an int or a float, never a bool); infinities and NaN included."""
     return isinstance(value, int | float) and not isinstance(value, bool)
@@ -160,6 +161,7 @@ def member(value: Any, options: Iterable[Any]) -> bool:
 
 
 # -- state comparison ---------------------------------------------------------------------------
+
 
 @dataclass(frozen=True, slots=True)
 class Difference:
@@ -245,6 +247,7 @@ def without_path(value: Any, path: Path) -> Any:
 
 # -- radians and degrees ------------------------------------------------------------------------
 
+
 def to_degrees(rad: float) -> float:
     """The degree value of ``rad`` (``math.degrees``; +-inf where it overflows)."""
     return math.degrees(rad)
@@ -255,8 +258,12 @@ def degrees_agree(rad: float, deg: float, angle_tol: float, rel: float) -> bool:
     if math.isnan(rad) or math.isnan(deg):
         return math.isnan(rad) and math.isnan(deg)
     # x * 180 / pi overflows beyond OVERFLOW_RAD: an infinite or saturated twin is that overflow
-    if (math.isfinite(rad) and abs(rad) > OVERFLOW_RAD and math.copysign(1.0, deg) == math.copysign(1.0, rad)
-            and (math.isinf(deg) or abs(deg) >= sys.float_info.max * (1.0 - rel))):
+    if (
+        math.isfinite(rad)
+        and abs(rad) > OVERFLOW_RAD
+        and math.copysign(1.0, deg) == math.copysign(1.0, rad)
+        and (math.isinf(deg) or abs(deg) >= sys.float_info.max * (1.0 - rel))
+    ):
         return True
     for conv in (math.degrees(rad), rad * 180.0 / math.pi):
         if conv == deg:
@@ -272,6 +279,7 @@ def degrees_agree(rad: float, deg: float, angle_tol: float, rel: float) -> bool:
 
 
 # -- rendering ----------------------------------------------------------------------------------
+
 
 def render(value: Any, limit: int = RENDER_LIMIT) -> str:
     """A value as JSON spells it: ``true``, ``null``, ``"text"``, ``[1, 2.5]``, floats in their

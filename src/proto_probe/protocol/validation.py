@@ -42,9 +42,26 @@ DRAFT7: Final = "http://json-schema.org/draft-07/schema#"
 #: keywords that carry no constraint, dropped before compiling
 _ANNOTATIONS: Final = frozenset({"$schema", "$id", "$comment", "title", "description", "examples", "default"})
 #: keywords whose draft-07 meaning is the same as 2020-12's
-_SAME: Final = frozenset({"type", "enum", "const", "required", "minimum", "maximum", "exclusiveMinimum",
-                          "exclusiveMaximum", "minItems", "maxItems", "minLength", "maxLength",
-                          "multipleOf", "uniqueItems", "minProperties", "maxProperties"})
+_SAME: Final = frozenset(
+    {
+        "type",
+        "enum",
+        "const",
+        "required",
+        "minimum",
+        "maximum",
+        "exclusiveMinimum",
+        "exclusiveMaximum",
+        "minItems",
+        "maxItems",
+        "minLength",
+        "maxLength",
+        "multipleOf",
+        "uniqueItems",
+        "minProperties",
+        "maxProperties",
+    }
+)
 _SUBSCHEMA: Final = frozenset({"additionalProperties", "not", "if", "then", "else"})
 _SUBSCHEMA_LIST: Final = frozenset({"anyOf", "allOf", "oneOf"})
 
@@ -103,8 +120,10 @@ def closed(schema: Any) -> Any:
         return [closed(s) for s in schema]
     if not isinstance(schema, Mapping):
         return schema
-    out = {k: closed(v) if k in ("items", "prefixItems", "additionalProperties", "anyOf", "allOf", "oneOf")
-           else v for k, v in schema.items()}
+    out = {
+        k: closed(v) if k in ("items", "prefixItems", "additionalProperties", "anyOf", "allOf", "oneOf") else v
+        for k, v in schema.items()
+    }
     if "properties" in schema:
         out["properties"] = {name: closed(sub) for name, sub in schema["properties"].items()}
         out["additionalProperties"] = False
@@ -165,12 +184,14 @@ def deviations(validator: Draft202012Validator, payload: Any, identity: Collecti
         for e in errors:
             where = tuple(e.absolute_path)
             if e.validator == "required" and isinstance(e.instance, dict):
-                found.update(Deviation((*where, name), "missing") for name in e.validator_value
-                             if name not in e.instance and not (not where and name in identity))
+                found.update(
+                    Deviation((*where, name), "missing")
+                    for name in e.validator_value
+                    if name not in e.instance and not (not where and name in identity)
+                )
             elif e.validator == "additionalProperties" and isinstance(e.instance, dict):
                 documented = e.schema.get("properties", {})
-                found.update(Deviation((*where, name), "undocumented") for name in e.instance
-                             if name not in documented)
+                found.update(Deviation((*where, name), "undocumented") for name in e.instance if name not in documented)
 
     visit(validator.iter_errors(payload))
     return tuple(sorted(found, key=lambda d: (d.path, d.kind)))
@@ -183,7 +204,6 @@ def without_undocumented(payload: Any, found: Iterable[Deviation]) -> Any:
         if d.kind == "undocumented":
             out = without_path(out, d.location)
     return out
-
 
 
 @dataclass(frozen=True, slots=True)

@@ -87,9 +87,9 @@ class RecordingObserver(Observer):
                 stream.base += pos
                 return
             if status == NATIVE_CHECK:  # a payload for Python to judge: that one frame, then on
-                length = int.from_bytes(buf[pos + 2:pos + 4], "big")
+                length = int.from_bytes(buf[pos + 2 : pos + 4], "big")
                 end = pos + OVERHEAD + length
-                item = check_payload(Frame(command, bytes(buf[pos + HEADER_SIZE:end - 4]), stream.base + pos))
+                item = check_payload(Frame(command, bytes(buf[pos + HEADER_SIZE : end - 4]), stream.base + pos))
                 self._items(t, conn, direction, [item])
                 pos = end
             elif status == NATIVE_SLOW:  # not a valid frame: the decoder takes over until it is idle
@@ -113,8 +113,16 @@ class RecordingObserver(Observer):
         if half_close:
             self.emit(t, conn, direction, ConnEvent("half_close", "FIN"))
 
-    def _slow(self, t: float, conn: int, direction: Direction, stream: _Stream, data: bytes | memoryview, *,
-              whole: bool = False) -> bytes | memoryview:
+    def _slow(
+        self,
+        t: float,
+        conn: int,
+        direction: Direction,
+        stream: _Stream,
+        data: bytes | memoryview,
+        *,
+        whole: bool = False,
+    ) -> bytes | memoryview:
         """Feed ``data`` to the decoder (a slice at a time, until it is idle, unless ``whole``);
         returns what it was not fed, which starts at its next offset."""
         decoder = stream.decoder
@@ -124,7 +132,7 @@ class RecordingObserver(Observer):
         i = 0
         step = len(data) if whole else SLICE
         while i < len(data):
-            self._items(t, conn, direction, checked(decoder.feed(data[i:i + step])))
+            self._items(t, conn, direction, checked(decoder.feed(data[i : i + step])))
             i += step
             if decoder.idle and not whole:
                 break

@@ -119,7 +119,7 @@ class FeedReader:
             if need > len(data) - start:
                 self._rest = rest + data[start:]
                 return out
-            whole = rest + data[start:start + need]
+            whole = rest + data[start : start + need]
             start += need
             kind, code, conn, t, _ = HEAD.unpack_from(whole)
             out.append(self._message(kind, conn, code, t, whole[size:]))
@@ -133,9 +133,9 @@ class FeedReader:
             if end > n:
                 break
             if kind == Kind.SHARED:
-                out.append(self._message(kind, conn, code, t, view[pos + size:end]))
+                out.append(self._message(kind, conn, code, t, view[pos + size : end]))
             else:  # (`_message` inlined: the recorder's hot loop)
-                out.append(Message(kind, conn, _BY_CODE[code], t, view[pos + size:end]))
+                out.append(Message(kind, conn, _BY_CODE[code], t, view[pos + size : end]))
             pos = end
         self._rest = data[pos:]
         return out
@@ -145,7 +145,7 @@ class FeedReader:
             offset, length = _SPAN.unpack_from(body)
             if self._shared is None or offset + length > len(self._shared):
                 raise ValueError(f"feed: bytes at {offset}+{length} are not in the shared buffer")
-            return Message(Kind.DATA, conn, _BY_CODE[code], t, self._shared[offset:offset + length])
+            return Message(Kind.DATA, conn, _BY_CODE[code], t, self._shared[offset : offset + length])
         return Message(kind, conn, _BY_CODE[code], t, body)
 
 
@@ -225,7 +225,7 @@ class ReplyReader:
             (length,) = _LENGTH.unpack_from(buf, pos)
             if n - pos - 4 < length:
                 break
-            out.append(pickle.loads(buf[pos + 4:pos + 4 + length]))
+            out.append(pickle.loads(buf[pos + 4 : pos + 4 + length]))
             pos += 4 + length
         self._rest = buf[pos:]
         return out

@@ -80,8 +80,14 @@ class RecorderConfig:
 class Recorder:
     """``start()``; ``open()``, ``data()``, ``end()``, ``close()`` as things happen; ``finish()``."""
 
-    def __init__(self, config: RecorderConfig, *, sinks: list[RecordSink] | None = None,
-                 log: Callable[[str], None], hold: Callable[[bool], None]) -> None:
+    def __init__(
+        self,
+        config: RecorderConfig,
+        *,
+        sinks: list[RecordSink] | None = None,
+        log: Callable[[str], None],
+        hold: Callable[[bool], None],
+    ) -> None:
         self.config = config
         self.sinks = list(sinks or [])
         self.log = log
@@ -118,20 +124,33 @@ class Recorder:
     async def start(self) -> None:
         config = self.config
         stream = config.stream
-        args = {"profile": config.profile, "max_payload": config.max_payload, "metadata": config.metadata,
-                "flush_interval": config.flush_interval, "records": bool(self.sinks),
-                "path": None if config.path is None else str(config.path),
-                "fd": None if stream is None else stream.fileno()}
+        args = {
+            "profile": config.profile,
+            "max_payload": config.max_payload,
+            "metadata": config.metadata,
+            "flush_interval": config.flush_interval,
+            "records": bool(self.sinks),
+            "path": None if config.path is None else str(config.path),
+            "fd": None if stream is None else stream.fileno(),
+        }
         shared_fd = self._share() if config.shared else None
         args["shared"] = None if shared_fd is None else [shared_fd, SHARED_SIZE]
         root = str(Path(__file__).resolve().parents[1])  # the child imports this very copy of the package
-        env = {**MALLOC, **os.environ,
-               "PYTHONPATH": os.pathsep.join(p for p in (root, os.environ.get("PYTHONPATH")) if p)}
+        env = {
+            **MALLOC,
+            **os.environ,
+            "PYTHONPATH": os.pathsep.join(p for p in (root, os.environ.get("PYTHONPATH")) if p),
+        }
         fds = tuple(fd for fd in (None if stream is None else stream.fileno(), shared_fd) if fd is not None)
         try:
             self._proc = subprocess.Popen(
                 [sys.executable, "-m", "proto_probe.proxy.recorder_process", json.dumps(args)],
-                stdin=subprocess.PIPE, stdout=subprocess.PIPE, env=env, start_new_session=True, pass_fds=fds)
+                stdin=subprocess.PIPE,
+                stdout=subprocess.PIPE,
+                env=env,
+                start_new_session=True,
+                pass_fds=fds,
+            )
         finally:
             if stream is not None:
                 stream.close()  # the child has its own copy of the descriptor
@@ -198,7 +217,7 @@ class Recorder:
             return self._spare
         assert self._shared is not None
         offset, length = room
-        self._room_view = view = self._shared[offset:offset + length]
+        self._room_view = view = self._shared[offset : offset + length]
         return view
 
     def filled(self, n: int) -> memoryview | bytes:
@@ -213,8 +232,9 @@ class Recorder:
             return bytes(view[:n])
         return view[:n]
 
-    def received(self, t: float, conn: int, direction: Direction, data: memoryview | bytes,
-                 pin: feed.Pin | None) -> None:
+    def received(
+        self, t: float, conn: int, direction: Direction, data: memoryview | bytes, pin: feed.Pin | None
+    ) -> None:
         """``data`` (`filled`) is observed; ``pin``: the transport that still holds a view of it."""
         if isinstance(data, bytes) or self._room is None or self._ring is None:
             self.data(t, conn, direction, bytes(data))

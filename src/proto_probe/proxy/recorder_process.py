@@ -55,7 +55,7 @@ class _Replies:
         data = memoryview(reply(*fields))
         try:
             while data and not self.gone:
-                data = data[os.write(self.fd, data):]
+                data = data[os.write(self.fd, data) :]
         except OSError:
             self.gone = True
 
@@ -72,12 +72,19 @@ class Session:
         if config.get("fd") is not None:
             try:
                 stream = os.fdopen(config["fd"], "wb")
-                self.writer = McapWriter(config["path"], profile, config["metadata"], stream=stream,
-                                         flush_interval=config["flush_interval"], raw_chunks=True)
+                self.writer = McapWriter(
+                    config["path"],
+                    profile,
+                    config["metadata"],
+                    stream=stream,
+                    flush_interval=config["flush_interval"],
+                    raw_chunks=True,
+                )
             except OSError as exc:
                 self.fail(exc)
-        self.observer: Observer = (native_observer(self.writer, config["max_payload"], other_sinks=self.keep)
-                                   or Observer(self._sinks(), config["max_payload"]))
+        self.observer: Observer = native_observer(
+            self.writer, config["max_payload"], other_sinks=self.keep
+        ) or Observer(self._sinks(), config["max_payload"])
 
     def _sinks(self) -> list[Callable[[Record], None]]:
         return ([self.writer.add] if self.writer is not None else []) + ([self.records.append] if self.keep else [])

@@ -206,8 +206,10 @@ class _Link:
                 relay.log(f"conn {self.conn} {how}: {took} (not recorded)")
                 return
             relay.stats.add(per)
-            relay.log(f"conn {self.conn} {how}: c2s {per.frames[C2S]} frames, s2c {per.frames[S2C]} frames, "
-                      f"{per.errors} errors, {took}")
+            relay.log(
+                f"conn {self.conn} {how}: c2s {per.frames[C2S]} frames, s2c {per.frames[S2C]} frames, "
+                f"{per.errors} errors, {took}"
+            )
 
         relay.recorder.close(time.time(), self.conn, detail, refused, closed)
 
@@ -275,8 +277,9 @@ class _ClientSide(_Side):
         link, relay = self.link, self.link.relay
         loop = asyncio.get_running_loop()
         try:
-            transport, _ = await asyncio.wait_for(loop.create_connection(
-                lambda: _Side(link, S2C), *relay.upstream), relay.connect_timeout)
+            transport, _ = await asyncio.wait_for(
+                loop.create_connection(lambda: _Side(link, S2C), *relay.upstream), relay.connect_timeout
+            )
         except (OSError, TimeoutError) as exc:
             why = str(exc) or type(exc).__name__
             link.finish(f"upstream {addr_text(relay.upstream)} unreachable: {why}", refused=True)
@@ -300,9 +303,16 @@ def _nodelay(transport: asyncio.BaseTransport) -> None:
 class Relay:
     """The asyncio proxy server: ``await start()``, then ``await stop()``."""
 
-    def __init__(self, listen: Address, upstream: Address, recording: RecorderConfig, *,
-                 sinks: list[RecordSink] | None = None, log: Callable[[str], None] = _quiet,
-                 connect_timeout: float = 5.0) -> None:
+    def __init__(
+        self,
+        listen: Address,
+        upstream: Address,
+        recording: RecorderConfig,
+        *,
+        sinks: list[RecordSink] | None = None,
+        log: Callable[[str], None] = _quiet,
+        connect_timeout: float = 5.0,
+    ) -> None:
         self.listen = listen
         self.upstream = upstream
         self.log = log
@@ -363,15 +373,28 @@ class Relay:
         self.stats.records = self.recorder.records
 
 
-async def serve(listen: Address, upstream: Address, record: Path | None, profile: Profile, *,
-                stop: asyncio.Event, log: Callable[[str], None] = _quiet, sinks: list[RecordSink] | None = None,
-                started: Callable[[Relay], None] | None = None, connect_timeout: float = 5.0,
-                max_payload: int | None = None) -> ProxyStats:
+async def serve(
+    listen: Address,
+    upstream: Address,
+    record: Path | None,
+    profile: Profile,
+    *,
+    stop: asyncio.Event,
+    log: Callable[[str], None] = _quiet,
+    sinks: list[RecordSink] | None = None,
+    started: Callable[[Relay], None] | None = None,
+    connect_timeout: float = 5.0,
+    max_payload: int | None = None,
+) -> ProxyStats:
     """Run a proxy until ``stop`` is set; the recording is finished properly whatever happens."""
     limit = profile.max_payload if max_payload is None else max_payload
-    recording = RecorderConfig(profile.name, limit, record, None if record is None else open_recording(record),
-                               {"command": "proxy", "listen": addr_text(listen), "upstream": addr_text(upstream),
-                                "max_payload": str(limit)})
+    recording = RecorderConfig(
+        profile.name,
+        limit,
+        record,
+        None if record is None else open_recording(record),
+        {"command": "proxy", "listen": addr_text(listen), "upstream": addr_text(upstream), "max_payload": str(limit)},
+    )
     relay = Relay(listen, upstream, recording, sinks=sinks, log=log, connect_timeout=connect_timeout)
     await relay.start()
     try:

@@ -34,10 +34,17 @@ class RunningProxy:
 
 
 @contextlib.contextmanager
-def running_proxy(upstream: Address, record: Path | str | None = None, *, listen: Address = ("127.0.0.1", 0),
-                  profile: Profile | None = None, sinks: list[RecordSink] | None = None,
-                  log: Callable[[str], None] = _quiet, connect_timeout: float = 5.0,
-                  max_payload: int | None = None) -> Iterator[RunningProxy]:
+def running_proxy(
+    upstream: Address,
+    record: Path | str | None = None,
+    *,
+    listen: Address = ("127.0.0.1", 0),
+    profile: Profile | None = None,
+    sinks: list[RecordSink] | None = None,
+    log: Callable[[str], None] = _quiet,
+    connect_timeout: float = 5.0,
+    max_payload: int | None = None,
+) -> Iterator[RunningProxy]:
     """A proxy running in a background thread for the duration of the ``with`` block."""
     profile = profile or load_profile()
     loop = new_event_loop()
@@ -53,8 +60,18 @@ def running_proxy(upstream: Address, record: Path | str | None = None, *, listen
             ready.set()
 
         try:
-            await serve(listen, upstream, None if record is None else Path(record), profile, stop=stop, log=log,
-                        sinks=sinks, started=started, connect_timeout=connect_timeout, max_payload=max_payload)
+            await serve(
+                listen,
+                upstream,
+                None if record is None else Path(record),
+                profile,
+                stop=stop,
+                log=log,
+                sinks=sinks,
+                started=started,
+                connect_timeout=connect_timeout,
+                max_payload=max_payload,
+            )
         except BaseException as exc:
             holder["error"] = exc
             ready.set()

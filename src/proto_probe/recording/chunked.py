@@ -81,7 +81,8 @@ def _zstd() -> Compressor:
 _COMPRESSORS: Final[dict[str, Callable[[], Compressor]]] = {
     "zstd": _zstd,
     "lz4": lambda: lambda data, messages: lz4.frame.compress(data, compression_level=-8),
-    "": lambda: lambda data, messages: data}
+    "": lambda: lambda data, messages: data,
+}
 _CHUNK_HEAD = struct.Struct("<BQQQQI")  #: opcode, record length, start time, end time, uncompressed size and CRC
 _U32, _U64 = struct.Struct("<I"), struct.Struct("<Q")
 CRC_STEP: Final = 64 << 10  #: the chunk's CRC is brought up to date every this many bytes packed
@@ -107,8 +108,12 @@ def chunk_head(start: int, end: int, size: int, crc: int, compression: str, comp
     library's ``Chunk.write`` gives, without copying the records into the record first."""
     name = compression.encode()
     length = 8 + 8 + 8 + 4 + 4 + len(name) + 8 + compressed_size
-    return (_CHUNK_HEAD.pack(Opcode.CHUNK, length, start, end, size, crc) + _U32.pack(len(name)) + name
-            + _U64.pack(compressed_size))
+    return (
+        _CHUNK_HEAD.pack(Opcode.CHUNK, length, start, end, size, crc)
+        + _U32.pack(len(name))
+        + name
+        + _U64.pack(compressed_size)
+    )
 
 
 def _serialised(*records: Any) -> bytes:
@@ -122,8 +127,9 @@ def _serialised(*records: Any) -> bytes:
 class McapFile:
     """``register_schema``/``register_channel``/``add_metadata``, ``add_message``, ``flush()``, ``finish()``."""
 
-    def __init__(self, stream: IO[bytes], *, library: str, chunk_size: int = 1 << 20,
-                 compression: str = "zstd") -> None:
+    def __init__(
+        self, stream: IO[bytes], *, library: str, chunk_size: int = 1 << 20, compression: str = "zstd"
+    ) -> None:
         if compression not in _COMPRESSORS:
             raise ValueError(f"compression must be one of {sorted(_COMPRESSORS)}, got {compression!r}")
         self._stream = stream
@@ -168,10 +174,16 @@ class McapFile:
         self._write(_serialised(schema))
         return schema.id
 
-    def register_channel(self, topic: str, message_encoding: str, schema_id: int = 0,
-                         metadata: Mapping[str, str] | None = None) -> int:
-        channel = Channel(id=len(self._channels) + 1, topic=topic, message_encoding=message_encoding,
-                          schema_id=schema_id, metadata=dict(metadata or {}))
+    def register_channel(
+        self, topic: str, message_encoding: str, schema_id: int = 0, metadata: Mapping[str, str] | None = None
+    ) -> int:
+        channel = Channel(
+            id=len(self._channels) + 1,
+            topic=topic,
+            message_encoding=message_encoding,
+            schema_id=schema_id,
+            metadata=dict(metadata or {}),
+        )
         self._channels.append(channel)
         self._index.append(bytearray())
         self._write(_serialised(channel))
@@ -186,8 +198,7 @@ class McapFile:
 
         self._put(write)
 
-    def add_message(self, channel: int, log_time: int, data: bytes | bytearray | memoryview,
-                    sequence: int = 0) -> None:
+    def add_message(self, channel: int, log_time: int, data: bytes | bytearray | memoryview, sequence: int = 0) -> None:
         """One message (``publish_time`` = ``log_time``) into the chunk in progress."""
         chunk = self._chunk
         index = self._index[channel]
@@ -206,11 +217,19 @@ class McapFile:
         (the writing thread would read it from memory again)."""
         chunk = self._chunk
         if self._crc_at < len(chunk):
-            self._chunk_crc = _crc32(memoryview(chunk)[self._crc_at:], self._chunk_crc)
+            self._chunk_crc = _crc32(memoryview(chunk)[self._crc_at :], self._chunk_crc)
             self._crc_at = len(chunk)
 
-    def add_frames(self, data: bytes | memoryview, pos: int, table: bytearray, raw_channel: int, max_payload: int,
-                   log_time: int, sequence: int) -> tuple[int, int, int, int]:
+    def add_frames(
+        self,
+        data: bytes | memoryview,
+        pos: int,
+        table: bytearray,
+        raw_channel: int,
+        max_payload: int,
+        log_time: int,
+        sequence: int,
+    ) -> tuple[int, int, int, int]:
         """Whole valid frames of ``data`` from ``pos``, each as a message, as `add_message` would write it:
         its payload on its command's channel in ``table`` (65536 uint16), preceded by its wire bytes on
         ``raw_channel`` unless that is 0 (`native`; only when it is there).
@@ -222,8 +241,17 @@ class McapFile:
             if not self._chunk:
                 self._chunk_start = self._chunk_end = log_time
             pos, count, status, command = NATIVE.add_frames(
-                data, pos, table, raw_channel, max_payload, log_time, sequence + total, self._chunk, self._index,
-                self.chunk_size)
+                data,
+                pos,
+                table,
+                raw_channel,
+                max_payload,
+                log_time,
+                sequence + total,
+                self._chunk,
+                self._index,
+                self.chunk_size,
+            )
             if count:
                 self._times(log_time)
                 if len(self._chunk) - self._crc_at >= CRC_STEP:
@@ -296,27 +324,39 @@ class McapFile:
         self._write_now(_serialised(DataEnd(data_section_crc=self._data_crc)))
         summary_start = self._offset
         stats = Statistics(
-            message_count=self._message_count, schema_count=len(self._schemas),
-            channel_count=len(self._channels), attachment_count=0, metadata_count=len(self._metadata_indexes),
-            chunk_count=len(self._chunk_indexes), message_start_time=self._first_time or 0,
-            message_end_time=self._last_time, channel_message_counts=dict(self._counts))
+            message_count=self._message_count,
+            schema_count=len(self._schemas),
+            channel_count=len(self._channels),
+            attachment_count=0,
+            metadata_count=len(self._metadata_indexes),
+            chunk_count=len(self._chunk_indexes),
+            message_start_time=self._first_time or 0,
+            message_end_time=self._last_time,
+            channel_message_counts=dict(self._counts),
+        )
         groups: list[tuple[int, list[Any]]] = [
-            (Opcode.SCHEMA, self._schemas), (Opcode.CHANNEL, self._channels), (Opcode.STATISTICS, [stats]),
-            (Opcode.METADATA_INDEX, self._metadata_indexes), (Opcode.CHUNK_INDEX, self._chunk_indexes)]
+            (Opcode.SCHEMA, self._schemas),
+            (Opcode.CHANNEL, self._channels),
+            (Opcode.STATISTICS, [stats]),
+            (Opcode.METADATA_INDEX, self._metadata_indexes),
+            (Opcode.CHUNK_INDEX, self._chunk_indexes),
+        ]
         summary = bytearray()
         offsets = []
         for opcode, records in groups:
             if records:
                 data = _serialised(*records)
-                offsets.append(SummaryOffset(group_opcode=opcode, group_start=summary_start + len(summary),
-                                             group_length=len(data)))
+                offsets.append(
+                    SummaryOffset(group_opcode=opcode, group_start=summary_start + len(summary), group_length=len(data))
+                )
                 summary += data
         summary_offset_start = summary_start + len(summary)
         summary += _serialised(*offsets)
         head = struct.pack("<BQQQ", Opcode.FOOTER, 8 + 8 + 4, summary_start, summary_offset_start)
         crc = zlib.crc32(head, zlib.crc32(summary))
-        footer = _serialised(Footer(summary_start=summary_start, summary_offset_start=summary_offset_start,
-                                    summary_crc=crc))
+        footer = _serialised(
+            Footer(summary_start=summary_start, summary_offset_start=summary_offset_start, summary_crc=crc)
+        )
         self._stream.write(bytes(summary) + footer + MAGIC)
         self._stream.flush()
 
@@ -373,8 +413,9 @@ class McapFile:
         self._index = [None] + [bytearray() for _ in self._channels]
         self._put(lambda: self._write_chunk(data, index, start, end, messages, crc))
 
-    def _write_chunk(self, data: bytearray, index: list[bytearray | None], start: int, end: int,
-                     messages: int, crc: int) -> None:
+    def _write_chunk(
+        self, data: bytearray, index: list[bytearray | None], start: int, end: int, messages: int, crc: int
+    ) -> None:
         compression = self._compression
         compressed = self._compress(data, messages)
         head = chunk_head(start, end, len(data), crc, compression, len(compressed))
@@ -391,8 +432,16 @@ class McapFile:
                 indexes.append(record)
         self._write_now(head, compressed, b"".join(indexes))
         self._let_go()
-        self._chunk_indexes.append(ChunkIndex(
-            message_start_time=start, message_end_time=end, chunk_start_offset=chunk_offset,
-            chunk_length=chunk_length, message_index_offsets=offsets, message_index_length=position - chunk_offset
-            - chunk_length, compression=compression, compressed_size=len(compressed),
-            uncompressed_size=len(data)))
+        self._chunk_indexes.append(
+            ChunkIndex(
+                message_start_time=start,
+                message_end_time=end,
+                chunk_start_offset=chunk_offset,
+                chunk_length=chunk_length,
+                message_index_offsets=offsets,
+                message_index_length=position - chunk_offset - chunk_length,
+                compression=compression,
+                compressed_size=len(compressed),
+                uncompressed_size=len(data),
+            )
+        )

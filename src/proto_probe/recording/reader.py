@@ -141,8 +141,9 @@ def _linear(path: Path, f: IO[bytes]) -> Iterator[tuple[Channel, Message]]:
     except Exception as exc:  # cut off or damaged: keep what was read, never a traceback
         if not started:
             raise UsageError(f"cannot read {path}: not a readable MCAP recording ({exc})") from None
-        log.warning("warning: %s is truncated (recording killed?): read %d messages up to the last whole "
-                    "chunk", path, count)
+        log.warning(
+            "warning: %s is truncated (recording killed?): read %d messages up to the last whole chunk", path, count
+        )
 
 
 class _Rebuild:

@@ -73,31 +73,62 @@ RAW_CHUNKS: Final = "chunks"  #: ... a chunk of bytes as received (proxy), not a
 
 #: DecodeError subclasses by their ``kind``, to rebuild the exact error on reading
 ERROR_KINDS: Final[Mapping[str, type[DecodeError]]] = {
-    cls.kind: cls for cls in (DecodeError, GarbageSkipped, LengthExceeded, CrcMismatch, Truncated,
-                              PayloadError, PayloadNotUtf8, PayloadNotJson)}
+    cls.kind: cls
+    for cls in (
+        DecodeError,
+        GarbageSkipped,
+        LengthExceeded,
+        CrcMismatch,
+        Truncated,
+        PayloadError,
+        PayloadNotUtf8,
+        PayloadNotJson,
+    )
+}
 
 ERROR_SCHEMA: Final = {
-    "$schema": "https://json-schema.org/draft/2020-12/schema", "title": "proto-probe decode error",
+    "$schema": "https://json-schema.org/draft/2020-12/schema",
+    "title": "proto-probe decode error",
     "type": "object",
-    "properties": {"seq": {"type": "integer"}, "conn": {"type": "integer"}, "dir": {"enum": ["c2s", "s2c"]},
-                   "kind": {"enum": sorted(ERROR_KINDS)}, "error": {"type": "string"},
-                   "offset": {"type": "integer"}, "expected": {"type": "string"}, "actual": {"type": "string"},
-                   "command": {"type": ["string", "null"]}, "raw": {"type": "string"}},
-    "required": ["seq", "conn", "dir", "kind", "error", "offset", "expected", "actual", "raw"]}
+    "properties": {
+        "seq": {"type": "integer"},
+        "conn": {"type": "integer"},
+        "dir": {"enum": ["c2s", "s2c"]},
+        "kind": {"enum": sorted(ERROR_KINDS)},
+        "error": {"type": "string"},
+        "offset": {"type": "integer"},
+        "expected": {"type": "string"},
+        "actual": {"type": "string"},
+        "command": {"type": ["string", "null"]},
+        "raw": {"type": "string"},
+    },
+    "required": ["seq", "conn", "dir", "kind", "error", "offset", "expected", "actual", "raw"],
+}
 EVENT_SCHEMA: Final = {
-    "$schema": "https://json-schema.org/draft/2020-12/schema", "title": "proto-probe connection event",
+    "$schema": "https://json-schema.org/draft/2020-12/schema",
+    "title": "proto-probe connection event",
     "type": "object",
-    "properties": {"seq": {"type": "integer"}, "conn": {"type": "integer"},
-                   "dir": {"enum": ["c2s", "s2c", None]},
-                   "event": {"enum": ["open", "close", "half_close", "refused", "gap"]},
-                   "detail": {"type": "string"}, "missing": {"type": "integer"}},
-    "required": ["seq", "conn", "dir", "event", "detail", "missing"]}
+    "properties": {
+        "seq": {"type": "integer"},
+        "conn": {"type": "integer"},
+        "dir": {"enum": ["c2s", "s2c", None]},
+        "event": {"enum": ["open", "close", "half_close", "refused", "gap"]},
+        "detail": {"type": "string"},
+        "missing": {"type": "integer"},
+    },
+    "required": ["seq", "conn", "dir", "event", "detail", "missing"],
+}
 DELIBERATE_SCHEMA: Final = {
-    "$schema": "https://json-schema.org/draft/2020-12/schema", "title": "proto-probe deliberately broken frames",
+    "$schema": "https://json-schema.org/draft/2020-12/schema",
+    "title": "proto-probe deliberately broken frames",
     "type": "object",
-    "properties": {"case": {"type": "string"}, "command": {"type": ["string", "null"]},
-                   "frames": {"type": "array", "items": {"type": "integer"}}},
-    "required": ["case", "command", "frames"]}
+    "properties": {
+        "case": {"type": "string"},
+        "command": {"type": ["string", "null"]},
+        "frames": {"type": "array", "items": {"type": "integer"}},
+    },
+    "required": ["case", "command", "frames"],
+}
 
 
 def to_ns(t: float) -> int:
@@ -129,9 +160,18 @@ def _json(value: Any) -> bytes:
 class McapWriter:
     """Records in, an MCAP file out; ``.add(record)``, ``.close()``, or use it as a context manager."""
 
-    def __init__(self, path: str | Path, profile: Profile, metadata: Mapping[str, str] | None = None, *,
-                 flush_interval: float = 0.5, chunk_size: int = 1 << 20, compression: str = "zstd",
-                 stream: IO[bytes] | None = None, raw_chunks: bool = False) -> None:
+    def __init__(
+        self,
+        path: str | Path,
+        profile: Profile,
+        metadata: Mapping[str, str] | None = None,
+        *,
+        flush_interval: float = 0.5,
+        chunk_size: int = 1 << 20,
+        compression: str = "zstd",
+        stream: IO[bytes] | None = None,
+        raw_chunks: bool = False,
+    ) -> None:
         self.path = Path(path)
         self.profile = profile
         self.flush_interval = flush_interval
@@ -139,20 +179,28 @@ class McapWriter:
         if stream is None:
             stream = open_recording(self.path)
         self._file = stream
-        self._writer = McapFile(self._file, library=f"proto-probe {__version__}", chunk_size=chunk_size,
-                                compression=compression)
+        self._writer = McapFile(
+            self._file, library=f"proto-probe {__version__}", chunk_size=chunk_size, compression=compression
+        )
         self.started = time.time()
-        self.metadata = {"tool": "proto-probe", "version": __version__, "profile": profile.name,
-                         "start_time": datetime.fromtimestamp(self.started, UTC).isoformat(),
-                         "start_time_ns": str(time.time_ns()), **(metadata or {})}
+        self.metadata = {
+            "tool": "proto-probe",
+            "version": __version__,
+            "profile": profile.name,
+            "start_time": datetime.fromtimestamp(self.started, UTC).isoformat(),
+            "start_time_ns": str(time.time_ns()),
+            **(metadata or {}),
+        }
         if raw_chunks:
             self.metadata[RAW_LAYOUT] = RAW_CHUNKS
         self._writer.add_metadata(METADATA_NAME, dict(self.metadata))
         w = self._writer
-        self._errors = w.register_channel(ERRORS_TOPIC, "json", w.register_schema(
-            "proto-probe.DecodeError", "jsonschema", _json(ERROR_SCHEMA)))
-        self._events = w.register_channel(CONNECTIONS_TOPIC, "json", w.register_schema(
-            "proto-probe.ConnEvent", "jsonschema", _json(EVENT_SCHEMA)))
+        self._errors = w.register_channel(
+            ERRORS_TOPIC, "json", w.register_schema("proto-probe.DecodeError", "jsonschema", _json(ERROR_SCHEMA))
+        )
+        self._events = w.register_channel(
+            CONNECTIONS_TOPIC, "json", w.register_schema("proto-probe.ConnEvent", "jsonschema", _json(EVENT_SCHEMA))
+        )
         self._deliberate = 0  #: its channel, registered with the first mark
         self._schemas: dict[int, int] = {}
         self._frames: dict[tuple[Direction, int], int] = {}
@@ -184,17 +232,43 @@ class McapWriter:
             if channels[1]:
                 add(channels[1], ns, _wire(item), seq)
         elif isinstance(item, ConnEvent):
-            add(self._events, ns, _json({
-                "seq": record.seq, "conn": record.conn, "dir": None if record.dir is None else str(record.dir),
-                "event": item.kind, "detail": item.detail, "missing": item.missing}), seq)
+            add(
+                self._events,
+                ns,
+                _json(
+                    {
+                        "seq": record.seq,
+                        "conn": record.conn,
+                        "dir": None if record.dir is None else str(record.dir),
+                        "event": item.kind,
+                        "detail": item.detail,
+                        "missing": item.missing,
+                    }
+                ),
+                seq,
+            )
         else:
             assert record.dir is not None and isinstance(item, DecodeError), "an error belongs to a direction"
             command = item.command if isinstance(item, PayloadError) else None
-            add(self._errors, ns, _json({
-                "seq": record.seq, "conn": record.conn, "dir": str(record.dir), "kind": item.kind,
-                "error": item.message, "offset": item.offset, "expected": item.expected,
-                "actual": item.actual, "command": None if command is None else hexword(command),
-                "raw": item.raw.hex()}), seq)
+            add(
+                self._errors,
+                ns,
+                _json(
+                    {
+                        "seq": record.seq,
+                        "conn": record.conn,
+                        "dir": str(record.dir),
+                        "kind": item.kind,
+                        "error": item.message,
+                        "offset": item.offset,
+                        "expected": item.expected,
+                        "actual": item.actual,
+                        "command": None if command is None else hexword(command),
+                        "raw": item.raw.hex(),
+                    }
+                ),
+                seq,
+            )
             if not self.raw_chunks:
                 add(self._raw_channel(record.conn, record.dir), ns, item.raw, seq)
         self.count += 1
@@ -206,13 +280,17 @@ class McapWriter:
         """Mark records certify broke on purpose (after them: ``t`` no earlier than theirs)."""
         if not self._deliberate:
             w = self._writer
-            self._deliberate = w.register_channel(DELIBERATE_TOPIC, "json", w.register_schema(
-                "proto-probe.Deliberate", "jsonschema", _json(DELIBERATE_SCHEMA)))
+            self._deliberate = w.register_channel(
+                DELIBERATE_TOPIC,
+                "json",
+                w.register_schema("proto-probe.Deliberate", "jsonschema", _json(DELIBERATE_SCHEMA)),
+            )
         self._writer.add_message(self._deliberate, to_ns(t), _json(mark.to_json()), 0)
         self._dirty = True
 
-    def add_frames(self, t: float, direction: Direction, data: bytes | memoryview, pos: int, seq: int,
-                   max_payload: int) -> tuple[int, int, int, int]:
+    def add_frames(
+        self, t: float, direction: Direction, data: bytes | memoryview, pos: int, seq: int, max_payload: int
+    ) -> tuple[int, int, int, int]:
         """Whole valid frames of one direction's ``data`` from ``pos`` (``raw_chunks`` recordings only: their
         bytes are recorded with `add_raw`), recorded as `add` records them, numbered from ``seq`` (the
         native fast path: only when it is there).  Returns
@@ -223,8 +301,9 @@ class McapWriter:
         ns = to_ns(t)
         total = 0
         while True:
-            pos, count, status, command = self._writer.add_frames(data, pos, table, 0, max_payload, ns,
-                                                                  (seq + total) & 0xFFFFFFFF)
+            pos, count, status, command = self._writer.add_frames(
+                data, pos, table, 0, max_payload, ns, (seq + total) & 0xFFFFFFFF
+            )
             total += count
             if status != _CHANNEL:
                 break
@@ -303,7 +382,8 @@ class McapWriter:
                 schema = self._schemas.get(command, 0)
                 if not schema:
                     schema = self._schemas[command] = self._writer.register_schema(
-                        spec.name, "jsonschema", _json(spec.schema))
+                        spec.name, "jsonschema", _json(spec.schema)
+                    )
             meta = {"command": hexword(command), "name": "" if spec is None else spec.name, "dir": str(direction)}
             channel = self._frames[key] = self._writer.register_channel(f"/{direction}", "json", schema, meta)
         return channel
@@ -313,7 +393,8 @@ class McapWriter:
         channel = self._raw.get(key)
         if channel is None:
             channel = self._raw[key] = self._writer.register_channel(
-                f"{RAW_PREFIX}{direction}", RAW_ENCODING, 0, {"conn": str(conn), "dir": str(direction)})
+                f"{RAW_PREFIX}{direction}", RAW_ENCODING, 0, {"conn": str(conn), "dir": str(direction)}
+            )
         return channel
 
 

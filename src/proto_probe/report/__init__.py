@@ -123,8 +123,9 @@ def report_format(path: str | Path) -> str:
         return "md"
     if suffix in (".html", ".htm"):
         return "html"
-    raise UsageError(f"cannot write {path}: unknown report format {suffix or '(no extension)'!r}, "
-                     "expected .json, .md or .html")
+    raise UsageError(
+        f"cannot write {path}: unknown report format {suffix or '(no extension)'!r}, expected .json, .md or .html"
+    )
 
 
 def write_text(path: str | Path, text: str) -> None:

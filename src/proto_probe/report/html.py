@@ -42,7 +42,8 @@ def render_html(report: Report, rules: Iterable[RuleInfo] | None = None) -> str:
     counts = severity_counts(report.findings)
     verdict = report.verdict
     parts = [
-        "<!DOCTYPE html>", '<html lang="en"><head><meta charset="utf-8">',
+        "<!DOCTYPE html>",
+        '<html lang="en"><head><meta charset="utf-8">',
         f"<title>proto-probe {escape(report.command)}: {verdict}</title><style>{STYLE}</style></head><body>",
         f'<h1>proto-probe {escape(report.command)}: <span class="{verdict}">{verdict.upper()}</span>'
         f"{escape(judged_text(report))}</h1>",
@@ -57,25 +58,41 @@ def render_html(report: Report, rules: Iterable[RuleInfo] | None = None) -> str:
         parts.append("<p>No findings.</p>")
     for rule, findings in groups.items():
         severity = findings[0].severity
-        parts.append(f'<h3 id="{escape(rule)}">{escape(rule)} <span class="{severity}">{severity}</span>, '
-                     f"{plural(len(findings), 'finding')}</h3>")
+        parts.append(
+            f'<h3 id="{escape(rule)}">{escape(rule)} <span class="{severity}">{severity}</span>, '
+            f"{plural(len(findings), 'finding')}</h3>"
+        )
         meta = info.get(rule)
         if meta is not None:
             parts.append(f"<p>{escape(meta.description)}<br><small>Source: {escape(meta.section)}</small></p>")
-        parts.append("<table><tr><th>side</th><th>command</th><th>message</th><th>evidence</th></tr>"
-                     + _rows((_td(f.side), _td(f.command or "-"), _message(f), _td(evidence_text(f)))
-                             for f in findings)
-                     + "</table>")
+        parts.append(
+            "<table><tr><th>side</th><th>command</th><th>message</th><th>evidence</th></tr>"
+            + _rows((_td(f.side), _td(f.command or "-"), _message(f), _td(evidence_text(f))) for f in findings)
+            + "</table>"
+        )
     cov = report.coverage.to_json()
-    parts.append("<h2>Coverage</h2><h3>Commands</h3>"
-                 "<table><tr><th>command</th><th>sent</th><th>answered</th><th>seen</th></tr>"
-                 + _rows((_td(cmd), _td(c.get("sent", ""), True), _td(c.get("answered", ""), True),
-                          _td(c.get("seen", ""), True)) for cmd, c in cov["commands"].items())
-                 + "</table>")
-    parts.append("<h3>Rules</h3><table><tr><th>rule</th><th>severity</th><th>checked</th><th>failed</th>"
-                 "<th>not checked</th></tr>"
-                 + _rows((_td(rule), _td(info[rule].severity if rule in info else ""), _td(c.get("checked", 0), True),
-                          _td(c.get("failed", 0), True), _td(c.get("not_checked", 0), True))
-                         for rule, c in cov["rules"].items())
-                 + "</table></body></html>")
+    parts.append(
+        "<h2>Coverage</h2><h3>Commands</h3>"
+        "<table><tr><th>command</th><th>sent</th><th>answered</th><th>seen</th></tr>"
+        + _rows(
+            (_td(cmd), _td(c.get("sent", ""), True), _td(c.get("answered", ""), True), _td(c.get("seen", ""), True))
+            for cmd, c in cov["commands"].items()
+        )
+        + "</table>"
+    )
+    parts.append(
+        "<h3>Rules</h3><table><tr><th>rule</th><th>severity</th><th>checked</th><th>failed</th>"
+        "<th>not checked</th></tr>"
+        + _rows(
+            (
+                _td(rule),
+                _td(info[rule].severity if rule in info else ""),
+                _td(c.get("checked", 0), True),
+                _td(c.get("failed", 0), True),
+                _td(c.get("not_checked", 0), True),
+            )
+            for rule, c in cov["rules"].items()
+        )
+        + "</table></body></html>"
+    )
     return "\n".join(parts) + "\n"

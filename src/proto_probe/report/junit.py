@@ -29,9 +29,14 @@ def render_junit(report: Report, rules: Iterable[RuleInfo] | None = None) -> str
     suites = ET.Element("testsuites", name=name)
     suite = ET.SubElement(suites, "testsuite", name=name)
     props = ET.SubElement(suite, "properties")
-    for key, value in (("target", report.target), ("profile", report.profile), ("verdict", report.verdict),
-                       ("strict", str(report.strict).lower()), ("judge", report.judge),
-                       *((f"sides.{side}", verdict) for side, verdict in report.sides.items())):
+    for key, value in (
+        ("target", report.target),
+        ("profile", report.profile),
+        ("verdict", report.verdict),
+        ("strict", str(report.strict).lower()),
+        ("judge", report.judge),
+        *((f"sides.{side}", verdict) for side, verdict in report.sides.items()),
+    ):
         ET.SubElement(props, "property", name=key, value=value)
     failures = skipped = 0
     for rule in ids:
@@ -45,18 +50,27 @@ def render_junit(report: Report, rules: Iterable[RuleInfo] | None = None) -> str
             ET.SubElement(case_props, "property", name="side", value="+".join(sides))
         for f in findings:
             failure = ET.SubElement(case, "failure", type=f.severity, message=f"{f.command or '-'}: {f.message}")
-            failure.text = (f"{f.severity} {f.side} {f.command or '-'}: {f.message}\nevidence: {evidence_text(f)}"
-                            + "".join(f"\n  {d}" for d in f.details))
+            failure.text = (
+                f"{f.severity} {f.side} {f.command or '-'}: {f.message}\nevidence: {evidence_text(f)}"
+                + "".join(f"\n  {d}" for d in f.details)
+            )
         failures += len(findings)
         if not findings and not counts.get("checked", 0):
             skipped += 1
             undecided = counts.get("not_checked", 0)
-            ET.SubElement(case, "skipped", message=f"not checked: {undecided} case(s) could not be decided"
-                          if undecided else "not exercised by the session")
+            ET.SubElement(
+                case,
+                "skipped",
+                message=f"not checked: {undecided} case(s) could not be decided"
+                if undecided
+                else "not exercised by the session",
+            )
         out = ET.SubElement(case, "system-out")
-        out.text = (f"checked {counts.get('checked', 0)}, failed {counts.get('failed', 0)}, "
-                    f"not checked {counts.get('not_checked', 0)}"
-                    + (f"\n{meta.severity}: {meta.section}\n{meta.description}" if meta is not None else ""))
+        out.text = (
+            f"checked {counts.get('checked', 0)}, failed {counts.get('failed', 0)}, "
+            f"not checked {counts.get('not_checked', 0)}"
+            + (f"\n{meta.severity}: {meta.section}\n{meta.description}" if meta is not None else "")
+        )
     for element in (suites, suite):
         element.set("tests", str(len(ids)))
         element.set("failures", str(failures))

@@ -22,8 +22,9 @@ from . import (
 PER_RULE = 20
 
 
-def render_terminal(report: Report, rules: Iterable[RuleInfo] | None = None, *, per_rule: int = PER_RULE,
-                    records: int | None = None) -> str:
+def render_terminal(
+    report: Report, rules: Iterable[RuleInfo] | None = None, *, per_rule: int = PER_RULE, records: int | None = None
+) -> str:
     info = rule_index(rules)
     lines: list[str] = []
     for rule, findings in by_rule(report).items():
@@ -33,8 +34,9 @@ def render_terminal(report: Report, rules: Iterable[RuleInfo] | None = None, *, 
         lines.append(f"{head}: {section}" if section else head)
         for f in findings[:per_rule]:
             hint = details_hint(f)
-            lines.append(f"  {f.command or '-':6}  {f.side:10}  {f.message}{' ' + hint if hint else ''}  "
-                         f"[{evidence_text(f)}]")
+            lines.append(
+                f"  {f.command or '-':6}  {f.side:10}  {f.message}{' ' + hint if hint else ''}  [{evidence_text(f)}]"
+            )
         if len(findings) > per_rule:
             lines.append(f"  ... and {len(findings) - per_rule} more (see --report)")
     rules_cov = report.coverage.rules
@@ -42,11 +44,15 @@ def render_terminal(report: Report, rules: Iterable[RuleInfo] | None = None, *, 
     undecided = sum(c.get("not_checked", 0) for c in rules_cov.values())
     seen = sum(c.get("sent", 0) + c.get("seen", 0) for c in report.coverage.commands.values())
     what = f"{records:,} records, " if records is not None else ""
-    lines.append(f"coverage: {what}{seen:,} frames of {len(report.coverage.commands)} command words; "
-                 f"{checked} of {len(rules_cov)} rules checked, {undecided:,} cases not checked")
+    lines.append(
+        f"coverage: {what}{seen:,} frames of {len(report.coverage.commands)} command words; "
+        f"{checked} of {len(rules_cov)} rules checked, {undecided:,} cases not checked"
+    )
     counts = severity_counts(report.findings)
     strict = " (strict)" if report.strict else ""
-    lines.append(f"verdict: {report.verdict.upper()}{strict}{judged_text(report)}: {plural(counts['error'], 'error')}, "
-                 f"{plural(counts['warning'], 'warning')} ({report.target}, profile {report.profile}); "
-                 f"{sides_text(report)}")
+    lines.append(
+        f"verdict: {report.verdict.upper()}{strict}{judged_text(report)}: {plural(counts['error'], 'error')}, "
+        f"{plural(counts['warning'], 'warning')} ({report.target}, profile {report.profile}); "
+        f"{sides_text(report)}"
+    )
     return "\n".join(lines) + "\n"

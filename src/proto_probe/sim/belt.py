@@ -54,8 +54,9 @@ class Belt:
         circles, offset = divmod(count - self.minimum, width)
         return EncoderReading(self.minimum + offset, circles)
 
-    def retuned(self, now: float, *, speed: float, resolution: float, direction: int,
-                minimum: float, maximum: float) -> Belt:
+    def retuned(
+        self, now: float, *, speed: float, resolution: float, direction: int, minimum: float, maximum: float
+    ) -> Belt:
         """The same belt from ``now`` on with new parameters; the count continues where it is."""
         lo = _clamp_limit(minimum, -(2**31))
         hi = _clamp_limit(maximum, 2**31 - 1)

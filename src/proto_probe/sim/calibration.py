@@ -105,9 +105,11 @@ def to_frame(frame: Sequence[float], point: Vec) -> Vec:
     m = rotation(frame[3], frame[4], frame[5])
     d = _sub(point, (frame[0], frame[1], frame[2]))
     # R transposed times d
-    return (m[0][0] * d[0] + m[1][0] * d[1] + m[2][0] * d[2],
-            m[0][1] * d[0] + m[1][1] * d[1] + m[2][1] * d[2],
-            m[0][2] * d[0] + m[1][2] * d[1] + m[2][2] * d[2])
+    return (
+        m[0][0] * d[0] + m[1][0] * d[1] + m[2][0] * d[2],
+        m[0][1] * d[0] + m[1][1] * d[1] + m[2][1] * d[2],
+        m[0][2] * d[0] + m[1][2] * d[1] + m[2][2] * d[2],
+    )
 
 
 def from_frame(frame: Sequence[float], point: Vec) -> Vec:

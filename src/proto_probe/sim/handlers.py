@@ -29,6 +29,7 @@ def handles(name: str) -> Callable[[Handler], Handler]:
     def register(fn: Handler) -> Handler:
         HANDLERS[name] = fn
         return fn
+
     return register
 
 
@@ -51,6 +52,7 @@ def _carried(req: Json) -> Json:
 
 # -- conveyor and identification parameters (0x4801-0x4808) ---------------------------------
 
+
 @handles("TRACK_CONVEYOR_CONVEYORPARAM_SET")
 def _conveyor_set(ctl: Controller, req: Json, now: float) -> list[Json]:
     conv = ctl.conv(req, now)
@@ -64,8 +66,9 @@ def _conveyor_inquire(ctl: Controller, req: Json, now: float) -> list[Json]:
     conv = ctl.conv(req, now)
     stored = copy.deepcopy(conv.params.conveyor)
     stored["conveyor"]["encoderValue"] = float(conv.belt.reading(now).value)
-    return [{"compensation": stored["compensation"], "conveyor": stored["conveyor"], **_ids(req),
-             "track": stored["track"]}]
+    return [
+        {"compensation": stored["compensation"], "conveyor": stored["conveyor"], **_ids(req), "track": stored["track"]}
+    ]
 
 
 @handles("TRACK_CONVEYOR_POSCHECKPARAM_SET")
@@ -85,16 +88,26 @@ def _poscheck_inquire(ctl: Controller, req: Json, now: float) -> list[Json]:
 def _realtime(ctl: Controller, req: Json, now: float) -> list[Json]:
     conv = ctl.conv(req, now)
     speed = float(conv.params.conveyor["conveyor"]["speed"])
-    return [{"conveyor": {"encoderValue": float(conv.belt.reading(now).value), "speed": speed},
-             "conveyorID": int(req["conveyorID"]), "robot": int(req["robot"])}]
+    return [
+        {
+            "conveyor": {"encoderValue": float(conv.belt.reading(now).value), "speed": speed},
+            "conveyorID": int(req["conveyorID"]),
+            "robot": int(req["robot"]),
+        }
+    ]
 
 
 # -- user frame calibration (0x480E-0x4815) -------------------------------------------------
 
+
 def _user_frame_reply(ctl: Controller, req: Json, conv: Conveyor) -> Json:
     frame = list(conv.params.user_frame)
-    return {**_ids(req), "userCoord": int(conv.params.conveyor["conveyor"]["userCoord"]),
-            "userFrame": frame, "userFrameDeg": _deg(ctl, frame)}
+    return {
+        **_ids(req),
+        "userCoord": int(conv.params.conveyor["conveyor"]["userCoord"]),
+        "userFrame": frame,
+        "userFrameDeg": _deg(ctl, frame),
+    }
 
 
 @handles("TRACK_CONVEYOR_USERCOORD_INQUIRE")
@@ -153,6 +166,7 @@ def _points_cancel(ctl: Controller, req: Json, now: float) -> list[Json]:
 
 
 # -- sensor position calibration (0x4816-0x4823) --------------------------------------------
+
 
 def _sensor_reply(ctl: Controller, req: Json, conv: Conveyor) -> Json:
     pos = dict(conv.params.sensor_pos)
@@ -248,6 +262,7 @@ def _sensor_set(ctl: Controller, req: Json, now: float) -> list[Json]:
 
 # -- tracking range (0x4830-0x4837) ---------------------------------------------------------
 
+
 @handles("TRACK_CONVEYOR_POSITION_SET")
 def _position_set(ctl: Controller, req: Json, now: float) -> list[Json]:
     conv = ctl.conv(req, now)
@@ -261,9 +276,13 @@ def _position_set(ctl: Controller, req: Json, now: float) -> list[Json]:
 @handles("TRACK_CONVEYOR_POSITION_INQUIRE")
 def _position_inquire(ctl: Controller, req: Json, now: float) -> list[Json]:
     p = ctl.conv(req, now).params
-    return [{"conveyorID": int(req["conveyorID"]),
-             "position": {"posToMove": [list(pose) for pose in p.pos_to_move], **p.position},
-             "robot": int(req["robot"])}]
+    return [
+        {
+            "conveyorID": int(req["conveyorID"]),
+            "position": {"posToMove": [list(pose) for pose in p.pos_to_move], **p.position},
+            "robot": int(req["robot"]),
+        }
+    ]
 
 
 @handles("TRACK_CONVEYOR_POSITION_CALIBRATION")
@@ -282,6 +301,7 @@ def _position_move(ctl: Controller, req: Json, now: float) -> list[Json]:
 
 
 # -- parameter management (0x4835, 0x4836) --------------------------------------------------
+
 
 @handles("TRACK_CONVEYOR_PARAM_COPY")
 def _copy(ctl: Controller, req: Json, now: float) -> list[Json]:
@@ -304,6 +324,7 @@ def _clear(ctl: Controller, req: Json, now: float) -> list[Json]:
 
 # -- wait point (0x483A-0x483F) -------------------------------------------------------------
 
+
 @handles("TRACK_CONVEYOR_WAITPOINT_SET")
 def _wait_set(ctl: Controller, req: Json, now: float) -> list[Json]:
     p = ctl.conv(req, now).params
@@ -319,8 +340,16 @@ def _wait_set(ctl: Controller, req: Json, now: float) -> list[Json]:
 @handles("TRACK_CONVEYOR_WAITPOINT_INQUIRE")
 def _wait_inquire(ctl: Controller, req: Json, now: float) -> list[Json]:
     p = ctl.conv(req, now).params
-    return [{"conveyorID": int(req["conveyorID"]), "delayDetectTime": p.wait_delay, "isWait": p.wait_is_wait,
-             "pos": [*p.wait_pos, None], "posDeg": [*_deg(ctl, p.wait_pos), 0.0], "robot": int(req["robot"])}]
+    return [
+        {
+            "conveyorID": int(req["conveyorID"]),
+            "delayDetectTime": p.wait_delay,
+            "isWait": p.wait_is_wait,
+            "pos": [*p.wait_pos, None],
+            "posDeg": [*_deg(ctl, p.wait_pos), 0.0],
+            "robot": int(req["robot"]),
+        }
+    ]
 
 
 @handles("TRACK_CONVEYOR_WAITPOINT_CALIBRATE")
@@ -337,6 +366,7 @@ def _wait_move(ctl: Controller, req: Json, now: float) -> list[Json]:
 
 
 # -- heartbeat ------------------------------------------------------------------------------
+
 
 @handles("HEARTBEAT")
 def _heartbeat(ctl: Controller, req: Json, now: float) -> list[Json]:

@@ -56,8 +56,16 @@ def _default_poses() -> tuple[Pose, ...]:
     for i in range(8):
         phi = math.radians(20.0 + 45.0 * i)
         u, v = radius * math.cos(phi), radius * math.sin(phi)
-        out.append((round(centre[0] + u, 3), round(centre[1] + v * math.cos(tilt), 3),
-                    round(centre[2] + v * math.sin(tilt), 3), math.pi, 0.0, round(math.radians(5.0 * i), 9)))
+        out.append(
+            (
+                round(centre[0] + u, 3),
+                round(centre[1] + v * math.cos(tilt), 3),
+                round(centre[2] + v * math.sin(tilt), 3),
+                math.pi,
+                0.0,
+                round(math.radians(5.0 * i), 9),
+            )
+        )
     return tuple(out)
 
 
@@ -71,8 +79,9 @@ def parse_scenario(data: Any, *, source: str = "scenario") -> JogScript:
     if isinstance(data, dict):
         unknown = set(data) - {"poses", "repeat"}
         if unknown:
-            raise ValueError(f"{source}: unknown key(s) {', '.join(sorted(map(str, unknown)))}; "
-                             "expected poses and repeat")
+            raise ValueError(
+                f"{source}: unknown key(s) {', '.join(sorted(map(str, unknown)))}; expected poses and repeat"
+            )
         repeat = data.get("repeat", False)
         if not isinstance(repeat, bool):
             raise ValueError(f"{source}: repeat must be true or false, got {repeat!r}")
@@ -81,8 +90,7 @@ def parse_scenario(data: Any, *, source: str = "scenario") -> JogScript:
         raise ValueError(f"{source}: expected a non-empty list of poses [x, y, z, a, b, c]")
     poses = []
     for i, entry in enumerate(data, 1):
-        if not isinstance(entry, list) or any(isinstance(v, bool) or not isinstance(v, int | float)
-                                              for v in entry):
+        if not isinstance(entry, list) or any(isinstance(v, bool) or not isinstance(v, int | float) for v in entry):
             raise ValueError(f"{source}: pose {i} must be a list of 6 numbers, got {entry!r}")
         try:
             poses.append(pose_of(entry))
@@ -102,8 +110,9 @@ def load_scenario(path: str | Path) -> JogScript:
         data = json.loads(text) if p.suffix.lower() == ".json" else yaml.safe_load(text)
     except (ValueError, yaml.YAMLError) as exc:
         detail = " ".join(str(exc).split())
-        raise UsageError(f"poses file {p} is not valid {'JSON' if p.suffix.lower() == '.json' else 'YAML'}: "
-                         f"{detail}") from None
+        raise UsageError(
+            f"poses file {p} is not valid {'JSON' if p.suffix.lower() == '.json' else 'YAML'}: {detail}"
+        ) from None
     try:
         return parse_scenario(data, source=f"poses file {p}")
     except ValueError as exc:

@@ -121,7 +121,7 @@ class _Outbox:
                 await asyncio.sleep(wait)
             if self.split:
                 for i in range(len(data)):
-                    self.writer.write(data[i:i + 1])
+                    self.writer.write(data[i : i + 1])
                     await self.writer.drain()
                     await asyncio.sleep(SPLIT_GAP if i % SPLIT_BURST == 0 else 0)
             else:
@@ -135,8 +135,14 @@ class _Outbox:
 class SimServer:
     """The simulated controller's TCP server (asyncio); state shared by all connections."""
 
-    def __init__(self, controller: Controller, *, idle_timeout: float = 6.0, reply_delay: float = 3.0,
-                 clock: Callable[[], float] = time.time) -> None:
+    def __init__(
+        self,
+        controller: Controller,
+        *,
+        idle_timeout: float = 6.0,
+        reply_delay: float = 3.0,
+        clock: Callable[[], float] = time.time,
+    ) -> None:
         self.controller = controller
         self.faults: FaultSet = controller.faults
         self.idle_timeout = idle_timeout
@@ -168,10 +174,17 @@ class SimServer:
         try:
             self._server = await loop.create_server(protocol, host, port, reuse_address=True)
         except (OSError, OverflowError) as exc:
-            raise UsageError(f"cannot listen on {host}:{port}: {exc.strerror or exc}"
-                             if isinstance(exc, OSError) else f"cannot listen on {host}:{port}: {exc}") from None
-        log.info("listening on %s:%d, faults: %s, variations: %s", *self.address,
-                 ", ".join(self.faults.names) or "none", ", ".join(self.controller.variation.names) or "none")
+            raise UsageError(
+                f"cannot listen on {host}:{port}: {exc.strerror or exc}"
+                if isinstance(exc, OSError)
+                else f"cannot listen on {host}:{port}: {exc}"
+            ) from None
+        log.info(
+            "listening on %s:%d, faults: %s, variations: %s",
+            *self.address,
+            ", ".join(self.faults.names) or "none",
+            ", ".join(self.controller.variation.names) or "none",
+        )
         return self.address
 
     async def close(self) -> None:
@@ -234,9 +247,13 @@ class SimServer:
 class _Protocol(asyncio.StreamReaderProtocol):
     """The streams protocol, keeping the server's list of open transports."""
 
-    def __init__(self, server: SimServer, reader: asyncio.StreamReader,
-                 handler: Callable[[asyncio.StreamReader, asyncio.StreamWriter], Awaitable[None]],
-                 loop: asyncio.AbstractEventLoop) -> None:
+    def __init__(
+        self,
+        server: SimServer,
+        reader: asyncio.StreamReader,
+        handler: Callable[[asyncio.StreamReader, asyncio.StreamWriter], Awaitable[None]],
+        loop: asyncio.AbstractEventLoop,
+    ) -> None:
         super().__init__(reader, handler, loop=loop)
         self._sim = server
         self._tracked: asyncio.Transport | None = None
@@ -256,16 +273,21 @@ class _Protocol(asyncio.StreamReaderProtocol):
 
 
 class _Connection:
-    def __init__(self, server: SimServer, conn: int, reader: asyncio.StreamReader,
-                 writer: asyncio.StreamWriter) -> None:
+    def __init__(
+        self, server: SimServer, conn: int, reader: asyncio.StreamReader, writer: asyncio.StreamWriter
+    ) -> None:
         self.server = server
         self.conn = conn
         self.reader = reader
         self.writer = writer
         self.faults = server.faults
         self.decoder = ResyncDecoder(server.controller.profile.max_payload, check_payload=True)
-        self.outbox = _Outbox(writer, "split-replies" in self.faults, "coalesce-replies" in self.faults,
-                              server.controller.variation.latency)
+        self.outbox = _Outbox(
+            writer,
+            "split-replies" in self.faults,
+            "coalesce-replies" in self.faults,
+            server.controller.variation.latency,
+        )
         self.pump: asyncio.Task[None] | None = None
         peer = writer.get_extra_info("peername")
         self.peer = f"{peer[0]}:{peer[1]}" if isinstance(peer, tuple) else str(peer)
@@ -362,8 +384,13 @@ class _Connection:
             self.outbox.put_later(self.server.reply_delay, data)
         else:
             self.outbox.put(data)
-        log.debug("conn %d: send %s %s%s", self.conn, hexword(reply.command), _shown(body),
-                  f" ({', '.join(notes)})" if notes else "")
+        log.debug(
+            "conn %d: send %s %s%s",
+            self.conn,
+            hexword(reply.command),
+            _shown(body),
+            f" ({', '.join(notes)})" if notes else "",
+        )
 
 
 @dataclass(frozen=True, slots=True)
@@ -428,8 +455,12 @@ class _SimThread(threading.Thread):
             raise RuntimeError("the sim thread did not stop in time")
 
 
-def make_controller(faults: Sequence[str] | FaultSet = (), poses: Sequence[Sequence[float]] | JogScript | None = None,
-                    profile: str = DEFAULT_PROFILE, variation: Variation | None = None) -> Controller:
+def make_controller(
+    faults: Sequence[str] | FaultSet = (),
+    poses: Sequence[Sequence[float]] | JogScript | None = None,
+    profile: str = DEFAULT_PROFILE,
+    variation: Variation | None = None,
+) -> Controller:
     """A controller with these faults, this jog scenario and variation; UsageError on unknown names."""
     fault_set = faults if isinstance(faults, FaultSet) else FaultSet(faults)
     if poses is None:
@@ -445,10 +476,16 @@ def make_controller(faults: Sequence[str] | FaultSet = (), poses: Sequence[Seque
 
 
 @contextlib.contextmanager
-def running_sim(faults: Sequence[str] | FaultSet = (), host: str = "127.0.0.1", port: int = 0,
-                idle_timeout: float = 6.0, reply_delay: float = 3.0,
-                poses: Sequence[Sequence[float]] | JogScript | None = None,
-                profile: str = DEFAULT_PROFILE, variation: Variation | None = None) -> Iterator[RunningSim]:
+def running_sim(
+    faults: Sequence[str] | FaultSet = (),
+    host: str = "127.0.0.1",
+    port: int = 0,
+    idle_timeout: float = 6.0,
+    reply_delay: float = 3.0,
+    poses: Sequence[Sequence[float]] | JogScript | None = None,
+    profile: str = DEFAULT_PROFILE,
+    variation: Variation | None = None,
+) -> Iterator[RunningSim]:
     """Run a sim in a background thread for the duration of the ``with`` block.
 
     ``variation`` switches on legitimate readings of the spec other than the sim's own

@@ -101,9 +101,15 @@ class Outcome:
 class Controller:
     """One simulated controller: every robot 1-4 and conveyor 1-9, shared by all clients."""
 
-    def __init__(self, profile: Profile | None = None, *, jog: JogScript = DEFAULT_JOG,
-                 faults: FaultSet | None = None, variation: Variation | None = None,
-                 outside: Outside | None = None) -> None:
+    def __init__(
+        self,
+        profile: Profile | None = None,
+        *,
+        jog: JogScript = DEFAULT_JOG,
+        faults: FaultSet | None = None,
+        variation: Variation | None = None,
+        outside: Outside | None = None,
+    ) -> None:
         self.profile = profile if profile is not None else load_profile()
         self.jog = jog
         self.faults = faults if faults is not None else FaultSet()
@@ -171,8 +177,11 @@ class Controller:
             outside = self.outside(command, carried)
             if outside:
                 more = f" (+{len(outside) - 1} more)" if len(outside) > 1 else ""
-                return f"{spec.hex} outside the domain of valid input (variation ignore-outside-domain): " \
-                       f"{outside[0]}{more}", None
+                return (
+                    f"{spec.hex} outside the domain of valid input (variation ignore-outside-domain): "
+                    f"{outside[0]}{more}",
+                    None,
+                )
         return None, carried
 
     def receive(self, command: int, payload: Any, now: float) -> Outcome:
@@ -189,8 +198,9 @@ class Controller:
             return Outcome(note=f"{spec.hex} did nothing: {exc}")
         commands = spec.replies_for(payload)
         if len(commands) != len(payloads):  # a bug of the sim, not of the client
-            raise AssertionError(f"{spec.hex}: handler made {len(payloads)} replies, "
-                                 f"the catalog documents {len(commands)}")
+            raise AssertionError(
+                f"{spec.hex}: handler made {len(payloads)} replies, the catalog documents {len(commands)}"
+            )
         replies = [Reply(c, p) for c, p in zip(commands, payloads, strict=True)]
         return Outcome(tuple(self.faults.alter(command, replies)))
 

@@ -20,8 +20,15 @@ def default_conveyor_param() -> Json:
     """0x4801's fields at power-on and after 0x4836: the shapes of the spec's examples."""
     return {
         "compensation": {"encoderVal": 0.0, "time": 0.0},
-        "conveyor": {"encoderDirection": 1, "encoderResolution": 1.0, "maxEncoderVal": 2147483647.0,
-                     "minEncoderVal": -2147483648.0, "posRecordMode": 0, "speed": 0.0, "userCoord": 1},
+        "conveyor": {
+            "encoderDirection": 1,
+            "encoderResolution": 1.0,
+            "maxEncoderVal": 2147483647.0,
+            "minEncoderVal": -2147483648.0,
+            "posRecordMode": 0,
+            "speed": 0.0,
+            "userCoord": 1,
+        },
         "track": {"height": 0, "track_on_run_mode_with_target_overrun": 0},
     }
 
@@ -29,15 +36,28 @@ def default_conveyor_param() -> Json:
 def default_poscheck_param() -> Json:
     """0x4804's fields at power-on and after 0x4836: vision identification over Ethernet."""
     return {
-        "detectSrc": {"type": 0, "globalVar": "", "DI_capturePos": 0, "visionID": 1,
-                      "vision_io_filter_type": 0, "vision_latch_encoder_value_type": 0},
+        "detectSrc": {
+            "type": 0,
+            "globalVar": "",
+            "DI_capturePos": 0,
+            "visionID": 1,
+            "vision_io_filter_type": 0,
+            "vision_latch_encoder_value_type": 0,
+        },
         "identification": {"communication": 0, "sensorTrg": 0, "type": 0},
     }
 
 
 #: 0x4830's position fields, in limit-type order 1..7 (0x4833 type = index + 1)
-POSITION_FIELDS = ("trackStartXPoint", "trackRangeXMax", "trackRangeYMin", "trackRangeYMax",
-                   "trackRangeZMin", "trackRangeZMax", "receLatestPos")
+POSITION_FIELDS = (
+    "trackStartXPoint",
+    "trackRangeXMax",
+    "trackRangeYMin",
+    "trackRangeYMax",
+    "trackRangeZMin",
+    "trackRangeZMax",
+    "receLatestPos",
+)
 #: which coordinate of the pose a limit type is taught from: x for 1, 2, 7; y for 3, 4; z for 5, 6
 LIMIT_AXIS = (0, 0, 1, 1, 2, 2, 0)
 SENSOR_KEYS = ("X", "Y", "Z", "A", "B", "C")
@@ -72,11 +92,18 @@ class SensorRecord:
     calib_count: int = 0
 
     def payload(self) -> Json:
-        return {"sensorCalibration": {
-            "IO_encodorCircles": self.io_circles, "IO_encodorValue": float(self.io_value),
-            "IO_time": self.io_time, "calib_X": self.calib_x, "calib_Y": self.calib_y,
-            "calib_encodorCircles": self.calib_circles, "calib_encodorValue": float(self.calib_value),
-            "calib_time": self.calib_time}}
+        return {
+            "sensorCalibration": {
+                "IO_encodorCircles": self.io_circles,
+                "IO_encodorValue": float(self.io_value),
+                "IO_time": self.io_time,
+                "calib_X": self.calib_x,
+                "calib_Y": self.calib_y,
+                "calib_encodorCircles": self.calib_circles,
+                "calib_encodorValue": float(self.calib_value),
+                "calib_time": self.calib_time,
+            }
+        }
 
 
 def _zero_poses() -> list[Pose]:
@@ -122,5 +149,10 @@ def belt_for(params: Params, now: float, belt: Belt | None = None) -> Belt:
     """The belt that the conveyor parameters describe, continuing ``belt``'s count from ``now``."""
     c = params.conveyor["conveyor"]
     return (belt or Belt(0.0, now)).retuned(
-        now, speed=c["speed"], resolution=c["encoderResolution"], direction=c["encoderDirection"],
-        minimum=c["minEncoderVal"], maximum=c["maxEncoderVal"])
+        now,
+        speed=c["speed"],
+        resolution=c["encoderResolution"],
+        direction=c["encoderDirection"],
+        minimum=c["minEncoderVal"],
+        maximum=c["maxEncoderVal"],
+    )

@@ -106,16 +106,26 @@ class VariationSpec:
 VARIATIONS: tuple[VariationSpec, ...] = (
     VariationSpec("pretty", "pretty", "replies pretty-printed (indent 2) with a trailing newline"),
     VariationSpec("key-order", "key_order", "reply keys in reverse order, at every level"),
-    VariationSpec("float-ints", "float_ints", "integral numbers written as floats (1.0), robot/conveyorID and "
-                  "enums too"),
+    VariationSpec(
+        "float-ints", "float_ints", "integral numbers written as floats (1.0), robot/conveyorID and enums too"
+    ),
     VariationSpec("extra-field", "extra_field", "an undocumented top-level field in every reply"),
     VariationSpec("latency", "latency", "every reply sent S seconds late, in order", None, "0.3"),
-    VariationSpec("ignore-outside-domain", "ignore_outside_domain",
-                  "requests with values outside the domain of valid input ignored (no reply, no state change)"),
-    VariationSpec("partial-sets", "partial_sets", "a set carrying only some documented fields: store them "
-                  "(default) or reject the set as a whole", ("store", "reject"), "reject"),
-    VariationSpec("degrees", "degrees", "degree twins by math.degrees (default) or x*180/pi",
-                  ("math", "ratio"), "ratio"),
+    VariationSpec(
+        "ignore-outside-domain",
+        "ignore_outside_domain",
+        "requests with values outside the domain of valid input ignored (no reply, no state change)",
+    ),
+    VariationSpec(
+        "partial-sets",
+        "partial_sets",
+        "a set carrying only some documented fields: store them (default) or reject the set as a whole",
+        ("store", "reject"),
+        "reject",
+    ),
+    VariationSpec(
+        "degrees", "degrees", "degree twins by math.degrees (default) or x*180/pi", ("math", "ratio"), "ratio"
+    ),
 )
 
 BY_NAME: dict[str, VariationSpec] = {v.name: v for v in VARIATIONS}

@@ -27,8 +27,11 @@ def first_valid_frame(buf: bytes | bytearray, start: int = 1, max_payload: int =
         if pos + 6 <= len(buf):
             length = _LEN_CMD.unpack_from(buf, pos + 2)[0]
             end = pos + OVERHEAD + length
-            if length <= max_payload and end <= len(buf) and \
-                    zlib.crc32(buf[pos + 2:end - 4]) == _CRC.unpack_from(buf, end - 4)[0]:
+            if (
+                length <= max_payload
+                and end <= len(buf)
+                and zlib.crc32(buf[pos + 2 : end - 4]) == _CRC.unpack_from(buf, end - 4)[0]
+            ):
                 return pos
         pos = buf.find(SYNC, pos + 1)
     return None
@@ -61,8 +64,14 @@ class ResyncDecoder:
         if found is None:
             return out
         offset = self._base + self._decoder.offset
-        out.append(GarbageSkipped(offset, bytes(self._tail[:found]), "a frame as long as its header declares",
-                                  f"a valid frame {found} bytes further: resynchronised there"))
+        out.append(
+            GarbageSkipped(
+                offset,
+                bytes(self._tail[:found]),
+                "a frame as long as its header declares",
+                f"a valid frame {found} bytes further: resynchronised there",
+            )
+        )
         rest = bytes(self._tail[found:])
         self._decoder = FrameDecoder(self._max_payload, check_payload=self._check_payload)
         self._base = offset + found

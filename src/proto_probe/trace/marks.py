@@ -25,5 +25,6 @@ class Deliberate:
     @classmethod
     def from_json(cls, doc: Mapping[str, Any]) -> Deliberate:
         command = doc.get("command")
-        return cls(str(doc["case"]), None if command is None else str(command),
-                   tuple(int(n) for n in doc.get("frames", ())))
+        return cls(
+            str(doc["case"]), None if command is None else str(command), tuple(int(n) for n in doc.get("frames", ()))
+        )

@@ -173,8 +173,16 @@ class MessageReader:
             try:
                 result = parse_payload(frame)
             except RecursionError:  # deeper than the json module's recursion allows
-                result = None, PayloadNotJson(frame.offset, frame.raw, "JSON text",
-                                              "arrays or objects nested too deeply to parse", frame.command)
+                result = (
+                    None,
+                    PayloadNotJson(
+                        frame.offset,
+                        frame.raw,
+                        "JSON text",
+                        "arrays or objects nested too deeply to parse",
+                        frame.command,
+                    ),
+                )
         if len(self._parsed) >= self._limit:
             self._parsed.clear()
         self._parsed[data] = result

@@ -43,8 +43,10 @@ class ProxyStats:
     def summary(self) -> str:
         refused = f" ({self.refused} refused)" if self.refused else ""
         waits = f"; relaying waited {self.waits} time(s) for the recorder" if self.waits else ""
-        return (f"{self.connections} connection(s){refused}; c2s {self.frames[C2S]} frames, "
-                f"s2c {self.frames[S2C]} frames; {self.errors} decode error(s); {self.records} records{waits}")
+        return (
+            f"{self.connections} connection(s){refused}; c2s {self.frames[C2S]} frames, "
+            f"s2c {self.frames[S2C]} frames; {self.errors} decode error(s); {self.records} records{waits}"
+        )
 
 
 class Observer:

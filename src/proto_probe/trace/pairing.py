@@ -236,8 +236,9 @@ class Session:
         if candidates:
             p = candidates[0]
             doubt = next((q.doubt for q in candidates if q.doubt is not None), None)
-            if doubt is not None and (p.doubt is not None or p.resolved or not p.request.valid
-                                      or p.request.seq > doubt.rival.request.seq):
+            if doubt is not None and (
+                p.doubt is not None or p.resolved or not p.request.valid or p.request.seq > doubt.rival.request.seq
+            ):
                 return self._doubted(conn, doubt, candidates, reply)
             if not p.resolved and not p.request.valid:
                 valid = next((q for q in candidates if not q.resolved and q.request.valid), None)
@@ -247,8 +248,9 @@ class Session:
                     conn.doubts.append(Doubt(p, valid, reply))
                     return []
             if not p.resolved:
-                rival = next((q for q in candidates if q.resolved and conn.answered < q.request.seq < p.request.seq),
-                             None)
+                rival = next(
+                    (q for q in candidates if q.resolved and conn.answered < q.request.seq < p.request.seq), None
+                )
                 if rival is not None:  # the late reply of the timed-out request, or this one's
                     conn.doubts.append(Doubt(rival, p, reply))
                     return []
@@ -326,8 +328,10 @@ class Session:
     def _doubted(self, conn: _Conn, doubt: Doubt, candidates: list[Pending], reply: Message) -> list[PairEvent]:
         """Another reply of a run in doubt: the next valid request's either way, or one too many."""
         last = doubt.valid[-1].request.seq
-        after = next((q for q in candidates if not q.resolved and q.request.valid and q.doubt is None
-                      and q.request.seq > last), None)
+        after = next(
+            (q for q in candidates if not q.resolved and q.request.valid and q.doubt is None and q.request.seq > last),
+            None,
+        )
         if after is not None:
             after.doubt = doubt
             doubt.valid.append(after)
@@ -365,8 +369,7 @@ class Session:
                 out += self._decide(conn, doubt)
         return out
 
-    def _drop(self, number: int, conn: _Conn, reason: UnansweredReason, now: float,
-              *, keep: bool) -> list[PairEvent]:
+    def _drop(self, number: int, conn: _Conn, reason: UnansweredReason, now: float, *, keep: bool) -> list[PairEvent]:
         out: list[PairEvent] = self._settle(conn)
         for p in conn.pending:
             p.resolved = True

@@ -70,8 +70,15 @@ class Record:
         return None
 
 
-def decode_stream(data: bytes, *, t: float = 0.0, conn: int = 1, direction: Direction = Direction.C2S,
-                  max_payload: int = 65535, first_seq: int = 0) -> list[Record]:
+def decode_stream(
+    data: bytes,
+    *,
+    t: float = 0.0,
+    conn: int = 1,
+    direction: Direction = Direction.C2S,
+    max_payload: int = 65535,
+    first_seq: int = 0,
+) -> list[Record]:
     """All records of one direction's complete byte stream (payload JSON checked)."""
     decoder = FrameDecoder(max_payload, check_payload=True)
     items = decoder.feed(data) + decoder.close()
@@ -80,21 +87,28 @@ def decode_stream(data: bytes, *, t: float = 0.0, conn: int = 1, direction: Dire
 
 def record_json(record: Record, profile: Profile) -> dict[str, Any]:
     """The ``decode --format jsonl`` object of one record (see INTERFACE.md)."""
-    out: dict[str, Any] = {"t": record.t, "conn": record.conn,
-                           "dir": None if record.dir is None else str(record.dir)}
+    out: dict[str, Any] = {"t": record.t, "conn": record.conn, "dir": None if record.dir is None else str(record.dir)}
     item = record.item
     if isinstance(item, Frame):
         payload, error = parse_payload(item)
-        out.update(command=hexword(item.command), name=profile.name_of(item.command),
-                   payload=payload, error=None if error is None else error.message)
+        out.update(
+            command=hexword(item.command),
+            name=profile.name_of(item.command),
+            payload=payload,
+            error=None if error is None else error.message,
+        )
         if error is not None:
             out["raw"] = item.raw.hex()
     elif isinstance(item, PayloadError):
-        out.update(command=hexword(item.command), name=profile.name_of(item.command), payload=None,
-                   error=item.message, raw=item.raw.hex())
+        out.update(
+            command=hexword(item.command),
+            name=profile.name_of(item.command),
+            payload=None,
+            error=item.message,
+            raw=item.raw.hex(),
+        )
     elif isinstance(item, DecodeError):
-        out.update(command=None, name=None, payload=None, error=item.message, raw=item.raw.hex(),
-                   offset=item.offset)
+        out.update(command=None, name=None, payload=None, error=item.message, raw=item.raw.hex(), offset=item.offset)
     else:
         out.update(command=None, name=None, payload=None, error=None, event=item.kind)
         if item.detail:
@@ -125,8 +139,7 @@ def record_text(record: Record, profile: Profile) -> str:
         return f"{head} [{d['event']}] {tail}".rstrip()
     if d["command"] is None:
         return f"{head} !! {d['error']} raw={_short_hex(d['raw'])}"
-    payload = "" if d["payload"] is None else json.dumps(d["payload"], separators=(",", ":"),
-                                                          ensure_ascii=False)
+    payload = "" if d["payload"] is None else json.dumps(d["payload"], separators=(",", ":"), ensure_ascii=False)
     text = f"{head} {d['command']} {d['name'] or '(unknown command)'} {payload}".rstrip()
     if d["error"]:
         text += f" !! {d['error']}"

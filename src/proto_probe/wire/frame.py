@@ -171,7 +171,10 @@ def parse_payload(frame: Frame) -> tuple[Any, PayloadError | None]:
         text = frame.payload.decode("utf-8")
     except UnicodeDecodeError as exc:
         return None, PayloadNotUtf8(
-            frame.offset, frame.raw, "UTF-8 text", f"byte {frame.payload[exc.start]:#04x} at {exc.start}",
+            frame.offset,
+            frame.raw,
+            "UTF-8 text",
+            f"byte {frame.payload[exc.start]:#04x} at {exc.start}",
             frame.command,
         )
     try:
@@ -179,8 +182,7 @@ def parse_payload(frame: Frame) -> tuple[Any, PayloadError | None]:
     except ValueError as exc:
         return None, PayloadNotJson(frame.offset, frame.raw, "JSON text", _json_problem(exc), frame.command)
     except RecursionError:
-        return None, PayloadNotJson(frame.offset, frame.raw, "JSON text",
-                                    "nesting too deep to parse", frame.command)
+        return None, PayloadNotJson(frame.offset, frame.raw, "JSON text", "nesting too deep to parse", frame.command)
 
 
 def _json_problem(exc: ValueError) -> str:
@@ -216,8 +218,7 @@ class FrameDecoder:
 
     __slots__ = ("_base", "_buf", "_check_payload", "_closed", "_max_payload", "_max_run", "_run")
 
-    def __init__(self, max_payload: int = MAX_PAYLOAD, *, check_payload: bool = False,
-                 max_run: int = MAX_RUN) -> None:
+    def __init__(self, max_payload: int = MAX_PAYLOAD, *, check_payload: bool = False, max_run: int = MAX_RUN) -> None:
         if not 0 <= max_payload <= MAX_PAYLOAD:
             raise ValueError(f"max_payload must be 0..{MAX_PAYLOAD}, got {max_payload}")
         if max_run < 2:
@@ -328,11 +329,11 @@ class FrameDecoder:
                     self._run = _Run(Truncated, f"{OVERHEAD + length} bytes", f"{n - pos} before end of stream")
                     continue
                 crc = _CRC.unpack_from(buf, end - 4)[0]
-                calc = crc32(view[pos + 2:end - 4])
+                calc = crc32(view[pos + 2 : end - 4])
                 if calc != crc:
                     self._run = _Run(CrcMismatch, f"{calc:#010x}", f"{crc:#010x}")
                     continue
-                frame = Frame(command, bytes(buf[pos + HEADER_SIZE:end - 4]), base + pos)
+                frame = Frame(command, bytes(buf[pos + HEADER_SIZE : end - 4]), base + pos)
                 if self._check_payload and frame.payload:
                     _, err = parse_payload(frame)
                     out.append(err if err is not None else frame)

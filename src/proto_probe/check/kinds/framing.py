@@ -185,9 +185,12 @@ class ClosedOnMalformed(Rule):
         command = header_command(error)
         what = f"{hexword(command)} frame" if command is not None else "bytes"
         when = f"{delay:.3f} s after" if delay is not None else "after"
-        return self.fail(command, f"controller closed the connection {when} the client's malformed {what} "
-                                  f"({error.message}); expected it to stay open (no reaction is documented)",
-                         (bad.seq, close.seq))
+        return self.fail(
+            command,
+            f"controller closed the connection {when} the client's malformed {what} "
+            f"({error.message}); expected it to stay open (no reaction is documented)",
+            (bad.seq, close.seq),
+        )
 
     def on_finish(self, now: float) -> Iterable[Finding]:
         self._expire(now)

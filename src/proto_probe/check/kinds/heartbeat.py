@@ -37,8 +37,13 @@ class HeartbeatEcho(Rule):
             if got == sent and not isinstance(got, bool):
                 self.passed()
                 return ()
-            return [self.fail(self.request, f"{event.reply.hex} carries {self.field} {got!r}, "
-                                            f"expected the heartbeat's {sent!r} echoed", evidence(event))]
+            return [
+                self.fail(
+                    self.request,
+                    f"{event.reply.hex} carries {self.field} {got!r}, expected the heartbeat's {sent!r} echoed",
+                    evidence(event),
+                )
+            ]
         verdict, message = judge_reply(event, self.ctx.reply_timeout)
         if verdict is None:
             self.not_checked()

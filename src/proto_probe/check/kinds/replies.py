@@ -29,20 +29,25 @@ def judge_reply(event: PairEvent, timeout: float) -> tuple[bool | None, str]:
     if isinstance(event, TimedOut):
         if event.optional:
             return None, ""
-        return False, (f"no {expected_words(event.expected)} reply to {event.request.hex} within {timeout:g} s "
-                       f"(waited {event.waited:.3f} s)")
+        return False, (
+            f"no {expected_words(event.expected)} reply to {event.request.hex} within {timeout:g} s "
+            f"(waited {event.waited:.3f} s)"
+        )
     if isinstance(event, WrongReply):
         if event.optional:
             return None, ""
-        return False, (f"{event.request.hex} answered by {event.reply.hex}, expected "
-                       f"{expected_words(event.expected)}")
+        return False, (f"{event.request.hex} answered by {event.reply.hex}, expected {expected_words(event.expected)}")
     if isinstance(event, Corrupted):
-        return False, (f"the {expected_words(event.expected)} reply to {event.request.hex} arrived corrupted "
-                       f"({event.error.message})")
+        return False, (
+            f"the {expected_words(event.expected)} reply to {event.request.hex} arrived corrupted "
+            f"({event.error.message})"
+        )
     if isinstance(event, Unanswered):
         if event.reason == "closed" and not event.optional:
-            return False, (f"controller closed the connection {event.waited:.3f} s after {event.request.hex} "
-                           f"without its {expected_words(event.expected)} reply")
+            return False, (
+                f"controller closed the connection {event.waited:.3f} s after {event.request.hex} "
+                f"without its {expected_words(event.expected)} reply"
+            )
         return None, ""
     return None, ""
 
@@ -117,8 +122,13 @@ class Echo(_PairRule):
         if not wrong:
             self.passed()
             return ()
-        return [self.fail(reply.command, f"{reply.hex} answering {request.hex} carries {', '.join(wrong)}; "
-                                         "expected the request's values echoed", evidence(event))]
+        return [
+            self.fail(
+                reply.command,
+                f"{reply.hex} answering {request.hex} carries {', '.join(wrong)}; expected the request's values echoed",
+                evidence(event),
+            )
+        ]
 
 
 @rule_kind("unsolicited")
@@ -143,4 +153,3 @@ class UnsolicitedFrames(Rule):
         else:
             what = f"{spec.name} while no request it answers was pending"
         return [self.fail(reply.command, f"controller sent {reply.hex} unsolicited: {what}", evidence(event))]
-

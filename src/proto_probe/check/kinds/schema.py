@@ -56,9 +56,14 @@ class RequestSchema(Rule):
         if not msg.issues:
             self.passed()
             return ()
-        return [self.fail(msg.command, f"client sent {msg.hex} {spec.name} breaking its schema "
-                                       f"({spec.schema_file}): {list_issues(msg)}", (msg.seq,),
-                          details=issue_details(msg))]
+        return [
+            self.fail(
+                msg.command,
+                f"client sent {msg.hex} {spec.name} breaking its schema ({spec.schema_file}): {list_issues(msg)}",
+                (msg.seq,),
+                details=issue_details(msg),
+            )
+        ]
 
 
 def judged_reply(event: PairEvent) -> Message | None:
@@ -106,9 +111,14 @@ class ReplySchema(_ReplyContent):
         if not msg.issues:
             self.passed()
             return ()
-        return [self.fail(msg.command, f"controller sent {msg.hex} {spec.name} breaking its schema "
-                                       f"({spec.schema_file}): {list_issues(msg)}", (msg.seq,),
-                          details=issue_details(msg))]
+        return [
+            self.fail(
+                msg.command,
+                f"controller sent {msg.hex} {spec.name} breaking its schema ({spec.schema_file}): {list_issues(msg)}",
+                (msg.seq,),
+                details=issue_details(msg),
+            )
+        ]
 
 
 def undocumented(value: Any, schema: Mapping[str, Any], path: str = "") -> list[str]:
@@ -169,9 +179,12 @@ class ExtraFields(_ReplyContent):
         return self._report(msg, spec, extra)
 
     def _report(self, msg: Message, spec: MessageSpec, extra: tuple[str, ...]) -> Iterable[Finding]:
-        finding = self.fail(msg.command, f"controller sent {msg.hex} {spec.name} with undocumented field(s) "
-                                         f"{', '.join(extra)}; expected only the fields of {spec.schema_file}",
-                            (msg.seq,))
+        finding = self.fail(
+            msg.command,
+            f"controller sent {msg.hex} {spec.name} with undocumented field(s) "
+            f"{', '.join(extra)}; expected only the fields of {spec.schema_file}",
+            (msg.seq,),
+        )
         if self.params["once"]:
             mark = (msg.command, extra)
             if mark in self._reported:
@@ -207,11 +220,15 @@ class RequestDeviation(Rule):
             self.passed()
             return ()
         if self.params["kind"] == "missing":
-            text = (f"client sent {msg.hex} {spec.name} without documented field(s) {', '.join(fields)} "
-                    f"(a partial set); expected every field of {spec.schema_file}")
+            text = (
+                f"client sent {msg.hex} {spec.name} without documented field(s) {', '.join(fields)} "
+                f"(a partial set); expected every field of {spec.schema_file}"
+            )
         else:
-            text = (f"client sent {msg.hex} {spec.name} with undocumented field(s) {', '.join(fields)}; "
-                    f"expected only the fields of {spec.schema_file}")
+            text = (
+                f"client sent {msg.hex} {spec.name} with undocumented field(s) {', '.join(fields)}; "
+                f"expected only the fields of {spec.schema_file}"
+            )
         finding = self.fail(msg.command, text, (msg.seq,))
         if self.params["once"]:
             mark = (msg.command, fields)
@@ -233,5 +250,10 @@ class UnknownRequest(Rule):
             self.passed()
             return ()
         what = "a command word not in the profile" if spec is None else f"{spec.name}, a {spec.kind} of the profile"
-        return [self.fail(msg.command, f"client sent {msg.hex}, {what} {self.ctx.profile.name}; "
-                                       "expected one of the profile's requests", (msg.seq,))]
+        return [
+            self.fail(
+                msg.command,
+                f"client sent {msg.hex}, {what} {self.ctx.profile.name}; expected one of the profile's requests",
+                (msg.seq,),
+            )
+        ]

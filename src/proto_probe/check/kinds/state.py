@@ -128,13 +128,25 @@ class SetInquire(_ModelRule):
             self.passed()
             return ()
         if judged == "partial":
-            return [self.fail(group.set, f"{event.reply.hex} answering {event.request.hex} for {where(key)} does not "
-                                         f"return what the partial {hexword(group.set)} (frame {known.frames[0]}) "
-                                         f"carried: {summarize(diffs)}; the spec does not say whether a set that "
-                                         "leaves fields out is stored or ignored", self.frames(known, event))]
-        return [self.fail(group.set, f"{event.reply.hex} answering {event.request.hex} for {where(key)} does not "
-                                     f"return what {hexword(group.set)} (frame {known.frames[0]}) stored: "
-                                     f"{summarize(diffs)}", self.frames(known, event))]
+            return [
+                self.fail(
+                    group.set,
+                    f"{event.reply.hex} answering {event.request.hex} for {where(key)} does not "
+                    f"return what the partial {hexword(group.set)} (frame {known.frames[0]}) "
+                    f"carried: {summarize(diffs)}; the spec does not say whether a set that "
+                    "leaves fields out is stored or ignored",
+                    self.frames(known, event),
+                )
+            ]
+        return [
+            self.fail(
+                group.set,
+                f"{event.reply.hex} answering {event.request.hex} for {where(key)} does not "
+                f"return what {hexword(group.set)} (frame {known.frames[0]}) stored: "
+                f"{summarize(diffs)}",
+                self.frames(known, event),
+            )
+        ]
 
 
 @rule_kind("copy")
@@ -152,9 +164,15 @@ class Copy(_ModelRule):
             self.passed()
             return ()
         copy = self.config.copy_command
-        return [self.fail(copy, f"{event.reply.hex} for {where(key)} after {hexword(copy or 0)} (frame "
-                                f"{known.frames[0]}) does not return the copied source's values: "
-                                f"{summarize(diffs)}", self.frames(known, event))]
+        return [
+            self.fail(
+                copy,
+                f"{event.reply.hex} for {where(key)} after {hexword(copy or 0)} (frame "
+                f"{known.frames[0]}) does not return the copied source's values: "
+                f"{summarize(diffs)}",
+                self.frames(known, event),
+            )
+        ]
 
 
 @dataclass(frozen=True, slots=True)
@@ -211,13 +229,17 @@ class Clear(_ModelRule):
         clear = hexword(self.config.clear_command or 0)
         head = f"{event.reply.hex} for {where(key)} after {clear} (frame {known.frames[0]})"
         if before is not None and not changed:
-            text = (f"{head} still returns the values held before the clear (frame {before.frames[0]}), not the "
-                    f"defaults the clear of frame {learned.frames[0]} gave: {summarize(diffs)}")
+            text = (
+                f"{head} still returns the values held before the clear (frame {before.frames[0]}), not the "
+                f"defaults the clear of frame {learned.frames[0]} gave: {summarize(diffs)}"
+            )
         elif learned.proven:
             text = f"{head} differs from the defaults the clear of frame {learned.frames[0]} gave: {summarize(diffs)}"
         else:
-            text = (f"{head} differs from what the clear of frame {learned.frames[0]} left: {summarize(diffs)}; "
-                    f"{'that clear left its values as they were' if changed else 'one of them did not reset'}")
+            text = (
+                f"{head} differs from what the clear of frame {learned.frames[0]} left: {summarize(diffs)}; "
+                f"{'that clear left its values as they were' if changed else 'one of them did not reset'}"
+            )
         if changed and not learned.proven:  # this clear's values are the better evidence of the defaults
             self.defaults[group.name] = shown
         frames = (*(before.frames if before is not None else ()), *self.frames(known, event), *learned.frames)
@@ -233,8 +255,7 @@ class Twin:
 
 
 def _twin(entry: Mapping[str, Any]) -> Twin:
-    return Twin(str(entry["rad"]), str(entry["deg"]), tuple(entry.get("linear", ())),
-                tuple(entry.get("angular", ())))
+    return Twin(str(entry["rad"]), str(entry["deg"]), tuple(entry.get("linear", ())), tuple(entry.get("angular", ())))
 
 
 def _at(container: Any, index: str | int) -> Any:
@@ -259,7 +280,8 @@ class DegRadTwins(Rule):
         super().__init__(spec, ctx)
         self.twins: dict[int, tuple[Twin, ...]] = {
             _command(word, "twins"): tuple(_twin(t) for t in entries)
-            for word, entries in dict(self.params["twins"]).items()}
+            for word, entries in dict(self.params["twins"]).items()
+        }
         if not self.twins:
             raise RuleConfigError("twins must map reply command words to radian/degree field pairs")
         self.require_listed(self.twins)
@@ -277,8 +299,14 @@ class DegRadTwins(Rule):
         if not wrong:
             self.passed()
             return ()
-        return [self.fail(msg.command, f"{msg.hex} radians and degrees disagree: {'; '.join(wrong[:4])}"
-                                       + (f"; and {len(wrong) - 4} more" if len(wrong) > 4 else ""), (msg.seq,))]
+        return [
+            self.fail(
+                msg.command,
+                f"{msg.hex} radians and degrees disagree: {'; '.join(wrong[:4])}"
+                + (f"; and {len(wrong) - 4} more" if len(wrong) > 4 else ""),
+                (msg.seq,),
+            )
+        ]
 
     def _compare(self, payload: Any, twin: Twin) -> Sequence[str]:
         rad, deg = _at(payload, twin.rad), _at(payload, twin.deg)
@@ -286,14 +314,17 @@ class DegRadTwins(Rule):
         for index in twin.linear:
             a, b = _at(rad, index), _at(deg, index)
             if as_float(a) is not None and as_float(b) is not None and not self.linear_tol.close(a, b):
-                out.append(f"{twin.deg}{_sub(index)} is {render(b)}, {twin.rad}{_sub(index)} is {render(a)} "
-                           "(expected equal)")
+                out.append(
+                    f"{twin.deg}{_sub(index)} is {render(b)}, {twin.rad}{_sub(index)} is {render(a)} (expected equal)"
+                )
         for index in twin.angular:
             a, b = as_float(_at(rad, index)), as_float(_at(deg, index))
             if a is None or b is None or degrees_agree(a, b, self.angle_tol, self.rel):
                 continue
-            out.append(f"{twin.deg}{_sub(index)} is {render(b)} deg, {twin.rad}{_sub(index)} {render(a)} rad is "
-                       f"{render(to_degrees(a))} deg")
+            out.append(
+                f"{twin.deg}{_sub(index)} is {render(b)} deg, {twin.rad}{_sub(index)} {render(a)} rad is "
+                f"{render(to_degrees(a))} deg"
+            )
         return out
 
 

@@ -35,8 +35,17 @@ class PersistAfterWrite(_KeyedRule):
 
     DIRECTIONS: ClassVar[frozenset[Direction]] = frozenset({Direction.C2S})
     PARAMS: ClassVar[Mapping[str, Any]] = {
-        "forget_on": {}, "teach": 0x4833, "taught_reply": 0x4834, "write": 0x4830, "inquire": 0x4831,
-        "reply": 0x4832, "field": "position.posToMove", "type_field": "type", "axis": {}, "tolerance": 0.001}
+        "forget_on": {},
+        "teach": 0x4833,
+        "taught_reply": 0x4834,
+        "write": 0x4830,
+        "inquire": 0x4831,
+        "reply": 0x4832,
+        "field": "position.posToMove",
+        "type_field": "type",
+        "axis": {},
+        "tolerance": 0.001,
+    }
 
     def __init__(self, spec: RuleSpec, ctx: RuleContext) -> None:
         super().__init__(spec, ctx)
@@ -120,8 +129,7 @@ class PersistAfterWrite(_KeyedRule):
         self.snapshot[key] = (poses, reply.seq)
         return out
 
-    def _unchanged(self, key: Key, poses: list[Any], event: Answered,
-                   taught: dict[int, Any]) -> Iterable[Finding]:
+    def _unchanged(self, key: Key, poses: list[Any], event: Answered, taught: dict[int, Any]) -> Iterable[Finding]:
         if not taught:
             return
         before = self.snapshot.get(key)
@@ -135,15 +143,17 @@ class PersistAfterWrite(_KeyedRule):
             if all(self.tol.close(a, b) for a, b in zip(old, new, strict=False)) and len(old) == len(new):
                 self.passed()
                 continue
-            yield self.fail(self.teach, f"{event.reply.hex} for {where(key)} shows {_name(self.field)}[{kind - 1}] "
-                                        f"changed to {render(new)} (was {render(old)} in frame {before[1]}) after "
-                                        f"{hexword(self.teach)} type {kind} (frame {frames[0]}) with no "
-                                        f"{hexword(self.write)} since; expected taught values to show only after "
-                                        f"a {hexword(self.write)}", (*frames, before[1], event.request.seq,
-                                                                    event.reply.seq))
+            yield self.fail(
+                self.teach,
+                f"{event.reply.hex} for {where(key)} shows {_name(self.field)}[{kind - 1}] "
+                f"changed to {render(new)} (was {render(old)} in frame {before[1]}) after "
+                f"{hexword(self.teach)} type {kind} (frame {frames[0]}) with no "
+                f"{hexword(self.write)} since; expected taught values to show only after "
+                f"a {hexword(self.write)}",
+                (*frames, before[1], event.request.seq, event.reply.seq),
+            )
 
-    def _persisted(self, key: Key, poses: list[Any], event: Answered,
-                   written: dict[int, Any]) -> Iterable[Finding]:
+    def _persisted(self, key: Key, poses: list[Any], event: Answered, written: dict[int, Any]) -> Iterable[Finding]:
         if not written:
             return
         for kind, (value, frames) in sorted(written.items()):
@@ -155,10 +165,14 @@ class PersistAfterWrite(_KeyedRule):
             if self.tol.close(entry[axis], value):
                 self.passed()
                 continue
-            yield self.fail(self.teach, f"{event.reply.hex} for {where(key)} shows {_name(self.field)}[{kind - 1}]"
-                                        f"[{axis}] {render(entry[axis])}, but {hexword(self.teach)} type {kind} "
-                                        f"taught {render(value)} (frame {frames[0]}) and {hexword(self.write)} "
-                                        f"wrote it (frame {frames[-1]})", (*frames, event.request.seq, event.reply.seq))
+            yield self.fail(
+                self.teach,
+                f"{event.reply.hex} for {where(key)} shows {_name(self.field)}[{kind - 1}]"
+                f"[{axis}] {render(entry[axis])}, but {hexword(self.teach)} type {kind} "
+                f"taught {render(value)} (frame {frames[0]}) and {hexword(self.write)} "
+                f"wrote it (frame {frames[-1]})",
+                (*frames, event.request.seq, event.reply.seq),
+            )
 
 
 def _entry(poses: list[Any], kind: int) -> list[float] | None:

@@ -31,8 +31,9 @@ class _KeyedRule(Rule):
 
     def __init__(self, spec: RuleSpec, ctx: RuleContext) -> None:
         super().__init__(spec, ctx)
-        self.forget_on: dict[int, str] = {_command(c, "forget_on"): str(f)
-                                          for c, f in dict(self.params["forget_on"]).items()}
+        self.forget_on: dict[int, str] = {
+            _command(c, "forget_on"): str(f) for c, f in dict(self.params["forget_on"]).items()
+        }
 
     def forgotten(self, msg: Message) -> bool:
         """Handle a ``forget_on`` request; True when ``msg`` was one."""
@@ -69,8 +70,15 @@ class CalcThreePoints(_KeyedRule):
 
     DIRECTIONS: ClassVar[frozenset[Direction]] = frozenset({Direction.C2S})
     PARAMS: ClassVar[Mapping[str, Any]] = {
-        "forget_on": {}, "calibrate": 0x4811, "calculate": 0x4810, "result_reply": 0x3C02,
-        "clear": 0x4814, "cancel": 0x4815, "point_field": "posNum", "points": {1: "O", 2: "X", 3: "Y"}}
+        "forget_on": {},
+        "calibrate": 0x4811,
+        "calculate": 0x4810,
+        "result_reply": 0x3C02,
+        "clear": 0x4814,
+        "cancel": 0x4815,
+        "point_field": "posNum",
+        "points": {1: "O", 2: "X", 3: "Y"},
+    }
 
     def __init__(self, spec: RuleSpec, ctx: RuleContext) -> None:
         super().__init__(spec, ctx)
@@ -81,8 +89,9 @@ class CalcThreePoints(_KeyedRule):
         self.cancel = self.command_param("cancel")
         self.point_field = str(self.params["point_field"])
         self.flags: dict[int, str] = {int(k): str(v) for k, v in dict(self.params["points"]).items()}
-        self.require_listed((self.calibrate, self.calculate, self.result_reply, self.clear, self.cancel,
-                             *self.forget_on))
+        self.require_listed(
+            (self.calibrate, self.calculate, self.result_reply, self.clear, self.cancel, *self.forget_on)
+        )
         #: key -> point -> (recorded?, frame that made it so)
         self.points: dict[Key, dict[int, tuple[bool, int]]] = {}
         #: 0x4810 seq -> the points when it was sent (its reply reflects that moment)
@@ -141,9 +150,11 @@ class CalcThreePoints(_KeyedRule):
             if missing:
                 since = max(known[p][1] for p in missing)
                 frames.append(since)
-                problems.append(f"result true, but point(s) {', '.join(map(str, missing))} were not recorded "
-                                f"since the clear/cancel of frame {since}; expected true only once posNum "
-                                f"{', '.join(map(str, self.flags))} are all recorded")
+                problems.append(
+                    f"result true, but point(s) {', '.join(map(str, missing))} were not recorded "
+                    f"since the clear/cancel of frame {since}; expected true only once posNum "
+                    f"{', '.join(map(str, self.flags))} are all recorded"
+                )
             elif len([p for p in self.flags if p in known]) < len(self.flags):
                 undecided = True
         status = reply.get("status")
@@ -153,11 +164,18 @@ class CalcThreePoints(_KeyedRule):
                 shown = status.get(flag)
                 if state is not None and isinstance(shown, bool) and shown != state[0]:
                     frames.append(state[1])
-                    problems.append(f"status.{flag} is {str(shown).lower()}, but point {point} was "
-                                    f"{'recorded' if state[0] else 'cleared'} (frame {state[1]})")
+                    problems.append(
+                        f"status.{flag} is {str(shown).lower()}, but point {point} was "
+                        f"{'recorded' if state[0] else 'cleared'} (frame {state[1]})"
+                    )
         if problems:
-            return [self.fail(self.calculate, f"{reply.hex} answering {request.hex} for {where(key)}: "
-                                              + "; ".join(problems), frames)]
+            return [
+                self.fail(
+                    self.calculate,
+                    f"{reply.hex} answering {request.hex} for {where(key)}: " + "; ".join(problems),
+                    frames,
+                )
+            ]
         if undecided:
             self.not_checked()
         else:
@@ -211,9 +229,15 @@ class RequiresPrior(_KeyedRule):
         if not self.ctx.streams.opened(msg.conn) or msg.conn in self.gapped:
             self.not_checked()
             return ()
-        return [self.fail(self.request, f"client sent {msg.hex} for {where(key)} without a prior "
-                                        f"{hexword(self.prior)} since its connection opened; the spec says "
-                                        f"{hexword(self.prior)} first", (msg.seq,))]
+        return [
+            self.fail(
+                self.request,
+                f"client sent {msg.hex} for {where(key)} without a prior "
+                f"{hexword(self.prior)} since its connection opened; the spec says "
+                f"{hexword(self.prior)} first",
+                (msg.seq,),
+            )
+        ]
 
 
 def _lookup(payload: Any, path: tuple[str | int, ...]) -> Any:
@@ -237,8 +261,15 @@ class RequiresSetting(_KeyedRule):
 
     DIRECTIONS: ClassVar[frozenset[Direction]] = frozenset({Direction.C2S})
     PARAMS: ClassVar[Mapping[str, Any]] = {
-        "forget_on": {}, "steps": [], "set": 0x4804, "inquire": 0x4805, "reply": 0x4806,
-        "path": "identification.type", "value": 1, "meaning": ""}
+        "forget_on": {},
+        "steps": [],
+        "set": 0x4804,
+        "inquire": 0x4805,
+        "reply": 0x4806,
+        "path": "identification.type",
+        "value": 1,
+        "meaning": "",
+    }
 
     def __init__(self, spec: RuleSpec, ctx: RuleContext) -> None:
         super().__init__(spec, ctx)
@@ -285,9 +316,15 @@ class RequiresSetting(_KeyedRule):
             self.passed()
             return ()
         meaning = f" ({self.params['meaning']})" if self.params["meaning"] else ""
-        return [self.fail(msg.command, f"client sent {msg.hex} for {where(key)} while {_name(self.path)} is "
-                                       f"{render(value)} (from {hexword(source)}, frame {frame}); expected it only "
-                                       f"with {_name(self.path)} {render(self.value)}{meaning}", (frame, msg.seq))]
+        return [
+            self.fail(
+                msg.command,
+                f"client sent {msg.hex} for {where(key)} while {_name(self.path)} is "
+                f"{render(value)} (from {hexword(source)}, frame {frame}); expected it only "
+                f"with {_name(self.path)} {render(self.value)}{meaning}",
+                (frame, msg.seq),
+            )
+        ]
 
     def on_pair(self, event: PairEvent) -> Iterable[Finding]:
         request = getattr(event, "request", None)
@@ -295,7 +332,12 @@ class RequiresSetting(_KeyedRule):
             return ()
         asked = self._asked.pop(request.seq, None)
         key = request.key
-        if (isinstance(event, Answered) and event.reply.command == self.reply and event.reply.valid
-                and key is not None and self.known.get(key) is asked):  # no set since the inquiry
+        if (
+            isinstance(event, Answered)
+            and event.reply.command == self.reply
+            and event.reply.valid
+            and key is not None
+            and self.known.get(key) is asked
+        ):  # no set since the inquiry
             self.known[key] = (_lookup(event.reply.payload, self.path), event.reply.seq, self.reply)
         return ()
