@@ -14,12 +14,12 @@ from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from typing import Any
 
-from proto_probe.certify.client import Answer, Client, TraceSink, json_bytes
+from proto_probe.certify.client import Answer, Client, TraceSink
 from proto_probe.check.engine import RuleEngine
 from proto_probe.protocol.catalog import load_profile
 from proto_probe.trace.pairing import Answered, Late, TimedOut
 from proto_probe.trace.records import Direction, Record
-from proto_probe.wire.frame import Frame, FrameDecoder, encode
+from proto_probe.wire.frame import Frame, FrameDecoder, encode, payload_bytes
 from tests.helpers.traces import ident, payload
 
 PROFILE = load_profile()
@@ -52,7 +52,7 @@ def controller(script: Script, clock: Clock) -> Iterator[tuple[str, int]]:
         decoder = FrameDecoder(PROFILE.max_payload)
 
         def send(command: int, body: Any) -> None:
-            sock.sendall(encode(command, json_bytes(body)))
+            sock.sendall(encode(command, payload_bytes(body)))
 
         with sock:
             while data := sock.recv(65536):

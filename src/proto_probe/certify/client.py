@@ -17,7 +17,6 @@ closed), never a reply the Session paired with another request (a late one, say)
 from __future__ import annotations
 
 import contextlib
-import json
 import select
 import socket
 import threading
@@ -26,12 +25,20 @@ from collections.abc import Callable, Iterable
 from dataclasses import dataclass, replace
 from typing import Any, Literal
 
-from ..check.kinds.framing import header_command
 from ..protocol.catalog import Profile
 from ..trace.messages import MessageReader
 from ..trace.pairing import Answered, Corrupted, PairEvent, Session, TimedOut, Unanswered, WrongReply
 from ..trace.records import ConnEvent, Direction, Item, Record
-from ..wire.frame import DecodeError, Frame, FrameDecoder, PayloadError, encode, parse_payload
+from ..wire.frame import (
+    DecodeError,
+    Frame,
+    FrameDecoder,
+    PayloadError,
+    encode,
+    header_command,
+    parse_payload,
+    payload_bytes,
+)
 
 Observer = Callable[[Record], None]
 Outcome = Literal["answered", "wrong", "corrupt", "timeout", "closed", "sent"]
@@ -50,13 +57,6 @@ class TargetUnreachable(ConnectionError):
 
 class NotConnected(ConnectionError):
     """A request while no connection is open (the controller closed it)."""
-
-
-def json_bytes(payload: Any) -> bytes:
-    """The wire form of a payload: compact JSON, UTF-8, keys in the order given."""
-    if payload is None:
-        return b""
-    return json.dumps(payload, separators=(",", ":"), ensure_ascii=False, allow_nan=False).encode("utf-8")
 
 
 class TraceSink:
@@ -245,7 +245,7 @@ class Client:
 
         A request is paired all the same (``timeout``: its reply timeout, default the client's).
         """
-        body = json_bytes(payload) if raw is None else raw
+        body = payload_bytes(payload) if raw is None else raw
         if self.guard is not None:
             self.guard(command, body)
         self._pace()
@@ -451,7 +451,7 @@ class Client:
         if self.heartbeats and self.heartbeats[-1].time_ms >= now_ms:
             now_ms = self.heartbeats[-1].time_ms + 1  # distinct times, so answers match one heartbeat
         self._write_heartbeat(
-            now_ms, encode(self.heartbeat_request, json_bytes({self.heartbeat_field: now_ms})), blocking=False
+            now_ms, encode(self.heartbeat_request, payload_bytes({self.heartbeat_field: now_ms})), blocking=False
         )
 
     def _heartbeat_answered(self, record: Record, frame: Frame) -> None:

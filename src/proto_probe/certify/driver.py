@@ -16,14 +16,13 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from ..check.findings import Coverage, Finding, Severity
-from ..check.kinds.framing import header_command
 from ..protocol.catalog import Profile, hexword
 from ..protocol.numeric import differences, same, summarize
 from ..trace.marks import Deliberate
 from ..trace.records import ConnEvent, Record
-from ..wire.frame import DecodeError, Frame, parse_payload
+from ..wire.frame import DecodeError, Frame, header_command, parse_payload, payload_bytes
 from .budget import per_unit
-from .client import Answer, Client, NotConnected, TargetUnreachable, json_bytes
+from .client import Answer, Client, NotConnected, TargetUnreachable
 from .expected import ControllerModel, Exchange
 from .gate import Gate
 from .plan import Expect, Ids, Plan, Request, build_request
@@ -419,5 +418,5 @@ class Driver:
 def _payload(record: Record) -> str:
     item = record.item
     if isinstance(item, Frame):
-        return json_bytes(parse_payload(item)[0]).decode("utf-8", "replace")
+        return payload_bytes(parse_payload(item)[0]).decode("utf-8", "replace")
     return ""

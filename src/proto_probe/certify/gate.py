@@ -21,7 +21,7 @@ from typing import Any
 
 from ..errors import UsageError
 from ..protocol.catalog import Profile, hexword
-from ..wire.frame import HEADER_SIZE, SYNC
+from ..wire.frame import HEADER_SIZE, SYNC, header_at
 
 
 class UnsafeRequest(UsageError):
@@ -99,8 +99,7 @@ class Gate:
         start = data.find(SYNC)
         while start >= 0:
             if len(data) - start >= HEADER_SIZE:
-                length = int.from_bytes(data[start + 2 : start + 4], "big")
-                command = int.from_bytes(data[start + 4 : start + 6], "big")
+                length, command = header_at(data, start)
                 self.check(command, data[start + HEADER_SIZE : start + HEADER_SIZE + length])
             start = data.find(SYNC, start + 1)
 

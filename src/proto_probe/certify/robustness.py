@@ -39,9 +39,8 @@ from hypothesis import strategies as st
 from ..check.findings import Finding
 from ..protocol.catalog import hexword
 from ..trace.records import ConnEvent, Direction, Record
-from ..wire.frame import SYNC, Frame, encode
+from ..wire.frame import SYNC, Frame, encode, payload_bytes
 from .budget import MARGIN, Budget, left_for
-from .client import json_bytes
 from .driver import Blame, Driver
 from .gate import Gate
 from .plan import FramingCase, Ids, Plan, Request, Step, build_request, fill, merged, ordered
@@ -108,7 +107,7 @@ def _framing(plan: Plan, ids: Ids, gate: Gate, fc: FramingCase, rng: random.Rand
     elif fc.case == "empty-payload":
         body, what = b"", f"{name} with an empty payload"
     else:
-        body = json_bytes(request.payload)
+        body = payload_bytes(request.payload)
         what = {
             "bad-crc": f"a {name} frame with a bad CRC",
             "truncated": f"a {name} frame cut short by {fc.cut} bytes",
@@ -158,7 +157,7 @@ def drawn_values(plan: Plan, ids: Ids, gate: Gate, seed_value: int) -> tuple[lis
             for i in order[: rob.per_command]:
                 doc, violation = data.draw(broken_at(sites[i], valid))
                 doc = ordered(doc, m.schema)
-                gate.check(m.command, json_bytes(doc))
+                gate.check(m.command, payload_bytes(doc))
                 conveyor = doc.get("conveyorID", ids.conveyor) if isinstance(doc, dict) else ids.conveyor
                 cases.append(
                     Case(f"{m.hex} with {violation}", m.command, conveyor, payload=doc, replies=tuple(m.all_replies))
@@ -177,7 +176,7 @@ def drawn_values(plan: Plan, ids: Ids, gate: Gate, seed_value: int) -> tuple[lis
             for i in order[: rob.out_of_domain]:
                 doc, what = breaches[i]
                 doc = ordered(doc, m.schema)
-                gate.check(m.command, json_bytes(doc))
+                gate.check(m.command, payload_bytes(doc))
                 cases.append(
                     Case(
                         f"{m.hex} with {what} (outside the domain)",

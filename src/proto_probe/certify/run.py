@@ -32,8 +32,9 @@ from typing import Any, Literal
 from ..check.findings import Coverage, Finding, Report
 from ..errors import UsageError
 from ..protocol.catalog import Profile, hexword, load_profile
+from ..wire.frame import payload_bytes
 from .budget import Budget
-from .client import Client, TargetUnreachable, TraceSink, json_bytes
+from .client import Client, TargetUnreachable, TraceSink
 from .driver import Driver, Sent, TargetLost
 from .expected import ControllerModel
 from .exploration import ExplorationResult, Explorer
@@ -385,7 +386,7 @@ class Certification:
                 if step.raw is not None:
                     self.gate.check_bytes(step.raw)
                 elif step.command is not None:
-                    self.gate.check(step.command, json_bytes(step.payload))
+                    self.gate.check(step.command, payload_bytes(step.payload))
         self._start_phase("reproduce")
         out = []
         for case in repro.cases:

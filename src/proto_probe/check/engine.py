@@ -23,10 +23,9 @@ from ..protocol.catalog import Profile, hexword
 from ..trace.messages import Message, MessageReader
 from ..trace.pairing import Answered, Corrupted, Late, PairEvent, Session, TimedOut, Unanswered, WrongReply
 from ..trace.records import ConnEvent, Direction, Record
-from ..wire.frame import DecodeError, Frame, PayloadError
+from ..wire.frame import DecodeError, Frame, PayloadError, header_command
 from .findings import Coverage, Finding
 from .kinds import framing, heartbeat, replies, schema, state, teaching, workflow  # noqa: F401  (register the kinds)
-from .kinds.framing import header_command
 from .registry import (
     KINDS,
     Rule,

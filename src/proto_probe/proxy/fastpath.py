@@ -28,7 +28,7 @@ from ..native import NATIVE
 from ..recording.writer import McapWriter
 from ..trace.observer import ConnStats, Observer
 from ..trace.records import ConnEvent, Direction
-from ..wire.frame import HEADER_SIZE, OVERHEAD, Frame, FrameDecoder
+from ..wire.frame import OVERHEAD, Frame, FrameDecoder, header_at
 from ..wire.streams import check_payload, checked
 
 C2S, S2C = Direction.C2S, Direction.S2C
@@ -79,7 +79,7 @@ class RecordingObserver(Observer):
         stream.rest = b""
         pos = 0
         while pos < len(buf):
-            pos, count, status, command = self.writer.add_frames(t, direction, buf, pos, self._seq, self.max_payload)
+            pos, count, status, _ = self.writer.add_frames(t, direction, buf, pos, self._seq, self.max_payload)
             if count:
                 self._counted(conn, direction, count)
             if status == NATIVE_MORE:  # a frame not yet whole: it waits for the next bytes
@@ -87,9 +87,8 @@ class RecordingObserver(Observer):
                 stream.base += pos
                 return
             if status == NATIVE_CHECK:  # a payload for Python to judge: that one frame, then on
-                length = int.from_bytes(buf[pos + 2 : pos + 4], "big")
-                end = pos + OVERHEAD + length
-                item = check_payload(Frame(command, bytes(buf[pos + HEADER_SIZE : end - 4]), stream.base + pos))
+                end = pos + OVERHEAD + header_at(buf, pos)[0]
+                item = check_payload(Frame.from_wire(buf[pos:end], stream.base + pos))
                 self._items(t, conn, direction, [item])
                 pos = end
             elif status == NATIVE_SLOW:  # not a valid frame: the decoder takes over until it is idle

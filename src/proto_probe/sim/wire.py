@@ -11,28 +11,16 @@ no IO; every byte still ends up in exactly one frame or error.
 from __future__ import annotations
 
 import dataclasses
-import struct
-import zlib
 
-from ..wire.frame import MAX_PAYLOAD, OVERHEAD, SYNC, Event, FrameDecoder, GarbageSkipped
-
-_LEN_CMD = struct.Struct(">HH")
-_CRC = struct.Struct(">I")
+from ..wire.frame import MAX_PAYLOAD, SYNC, Decoded, FrameDecoder, GarbageSkipped, is_whole_frame
 
 
 def first_valid_frame(buf: bytes | bytearray, start: int = 1, max_payload: int = MAX_PAYLOAD) -> int | None:
     """Where the first complete, CRC-valid frame at or after ``start`` begins, if any."""
     pos = buf.find(SYNC, start)
     while pos >= 0:
-        if pos + 6 <= len(buf):
-            length = _LEN_CMD.unpack_from(buf, pos + 2)[0]
-            end = pos + OVERHEAD + length
-            if (
-                length <= max_payload
-                and end <= len(buf)
-                and zlib.crc32(buf[pos + 2 : end - 4]) == _CRC.unpack_from(buf, end - 4)[0]
-            ):
-                return pos
+        if is_whole_frame(buf, pos, max_payload):
+            return pos
         pos = buf.find(SYNC, pos + 1)
     return None
 
@@ -49,10 +37,10 @@ class ResyncDecoder:
         self._base = 0  #: stream offset where the current decoder started
         self._tail = bytearray()  #: the bytes the decoder holds back (its last `pending` bytes)
 
-    def _shift(self, event: Event) -> Event:
-        return dataclasses.replace(event, offset=event.offset + self._base) if self._base else event
+    def _shift(self, item: Decoded) -> Decoded:
+        return dataclasses.replace(item, offset=item.offset + self._base) if self._base else item
 
-    def feed(self, data: bytes) -> list[Event]:
+    def feed(self, data: bytes) -> list[Decoded]:
         out = [self._shift(e) for e in self._decoder.feed(data)]
         pending = self._decoder.pending
         if not pending:
@@ -79,5 +67,5 @@ class ResyncDecoder:
         out.extend(self.feed(rest))
         return out
 
-    def close(self) -> list[Event]:
+    def close(self) -> list[Decoded]:
         return [self._shift(e) for e in self._decoder.close()]

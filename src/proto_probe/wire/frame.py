@@ -24,18 +24,20 @@ from __future__ import annotations
 import json
 import struct
 import zlib
+from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any, ClassVar, Final
+from typing import Any, ClassVar, Final, Literal
 
 SYNC: Final = b"Nf"
-HEADER_SIZE: Final = 6  #: sync + length + command
-OVERHEAD: Final = 10  #: header + CRC
+HEADER: Final = struct.Struct(">2sHH")  #: sync, length, command
+LENGTH_COMMAND: Final = struct.Struct(">HH")  #: the header after the sync, where the CRC's bytes begin
+CRC: Final = struct.Struct(">I")  #: the trailer: CRC-32 of length, command and payload
+HEADER_SIZE: Final = HEADER.size  #: 6: sync + length + command
+OVERHEAD: Final = HEADER.size + CRC.size  #: 10: header + CRC
 MAX_PAYLOAD: Final = 65535  #: the format's own limit (16-bit length)
 MAX_RUN: Final = 65536 + OVERHEAD  #: longest error span reported before it is split
 
-_HEAD = struct.Struct(">2sHH")
-_LEN_CMD = struct.Struct(">HH")
-_CRC = struct.Struct(">I")
+_COMMAND_AT: Final = slice(HEADER_SIZE - 2, HEADER_SIZE)  #: the command word's bytes in a frame
 _SYNC0: Final = SYNC[0]
 _SYNC1: Final = SYNC[1]
 
@@ -58,6 +60,11 @@ class Frame:
         """The exact bytes of the frame on the wire (encoding is deterministic)."""
         return encode(self.command, self.payload)
 
+    @classmethod
+    def from_wire(cls, raw: bytes | bytearray | memoryview, offset: int = -1) -> Frame:
+        """The frame whose exact wire bytes are ``raw`` (one whole frame; sync, length and CRC not checked)."""
+        return cls(int.from_bytes(raw[_COMMAND_AT], "big"), bytes(raw[HEADER_SIZE : -CRC.size]), offset)
+
 
 def encode(command: int, payload: bytes | str = b"") -> bytes:
     """Return the wire bytes of one frame."""
@@ -67,8 +74,32 @@ def encode(command: int, payload: bytes | str = b"") -> bytes:
         raise ValueError(f"command word out of range: expected 0x0000-0xFFFF, got {command:#x}")
     if len(payload) > MAX_PAYLOAD:
         raise ValueError(f"payload too long: expected at most {MAX_PAYLOAD} bytes, got {len(payload)}")
-    body = _LEN_CMD.pack(len(payload), command) + payload
-    return SYNC + body + _CRC.pack(zlib.crc32(body))
+    return wire_bytes(command, payload)
+
+
+def wire_bytes(command: int, payload: bytes) -> bytes:
+    """`encode` without its argument checks, for a frame known to be valid (one decoded from the wire)."""
+    body = LENGTH_COMMAND.pack(len(payload), command) + payload
+    return SYNC + body + CRC.pack(zlib.crc32(body))
+
+
+def header_at(buf: bytes | bytearray | memoryview, pos: int = 0) -> tuple[int, int]:
+    """``(length, command)`` of the header at ``pos`` (`HEADER_SIZE` bytes there; the sync is not checked)."""
+    length, command = LENGTH_COMMAND.unpack_from(buf, pos + len(SYNC))
+    return length, command
+
+
+def is_whole_frame(buf: bytes | bytearray, pos: int, max_payload: int = MAX_PAYLOAD) -> bool:
+    """Whether a complete frame starts at ``pos``: sync, a length within ``max_payload``, a valid CRC."""
+    if buf[pos : pos + len(SYNC)] != SYNC or pos + HEADER_SIZE > len(buf):
+        return False
+    length = header_at(buf, pos)[0]
+    end = pos + OVERHEAD + length
+    return (
+        length <= max_payload
+        and end <= len(buf)
+        and zlib.crc32(buf[pos + len(SYNC) : end - CRC.size]) == CRC.unpack_from(buf, end - CRC.size)[0]
+    )
 
 
 @dataclass(frozen=True, slots=True)
@@ -136,7 +167,7 @@ class PayloadError(DecodeError):
 
     @property
     def frame(self) -> Frame:
-        return Frame(self.command, self.raw[HEADER_SIZE:-4], self.offset)
+        return Frame.from_wire(self.raw, self.offset)
 
 
 @dataclass(frozen=True, slots=True)
@@ -149,6 +180,35 @@ class PayloadNotUtf8(PayloadError):
 class PayloadNotJson(PayloadError):
     kind: ClassVar[str] = "json"
     title: ClassVar[str] = "payload not JSON"
+
+
+#: every decode error class by its `kind`: the names a recording stores and a frame rule's ``errors`` lists
+ERROR_CLASSES: Final[Mapping[str, type[DecodeError]]] = {
+    cls.kind: cls
+    for cls in (
+        DecodeError,
+        GarbageSkipped,
+        LengthExceeded,
+        CrcMismatch,
+        Truncated,
+        PayloadError,
+        PayloadNotUtf8,
+        PayloadNotJson,
+    )
+}
+
+#: what a decoder returns: a frame, or the bytes that did not form one
+Decoded = Frame | DecodeError
+
+
+def header_command(error: DecodeError) -> int | None:
+    """The command word of a failed frame candidate whose header is readable."""
+    if isinstance(error, PayloadError):
+        return error.command
+    raw = error.raw
+    if isinstance(error, CrcMismatch | LengthExceeded | Truncated) and len(raw) >= HEADER_SIZE and raw[:2] == SYNC:
+        return header_at(raw)[1]
+    return None
 
 
 def _reject_constant(name: str) -> Any:
@@ -191,6 +251,25 @@ def _json_problem(exc: ValueError) -> str:
     return str(exc)
 
 
+#: what `json_bytes` does with NaN and ±Infinity, which JSON cannot spell: ``"reject"`` raises ValueError
+#: (what is sent on the wire must be JSON), ``"write"`` writes them as Python does (``NaN``, ``Infinity``)
+NanPolicy = Literal["reject", "write"]
+
+
+def json_bytes(value: Any, *, nan: NanPolicy) -> bytes:
+    """Compact JSON text of ``value`` in UTF-8, keys in the order given: the form of every payload we send
+    and every JSON document we record."""
+    return json.dumps(value, separators=(",", ":"), ensure_ascii=False, allow_nan=nan == "write").encode("utf-8")
+
+
+def payload_bytes(payload: Any) -> bytes:
+    """The wire form of a payload to send: nothing for None, else its JSON (NaN rejected: the peer parses
+    strict JSON, as `parse_payload` does)."""
+    if payload is None:
+        return b""
+    return json_bytes(payload, nan="reject")
+
+
 @dataclass(slots=True)
 class _Run:
     """An open error span starting at the decoder's current position."""
@@ -203,9 +282,6 @@ class _Run:
 
 
 _CONTINUED = _Run(GarbageSkipped, "sync 4E66", "no sync within the span limit", 0)
-
-
-Event = Frame | DecodeError
 
 
 class FrameDecoder:
@@ -253,7 +329,7 @@ class FrameDecoder:
             raise ValueError(f"skip({n}) of a decoder that is not idle or backwards")
         self._base += n
 
-    def feed(self, data: bytes | bytearray | memoryview) -> list[Event]:
+    def feed(self, data: bytes | bytearray | memoryview) -> list[Decoded]:
         if self._closed:
             raise RuntimeError("feed() after close()")
         if not data:
@@ -263,7 +339,7 @@ class FrameDecoder:
             buf: bytes | bytearray = self._buf
         else:
             buf = bytes(data)
-        out: list[Event] = []
+        out: list[Decoded] = []
         pos = self._scan(buf, False, out)
         if buf is self._buf:
             del self._buf[:pos]
@@ -272,18 +348,18 @@ class FrameDecoder:
         self._base += pos
         return out
 
-    def close(self) -> list[Event]:
+    def close(self) -> list[Decoded]:
         """End of stream: report whatever is still buffered."""
         if self._closed:
             return []
         self._closed = True
-        out: list[Event] = []
+        out: list[Decoded] = []
         pos = self._scan(self._buf, True, out)
         self._base += pos
         self._buf = bytearray()
         return out
 
-    def _scan(self, buf: bytes | bytearray, eof: bool, out: list[Event]) -> int:
+    def _scan(self, buf: bytes | bytearray, eof: bool, out: list[Decoded]) -> int:
         n = len(buf)
         pos = 0
         base = self._base
@@ -318,7 +394,7 @@ class FrameDecoder:
                         break
                     self._run = _Run(Truncated, "a 6-byte header", f"{n - pos} bytes before end of stream")
                     continue
-                length, command = _LEN_CMD.unpack_from(buf, pos + 2)
+                length, command = LENGTH_COMMAND.unpack_from(buf, pos + 2)
                 if length > max_payload:
                     self._run = _Run(LengthExceeded, f"length <= {max_payload}", str(length))
                     continue
@@ -328,7 +404,7 @@ class FrameDecoder:
                         break
                     self._run = _Run(Truncated, f"{OVERHEAD + length} bytes", f"{n - pos} before end of stream")
                     continue
-                crc = _CRC.unpack_from(buf, end - 4)[0]
+                crc = CRC.unpack_from(buf, end - 4)[0]
                 calc = crc32(view[pos + 2 : end - 4])
                 if calc != crc:
                     self._run = _Run(CrcMismatch, f"{calc:#010x}", f"{crc:#010x}")

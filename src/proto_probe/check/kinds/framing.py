@@ -17,27 +17,17 @@ from typing import Any, ClassVar
 from ...protocol.catalog import hexword
 from ...trace.messages import Message
 from ...trace.records import ConnEvent, Direction, Record
-from ...wire.frame import HEADER_SIZE, SYNC, DecodeError, PayloadError, Truncated
+from ...wire.frame import ERROR_CLASSES, DecodeError, Truncated, header_command
 from ..findings import Finding
 from ..registry import Rule, RuleConfigError, RuleContext, RuleSpec, rule_kind
 
-#: decode error kinds (DecodeError.kind) a frame rule may name
-ERROR_KINDS = frozenset({"garbage", "length", "crc", "truncated", "json", "utf8", "error", "payload"})
+#: decode error kinds (DecodeError.kind) a rule's ``errors`` may name: every kind there is
+RULE_ERROR_KINDS = frozenset(ERROR_CLASSES)
 
 
 def who(direction: Direction | None) -> str:
     """Whose bytes they are, as findings say it (request-side findings are the client's fault)."""
     return "client sent" if direction == Direction.C2S else "controller sent"
-
-
-def header_command(error: DecodeError) -> int | None:
-    """The command word of a failed frame candidate whose header is readable."""
-    if isinstance(error, PayloadError):
-        return error.command
-    raw = error.raw
-    if error.kind in ("crc", "length", "truncated") and len(raw) >= HEADER_SIZE and raw[:2] == SYNC:
-        return int.from_bytes(raw[4:6], "big")
-    return None
 
 
 def describe(record: Record, error: DecodeError) -> str:
@@ -62,8 +52,8 @@ class DecodeErrorRule(Rule):
     def __init__(self, spec: RuleSpec, ctx: RuleContext) -> None:
         super().__init__(spec, ctx)
         kinds = set(self.params["errors"])
-        if not kinds or kinds - ERROR_KINDS:
-            raise RuleConfigError(f"errors must name decode error kinds among {sorted(ERROR_KINDS)}")
+        if not kinds or kinds - RULE_ERROR_KINDS:
+            raise RuleConfigError(f"errors must name decode error kinds among {sorted(RULE_ERROR_KINDS)}")
         self.kinds = frozenset(kinds)
         self.counts_payloads = bool(self.kinds & {"json", "utf8", "payload"})
         self.counts_frames = not self.counts_payloads
