@@ -53,7 +53,7 @@ from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from proto_probe.recording.writer import read_mcap
+from proto_probe.recording.reader import read_mcap
 from proto_probe.trace.records import Direction
 from proto_probe.wire.frame import DecodeError, Frame, encode
 

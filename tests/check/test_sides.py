@@ -19,7 +19,8 @@ from proto_probe.check.files import check_files
 from proto_probe.check.findings import Finding, Report
 from proto_probe.check.registry import load_rules_file, rules_path
 from proto_probe.protocol.catalog import load_profile
-from proto_probe.recording.writer import McapWriter, read_deliberate
+from proto_probe.recording.reader import read_deliberate
+from proto_probe.recording.writer import McapWriter
 from proto_probe.report import render
 from proto_probe.report.terminal import render_terminal
 from proto_probe.sim.server import running_sim

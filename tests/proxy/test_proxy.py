@@ -17,7 +17,7 @@ import pytest
 from mcap.reader import make_reader
 
 from proto_probe.proxy.thread import RunningProxy, running_proxy
-from proto_probe.recording.writer import read_mcap
+from proto_probe.recording.reader import read_mcap
 from proto_probe.trace.records import ConnEvent, Direction, Record, decode_stream
 from proto_probe.wire.frame import DecodeError, Frame, encode
 from tests.helpers.cli import CliRunner

@@ -19,7 +19,9 @@ from mcap.reader import make_reader
 
 from proto_probe.protocol.catalog import load_profile
 from proto_probe.proxy.thread import running_proxy
-from proto_probe.recording.writer import McapWriter, mcap_metadata, read_mcap, to_ns
+from proto_probe.recording.layout import to_ns
+from proto_probe.recording.reader import mcap_metadata, read_mcap
+from proto_probe.recording.writer import McapWriter
 from proto_probe.sim.server import running_sim
 from proto_probe.trace.records import ConnEvent, Direction, Record, decode_stream
 from proto_probe.wire.frame import (

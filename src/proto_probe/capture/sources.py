@@ -13,9 +13,9 @@ from typing import Final, Literal
 
 from ..errors import UsageError
 from ..protocol.catalog import Profile
+from ..recording.layout import MCAP_MAGIC
 from ..trace.records import Record
 
-MCAP_MAGIC: Final = b"\x89MCAP0\r\n"
 PCAP_MAGICS: Final = frozenset(
     {
         b"\xa1\xb2\xc3\xd4",
@@ -56,7 +56,7 @@ def read_records(path: str | Path, profile: Profile) -> Iterator[Record]:
     """Every record of a recording or capture, in the order observed, with its seq numbers."""
     kind = file_kind(path)
     if kind == "mcap":
-        from ..recording.writer import read_mcap
+        from ..recording.reader import read_mcap
 
         return read_mcap(path)
     from .pcap import read_capture

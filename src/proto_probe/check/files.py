@@ -10,7 +10,7 @@ from pathlib import Path
 
 from ..capture.sources import file_kind, read_records
 from ..protocol.catalog import Profile
-from ..recording.writer import read_deliberate
+from ..recording.reader import read_deliberate
 from .engine import RulesArg
 from .findings import Judge, Report
 from .registry import Rule

@@ -50,8 +50,8 @@ from mcap.records import (
 )
 
 from ..native import NATIVE
+from .layout import MCAP_MAGIC
 
-MAGIC: Final = b"\x89MCAP0\r\n"
 _MESSAGE = struct.Struct("<BQHIQQ")  #: opcode, record length, channel, sequence, log time, publish time
 _MESSAGE_FIXED: Final = 2 + 4 + 8 + 8
 #: zstd at fast (negative) levels: its window spans a whole chunk, so a payload recorded twice (the
@@ -161,7 +161,7 @@ class McapFile:
         self._error: BaseException | None = None
         self._thread = threading.Thread(target=self._run, name="mcap-writer", daemon=True)
         self._thread.start()
-        self._write(MAGIC + _serialised(Header(profile="", library=library)))
+        self._write(MCAP_MAGIC + _serialised(Header(profile="", library=library)))
 
     @property
     def pending(self) -> int:
@@ -357,7 +357,7 @@ class McapFile:
         footer = _serialised(
             Footer(summary_start=summary_start, summary_offset_start=summary_offset_start, summary_crc=crc)
         )
-        self._stream.write(bytes(summary) + footer + MAGIC)
+        self._stream.write(bytes(summary) + footer + MCAP_MAGIC)
         self._stream.flush()
 
     def _write(self, data: bytes) -> None:

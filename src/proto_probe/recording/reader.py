@@ -1,6 +1,7 @@
-"""Reading MCAP recordings back as records (`recording.read_mcap`).
+"""Reading MCAP recordings back as records (`read_mcap`), the marks certify left (`read_deliberate`) and the
+metadata (`mcap_metadata`).
 
-Two layouts of the raw topics (see `recording`): one message per frame or decode error
+Two layouts of the raw topics (see `recording.layout`): one message per frame or decode error
 (certify, converted captures), rebuilt message by message; or, in a proxy's recording
 (metadata ``raw`` = ``chunks``), one message per chunk of bytes as received, from which the
 records are decoded again, exactly as the recorder decoded them.  A file without summary
@@ -23,11 +24,10 @@ from ..errors import UsageError
 from ..trace.marks import Deliberate
 from ..trace.observer import Observer
 from ..trace.records import ConnEvent, Direction, Record
-from ..wire.frame import HEADER_SIZE, MAX_PAYLOAD, DecodeError, Frame, PayloadError
-from .writer import (
+from ..wire.frame import ERROR_CLASSES, MAX_PAYLOAD, DecodeError, Frame, PayloadError
+from .layout import (
     CONNECTIONS_TOPIC,
     DELIBERATE_TOPIC,
-    ERROR_KINDS,
     ERRORS_TOPIC,
     MCAP_MAGIC,
     METADATA_NAME,
@@ -40,9 +40,13 @@ from .writer import (
 log = logging.getLogger("proto_probe")
 
 
-def read_records(path: Path) -> Iterator[Record]:
+def read_mcap(path: str | Path) -> Iterator[Record]:
     """The records of a recording, exactly as written (same seq numbers, items and offsets)."""
-    meta = metadata_of(path)
+    return _records(Path(path))
+
+
+def _records(path: Path) -> Iterator[Record]:
+    meta = mcap_metadata(path)
     if meta.get(RAW_LAYOUT) == RAW_CHUNKS:
         replay = _Replay(int(meta.get("max_payload", MAX_PAYLOAD)))
         for channel, message in _messages(path):
@@ -55,9 +59,10 @@ def read_records(path: Path) -> Iterator[Record]:
             yield record
 
 
-def deliberate_of(path: Path) -> list[Deliberate]:
-    """The marks certify wrote of the records it broke on purpose (only certify writes them)."""
-    if metadata_of(path).get("command") != "certify":
+def read_deliberate(path: str | Path) -> list[Deliberate]:
+    """The marks certify wrote of the records it broke on purpose ([] in any other recording)."""
+    path = Path(path)
+    if mcap_metadata(path).get("command") != "certify":
         return []
     out = []
     for channel, message in _messages(path, (DELIBERATE_TOPIC,)):
@@ -69,9 +74,9 @@ def deliberate_of(path: Path) -> list[Deliberate]:
     return out
 
 
-def metadata_of(path: Path) -> dict[str, str]:
+def mcap_metadata(path: str | Path) -> dict[str, str]:
     """The ``proto-probe`` metadata record of a recording ({} when it has none)."""
-    with _open(path) as f:
+    with _open(Path(path)) as f:
         try:
             records: Iterator[Any] = StreamReader(f, skip_magic=False).records
             for rec in records:
@@ -164,11 +169,10 @@ class _Rebuild:
             key = (conn, direction)
             offset = self._offsets.get(key, 0)
             self._offsets[key] = offset + len(data)
-            command = int.from_bytes(data[4:6], "big")
-            return Record(message.sequence, t, conn, direction, Frame(command, bytes(data[HEADER_SIZE:-4]), offset))
+            return Record(message.sequence, t, conn, direction, Frame.from_wire(data, offset))
         if topic == ERRORS_TOPIC:
             doc = json.loads(message.data)
-            cls = ERROR_KINDS.get(doc["kind"], DecodeError)
+            cls = ERROR_CLASSES.get(doc["kind"], DecodeError)
             raw = bytes.fromhex(doc["raw"])
             args: list[Any] = [doc["offset"], raw, doc["expected"], doc["actual"]]
             if issubclass(cls, PayloadError):

@@ -1,45 +1,20 @@
-"""MCAP recordings of sessions: written by the proxy and by certify, read back by decode and check.
-
-Layout (every message's ``sequence`` is the record's seq, ``log_time`` = ``publish_time`` =
-the time the bytes were received, in ns since the epoch)::
-
-    topic           encoding                  schema                 one message per
-    /c2s, /s2c      json                      the command's catalog  frame: its JSON payload as sent
-                                              JSON Schema            (an empty payload as {})
-    /raw/c2s,       application/octet-stream  none                   frame or decode error: its exact
-    /raw/s2c                                                         wire bytes; or, with ``raw_chunks``
-                                                                     (the proxy), chunk of bytes as
-                                                                     received (`add_raw`)
-    /errors         json                      proto-probe.DecodeError  decode error: kind, message,
-                                                                     offset, expected, actual, raw hex
-    /connections    json                      proto-probe.ConnEvent  connection event
-    /certify/       json                      proto-probe.Deliberate robustness case of certify: the
-    deliberate                                                       records it broke on purpose
-                                                                     (`deliberate.Deliberate`)
-
-/c2s and /s2c have one channel per command word (its schema and spec name in the channel's
-metadata); the raw topics have one channel per connection and direction (``conn`` in the
-metadata), so that a raw channel's messages, concatenated, are that direction's byte stream:
-a recording re-decodes exactly (`mcapread` reads a ``raw_chunks`` recording by doing so).
-The ``proto-probe`` metadata record holds the tool version, profile, start time, the raw
-layout (``raw`` = ``chunks``) and what the writer adds (listen and upstream addresses).
+"""The MCAP writer of sessions: records in, a recording out (its layout: `recording.layout`), written by
+the proxy and by certify, read back by `recording.reader`.
 
 Crash safety: the chunk in progress is closed and written at least every ``flush_interval``
 seconds (`add()` checks, and a caller with idle periods calls `flush_if_due()` on a timer), so
-a process killed with SIGKILL loses at most that much traffic.  `read_mcap` reads a file
+a process killed with SIGKILL loses at most that much traffic.  `reader.read_mcap` reads a file
 without summary (killed while recording) up to its last whole record and warns.
 """
 
 from __future__ import annotations
 
-import json
 import struct
 import time
-import zlib
-from collections.abc import Iterator, Mapping
+from collections.abc import Mapping
 from datetime import UTC, datetime
 from pathlib import Path
-from typing import IO, Any, Final
+from typing import IO, Final
 
 from .. import __version__
 from ..errors import UsageError
@@ -47,114 +22,35 @@ from ..native import NATIVE
 from ..protocol.catalog import Profile, hexword
 from ..trace.marks import Deliberate
 from ..trace.records import ConnEvent, Direction, Record
-from ..wire.frame import (
-    SYNC,
-    CrcMismatch,
-    DecodeError,
-    Frame,
-    GarbageSkipped,
-    LengthExceeded,
-    PayloadError,
-    PayloadNotJson,
-    PayloadNotUtf8,
-    Truncated,
-)
+from ..wire.frame import DecodeError, Frame, PayloadError, json_bytes, wire_bytes
 from .chunked import McapFile
+from .layout import (
+    CONNECTIONS_TOPIC,
+    DELIBERATE_SCHEMA,
+    DELIBERATE_SCHEMA_NAME,
+    DELIBERATE_TOPIC,
+    ERROR_SCHEMA,
+    ERROR_SCHEMA_NAME,
+    ERRORS_TOPIC,
+    EVENT_SCHEMA,
+    EVENT_SCHEMA_NAME,
+    JSON_ENCODING,
+    METADATA_NAME,
+    RAW_CHUNKS,
+    RAW_ENCODING,
+    RAW_LAYOUT,
+    SCHEMA_ENCODING,
+    frame_topic,
+    raw_topic,
+    to_ns,
+)
 
-METADATA_NAME: Final = "proto-probe"
-RAW_ENCODING: Final = "application/octet-stream"
-ERRORS_TOPIC: Final = "/errors"
-CONNECTIONS_TOPIC: Final = "/connections"
-DELIBERATE_TOPIC: Final = "/certify/deliberate"
-RAW_PREFIX: Final = "/raw/"
-MCAP_MAGIC: Final = b"\x89MCAP0\r\n"
-RAW_LAYOUT: Final = "raw"  #: metadata key saying what a raw topic's message is
-RAW_CHUNKS: Final = "chunks"  #: ... a chunk of bytes as received (proxy), not a frame or an error
-
-#: DecodeError subclasses by their ``kind``, to rebuild the exact error on reading
-ERROR_KINDS: Final[Mapping[str, type[DecodeError]]] = {
-    cls.kind: cls
-    for cls in (
-        DecodeError,
-        GarbageSkipped,
-        LengthExceeded,
-        CrcMismatch,
-        Truncated,
-        PayloadError,
-        PayloadNotUtf8,
-        PayloadNotJson,
-    )
-}
-
-ERROR_SCHEMA: Final = {
-    "$schema": "https://json-schema.org/draft/2020-12/schema",
-    "title": "proto-probe decode error",
-    "type": "object",
-    "properties": {
-        "seq": {"type": "integer"},
-        "conn": {"type": "integer"},
-        "dir": {"enum": ["c2s", "s2c"]},
-        "kind": {"enum": sorted(ERROR_KINDS)},
-        "error": {"type": "string"},
-        "offset": {"type": "integer"},
-        "expected": {"type": "string"},
-        "actual": {"type": "string"},
-        "command": {"type": ["string", "null"]},
-        "raw": {"type": "string"},
-    },
-    "required": ["seq", "conn", "dir", "kind", "error", "offset", "expected", "actual", "raw"],
-}
-EVENT_SCHEMA: Final = {
-    "$schema": "https://json-schema.org/draft/2020-12/schema",
-    "title": "proto-probe connection event",
-    "type": "object",
-    "properties": {
-        "seq": {"type": "integer"},
-        "conn": {"type": "integer"},
-        "dir": {"enum": ["c2s", "s2c", None]},
-        "event": {"enum": ["open", "close", "half_close", "refused", "gap"]},
-        "detail": {"type": "string"},
-        "missing": {"type": "integer"},
-    },
-    "required": ["seq", "conn", "dir", "event", "detail", "missing"],
-}
-DELIBERATE_SCHEMA: Final = {
-    "$schema": "https://json-schema.org/draft/2020-12/schema",
-    "title": "proto-probe deliberately broken frames",
-    "type": "object",
-    "properties": {
-        "case": {"type": "string"},
-        "command": {"type": ["string", "null"]},
-        "frames": {"type": "array", "items": {"type": "integer"}},
-    },
-    "required": ["case", "command", "frames"],
-}
-
-
-def to_ns(t: float) -> int:
-    """Seconds since the epoch to integer ns, exactly enough that `from_ns` gives ``t`` back
-    (``t * 1e9`` alone is off by up to 128 ns: doubles near 1.8e18 are 256 apart)."""
-    sec = int(t)
-    return sec * 1_000_000_000 + round((t - sec) * 1e9)
-
-
-def from_ns(ns: int) -> float:
-    return ns // 1_000_000_000 + (ns % 1_000_000_000) / 1e9
-
-
-_LEN_CMD = struct.Struct(">HH")
-_CRC = struct.Struct(">I")
 _CHANNEL: Final = -1 if NATIVE is None else NATIVE.CHANNEL
 
 
-def _wire(frame: Frame) -> bytes:
-    """``frame.raw`` without its argument checks (a decoded frame passed them on the wire)."""
-    body = _LEN_CMD.pack(len(frame.payload), frame.command) + frame.payload
-    return SYNC + body + _CRC.pack(zlib.crc32(body))
-
-
-def _json(value: Any) -> bytes:
-    return json.dumps(value, separators=(",", ":"), ensure_ascii=False).encode("utf-8")
+def _json(value: object) -> bytes:
+    """A document of the recording as JSON (a recording writes what it is given: NaN too, as Python spells it)."""
+    return json_bytes(value, nan="write")
 
 
 class McapWriter:
@@ -196,10 +92,10 @@ class McapWriter:
         self._writer.add_metadata(METADATA_NAME, dict(self.metadata))
         w = self._writer
         self._errors = w.register_channel(
-            ERRORS_TOPIC, "json", w.register_schema("proto-probe.DecodeError", "jsonschema", _json(ERROR_SCHEMA))
+            ERRORS_TOPIC, JSON_ENCODING, w.register_schema(ERROR_SCHEMA_NAME, SCHEMA_ENCODING, _json(ERROR_SCHEMA))
         )
         self._events = w.register_channel(
-            CONNECTIONS_TOPIC, "json", w.register_schema("proto-probe.ConnEvent", "jsonschema", _json(EVENT_SCHEMA))
+            CONNECTIONS_TOPIC, JSON_ENCODING, w.register_schema(EVENT_SCHEMA_NAME, SCHEMA_ENCODING, _json(EVENT_SCHEMA))
         )
         self._deliberate = 0  #: its channel, registered with the first mark
         self._schemas: dict[int, int] = {}
@@ -230,7 +126,7 @@ class McapWriter:
             channels = self._frame_channels.get(key) or self._channels_of(key)
             add(channels[0], ns, item.payload or b"{}", seq)
             if channels[1]:
-                add(channels[1], ns, _wire(item), seq)
+                add(channels[1], ns, wire_bytes(item.command, item.payload), seq)
         elif isinstance(item, ConnEvent):
             add(
                 self._events,
@@ -282,8 +178,8 @@ class McapWriter:
             w = self._writer
             self._deliberate = w.register_channel(
                 DELIBERATE_TOPIC,
-                "json",
-                w.register_schema("proto-probe.Deliberate", "jsonschema", _json(DELIBERATE_SCHEMA)),
+                JSON_ENCODING,
+                w.register_schema(DELIBERATE_SCHEMA_NAME, SCHEMA_ENCODING, _json(DELIBERATE_SCHEMA)),
             )
         self._writer.add_message(self._deliberate, to_ns(t), _json(mark.to_json()), 0)
         self._dirty = True
@@ -382,10 +278,12 @@ class McapWriter:
                 schema = self._schemas.get(command, 0)
                 if not schema:
                     schema = self._schemas[command] = self._writer.register_schema(
-                        spec.name, "jsonschema", _json(spec.schema)
+                        spec.name, SCHEMA_ENCODING, _json(spec.schema)
                     )
             meta = {"command": hexword(command), "name": "" if spec is None else spec.name, "dir": str(direction)}
-            channel = self._frames[key] = self._writer.register_channel(f"/{direction}", "json", schema, meta)
+            channel = self._frames[key] = self._writer.register_channel(
+                frame_topic(direction), JSON_ENCODING, schema, meta
+            )
         return channel
 
     def _raw_channel(self, conn: int, direction: Direction) -> int:
@@ -393,7 +291,7 @@ class McapWriter:
         channel = self._raw.get(key)
         if channel is None:
             channel = self._raw[key] = self._writer.register_channel(
-                f"{RAW_PREFIX}{direction}", RAW_ENCODING, 0, {"conn": str(conn), "dir": str(direction)}
+                raw_topic(direction), RAW_ENCODING, 0, {"conn": str(conn), "dir": str(direction)}
             )
         return channel
 
@@ -404,27 +302,3 @@ def open_recording(path: Path) -> IO[bytes]:
         return path.open("wb")
     except OSError as exc:
         raise UsageError(f"cannot write recording {path}: {exc.strerror or exc}") from None
-
-
-# -- reading (in mcapread.py) -----------------------------------------------------------------
-
-
-def read_mcap(path: str | Path) -> Iterator[Record]:
-    """The records of a recording, exactly as written (same seq numbers, items and offsets)."""
-    from .reader import read_records
-
-    return read_records(Path(path))
-
-
-def read_deliberate(path: str | Path) -> list[Deliberate]:
-    """The marks of the records certify broke on purpose ([] in any other recording)."""
-    from .reader import deliberate_of
-
-    return deliberate_of(Path(path))
-
-
-def mcap_metadata(path: str | Path) -> dict[str, str]:
-    """The ``proto-probe`` metadata record of a recording ({} when it has none)."""
-    from .reader import metadata_of
-
-    return metadata_of(Path(path))
