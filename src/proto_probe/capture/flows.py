@@ -1,7 +1,7 @@
 """The TCP connections of a capture, as records: pure, no files, no sockets, no clocks.
 
 `CaptureFlows` takes TCP segments in capture order (`packet()`), reassembles each direction
-(`reassembly.Reassembler`), decodes it (`frame.FrameDecoder`) and hands out `trace.Record`s in
+(`reassembly.Reassembler`), decodes it (`wire.streams.StreamDecoder`) and hands out `trace.Record`s in
 time order (`drain()`).  It decides three things a capture does not say:
 
 - Which connections are ours: a connection is ours from its first valid frame (sync, length
@@ -37,7 +37,7 @@ from typing import Final
 from ..protocol.catalog import Profile
 from ..trace.records import ConnEvent, Direction, Item, Record
 from ..wire.frame import DecodeError, Frame, PayloadError
-from ..wire.streams import StreamDecoder
+from ..wire.streams import JsonCheck, StreamDecoder
 from .reassembly import ACK, RST, SYN, Data, End, Gap, Piece, Reassembler
 
 EXTRA_CONTROLLER_PORTS: Final = (7000,)  #: host service, same framing (wire-format.md)
@@ -54,20 +54,21 @@ def endpoint_text(ep: Endpoint) -> str:
 class _Side:
     """One direction of a connection: what the endpoint ``sender`` sent."""
 
-    __slots__ = ("decoder", "got_data", "is_a", "max_payload", "payload_bytes", "reasm", "sender")
+    __slots__ = ("certainly_json", "decoder", "got_data", "is_a", "max_payload", "payload_bytes", "reasm", "sender")
 
-    def __init__(self, sender: Endpoint, is_a: bool, max_payload: int) -> None:
+    def __init__(self, sender: Endpoint, is_a: bool, max_payload: int, certainly_json: JsonCheck | None) -> None:
         self.sender = sender
         self.is_a = is_a
         self.max_payload = max_payload
+        self.certainly_json = certainly_json
         self.reasm = Reassembler()
-        self.decoder = StreamDecoder(max_payload)
+        self.decoder = StreamDecoder(max_payload, certainly_json=certainly_json)
         self.got_data = False
         self.payload_bytes = 0
 
     def restart(self, offset: int) -> None:
         """A new decoder after a gap, counting offsets from where the stream resumes."""
-        self.decoder = StreamDecoder(self.max_payload, offset)
+        self.decoder = StreamDecoder(self.max_payload, offset, certainly_json=self.certainly_json)
 
 
 class _Conn:
@@ -85,9 +86,9 @@ class _Conn:
         "syn_isn",
     )
 
-    def __init__(self, a: Endpoint, b: Endpoint, t: float, max_payload: int) -> None:
+    def __init__(self, a: Endpoint, b: Endpoint, t: float, max_payload: int, certainly_json: JsonCheck | None) -> None:
         self.a, self.b = a, b
-        self.sides = {a: _Side(a, True, max_payload), b: _Side(b, False, max_payload)}
+        self.sides = {a: _Side(a, True, max_payload, certainly_json), b: _Side(b, False, max_payload, certainly_json)}
         self.client_is_a: bool | None = None
         self.decided_by = ""
         self.state = _UNDECIDED
@@ -105,8 +106,16 @@ class _Conn:
 class CaptureFlows:
     """Segments in, records out (see the module docstring for the decisions it makes)."""
 
-    def __init__(self, profile: Profile, *, detect_limit: int = 256 * 1024, max_hold: float = 10.0) -> None:
+    def __init__(
+        self,
+        profile: Profile,
+        *,
+        detect_limit: int = 256 * 1024,
+        max_hold: float = 10.0,
+        certainly_json: JsonCheck | None = None,
+    ) -> None:
         self.profile = profile
+        self.certainly_json = certainly_json  #: for the decoders (`wire.streams`: the native check, from pcap)
         self.detect_limit = detect_limit
         self.max_hold = max_hold
         ports = profile.settings.get("ports") or {}
@@ -188,7 +197,7 @@ class CaptureFlows:
     # -- connections -----------------------------------------------------------------------
 
     def _open(self, s: Endpoint, d: Endpoint, t: float) -> tuple[_Conn, _Side, _Side]:
-        conn = _Conn(s, d, t, self.profile.max_payload)
+        conn = _Conn(s, d, t, self.profile.max_payload, self.certainly_json)
         a, b = conn.sides[s], conn.sides[d]
         entry = self._conns[(*s, *d)] = (conn, a, b)
         self._conns[(*d, *s)] = (conn, b, a)

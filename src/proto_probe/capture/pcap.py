@@ -22,6 +22,7 @@ from pathlib import Path
 from typing import Any, Final
 
 from ..errors import UsageError
+from ..native import json_valid
 from ..protocol.catalog import Profile
 from ..trace.records import Record
 from .flows import CaptureFlows
@@ -188,7 +189,7 @@ def _packets(path: Path) -> Iterator[tuple[float, int, bytes]]:
 def read_capture(path: str | Path, profile: Profile) -> Iterator[Record]:
     """Every record of the protocol's connections in a .pcap / .pcapng file, in time order."""
     path = Path(path)
-    flows = CaptureFlows(profile)
+    flows = CaptureFlows(profile, certainly_json=json_valid)
     stats = Stats()
     feed = flows.packet
     for t, linktype, data in _packets(path):

@@ -8,6 +8,7 @@ Python path that gives the same result; the native one is only faster.
 from __future__ import annotations
 
 import os
+from collections.abc import Callable
 from types import ModuleType
 
 
@@ -22,3 +23,7 @@ def _load() -> ModuleType | None:
 
 
 NATIVE = _load()
+
+#: the native JSON check for `wire.streams`' decoders (True only for a payload that certainly is JSON),
+#: None without the module; the shells that decode hand it in (`certainly_json`)
+json_valid: Callable[[bytes], bool] | None = None if NATIVE is None else NATIVE.json_valid

@@ -24,7 +24,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Final
 
-from ..native import NATIVE
+from ..native import NATIVE, json_valid
 from ..recording.writer import McapWriter
 from ..trace.observer import ConnStats, Observer
 from ..trace.records import ConnEvent, Direction
@@ -48,7 +48,7 @@ class RecordingObserver(Observer):
     """An `Observer` recording into ``writer`` through the native fast path (``writer`` is its only sink)."""
 
     def __init__(self, writer: McapWriter, max_payload: int) -> None:
-        super().__init__([writer.add], max_payload)
+        super().__init__([writer.add], max_payload, certainly_json=json_valid)
         self.writer: McapWriter | None = writer
         self._streams: dict[tuple[int, Direction], _Stream] = {}
 
@@ -88,7 +88,7 @@ class RecordingObserver(Observer):
                 return
             if status == NATIVE_CHECK:  # a payload for Python to judge: that one frame, then on
                 end = pos + OVERHEAD + header_at(buf, pos)[0]
-                item = check_payload(Frame.from_wire(buf[pos:end], stream.base + pos))
+                item = check_payload(Frame.from_wire(buf[pos:end], stream.base + pos), json_valid)
                 self._items(t, conn, direction, [item])
                 pos = end
             elif status == NATIVE_SLOW:  # not a valid frame: the decoder takes over until it is idle
@@ -107,8 +107,8 @@ class RecordingObserver(Observer):
         decoder = stream.decoder
         if stream.rest:  # the frame that was not whole is reported as the decoder reports it
             decoder.skip(stream.base - decoder.offset)
-            self._items(t, conn, direction, checked(decoder.feed(stream.rest)))
-        self._items(t, conn, direction, checked(decoder.close()))
+            self._items(t, conn, direction, checked(decoder.feed(stream.rest), json_valid))
+        self._items(t, conn, direction, checked(decoder.close(), json_valid))
         if half_close:
             self.emit(t, conn, direction, ConnEvent("half_close", "FIN"))
 
@@ -131,7 +131,7 @@ class RecordingObserver(Observer):
         i = 0
         step = len(data) if whole else SLICE
         while i < len(data):
-            self._items(t, conn, direction, checked(decoder.feed(data[i : i + step])))
+            self._items(t, conn, direction, checked(decoder.feed(data[i : i + step]), json_valid))
             i += step
             if decoder.idle and not whole:
                 break

@@ -29,6 +29,7 @@ import traceback
 from collections.abc import Callable
 from typing import Any
 
+from ..native import json_valid
 from ..protocol.catalog import load_profile
 from ..recording.writer import McapWriter
 from ..trace.observer import Observer
@@ -84,7 +85,7 @@ class Session:
                 self.fail(exc)
         self.observer: Observer = native_observer(
             self.writer, config["max_payload"], other_sinks=self.keep
-        ) or Observer(self._sinks(), config["max_payload"])
+        ) or Observer(self._sinks(), config["max_payload"], certainly_json=json_valid)
 
     def _sinks(self) -> list[Callable[[Record], None]]:
         return ([self.writer.add] if self.writer is not None else []) + ([self.records.append] if self.keep else [])

@@ -21,6 +21,7 @@ from mcap.records import Channel, Message, Metadata
 from mcap.stream_reader import StreamReader
 
 from ..errors import UsageError
+from ..native import json_valid
 from ..trace.marks import Deliberate
 from ..trace.observer import Observer
 from ..trace.records import ConnEvent, Direction, Record
@@ -198,7 +199,7 @@ class _Replay:
 
     def __init__(self, max_payload: int) -> None:
         self._out: list[Record] = []
-        self._observer = Observer([self._out.append], max_payload)
+        self._observer = Observer([self._out.append], max_payload, certainly_json=json_valid)
 
     def records(self, channel: Channel, message: Message) -> list[Record]:
         topic = channel.topic

@@ -3,6 +3,7 @@
 `Observer` keeps one `StreamDecoder` per connection and direction, numbers the records in the
 order they are observed (the ``seq`` that evidence points at) and hands each to its sinks (the
 MCAP writer, a test's list).  It counts frames and errors for the proxy's lines and summary.
+``certainly_json`` goes to its decoders (`wire.streams`: the native check, from the shell that has it).
 """
 
 from __future__ import annotations
@@ -10,8 +11,8 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
-from ..wire.frame import DecodeError, Frame
-from ..wire.streams import StreamDecoder
+from ..wire.frame import Decoded, Frame
+from ..wire.streams import JsonCheck, StreamDecoder
 from .records import ConnEvent, Direction, Item, Record
 
 C2S, S2C = Direction.C2S, Direction.S2C
@@ -52,8 +53,9 @@ class ProxyStats:
 class Observer:
     """Decoders per connection and direction; numbers the records in order of observation."""
 
-    def __init__(self, sinks: list[RecordSink], max_payload: int) -> None:
+    def __init__(self, sinks: list[RecordSink], max_payload: int, *, certainly_json: JsonCheck | None = None) -> None:
         self.max_payload = max_payload
+        self.certainly_json = certainly_json
         self.sinks = sinks
         self.stats = ProxyStats()
         self.per_conn: dict[int, ConnStats] = {}
@@ -77,7 +79,7 @@ class Observer:
         self.stats.connections += 1
         self.per_conn[conn] = ConnStats()
         for d in (C2S, S2C):
-            self._decoders[(conn, d)] = StreamDecoder(self.max_payload)
+            self._decoders[(conn, d)] = StreamDecoder(self.max_payload, certainly_json=self.certainly_json)
         self.emit(t, conn, None, ConnEvent("open", detail))
 
     def data(self, t: float, conn: int, direction: Direction, data: bytes | memoryview) -> None:
@@ -100,7 +102,7 @@ class Observer:
             self.stats.refused += 1
         self.emit(t, conn, None, ConnEvent("refused" if refused else "close", detail))
 
-    def _items(self, t: float, conn: int, direction: Direction, items: list[Frame | DecodeError]) -> None:
+    def _items(self, t: float, conn: int, direction: Direction, items: list[Decoded]) -> None:
         if not items:
             return
         per = self.per_conn.get(conn)

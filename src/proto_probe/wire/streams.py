@@ -5,26 +5,31 @@
 payload nested too deeply for the JSON parser (``[[[[...``) is a `PayloadNotJson` too, where
 ``parse_payload`` alone would raise `RecursionError` and stop the observer.  ``base`` shifts the
 offsets, for a decoder restarted after a gap in a capture.
+
+``certainly_json`` is an optional quick first test of a payload (the native module's
+``json_valid``, handed in by the shells that load it: the wire imports no native code); it
+answers True only for a payload that is certainly JSON, so it makes checking faster and never
+changes a result.
 """
 
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable
 
 import orjson
 
-from ..native import NATIVE
-from .frame import DecodeError, Frame, FrameDecoder, PayloadNotJson, parse_payload
+from .frame import Decoded, Frame, FrameDecoder, PayloadNotJson, parse_payload
 
-Item = Frame | DecodeError
-_json_valid = None if NATIVE is None else NATIVE.json_valid
+#: True only for a payload that certainly is JSON (False: not sure, the Python checks decide)
+JsonCheck = Callable[[bytes], bool]
 
 
-def check_payload(frame: Frame) -> Item:
+def check_payload(frame: Frame, certainly_json: JsonCheck | None = None) -> Decoded:
     """The frame, or the `PayloadError` its payload makes of it."""
     if not frame.payload:
         return frame
-    if _json_valid is not None and _json_valid(frame.payload):  # certainly JSON (native; not sure: below)
+    if certainly_json is not None and certainly_json(frame.payload):  # certainly JSON (not sure: below)
         return frame
     try:  # the fast path: valid JSON, as almost every payload is
         orjson.loads(frame.payload)
@@ -40,33 +45,34 @@ def check_payload(frame: Frame) -> Item:
     return frame if error is None else error
 
 
-def checked(items: list[Item]) -> list[Item]:
+def checked(items: list[Decoded], certainly_json: JsonCheck | None = None) -> list[Decoded]:
     """A decoder's items with each frame's payload checked (`check_payload`)."""
-    return [check_payload(i) if type(i) is Frame else i for i in items]
+    return [check_payload(i, certainly_json) if type(i) is Frame else i for i in items]
 
 
 class StreamDecoder:
     """``feed(bytes)`` / ``close()`` -> frames and decode errors, offsets counted from ``base``."""
 
-    __slots__ = ("_decoder", "base")
+    __slots__ = ("_certainly_json", "_decoder", "base")
 
-    def __init__(self, max_payload: int, base: int = 0) -> None:
+    def __init__(self, max_payload: int, base: int = 0, *, certainly_json: JsonCheck | None = None) -> None:
         self._decoder = FrameDecoder(max_payload)
+        self._certainly_json = certainly_json
         self.base = base
 
     @property
     def pending(self) -> int:
         return self._decoder.pending
 
-    def feed(self, data: bytes | memoryview) -> list[Item]:
+    def feed(self, data: bytes | memoryview) -> list[Decoded]:
         items = self._decoder.feed(data)
         return self._finish(items) if items else items
 
-    def close(self) -> list[Item]:
+    def close(self) -> list[Decoded]:
         return self._finish(self._decoder.close())
 
-    def _finish(self, items: list[Item]) -> list[Item]:
-        out = checked(items)
+    def _finish(self, items: list[Decoded]) -> list[Decoded]:
+        out = checked(items, self._certainly_json)
         if self.base:
             out = [dataclasses.replace(i, offset=i.offset + self.base) for i in out]
         return out
