@@ -25,7 +25,7 @@ from hypothesis import strategies as st
 
 from proto_probe.native import NATIVE
 from proto_probe.proxy import recorder_process as recorder_child
-from proto_probe.proxy.feed import Kind, Message
+from proto_probe.proxy.feed import FeedMessage, Kind
 from proto_probe.trace.records import Direction
 from proto_probe.wire.frame import Frame as WireFrame
 from proto_probe.wire.frame import encode, parse_payload
@@ -327,7 +327,7 @@ _frames = st.one_of(
 def _record(
     tmp_path: Path,
     name: str,
-    messages: list[Message],
+    messages: list[FeedMessage],
     native: bool,
     monkeypatch: pytest.MonkeyPatch,
     max_payload: int = 2000,
@@ -348,7 +348,7 @@ def _record(
     with monkeypatch.context() as m:
         if not native:
             m.setattr(recorder_child, "native_observer", lambda *a, **k: None)
-        session = recorder_child.Session(config, recorder_child._Replies(os.open(os.devnull, os.O_WRONLY)))
+        session = recorder_child.RecorderSession(config, recorder_child._Replies(os.open(os.devnull, os.O_WRONLY)))
     assert isinstance(session.observer, recorder_child.RecordingObserver) is native
     for message in messages:
         session.handle(message)
@@ -370,7 +370,7 @@ def _record(
 def test_fast_path_records_exactly_what_the_python_path_records(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch, streams: list[list[bytes]], cuts: list[int], tail: bool
 ) -> None:
-    messages = [Message(Kind.OPEN, 1, None, 1.0, b"a -> b")]
+    messages = [FeedMessage(Kind.OPEN, 1, None, 1.0, b"a -> b")]
     t = 1.0
     for d, parts in zip((Direction.C2S, Direction.S2C), streams, strict=True):
         data = b"".join(parts) + (encode(0x4801, b'{"robot":1}')[:-3] if tail else b"")
@@ -378,10 +378,10 @@ def test_fast_path_records_exactly_what_the_python_path_records(
         while pos < len(data):
             size = cuts[i % len(cuts)]
             t += 0.001
-            messages.append(Message(Kind.DATA, 1, d, t, memoryview(data[pos : pos + size])))
+            messages.append(FeedMessage(Kind.DATA, 1, d, t, memoryview(data[pos : pos + size])))
             pos, i = pos + size, i + 1
-    messages.append(Message(Kind.END, 1, Direction.C2S, t + 1, b""))
-    messages.append(Message(Kind.CLOSE, 1, None, t + 2, b"closed"))
+    messages.append(FeedMessage(Kind.END, 1, Direction.C2S, t + 1, b""))
+    messages.append(FeedMessage(Kind.CLOSE, 1, None, t + 2, b"closed"))
     slow = _record(tmp_path, "python.mcap", messages, False, monkeypatch)
     fast = _record(tmp_path, "native.mcap", messages, True, monkeypatch)
     assert fast == slow
@@ -401,12 +401,12 @@ def test_large_frames_in_large_reads_record_the_same_both_ways_with_right_crcs(
         for _ in range(60)
     ]
     data = b"".join(frames)
-    messages = [Message(Kind.OPEN, 1, None, 1.0, b"a -> b")]
+    messages = [FeedMessage(Kind.OPEN, 1, None, 1.0, b"a -> b")]
     messages += [
-        Message(Kind.DATA, 1, Direction.C2S, 1.0 + i / 1e4, memoryview(data[i : i + (256 << 10)]))
+        FeedMessage(Kind.DATA, 1, Direction.C2S, 1.0 + i / 1e4, memoryview(data[i : i + (256 << 10)]))
         for i in range(0, len(data), 256 << 10)
     ]
-    messages.append(Message(Kind.CLOSE, 1, None, 9.0, b"closed"))
+    messages.append(FeedMessage(Kind.CLOSE, 1, None, 9.0, b"closed"))
     slow = _record(tmp_path, "python.mcap", messages, False, monkeypatch, max_payload=65535)
     fast = _record(tmp_path, "native.mcap", messages, True, monkeypatch, max_payload=65535)
     assert fast == slow

@@ -8,23 +8,23 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from proto_probe.proxy.feed import FeedReader, Kind, Message, Pin, ReplyReader, Ring, event, head, reply, shared
+from proto_probe.proxy.feed import FeedMessage, FeedReader, Kind, Pin, ReplyReader, Ring, event, head, reply, shared
 from proto_probe.trace.records import ConnEvent, Direction, Record
 from proto_probe.wire.frame import Frame
 
 T = 1765600000.123456
 MESSAGES = [
-    Message(Kind.OPEN, 1, None, T, b"127.0.0.1:5000 -> 127.0.0.1:6001"),
-    Message(Kind.DATA, 1, Direction.C2S, T + 1e-6, b"Nf\x00\x00\x48\x15" + bytes(range(256)) * 3),
-    Message(Kind.DATA, 70000, Direction.S2C, T + 2e-6, b""),
-    Message(Kind.END, 1, Direction.C2S, T + 3e-6, b""),
-    Message(Kind.CLOSE, 1, None, T + 4e-6, b"reset by client: [Errno 104] Connection reset by peer"),
-    Message(Kind.REFUSED, 2, None, T + 5e-6, "upstream 127.0.0.1:1 unreachable: é".encode()),
-    Message(Kind.FINISH, 0, None, 0.0, b""),
+    FeedMessage(Kind.OPEN, 1, None, T, b"127.0.0.1:5000 -> 127.0.0.1:6001"),
+    FeedMessage(Kind.DATA, 1, Direction.C2S, T + 1e-6, b"Nf\x00\x00\x48\x15" + bytes(range(256)) * 3),
+    FeedMessage(Kind.DATA, 70000, Direction.S2C, T + 2e-6, b""),
+    FeedMessage(Kind.END, 1, Direction.C2S, T + 3e-6, b""),
+    FeedMessage(Kind.CLOSE, 1, None, T + 4e-6, b"reset by client: [Errno 104] Connection reset by peer"),
+    FeedMessage(Kind.REFUSED, 2, None, T + 5e-6, "upstream 127.0.0.1:1 unreachable: é".encode()),
+    FeedMessage(Kind.FINISH, 0, None, 0.0, b""),
 ]
 
 
-def wire(message: Message) -> bytes:
+def wire(message: FeedMessage) -> bytes:
     if message.kind is Kind.DATA:
         return head(message.kind, message.conn, message.dir, message.t, len(message.body)) + message.body
     return event(message.kind, message.conn, message.dir, message.t, message.text)
@@ -77,7 +77,7 @@ def test_shared_messages_come_out_as_data_with_a_view_of_the_shared_buffer() -> 
     buffer[10:20] = b"0123456789"
     stream = shared(3, Direction.S2C, T, 10, 10) + wire(MESSAGES[1]) + shared(3, Direction.C2S, T, 0, 0)
     out = FeedReader(memoryview(buffer)).feed(stream)
-    assert out[0] == Message(Kind.DATA, 3, Direction.S2C, T, memoryview(buffer)[10:20])
+    assert out[0] == FeedMessage(Kind.DATA, 3, Direction.S2C, T, memoryview(buffer)[10:20])
     assert bytes(out[0].body) == b"0123456789" and out[1] == MESSAGES[1] and bytes(out[2].body) == b""
     buffer[10] = ord("x")  # a view, not a copy
     assert bytes(out[0].body)[:1] == b"x"

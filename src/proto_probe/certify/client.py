@@ -27,6 +27,7 @@ from typing import Any, Literal
 
 from ..protocol.catalog import Profile
 from ..trace.messages import MessageReader
+from ..trace.observer import RecordSink
 from ..trace.pairing import Answered, Corrupted, PairEvent, Session, TimedOut, Unanswered, WrongReply
 from ..trace.records import ConnEvent, Direction, Item, Record
 from ..wire.frame import (
@@ -40,7 +41,6 @@ from ..wire.frame import (
     payload_bytes,
 )
 
-Observer = Callable[[Record], None]
 Outcome = Literal["answered", "wrong", "corrupt", "timeout", "closed", "sent"]
 _READ_SIZE = 65536
 _POLL = 0.1  #: longest uninterrupted wait (Ctrl-C and heartbeats are looked at this often)
@@ -68,12 +68,12 @@ class TraceSink:
     def __init__(self, clock: Callable[[], float] = time.time) -> None:
         self.clock = clock
         self._lock = threading.Lock()
-        self._observers: list[Observer] = []
+        self._observers: list[RecordSink] = []
         self._held: list[Record] | None = []
         self._seq = 0
         self._conn = 0
 
-    def attach(self, observers: Iterable[Observer]) -> None:
+    def attach(self, observers: Iterable[RecordSink]) -> None:
         with self._lock:
             self._observers.extend(observers)
             held, self._held = self._held or [], None

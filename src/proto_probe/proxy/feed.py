@@ -2,7 +2,7 @@
 
 The relay does nothing but relay; everything it observes (a connection opened, bytes received
 in one direction, a direction ended, a connection closed or refused) goes, in the order it
-happened, through a pipe to the recorder process (`recorder_child`), which decodes and records
+happened, through a pipe to the recorder process (`recorder_process`), which decodes and records
 it.  One message of the feed::
 
     offset  size  field
@@ -72,7 +72,7 @@ def shared(conn: int, direction: Direction, t: float, offset: int, length: int) 
     return HEAD.pack(Kind.SHARED, _DIRS[direction], conn, t, _SPAN.size) + _SPAN.pack(offset, length)
 
 
-class Message(NamedTuple):
+class FeedMessage(NamedTuple):
     """One message of the feed (a tuple: the recorder makes hundreds of thousands a second)."""
 
     kind: int  #: a `Kind`
@@ -103,8 +103,8 @@ class FeedReader:
         """Bytes of a message not yet whole."""
         return len(self._rest)
 
-    def feed(self, data: bytes) -> list[Message]:
-        out: list[Message] = []
+    def feed(self, data: bytes) -> list[FeedMessage]:
+        out: list[FeedMessage] = []
         start = 0
         size = HEAD.size
         if self._rest:  # complete the message begun before, from the front of data
@@ -135,18 +135,18 @@ class FeedReader:
             if kind == Kind.SHARED:
                 out.append(self._message(kind, conn, code, t, view[pos + size : end]))
             else:  # (`_message` inlined: the recorder's hot loop)
-                out.append(Message(kind, conn, _BY_CODE[code], t, view[pos + size : end]))
+                out.append(FeedMessage(kind, conn, _BY_CODE[code], t, view[pos + size : end]))
             pos = end
         self._rest = data[pos:]
         return out
 
-    def _message(self, kind: int, conn: int, code: int, t: float, body: bytes | memoryview) -> Message:
+    def _message(self, kind: int, conn: int, code: int, t: float, body: bytes | memoryview) -> FeedMessage:
         if kind == Kind.SHARED:
             offset, length = _SPAN.unpack_from(body)
             if self._shared is None or offset + length > len(self._shared):
                 raise ValueError(f"feed: bytes at {offset}+{length} are not in the shared buffer")
-            return Message(Kind.DATA, conn, _BY_CODE[code], t, self._shared[offset : offset + length])
-        return Message(kind, conn, _BY_CODE[code], t, body)
+            return FeedMessage(Kind.DATA, conn, _BY_CODE[code], t, self._shared[offset : offset + length])
+        return FeedMessage(kind, conn, _BY_CODE[code], t, body)
 
 
 class Pin:

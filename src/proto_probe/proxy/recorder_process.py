@@ -35,7 +35,7 @@ from ..recording.writer import McapWriter
 from ..trace.observer import Observer
 from ..trace.records import Direction, Record
 from .fastpath import RecordingObserver, native_observer
-from .feed import FeedReader, Kind, Message, reply
+from .feed import FeedMessage, FeedReader, Kind, reply
 
 C2S, S2C = Direction.C2S, Direction.S2C
 DATA, OPEN, END, REFUSED, FINISH = Kind.DATA, Kind.OPEN, Kind.END, Kind.REFUSED, Kind.FINISH
@@ -61,7 +61,7 @@ class _Replies:
             self.gone = True
 
 
-class Session:
+class RecorderSession:
     """One recording: the observer, the MCAP writer (if recording to a file) and the replies."""
 
     def __init__(self, config: dict[str, Any], replies: _Replies) -> None:
@@ -100,7 +100,7 @@ class Session:
         elif observer is not None:
             observer.sinks = self._sinks()
 
-    def handle(self, message: Message) -> None:
+    def handle(self, message: FeedMessage) -> None:
         kind, observer = message.kind, self.observer
         if kind == DATA:
             assert message.dir is not None
@@ -143,7 +143,7 @@ class Session:
 
 
 def run(config: dict[str, Any], feed_fd: int, replies: _Replies) -> int:
-    session = Session(config, replies)
+    session = RecorderSession(config, replies)
     replies.send("ready")  # the recording has its header on disk: the relay may start listening
     reader = FeedReader(_shared(config.get("shared")))
     clean = False
