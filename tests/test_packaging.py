@@ -1,9 +1,9 @@
-"""`pip install .` (not only editable) ships the schemas and profiles, and the core keeps its layering."""
+"""`pip install .` (not only editable) ships the schemas and profiles, and the package keeps its import contracts."""
 
 from __future__ import annotations
 
-import ast
 import os
+import shutil
 import subprocess
 import sys
 import zipfile
@@ -58,84 +58,60 @@ def test_installed_layout_finds_its_data(wheel: Path, tmp_path: Path) -> None:
     assert int(count) == 47
 
 
-# modules of the pure core: no sockets, event loops, clocks, files of captures or test generators
-CORE = [
-    "wire/*.py",
-    "protocol/*.py",
-    "trace/*.py",
-    "check/*.py",
-    "check/kinds/*.py",
-    "capture/flows.py",
-    "capture/reassembly.py",
-    "proxy/feed.py",
-    "certify/expected.py",
-    "certify/gate.py",
-    "certify/plan.py",
-    "certify/strategies.py",
-    "sim/*.py",
-]
-SHELL_FILES = {"check/files.py", "sim/server.py", "protocol/resources.py"}
-FORBIDDEN = {
-    "socket",
-    "asyncio",
-    "selectors",
-    "threading",
-    "time",
-    "mcap",
-    "scapy",
-    "hypothesis",
-    "click",
-    "subprocess",
-}
+LINT_IMPORTS = Path(sys.executable).with_name("lint-imports")
 
 
-def allowed(path: Path) -> set[str]:
-    return {"hypothesis"} if path.name == "strategies.py" else set()
+def lint_imports(root: Path, *contracts: str) -> subprocess.CompletedProcess[str]:
+    """lint-imports on the package in ``root``/src with the contracts of ``root``/pyproject.toml (those named)."""
+    if not LINT_IMPORTS.exists():
+        pytest.fail("lint-imports missing: install the dev extra (pip install -e '.[dev]')")
+    env = {**os.environ, "PYTHONPATH": str(root / "src")}  # that copy of proto_probe, not the installed one
+    args = [a for c in contracts for a in ("--contract", c)]
+    return subprocess.run(
+        [str(LINT_IMPORTS), "--no-cache", "--no-logo", *args],
+        cwd=root,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
 
 
-def core_files() -> list[Path]:
-    return sorted({p for pattern in CORE for p in SRC.glob(pattern)} - {SRC / f for f in SHELL_FILES})
+def test_the_import_contracts_hold() -> None:
+    """The layers, the pure core and no cycles, as pyproject.toml's [tool.importlinter] states them."""
+    proc = lint_imports(REPO)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert "0 broken" in proc.stdout
 
 
-def imported_roots(path: Path) -> set[str]:
-    roots: set[str] = set()
-    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
-        if isinstance(node, ast.Import):
-            roots.update(alias.name.split(".")[0] for alias in node.names)
-        elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
-            roots.add(node.module.split(".")[0])
-    return roots
+@pytest.fixture
+def package_copy(tmp_path: Path) -> Path:
+    """A copy of the package and its contracts, to break on purpose."""
+    shutil.copytree(SRC, tmp_path / "src" / "proto_probe", ignore=shutil.ignore_patterns("__pycache__", "*.so"))
+    shutil.copy(REPO / "pyproject.toml", tmp_path)
+    return tmp_path
 
 
-def test_core_is_pure() -> None:
-    files = core_files()
-    assert SRC / "wire" / "frame.py" in files
-    # strategies.py exists to build Hypothesis strategies: it is pure, Hypothesis is its point
-    offenders = {str(p.relative_to(SRC)): sorted(imported_roots(p) & FORBIDDEN - allowed(p)) for p in files}
-    assert {k: v for k, v in offenders.items() if v} == {}
-
-
-def test_core_never_imports_the_shells() -> None:
-    shells = {
-        "cli",
-        "commands",
-        "proxy",
-        "client",
-        "recording",
-        "pcap",
-        "sources",
-        "certify",
-        "replay",
-        "pytest_plugin",
-        "report",
-        "server",
-    }
-    bad = {}
-    for path in core_files():
-        tree = ast.parse(path.read_text(encoding="utf-8"))
-        for node in ast.walk(tree):
-            if isinstance(node, ast.ImportFrom) and node.level > 0:
-                parts = set((node.module or "").split(".")) | {a.name for a in node.names}
-                if parts & shells:
-                    bad[str(path.relative_to(SRC))] = node.module
-    assert bad == {}
+@pytest.mark.parametrize(
+    ("module", "line", "contract"),
+    [
+        ("wire/frame.py", "import socket", "pure-core"),
+        ("check/kinds/schema.py", "import mcap", "pure-core"),
+        ("certify/plan.py", "import hypothesis", "pure-core"),  # only strategies builds strategies
+        ("capture/flows.py", "from . import pcap", "pure-core"),  # indirectly: pcap reads with scapy
+        ("sim/state.py", "from . import server", "core-shells"),  # the shell's own IO imports are allowed
+        ("check/engine.py", "from . import files", "core-shells"),
+        ("wire/streams.py", "from ..native import NATIVE", "layers"),  # what the wire imported once
+        ("trace/records.py", "from ..recording import reader", "layers"),
+        ("recording/layout.py", "from . import reader", "no-cycles"),  # the reader imports the layout
+        ("wire/frame.py", "from . import streams", "no-cycles"),
+    ],
+)
+def test_lint_imports_catches_a_broken_contract(package_copy: Path, module: str, line: str, contract: str) -> None:
+    assert lint_imports(package_copy, contract).returncode == 0  # the copy as it is keeps it
+    path = package_copy / "src" / "proto_probe" / module
+    head = "from __future__ import annotations\n"
+    path.write_text(path.read_text(encoding="utf-8").replace(head, f"{head}{line}\n", 1), encoding="utf-8")
+    proc = lint_imports(package_copy, contract)
+    assert proc.returncode == 1, proc.stdout + proc.stderr
+    assert "1 broken" in proc.stdout, proc.stdout

@@ -171,23 +171,6 @@ def test_reader_caches_by_payload_bytes() -> None:
     assert all(m.payload is first.payload for m in rest)
 
 
-def test_message_layer_is_pure() -> None:
-    import ast
-    from pathlib import Path
-
-    src = Path(__file__).resolve().parents[2] / "src" / "proto_probe"
-    forbidden = {"socket", "asyncio", "selectors", "threading", "time", "mcap", "scapy", "hypothesis", "subprocess"}
-    for name in ("trace/messages.py", "protocol/validation.py"):
-        tree = ast.parse((src / name).read_text("utf-8"))
-        roots = {a.name.split(".")[0] for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names}
-        roots |= {
-            n.module.split(".")[0]
-            for n in ast.walk(tree)
-            if isinstance(n, ast.ImportFrom) and n.level == 0 and n.module
-        }
-        assert not roots & forbidden, (name, roots & forbidden)
-
-
 @pytest.mark.parametrize(("depth", "rule"), [(500, "REPLY-SCHEMA"), (1100, "FRAME-JSON"), (20000, "FRAME-JSON")])
 def test_deeply_nested_payloads_never_crash_the_engine(depth: int, rule: str) -> None:
     """Within the parsers' 1024 levels a deep value is a schema error; beyond, a payload we cannot read."""

@@ -690,23 +690,3 @@ def test_the_sim_documentation_lists_every_fault_with_its_command() -> None:
         word = f"0x{fault.command:04X}" if fault.command is not None else None
         assert fault.name in rows, fault.name
         assert rows[fault.name] == word or (word is None and rows[fault.name] in ("(any)", "(all)"))
-
-
-PURE_SIM = ("state", "handlers", "store", "belt", "calibration", "faults", "reply", "wire", "variation", "partial")
-IO_MODULES = {"socket", "asyncio", "selectors", "threading", "time", "mcap", "scapy", "hypothesis", "subprocess"}
-
-
-@pytest.mark.parametrize("module", PURE_SIM)
-def test_the_sim_core_does_no_io(module: str) -> None:
-    import ast
-
-    path = Path(__file__).resolve().parents[2] / "src" / "proto_probe" / "sim" / f"{module}.py"
-    roots = set()
-    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
-        if isinstance(node, ast.Import):
-            roots.update(a.name.split(".")[0] for a in node.names)
-        elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
-            roots.add(node.module.split(".")[0])
-        elif isinstance(node, ast.ImportFrom) and node.level == 1 and node.module:
-            assert node.module in (*PURE_SIM, "poses"), f"{module} imports the shell sim.{node.module}"
-    assert not roots & IO_MODULES
