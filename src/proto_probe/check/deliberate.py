@@ -1,7 +1,7 @@
 """Frames a certifier broke on purpose, and how a check of its recording judges them (pure).
 
 certify's robustness phase sends malformed frames and requests breaking their schema, to see
-how the controller reacts.  It marks them in its recording (`recording.DELIBERATE_TOPIC`, one
+how the controller reacts.  It marks them in its recording (`recording.layout.DELIBERATE_TOPIC`, one
 `trace.marks.Deliberate` per case: the case, its command word and the seq numbers of the records that belong
 to it: the broken bytes, a probe the controller did not answer after them, what the controller
 sent before answering the probe).  ``check`` of that recording reads the marks back and judges as

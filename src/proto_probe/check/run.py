@@ -58,7 +58,7 @@ def check_records(
 ) -> tuple[Recording, RuleEngine]:
     """Check one capture's records (in time order) and return what was found.
 
-    ``deliberate``: the marks of a certify recording (`recording.read_deliberate`); the summary of
+    ``deliberate``: the marks of a certify recording (`recording.reader.read_deliberate`); the summary of
     what they changed is `Recording.summary`.
     """
     engine = RuleEngine(profile, recording=recording, reply_timeout=reply_timeout, rules=rules)

@@ -1,6 +1,6 @@
 """certify's marks on the records of its recording that it broke on purpose (pure data).
 
-Written by certify (`recording.writer.DELIBERATE_TOPIC`), read back by the recording reader, judged
+Written by certify (`recording.layout.DELIBERATE_TOPIC`), read back by the recording reader, judged
 by `check.deliberate.judge`.
 """
 
