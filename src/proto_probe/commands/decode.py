@@ -3,12 +3,12 @@
 from __future__ import annotations
 
 import argparse
-import json
 from collections.abc import Iterable
 
 from ..errors import UsageError
 from ..protocol.catalog import Profile
 from ..trace.records import Record, decode_stream, record_json, record_text
+from ..wire.frame import json_text
 from ._common import add_profile_option, parse_hex, profile_of
 
 HELP = (
@@ -35,7 +35,7 @@ def emit(records: Iterable[Record], profile: Profile, fmt: str) -> bool:
         if doc["error"] is not None:
             clean = False
         if fmt == "jsonl":
-            print(json.dumps(doc, ensure_ascii=False, separators=(",", ":")))
+            print(json_text(doc, nan="write"))
         else:
             print(record_text(record, profile))
     return clean

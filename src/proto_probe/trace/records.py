@@ -8,7 +8,6 @@ what a finding's evidence points at.
 
 from __future__ import annotations
 
-import json
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from datetime import UTC, datetime
@@ -16,7 +15,7 @@ from enum import StrEnum
 from typing import Any, Literal
 
 from ..protocol.catalog import Profile, hexword
-from ..wire.frame import DecodeError, Frame, FrameDecoder, PayloadError, parse_payload
+from ..wire.frame import DecodeError, Frame, FrameDecoder, PayloadError, json_text, parse_payload
 
 
 class Direction(StrEnum):
@@ -139,7 +138,7 @@ def record_text(record: Record, profile: Profile) -> str:
         return f"{head} [{d['event']}] {tail}".rstrip()
     if d["command"] is None:
         return f"{head} !! {d['error']} raw={_short_hex(d['raw'])}"
-    payload = "" if d["payload"] is None else json.dumps(d["payload"], separators=(",", ":"), ensure_ascii=False)
+    payload = "" if d["payload"] is None else json_text(d["payload"], nan="write")
     text = f"{head} {d['command']} {d['name'] or '(unknown command)'} {payload}".rstrip()
     if d["error"]:
         text += f" !! {d['error']}"

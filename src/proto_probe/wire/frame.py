@@ -251,15 +251,20 @@ def _json_problem(exc: ValueError) -> str:
     return str(exc)
 
 
-#: what `json_bytes` does with NaN and ±Infinity, which JSON cannot spell: ``"reject"`` raises ValueError
+#: what `json_text` does with NaN and ±Infinity, which JSON cannot spell: ``"reject"`` raises ValueError
 #: (what is sent on the wire must be JSON), ``"write"`` writes them as Python does (``NaN``, ``Infinity``)
 NanPolicy = Literal["reject", "write"]
 
 
+def json_text(value: Any, *, nan: NanPolicy) -> str:
+    """Compact JSON text of ``value``, keys in the order given, non-ASCII as itself: the form of every
+    payload we send, every JSON document we record and every payload we print."""
+    return json.dumps(value, separators=(",", ":"), ensure_ascii=False, allow_nan=nan == "write")
+
+
 def json_bytes(value: Any, *, nan: NanPolicy) -> bytes:
-    """Compact JSON text of ``value`` in UTF-8, keys in the order given: the form of every payload we send
-    and every JSON document we record."""
-    return json.dumps(value, separators=(",", ":"), ensure_ascii=False, allow_nan=nan == "write").encode("utf-8")
+    """`json_text` in UTF-8."""
+    return json_text(value, nan=nan).encode("utf-8")
 
 
 def payload_bytes(payload: Any) -> bytes:
