@@ -25,8 +25,19 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from ..protocol.catalog import hexword
-from ..protocol.numeric import Difference, Path, as_float, as_int, differences, render, summarize, without_path
-from .plan import DottedPath, Group, ModelPlan
+from ..protocol.numeric import (
+    Difference,
+    FieldPath,
+    as_float,
+    as_int,
+    differences,
+    render,
+    replaced,
+    summarize,
+    value_at,
+    without_paths,
+)
+from .plan import Group, ModelPlan
 
 MAX_EVIDENCE = 24  #: frames kept as evidence of one expectation
 MAX_SHOWN = 3  #: differing fields spelled out in one message
@@ -70,7 +81,7 @@ class _Slot:
     pattern: Any  #: None: unknown, learnt at the next inquiry
     because: _Expectation
     #: path prefix -> a different reason for that part (the taught poses inside the range)
-    parts: dict[Path, _Expectation] = field(default_factory=dict)
+    parts: dict[FieldPath, _Expectation] = field(default_factory=dict)
     learning_defaults: bool = False
 
 
@@ -103,10 +114,10 @@ class ControllerModel:
         pts = self.conveyors[conveyor].points
         return None if pts is None else frozenset(pts)
 
-    def value_of(self, conveyor: int, group: str, path: DottedPath) -> Any:
+    def value_of(self, conveyor: int, group: str, path: FieldPath) -> Any:
         """What the model expects at ``path`` of a group's reply (None when unknown)."""
         slot = self.conveyors[conveyor].slots.get((group, None))
-        return None if slot is None else _at(slot.pattern, path)
+        return None if slot is None else value_at(slot.pattern, path)
 
     # -- the one entry point ----------------------------------------------------------------------
 
@@ -160,12 +171,12 @@ class ControllerModel:
         if not ex.answered or ex.reply_command != group.reply:
             return []
         key = as_int(ex.payload.get(group.key)) if group.key else None
-        observed = _without({f: ex.reply[f] for f in group.fields if f in ex.reply}, group.live)
+        observed = without_paths({f: ex.reply[f] for f in group.fields if f in ex.reply}, group.live)
         slot = state.slots.get((group.name, key))
         learnt = _Expectation("MODEL-STABLE", group.reply, f"as read by {hexword(group.inquire)} before", ex.frames)
         if slot is None or slot.pattern is None:
             if slot is not None and slot.learning_defaults:
-                self.defaults[(conveyor, group.name)] = _without(observed, group.uncertain)
+                self.defaults[(conveyor, group.name)] = without_paths(observed, group.uncertain)
             state.slots[(group.name, key)] = _Slot(observed, learnt)
             return []
         diffs = differences(slot.pattern, observed, self.plan.tolerance)
@@ -187,7 +198,7 @@ class ControllerModel:
         pattern = dict(slot.pattern) if slot is not None and isinstance(slot.pattern, dict) else {}
         pattern.update({f: ex.reply[f] for f in fields if f in ex.reply})
         why = _Expectation("MODEL-STABLE", group.reply, f"as {hexword(ex.command)} answered", ex.frames)
-        state.slots[(group.name, None)] = _Slot(_without(pattern, group.live), why)
+        state.slots[(group.name, None)] = _Slot(without_paths(pattern, group.live), why)
 
     # -- copy and clear -------------------------------------------------------------------------
 
@@ -210,7 +221,7 @@ class ControllerModel:
                 f"copied from conveyor {src} by {hexword(ex.command)}",
                 _cap(slot.because.frames + ex.frames),
             )
-            target.slots[(group.name, None)] = _Slot(_without(slot.pattern, group.uncertain), why)
+            target.slots[(group.name, None)] = _Slot(without_paths(slot.pattern, group.uncertain), why)
         for group in self.plan.groups.values():  # whatever else the copy carried: learnt again
             if not group.parameter:
                 self._forget(target, group, Exchange(ex.command, {}))
@@ -324,7 +335,7 @@ class ControllerModel:
         """0x4830: the range as sent, and posToMove[type-1] holding each coordinate taught since."""
         teach = self.plan.teach
         previous = state.slots.get((teach.group, None))
-        old_poses = _at(previous.pattern, teach.poses) if previous is not None else None
+        old_poses = value_at(previous.pattern, teach.poses) if previous is not None else None
         poses: dict[int, Any] = {}
         if state.taught_exact:  # untaught limits keep their pose
             if isinstance(old_poses, list):
@@ -338,7 +349,7 @@ class ControllerModel:
             else:
                 poses[limit - 1] = {teach.coordinate[limit]: value}
         if poses:
-            slot.pattern = _put(slot.pattern, teach.poses, poses)
+            slot.pattern = replaced(slot.pattern, teach.poses, poses)
             slot.parts[teach.poses] = _Expectation(
                 "MODEL-TEACH",
                 ex.command,
@@ -373,23 +384,3 @@ def _report(reply: str, slot: _Slot, diffs: list[Difference], frames: tuple[int,
 def _cap(frames: tuple[int, ...]) -> tuple[int, ...]:
     unique = tuple(dict.fromkeys(frames))
     return unique if len(unique) <= MAX_EVIDENCE else unique[: MAX_EVIDENCE // 2] + unique[-MAX_EVIDENCE // 2 :]
-
-
-def _without(value: Any, paths: Sequence[DottedPath]) -> Any:
-    for p in paths:
-        value = without_path(value, p)
-    return value
-
-
-def _at(value: Any, path: DottedPath) -> Any:
-    for p in path:
-        if not isinstance(value, dict):
-            return None
-        value = value.get(p)
-    return value
-
-
-def _put(value: Any, path: DottedPath, new: Any) -> Any:
-    out = dict(value) if isinstance(value, dict) else {}
-    out[path[0]] = new if len(path) == 1 else _put(out.get(path[0]), path[1:], new)
-    return out

@@ -20,10 +20,9 @@ from ..check.registry import load_rules_file, rules_path
 from ..errors import UsageError
 from ..protocol.catalog import Profile, hexword, load_profile
 from ..protocol.domain import Domain, load_domain
-from ..protocol.numeric import DEFAULT_TOLERANCE, Tolerance, tolerance
+from ..protocol.numeric import DEFAULT_TOLERANCE, FieldPath, Tolerance, parse_path, tolerance
 
 PLAN_FILE = "certify.yaml"
-DottedPath = tuple[str, ...]
 
 
 @dataclass(frozen=True, slots=True)
@@ -45,9 +44,9 @@ class Group:
     reply: int
     fields: tuple[str, ...]
     set: int | None = None
-    live: tuple[DottedPath, ...] = ()
+    live: tuple[FieldPath, ...] = ()
     parameter: bool = False  #: copied by 0x4835, reset by 0x4836
-    uncertain: tuple[DottedPath, ...] = ()  #: not asserted after a copy or a clear
+    uncertain: tuple[FieldPath, ...] = ()  #: not asserted after a copy or a clear
     key: str | None = None  #: a request field that selects one of several records (posNum)
 
 
@@ -80,7 +79,7 @@ class Teach:
     command: int
     persist: int
     group: str
-    poses: DottedPath  #: where the taught poses are in the group's reply (position.posToMove)
+    poses: FieldPath  #: where the taught poses are in the group's reply (position.posToMove)
     field: str  #: the request field naming the limit type
     value: str  #: the reply field holding the taught coordinate
     coordinate: Mapping[int, int]  #: limit type -> index of its coordinate in a pose
@@ -167,7 +166,7 @@ class Plan:
     model: ModelPlan
     sensor_calibration: frozenset[int]
     #: (group, path in its reply, value) that must hold for the sensor calibration commands
-    sensor_identification: tuple[str, DottedPath, Any]
+    sensor_identification: tuple[str, FieldPath, Any]
     inquire_before_move: Mapping[int, int]
     scenarios: tuple[Scenario, ...]
     robustness: RobustnessPlan
@@ -388,7 +387,7 @@ def _plan(profile: Profile, data: Mapping[str, Any], tol: Tolerance = DEFAULT_TO
         sensor_calibration=frozenset(int(c) for c in workflow.get("sensor_calibration", ())),
         sensor_identification=(
             workflow["sensor_identification"]["group"],
-            tuple(workflow["sensor_identification"]["path"].split(".")),
+            parse_path(workflow["sensor_identification"]["path"]),
             workflow["sensor_identification"]["value"],
         ),
         inquire_before_move={int(k): int(v) for k, v in workflow.get("inquire_before_move", {}).items()},
@@ -431,8 +430,8 @@ def _opt_int(value: Any) -> int | None:
     return None if value is None else int(value)
 
 
-def _dotted(paths: Sequence[str]) -> tuple[DottedPath, ...]:
-    return tuple(tuple(p.split(".")) for p in paths)
+def _dotted(paths: Sequence[str]) -> tuple[FieldPath, ...]:
+    return tuple(parse_path(p) for p in paths)
 
 
 def _group(name: str, g: Mapping[str, Any]) -> Group:
@@ -470,7 +469,7 @@ def _teach(t: Mapping[str, Any], groups: Mapping[str, Group]) -> Teach:
         int(t["command"]),
         int(t["persist"]),
         t["group"],
-        tuple(t["poses"].split(".")),
+        parse_path(t["poses"]),
         t["field"],
         t["value"],
         {int(k): int(v) for k, v in t["coordinate"].items()},

@@ -40,6 +40,7 @@ from hypothesis import strategies as st
 from jsonschema import Draft202012Validator
 
 from ..protocol.domain import Domain
+from ..protocol.numeric import FieldPath, dotted, replaced, value_at
 
 INT64_MIN: Final = -(2**63)
 INT64_MAX: Final = 2**63 - 1
@@ -72,21 +73,15 @@ SUPPORTED: Final = ANNOTATIONS | {
 }
 JSON_TYPES: Final = ("null", "boolean", "integer", "number", "string", "array", "object")
 
-Path = tuple[str | int, ...]
-
 
 class UnsupportedSchema(ValueError):
     """The schema uses a keyword (or a combination) this compiler does not handle."""
 
 
-def _check(schema: Mapping[str, Any], where: Path) -> None:
+def _check(schema: Mapping[str, Any], where: FieldPath) -> None:
     unknown = sorted(set(schema) - SUPPORTED)
     if unknown:
-        raise UnsupportedSchema(f"{_dotted(where) or '(root)'}: unsupported keyword(s) {', '.join(unknown)}")
-
-
-def _dotted(path: Path) -> str:
-    return ".".join(str(p) for p in path)
+        raise UnsupportedSchema(f"{dotted(where) or '(root)'}: unsupported keyword(s) {', '.join(unknown)}")
 
 
 def _types(schema: Mapping[str, Any]) -> list[str]:
@@ -117,7 +112,7 @@ def private_storage() -> Iterator[None]:
 # -- valid values -------------------------------------------------------------------------------
 
 
-def from_schema(schema: Mapping[str, Any] | bool, where: Path = ()) -> st.SearchStrategy[Any]:
+def from_schema(schema: Mapping[str, Any] | bool, where: FieldPath = ()) -> st.SearchStrategy[Any]:
     """A strategy of values that validate against ``schema``."""
     if schema is True:
         return json_values()
@@ -160,7 +155,7 @@ def _conditional(member: Any) -> bool:
     )
 
 
-def _alternatives(schema: Mapping[str, Any], key: str, where: Path) -> st.SearchStrategy[Any]:
+def _alternatives(schema: Mapping[str, Any], key: str, where: FieldPath) -> st.SearchStrategy[Any]:
     rest = {k: v for k, v in schema.items() if k != key}
     branches = [{**rest, **branch} for branch in schema[key]]
     strategy = st.one_of([from_schema(b, where) for b in branches])
@@ -170,7 +165,7 @@ def _alternatives(schema: Mapping[str, Any], key: str, where: Path) -> st.Search
     return strategy
 
 
-def _typed(schema: Mapping[str, Any], t: str, where: Path) -> st.SearchStrategy[Any]:
+def _typed(schema: Mapping[str, Any], t: str, where: FieldPath) -> st.SearchStrategy[Any]:
     if t == "null":
         return st.none()
     if t == "boolean":
@@ -188,7 +183,7 @@ def _typed(schema: Mapping[str, Any], t: str, where: Path) -> st.SearchStrategy[
         return _arrays(schema, where)
     if t == "object":
         return _objects(schema, where)
-    raise UnsupportedSchema(f"{_dotted(where) or '(root)'}: unknown type {t!r}")
+    raise UnsupportedSchema(f"{dotted(where) or '(root)'}: unknown type {t!r}")
 
 
 def integer_bounds(schema: Mapping[str, Any]) -> tuple[int, int]:
@@ -274,14 +269,14 @@ def _strings(schema: Mapping[str, Any]) -> st.SearchStrategy[str]:
     return st.text(st.characters(codec="utf-8", exclude_categories=("Cs", "Cc")), max_size=longest)
 
 
-def _arrays(schema: Mapping[str, Any], where: Path) -> st.SearchStrategy[list[Any]]:
+def _arrays(schema: Mapping[str, Any], where: FieldPath) -> st.SearchStrategy[list[Any]]:
     prefix = list(schema.get("prefixItems", []))
     items = schema.get("items", True)
     lo = int(schema.get("minItems", 0))
     open_end = len(prefix) if items is False else max(lo, len(prefix)) + MAX_EXTRA_ITEMS
     hi = min(int(schema.get("maxItems", open_end)), open_end)
     if lo > hi:
-        raise UnsupportedSchema(f"{_dotted(where) or '(root)'}: no array length fits [{lo}, {hi}]")
+        raise UnsupportedSchema(f"{dotted(where) or '(root)'}: no array length fits [{lo}, {hi}]")
     elements = [from_schema(s, (*where, i)) for i, s in enumerate(prefix)]
     rest = from_schema(items, (*where, len(prefix)))
 
@@ -292,12 +287,12 @@ def _arrays(schema: Mapping[str, Any], where: Path) -> st.SearchStrategy[list[An
     return st.integers(lo, hi).flatmap(of_length)
 
 
-def _objects(schema: Mapping[str, Any], where: Path) -> st.SearchStrategy[dict[str, Any]]:
+def _objects(schema: Mapping[str, Any], where: FieldPath) -> st.SearchStrategy[dict[str, Any]]:
     props: Mapping[str, Any] = schema.get("properties", {})
     required = [k for k in props if k in set(schema.get("required", ()))]
     missing = set(schema.get("required", ())) - set(props)
     if missing:
-        raise UnsupportedSchema(f"{_dotted(where) or '(root)'}: required but not described: {sorted(missing)}")
+        raise UnsupportedSchema(f"{dotted(where) or '(root)'}: required but not described: {sorted(missing)}")
     order = {k: i for i, k in enumerate(props)}
     base = st.fixed_dictionaries(
         {k: from_schema(props[k], (*where, k)) for k in required},
@@ -350,12 +345,12 @@ def within_domain(domain: Domain, command: int, schema: Mapping[str, Any]) -> st
 class Violation:
     """The one constraint an invalid value breaks: where, which keyword, and how."""
 
-    path: Path  #: the instance location that fails
+    path: FieldPath  #: the instance location that fails
     keyword: str  #: type | enum | minimum | maximum | minItems | maxItems
     detail: str
 
     def __str__(self) -> str:
-        return f"{_dotted(self.path) or '(root)'}: {self.detail}"
+        return f"{dotted(self.path) or '(root)'}: {self.detail}"
 
 
 @dataclass(frozen=True)
@@ -392,36 +387,10 @@ def broken_at(site: Site, valid: st.SearchStrategy[Any]) -> st.SearchStrategy[tu
 
 def _broken(doc: Any, site: Site) -> st.SearchStrategy[tuple[Any, Violation]]:
     path = site.violation.path
-    target = _lookup(doc, path)
+    target = value_at(doc, path, _DROP)
     if target is _DROP:  # an optional branch the valid value left out
         return st.nothing()
-    return site.breaker(target).map(lambda bad: (_replace(doc, path, bad), site.violation))
-
-
-def _lookup(doc: Any, path: Path) -> Any:
-    node = doc
-    for p in path:
-        if isinstance(p, int):
-            if not isinstance(node, list) or p >= len(node):
-                return _DROP
-        elif not isinstance(node, dict) or p not in node:
-            return _DROP
-        node = node[p]
-    return node
-
-
-def _replace(doc: Any, path: Path, value: Any) -> Any:
-    if not path:
-        return value
-    head, rest = path[0], path[1:]
-    if isinstance(doc, list):
-        out_list = list(doc)
-        assert isinstance(head, int)
-        out_list[head] = _replace(doc[head], rest, value)
-        return out_list
-    out = dict(doc)
-    out[head] = _replace(doc[head], rest, value)
-    return out
+    return site.breaker(target).map(lambda bad: (replaced(doc, path, bad), site.violation))
 
 
 def mutation_sites(schema: Mapping[str, Any], protected: Collection[str] = ()) -> list[Site]:
@@ -431,7 +400,7 @@ def mutation_sites(schema: Mapping[str, Any], protected: Collection[str] = ()) -
     return sites
 
 
-def _collect(schema: Mapping[str, Any] | bool, path: Path, protected: frozenset[str], out: list[Site]) -> None:
+def _collect(schema: Mapping[str, Any] | bool, path: FieldPath, protected: frozenset[str], out: list[Site]) -> None:
     if isinstance(schema, bool):
         return
     types = _types(schema)
@@ -458,7 +427,7 @@ def _collect(schema: Mapping[str, Any] | bool, path: Path, protected: frozenset[
         _collect_array(schema, path, protected, out)
 
 
-def _collect_object(schema: Mapping[str, Any], path: Path, protected: frozenset[str], out: list[Site]) -> None:
+def _collect_object(schema: Mapping[str, Any], path: FieldPath, protected: frozenset[str], out: list[Site]) -> None:
     props: Mapping[str, Any] = schema.get("properties", {})
     guarded = protected if not path else frozenset()
     # a documented field left out and an undocumented one added are deviations, not invalid input
@@ -467,7 +436,7 @@ def _collect_object(schema: Mapping[str, Any], path: Path, protected: frozenset[
             _collect(props[name], (*path, name), protected, out)
 
 
-def _collect_array(schema: Mapping[str, Any], path: Path, protected: frozenset[str], out: list[Site]) -> None:
+def _collect_array(schema: Mapping[str, Any], path: FieldPath, protected: frozenset[str], out: list[Site]) -> None:
     prefix = list(schema.get("prefixItems", []))
     lo = int(schema.get("minItems", 0))
     if lo > 0:

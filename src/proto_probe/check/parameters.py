@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 from typing import Any, Literal
 
 from ..protocol.domain import Domain
-from ..protocol.numeric import Path, Tolerance, differences, tolerance, without_path
+from ..protocol.numeric import FieldPath, Tolerance, differences, parse_path, tolerance, without_path
 from ..trace.messages import Message, identity
 from .registry import RuleConfigError, _command
 
@@ -33,7 +33,7 @@ class Group:
     inquire: int
     reply: int
     fields: tuple[str, ...]
-    masked: tuple[Path, ...] = ()
+    masked: tuple[FieldPath, ...] = ()
     #: requests that change the group in a way that cannot be predicted (calibrate from pose...)
     changed_by: tuple[int, ...] = ()
 
@@ -43,11 +43,6 @@ class Group:
         for path in self.masked:
             value = without_path(value, path)
         return value
-
-
-def parse_path(text: str) -> Path:
-    """``conveyor.encoderValue`` -> ('conveyor', 'encoderValue'); numeric parts are list indexes."""
-    return tuple(int(p) if p.isdigit() else p for p in text.split("."))
 
 
 @dataclass(frozen=True)

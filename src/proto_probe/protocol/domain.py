@@ -27,9 +27,9 @@ import yaml
 
 from ..errors import UsageError
 from .catalog import Profile, hexword, load_profile
+from .numeric import FieldPath, dotted, is_number, parse_path, render, replaced, value_at
 
 DOMAIN_FILE: Final = "domain.yaml"
-Path = tuple[str | int, ...]
 
 _NUMERIC_KEYS: Final = frozenset({"minimum", "maximum", "exclusiveMinimum", "exclusiveMaximum", "integral", "degrees"})
 _STRING_KEYS: Final = frozenset({"pattern", "maxLength"})
@@ -48,22 +48,6 @@ class DomainIssue:
         return f"{self.path}: {self.reason}" if self.path else self.reason
 
 
-def dotted(path: Path) -> str:
-    return ".".join(str(p) for p in path)
-
-
-def _parse_path(text: str) -> Path:
-    return tuple(int(p) if p.isdigit() else p for p in str(text).split("."))
-
-
-def _is_number(value: Any) -> bool:
-    return isinstance(value, int | float) and not isinstance(value, bool)
-
-
-def _show(value: Any) -> str:
-    return repr(value)  # the shortest spelling that reads back as the same double
-
-
 def degrees_finite(rad: float) -> bool:
     """Whether both standard conversions of ``rad`` to degrees give a finite double."""
     try:
@@ -76,7 +60,7 @@ def degrees_finite(rad: float) -> bool:
 class FieldDomain:
     """What one field can hold (bounds inclusive unless exclusive)."""
 
-    path: Path
+    path: FieldPath
     json_type: str  #: the schema's type at the path: number | integer | string
     what: str = "a value"
     minimum: float | None = None
@@ -92,9 +76,9 @@ class FieldDomain:
         """Why ``value`` is outside (None: inside, or not this field's JSON type)."""
         if self.json_type == "string":
             return self._string_issue(value) if isinstance(value, str) else None
-        if not _is_number(value):
+        if not is_number(value):
             return None
-        shown = _show(value)
+        shown = render(value)
         if isinstance(value, float) and not math.isfinite(value):
             return f"{shown} is not a finite number"
         if self.degrees and not degrees_finite(value):
@@ -107,7 +91,7 @@ class FieldDomain:
         )
         for bound, ok, words in checks:
             if bound is not None and not ok(bound):
-                return f"{shown} is {words} {_show(bound)} for {self.what}"
+                return f"{shown} is {words} {render(bound)} for {self.what}"
         if self.integral and not float(value).is_integer():
             return f"{shown} is not a whole number, as {self.what} is"
         return None
@@ -149,7 +133,7 @@ class FieldDomain:
                 if self.maximum is None
                 else (hi + 1 if self.json_type == "integer" or self.integral else math.nextafter(hi, math.inf))
             )
-            out += [(just, f"just above the maximum {_show(hi)}"), (max(far, 10 * abs(hi)), "far above the maximum")]
+            out += [(just, f"just above the maximum {render(hi)}"), (max(far, 10 * abs(hi)), "far above the maximum")]
         lo = self.minimum if self.minimum is not None else self.exclusive_minimum
         if lo is not None:
             just = (
@@ -157,7 +141,7 @@ class FieldDomain:
                 if self.minimum is None
                 else (lo - 1 if self.json_type == "integer" or self.integral else math.nextafter(lo, -math.inf))
             )
-            out += [(just, f"just below the minimum {_show(lo)}"), (-max(far, 10 * abs(lo)), "far below the minimum")]
+            out += [(just, f"just below the minimum {render(lo)}"), (-max(far, 10 * abs(lo)), "far below the minimum")]
         if self.integral and self.json_type == "number":
             base = 0 if lo is None or lo <= 0 else lo
             out.append((base + 0.5, "not a whole number"))
@@ -172,22 +156,22 @@ class FieldDomain:
 class Order:
     """Fields whose values must not decrease (``strict``: must increase) in the order listed."""
 
-    paths: tuple[Path, ...]
+    paths: tuple[FieldPath, ...]
     strict: bool = False
 
     def issue(self, payload: Any) -> DomainIssue | None:
-        present = [(p, v) for p in self.paths if _is_number(v := _lookup(payload, p))]
+        present = [(p, v) for p in self.paths if is_number(v := _lookup(payload, p))]
         for (pa, a), (pb, b) in itertools.pairwise(present):
             if a > b or (self.strict and a == b):
                 relation = "below" if self.strict else "at most"
-                return DomainIssue(dotted(pa), f"{_show(a)} must be {relation} {dotted(pb)} ({_show(b)})")
+                return DomainIssue(dotted(pa), f"{render(a)} must be {relation} {dotted(pb)} ({render(b)})")
         return None
 
 
 @dataclass(frozen=True)
 class CommandDomain:
     command: int
-    fields: Mapping[Path, FieldDomain]
+    fields: Mapping[FieldPath, FieldDomain]
     ordered: tuple[Order, ...] = ()
 
     def outside(self, payload: Any) -> list[DomainIssue]:
@@ -236,10 +220,10 @@ class Domain:
             return payload
         out = copy.deepcopy(payload)
         for order in cd.ordered:
-            present = [p for p in order.paths if _is_number(_lookup(out, p))]
+            present = [p for p in order.paths if is_number(_lookup(out, p))]
             values = sorted(_lookup(out, p) for p in present)
             for p, v in zip(present, values, strict=True):
-                _store(out, p, v)
+                out = replaced(out, p, v)
         return out
 
     def breaches(self, command: int, payload: Any) -> Iterator[tuple[Any, str]]:
@@ -258,42 +242,24 @@ class Domain:
             if _lookup(payload, path) is _ABSENT:
                 continue
             for value, what in fd.outside_values():
-                out = copy.deepcopy(payload)
-                _store(out, path, value)
-                yield out, what
+                yield replaced(copy.deepcopy(payload), path, value), what
         for order in cd.ordered:
             first, last = order.paths[0], order.paths[-1]
             a, b = _lookup(payload, first), _lookup(payload, last)
-            if _is_number(a) and _is_number(b) and a != b:
-                out = copy.deepcopy(payload)
-                _store(out, first, b)
-                _store(out, last, a)
+            if is_number(a) and is_number(b) and a != b:
+                out = replaced(replaced(copy.deepcopy(payload), first, b), last, a)
                 yield out, f"{dotted(first)} above {dotted(last)}"
 
 
 _ABSENT: Final[Any] = object()
 
 
-def _lookup(doc: Any, path: Path) -> Any:
-    node = doc
-    for p in path:
-        if isinstance(p, int):
-            if not isinstance(node, list) or p >= len(node):
-                return _ABSENT
-        elif not isinstance(node, dict) or p not in node:
-            return _ABSENT
-        node = node[p]
-    return node
+def _lookup(doc: Any, path: FieldPath) -> Any:
+    """The member at ``path``, `_ABSENT` where there is none (None is a value)."""
+    return value_at(doc, path, _ABSENT)
 
 
-def _store(doc: Any, path: Path, value: Any) -> None:
-    node = doc
-    for p in path[:-1]:
-        node = node[p]
-    node[path[-1]] = value
-
-
-def _subschema(schema: Any, path: Path) -> dict[str, Any] | None:
+def _subschema(schema: Any, path: FieldPath) -> dict[str, Any] | None:
     """The (mutable) schema of the value at ``path``: properties by name, prefixItems or items by index."""
     node = schema
     for p in path:
@@ -358,13 +324,13 @@ def parse_domain(data: Any, profile: Profile) -> Domain:
         spec = profile.messages[command]
         fields = {}
         for text, value in (entry.get("fields") or {}).items():
-            p = _parse_path(text)
+            p = parse_path(text)
             fields[p] = _field(p, value, kinds, spec.schema, f"{where} {text}")
         orders = []
         for o in entry.get("ordered") or ():
             if not isinstance(o, Mapping) or set(o) - {"fields", "strict"} or len(o.get("fields") or ()) < 2:
                 raise DomainConfigError(f"{where} ordered: expected {{fields: [a, b, ...], strict: bool}}, got {o!r}")
-            paths = tuple(_parse_path(t) for t in o["fields"])
+            paths = tuple(parse_path(t) for t in o["fields"])
             for p, t in zip(paths, o["fields"], strict=True):
                 if _json_type(spec.schema, p, f"{where} ordered {t}") not in ("number", "integer"):
                     raise DomainConfigError(f"{where} ordered {t}: not a number field")
@@ -384,7 +350,7 @@ def _command(word: Any, profile: Profile) -> int:
     return command
 
 
-def _json_type(schema: Mapping[str, Any], path: Path, where: str) -> str:
+def _json_type(schema: Mapping[str, Any], path: FieldPath, where: str) -> str:
     node = _subschema(copy.deepcopy(dict(schema)), path)
     if node is None:
         raise DomainConfigError(f"{where}: no such field in the schema")
@@ -394,7 +360,7 @@ def _json_type(schema: Mapping[str, Any], path: Path, where: str) -> str:
     return str(t)
 
 
-def _field(path: Path, value: Any, kinds: Mapping[str, Any], schema: Mapping[str, Any], where: str) -> FieldDomain:
+def _field(path: FieldPath, value: Any, kinds: Mapping[str, Any], schema: Mapping[str, Any], where: str) -> FieldDomain:
     entry: dict[str, Any] = {}
     if isinstance(value, str):
         value = {"kind": value}
@@ -414,7 +380,7 @@ def _field(path: Path, value: Any, kinds: Mapping[str, Any], schema: Mapping[str
     if wrong:
         raise DomainConfigError(f"{where}: key(s) {', '.join(wrong)} do not apply to a {json_type}")
     for key in _BOUNDS:
-        if key in entry and not _is_number(entry[key]):
+        if key in entry and not is_number(entry[key]):
             raise DomainConfigError(f"{where}: {key} must be a number, got {entry[key]!r}")
     lo = entry.get("minimum", entry.get("exclusiveMinimum"))
     hi = entry.get("maximum", entry.get("exclusiveMaximum"))

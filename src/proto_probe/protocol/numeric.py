@@ -1,8 +1,8 @@
 """The one numeric comparison policy of check and certify (pure: no IO).
 
 Every judgement of "does the controller hold / say the same value" goes through here: check's
-state rules (rules/params.py, rules/state.py), certify's expected-state model (model.py) and
-certify's scenario expectations.  The policy:
+state rules (check/parameters.py, check/kinds/state.py), certify's expected-state model
+(certify/expected.py) and certify's scenario expectations.  The policy:
 
 - **JSON equality** (JSON Schema 2020-12): an integral ``8`` equals ``8.0``, in objects, lists
   and enums alike (`same`, `member`); a boolean is never a number (``true`` is not ``1``);
@@ -27,6 +27,10 @@ certify's scenario expectations.  The policy:
   in their shortest round-trip form, so a message shows every digit of the difference it names.
 - **Identifiers** (`as_int`): an integral float (``1.0``) is the integer 1 wherever robot,
   conveyor, point or type numbers are read; a boolean is never one.
+- **Field paths** (`FieldPath`): where a value sits in a payload, object keys and list indexes
+  (``('pos', 3)``), read from data as ``pos.3`` (`parse_path`), shown as ``pos[3]`` in a
+  difference (`format_path`) and as ``pos.3`` where schema issues spell paths (`dotted`);
+  looked up, replaced and removed by `value_at`, `replaced` and `without_paths`.
 """
 
 from __future__ import annotations
@@ -39,7 +43,8 @@ from dataclasses import dataclass
 from fractions import Fraction
 from typing import Any, Final, Literal
 
-Path = tuple[str | int, ...]
+#: where a value sits in a JSON document: object keys and list indexes, ``('pos', 3)``
+FieldPath = tuple[str | int, ...]
 JsonType = Literal["null", "boolean", "number", "string", "array", "object", "other"]
 
 #: beyond this many degrees, angles compare relatively only (doubles there are spaced > 0.1 deg)
@@ -100,7 +105,8 @@ def tolerance(data: Any, default: Tolerance = DEFAULT_TOLERANCE) -> Tolerance:
 
 
 def is_number(value: Any) -> bool:
-    """A JSON number (an int or a float, never a bool); infinities and NaN included."""
+    """A JSON number (an int or a float, never a bool); infinities and NaN included (Python's json
+    reads ``Infinity``, ``NaN`` and ``1e999``: a caller that needs a finite value says so)."""
     return isinstance(value, int | float) and not isinstance(value, bool)
 
 
@@ -167,7 +173,7 @@ def member(value: Any, options: Iterable[Any]) -> bool:
 class Difference:
     """One value that does not read back as expected."""
 
-    path: Path
+    path: FieldPath
     expected: Any
     actual: Any
 
@@ -175,7 +181,7 @@ class Difference:
         return f"{format_path(self.path) or '(payload)'}: expected {render(self.expected)}, got {render(self.actual)}"
 
 
-def differences(expected: Any, actual: Any, tol: Tolerance, path: Path = ()) -> list[Difference]:
+def differences(expected: Any, actual: Any, tol: Tolerance, path: FieldPath = ()) -> list[Difference]:
     """Where ``actual`` does not hold the pattern ``expected``.
 
     A pattern object lists only the fields it asserts (extra fields of ``actual`` are ignored);
@@ -217,7 +223,20 @@ def summarize(diffs: Iterable[Difference], limit: int = 4) -> str:
     return text
 
 
-def format_path(path: Path) -> str:
+# -- field paths --------------------------------------------------------------------------------
+
+
+def parse_path(text: str) -> FieldPath:
+    """``conveyor.encoderValue`` -> ('conveyor', 'encoderValue'); numeric parts are list indexes."""
+    return tuple(int(p) if p.isdigit() else p for p in str(text).split("."))
+
+
+def dotted(path: FieldPath) -> str:
+    """('pos', 3) -> ``pos.3``: a path as data files and schema issues spell it (`parse_path` reads it)."""
+    return ".".join(str(p) for p in path)
+
+
+def format_path(path: FieldPath) -> str:
     """('pos', 3) -> ``pos[3]``; ('conveyor', 'userCoord') -> ``conveyor.userCoord``."""
     out = ""
     for part in path:
@@ -225,7 +244,35 @@ def format_path(path: Path) -> str:
     return out
 
 
-def without_path(value: Any, path: Path) -> Any:
+def value_at(value: Any, path: FieldPath, missing: Any = None) -> Any:
+    """The member of ``value`` at ``path`` (object keys, list indexes), or ``missing`` where there is none."""
+    node = value
+    for part in path:
+        if isinstance(part, int):
+            if not isinstance(node, list) or not 0 <= part < len(node):
+                return missing
+        elif not isinstance(node, dict) or part not in node:
+            return missing
+        node = node[part]
+    return node
+
+
+def replaced(value: Any, path: FieldPath, new: Any) -> Any:
+    """``value`` with ``new`` at ``path`` (a copy along the path; untouched elsewhere).
+    A list entry is replaced where the list has it; objects missing on the way are created."""
+    if not path:
+        return new
+    head, rest = path[0], path[1:]
+    if isinstance(value, list) and isinstance(head, int) and 0 <= head < len(value):
+        items = list(value)
+        items[head] = replaced(value[head], rest, new)
+        return items
+    out = dict(value) if isinstance(value, dict) else {}
+    out[head] = replaced(out.get(head), rest, new)
+    return out
+
+
+def without_path(value: Any, path: FieldPath) -> Any:
     """``value`` with the member at ``path`` removed (a copy along the path; untouched elsewhere).
     Object keys and list indexes; a path that is not there leaves ``value`` as it is."""
     if not path:
@@ -242,6 +289,13 @@ def without_path(value: Any, path: Path) -> Any:
         items = list(value)
         items[head] = without_path(value[head], rest)
         return items
+    return value
+
+
+def without_paths(value: Any, paths: Iterable[FieldPath]) -> Any:
+    """``value`` with the member at each of ``paths`` removed (masked fields; see `without_path`)."""
+    for path in paths:
+        value = without_path(value, path)
     return value
 
 

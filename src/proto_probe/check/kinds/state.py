@@ -18,7 +18,17 @@ from typing import Any, ClassVar
 
 from ...protocol.catalog import hexword
 from ...protocol.domain import load_domain
-from ...protocol.numeric import Tolerance, as_float, degrees_agree, differences, render, summarize, to_degrees
+from ...protocol.numeric import (
+    Tolerance,
+    as_float,
+    degrees_agree,
+    differences,
+    format_path,
+    render,
+    summarize,
+    to_degrees,
+    value_at,
+)
 from ...trace.messages import Message
 from ...trace.pairing import Answered, PairEvent
 from ...trace.records import ConnEvent, Direction, Record
@@ -258,14 +268,6 @@ def _twin(entry: Mapping[str, Any]) -> Twin:
     return Twin(str(entry["rad"]), str(entry["deg"]), tuple(entry.get("linear", ())), tuple(entry.get("angular", ())))
 
 
-def _at(container: Any, index: str | int) -> Any:
-    if isinstance(container, dict) and isinstance(index, str):
-        return container.get(index)
-    if isinstance(container, list) and isinstance(index, int) and index < len(container):
-        return container[index]
-    return None
-
-
 @rule_kind("deg-rad-twins")
 class DegRadTwins(Rule):
     """A field without ``Deg`` is in radians and its ``...Deg`` twin is the same quantity in
@@ -309,24 +311,19 @@ class DegRadTwins(Rule):
         ]
 
     def _compare(self, payload: Any, twin: Twin) -> Sequence[str]:
-        rad, deg = _at(payload, twin.rad), _at(payload, twin.deg)
         out: list[str] = []
         for index in twin.linear:
-            a, b = _at(rad, index), _at(deg, index)
+            rad, deg = (twin.rad, index), (twin.deg, index)
+            a, b = value_at(payload, rad), value_at(payload, deg)
             if as_float(a) is not None and as_float(b) is not None and not self.linear_tol.close(a, b):
-                out.append(
-                    f"{twin.deg}{_sub(index)} is {render(b)}, {twin.rad}{_sub(index)} is {render(a)} (expected equal)"
-                )
+                out.append(f"{format_path(deg)} is {render(b)}, {format_path(rad)} is {render(a)} (expected equal)")
         for index in twin.angular:
-            a, b = as_float(_at(rad, index)), as_float(_at(deg, index))
-            if a is None or b is None or degrees_agree(a, b, self.angle_tol, self.rel):
+            rad, deg = (twin.rad, index), (twin.deg, index)
+            x, y = as_float(value_at(payload, rad)), as_float(value_at(payload, deg))
+            if x is None or y is None or degrees_agree(x, y, self.angle_tol, self.rel):
                 continue
             out.append(
-                f"{twin.deg}{_sub(index)} is {render(b)} deg, {twin.rad}{_sub(index)} {render(a)} rad is "
-                f"{render(to_degrees(a))} deg"
+                f"{format_path(deg)} is {render(y)} deg, {format_path(rad)} {render(x)} rad is "
+                f"{render(to_degrees(x))} deg"
             )
         return out
-
-
-def _sub(index: str | int) -> str:
-    return f"[{index}]" if isinstance(index, int) else f".{index}"

@@ -12,15 +12,15 @@ from collections.abc import Iterable, Mapping
 from typing import Any, ClassVar
 
 from ...protocol.catalog import hexword
-from ...protocol.numeric import Tolerance, as_float, as_int, render
+from ...protocol.numeric import Tolerance, as_float, as_int, dotted, parse_path, render, value_at
 from ...trace.messages import Message
 from ...trace.pairing import Answered, PairEvent
 from ...trace.records import Direction
 from ..findings import Finding
-from ..parameters import Key, parse_path
+from ..parameters import Key
 from ..registry import RuleConfigError, RuleContext, RuleSpec, rule_kind
 from .state import where
-from .workflow import _KeyedRule, _lookup, _name
+from .workflow import _KeyedRule
 
 
 @rule_kind("persist-after-write")
@@ -117,7 +117,7 @@ class PersistAfterWrite(_KeyedRule):
             return ()
         if event.request.command != self.inquire or reply.command != self.reply or asked is None:
             return ()
-        poses = _lookup(reply.payload, self.field)
+        poses = value_at(reply.payload, self.field)
         if not isinstance(poses, list):
             return ()
         taught, written = asked
@@ -145,7 +145,7 @@ class PersistAfterWrite(_KeyedRule):
                 continue
             yield self.fail(
                 self.teach,
-                f"{event.reply.hex} for {where(key)} shows {_name(self.field)}[{kind - 1}] "
+                f"{event.reply.hex} for {where(key)} shows {dotted(self.field)}[{kind - 1}] "
                 f"changed to {render(new)} (was {render(old)} in frame {before[1]}) after "
                 f"{hexword(self.teach)} type {kind} (frame {frames[0]}) with no "
                 f"{hexword(self.write)} since; expected taught values to show only after "
@@ -167,7 +167,7 @@ class PersistAfterWrite(_KeyedRule):
                 continue
             yield self.fail(
                 self.teach,
-                f"{event.reply.hex} for {where(key)} shows {_name(self.field)}[{kind - 1}]"
+                f"{event.reply.hex} for {where(key)} shows {dotted(self.field)}[{kind - 1}]"
                 f"[{axis}] {render(entry[axis])}, but {hexword(self.teach)} type {kind} "
                 f"taught {render(value)} (frame {frames[0]}) and {hexword(self.write)} "
                 f"wrote it (frame {frames[-1]})",

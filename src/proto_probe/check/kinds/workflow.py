@@ -13,12 +13,12 @@ from collections.abc import Iterable, Mapping
 from typing import Any, ClassVar
 
 from ...protocol.catalog import hexword
-from ...protocol.numeric import as_int, render, same
+from ...protocol.numeric import as_int, dotted, parse_path, render, same, value_at
 from ...trace.messages import Message, identity
 from ...trace.pairing import Answered, PairEvent
 from ...trace.records import ConnEvent, Direction, Record
 from ..findings import Finding
-from ..parameters import Key, parse_path
+from ..parameters import Key
 from ..registry import Rule, RuleContext, RuleSpec, _command, rule_kind
 from .state import where
 
@@ -240,19 +240,6 @@ class RequiresPrior(_KeyedRule):
         ]
 
 
-def _lookup(payload: Any, path: tuple[str | int, ...]) -> Any:
-    for part in path:
-        if isinstance(payload, dict) and isinstance(part, str):
-            payload = payload.get(part)
-        else:
-            return None
-    return payload
-
-
-def _name(path: tuple[str | int, ...]) -> str:
-    return ".".join(str(p) for p in path)
-
-
 @rule_kind("requires-setting")
 class RequiresSetting(_KeyedRule):
     """The ``steps`` requests make sense only while a stored setting has one value (sensor
@@ -296,7 +283,7 @@ class RequiresSetting(_KeyedRule):
             return ()
         if msg.command == self.set:
             if msg.valid:
-                value = _lookup(msg.documented, self.path)
+                value = value_at(msg.documented, self.path)
                 if value is not None:  # a partial set without the setting leaves it as it was
                     self.known[key] = (value, msg.seq, msg.command)
             else:
@@ -319,9 +306,9 @@ class RequiresSetting(_KeyedRule):
         return [
             self.fail(
                 msg.command,
-                f"client sent {msg.hex} for {where(key)} while {_name(self.path)} is "
+                f"client sent {msg.hex} for {where(key)} while {dotted(self.path)} is "
                 f"{render(value)} (from {hexword(source)}, frame {frame}); expected it only "
-                f"with {_name(self.path)} {render(self.value)}{meaning}",
+                f"with {dotted(self.path)} {render(self.value)}{meaning}",
                 (frame, msg.seq),
             )
         ]
@@ -339,5 +326,5 @@ class RequiresSetting(_KeyedRule):
             and key is not None
             and self.known.get(key) is asked
         ):  # no set since the inquiry
-            self.known[key] = (_lookup(event.reply.payload, self.path), event.reply.seq, self.reply)
+            self.known[key] = (value_at(event.reply.payload, self.path), event.reply.seq, self.reply)
         return ()
