@@ -4,6 +4,7 @@ must catch; then STATE-DEG-RAD and PAIR-ECHO through the real rule engine."""
 
 from __future__ import annotations
 
+import copy
 import json
 import math
 import sys
@@ -21,18 +22,24 @@ from proto_probe.protocol.numeric import (
     as_int,
     degrees_agree,
     differences,
+    dotted,
+    format_path,
     member,
+    parse_path,
     render,
+    replaced,
     same,
     summarize,
     tolerance,
+    value_at,
+    without_paths,
 )
 from proto_probe.sim.faults import FaultSet
 from proto_probe.sim.reply import Reply
 from proto_probe.trace.messages import identity
 from tests.helpers.traces import Trace, found, ident, payload
 
-TOL = Tolerance(1e-6, 1e-6)  #: rules.yaml parameters.tolerance
+TOL = Tolerance(1e-6, 1e-6)  #: profile.yaml parameters.tolerance
 ANGLE, REL = 0.01, 1e-6  #: rules.yaml STATE-DEG-RAD angle_deg and rel
 
 finite = st.floats(allow_nan=False, allow_infinity=False)
@@ -171,6 +178,38 @@ def test_integral_floats_are_identifiers() -> None:
 
 
 # -- radians and degrees -----------------------------------------------------------------------
+
+
+# -- field paths --------------------------------------------------------------------------------
+
+DOC: dict[str, Any] = {"pos": [1, {"x": None}], "conveyor": {"encoderValue": 7, "speed": 1.5}}
+
+
+@pytest.mark.parametrize(
+    ("text", "path", "shown"),
+    [
+        ("conveyor.encoderValue", ("conveyor", "encoderValue"), "conveyor.encoderValue"),
+        ("pos.1.x", ("pos", 1, "x"), "pos[1].x"),
+    ],
+)
+def test_a_path_reads_as_data_spells_it_and_shows_as_a_difference_does(text: str, path: Any, shown: str) -> None:
+    assert parse_path(text) == path and dotted(path) == text and format_path(path) == shown
+
+
+def test_values_are_found_replaced_and_masked_by_path_without_touching_the_document() -> None:
+    before = copy.deepcopy(DOC)
+    assert value_at(DOC, ("pos", 1, "x"), "absent") is None  # None is a value
+    assert [value_at(DOC, p, "absent") for p in [("pos", 2), ("pos", "1"), ("conveyor", 0), ("nope",)]] == [
+        "absent"
+    ] * 4
+    assert replaced(DOC, ("pos", 1, "x"), 3) == {**DOC, "pos": [1, {"x": 3}]}
+    assert replaced(DOC, ("track", "a"), 3) == {**DOC, "track": {"a": 3}}  # objects missing on the way are made
+    assert replaced(None, ("a",), 1) == {"a": 1}
+    assert without_paths(DOC, [("conveyor", "encoderValue"), ("conveyor", "speed"), ("nope", "x")]) == {
+        "pos": DOC["pos"],
+        "conveyor": {},
+    }
+    assert before == DOC
 
 
 @given(finite)
