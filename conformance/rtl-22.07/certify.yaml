@@ -58,43 +58,12 @@ reset:
   - {send: 0x483B}
 
 model:
-  # the stored state the model tracks per (robot, conveyor): which inquiry returns it, which set
-  # command writes it, the reply fields that hold it, live fields never compared, and whether it is
-  # one of the conveyor's "parameters" that 0x4835 copies and 0x4836 resets
-  groups:
-    # live: the encoder counts on its own; real controllers measure the belt speed in encoder mode
-    conveyor: {set: 0x4801, inquire: 0x4802, reply: 0x4803, fields: [compensation, conveyor, track],
-               live: [conveyor.encoderValue, conveyor.speed], parameter: true}
-    identification: {set: 0x4804, inquire: 0x4805, reply: 0x4806, fields: [detectSrc, identification],
-                     parameter: true}
-    sensor: {set: 0x4823, inquire: 0x4816, reply: 0x4817, fields: [sensorPos, sensorPosDeg], parameter: true}
-    # posToMove holds taught poses; whether copy and clear carry or reset them is not documented
-    range: {set: 0x4830, inquire: 0x4831, reply: 0x4832, fields: [position], parameter: true,
-            uncertain: [position.posToMove]}
-    waitpoint: {set: 0x483A, inquire: 0x483B, reply: 0x483C, fields: [delayDetectTime, isWait, pos, posDeg],
-                parameter: true}
-    userframe: {inquire: 0x480E, reply: 0x480F, fields: [userCoord, userFrame, userFrameDeg]}
-    calpoint: {inquire: 0x4812, reply: 0x4813, key: posNum, fields: [posX, posY, encodorValue]}
-    sensorcal: {inquire: 0x4818, reply: 0x4819, fields: [sensorCalibration]}
-    grab: {inquire: 0x481C, reply: 0x481D, fields: [grabGesture, grabGestureDeg]}
-  # what other requests do to that state: `forget` makes it unknown (learnt again at the next
-  # inquiry); `learn` takes its new value from the request's own reply
-  effects:
-    - {command: 0x4801, forget: [userframe]}
-    - {command: 0x4810, forget: [userframe]}
-    - {command: 0x4811, forget: [calpoint]}
-    - {command: 0x4814, forget: [calpoint]}
-    - {command: 0x4815, forget: [calpoint]}
-    - {command: 0x481A, learn: {group: sensorcal, fields: [sensorCalibration]}}
-    - {command: 0x481E, learn: {group: grab, fields: [grabGesture, grabGestureDeg]}}
-    - {command: 0x4820, forget: [sensor, sensorcal, grab]}
-    - {command: 0x4821, forget: [sensorcal]}
-    - {command: 0x4822, forget: [sensor]}
-    - {command: 0x483D, learn: {group: waitpoint, fields: [pos, posDeg]}}
-    - {command: 0x4836, forget: [userframe, calpoint, sensorcal, grab]}
-  # 0x4835 copies every parameter group of srcConveyorID to dstConveyorID; 0x4836 resets them
-  copy: {command: 0x4835, src: srcConveyorID, dst: dstConveyorID}
-  clear: 0x4836
+  # The stored state the model tracks per (robot, conveyor) is the profile's parameter groups
+  # (profile.yaml `parameters`: which inquiry returns each group, which set command writes it,
+  # its fields and masked live fields, what 0x4835 copies and 0x4836 resets, the requests that
+  # change it otherwise, and the tolerance of stored numbers), the groups check's STATE-* rules
+  # follow; what the model knows beyond them:
+  #
   # user-frame calibration: the points 0x4811 records, 0x4814 clears one, 0x4815 discards all
   # (inferred); 0x4810's 0x3C02 result is false unless every point is recorded, and true when they
   # are and do span a plane (their x, y as 0x4812 read them back are not on one line: a robot that
@@ -102,10 +71,10 @@ model:
   calibration: {record: 0x4811, clear: 0x4814, cancel: 0x4815, calculate: 0x4810, field: posNum,
                 points: [1, 2, 3], status: {O: 1, X: 2, Y: 3}, readback: calpoint, xy: [posX, posY]}
   # tracking-range teaching: 0x4833 type t answers the taught coordinate (`value`: x for types 1, 2
-  # and 7, y for 3 and 4, z for 5 and 6); 0x4830 persists it into posToMove[t-1]
-  teach: {command: 0x4833, persist: 0x4830, group: range, poses: position.posToMove, field: type,
+  # and 7, y for 3 and 4, z for 5 and 6); 0x4830 persists it into posToMove[t-1] (the group's
+  # `taught` path)
+  teach: {command: 0x4833, persist: 0x4830, group: range, field: type,
           value: value, coordinate: {1: 0, 2: 0, 3: 1, 4: 1, 5: 2, 6: 2, 7: 0}}
-  # numbers compare within rules.yaml's parameters.tolerance (the one tolerance of stored numbers)
 
 # Exploration: which requests a workflow allows when (behavior.md "Workflows the spec names").
 workflow:

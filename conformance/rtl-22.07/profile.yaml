@@ -151,3 +151,54 @@ messages:
      schema: rtl-22.07/0x2B03.json, section: wire-format/replies-and-errors, title: error push (payload not documented)}
   - {command: 0x2B04, name: WARNING_CODE, kind: push,
      schema: rtl-22.07/0x2B04.json, section: wire-format/replies-and-errors, title: warning push (payload not documented)}
+
+# What the controller stores per (robot, conveyorID): the one declaration of its parameter groups,
+# read by check's STATE-* rules and by certify's expected-state model (src/proto_probe/check/
+# parameters.py loads it).  `copy` copies every parameter group of src to dst, `clear` resets them;
+# numbers read back equal what was written within max(abs, rel * magnitude) (`tolerance`, the one
+# tolerance of stored numbers: controllers may store doubles as floats).  Per group:
+#   set          the request that stores it (none: only read back, never set)
+#   inquire      the request that reads it back; reply: its answer
+#   fields       the reply's top-level fields that hold it
+#   live         values that change on their own: never compared
+#   degrees      fields that are the degree twin of a radian field: STATE-DEG-RAD judges them
+#                against it, so check's state rules compare the radian values only; certify's
+#                model, which sends both twins from its own values, compares them too
+#   taught       where poses taught by 0x4833 land once 0x4830 persists them: a set alone does not
+#                say what they hold; check's state rules leave them to WF-POSITION-PERSIST,
+#                certify's model predicts them from its own teaching, but not after a copy or a
+#                clear (whether those carry taught poses is not documented)
+#   parameter    one of the conveyor's parameters, copied by `copy` and reset by `clear`; check's
+#                state rules judge these groups, certify's model also follows the others
+#   changed_by   requests that change it in a way none of its requests predicts (calculated from
+#                the pose or from calibration samples, or cleared): unknown until read again
+#   answered_by  of those, the ones whose own reply carries the new values (the fields listed):
+#                certify's model takes them from it, check's state rules wait for the next inquiry
+#   key          a request field selecting one of several records of the group (posNum)
+parameters:
+  copy: {command: 0x4835, src: srcConveyorID, dst: dstConveyorID}
+  clear: 0x4836
+  tolerance: {abs: 1.0e-6, rel: 1.0e-6}
+  groups:
+    # live: the encoder counts on its own; real controllers measure the belt speed while
+    # posRecordMode is 0 (encoder)
+    conveyor: {set: 0x4801, inquire: 0x4802, reply: 0x4803, fields: [compensation, conveyor, track],
+               live: [conveyor.encoderValue, conveyor.speed], parameter: true}
+    identification: {set: 0x4804, inquire: 0x4805, reply: 0x4806, fields: [detectSrc, identification],
+                     parameter: true}
+    # 0x4822 calculates it from the calibration samples, 0x4820 clears it
+    sensor: {set: 0x4823, inquire: 0x4816, reply: 0x4817, fields: [sensorPos, sensorPosDeg],
+             degrees: [sensorPosDeg], parameter: true, changed_by: [0x4822, 0x4820]}
+    range: {set: 0x4830, inquire: 0x4831, reply: 0x4832, fields: [position], taught: [position.posToMove],
+            parameter: true}
+    # 0x483D records it from the robot's current pose
+    waitpoint: {set: 0x483A, inquire: 0x483B, reply: 0x483C, fields: [delayDetectTime, isWait, pos, posDeg],
+                degrees: [posDeg], parameter: true, changed_by: [0x483D], answered_by: {0x483D: [pos, posDeg]}}
+    userframe: {inquire: 0x480E, reply: 0x480F, fields: [userCoord, userFrame, userFrameDeg], degrees: [userFrameDeg],
+                changed_by: [0x4801, 0x4810, 0x4836]}
+    calpoint: {inquire: 0x4812, reply: 0x4813, key: posNum, fields: [posX, posY, encodorValue],
+               changed_by: [0x4811, 0x4814, 0x4815, 0x4836]}
+    sensorcal: {inquire: 0x4818, reply: 0x4819, fields: [sensorCalibration],
+                changed_by: [0x481A, 0x4820, 0x4821, 0x4836], answered_by: {0x481A: [sensorCalibration]}}
+    grab: {inquire: 0x481C, reply: 0x481D, fields: [grabGesture, grabGestureDeg], degrees: [grabGestureDeg],
+           changed_by: [0x481E, 0x4820, 0x4836], answered_by: {0x481E: [grabGesture, grabGestureDeg]}}

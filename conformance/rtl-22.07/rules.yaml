@@ -1,6 +1,6 @@
 # Conformance rules of firmware profile RTL-22.07, as data.
 #
-# Each rule instantiates a rule kind (code: src/proto_probe/rules/, `@rule_kind("...")`) with:
+# Each rule instantiates a rule kind (code: src/proto_probe/check/kinds/, `@rule_kind("...")`) with:
 #   id           stable name (reports, tests and the certifier rely on it)
 #   kind         the rule kind
 #   severity     error: what the spec documents; warning: what is inferred or only observed
@@ -21,48 +21,9 @@
 
 profile: rtl-22.07
 
-# What the controller stores per (robot, conveyorID), for the STATE-* rules.
-parameters:
-  copy: {command: 0x4835, src: srcConveyorID, dst: dstConveyorID}
-  clear: 0x4836
-  # numbers read back equal what was written within max(abs, rel * magnitude): controllers may
-  # store doubles as floats.  The one tolerance of stored numbers: certify's model reads it too.
-  tolerance: {abs: 1.0e-6, rel: 1.0e-6}
-  groups:
-    conveyor:
-      set: 0x4801
-      inquire: 0x4802
-      reply: 0x4803
-      fields: [compensation, conveyor, track]
-      # live values: the encoder counts on its own; the belt speed is measured while
-      # posRecordMode is 0 (encoder) on real controllers
-      masked: [conveyor.encoderValue, conveyor.speed]
-    workpiece_identification:
-      set: 0x4804
-      inquire: 0x4805
-      reply: 0x4806
-      fields: [detectSrc, identification]
-    sensor_position:
-      set: 0x4823
-      inquire: 0x4816
-      reply: 0x4817
-      fields: [sensorPos]
-      # calculated from the calibration samples, or cleared: values not predictable
-      changed_by: [0x4822, 0x4820]
-    tracking_range:
-      set: 0x4830
-      inquire: 0x4831
-      reply: 0x4832
-      fields: [position]
-      # the taught poses are WF-POSITION-PERSIST's
-      masked: [position.posToMove]
-    wait_point:
-      set: 0x483A
-      inquire: 0x483B
-      reply: 0x483C
-      fields: [delayDetectTime, isWait, pos]
-      # recorded from the robot's current pose
-      changed_by: [0x483D]
+# The STATE-* rules follow the parameter groups of the profile (profile.yaml `parameters`: groups,
+# masked live fields, copy, clear and the tolerance of stored numbers), which certify's model
+# follows too.
 
 rules:
   # -- frame level ------------------------------------------------------------------------------

@@ -24,6 +24,7 @@ from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
+from ..check.parameters import Group
 from ..protocol.catalog import hexword
 from ..protocol.numeric import (
     Difference,
@@ -37,7 +38,7 @@ from ..protocol.numeric import (
     value_at,
     without_paths,
 )
-from .plan import Group, ModelPlan
+from .plan import ModelPlan
 
 MAX_EVIDENCE = 24  #: frames kept as evidence of one expectation
 MAX_SHOWN = 3  #: differing fields spelled out in one message
@@ -149,17 +150,18 @@ class ControllerModel:
             out += self._inquire(conveyor, state, self._by_inquire[ex.command], ex)
         out += self._calibration(state, ex)
         self._teach(state, ex)
-        for effect in plan.effects.get(ex.command, ()):
+        effect = plan.effects.get(ex.command)
+        if effect is not None:
             for name in effect.forget:
                 self._forget(state, plan.groups[name], ex)
-            if effect.learn is not None and ex.answered:
-                self._learn(state, plan.groups[effect.learn[0]], effect.learn[1], ex)
+            for name, fields in effect.learn if ex.answered else ():
+                self._learn(state, plan.groups[name], fields, ex)
         return out
 
     # -- stored groups --------------------------------------------------------------------------
 
     def _set(self, state: _Conveyor, group: Group, ex: Exchange) -> None:
-        pattern = {f: ex.payload[f] for f in group.fields if f in ex.payload}
+        pattern = group.carried(ex.payload)
         why = _Expectation("MODEL-SET-INQUIRE", ex.command, f"set by {hexword(ex.command)}", ex.frames)
         slot = _Slot(pattern, why)
         teach = self.plan.teach
@@ -171,12 +173,12 @@ class ControllerModel:
         if not ex.answered or ex.reply_command != group.reply:
             return []
         key = as_int(ex.payload.get(group.key)) if group.key else None
-        observed = without_paths({f: ex.reply[f] for f in group.fields if f in ex.reply}, group.live)
+        observed = group.observed(ex.reply)
         slot = state.slots.get((group.name, key))
         learnt = _Expectation("MODEL-STABLE", group.reply, f"as read by {hexword(group.inquire)} before", ex.frames)
         if slot is None or slot.pattern is None:
             if slot is not None and slot.learning_defaults:
-                self.defaults[(conveyor, group.name)] = without_paths(observed, group.uncertain)
+                self.defaults[(conveyor, group.name)] = without_paths(observed, group.taught)
             state.slots[(group.name, key)] = _Slot(observed, learnt)
             return []
         diffs = differences(slot.pattern, observed, self.plan.tolerance)
@@ -196,7 +198,7 @@ class ControllerModel:
     def _learn(self, state: _Conveyor, group: Group, fields: Iterable[str], ex: Exchange) -> None:
         slot = state.slots.get((group.name, None))
         pattern = dict(slot.pattern) if slot is not None and isinstance(slot.pattern, dict) else {}
-        pattern.update({f: ex.reply[f] for f in fields if f in ex.reply})
+        pattern.update(group.carried(ex.reply, fields))
         why = _Expectation("MODEL-STABLE", group.reply, f"as {hexword(ex.command)} answered", ex.frames)
         state.slots[(group.name, None)] = _Slot(without_paths(pattern, group.live), why)
 
@@ -221,7 +223,7 @@ class ControllerModel:
                 f"copied from conveyor {src} by {hexword(ex.command)}",
                 _cap(slot.because.frames + ex.frames),
             )
-            target.slots[(group.name, None)] = _Slot(without_paths(slot.pattern, group.uncertain), why)
+            target.slots[(group.name, None)] = _Slot(without_paths(slot.pattern, group.taught), why)
         for group in self.plan.groups.values():  # whatever else the copy carried: learnt again
             if not group.parameter:
                 self._forget(target, group, Exchange(ex.command, {}))

@@ -1,26 +1,29 @@
 """The certification plan of a profile, read from ``conformance/<profile>/certify.yaml``.
 
-Pure data: the certifier's own rules (MODEL-*, ROBUST-*, SCENARIO-EXPECT), the groups of stored
-state the model tracks, the named scenarios as lists of steps, and the robustness cases.  Payload
-templates are turned into concrete requests here, for the ids the user allowed (`Ids`).
+Pure data: the certifier's own rules (MODEL-*, ROBUST-*, SCENARIO-EXPECT), what the model knows
+of calibration and teaching, the named scenarios as lists of steps, and the robustness cases.  The
+groups of stored state the model tracks, with the copy and clear requests and the tolerance of
+stored numbers, are the profile's parameter groups (profile.yaml ``parameters``), the ones check's
+STATE-* rules follow (`check.parameters`).  Payload templates are turned into concrete requests
+here, for the ids the user allowed (`Ids`).
 """
 
 from __future__ import annotations
 
 import copy
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 from dataclasses import dataclass, field
-from functools import cache
+from functools import cache, cached_property
 from typing import Any, Literal
 
 import yaml
 
 from ..check.findings import SIDES, Severity, Side
-from ..check.registry import load_rules_file, rules_path
+from ..check.parameters import Group, ParameterGroups, parameter_groups
 from ..errors import UsageError
 from ..protocol.catalog import Profile, hexword, load_profile
 from ..protocol.domain import Domain, load_domain
-from ..protocol.numeric import DEFAULT_TOLERANCE, FieldPath, Tolerance, parse_path, tolerance
+from ..protocol.numeric import FieldPath, Tolerance, parse_path
 
 PLAN_FILE = "certify.yaml"
 
@@ -36,25 +39,13 @@ class CertifyRule:
 
 
 @dataclass(frozen=True, slots=True)
-class Group:
-    """One piece of stored state of a (robot, conveyor), as one inquiry returns it."""
-
-    name: str
-    inquire: int
-    reply: int
-    fields: tuple[str, ...]
-    set: int | None = None
-    live: tuple[FieldPath, ...] = ()
-    parameter: bool = False  #: copied by 0x4835, reset by 0x4836
-    uncertain: tuple[FieldPath, ...] = ()  #: not asserted after a copy or a clear
-    key: str | None = None  #: a request field that selects one of several records (posNum)
-
-
-@dataclass(frozen=True, slots=True)
 class Effect:
+    """What one request does to the groups that list it in ``changed_by``."""
+
     command: int
-    forget: tuple[str, ...] = ()
-    learn: tuple[str, tuple[str, ...]] | None = None  #: (group, reply fields holding its new value)
+    forget: tuple[str, ...] = ()  #: groups it makes unknown (learnt again at the next inquiry)
+    #: (group, reply fields holding its new value): groups whose new value its own reply carries
+    learn: tuple[tuple[str, tuple[str, ...]], ...] = ()
 
 
 @dataclass(frozen=True, slots=True)
@@ -79,24 +70,56 @@ class Teach:
     command: int
     persist: int
     group: str
-    poses: FieldPath  #: where the taught poses are in the group's reply (position.posToMove)
+    poses: FieldPath  #: where the taught poses are in the group's reply (the group's ``taught``)
     field: str  #: the request field naming the limit type
     value: str  #: the reply field holding the taught coordinate
     coordinate: Mapping[int, int]  #: limit type -> index of its coordinate in a pose
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True)
 class ModelPlan:
-    groups: Mapping[str, Group]
-    effects: Mapping[int, tuple[Effect, ...]]
-    copy: tuple[int, str, str]  #: (command, source field, destination field)
-    clear: int
+    """What the expected-state model follows: the profile's parameter groups, and the plan's
+    calibration and teaching."""
+
+    parameters: ParameterGroups
     calibration: Calibration
     teach: Teach
-    #: how far a number read back may lie from the one expected (rules.yaml parameters.tolerance)
-    tolerance: Tolerance = DEFAULT_TOLERANCE
     #: the domain of valid input: a set outside it leaves its group unknown (domain.yaml)
     domain: Domain | None = None
+
+    @property
+    def groups(self) -> Mapping[str, Group]:
+        return self.parameters.groups
+
+    @property
+    def copy(self) -> tuple[int, str, str]:
+        """(command, source field, destination field) of the request copying the parameters."""
+        assert self.parameters.copy is not None  # `_plan` refuses a profile without one
+        return self.parameters.copy
+
+    @property
+    def clear(self) -> int:
+        assert self.parameters.clear is not None  # `_plan` refuses a profile without one
+        return self.parameters.clear
+
+    @property
+    def tolerance(self) -> Tolerance:
+        """How far a number read back may lie from the one expected (``parameters.tolerance``)."""
+        return self.parameters.tolerance
+
+    @cached_property
+    def effects(self) -> Mapping[int, Effect]:
+        """Request -> what it does to the groups that list it in ``changed_by``."""
+        groups = self.groups.values()
+        out: dict[int, Effect] = {}
+        for command in dict.fromkeys(c for g in groups for c in g.changed_by):
+            changed = [(g.name, dict(g.answered_by)) for g in groups if command in g.changed_by]
+            out[command] = Effect(
+                command,
+                tuple(name for name, shown in changed if command not in shown),
+                tuple((name, shown[command]) for name, shown in changed if command in shown),
+            )
+        return out
 
     @property
     def by_set(self) -> Mapping[int, Group]:
@@ -182,9 +205,7 @@ class Plan:
     def affected(self, command: int) -> list[Group]:
         """The stored groups a request of this command may change (read back to check it did right)."""
         m = self.model
-        names = {g.name for g in m.groups.values() if g.set == command}
-        for effect in m.effects.get(command, ()):
-            names |= set(effect.forget) | ({effect.learn[0]} if effect.learn else set())
+        names = {g.name for g in m.groups.values() if g.set == command or command in g.changed_by}
         cal = m.calibration
         if command == m.teach.command:
             names.add(m.teach.group)
@@ -336,16 +357,15 @@ def _load_plan(name: str) -> Plan:
     path = profile.data_file(PLAN_FILE)
     if not path.is_file():
         raise UsageError(f"profile {profile.name!r} has no certification plan ({path})")
+    parameters = parameter_groups(profile)  # the groups check's STATE rules follow, read once
     try:
         data = yaml.safe_load(path.read_text(encoding="utf-8"))
-        # stored numbers compare as check's STATE rules compare them: one tolerance, in rules.yaml
-        shared = load_rules_file(rules_path(profile))[1].get("parameters") or {}
-        return _plan(profile, data, tolerance(shared.get("tolerance")))
+        return _plan(profile, data, parameters)
     except (OSError, yaml.YAMLError, KeyError, TypeError, ValueError) as exc:
         raise UsageError(f"certification plan of {profile.name!r} is malformed ({path}): {exc}") from exc
 
 
-def _plan(profile: Profile, data: Mapping[str, Any], tol: Tolerance = DEFAULT_TOLERANCE) -> Plan:
+def _plan(profile: Profile, data: Mapping[str, Any], parameters: ParameterGroups) -> Plan:
     rules = {
         r["id"]: CertifyRule(
             r["id"], r["severity"], r.get("section", ""), r.get("description", ""), r.get("same_as"), side=r.get("side")
@@ -358,16 +378,12 @@ def _plan(profile: Profile, data: Mapping[str, Any], tol: Tolerance = DEFAULT_TO
         if r.side not in SIDES:  # required: whose fault a finding is, never guessed
             raise ValueError(f"rule {r.id}: side must be controller or client, got {r.side!r}")
     model = data["model"]
-    groups = {name: _group(name, g) for name, g in model["groups"].items()}
-    effects: dict[int, list[Effect]] = {}
-    for e in model.get("effects", ()):
-        for name in [*e.get("forget", ()), *([e["learn"]["group"]] if "learn" in e else [])]:
-            if name not in groups:
-                raise ValueError(f"effect of {hexword(e['command'])} names unknown group {name!r}")
-        learn = (e["learn"]["group"], tuple(e["learn"]["fields"])) if "learn" in e else None
-        effects.setdefault(int(e["command"]), []).append(Effect(int(e["command"]), tuple(e.get("forget", ())), learn))
-    if "tolerance" in model:
-        raise ValueError("model.tolerance is rules.yaml's parameters.tolerance (one tolerance for check and certify)")
+    shared = sorted({"groups", "effects", "copy", "clear", "tolerance"} & set(model))
+    if shared:  # one declaration of stored state for check and certify
+        raise ValueError(f"model: {', '.join(shared)} belong to profile.yaml's parameters, which check reads too")
+    if parameters.copy is None or parameters.clear is None:
+        raise ValueError("the model needs profile.yaml's parameters.copy and parameters.clear")
+    groups = parameters.groups
     workflow = data.get("workflow", {})
     rob = data["robustness"]
     plan = Plan(
@@ -375,13 +391,9 @@ def _plan(profile: Profile, data: Mapping[str, Any], tol: Tolerance = DEFAULT_TO
         rules=rules,
         reset=tuple(_step(s) for s in data["reset"]),
         model=ModelPlan(
-            groups,
-            {k: tuple(v) for k, v in effects.items()},
-            (int(model["copy"]["command"]), model["copy"]["src"], model["copy"]["dst"]),
-            int(model["clear"]),
-            _calibration(model["calibration"]),
+            parameters,
+            _calibration(model["calibration"], groups),
             _teach(model["teach"], groups),
-            tol,
             load_domain(profile),
         ),
         sensor_calibration=frozenset(int(c) for c in workflow.get("sensor_calibration", ())),
@@ -430,25 +442,9 @@ def _opt_int(value: Any) -> int | None:
     return None if value is None else int(value)
 
 
-def _dotted(paths: Sequence[str]) -> tuple[FieldPath, ...]:
-    return tuple(parse_path(p) for p in paths)
-
-
-def _group(name: str, g: Mapping[str, Any]) -> Group:
-    return Group(
-        name,
-        int(g["inquire"]),
-        int(g["reply"]),
-        tuple(g["fields"]),
-        _opt_int(g.get("set")),
-        _dotted(g.get("live", ())),
-        bool(g.get("parameter", False)),
-        _dotted(g.get("uncertain", ())),
-        g.get("key"),
-    )
-
-
-def _calibration(c: Mapping[str, Any]) -> Calibration:
+def _calibration(c: Mapping[str, Any], groups: Mapping[str, Group]) -> Calibration:
+    if c["readback"] not in groups:
+        raise ValueError(f"calibration names unknown group {c['readback']!r}")
     return Calibration(
         int(c["record"]),
         int(c["clear"]),
@@ -463,13 +459,16 @@ def _calibration(c: Mapping[str, Any]) -> Calibration:
 
 
 def _teach(t: Mapping[str, Any], groups: Mapping[str, Group]) -> Teach:
-    if t["group"] not in groups:
+    group = groups.get(t["group"])
+    if group is None:
         raise ValueError(f"teach names unknown group {t['group']!r}")
+    if len(group.taught) != 1:  # where the taught poses land is the group's data
+        raise ValueError(f"teach: group {group.name!r} must name one taught path, where the poses land")
     return Teach(
         int(t["command"]),
         int(t["persist"]),
-        t["group"],
-        parse_path(t["poses"]),
+        group.name,
+        group.taught[0],
         t["field"],
         t["value"],
         {int(k): int(v) for k, v in t["coordinate"].items()},
@@ -501,7 +500,6 @@ def _check_commands(plan: Plan) -> None:
     """Every command the plan names exists in the profile (unknown-command cases excepted)."""
     named = [s.command for sc in plan.scenarios for s in sc.steps if s.command is not None]
     named += [s.command for s in (*plan.reset, *plan.robustness.probes) if s.command is not None]
-    named += [g.inquire for g in plan.model.groups.values()] + list(plan.model.effects)
     for command in named:
         if command not in plan.profile:
             raise ValueError(f"{hexword(command)} is not a message of profile {plan.profile.name}")

@@ -33,7 +33,7 @@ from ...trace.messages import Message
 from ...trace.pairing import Answered, PairEvent
 from ...trace.records import ConnEvent, Direction, Record
 from ..findings import Finding
-from ..parameters import Group, Key, Known, ParameterModel, model_config
+from ..parameters import Group, Key, Known, ParameterModel, compared, parameter_groups
 from ..registry import Rule, RuleConfigError, RuleContext, RuleSpec, _command, rule_kind
 
 _NOT_ASKED: Any = object()
@@ -51,8 +51,12 @@ class _ModelRule(Rule):
 
     def __init__(self, spec: RuleSpec, ctx: RuleContext) -> None:
         super().__init__(spec, ctx)
+        if "parameters" in ctx.definitions:  # a rules file of old, whose groups would be ignored
+            raise RuleConfigError(
+                "parameter groups are the profile's data (profile.yaml parameters), not a rules file's"
+            )
         only = self.params["groups"]
-        self.config = model_config(ctx.definitions.get("parameters", {}), None if only is None else list(only))
+        self.config = parameter_groups(ctx.profile).parameters(None if only is None else list(only))
         self.model = ParameterModel(self.config, load_domain(ctx.profile))
         self.by_inquiry = self.config.by_inquiry()
         self.require_listed(self.config.commands)
@@ -133,7 +137,7 @@ class SetInquire(_ModelRule):
             return ()
         if known.origin != judged or known.value is None:
             return ()
-        diffs = differences(known.value, group.extract(event.reply.payload), self.config.tolerance)
+        diffs = differences(known.value, compared(group, event.reply.payload), self.config.tolerance)
         if not diffs:
             self.passed()
             return ()
@@ -169,7 +173,7 @@ class Copy(_ModelRule):
         if known.value is None:
             self.not_checked()  # the source's values were not known at the time of the copy
             return ()
-        diffs = differences(known.value, group.extract(event.reply.payload), self.config.tolerance)
+        diffs = differences(known.value, compared(group, event.reply.payload), self.config.tolerance)
         if not diffs:
             self.passed()
             return ()
@@ -218,7 +222,7 @@ class Clear(_ModelRule):
     def judge(self, key: Key, group: Group, known: Known | None, event: Answered) -> Iterable[Finding]:
         if known is None or known.origin != "clear":
             return ()
-        now = group.extract(event.reply.payload)
+        now = compared(group, event.reply.payload)
         tol = self.config.tolerance
         before = known.before
         held = None if before is None else before.value
@@ -236,7 +240,7 @@ class Clear(_ModelRule):
         if not diffs:
             self.passed()
             return ()
-        clear = hexword(self.config.clear_command or 0)
+        clear = hexword(self.config.clear or 0)
         head = f"{event.reply.hex} for {where(key)} after {clear} (frame {known.frames[0]})"
         if before is not None and not changed:
             text = (
@@ -253,7 +257,7 @@ class Clear(_ModelRule):
         if changed and not learned.proven:  # this clear's values are the better evidence of the defaults
             self.defaults[group.name] = shown
         frames = (*(before.frames if before is not None else ()), *self.frames(known, event), *learned.frames)
-        return [self.fail(self.config.clear_command, text, tuple(dict.fromkeys(frames)))]
+        return [self.fail(self.config.clear, text, tuple(dict.fromkeys(frames)))]
 
 
 @dataclass(frozen=True, slots=True)

@@ -1,0 +1,125 @@
+"""The parameter groups: declared once in the profile, read once, followed by check and certify alike."""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import itertools
+from pathlib import Path
+from typing import Any
+
+import pytest
+import yaml
+
+from proto_probe.certify.plan import PLAN_FILE, _plan, load_plan
+from proto_probe.check.engine import RuleEngine
+from proto_probe.check.parameters import compared, parameter_groups
+from proto_probe.errors import UsageError
+from proto_probe.protocol.catalog import Profile, load_profile
+
+PROFILE = load_profile()
+GROUPS = parameter_groups(PROFILE)
+_names = itertools.count()
+
+
+def with_parameters(change: Any) -> Profile:
+    """The profile with its ``parameters`` section changed (a fresh name: the loader caches by it)."""
+    data = copy.deepcopy(dict(PROFILE.settings["parameters"]))
+    change(data)
+    return dataclasses.replace(
+        PROFILE, name=f"changed-{next(_names)}", settings={**PROFILE.settings, "parameters": data}
+    )
+
+
+def test_check_and_certify_follow_the_same_groups_copy_clear_and_tolerance() -> None:
+    model = load_plan(PROFILE).model
+    assert model.parameters is GROUPS  # read once, from profile.yaml
+    assert model.groups is GROUPS.groups and model.tolerance is GROUPS.tolerance
+    assert model.copy == GROUPS.copy == (0x4835, "srcConveyorID", "dstConveyorID")
+    assert model.clear == GROUPS.clear == 0x4836
+    # check's state rules judge the parameters: what the copy copies and the clear resets
+    checked = GROUPS.parameters()
+    assert list(checked.groups) == ["conveyor", "identification", "sensor", "range", "waitpoint"]
+    assert all(checked.groups[name] is GROUPS.groups[name] for name in checked.groups)
+
+
+def test_what_each_follower_compares_of_a_reply() -> None:
+    reply = {
+        "robot": 1,
+        "conveyorID": 8,
+        "position": {"trackRangeXMax": 500.0, "posToMove": [[1, 2, 3]]},
+        "pos": [1, 2, 3, 0.1, 0.2, 0.3],
+        "posDeg": [1, 2, 3, 5.7, 11.5, 17.2],
+        "delayDetectTime": 0.5,
+        "isWait": True,
+    }
+    conveyor = {"conveyor": {"encoderValue": 7, "speed": 1.5, "userCoord": 2}, "track": {"a": 1}}
+    groups = GROUPS.groups
+    # live values are masked for both
+    assert groups["conveyor"].observed(conveyor) == compared(groups["conveyor"], conveyor)
+    assert compared(groups["conveyor"], conveyor) == {"conveyor": {"userCoord": 2}, "track": {"a": 1}}
+    # certify's model compares the degree twins and (after a set) the taught poses; check leaves
+    # them to STATE-DEG-RAD and WF-POSITION-PERSIST
+    assert groups["waitpoint"].observed(reply) == {k: reply[k] for k in ("delayDetectTime", "isWait", "pos", "posDeg")}
+    assert compared(groups["waitpoint"], reply) == {k: reply[k] for k in ("delayDetectTime", "isWait", "pos")}
+    assert groups["range"].observed(reply) == {"position": reply["position"]}
+    assert compared(groups["range"], reply) == {"position": {"trackRangeXMax": 500.0}}
+    assert reply["position"]["posToMove"] == [[1, 2, 3]]  # the payload is untouched
+
+
+def test_the_requests_changing_a_group_are_its_data_and_certify_learns_from_their_replies() -> None:
+    model = load_plan(PROFILE).model
+    assert GROUPS.groups["sensor"].changed_by == (0x4822, 0x4820)
+    assert model.effects[0x4820].forget == ("sensor", "sensorcal", "grab")
+    assert model.effects[0x483D].forget == () and model.effects[0x483D].learn == (("waitpoint", ("pos", "posDeg")),)
+    assert 0x483D in GROUPS.parameters().commands  # check forgets what it cannot learn
+
+
+@pytest.mark.parametrize(
+    ("change", "match"),
+    [
+        (lambda d: d["groups"]["waitpoint"].update(changed_by=[]), "answered_by 0x483D is not in changed_by"),
+        (lambda d: d["groups"]["conveyor"].update(masked=["conveyor.speed"]), "group conveyor: unknown key"),
+        (lambda d: d["groups"]["conveyor"].update(set=0x48FF), "group conveyor set: 0x48FF is not a message"),
+        (lambda d: d["groups"]["waitpoint"].update(degrees=["posDegree"]), "degrees names fields not in fields"),
+        (lambda d: d.update(tolerance={"abs": -1}), "abs and rel must be >= 0"),
+        (lambda d: d.pop("groups"), "needs a 'parameters' section with 'groups'"),
+    ],
+)
+def test_malformed_parameters_are_a_usage_error(change: Any, match: str) -> None:
+    with pytest.raises(UsageError, match=match):
+        parameter_groups(with_parameters(change))
+
+
+def test_certify_yaml_cannot_declare_groups_of_its_own() -> None:
+    data = yaml.safe_load(PROFILE.data_file(PLAN_FILE).read_text(encoding="utf-8"))
+    data["model"]["groups"] = {"conveyor": {"inquire": 0x4802, "reply": 0x4803, "fields": ["conveyor"]}}
+    with pytest.raises(ValueError, match=r"groups belong to profile\.yaml's parameters"):
+        _plan(PROFILE, data, GROUPS)
+
+
+def test_a_rules_file_declaring_parameters_is_refused(tmp_path: Path) -> None:
+    rules = tmp_path / "rules.yaml"
+    rules.write_text(
+        yaml.safe_dump(
+            {
+                "parameters": {"groups": {}},
+                "rules": [
+                    {
+                        "id": "X",
+                        "kind": "set-inquire",
+                        "severity": "error",
+                        "side": "controller",
+                        "section": "s",
+                        "description": "d",
+                        "messages": ["0x4801", "0x4802", "0x4803", "0x4835", "0x4836"],
+                        "params": {"groups": ["conveyor"]},
+                    }
+                ],
+            }
+        )
+    )
+    with pytest.raises(UsageError, match=r"parameter groups are the profile's data \(profile.yaml parameters\)"):
+        RuleEngine(PROFILE, rules=str(rules))
+    rules.write_text(rules.read_text().replace("parameters:\n  groups: {}\n", ""))
+    assert [r.id for r in RuleEngine(PROFILE, rules=str(rules)).rules] == ["X"]  # the profile's groups
