@@ -16,7 +16,7 @@ from typing import Any
 import pytest
 
 from proto_probe.certify.budget import Budget, left_for, per_unit
-from proto_probe.certify.options import DEFAULT_MAX_TIME, CertifyOptions, Event
+from proto_probe.certify.options import DEFAULT_MAX_TIME, CertifyOptions, RunEvent
 from proto_probe.certify.run import Certification
 from proto_probe.sim.server import running_sim
 from proto_probe.sim.variation import Variation
@@ -33,11 +33,11 @@ class JumpingClock:
         return time.monotonic() + self.offset
 
 
-def run_until(tmp_path: Path, when: str, **options: Any) -> tuple[Certification, Any, list[Event]]:
+def run_until(tmp_path: Path, when: str, **options: Any) -> tuple[Certification, Any, list[RunEvent]]:
     """A run whose budget runs out at the first progress event whose message starts with ``when``."""
     clock, events = JumpingClock(), []
 
-    def on_event(event: Event) -> None:
+    def on_event(event: RunEvent) -> None:
         events.append(event)
         if event.kind == "progress" and event.message.startswith(when) and not clock.offset:
             clock.offset = 10 * options.get("max_time", 100.0)

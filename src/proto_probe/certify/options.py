@@ -51,7 +51,9 @@ class CertifyOptions:
 
 
 @dataclass(frozen=True, slots=True)
-class Event:
+class RunEvent:
+    """What a certification run says as it goes; the CLI and the pytest plugin render these."""
+
     kind: Literal["start", "phase", "progress", "finding", "done"]
     message: str
     phase: str = ""

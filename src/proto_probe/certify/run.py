@@ -11,7 +11,7 @@ Phases, in order (``--phases`` picks some):
 
 Everything sent and received is recorded to MCAP and fed, as it happens, to the shared rule
 engine (the rules of ``check``) and to the expected-state model.  The core prints nothing: it
-emits `Event`s, and the CLI (or the pytest plugin) renders them.  `Certification` is a context
+emits `RunEvent`s, and the CLI (or the pytest plugin) renders them.  `Certification` is a context
 manager holding the connection, the recording, and (without a target) the built-in sim.
 
 ``--max-time`` bounds the run (`certify_budget`): each phase stops between two units of work once
@@ -43,7 +43,7 @@ from .options import (
     BUILTIN_IDLE_TIMEOUT,
     PHASES,
     CertifyOptions,
-    Event,
+    RunEvent,
     UnitResult,
     default_recording,
 )
@@ -60,7 +60,7 @@ class Certification:
         self,
         options: CertifyOptions,
         *,
-        on_event: Callable[[Event], None] | None = None,
+        on_event: Callable[[RunEvent], None] | None = None,
         stop: threading.Event | None = None,
         clock: Callable[[], float] = time.monotonic,
     ) -> None:
@@ -223,7 +223,7 @@ class Certification:
         self, kind: Literal["start", "phase", "progress", "finding", "done"], message: str, left: float | None = None
     ) -> None:
         driver = getattr(self, "driver", None)
-        self.on_event(Event(kind, message, self._phase, driver.steps if driver else 0, len(self._announced), left))
+        self.on_event(RunEvent(kind, message, self._phase, driver.steps if driver else 0, len(self._announced), left))
 
     def _progress(self, message: str, left: float | None = None) -> None:
         """Announce the findings new since the last call, then the message (``left``: the

@@ -9,10 +9,13 @@ import sys
 import threading
 from pathlib import Path
 from types import FrameType
-from typing import Any, TextIO
+from typing import TYPE_CHECKING, Any, TextIO
 
 from ..errors import UsageError
 from ._common import add_profile_option
+
+if TYPE_CHECKING:
+    from ..certify.options import RunEvent
 
 HELP = (
     "run the conformance suite against a live controller at HOST:PORT (default: the built-in sim) "
@@ -234,7 +237,7 @@ def _install_interrupt(stop: threading.Event) -> Any:
         return signal.getsignal(signal.SIGINT)
 
 
-def _left(event: Any) -> str:
+def _left(event: RunEvent) -> str:
     """The estimate of what is left, as a progress line says it: ", ~40 s left"."""
     left = getattr(event, "left", None)
     if left is None or math.isinf(left):
@@ -251,7 +254,7 @@ class Progress:
         self.tty = stream.isatty()
         self._dirty = False
 
-    def __call__(self, event: Any) -> None:
+    def __call__(self, event: RunEvent) -> None:
         if self.quiet:
             return
         if event.kind == "finding":
