@@ -39,7 +39,7 @@ from ..protocol.catalog import hexword
 from .budget import Budget, BudgetSpent, left_for, per_unit
 from .driver import Driver, Sent
 from .plan import Plan, Request, ordered
-from .strategies import pinned, private_storage, within_domain
+from .strategies import pinned, within_domain
 
 
 class ConformanceFailure(AssertionError):
@@ -272,8 +272,7 @@ class Explorer:
         )
         try:
             try:
-                with private_storage():
-                    run_state_machine_as_test(seeded, settings=config)  # type: ignore[no-untyped-call, unused-ignore]  # typed in newer Hypothesis
+                run_state_machine_as_test(seeded, settings=config)  # type: ignore[no-untyped-call, unused-ignore]  # typed in newer Hypothesis
             except ConformanceFailure as exc:
                 self.result.failing = exc.findings
             except Flaky as exc:

@@ -45,7 +45,7 @@ from .client import json_bytes
 from .driver import Blame, Driver
 from .gate import Gate
 from .plan import FramingCase, Ids, Plan, Request, Step, build_request, fill, merged, ordered
-from .strategies import broken_at, from_schema, mutation_sites, pinned, private_storage, within_domain
+from .strategies import broken_at, from_schema, mutation_sites, pinned, within_domain
 
 _NO_SYNC = bytes(b for b in range(256) if b != SYNC[0])
 
@@ -198,8 +198,7 @@ def drawn_values(plan: Plan, ids: Ids, gate: Gate, seed_value: int) -> tuple[lis
                     doc = merged(doc, sensor_on)
                 setup.append(Request(group.set, ordered(doc, spec.schema)))
 
-    with private_storage():
-        seed(seed_value)(draw)()
+    seed(seed_value)(draw)()
     return cases, setup
 
 

@@ -22,10 +22,12 @@ the report says what was cut.  A reproduction is replayed whole.
 from __future__ import annotations
 
 import contextlib
+import os
 import random
+import tempfile
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any, Literal
 
@@ -51,6 +53,25 @@ from .plan import Ids, Plan, Request, Scenario, build_request, load_plan
 from .reproduction import ReproCase, Reproduction, case_of, read_reproduction, write_reproduction
 from .results import FindingLog
 from .robustness import CaseLog, Robustness
+
+
+@contextlib.contextmanager
+def hypothesis_storage(configured: str | None) -> Iterator[None]:
+    """Hypothesis keeps caches in ``./.hypothesis``: certify runs in users' folders, so while it
+    draws, that goes to a temporary folder, unless ``configured`` (HYPOTHESIS_STORAGE_DIRECTORY,
+    which Hypothesis reads itself) says where."""
+    if configured:
+        yield
+        return
+    from hypothesis import configuration
+
+    previous = getattr(configuration, "__hypothesis_home_directory", None)  # module global, not mangled
+    with tempfile.TemporaryDirectory(prefix="proto-probe-hypothesis-") as folder:
+        configuration.set_hypothesis_home_dir(folder)
+        try:
+            yield
+        finally:
+            configuration.set_hypothesis_home_dir(previous)
 
 
 class Certification:
@@ -90,6 +111,8 @@ class Certification:
         self._robustness: Robustness | None = None
         self._check_options()
         self.budget = Budget(options.max_time, clock)  #: ``clock``: what the budget is measured by
+        #: where Hypothesis keeps its caches while exploration and robustness draw (None: a temporary folder)
+        self.hypothesis_storage = os.environ.get("HYPOTHESIS_STORAGE_DIRECTORY") or None
 
     def _check_options(self) -> None:
         ident = self.profile.settings.get("identity", {})
@@ -322,7 +345,8 @@ class Certification:
             budget=self.budget,
             reserve=reserve,
         )
-        self.exploration = result = explorer.run()
+        with hypothesis_storage(self.hypothesis_storage):
+            self.exploration = result = explorer.run()
         if result.cut:
             self.budget.cut_short("exploration", f"{result.examples} of {o.examples} examples run")
         failing = self.failing(self.log.since(mark))
@@ -352,7 +376,8 @@ class Certification:
         if "robustness" not in self.options.phases or not self.budget.limited:
             return lambda: 0.0
         runner = self._robustness_runner()
-        planned = runner.planned_requests()
+        with hypothesis_storage(self.hypothesis_storage):  # the cases are drawn here
+            planned = runner.planned_requests()
         return lambda: runner.estimate(planned)
 
     def run_robustness(self) -> list[CaseLog]:
@@ -364,7 +389,8 @@ class Certification:
             self.units.append(UnitResult("robustness", "not run", "skipped", "the time budget (--max-time) was spent"))
             return []
         try:
-            runner.run()
+            with hypothesis_storage(self.hypothesis_storage):
+                runner.run()
         finally:
             self.robustness = runner.log
         failing = self.failing(self.log.since(mark))

@@ -28,10 +28,7 @@ domain of valid input (`domain.Domain`), edges included.
 from __future__ import annotations
 
 import math
-import os
-import tempfile
-from collections.abc import Callable, Collection, Iterator, Mapping, Sequence
-from contextlib import contextmanager
+from collections.abc import Callable, Collection, Mapping, Sequence
 from dataclasses import dataclass
 from functools import partial
 from typing import Any, Final
@@ -89,24 +86,6 @@ def _types(schema: Mapping[str, Any]) -> list[str]:
     if t is None:
         return list(JSON_TYPES)
     return [t] if isinstance(t, str) else list(t)
-
-
-@contextmanager
-def private_storage() -> Iterator[None]:
-    """Hypothesis keeps caches in ``./.hypothesis``: certify runs in users' folders, so while it
-    draws, that goes to a temporary folder (unless HYPOTHESIS_STORAGE_DIRECTORY says where)."""
-    if os.environ.get("HYPOTHESIS_STORAGE_DIRECTORY"):
-        yield
-        return
-    from hypothesis import configuration
-
-    previous = getattr(configuration, "__hypothesis_home_directory", None)  # module global, not mangled
-    with tempfile.TemporaryDirectory(prefix="proto-probe-hypothesis-") as folder:
-        configuration.set_hypothesis_home_dir(folder)
-        try:
-            yield
-        finally:
-            configuration.set_hypothesis_home_dir(previous)
 
 
 # -- valid values -------------------------------------------------------------------------------
