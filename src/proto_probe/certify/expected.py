@@ -270,9 +270,13 @@ class ControllerModel:
         problems = []
         result = ex.reply.get("result")
         if isinstance(result, bool) and result and not complete:
-            problems.append(f"result true with points {recorded or 'none'} recorded, expected false")
+            problems.append(
+                f"result true with points {render(recorded) if recorded else 'none'} recorded, expected false"
+            )
         elif result is False and complete and self._spans_plane(state):
-            problems.append(f"result false with points {recorded} recorded, read back not on one line, expected true")
+            problems.append(
+                f"result false with points {render(recorded)} recorded, read back not on one line, expected true"
+            )
         status = ex.reply.get("status")
         if isinstance(status, dict):
             for key, point in sorted(cal.status.items()):

@@ -165,7 +165,7 @@ class CalcThreePoints(_KeyedRule):
                 if state is not None and isinstance(shown, bool) and shown != state[0]:
                     frames.append(state[1])
                     problems.append(
-                        f"status.{flag} is {str(shown).lower()}, but point {point} was "
+                        f"status.{flag} is {render(shown)}, but point {point} was "
                         f"{'recorded' if state[0] else 'cleared'} (frame {state[1]})"
                     )
         if problems:
