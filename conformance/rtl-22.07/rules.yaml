@@ -265,10 +265,7 @@ rules:
     params:
       teach: 0x4833
       taught_reply: 0x4834
-      write: 0x4830
-      inquire: 0x4831
-      reply: 0x4832
-      field: position.posToMove
+      group: range            # written by its set 0x4830, read by 0x4831/0x4832, poses at its `taught`
       type_field: type
       axis: {1: 0, 2: 0, 7: 0, 3: 1, 4: 1, 5: 2, 6: 2}
       tolerance: 0.001
@@ -288,9 +285,7 @@ rules:
       clear). A failure is the client's doing.
     params:
       steps: [0x4818, 0x481A, 0x481E, 0x4822, 0x4823]
-      set: 0x4804
-      inquire: 0x4805
-      reply: 0x4806
+      group: identification   # stored by its set 0x4804, read by 0x4805/0x4806
       path: identification.type
       value: 1
       meaning: sensor identification

@@ -123,3 +123,25 @@ def test_a_rules_file_declaring_parameters_is_refused(tmp_path: Path) -> None:
         RuleEngine(PROFILE, rules=str(rules))
     rules.write_text(rules.read_text().replace("parameters:\n  groups: {}\n", ""))
     assert [r.id for r in RuleEngine(PROFILE, rules=str(rules)).rules] == ["X"]  # the profile's groups
+
+
+def test_the_workflow_rules_read_the_requests_of_the_group_they_name() -> None:
+    rules = {r.id: r for r in RuleEngine(PROFILE).rules}
+    ranges, ident = GROUPS.groups["range"], GROUPS.groups["identification"]
+    persist, sensor = rules["WF-POSITION-PERSIST"], rules["WF-SENSOR-IDENT"]
+    assert (persist.write, persist.inquire, persist.reply, persist.field) == (0x4830, 0x4831, 0x4832, ranges.taught[0])
+    assert (ranges.set, ranges.inquire, ranges.reply) == (0x4830, 0x4831, 0x4832)
+    assert (
+        (sensor.set, sensor.inquire, sensor.reply)
+        == (ident.set, ident.inquire, ident.reply)
+        == (0x4804, 0x4805, 0x4806)
+    )
+
+
+def test_a_rule_naming_no_parameter_group_is_a_usage_error(tmp_path: Path) -> None:
+    rules = tmp_path / "rules.yaml"
+    entry = {"id": "X", "kind": "requires-setting", "severity": "warning", "side": "client", "section": "s"}
+    entry |= {"description": "d", "messages": "all", "params": {"steps": [0x4818], "group": "sensorz"}}
+    rules.write_text(yaml.safe_dump({"rules": [entry]}))
+    with pytest.raises(UsageError, match="group must name one of the profile's parameter groups, got 'sensorz'"):
+        RuleEngine(PROFILE, rules=str(rules))

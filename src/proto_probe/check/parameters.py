@@ -117,6 +117,14 @@ class ParameterGroups:
         return replace(self, groups=chosen)
 
 
+def stored_group(profile: Profile, name: Any) -> Group:
+    """The profile's parameter group ``name`` (what a rule parameter ``group`` names)."""
+    group = parameter_groups(profile).groups.get(str(name))
+    if group is None:
+        raise ValueError(f"group must name one of the profile's parameter groups, got {name!r}")
+    return group
+
+
 def compared(group: Group, payload: Any) -> dict[str, Any]:
     """What check's state rules compare of a payload: the group's fields but its degree twins
     (STATE-DEG-RAD's), live values and taught poses (WF-POSITION-PERSIST's) masked."""

@@ -12,12 +12,12 @@ from collections.abc import Iterable, Mapping
 from typing import Any, ClassVar
 
 from ...protocol.catalog import hexword
-from ...protocol.numeric import Tolerance, as_float, as_int, dotted, parse_path, render, value_at
+from ...protocol.numeric import Tolerance, as_float, as_int, dotted, render, value_at
 from ...trace.messages import Message
 from ...trace.pairing import Answered, PairEvent
 from ...trace.records import Direction
 from ..findings import Finding
-from ..parameters import Key
+from ..parameters import Key, stored_group
 from ..registry import RuleConfigError, RuleContext, RuleSpec, rule_kind
 from .state import where
 from .workflow import _KeyedRule
@@ -25,7 +25,8 @@ from .workflow import _KeyedRule
 
 @rule_kind("persist-after-write")
 class PersistAfterWrite(_KeyedRule):
-    """Values taught by ``teach`` show in ``reply``'s ``field`` only after a ``write``.
+    """Values taught by ``teach`` show in a parameter ``group``'s taught poses (profile.yaml: the
+    group's ``taught`` path of its inquiry's reply) only after the group's set (the write).
 
     (a) A reply after a teach with no write since must show the taught type's entry unchanged
     from the previous reply (not checked when there was no previous reply in the capture).
@@ -38,10 +39,7 @@ class PersistAfterWrite(_KeyedRule):
         "forget_on": {},
         "teach": 0x4833,
         "taught_reply": 0x4834,
-        "write": 0x4830,
-        "inquire": 0x4831,
-        "reply": 0x4832,
-        "field": "position.posToMove",
+        "group": None,
         "type_field": "type",
         "axis": {},
         "tolerance": 0.001,
@@ -49,14 +47,13 @@ class PersistAfterWrite(_KeyedRule):
 
     def __init__(self, spec: RuleSpec, ctx: RuleContext) -> None:
         super().__init__(spec, ctx)
-        for name in ("teach", "taught_reply", "write", "inquire", "reply"):
-            setattr(self, name, self.command_param(name))
-        self.teach: int
-        self.taught_reply: int
-        self.write: int
-        self.inquire: int
-        self.reply: int
-        self.field = parse_path(str(self.params["field"]))
+        self.teach = self.command_param("teach")
+        self.taught_reply = self.command_param("taught_reply")
+        group = stored_group(ctx.profile, self.params["group"])
+        if group.set is None or len(group.taught) != 1:
+            raise RuleConfigError(f"group {group.name} needs a set request and one taught path")
+        self.write, self.inquire, self.reply = group.set, group.inquire, group.reply
+        self.field = group.taught[0]
         self.type_field = str(self.params["type_field"])
         self.axis: dict[int, int] = {int(k): int(v) for k, v in dict(self.params["axis"]).items()}
         if not self.axis:

@@ -18,8 +18,8 @@ from ...trace.messages import Message, identity
 from ...trace.pairing import Answered, PairEvent
 from ...trace.records import ConnEvent, Direction, Record
 from ..findings import Finding
-from ..parameters import Key
-from ..registry import Rule, RuleContext, RuleSpec, _command, rule_kind
+from ..parameters import Key, stored_group
+from ..registry import Rule, RuleConfigError, RuleContext, RuleSpec, _command, rule_kind
 from .state import where
 
 
@@ -243,16 +243,15 @@ class RequiresPrior(_KeyedRule):
 @rule_kind("requires-setting")
 class RequiresSetting(_KeyedRule):
     """The ``steps`` requests make sense only while a stored setting has one value (sensor
-    calibration only with sensor identification).  The setting is known from its set request
-    or from its inquiry's reply; a step while it is unknown is not checked."""
+    calibration only with sensor identification).  The setting is at ``path`` of a parameter
+    ``group`` (profile.yaml): known from the group's set request or from its inquiry's reply; a
+    step while it is unknown is not checked."""
 
     DIRECTIONS: ClassVar[frozenset[Direction]] = frozenset({Direction.C2S})
     PARAMS: ClassVar[Mapping[str, Any]] = {
         "forget_on": {},
         "steps": [],
-        "set": 0x4804,
-        "inquire": 0x4805,
-        "reply": 0x4806,
+        "group": None,
         "path": "identification.type",
         "value": 1,
         "meaning": "",
@@ -261,9 +260,10 @@ class RequiresSetting(_KeyedRule):
     def __init__(self, spec: RuleSpec, ctx: RuleContext) -> None:
         super().__init__(spec, ctx)
         self.steps = frozenset(self.commands_param("steps"))
-        self.set = self.command_param("set")
-        self.inquire = self.command_param("inquire")
-        self.reply = self.command_param("reply")
+        group = stored_group(ctx.profile, self.params["group"])
+        if group.set is None:
+            raise RuleConfigError(f"group {group.name} has no set request: its setting cannot be stored")
+        self.set, self.inquire, self.reply = group.set, group.inquire, group.reply
         self.path = parse_path(str(self.params["path"]))
         self.value = self.params["value"]
         self.require_listed((*self.steps, self.set, self.inquire, self.reply, *self.forget_on))
