@@ -11,7 +11,7 @@ Phases, in order (``--phases`` picks some):
 
 Everything sent and received is recorded to MCAP and fed, as it happens, to the shared rule
 engine (the rules of ``check``) and to the expected-state model.  The core prints nothing: it
-emits `Event`s, and the CLI (or the pytest plugin) renders them.  `Certification` is a context
+emits `RunEvent`s, and the CLI (or the pytest plugin) renders them.  `Certification` is a context
 manager holding the connection, the recording, and (without a target) the built-in sim.
 
 ``--max-time`` bounds the run (`certify_budget`): each phase stops between two units of work once
@@ -22,10 +22,12 @@ the report says what was cut.  A reproduction is replayed whole.
 from __future__ import annotations
 
 import contextlib
+import os
 import random
+import tempfile
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any, Literal
 
@@ -44,7 +46,7 @@ from .options import (
     BUILTIN_IDLE_TIMEOUT,
     PHASES,
     CertifyOptions,
-    Event,
+    RunEvent,
     UnitResult,
     default_recording,
 )
@@ -54,6 +56,25 @@ from .results import FindingLog
 from .robustness import CaseLog, Robustness
 
 
+@contextlib.contextmanager
+def hypothesis_storage(configured: str | None) -> Iterator[None]:
+    """Hypothesis keeps caches in ``./.hypothesis``: certify runs in users' folders, so while it
+    draws, that goes to a temporary folder, unless ``configured`` (HYPOTHESIS_STORAGE_DIRECTORY,
+    which Hypothesis reads itself) says where."""
+    if configured:
+        yield
+        return
+    from hypothesis import configuration
+
+    previous = getattr(configuration, "__hypothesis_home_directory", None)  # module global, not mangled
+    with tempfile.TemporaryDirectory(prefix="proto-probe-hypothesis-") as folder:
+        configuration.set_hypothesis_home_dir(folder)
+        try:
+            yield
+        finally:
+            configuration.set_hypothesis_home_dir(previous)
+
+
 class Certification:
     """One certification run against one target; see the module docstring."""
 
@@ -61,7 +82,7 @@ class Certification:
         self,
         options: CertifyOptions,
         *,
-        on_event: Callable[[Event], None] | None = None,
+        on_event: Callable[[RunEvent], None] | None = None,
         stop: threading.Event | None = None,
         clock: Callable[[], float] = time.monotonic,
     ) -> None:
@@ -91,6 +112,8 @@ class Certification:
         self._robustness: Robustness | None = None
         self._check_options()
         self.budget = Budget(options.max_time, clock)  #: ``clock``: what the budget is measured by
+        #: where Hypothesis keeps its caches while exploration and robustness draw (None: a temporary folder)
+        self.hypothesis_storage = os.environ.get("HYPOTHESIS_STORAGE_DIRECTORY") or None
 
     def _check_options(self) -> None:
         ident = self.profile.settings.get("identity", {})
@@ -224,7 +247,7 @@ class Certification:
         self, kind: Literal["start", "phase", "progress", "finding", "done"], message: str, left: float | None = None
     ) -> None:
         driver = getattr(self, "driver", None)
-        self.on_event(Event(kind, message, self._phase, driver.steps if driver else 0, len(self._announced), left))
+        self.on_event(RunEvent(kind, message, self._phase, driver.steps if driver else 0, len(self._announced), left))
 
     def _progress(self, message: str, left: float | None = None) -> None:
         """Announce the findings new since the last call, then the message (``left``: the
@@ -323,7 +346,8 @@ class Certification:
             budget=self.budget,
             reserve=reserve,
         )
-        self.exploration = result = explorer.run()
+        with hypothesis_storage(self.hypothesis_storage):
+            self.exploration = result = explorer.run()
         if result.cut:
             self.budget.cut_short("exploration", f"{result.examples} of {o.examples} examples run")
         failing = self.failing(self.log.since(mark))
@@ -353,7 +377,8 @@ class Certification:
         if "robustness" not in self.options.phases or not self.budget.limited:
             return lambda: 0.0
         runner = self._robustness_runner()
-        planned = runner.planned_requests()
+        with hypothesis_storage(self.hypothesis_storage):  # the cases are drawn here
+            planned = runner.planned_requests()
         return lambda: runner.estimate(planned)
 
     def run_robustness(self) -> list[CaseLog]:
@@ -365,7 +390,8 @@ class Certification:
             self.units.append(UnitResult("robustness", "not run", "skipped", "the time budget (--max-time) was spent"))
             return []
         try:
-            runner.run()
+            with hypothesis_storage(self.hypothesis_storage):
+                runner.run()
         finally:
             self.robustness = runner.log
         failing = self.failing(self.log.since(mark))

@@ -18,12 +18,22 @@ from typing import Any, ClassVar
 
 from ...protocol.catalog import hexword
 from ...protocol.domain import load_domain
-from ...protocol.numeric import Tolerance, as_float, degrees_agree, differences, render, summarize, to_degrees
+from ...protocol.numeric import (
+    Tolerance,
+    as_float,
+    degrees_agree,
+    differences,
+    format_path,
+    render,
+    summarize,
+    to_degrees,
+    value_at,
+)
 from ...trace.messages import Message
 from ...trace.pairing import Answered, PairEvent
 from ...trace.records import ConnEvent, Direction, Record
 from ..findings import Finding
-from ..parameters import Group, Key, Known, ParameterModel, model_config
+from ..parameters import Group, Key, Known, ParameterModel, compared, parameter_groups
 from ..registry import Rule, RuleConfigError, RuleContext, RuleSpec, _command, rule_kind
 
 _NOT_ASKED: Any = object()
@@ -41,8 +51,12 @@ class _ModelRule(Rule):
 
     def __init__(self, spec: RuleSpec, ctx: RuleContext) -> None:
         super().__init__(spec, ctx)
+        if "parameters" in ctx.definitions:  # a rules file of old, whose groups would be ignored
+            raise RuleConfigError(
+                "parameter groups are the profile's data (profile.yaml parameters), not a rules file's"
+            )
         only = self.params["groups"]
-        self.config = model_config(ctx.definitions.get("parameters", {}), None if only is None else list(only))
+        self.config = parameter_groups(ctx.profile).parameters(None if only is None else list(only))
         self.model = ParameterModel(self.config, load_domain(ctx.profile))
         self.by_inquiry = self.config.by_inquiry()
         self.require_listed(self.config.commands)
@@ -123,7 +137,7 @@ class SetInquire(_ModelRule):
             return ()
         if known.origin != judged or known.value is None:
             return ()
-        diffs = differences(known.value, group.extract(event.reply.payload), self.config.tolerance)
+        diffs = differences(known.value, compared(group, event.reply.payload), self.config.tolerance)
         if not diffs:
             self.passed()
             return ()
@@ -159,7 +173,7 @@ class Copy(_ModelRule):
         if known.value is None:
             self.not_checked()  # the source's values were not known at the time of the copy
             return ()
-        diffs = differences(known.value, group.extract(event.reply.payload), self.config.tolerance)
+        diffs = differences(known.value, compared(group, event.reply.payload), self.config.tolerance)
         if not diffs:
             self.passed()
             return ()
@@ -208,7 +222,7 @@ class Clear(_ModelRule):
     def judge(self, key: Key, group: Group, known: Known | None, event: Answered) -> Iterable[Finding]:
         if known is None or known.origin != "clear":
             return ()
-        now = group.extract(event.reply.payload)
+        now = compared(group, event.reply.payload)
         tol = self.config.tolerance
         before = known.before
         held = None if before is None else before.value
@@ -226,7 +240,7 @@ class Clear(_ModelRule):
         if not diffs:
             self.passed()
             return ()
-        clear = hexword(self.config.clear_command or 0)
+        clear = hexword(self.config.clear or 0)
         head = f"{event.reply.hex} for {where(key)} after {clear} (frame {known.frames[0]})"
         if before is not None and not changed:
             text = (
@@ -243,7 +257,7 @@ class Clear(_ModelRule):
         if changed and not learned.proven:  # this clear's values are the better evidence of the defaults
             self.defaults[group.name] = shown
         frames = (*(before.frames if before is not None else ()), *self.frames(known, event), *learned.frames)
-        return [self.fail(self.config.clear_command, text, tuple(dict.fromkeys(frames)))]
+        return [self.fail(self.config.clear, text, tuple(dict.fromkeys(frames)))]
 
 
 @dataclass(frozen=True, slots=True)
@@ -256,14 +270,6 @@ class Twin:
 
 def _twin(entry: Mapping[str, Any]) -> Twin:
     return Twin(str(entry["rad"]), str(entry["deg"]), tuple(entry.get("linear", ())), tuple(entry.get("angular", ())))
-
-
-def _at(container: Any, index: str | int) -> Any:
-    if isinstance(container, dict) and isinstance(index, str):
-        return container.get(index)
-    if isinstance(container, list) and isinstance(index, int) and index < len(container):
-        return container[index]
-    return None
 
 
 @rule_kind("deg-rad-twins")
@@ -309,24 +315,19 @@ class DegRadTwins(Rule):
         ]
 
     def _compare(self, payload: Any, twin: Twin) -> Sequence[str]:
-        rad, deg = _at(payload, twin.rad), _at(payload, twin.deg)
         out: list[str] = []
         for index in twin.linear:
-            a, b = _at(rad, index), _at(deg, index)
+            rad, deg = (twin.rad, index), (twin.deg, index)
+            a, b = value_at(payload, rad), value_at(payload, deg)
             if as_float(a) is not None and as_float(b) is not None and not self.linear_tol.close(a, b):
-                out.append(
-                    f"{twin.deg}{_sub(index)} is {render(b)}, {twin.rad}{_sub(index)} is {render(a)} (expected equal)"
-                )
+                out.append(f"{format_path(deg)} is {render(b)}, {format_path(rad)} is {render(a)} (expected equal)")
         for index in twin.angular:
-            a, b = as_float(_at(rad, index)), as_float(_at(deg, index))
-            if a is None or b is None or degrees_agree(a, b, self.angle_tol, self.rel):
+            rad, deg = (twin.rad, index), (twin.deg, index)
+            x, y = as_float(value_at(payload, rad)), as_float(value_at(payload, deg))
+            if x is None or y is None or degrees_agree(x, y, self.angle_tol, self.rel):
                 continue
             out.append(
-                f"{twin.deg}{_sub(index)} is {render(b)} deg, {twin.rad}{_sub(index)} {render(a)} rad is "
-                f"{render(to_degrees(a))} deg"
+                f"{format_path(deg)} is {render(y)} deg, {format_path(rad)} {render(x)} rad is "
+                f"{render(to_degrees(x))} deg"
             )
         return out
-
-
-def _sub(index: str | int) -> str:
-    return f"[{index}]" if isinstance(index, int) else f".{index}"

@@ -12,20 +12,21 @@ from collections.abc import Iterable, Mapping
 from typing import Any, ClassVar
 
 from ...protocol.catalog import hexword
-from ...protocol.numeric import Tolerance, as_float, as_int, render
+from ...protocol.numeric import Tolerance, as_float, as_int, dotted, render, value_at
 from ...trace.messages import Message
 from ...trace.pairing import Answered, PairEvent
 from ...trace.records import Direction
 from ..findings import Finding
-from ..parameters import Key, parse_path
+from ..parameters import Key, stored_group
 from ..registry import RuleConfigError, RuleContext, RuleSpec, rule_kind
 from .state import where
-from .workflow import _KeyedRule, _lookup, _name
+from .workflow import _KeyedRule
 
 
 @rule_kind("persist-after-write")
 class PersistAfterWrite(_KeyedRule):
-    """Values taught by ``teach`` show in ``reply``'s ``field`` only after a ``write``.
+    """Values taught by ``teach`` show in a parameter ``group``'s taught poses (profile.yaml: the
+    group's ``taught`` path of its inquiry's reply) only after the group's set (the write).
 
     (a) A reply after a teach with no write since must show the taught type's entry unchanged
     from the previous reply (not checked when there was no previous reply in the capture).
@@ -38,10 +39,7 @@ class PersistAfterWrite(_KeyedRule):
         "forget_on": {},
         "teach": 0x4833,
         "taught_reply": 0x4834,
-        "write": 0x4830,
-        "inquire": 0x4831,
-        "reply": 0x4832,
-        "field": "position.posToMove",
+        "group": None,
         "type_field": "type",
         "axis": {},
         "tolerance": 0.001,
@@ -49,14 +47,13 @@ class PersistAfterWrite(_KeyedRule):
 
     def __init__(self, spec: RuleSpec, ctx: RuleContext) -> None:
         super().__init__(spec, ctx)
-        for name in ("teach", "taught_reply", "write", "inquire", "reply"):
-            setattr(self, name, self.command_param(name))
-        self.teach: int
-        self.taught_reply: int
-        self.write: int
-        self.inquire: int
-        self.reply: int
-        self.field = parse_path(str(self.params["field"]))
+        self.teach = self.command_param("teach")
+        self.taught_reply = self.command_param("taught_reply")
+        group = stored_group(ctx.profile, self.params["group"])
+        if group.set is None or len(group.taught) != 1:
+            raise RuleConfigError(f"group {group.name} needs a set request and one taught path")
+        self.write, self.inquire, self.reply = group.set, group.inquire, group.reply
+        self.field = group.taught[0]
         self.type_field = str(self.params["type_field"])
         self.axis: dict[int, int] = {int(k): int(v) for k, v in dict(self.params["axis"]).items()}
         if not self.axis:
@@ -117,7 +114,7 @@ class PersistAfterWrite(_KeyedRule):
             return ()
         if event.request.command != self.inquire or reply.command != self.reply or asked is None:
             return ()
-        poses = _lookup(reply.payload, self.field)
+        poses = value_at(reply.payload, self.field)
         if not isinstance(poses, list):
             return ()
         taught, written = asked
@@ -145,7 +142,7 @@ class PersistAfterWrite(_KeyedRule):
                 continue
             yield self.fail(
                 self.teach,
-                f"{event.reply.hex} for {where(key)} shows {_name(self.field)}[{kind - 1}] "
+                f"{event.reply.hex} for {where(key)} shows {dotted(self.field)}[{kind - 1}] "
                 f"changed to {render(new)} (was {render(old)} in frame {before[1]}) after "
                 f"{hexword(self.teach)} type {kind} (frame {frames[0]}) with no "
                 f"{hexword(self.write)} since; expected taught values to show only after "
@@ -167,7 +164,7 @@ class PersistAfterWrite(_KeyedRule):
                 continue
             yield self.fail(
                 self.teach,
-                f"{event.reply.hex} for {where(key)} shows {_name(self.field)}[{kind - 1}]"
+                f"{event.reply.hex} for {where(key)} shows {dotted(self.field)}[{kind - 1}]"
                 f"[{axis}] {render(entry[axis])}, but {hexword(self.teach)} type {kind} "
                 f"taught {render(value)} (frame {frames[0]}) and {hexword(self.write)} "
                 f"wrote it (frame {frames[-1]})",

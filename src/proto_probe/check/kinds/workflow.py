@@ -13,13 +13,13 @@ from collections.abc import Iterable, Mapping
 from typing import Any, ClassVar
 
 from ...protocol.catalog import hexword
-from ...protocol.numeric import as_int, render, same
+from ...protocol.numeric import as_int, dotted, parse_path, render, same, value_at
 from ...trace.messages import Message, identity
 from ...trace.pairing import Answered, PairEvent
 from ...trace.records import ConnEvent, Direction, Record
 from ..findings import Finding
-from ..parameters import Key, parse_path
-from ..registry import Rule, RuleContext, RuleSpec, _command, rule_kind
+from ..parameters import Key, stored_group
+from ..registry import Rule, RuleConfigError, RuleContext, RuleSpec, _command, rule_kind
 from .state import where
 
 
@@ -165,7 +165,7 @@ class CalcThreePoints(_KeyedRule):
                 if state is not None and isinstance(shown, bool) and shown != state[0]:
                     frames.append(state[1])
                     problems.append(
-                        f"status.{flag} is {str(shown).lower()}, but point {point} was "
+                        f"status.{flag} is {render(shown)}, but point {point} was "
                         f"{'recorded' if state[0] else 'cleared'} (frame {state[1]})"
                     )
         if problems:
@@ -240,32 +240,18 @@ class RequiresPrior(_KeyedRule):
         ]
 
 
-def _lookup(payload: Any, path: tuple[str | int, ...]) -> Any:
-    for part in path:
-        if isinstance(payload, dict) and isinstance(part, str):
-            payload = payload.get(part)
-        else:
-            return None
-    return payload
-
-
-def _name(path: tuple[str | int, ...]) -> str:
-    return ".".join(str(p) for p in path)
-
-
 @rule_kind("requires-setting")
 class RequiresSetting(_KeyedRule):
     """The ``steps`` requests make sense only while a stored setting has one value (sensor
-    calibration only with sensor identification).  The setting is known from its set request
-    or from its inquiry's reply; a step while it is unknown is not checked."""
+    calibration only with sensor identification).  The setting is at ``path`` of a parameter
+    ``group`` (profile.yaml): known from the group's set request or from its inquiry's reply; a
+    step while it is unknown is not checked."""
 
     DIRECTIONS: ClassVar[frozenset[Direction]] = frozenset({Direction.C2S})
     PARAMS: ClassVar[Mapping[str, Any]] = {
         "forget_on": {},
         "steps": [],
-        "set": 0x4804,
-        "inquire": 0x4805,
-        "reply": 0x4806,
+        "group": None,
         "path": "identification.type",
         "value": 1,
         "meaning": "",
@@ -274,9 +260,10 @@ class RequiresSetting(_KeyedRule):
     def __init__(self, spec: RuleSpec, ctx: RuleContext) -> None:
         super().__init__(spec, ctx)
         self.steps = frozenset(self.commands_param("steps"))
-        self.set = self.command_param("set")
-        self.inquire = self.command_param("inquire")
-        self.reply = self.command_param("reply")
+        group = stored_group(ctx.profile, self.params["group"])
+        if group.set is None:
+            raise RuleConfigError(f"group {group.name} has no set request: its setting cannot be stored")
+        self.set, self.inquire, self.reply = group.set, group.inquire, group.reply
         self.path = parse_path(str(self.params["path"]))
         self.value = self.params["value"]
         self.require_listed((*self.steps, self.set, self.inquire, self.reply, *self.forget_on))
@@ -296,7 +283,7 @@ class RequiresSetting(_KeyedRule):
             return ()
         if msg.command == self.set:
             if msg.valid:
-                value = _lookup(msg.documented, self.path)
+                value = value_at(msg.documented, self.path)
                 if value is not None:  # a partial set without the setting leaves it as it was
                     self.known[key] = (value, msg.seq, msg.command)
             else:
@@ -319,9 +306,9 @@ class RequiresSetting(_KeyedRule):
         return [
             self.fail(
                 msg.command,
-                f"client sent {msg.hex} for {where(key)} while {_name(self.path)} is "
+                f"client sent {msg.hex} for {where(key)} while {dotted(self.path)} is "
                 f"{render(value)} (from {hexword(source)}, frame {frame}); expected it only "
-                f"with {_name(self.path)} {render(self.value)}{meaning}",
+                f"with {dotted(self.path)} {render(self.value)}{meaning}",
                 (frame, msg.seq),
             )
         ]
@@ -339,5 +326,5 @@ class RequiresSetting(_KeyedRule):
             and key is not None
             and self.known.get(key) is asked
         ):  # no set since the inquiry
-            self.known[key] = (_lookup(event.reply.payload, self.path), event.reply.seq, self.reply)
+            self.known[key] = (value_at(event.reply.payload, self.path), event.reply.seq, self.reply)
         return ()
