@@ -8,6 +8,10 @@ exploration and one for robustness (run in that order, on one connection), then 
 rule group (FRAME, REQUEST, REPLY, PAIR, WF, STATE, HEARTBEAT, CONN, MODEL, ROBUST, SCENARIO),
 which judges the findings of the whole session.  A failure lists its findings with their
 evidence (the recording and its frame numbers); pytest's own ``--junitxml`` reports the items.
+
+Errors as the command line has them (`errors`): a usage or input error stops the session with
+one line, a bad option as pytest's usage error, one found on connecting (an unreachable target)
+with exit 2; a bug of ours is an error of the item, with pytest's traceback as for any test.
 """
 
 from __future__ import annotations
@@ -19,7 +23,7 @@ from typing import Any
 import pytest
 
 from .check.findings import Finding
-from .errors import UsageError
+from .errors import InputError, NotConformant, UsageError
 
 _RUN = pytest.StashKey["_Run"]()
 GROUP_ORDER = ("FRAME", "REQUEST", "REPLY", "PAIR", "WF", "STATE", "HEARTBEAT", "CONN", "MODEL", "ROBUST", "SCENARIO")
@@ -112,9 +116,9 @@ class _Run:
                 record=Path(o("proto_probe_record")) if o("proto_probe_record") else None,
                 max_time=_max_time(o("proto_probe_max_time"), DEFAULT_MAX_TIME),
             )
-        except UsageError as exc:
+            self.plan = load_plan(profile)
+        except (UsageError, InputError) as exc:
             raise pytest.UsageError(f"proto-probe: {exc}") from None
-        self.plan = load_plan(profile)
         self.cert: Any = None
         self._closer: Any = None
 
@@ -122,11 +126,11 @@ class _Run:
         if self.cert is None:
             from .certify.run import Certification
 
-            cert = Certification(self.options)
             try:
+                cert = Certification(self.options)
                 self.cert = cert.__enter__()
-            except UsageError as exc:
-                pytest.exit(f"proto-probe: {exc}", returncode=2)
+            except (UsageError, InputError) as exc:
+                pytest.exit(f"proto-probe: {exc}", returncode=exc.exit_code)
             self._closer = cert
         return self.cert
 
@@ -136,7 +140,9 @@ class _Run:
             self._closer = self.cert = None
 
 
-class CertifyFailure(Exception):
+class CertifyFailure(NotConformant):
+    """Findings that fail a pytest item (not an error: pytest reports them as the item's failure)."""
+
     def __init__(self, findings: list[Finding]) -> None:
         super().__init__(f"{len(findings)} finding(s)")
         self.findings = findings

@@ -27,6 +27,7 @@ from dataclasses import dataclass, replace
 from typing import Any, Literal
 
 from ..check.kinds.framing import header_command
+from ..errors import UsageError
 from ..protocol.catalog import Profile
 from ..trace.messages import MessageReader
 from ..trace.pairing import Answered, Corrupted, PairEvent, Session, TimedOut, Unanswered, WrongReply
@@ -41,15 +42,18 @@ _INBOX = 4096  #: s2c records kept for the next answer's `seen`
 
 
 class Interrupted(KeyboardInterrupt):
-    """The user asked to stop (the stop event was set); raised at the next safe point."""
+    """The user asked to stop (the stop event was set); raised at the next safe point.
+
+    The first Ctrl-C itself, deferred: a KeyboardInterrupt like the second one, not an error."""
 
 
-class TargetUnreachable(ConnectionError):
-    """The controller did not accept the connection."""
+class TargetUnreachable(UsageError, ConnectionError):
+    """The controller did not accept the connection: a usage error (an unreachable target)."""
 
 
-class NotConnected(ConnectionError):
-    """A request while no connection is open (the controller closed it)."""
+class NotConnected(UsageError, ConnectionError):
+    """A request while no connection is open (the controller closed it): a usage error should it
+    ever end a run (an unreachable target); the driver reconnects."""
 
 
 def json_bytes(payload: Any) -> bytes:

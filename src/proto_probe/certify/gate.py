@@ -25,7 +25,7 @@ from ..wire.frame import HEADER_SIZE, SYNC
 
 
 class UnsafeRequest(UsageError):
-    """A request certify refuses to send (it would touch what the user did not allow)."""
+    """A request certify refuses to send (it would touch what the user did not allow): a usage error."""
 
 
 @dataclass(frozen=True, slots=True)

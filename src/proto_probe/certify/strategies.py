@@ -39,6 +39,7 @@ from typing import Any, Final
 from hypothesis import strategies as st
 from jsonschema import Draft202012Validator
 
+from ..errors import InputError
 from ..protocol.domain import Domain
 
 INT64_MIN: Final = -(2**63)
@@ -75,8 +76,9 @@ JSON_TYPES: Final = ("null", "boolean", "integer", "number", "string", "array", 
 Path = tuple[str | int, ...]
 
 
-class UnsupportedSchema(ValueError):
-    """The schema uses a keyword (or a combination) this compiler does not handle."""
+class UnsupportedSchema(InputError, ValueError):
+    """The schema uses a keyword (or a combination) this compiler does not handle: an input error
+    (a profile certify cannot draw requests for)."""
 
 
 def _check(schema: Mapping[str, Any], where: Path) -> None:

@@ -19,7 +19,7 @@ from typing import Any, ClassVar, Literal, TypeVar, cast, get_args
 
 import yaml
 
-from ..errors import UsageError
+from ..errors import InputError, UsageError
 from ..protocol.catalog import Profile, hexword
 from ..trace.messages import Message
 from ..trace.pairing import PairEvent
@@ -41,8 +41,9 @@ def side_of(direction: Direction | None) -> Side:
     return "client" if direction == Direction.C2S else "controller"
 
 
-class RuleConfigError(ValueError):
-    """A rule whose data does not fit its kind (unknown parameter, command not listed, ...)."""
+class RuleConfigError(InputError, ValueError):
+    """A rule whose data does not fit its kind (unknown parameter, command not listed, ...): an
+    input error, and a ValueError as it always was (the loaders say which file in one line)."""
 
 
 @dataclass(frozen=True, slots=True)

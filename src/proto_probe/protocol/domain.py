@@ -25,7 +25,7 @@ from typing import Any, Final
 
 import yaml
 
-from ..errors import UsageError
+from ..errors import InputError, UsageError
 from .catalog import Profile, hexword, load_profile
 
 DOMAIN_FILE: Final = "domain.yaml"
@@ -338,8 +338,8 @@ def _load(profile: Profile) -> Domain:
         raise UsageError(f"{path}: {exc}") from None
 
 
-class DomainConfigError(ValueError):
-    """A domain file that does not fit its profile (unknown command, path or key)."""
+class DomainConfigError(InputError, ValueError):
+    """A domain file that does not fit its profile (unknown command, path or key): an input error."""
 
 
 def parse_domain(data: Any, profile: Profile) -> Domain:

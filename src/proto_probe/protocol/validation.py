@@ -34,6 +34,7 @@ import fastjsonschema
 from jsonschema import Draft202012Validator
 from jsonschema.exceptions import ValidationError
 
+from ..errors import InputError
 from .catalog import MessageSpec, SchemaIssue
 from .numeric import without_path
 
@@ -68,8 +69,9 @@ _SUBSCHEMA_LIST: Final = frozenset({"anyOf", "allOf", "oneOf"})
 EMPTY_PAYLOAD_ISSUE: Final = SchemaIssue("", "empty payload: expected a JSON object")
 
 
-class Untranslatable(ValueError):
-    """A schema keyword the fast path does not translate: jsonschema validates alone."""
+class Untranslatable(InputError, ValueError):
+    """A schema keyword the fast path does not translate (input it cannot use): jsonschema
+    validates alone.  Never leaves `compile_fast`."""
 
 
 def to_draft7(schema: Any) -> Any:

@@ -14,6 +14,7 @@ import math
 from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING
 
+from ..errors import InputError
 from .calibration import degrees_of, pose_of, three_point_frame, to_frame
 from .partial import IDENTITY, merged
 from .store import LIMIT_AXIS, CalibPoint, Conveyor, Json, Params, SensorRecord, belt_for
@@ -33,8 +34,10 @@ def handles(name: str) -> Callable[[Handler], Handler]:
     return register
 
 
-class Refused(Exception):
-    """A valid request the controller can do nothing with (it is logged and ignored)."""
+class Rejected(InputError):
+    """A valid request the controller can do nothing with now (0x481B before its two samples):
+    input that cannot be used.  `state.Controller.receive` logs it and leaves the request
+    unanswered; it never leaves the sim."""
 
 
 def _deg(ctl: Controller, pose: Sequence[float]) -> list[float]:
@@ -243,11 +246,11 @@ def _sensor_calculate(ctl: Controller, req: Json, now: float) -> list[Json]:
     conv = ctl.conv(req, now)
     rec = conv.params.sensor_record
     if not (rec.io_taken and rec.calib_taken):
-        raise Refused("needs a sensor trigger and a touch sample (0x481A twice) first")
+        raise Rejected("needs a sensor trigger and a touch sample (0x481A twice) first")
     c = conv.params.conveyor["conveyor"]
     counts_per_mm = float(c["encoderResolution"]) * (1 if c["encoderDirection"] >= 0 else -1)
     if counts_per_mm == 0:
-        raise Refused("encoderResolution is 0: the belt travel cannot be computed")
+        raise Rejected("encoderResolution is 0: the belt travel cannot be computed")
     travel = (rec.calib_count - rec.io_count) / counts_per_mm
     conv.params.sensor_pos = {**conv.params.sensor_pos, "X": rec.calib_x - travel, "Y": rec.calib_y}
     return []

@@ -21,12 +21,13 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
+from ..errors import InternalError
 from ..protocol.catalog import Profile, hexword, load_profile
 from ..protocol.domain import load_domain
 from ..protocol.validation import SchemaChecker, without_undocumented
 from .calibration import Pose
 from .faults import FaultSet
-from .handlers import HANDLERS, Refused
+from .handlers import HANDLERS, Rejected
 from .partial import is_set
 from .poses import DEFAULT_JOG, JogScript
 from .reply import Reply
@@ -194,11 +195,11 @@ class Controller:
         spec = self.profile.messages[command]
         try:
             payloads = HANDLERS[spec.name](self, payload, now)
-        except Refused as exc:
+        except Rejected as exc:
             return Outcome(note=f"{spec.hex} did nothing: {exc}")
         commands = spec.replies_for(payload)
         if len(commands) != len(payloads):  # a bug of the sim, not of the client
-            raise AssertionError(
+            raise InternalError(
                 f"{spec.hex}: handler made {len(payloads)} replies, the catalog documents {len(commands)}"
             )
         replies = [Reply(c, p) for c, p in zip(commands, payloads, strict=True)]
