@@ -7,8 +7,8 @@ request.  Exploration has no fixed share: it gets what is left after the scenari
 the robustness phase is expected to need (its requests, counted from the plan before it runs,
 times the mean round trip measured so far), so that a slow controller still gets every phase.
 Hypothesis has no wall-clock stop of its own, so exploration asks the budget before each step
-and each example and ends the state machine with `BudgetSpent` (it passes through Hypothesis like
-Ctrl-C: no failure, nothing to shrink).
+and each example and, once it is spent, rejects every example from there on (`hypothesis.reject`:
+Hypothesis ends the run without a failure, nothing to shrink, and no request is sent).
 
 Estimates are plain arithmetic over what was measured (``left_for``): the core passes them in its
 progress events and the CLI renders them ("~40 s left").  Pure but for the clock, which is injected.
@@ -26,13 +26,6 @@ from typing import Any
 MARGIN = 1.25
 #: the round trip assumed before any request was timed
 FIRST_GUESS = 0.05
-
-
-class BudgetSpent(BaseException):
-    """The time budget is spent: the phase ends between two units of work.
-
-    A BaseException, like KeyboardInterrupt, so that Hypothesis neither catches nor shrinks it.
-    """
 
 
 class Budget:

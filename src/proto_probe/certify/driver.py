@@ -17,6 +17,7 @@ from typing import Any
 
 from ..check.findings import Coverage, Finding, Severity
 from ..check.kinds.framing import header_command
+from ..errors import UsageError
 from ..protocol.catalog import Profile, hexword
 from ..protocol.numeric import differences, same, summarize
 from ..trace.marks import Deliberate
@@ -35,11 +36,12 @@ MAX_FAILURES = 2  #: requests of one command left unanswered (or answered broken
 RECONNECT_DELAYS = (0.2, 0.5, 1.0)  #: waits between the attempts to open a new connection
 
 
-class TargetLost(BaseException):
+class TargetLost(UsageError):
     """The connection ended and the controller refuses a new one: the run cannot go on.
 
-    Like KeyboardInterrupt it is no failure of one example: it passes through Hypothesis (which
-    would otherwise shrink it) up to the run, which ends with what it has.
+    A usage error (an unreachable target, exit 2) that `Certification.run` catches: the run ends
+    with the report of what it has.  No example failed: exploration does not let it reach
+    Hypothesis, which would take it for a failure and shrink it (`Explorer`).
     """
 
 

@@ -17,33 +17,39 @@ last failing run, reset included, become the reproduction.  Shrinking re-runs ex
 the live target, so it has a time budget; after it, only the final replay talks to the target.
 
 The run's time budget (`certify_budget`) ends exploration between two steps or examples, leaving
-``reserve()`` seconds for the phases after it; the result says how far it got.
+``reserve()`` seconds for the phases after it; the result says how far it got.  A target lost
+(`TargetLost`) ends it too, and the run after it.  Both stop Hypothesis the one way it offers
+without a failure: from then on every example is rejected before it sends anything, and the run
+that Hypothesis ends (or calls flaky, or unsatisfiable) is read by what stopped it.
 """
 
 from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import Any
 
 from hypothesis import HealthCheck, Phase, Verbosity, reject, seed, settings
 from hypothesis import strategies as st
 from hypothesis.control import current_build_context
-from hypothesis.errors import Flaky
+from hypothesis.errors import Flaky, Unsatisfiable
 from hypothesis.stateful import RuleBasedStateMachine, initialize, precondition, rule, run_state_machine_as_test
 
 from ..check.findings import Finding
+from ..errors import NotConformant
 from ..protocol.catalog import hexword
-from .budget import Budget, BudgetSpent, left_for, per_unit
-from .driver import Driver, Sent
+from .budget import Budget, left_for, per_unit
+from .driver import Driver, Sent, TargetLost
 from .plan import Plan, Request, ordered
 from .strategies import pinned, private_storage, within_domain
 
 
-class ConformanceFailure(AssertionError):
-    """An example showed a defect (Hypothesis shrinks the example that raised it)."""
+class ConformanceFailure(NotConformant):
+    """An example showed a defect: the failure Hypothesis shrinks (any exception fails an example,
+    as an assertion does).  Not an error: it never leaves `Explorer.run`."""
 
     def __init__(self, findings: list[Finding]) -> None:
         super().__init__("; ".join(f"{f.rule} {f.command}: {f.message}" for f in findings))
@@ -115,6 +121,7 @@ class Explorer:
         self._known: set[Any] = set()
         self._triggers: set[Any] = set()
         self._first_failure: float | None = None
+        self._lost: TargetLost | None = None  #: the target went away: every example from here on is rejected
 
     # -- what a step may do -----------------------------------------------------------------------
 
@@ -147,16 +154,17 @@ class Explorer:
         return ordered(payload, schema)
 
     def step(self, kind: int, data: st.DataObject) -> None:
-        self._within_budget()
+        self._go_on()
         conveyor = data.draw(st.sampled_from(self.eligible(kind)), label="conveyor")
         payload = self._payload(kind, conveyor, data)
         mark = self.driver.log.mark()
-        before = self.plan.inquire_before_move.get(kind)
-        if before is not None:
-            self.driver.request(Request(before, {"robot": self.ids.robot, "conveyorID": conveyor}))
-        result = self.driver.request(Request(kind, payload))
-        if result.answer is not None:
-            self._check(kind, payload, conveyor)
+        with self._unless_lost():
+            before = self.plan.inquire_before_move.get(kind)
+            if before is not None:
+                self.driver.request(Request(before, {"robot": self.ids.robot, "conveyorID": conveyor}))
+            result = self.driver.request(Request(kind, payload))
+            if result.answer is not None:
+                self._check(kind, payload, conveyor)
         self._judge(mark)
 
     def _check(self, kind: int, payload: Any, conveyor: int) -> None:
@@ -170,7 +178,7 @@ class Explorer:
                     self.driver.request(request)
 
     def begin_example(self, data: st.DataObject) -> set[int]:
-        self._within_budget()
+        self._go_on()
         self.result.examples += 1
         now = time.monotonic()
         if self._first_failure is None and (
@@ -184,7 +192,8 @@ class Explorer:
             )
         self.driver.begin_unit("exploration")
         mark = self.driver.log.mark()
-        self.driver.reset()
+        with self._unless_lost():
+            self.driver.reset()
         self._judge(mark)
         # swarm: each kind is switched off with probability 1/2 (shrinks towards all switched on)
         enabled = {k for k in self.kinds if not data.draw(st.booleans(), label=f"off {hexword(k)}")}
@@ -204,20 +213,34 @@ class Explorer:
         explore = left_for(self.examples - done, each, self.available()) if done else self.available()
         return explore + self.reserve()
 
-    def _within_budget(self) -> None:
-        """Before a step or an example: stop cleanly when exploration's time is spent.
+    def _go_on(self) -> None:
+        """Before a step or an example: reject it (Hypothesis drops it, no failure, and sends
+        nothing) once the target is lost or exploration's time is spent; then the run ends.
 
         While a failure shrinks, the shrinking time (and the budget) only stops the re-runs: the
         final replay still runs, so the reproduction is the one that failed last."""
+        if self._lost is not None or self.result.cut:
+            reject()
         out_of_time = self.budget.limited and self.available() <= 0
         if self._first_failure is None:
             if out_of_time:
-                raise BudgetSpent
+                self.result.cut = True
+                reject()
             return
         if not current_build_context().is_final and (
             out_of_time or time.monotonic() - self._first_failure > self.shrink_time
         ):
             reject()  # the shrinking budget is spent: only the final replay talks to the target
+
+    @contextmanager
+    def _unless_lost(self) -> Iterator[None]:
+        """Requests of an example: when the target is lost, the example is rejected and the run
+        ends (`run` raises the `TargetLost` once Hypothesis is done)."""
+        try:
+            yield
+        except TargetLost as exc:
+            self._lost = exc
+            reject()
 
     def _judge(self, mark: int) -> None:
         fresh = self.driver.log.since(mark)
@@ -271,21 +294,25 @@ class Explorer:
             report_multiple_bugs=False,
         )
         try:
-            try:
-                with private_storage():
-                    run_state_machine_as_test(seeded, settings=config)  # type: ignore[no-untyped-call, unused-ignore]  # typed in newer Hypothesis
-            except ConformanceFailure as exc:
-                self.result.failing = exc.findings
-            except Flaky as exc:
-                stop = _stopping(exc)
-                if stop is not None:  # Hypothesis saw the run cut short mid-draw and called it flaky
-                    raise stop from None
+            with private_storage():
+                run_state_machine_as_test(seeded, settings=config)  # type: ignore[no-untyped-call, unused-ignore]  # typed in newer Hypothesis
+        except ConformanceFailure as exc:
+            self.result.failing = exc.findings
+        except (Flaky, Unsatisfiable) as exc:
+            interrupt = _interrupt(exc)
+            if interrupt is not None:  # Hypothesis saw the run cut short mid-draw and called it flaky
+                raise interrupt from None
+            # stopped (read below): how Hypothesis may end a run whose examples are all rejected
+            if self._lost is None and not self.result.cut:
+                if isinstance(exc, Unsatisfiable):  # nothing else rejects every example
+                    raise
                 self.result.note = (
                     "the failing example did not fail again when replayed: the reproduction is "
                     "the smallest sequence that failed"
                 )
-        except BudgetSpent:
-            self.result.cut = True
+        if self._lost is not None:
+            raise self._lost
+        if self.result.cut:
             self.result.note = (
                 f"cut by the time budget after {self.result.examples} of {self.examples} examples "
                 "(the last one cut short)"
@@ -294,8 +321,8 @@ class Explorer:
         return self.result
 
 
-def _stopping(exc: BaseException) -> BaseException | None:
-    """The Ctrl-C or lost target behind an error Hypothesis raised while handling it, if any."""
+def _interrupt(exc: BaseException) -> BaseException | None:
+    """The Ctrl-C (`KeyboardInterrupt`) behind an error Hypothesis raised while handling it, if any."""
     seen: BaseException | None = exc.__context__
     while seen is not None:
         if not isinstance(seen, Exception):
