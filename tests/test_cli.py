@@ -1,13 +1,18 @@
-"""The foundation's CLI as a user runs it: exit codes 0/1/2, one-line errors, never a traceback."""
+"""The foundation's CLI as a user runs it: exit codes 0/1/2/3, one-line errors, never a traceback."""
 
 from __future__ import annotations
 
 import json
+import os
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
 
-from tests.helpers.cli import CliRunner
+from proto_probe import cli as cli_module
+from proto_probe.commands import catalog
+from tests.helpers.cli import REPO, SRC, CliRunner
 
 V4802 = "4e66001a48027b22726f626f74223a312c22636f6e7665796f724944223a317dbc32da21"
 
@@ -149,3 +154,49 @@ def test_decode_hex_reports_invalid_json_with_the_command(cli: CliRunner) -> Non
 def test_no_command_prints_help_and_exits_2(cli: CliRunner) -> None:
     proc = cli()
     assert proc.returncode == 2 and "COMMAND" in proc.stderr
+
+
+# -- internal errors: exit 3, one line, the traceback on request -----------------------------------
+
+
+def _division_by_zero(args: object) -> int:
+    return 1 // 0  # the bug
+
+
+def test_an_internal_error_is_one_line_and_exit_3(
+    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    monkeypatch.delenv("PROTO_PROBE_DEBUG", raising=False)
+    monkeypatch.setattr(catalog, "run", _division_by_zero)
+    assert cli_module.main(["catalog"]) == 3
+    err = capsys.readouterr().err
+    assert err == (
+        "proto-probe catalog: internal error: ZeroDivisionError: integer division or modulo by zero "
+        "(set PROTO_PROBE_DEBUG=1 for the traceback)\n"
+    )
+    monkeypatch.setenv("PROTO_PROBE_DEBUG", "1")
+    with pytest.raises(ZeroDivisionError):
+        cli_module.main(["catalog"])
+
+
+def test_an_internal_error_of_a_real_process_shows_no_traceback_unless_asked(tmp_path: Path) -> None:
+    (tmp_path / "sitecustomize.py").write_text(
+        "import proto_probe.commands.catalog as catalog\n"
+        "def run(args):\n"
+        "    return {}['no such key']  # the bug\n"
+        "catalog.run = run\n"
+    )
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join((str(tmp_path), str(SRC)))}
+    env.pop("PROTO_PROBE_DEBUG", None)
+
+    def run(**extra: str) -> subprocess.CompletedProcess[str]:
+        command = [sys.executable, "-m", "proto_probe", "catalog"]
+        return subprocess.run(command, capture_output=True, text=True, env={**env, **extra}, cwd=REPO, timeout=60)
+
+    plain = run()
+    assert plain.returncode == 3 and plain.stdout == ""
+    assert plain.stderr == (
+        "proto-probe catalog: internal error: KeyError: 'no such key' (set PROTO_PROBE_DEBUG=1 for the traceback)\n"
+    )
+    debug = run(PROTO_PROBE_DEBUG="1")
+    assert debug.returncode == 1 and "Traceback" in debug.stderr and "KeyError: 'no such key'" in debug.stderr

@@ -1,7 +1,9 @@
 """Command line entry point: parses options, runs one command, maps errors to exit codes.
 
-Exit codes (INTERFACE.md): 0 success / conformant, 1 not conformant or invalid, 2 usage error,
-unreadable file or unreachable target, always with one line on stderr and no traceback.
+Exit codes (INTERFACE.md, `errors`): 0 success / conformant, 1 not conformant or invalid, 2 usage
+error, unusable input, unreadable file or unreachable target, 3 internal error (a bug of ours),
+130 interrupted; an error is always one line on stderr, with no traceback unless
+``PROTO_PROBE_DEBUG=1`` asks for the one of an internal error.
 """
 
 from __future__ import annotations
@@ -14,11 +16,19 @@ from collections.abc import Sequence
 from typing import NoReturn
 
 from . import __version__
-from .errors import UsageError
+from .errors import (
+    EXIT_INTERNAL,
+    EXIT_INTERRUPTED,
+    EXIT_OK,
+    EXIT_USAGE,
+    InputError,
+    UsageError,
+    debug_requested,
+    internal_error_line,
+)
 
 #: the subcommands, each a module in proto_probe.commands with HELP, configure() and run()
 COMMANDS = ("catalog", "encode", "decode", "validate", "sim", "proxy", "check", "certify", "replay")
-EXIT_USAGE = 2
 
 
 class _Parser(argparse.ArgumentParser):
@@ -55,26 +65,22 @@ def main(argv: Sequence[str] | None = None) -> int:
         return EXIT_USAGE
     try:
         return int(args.run(args))
-    except UsageError as exc:
-        print(f"proto-probe {args.command}: {exc}", file=sys.stderr)
-        return EXIT_USAGE
     except KeyboardInterrupt:
         print(f"proto-probe {args.command}: interrupted", file=sys.stderr)
-        return 130
+        return EXIT_INTERRUPTED
     except BrokenPipeError:
         # the reader went away (| head): not an error of ours
         devnull = os.open(os.devnull, os.O_WRONLY)
         os.dup2(devnull, sys.stdout.fileno())
-        return 0
-    except Exception as exc:  # a bug of ours: one line, the traceback only on request
-        if os.environ.get("PROTO_PROBE_DEBUG"):
+        return EXIT_OK
+    except (UsageError, InputError) as exc:
+        print(f"proto-probe {args.command}: {exc}", file=sys.stderr)
+        return exc.exit_code
+    except Exception as exc:  # a bug of ours (an `InternalError` or any other): one line, the traceback on request
+        if debug_requested(os.environ):
             raise
-        print(
-            f"proto-probe {args.command}: internal error: {type(exc).__name__}: {exc} "
-            "(set PROTO_PROBE_DEBUG=1 for the traceback)",
-            file=sys.stderr,
-        )
-        return EXIT_USAGE
+        print(f"proto-probe {args.command}: {internal_error_line(exc)}", file=sys.stderr)
+        return EXIT_INTERNAL
 
 
 if __name__ == "__main__":

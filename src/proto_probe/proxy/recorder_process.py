@@ -29,6 +29,7 @@ import traceback
 from collections.abc import Callable
 from typing import Any
 
+from ..errors import debug_requested
 from ..protocol.catalog import load_profile
 from ..recording.writer import McapWriter
 from ..trace.observer import Observer
@@ -172,7 +173,7 @@ def run(config: dict[str, Any], feed_fd: int, replies: _Replies) -> int:
                 replies.send("ack", handled)  # how far behind the relay the recording is
             session.after_batch()
     except Exception as exc:  # a defect of ours: one line, not a traceback, and what was recorded is kept
-        if os.environ.get("PROTO_PROBE_DEBUG"):
+        if debug_requested(os.environ):  # as the CLI: PROTO_PROBE_DEBUG=1 shows it (on stderr)
             traceback.print_exc()
         replies.send("failed", f"recorder error: {type(exc).__name__}: {exc}")
     session.end(clean)
