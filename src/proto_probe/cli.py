@@ -28,7 +28,7 @@ from .errors import (
 )
 
 #: the subcommands, each a module in proto_probe.commands with HELP, configure() and run()
-COMMANDS = ("catalog", "encode", "decode", "validate", "sim", "proxy", "check", "certify", "replay")
+COMMANDS = ("catalog", "encode", "decode", "validate", "sim", "proxy", "check", "certify")
 
 
 class _Parser(argparse.ArgumentParser):
@@ -45,12 +45,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"proto-probe {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     for name in COMMANDS:
-        try:
-            module = importlib.import_module(f"proto_probe.commands.{name}")
-        except ModuleNotFoundError as exc:
-            if exc.name != f"proto_probe.commands.{name}":
-                raise
-            continue
+        module = importlib.import_module(f"proto_probe.commands.{name}")
         p = sub.add_parser(name, help=module.HELP, description=module.HELP)
         module.configure(p)
         p.set_defaults(run=module.run)
