@@ -1,8 +1,10 @@
-"""The foundation's CLI as a user runs it: exit codes 0/1/2/3, one-line errors, never a traceback."""
+"""The foundation's CLI as a user runs it: exit codes 0/1/2/3, one-line errors, never a traceback;
+warnings on stderr as one line each, ``-v`` / ``-q`` before the command."""
 
 from __future__ import annotations
 
 import json
+import logging
 import os
 import subprocess
 import sys
@@ -206,3 +208,74 @@ def test_an_internal_error_of_a_real_process_shows_no_traceback_unless_asked(tmp
     )
     debug = run(PROTO_PROBE_DEBUG="1")
     assert debug.returncode == 1 and "Traceback" in debug.stderr and "KeyError: 'no such key'" in debug.stderr
+
+
+# -- logging: one line per warning on stderr, -v and -q before the command --------------------------
+
+
+@pytest.fixture
+def cut_recording(tmp_path: Path) -> Path:
+    """A recording cut off before its first whole chunk: decoding it warns, and exits 0."""
+    path = tmp_path / "cut.mcap"
+    path.write_bytes((REPO / "captures" / "sim-scenarios.mcap").read_bytes()[:3000])
+    return path
+
+
+def test_a_warning_is_one_line_naming_the_command(cli: CliRunner, cut_recording: Path) -> None:
+    proc = cli("decode", str(cut_recording))
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stderr == (
+        f"proto-probe decode: warning: {cut_recording} is truncated (recording killed?): "
+        "read 0 messages up to the last whole chunk\n"
+    )
+
+
+def test_quiet_silences_warnings(cli: CliRunner, cut_recording: Path) -> None:
+    loud, quiet = cli("decode", str(cut_recording)), cli("-q", "decode", str(cut_recording))
+    assert quiet.returncode == loud.returncode == 0
+    assert quiet.stderr == "" and quiet.stdout == loud.stdout
+    assert cli("--quiet", "decode", str(cut_recording)).stderr == ""
+
+
+def test_verbose_shows_debug_messages(cli: CliRunner, tmp_path: Path) -> None:
+    def certify(*options: str) -> subprocess.CompletedProcess[str]:
+        scenario = ("--phases", "scenarios", "--scenario", "wait-point", "--record", str(tmp_path / "w.mcap"))
+        return cli(*options, "certify", *scenario)
+
+    verbose, plain = certify("-v"), certify()
+    assert verbose.returncode == plain.returncode == 0, verbose.stderr
+    # the built-in sim's log: every frame it receives, as debug messages
+    assert "proto-probe certify: debug: conn 1: recv 0x4836 " in verbose.stderr
+    assert "debug:" not in plain.stderr and "info:" not in plain.stderr
+
+
+@pytest.mark.parametrize(
+    ("argv", "level", "own"),
+    [
+        (["check", "x.mcap", "--quiet"], logging.WARNING, ("quiet", True)),
+        (["-q", "check", "x.mcap"], logging.ERROR, ("quiet", False)),
+        (["-q", "certify", "--quiet"], logging.ERROR, ("quiet", True)),
+        (["--verbose", "sim"], logging.DEBUG, ("verbose", False)),
+        (["sim", "-v"], logging.WARNING, ("verbose", True)),
+        (["-v", "sim", "--verbose"], logging.DEBUG, ("verbose", True)),
+    ],
+)
+def test_global_verbose_and_quiet_leave_the_commands_own_options_alone(
+    argv: list[str], level: int, own: tuple[str, bool]
+) -> None:
+    args = cli_module.build_parser().parse_args(argv)
+    assert args.log_level == level
+    assert getattr(args, own[0]) is own[1]
+
+
+def test_verbose_and_quiet_together_are_a_usage_error(cli: CliRunner) -> None:
+    proc = cli("-v", "-q", "catalog")
+    assert proc.returncode == 2 and "not allowed with argument" in proc.stderr and proc.stderr.count("\n") == 1
+
+
+def test_main_leaves_the_logger_as_it_found_it(cut_recording: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    logger = logging.getLogger("proto_probe")
+    handlers, level = list(logger.handlers), logger.level
+    assert cli_module.main(["decode", str(cut_recording)]) == 0
+    assert "proto-probe decode: warning: " in capsys.readouterr().err
+    assert logger.handlers == handlers and logger.level == level

@@ -97,7 +97,8 @@ def run(args: argparse.Namespace) -> int:
     handler.setFormatter(logging.Formatter("%(asctime)s sim %(message)s"))
     logger = logging.getLogger("proto_probe.sim")
     logger.addHandler(handler)
-    logger.setLevel(logging.DEBUG if args.verbose else logging.WARNING)
+    logger.setLevel(logging.DEBUG if args.verbose else getattr(args, "log_level", logging.WARNING))  # or -v / -q
+    logger.propagate = False  # its own timestamped lines, not the CLI's handler too
     return asyncio.run(_serve(controller, args))
 
 
