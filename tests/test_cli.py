@@ -1,13 +1,20 @@
-"""The foundation's CLI as a user runs it: exit codes 0/1/2, one-line errors, never a traceback."""
+"""The foundation's CLI as a user runs it: exit codes 0/1/2/3, one-line errors, never a traceback;
+warnings on stderr as one line each, ``-v`` / ``-q`` before the command."""
 
 from __future__ import annotations
 
 import json
+import logging
+import os
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
 
-from tests.helpers.cli import CliRunner
+from proto_probe import cli as cli_module
+from proto_probe.commands import catalog
+from tests.helpers.cli import REPO, SRC, CliRunner
 
 V4802 = "4e66001a48027b22726f626f74223a312c22636f6e7665796f724944223a317dbc32da21"
 
@@ -149,3 +156,126 @@ def test_decode_hex_reports_invalid_json_with_the_command(cli: CliRunner) -> Non
 def test_no_command_prints_help_and_exits_2(cli: CliRunner) -> None:
     proc = cli()
     assert proc.returncode == 2 and "COMMAND" in proc.stderr
+
+
+def test_replay_is_not_a_command_yet(cli: CliRunner) -> None:
+    proc = cli("replay", "x.mcap")
+    assert proc.returncode == 2 and "invalid choice: 'replay'" in proc.stderr
+    assert "replay" not in cli_module.COMMANDS
+
+
+# -- internal errors: exit 3, one line, the traceback on request -----------------------------------
+
+
+def _division_by_zero(args: object) -> int:
+    return 1 // 0  # the bug
+
+
+def test_an_internal_error_is_one_line_and_exit_3(
+    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    monkeypatch.delenv("PROTO_PROBE_DEBUG", raising=False)
+    monkeypatch.setattr(catalog, "run", _division_by_zero)
+    assert cli_module.main(["catalog"]) == 3
+    err = capsys.readouterr().err
+    assert err == (
+        "proto-probe catalog: internal error: ZeroDivisionError: integer division or modulo by zero "
+        "(set PROTO_PROBE_DEBUG=1 for the traceback)\n"
+    )
+    monkeypatch.setenv("PROTO_PROBE_DEBUG", "1")
+    with pytest.raises(ZeroDivisionError):
+        cli_module.main(["catalog"])
+
+
+def test_an_internal_error_of_a_real_process_shows_no_traceback_unless_asked(tmp_path: Path) -> None:
+    (tmp_path / "sitecustomize.py").write_text(
+        "import proto_probe.commands.catalog as catalog\n"
+        "def run(args):\n"
+        "    return {}['no such key']  # the bug\n"
+        "catalog.run = run\n"
+    )
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join((str(tmp_path), str(SRC)))}
+    env.pop("PROTO_PROBE_DEBUG", None)
+
+    def run(**extra: str) -> subprocess.CompletedProcess[str]:
+        command = [sys.executable, "-m", "proto_probe", "catalog"]
+        return subprocess.run(command, capture_output=True, text=True, env={**env, **extra}, cwd=REPO, timeout=60)
+
+    plain = run()
+    assert plain.returncode == 3 and plain.stdout == ""
+    assert plain.stderr == (
+        "proto-probe catalog: internal error: KeyError: 'no such key' (set PROTO_PROBE_DEBUG=1 for the traceback)\n"
+    )
+    debug = run(PROTO_PROBE_DEBUG="1")
+    assert debug.returncode == 1 and "Traceback" in debug.stderr and "KeyError: 'no such key'" in debug.stderr
+
+
+# -- logging: one line per warning on stderr, -v and -q before the command --------------------------
+
+
+@pytest.fixture
+def cut_recording(tmp_path: Path) -> Path:
+    """A recording cut off before its first whole chunk: decoding it warns, and exits 0."""
+    path = tmp_path / "cut.mcap"
+    path.write_bytes((REPO / "captures" / "sim-scenarios.mcap").read_bytes()[:3000])
+    return path
+
+
+def test_a_warning_is_one_line_naming_the_command(cli: CliRunner, cut_recording: Path) -> None:
+    proc = cli("decode", str(cut_recording))
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stderr == (
+        f"proto-probe decode: warning: {cut_recording} is truncated (recording killed?): "
+        "read 0 messages up to the last whole chunk\n"
+    )
+
+
+def test_quiet_silences_warnings(cli: CliRunner, cut_recording: Path) -> None:
+    loud, quiet = cli("decode", str(cut_recording)), cli("-q", "decode", str(cut_recording))
+    assert quiet.returncode == loud.returncode == 0
+    assert quiet.stderr == "" and quiet.stdout == loud.stdout
+    assert cli("--quiet", "decode", str(cut_recording)).stderr == ""
+
+
+def test_verbose_shows_debug_messages(cli: CliRunner, tmp_path: Path) -> None:
+    def certify(*options: str) -> subprocess.CompletedProcess[str]:
+        scenario = ("--phases", "scenarios", "--scenario", "wait-point", "--record", str(tmp_path / "w.mcap"))
+        return cli(*options, "certify", *scenario)
+
+    verbose, plain = certify("-v"), certify()
+    assert verbose.returncode == plain.returncode == 0, verbose.stderr
+    # the built-in sim's log: every frame it receives, as debug messages
+    assert "proto-probe certify: debug: conn 1: recv 0x4836 " in verbose.stderr
+    assert "debug:" not in plain.stderr and "info:" not in plain.stderr
+
+
+@pytest.mark.parametrize(
+    ("argv", "level", "own"),
+    [
+        (["check", "x.mcap", "--quiet"], logging.WARNING, ("quiet", True)),
+        (["-q", "check", "x.mcap"], logging.ERROR, ("quiet", False)),
+        (["-q", "certify", "--quiet"], logging.ERROR, ("quiet", True)),
+        (["--verbose", "sim"], logging.DEBUG, ("verbose", False)),
+        (["sim", "-v"], logging.WARNING, ("verbose", True)),
+        (["-v", "sim", "--verbose"], logging.DEBUG, ("verbose", True)),
+    ],
+)
+def test_global_verbose_and_quiet_leave_the_commands_own_options_alone(
+    argv: list[str], level: int, own: tuple[str, bool]
+) -> None:
+    args = cli_module.build_parser().parse_args(argv)
+    assert args.log_level == level
+    assert getattr(args, own[0]) is own[1]
+
+
+def test_verbose_and_quiet_together_are_a_usage_error(cli: CliRunner) -> None:
+    proc = cli("-v", "-q", "catalog")
+    assert proc.returncode == 2 and "not allowed with argument" in proc.stderr and proc.stderr.count("\n") == 1
+
+
+def test_main_leaves_the_logger_as_it_found_it(cut_recording: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    logger = logging.getLogger("proto_probe")
+    handlers, level = list(logger.handlers), logger.level
+    assert cli_module.main(["decode", str(cut_recording)]) == 0
+    assert "proto-probe decode: warning: " in capsys.readouterr().err
+    assert logger.handlers == handlers and logger.level == level

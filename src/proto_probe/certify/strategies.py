@@ -36,6 +36,7 @@ from typing import Any, Final
 from hypothesis import strategies as st
 from jsonschema import Draft202012Validator
 
+from ..errors import InputError
 from ..protocol.domain import Domain
 from ..protocol.numeric import FieldPath, dotted, replaced, value_at
 
@@ -71,8 +72,9 @@ SUPPORTED: Final = ANNOTATIONS | {
 JSON_TYPES: Final = ("null", "boolean", "integer", "number", "string", "array", "object")
 
 
-class UnsupportedSchema(ValueError):
-    """The schema uses a keyword (or a combination) this compiler does not handle."""
+class UnsupportedSchema(InputError, ValueError):
+    """The schema uses a keyword (or a combination) this compiler does not handle: an input error
+    (a profile certify cannot draw requests for)."""
 
 
 def _check(schema: Mapping[str, Any], where: FieldPath) -> None:
