@@ -8,6 +8,7 @@ import re
 import shutil
 import subprocess
 from pathlib import Path
+from typing import Any
 
 import pytest
 from hypothesis import given, settings
@@ -51,8 +52,8 @@ def summary(recs: list[Record]) -> list[tuple[int, str | None, str]]:
     return out
 
 
-def request_reply_session(**kw: object) -> Session:
-    s = Session(**kw).handshake()  # type: ignore[arg-type]
+def request_reply_session(**kw: Any) -> Session:
+    s = Session(**kw).handshake()
     s.send(s.c, REQ)
     s.send(s.s, REP)
     s.send(s.c, HB + CANCEL)  # two frames in one segment
@@ -205,6 +206,7 @@ def test_capture_starting_mid_stream_on_an_unknown_port(tmp_path: Path) -> None:
         (1, "c2s", "!gap"),
         (1, "c2s", "0x4802"),
     ]
+    assert isinstance(recs[0].item, ConnEvent)
     assert recs[0].item.detail == (
         "10.0.0.1:40000 -> 10.0.0.2:50000 (no handshake captured: controller side chosen by reply 0x4803)"
     )
@@ -273,6 +275,7 @@ def test_connections_numbered_by_first_appearance_and_records_in_time_order(tmp_
     recs = records(cap.write(tmp_path / "x.pcap"))
     assert [r.t for r in recs] == sorted(r.t for r in recs)
     assert [r.conn for r in recs if isinstance(r.item, ConnEvent) and r.item.kind == "open"] == [1, 2]
+    assert isinstance(recs[0].item, ConnEvent)
     assert recs[0].item.detail.startswith("10.0.0.1:41000")
     assert sorted(summary(recs), key=str) == sorted(
         [

@@ -6,6 +6,7 @@ from __future__ import annotations
 import socket
 import time
 from collections.abc import Iterator
+from typing import Any
 
 import pytest
 
@@ -28,7 +29,7 @@ class Recorder:
         self.records.append(record)
 
     def commands(self, direction: Direction) -> list[int]:
-        return [r.command for r in self.records if r.dir == direction and isinstance(r.item, Frame)]
+        return [r.item.command for r in self.records if r.dir == direction and isinstance(r.item, Frame)]
 
 
 @pytest.fixture
@@ -36,10 +37,10 @@ def seen() -> Recorder:
     return Recorder()
 
 
-def client_for(address: tuple[str, int], seen: Recorder, **kw: object) -> Client:
+def client_for(address: tuple[str, int], seen: Recorder, **kw: Any) -> Client:
     sink = TraceSink()
     sink.attach([seen])
-    client = Client(address[0], address[1], PROFILE, sink, **kw)  # type: ignore[arg-type]
+    client = Client(address[0], address[1], PROFILE, sink, **kw)
     client.connect()
     return client
 

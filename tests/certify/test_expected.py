@@ -51,7 +51,7 @@ class Session:
 
 
 def reply_of(command: int, on: int = 8, **over: Any) -> dict[str, Any]:
-    reply = copy.deepcopy(EXAMPLES[command])
+    reply: dict[str, Any] = copy.deepcopy(EXAMPLES[command])
     reply.update(robot=ROBOT, conveyorID=on)
     reply.update(over)
     return reply

@@ -9,7 +9,7 @@ import pytest
 from proto_probe.certify.gate import Gate, UnsafeRequest
 from proto_probe.certify.plan import Ids, build_request, load_plan
 from proto_probe.certify.results import FindingLog
-from proto_probe.check.findings import Finding
+from proto_probe.check.findings import Finding, Severity
 from proto_probe.protocol.catalog import load_profile
 from proto_probe.wire.frame import encode
 
@@ -99,8 +99,10 @@ def test_every_rule_of_the_plan_is_declared_with_its_section() -> None:
     )
 
 
-def finding(rule: str, command: str | None, message: str, frames: tuple[int, ...], severity: str = "error") -> Finding:
-    return Finding(rule, severity, command, message, frames, side="controller")  # type: ignore[arg-type]
+def finding(
+    rule: str, command: str | None, message: str, frames: tuple[int, ...], severity: Severity = "error"
+) -> Finding:
+    return Finding(rule, severity, command, message, frames, side="controller")
 
 
 def test_the_roll_up_merges_repeats_and_folds_ours_into_the_shared_finding() -> None:

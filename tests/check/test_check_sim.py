@@ -15,7 +15,7 @@ from proto_probe.check.findings import Finding
 from proto_probe.protocol.catalog import load_profile
 from proto_probe.sim.faults import FAULTS
 from proto_probe.sim.server import running_sim
-from proto_probe.sim.variation import Variation
+from proto_probe.sim.variation import PartialSets, Variation
 from proto_probe.trace.records import Record
 from tests.helpers.captures import write_mcap, write_pcap
 from tests.helpers.cli import CliRunner
@@ -131,7 +131,7 @@ def hmi_saves(c: RecordingClient) -> None:
 
 
 @pytest.mark.parametrize("partial_sets", ["store", "reject"])
-def test_an_hmi_saving_partial_sets_is_judged_fairly_on_both_sides(partial_sets: str, tmp_path: Path) -> None:
+def test_an_hmi_saving_partial_sets_is_judged_fairly_on_both_sides(partial_sets: PartialSets, tmp_path: Path) -> None:
     with running_sim(variation=Variation(partial_sets=partial_sets)) as sim:
         records = run_session((sim.host, sim.port), hmi_saves)
     report = check_files(

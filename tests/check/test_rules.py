@@ -8,6 +8,7 @@ import copy
 import json
 import math
 from collections.abc import Callable, Iterable
+from dataclasses import dataclass
 from typing import ClassVar
 
 import pytest
@@ -19,7 +20,7 @@ from proto_probe.check.findings import Finding
 from proto_probe.check.registry import Rule
 from proto_probe.protocol.catalog import load_profile
 from proto_probe.trace.messages import Message
-from proto_probe.trace.records import Record
+from proto_probe.trace.records import ConnKind, Direction, Record
 from proto_probe.wire.frame import encode
 from tests.helpers.traces import (
     C2S,
@@ -929,36 +930,53 @@ def _bodies(draw: st.DrawFn, command: int) -> object:
     return draw(_json_values)
 
 
+@dataclass(frozen=True)
+class _FrameStep:
+    command: int
+    direction: Direction
+    conn: int
+    dt: float
+    body: object
+
+
+@dataclass(frozen=True)
+class _RawStep:
+    data: bytes
+
+
+@dataclass(frozen=True)
+class _EventStep:
+    kind: ConnKind
+    conn: int
+    direction: Direction | None
+
+
+@st.composite
+def _frame_steps(draw: st.DrawFn) -> _FrameStep:
+    command = draw(st.sampled_from(_WORDS))
+    direction = draw(st.sampled_from([C2S, S2C]))
+    return _FrameStep(command, direction, draw(st.integers(1, 3)), draw(st.floats(0, 3)), draw(_bodies(command)))
+
+
+_CONN_KINDS: list[ConnKind] = ["open", "close", "half_close", "gap", "refused"]
 _steps = st.one_of(
-    st.tuples(
-        st.just("frame"), st.sampled_from(_WORDS), st.sampled_from([C2S, S2C]), st.integers(1, 3), st.floats(0, 3)
-    ).flatmap(lambda t: st.tuples(st.just(t), _bodies(t[1]))),
-    st.tuples(st.just(("raw",)), st.binary(max_size=40)),
-    st.tuples(
-        st.just(("event",)),
-        st.tuples(
-            st.sampled_from(["open", "close", "half_close", "gap", "refused"]),
-            st.integers(1, 3),
-            st.sampled_from([None, C2S, S2C]),
-        ),
-    ),
+    _frame_steps(),
+    st.builds(_RawStep, st.binary(max_size=40)),
+    st.builds(_EventStep, st.sampled_from(_CONN_KINDS), st.integers(1, 3), st.sampled_from([None, C2S, S2C])),
 )
 
 
 @settings(max_examples=150, suppress_health_check=[HealthCheck.too_slow])
 @given(st.lists(_steps, max_size=40))
-def test_engine_never_raises_and_no_rule_crashes(steps: list[tuple[object, object]]) -> None:
+def test_engine_never_raises_and_no_rule_crashes(steps: list[_FrameStep | _RawStep | _EventStep]) -> None:
     tr = Trace()
-    for head, body in steps:
-        kind = head[0]  # type: ignore[index]
-        if kind == "frame":
-            _, command, direction, conn, dt = head  # type: ignore[misc]
-            tr.frame(command, body, direction, conn, dt=dt)
-        elif kind == "raw":
-            tr.raw(body, C2S)  # type: ignore[arg-type]
+    for step in steps:
+        if isinstance(step, _FrameStep):
+            tr.frame(step.command, step.body, step.direction, step.conn, dt=step.dt)
+        elif isinstance(step, _RawStep):
+            tr.raw(step.data, C2S)
         else:
-            event, conn, direction = body  # type: ignore[misc]
-            tr.event(event, conn, direction if event in ("gap", "half_close") else None)
+            tr.event(step.kind, step.conn, step.direction if step.kind in ("gap", "half_close") else None)
     engine = tr.engine()
     findings = engine.run(tr.records)
     assert all(f.rule != CRASH_RULE for f in findings), [str(f) for f in findings if f.rule == CRASH_RULE]

@@ -186,7 +186,8 @@ def test_every_report_format_shows_the_side() -> None:
     side = {name: {p.get("value") for p in c.iter("property")} for name, c in cases.items()}
     assert side["REQUEST-SCHEMA"] == {"client"} and side["PAIR-REPLY"] == {"controller"}
     assert side["FRAME-CRC"] == {"sender"}  # no finding: the rule's own side
-    assert "error client 0x4802" in (cases["REQUEST-SCHEMA"].find("failure").text or "")  # type: ignore[union-attr]
+    failure = cases["REQUEST-SCHEMA"].find("failure")
+    assert failure is not None and "error client 0x4802" in (failure.text or "")
     doc = json.loads(render(report, "json"))
     assert {(f["rule"], f["side"]) for f in doc["findings"]} == {
         ("PAIR-REPLY", "controller"),

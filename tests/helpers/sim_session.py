@@ -132,7 +132,7 @@ CONVEYOR_2 = {
     "compensation": {"encoderVal": 12, "time": 3.5},
     "track": {"height": 0, "track_on_run_mode_with_target_overrun": 0},
 }
-IDENT_1 = {
+IDENT_1: dict[str, Any] = {
     "conveyorID": 1,
     "robot": 1,
     "detectSrc": {
@@ -145,7 +145,7 @@ IDENT_1 = {
     },
     "identification": {"communication": 1, "sensorTrg": 1, "type": 1},
 }
-IDENT_2 = {**IDENT_1, "conveyorID": 2, "detectSrc": {**IDENT_1["detectSrc"], "type": 2, "globalVar": "GB001"}}  # type: ignore[dict-item]
+IDENT_2 = {**IDENT_1, "conveyorID": 2, "detectSrc": {**IDENT_1["detectSrc"], "type": 2, "globalVar": "GB001"}}
 RANGE_1 = {
     "robot": 1,
     "conveyorID": 1,

@@ -23,7 +23,7 @@ from typing import Any
 from proto_probe.check.engine import RuleEngine
 from proto_probe.check.findings import Finding
 from proto_probe.protocol.catalog import Profile, load_profile
-from proto_probe.trace.records import ConnEvent, Direction, Record, decode_stream
+from proto_probe.trace.records import ConnEvent, ConnKind, Direction, Record, decode_stream
 from proto_probe.wire.frame import encode
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -86,10 +86,16 @@ class Trace:
         return self.t
 
     def event(
-        self, kind: str, conn: int = 1, direction: Direction | None = None, *, dt: float | None = None, missing: int = 0
+        self,
+        kind: ConnKind,
+        conn: int = 1,
+        direction: Direction | None = None,
+        *,
+        dt: float | None = None,
+        missing: int = 0,
     ) -> int:
         t = self._tick(dt)
-        return self._add([Record(0, t, conn, direction, ConnEvent(kind, missing=missing))])[0]  # type: ignore[arg-type]
+        return self._add([Record(0, t, conn, direction, ConnEvent(kind, missing=missing))])[0]
 
     def open(self, conn: int = 1, *, dt: float | None = None) -> int:
         self._opened.add(conn)

@@ -25,6 +25,7 @@ from hypothesis import strategies as st
 
 from proto_probe.native import NATIVE
 from proto_probe.proxy import recorder_process as recorder_child
+from proto_probe.proxy.fastpath import RecordingObserver
 from proto_probe.proxy.feed import Kind, Message
 from proto_probe.trace.records import Direction
 from proto_probe.wire.frame import Frame as WireFrame
@@ -349,7 +350,7 @@ def _record(
         if not native:
             m.setattr(recorder_child, "native_observer", lambda *a, **k: None)
         session = recorder_child.Session(config, recorder_child._Replies(os.open(os.devnull, os.O_WRONLY)))
-    assert isinstance(session.observer, recorder_child.RecordingObserver) is native
+    assert isinstance(session.observer, RecordingObserver) is native
     for message in messages:
         session.handle(message)
     session.end(True)
@@ -429,4 +430,5 @@ def test_chunk_head_is_the_librarys_chunk_record() -> None:
         compression="lz4",
         data=records,
     ).write(builder)
-    assert chunk_head(5, 9, 1000, 1234, "lz4", len(records)) + records == builder.end()
+    built: bytes = builder.end()  # type: ignore[no-untyped-call]  # mcap's RecordBuilder.end is unannotated
+    assert chunk_head(5, 9, 1000, 1234, "lz4", len(records)) + records == built

@@ -54,7 +54,8 @@ def messages() -> dict[str, dict[str, Any]]:
 
 @cache
 def spec_text() -> str:
-    return (PROFILE_DIR / profile()["spec"]).read_text("utf-8")
+    spec: str = profile()["spec"]
+    return (PROFILE_DIR / spec).read_text("utf-8")
 
 
 @cache
@@ -95,7 +96,7 @@ def schema(cmd: str) -> dict[str, Any]:
 
 
 def is_valid(cmd: str, payload: Any) -> bool:
-    return Draft202012Validator(schema(cmd)).is_valid(payload)
+    return bool(Draft202012Validator(schema(cmd)).is_valid(payload))
 
 
 def canonical(value: Any) -> str:

@@ -167,7 +167,7 @@ def test_reader_caches_by_payload_bytes() -> None:
     for _ in range(3):
         tr.request(0x4807, {"robot": 1, "conveyorID": 1})
     reader = MessageReader(PROFILE)
-    first, *rest = [reader.read(r, r.item) for r in tr.records if isinstance(r.item, Frame)]  # type: ignore[arg-type]
+    first, *rest = [reader.read(r, r.item) for r in tr.records if isinstance(r.item, Frame)]
     assert all(m.payload is first.payload for m in rest)
 
 

@@ -27,7 +27,7 @@ MESSAGES = [
 def wire(message: Message) -> bytes:
     if message.kind is Kind.DATA:
         return head(message.kind, message.conn, message.dir, message.t, len(message.body)) + message.body
-    return event(message.kind, message.conn, message.dir, message.t, message.text)
+    return event(Kind(message.kind), message.conn, message.dir, message.t, message.text)
 
 
 STREAM = b"".join(wire(m) for m in MESSAGES)

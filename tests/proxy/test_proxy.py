@@ -397,7 +397,12 @@ def test_a_recorder_behind_pauses_the_relay_and_nothing_is_lost(tmp_path: Path) 
         sock = connect(proxy.port)
         peer = Peer(sock)
         reading = peer.start_reading()
-        sender = threading.Thread(target=lambda: (sock.sendall(big), sock.shutdown(socket.SHUT_WR)), daemon=True)
+
+        def send_all() -> None:
+            sock.sendall(big)
+            sock.shutdown(socket.SHUT_WR)
+
+        sender = threading.Thread(target=send_all, daemon=True)
         sender.start()
         deadline = time.monotonic() + 30
         while proxy.stats.waits == 0 and time.monotonic() < deadline:

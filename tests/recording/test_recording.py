@@ -12,6 +12,7 @@ import socket
 import threading
 import time
 from pathlib import Path
+from typing import Any
 
 import jsonschema
 import pytest
@@ -21,7 +22,7 @@ from proto_probe.protocol.catalog import load_profile
 from proto_probe.proxy.thread import running_proxy
 from proto_probe.recording.writer import McapWriter, mcap_metadata, read_mcap, to_ns
 from proto_probe.sim.server import running_sim
-from proto_probe.trace.records import ConnEvent, Direction, Record, decode_stream
+from proto_probe.trace.records import ConnEvent, Direction, Item, Record, decode_stream
 from proto_probe.wire.frame import (
     CrcMismatch,
     Frame,
@@ -47,9 +48,7 @@ def sample_records() -> list[Record]:
     stream = b"\x00\x01" + req + encode(0x4815) + encode(0x4802, b"{oops") + encode(0x4805, b"\xff") + b"Nf\x00"
     bad = bytearray(req)
     bad[-2] ^= 1
-    items: list[tuple[int, Direction | None, object]] = [
-        (1, None, ConnEvent("open", "127.0.0.1:5000 -> 10.0.0.2:6001"))
-    ]
+    items: list[tuple[int, Direction | None, Item]] = [(1, None, ConnEvent("open", "127.0.0.1:5000 -> 10.0.0.2:6001"))]
     items += [(1, C2S, r.item) for r in decode_stream(stream)]
     items += [
         (2, None, ConnEvent("open", "127.0.0.1:5001 -> 10.0.0.2:6001")),
@@ -66,11 +65,11 @@ def sample_records() -> list[Record]:
         (3, None, ConnEvent("open", "x")),
         (3, None, ConnEvent("refused", "upstream unreachable")),
     ]
-    return [Record(seq, T0 + seq * 0.000_731, conn, d, item) for seq, (conn, d, item) in enumerate(items)]  # type: ignore[arg-type]
+    return [Record(seq, T0 + seq * 0.000_731, conn, d, item) for seq, (conn, d, item) in enumerate(items)]
 
 
-def write(path: Path, records: list[Record], **kw: object) -> Path:
-    with McapWriter(path, PROFILE, {"listen": "127.0.0.1:6001", "upstream": "10.0.0.2:6001"}, **kw) as w:  # type: ignore[arg-type]
+def write(path: Path, records: list[Record], **kw: Any) -> Path:
+    with McapWriter(path, PROFILE, {"listen": "127.0.0.1:6001", "upstream": "10.0.0.2:6001"}, **kw) as w:
         for r in records:
             w.add(r)
     return path
@@ -137,6 +136,7 @@ def test_the_mcap_library_reads_our_layout(tmp_path: Path) -> None:
                     assert isinstance(item, Frame) and doc == (json.loads(item.payload) if item.payload else {})
                     seen += 1
                 if channel.topic == "/errors":
+                    assert schema is not None
                     jsonschema.validate(doc, json.loads(schema.data))
         assert seen == sum(1 for r in frames if isinstance(r.item, Frame) and r.item.command in PROFILE)
     assert mcap_metadata(path)["upstream"] == "10.0.0.2:6001"
@@ -212,8 +212,8 @@ def test_a_long_recording_lets_the_page_cache_go_and_reads_back_whole(tmp_path: 
     read_end, write_end = os.pipe()
     with os.fdopen(write_end, "wb") as w, os.fdopen(read_end, "rb") as r:
         got = bytearray()
-        reader = threading.Thread(target=lambda: got.extend(r.read()))
-        reader.start()
+        drain = threading.Thread(target=lambda: got.extend(r.read()))
+        drain.start()
         mcap = McapFile(w, library="test")
         channel = mcap.register_channel("/raw/c2s", "application/octet-stream")
         for i, p in enumerate(payloads):
@@ -221,7 +221,7 @@ def test_a_long_recording_lets_the_page_cache_go_and_reads_back_whole(tmp_path: 
         mcap.finish()
         assert mcap.let_go == 0
         w.close()
-        reader.join(30)
+        drain.join(30)
     assert bytes(got) == path.read_bytes()
 
 

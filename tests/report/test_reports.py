@@ -154,7 +154,7 @@ def test_junit_one_testcase_per_rule_one_failure_per_finding() -> None:
     (suite,) = root.findall("testsuite")
     cases = suite.findall("testcase")
     ids = [r.id for r in r.rules]
-    assert sorted(c.get("name") for c in cases) == sorted(ids)
+    assert sorted(c.attrib["name"] for c in cases) == sorted(ids)
     assert suite.get("tests") == str(len(ids)) and root.get("tests") == str(len(ids))
     assert suite.get("failures") == "4" and root.get("failures") == "4" and suite.get("errors") == "0"
     by_name = {c.get("name"): c for c in cases}

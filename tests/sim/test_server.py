@@ -35,7 +35,7 @@ R1C1 = ids()
 
 
 def example(command: int, **changes: Any) -> dict[str, Any]:
-    payload = copy.deepcopy(PROFILE.messages[command].schema["examples"][0])
+    payload: dict[str, Any] = copy.deepcopy(PROFILE.messages[command].schema["examples"][0])
     payload.update(changes)
     return payload
 

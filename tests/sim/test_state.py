@@ -49,7 +49,7 @@ def one(ctl: Controller, command: int, payload: Any, now: float = 0.0) -> dict[s
 
 
 def conveyor_param(**conveyor: Any) -> dict[str, Any]:
-    base = copy.deepcopy(PROFILE.messages[0x4801].schema["examples"][0])
+    base: dict[str, Any] = copy.deepcopy(PROFILE.messages[0x4801].schema["examples"][0])
     base["conveyor"].update(conveyor)
     return base
 
@@ -267,9 +267,10 @@ def test_frame_of_rotated_axes_recovers_the_rotation(
 ) -> None:
     m = rotation(a, b, c)
     ex, ey = (m[0][0], m[1][0], m[2][0]), (m[0][1], m[1][1], m[2][1])
-    p2 = tuple(o + 100 * e for o, e in zip(origin, ex, strict=True))
-    p3 = tuple(o + 30 * e + 80 * f for o, e, f in zip(origin, ex, ey, strict=True))
-    frame = three_point_frame(origin, p2, p3)  # type: ignore[arg-type]
+    ox, oy, oz = origin
+    p2 = (ox + 100 * ex[0], oy + 100 * ex[1], oz + 100 * ex[2])
+    p3 = (ox + 30 * ex[0] + 80 * ey[0], oy + 30 * ex[1] + 80 * ey[1], oz + 30 * ex[2] + 80 * ey[2])
+    frame = three_point_frame(origin, p2, p3)
     assert frame is not None
     got = rotation(*frame[3:])
     for row_got, row_want in zip(got, m, strict=True):
@@ -643,6 +644,7 @@ def test_scenario_parsing() -> None:
     script = parse_scenario({"poses": [[1, 2, 3, 0, 0, 0]], "repeat": True})
     assert script.pose_at(5) == (1.0, 2.0, 3.0, 0.0, 0.0, 0.0)
     assert parse_scenario([[1, 2, 3, 0, 0, 0]]).pose_at(1) is None
+    bad: object
     for bad in ([], [[1, 2, 3]], {"poses": [[1, 2, 3, 0, 0, "a"]]}, {"pose": []}, [[1, 2, 3, 0, 0, True]]):
         with pytest.raises(ValueError):
             parse_scenario(bad)
@@ -701,7 +703,7 @@ def test_the_sim_core_does_no_io(module: str) -> None:
     import ast
 
     path = Path(__file__).resolve().parents[2] / "src" / "proto_probe" / "sim" / f"{module}.py"
-    roots = set()
+    roots: set[str] = set()
     for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
         if isinstance(node, ast.Import):
             roots.update(a.name.split(".")[0] for a in node.names)

@@ -200,7 +200,7 @@ MATRIX_LATENCY = 0.02
 WORKERS = 4
 
 
-def switched(spec: VariationSpec) -> dict[str, object]:
+def switched(spec: VariationSpec) -> dict[str, Any]:
     """The `Variation` fields of one registry entry switched on (latency kept small)."""
     return {spec.field: MATRIX_LATENCY if spec.name == "latency" else spec.value(None)}
 
@@ -211,14 +211,14 @@ COMBINATIONS = (
     ("degrees", "partial-sets", "ignore-outside-domain"),
 )
 MATRIX: dict[str, Variation] = {
-    **{spec.name: Variation(**switched(spec)) for spec in VARIATIONS},  # type: ignore[arg-type]
+    **{spec.name: Variation(**switched(spec)) for spec in VARIATIONS},
     **{
-        "+".join(names): Variation(**{k: v for n in names for k, v in switched(BY_NAME[n]).items()})  # type: ignore[arg-type]
+        "+".join(names): Variation(**{k: v for n in names for k, v in switched(BY_NAME[n]).items()})
         for names in COMBINATIONS
     },
 }
 #: certify, reduced: a fixed seed, few examples and steps, a short keep-alive idle
-CERTIFY = {"seed": 11, "examples": 3, "steps": 10, "idle": 0.2}
+CERTIFY: dict[str, Any] = {"seed": 11, "examples": 3, "steps": 10, "idle": 0.2}
 
 
 #: faults that can share a session: on unrelated command words, with distinct expected findings,
@@ -288,7 +288,7 @@ def run(job: Run) -> Outcome:
     if not job.faults:
         record = job.folder / "certify.mcap"
         with running_sim(variation=variation) as sim:
-            options = CertifyOptions(target=(sim.host, sim.port), record=record, **CERTIFY)  # type: ignore[arg-type]
+            options = CertifyOptions(target=(sim.host, sim.port), record=record, **CERTIFY)
             with Certification(options) as cert:
                 report = cert.run()
         return Outcome(report.findings, check_files([record], load_profile()).report.findings)

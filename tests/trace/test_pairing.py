@@ -19,8 +19,8 @@ from proto_probe.trace.pairing import (
     Unsolicited,
     WrongReply,
 )
-from proto_probe.trace.records import ConnEvent, Frame, PayloadError, Record
-from proto_probe.wire.frame import CrcMismatch, encode
+from proto_probe.trace.records import ConnEvent, Record
+from proto_probe.wire.frame import CrcMismatch, Frame, PayloadError, encode
 from tests.helpers.traces import C2S, S2C, Trace, ident, payload
 
 PROFILE = load_profile()

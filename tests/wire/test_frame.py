@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import zlib
+from typing import Any
 
 import pytest
 from hypothesis import given
@@ -51,8 +52,8 @@ VECTORS = [
 IDS = [f"{c:#06x}-{len(p)}" for c, p, _ in VECTORS]
 
 
-def decode_all(data: bytes, chunk: int | None = None, **kw: object) -> list[Frame | DecodeError]:
-    decoder = FrameDecoder(**kw)  # type: ignore[arg-type]
+def decode_all(data: bytes, chunk: int | None = None, **kw: Any) -> list[Frame | DecodeError]:
+    decoder = FrameDecoder(**kw)
     if chunk is None:
         return decoder.feed(data) + decoder.close()
     out: list[Frame | DecodeError] = []
@@ -153,7 +154,9 @@ def test_length_over_limit_does_not_wait_for_the_declared_length() -> None:
     decoder = FrameDecoder(max_payload=50)
     events = decoder.feed(frame + nxt[:2])
     assert [type(e) for e in events] == [LengthExceeded]
-    assert events[0].actual == "100" and events[0].expected == "length <= 50"
+    err = events[0]
+    assert isinstance(err, LengthExceeded)
+    assert err.actual == "100" and err.expected == "length <= 50"
     events += decoder.feed(nxt[2:]) + decoder.close()
     assert events[1:] == [Frame(0x4807, b"{}")]
     assert_tiles(events, frame + nxt)
@@ -200,6 +203,7 @@ def test_payload_checks() -> None:
     empty = encode(0x4815, b"")
     events = decode_all(utf8 + notjson + nan + empty, check_payload=True)
     assert [type(e) for e in events] == [PayloadNotUtf8, PayloadNotJson, PayloadNotJson, Frame]
+    assert isinstance(events[0], PayloadNotUtf8)
     assert events[0].message.startswith("payload not UTF-8")
     assert isinstance(events[1], PayloadNotJson)
     assert events[1].command == 0x4802 and events[1].frame == Frame(0x4802, b'{"robot":1,')
@@ -293,5 +297,6 @@ def test_payload_nested_too_deep_is_an_error_not_an_exception() -> None:
     deep = encode(0x4802, b"[" * 60_000)
     events = decode_all(deep, check_payload=True)
     assert [type(e) for e in events] == [PayloadNotJson]
+    assert isinstance(events[0], PayloadNotJson)
     assert "nesting too deep" in events[0].message
     assert parse_payload(Frame(0x4802, b'{"a":' * 12_000))[1] is not None
