@@ -139,3 +139,26 @@ def test_core_never_imports_the_shells() -> None:
                 if parts & shells:
                     bad[str(path.relative_to(SRC))] = node.module
     assert bad == {}
+
+
+# -- the version, written once ------------------------------------------------------------
+
+
+def test_pyproject_takes_its_version_from_the_package() -> None:
+    import tomllib
+
+    project = tomllib.loads((REPO / "pyproject.toml").read_text("utf-8"))
+    assert "version" not in project["project"] and "version" in project["project"]["dynamic"]
+    assert project["tool"]["hatch"]["version"]["path"] == "src/proto_probe/__init__.py"
+
+
+def test_the_wheel_is_versioned_as_the_package(wheel: Path) -> None:
+    from email.parser import HeaderParser
+
+    from proto_probe import __version__
+
+    with zipfile.ZipFile(wheel) as whl:
+        (name,) = [n for n in whl.namelist() if n.endswith(".dist-info/METADATA")]
+        metadata = HeaderParser().parsestr(whl.read(name).decode("utf-8"))
+    assert metadata["Version"] == __version__
+    assert wheel.name.startswith(f"proto_probe-{__version__}-")
