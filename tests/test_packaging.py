@@ -8,6 +8,7 @@ import subprocess
 import sys
 import zipfile
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -162,3 +163,50 @@ def test_the_wheel_is_versioned_as_the_package(wheel: Path) -> None:
         metadata = HeaderParser().parsestr(whl.read(name).decode("utf-8"))
     assert metadata["Version"] == __version__
     assert wheel.name.startswith(f"proto_probe-{__version__}-")
+
+
+# -- pre-commit: the checks of .ci/run, from the project's own environment ------------------
+
+PRE_COMMIT_HOOKS = {"ruff-check", "ruff-format", "mypy", "lint-imports"}
+
+
+def pre_commit_config() -> dict[str, Any]:
+    import yaml
+
+    config = yaml.safe_load((REPO / ".pre-commit-config.yaml").read_text("utf-8"))
+    assert isinstance(config, dict)
+    return config
+
+
+def pre_commit_hooks() -> dict[str, dict[str, Any]]:
+    return {hook["id"]: hook for repo in pre_commit_config()["repos"] for hook in repo["hooks"]}
+
+
+def test_pre_commit_fetches_no_hook_repository() -> None:
+    """Only PyPI is reachable from where the project is built: every hook is a local one."""
+    assert [repo["repo"] for repo in pre_commit_config()["repos"]] == ["local"]
+
+
+def test_pre_commit_runs_ruff_mypy_and_the_import_contracts() -> None:
+    assert set(pre_commit_hooks()) == PRE_COMMIT_HOOKS
+
+
+def test_pre_commit_hooks_are_the_project_venvs_tools() -> None:
+    hooks = pre_commit_hooks()
+    assert {hook["language"] for hook in hooks.values()} == {"system"}
+    assert all(hook["entry"].startswith(".venv/bin/") for hook in hooks.values())
+
+
+def test_pre_commit_checks_whole_trees_where_the_tool_needs_them() -> None:
+    """mypy follows imports across the tree and lint-imports reads the whole graph: neither is
+    given the changed files alone."""
+    hooks = pre_commit_hooks()
+    assert hooks["mypy"]["entry"].split()[1:] == ["src", "tests"] and hooks["mypy"]["pass_filenames"] is False
+    assert hooks["lint-imports"]["pass_filenames"] is False
+
+
+def test_the_dev_extra_installs_pre_commit() -> None:
+    import tomllib
+
+    dev = tomllib.loads((REPO / "pyproject.toml").read_text("utf-8"))["project"]["optional-dependencies"]["dev"]
+    assert any(requirement.startswith("pre-commit") for requirement in dev)
