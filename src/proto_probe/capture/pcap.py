@@ -2,7 +2,7 @@
 
 scapy's raw readers (`RawPcapReader`, `RawPcapNgReader`) deliver each packet's bytes, time and
 link type; the link, IP and TCP headers are parsed here with `struct`, because dissecting every
-packet with scapy's layers is about a hundred times slower.  `flows.CaptureFlows` turns the TCP
+packet with scapy's layers is far slower (docs/performance.md).  `flows.CaptureFlows` turns the TCP
 segments into records.
 
 Link types: Ethernet (with 802.1Q / QinQ tags), Linux cooked capture v1 (SLL) and v2 (SLL2),

@@ -19,7 +19,8 @@ DEFAULT_EXAMPLES = 100
 DEFAULT_STEPS = 30
 DEFAULT_SHRINK_TIME = 10.0
 #: the whole run's time budget: within 5 minutes against a controller answering every request
-#: 300 ms late (docs/certify.md); the default run against the built-in sim takes ~15 s of it
+#: 300 ms late (docs/certify.md); the default run against the built-in sim takes a small part of
+#: it (docs/performance.md)
 DEFAULT_MAX_TIME = 270.0
 #: the built-in sim drops idle connections sooner than a controller (6 s), so the keep-alive
 #: scenario can idle for longer than its timeout and the default run stays fast

@@ -1,8 +1,8 @@
 /* proto_probe._native: the recorder's per-frame work in C.  Pure: no IO, no clocks, no state.
  *
  * The recording proxy decodes every frame it relays, checks that its payload is JSON and packs
- * it into the MCAP chunk in progress: in Python that is some microseconds per frame, which at
- * full relay speed is more than one core.  This module does the common case, a run of whole,
+ * it into the MCAP chunk in progress: in Python that work, at full relay speed, is more than one
+ * core (docs/performance.md).  This module does the common case, a run of whole,
  * valid frames, in one call:
  *
  *   add_frames(data, pos, table, raw_channel, max_payload, log_time, seq, chunk, indexes, chunk_size)

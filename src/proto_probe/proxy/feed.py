@@ -73,7 +73,8 @@ def shared(conn: int, direction: Direction, t: float, offset: int, length: int) 
 
 
 class Message(NamedTuple):
-    """One message of the feed (a tuple: the recorder makes hundreds of thousands a second)."""
+    """One message of the feed (a tuple, the cheapest record to make: the recorder makes one for
+    every read and connection event the relay hands it)."""
 
     kind: int  #: a `Kind`
     conn: int

@@ -1,8 +1,8 @@
 """The relay's side of the recorder process: observation off the relay's critical path.
 
-Decoding frames, checking their JSON and writing MCAP cost microseconds per frame and
-milliseconds per large one; done on the relay's event loop, they delay every byte relayed
-behind them.  So the relay only hands what it sees (`feed`) to a process of its own
+Decoding frames, checking their JSON and writing MCAP cost CPU time for every frame, the more
+the larger it is (docs/performance.md); done on the relay's event loop, they delay every byte
+relayed behind them.  So the relay only hands what it sees (`feed`) to a process of its own
 (`recorder_child`), which decodes and records it on the other core:
 
 - ``data()`` is a list append; the batch goes down the pipe every `SEND_INTERVAL` (or sooner
@@ -11,8 +11,9 @@ behind them.  So the relay only hands what it sees (`feed`) to a process of its 
   pipe's own buffer aside), or has not acknowledged what it was sent `MAX_LAG` seconds ago,
   ``hold(True)`` asks the relay to stop reading its sockets until the recorder has caught up
   (down to `LOW_WATER`, and to `MAX_LAG` / 2); TCP flow control then slows the peers down.
-  The time bound is what bounds what a SIGKILL can lose: bytes alone would not (4 MiB of
-  36-byte frames is a second of the recorder's work).
+  The time bound is what bounds what a SIGKILL can lose: bytes alone would not (the recorder's
+  work per byte grows as frames get smaller, and `HIGH_WATER` bytes of the smallest frames take
+  it far longer than `MAX_LAG`: docs/performance.md).
 - The bytes themselves are not sent down the pipe: the relay reads its sockets into a buffer it
   shares with the recorder (`buffer`, `filled`, `received`; see `feed.Ring`), and the pipe
   carries where they are.  Nothing is copied on the way, by either process; a transport that
@@ -57,8 +58,9 @@ READ_LEAST: Final = 64 << 10  #: ... and at least this much room (else the bytes
 INLINE_BELOW: Final = 2048  #: a read smaller than this is copied and sent inline: cheaper than a region for it
 STARTUP_TIMEOUT: Final = 30.0
 #: glibc's allocator, for the recorder process (unless set already): its chunk buffers (1 MiB
-#: each, hundreds a second) stay in the heap when freed instead of going back to the kernel,
-#: which made every next one fault its pages in again (~7 % of throughput; ignored elsewhere)
+#: each, many a second) stay in the heap when freed instead of going back to the kernel, which
+#: made every next one fault its pages in again (a share of throughput: docs/performance.md;
+#: ignored by other allocators)
 MALLOC: Final = {"MALLOC_MMAP_THRESHOLD_": str(64 << 20), "MALLOC_TRIM_THRESHOLD_": str(256 << 20)}
 _F_SETPIPE_SZ: Final = 1031
 

@@ -1,8 +1,8 @@
 """An MCAP file written chunk by chunk, with a fast path for messages.
 
 The mcap library's ``Writer`` builds every message as a dataclass and serialises it field by
-field, some 3.5 µs a message; a recording proxy writes two messages per frame, hundreds of
-thousands of frames a second at full speed.  `McapFile` packs a message with one
+field: too slow for a recording proxy, which writes two messages per frame at the relay's full
+speed (figures: docs/performance.md).  `McapFile` packs a message with one
 ``struct.pack`` into the chunk in progress and keeps each channel's message index as the bytes
 of its record (`add_frames` packs whole runs of frames the same way in C, `native`); every
 other record (header, schemas, channels, metadata, chunk and message indexes, statistics,
@@ -58,7 +58,7 @@ _MESSAGE_FIXED: Final = 2 + 4 + 8 + 8
 #: raw bytes and the JSON message) costs little the second time, where lz4's 64 KiB window misses
 #: it.  Chunks of small messages (repeated keys from message to message) get a finer search than
 #: chunks of large ones, where the repeat of each payload is most of what compression gains and a
-#: coarse search finds it nearly as well at four times the speed (figures: docs/recorder.md).
+#: coarse search finds it nearly as well, much faster (figures: docs/performance.md).
 ZSTD_LEVEL: Final = -7
 ZSTD_LEVEL_LARGE: Final = -60
 LARGE_MESSAGE: Final = 4096  #: bytes per message, on average over the chunk, from which it is "large"
@@ -89,7 +89,7 @@ CRC_STEP: Final = 64 << 10  #: the chunk's CRC is brought up to date every this 
 LET_GO_EVERY: Final = 16 << 20
 KEEP_CACHED: Final = 32 << 20
 QUEUED: Final = 4  #: chunks (or other records) waiting for the writing thread before the caller waits
-#: CRC-32 of the file's records: the native one (about 5 times zlib's) when it is built
+#: CRC-32 of the file's records: the native one (faster than zlib's: docs/performance.md) when it is built
 _crc32: Final[Callable[[bytes | bytearray | memoryview, int], int]] = zlib.crc32 if NATIVE is None else NATIVE.crc32
 
 
