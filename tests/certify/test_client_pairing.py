@@ -41,25 +41,33 @@ Script = Callable[[Frame, Callable[[int, Any], None], Clock], None]
 
 @contextmanager
 def controller(script: Script, clock: Clock) -> Iterator[tuple[str, int]]:
-    """A TCP peer that calls ``script(request, send, clock)`` for every frame it receives."""
+    """A TCP peer that calls ``script(request, send, clock)`` for every frame it receives.  What the
+    script raises (a failed assert) is raised in the test's thread once the test's body is done."""
     server = socket.socket()
     server.bind(("127.0.0.1", 0))
     server.listen(1)
-    done = threading.Event()
+    failures: list[BaseException] = []
 
     def serve() -> None:
-        sock, _ = server.accept()
+        try:
+            sock, _ = server.accept()
+        except OSError:  # closed before a client came: the test's body says why
+            return
         decoder = FrameDecoder(PROFILE.max_payload)
 
         def send(command: int, body: Any) -> None:
             sock.sendall(encode(command, json_bytes(body)))
 
-        with sock:
-            while data := sock.recv(65536):
-                for item in decoder.feed(data):
-                    if isinstance(item, Frame):
-                        script(item, send, clock)
-        done.set()
+        try:
+            with sock:
+                while data := sock.recv(65536):
+                    for item in decoder.feed(data):
+                        if isinstance(item, Frame):
+                            script(item, send, clock)
+        except OSError:  # the client went away: what it saw is the test's to assert
+            pass
+        except BaseException as exc:
+            failures.append(exc)
 
     thread = threading.Thread(target=serve, daemon=True)
     thread.start()
@@ -68,6 +76,8 @@ def controller(script: Script, clock: Clock) -> Iterator[tuple[str, int]]:
     finally:
         server.close()
         thread.join(5)
+    if failures:
+        raise failures[0]
 
 
 class Records:

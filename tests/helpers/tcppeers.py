@@ -76,7 +76,11 @@ Script = Callable[[Peer], None]
 
 
 class Upstream:
-    """A TCP server; each accepted connection gets a `Peer` and runs ``script(peer)`` in a thread."""
+    """A TCP server; each accepted connection gets a `Peer` and runs ``script(peer)`` in a thread.
+
+    A script's socket errors end it quietly (a peer may reset the connection: the tests assert what
+    each end saw); anything else it raises (a failed assert) is kept in ``failures`` and raised
+    in the test's thread by `upstream` when the test's own body is done."""
 
     def __init__(self, script: Script) -> None:
         self.script = script
@@ -86,6 +90,7 @@ class Upstream:
         self.address: tuple[str, int] = self.server.getsockname()[:2]
         self.peers: list[Peer] = []
         self.accepted = threading.Semaphore(0)
+        self.failures: list[BaseException] = []
         self._threads: list[threading.Thread] = []
         self._lock = threading.Lock()
         self._acceptor = threading.Thread(target=self._accept, daemon=True)
@@ -106,8 +111,13 @@ class Upstream:
             self.accepted.release()
 
     def _run(self, peer: Peer) -> None:
-        with contextlib.suppress(OSError):
+        try:
             self.script(peer)
+        except OSError:
+            pass
+        except BaseException as exc:  # raised in the test's thread (`upstream`)
+            with self._lock:
+                self.failures.append(exc)
 
     def close(self) -> None:
         self.server.close()
@@ -124,6 +134,8 @@ def upstream(script: Script) -> Iterator[Upstream]:
         yield server
     finally:
         server.close()
+    if server.failures:  # the body passed: a script's failure is the test's
+        raise server.failures[0]
 
 
 def echo(peer: Peer) -> None:

@@ -11,6 +11,7 @@ import socket
 import threading
 import time
 from collections.abc import Iterator
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import pytest
@@ -172,18 +173,14 @@ def test_many_parallel_connections(tmp_path: Path, buffering: str) -> None:
     n = 40
     rng = random.Random(7)
     streams = [mixed_stream(rng, rng.randint(1000, 30_000)) for _ in range(n)]
-    results: dict[int, Peer] = {}
 
-    def client(i: int) -> None:
-        results[i] = run_exchange(proxy.port, streams[i], len(streams[i]), random.Random(i))
+    def client(i: int) -> Peer:
+        return run_exchange(proxy.port, streams[i], len(streams[i]), random.Random(i))
 
     rec = tmp_path / "x.mcap"
     with upstream(echo) as up, running_proxy(up.address, rec) as proxy:
-        threads = [threading.Thread(target=client, args=(i,)) for i in range(n)]
-        for th in threads:
-            th.start()
-        for th in threads:
-            th.join(60)
+        with ThreadPoolExecutor(n) as pool:  # a client's failed assert is raised here
+            results = list(pool.map(client, range(n), timeout=60))
         assert proxy.stats.connections == n
         check_buffering(proxy, buffering)
     assert all(results[i].digest == sha(streams[i]) for i in range(n))
@@ -392,37 +389,37 @@ def test_a_recorder_behind_pauses_the_relay_and_nothing_is_lost(tmp_path: Path) 
     frames = [encode(0x4803, b'{"conveyorID":%d,"pad":"%s"}' % (i, b"x" * (i % 200))) for i in range(60_000)]
     big = b"".join(frames)  # ~9 MB each way: more than the feed's pipe, its buffer and the FIFO hold together
     assert len(big) > HIGH_WATER + PIPE_SIZE
-    saved = bytearray()
-    with upstream(echo) as up, running_proxy(up.address, fifo) as proxy:
-        sock = connect(proxy.port)
-        peer = Peer(sock)
-        reading = peer.start_reading()
 
-        def send_all() -> None:
-            sock.sendall(big)
-            sock.shutdown(socket.SHUT_WR)
+    def send_all(sock: socket.socket) -> None:
+        sock.sendall(big)
+        sock.shutdown(socket.SHUT_WR)
 
-        sender = threading.Thread(target=send_all, daemon=True)
-        sender.start()
-        deadline = time.monotonic() + 30
-        while proxy.stats.waits == 0 and time.monotonic() < deadline:
-            time.sleep(0.01)
-        assert proxy.stats.waits > 0  # the relay stopped reading: the recorder is behind
-        assert len(peer.received) < len(big)  # and so the echo stalled too
-        os.set_blocking(reader, True)
+    def drain() -> bytes:
+        saved = bytearray()
+        while chunk := os.read(reader, 1 << 16):
+            saved += chunk
+        return bytes(saved)
 
-        def drain() -> None:
-            while chunk := os.read(reader, 1 << 16):
-                saved.extend(chunk)
-
-        drainer = threading.Thread(target=drain, daemon=True)
-        drainer.start()
-        reading.join(60)
-        assert sha(bytes(peer.received)) == sha(big)
-    drainer.join(30)
+    with ThreadPoolExecutor(2) as pool, upstream(echo) as up:  # the threads' errors are raised in result()
+        with running_proxy(up.address, fifo) as proxy:
+            sock = connect(proxy.port)
+            peer = Peer(sock)
+            reading = peer.start_reading()
+            sent = pool.submit(send_all, sock)
+            deadline = time.monotonic() + 30
+            while proxy.stats.waits == 0 and time.monotonic() < deadline:
+                time.sleep(0.01)
+            assert proxy.stats.waits > 0  # the relay stopped reading: the recorder is behind
+            assert len(peer.received) < len(big)  # and so the echo stalled too
+            os.set_blocking(reader, True)
+            drained = pool.submit(drain)
+            reading.join(60)
+            sent.result(timeout=10)
+            assert peer.error is None and sha(bytes(peer.received)) == sha(big)
+        saved = drained.result(timeout=30)  # the proxy is stopped: the recording is finished
     os.close(reader)
     copy = tmp_path / "copy.mcap"
-    copy.write_bytes(bytes(saved))
+    copy.write_bytes(saved)
     back = list(read_mcap(copy))
     for direction in (Direction.C2S, Direction.S2C):
         assert stream_of(back, 1, direction) == big

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import io
 import json
 import logging
 import os
@@ -9,10 +10,10 @@ import random
 import select
 import signal
 import socket
-import threading
 import time
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
-from typing import Any
+from typing import IO, Any
 
 import jsonschema
 import pytest
@@ -191,38 +192,53 @@ def test_zstd_finds_the_payload_repeated_beyond_lz4s_window(tmp_path: Path) -> N
     assert sizes["zstd"] < 0.75 * sizes["lz4"]
 
 
-def test_a_long_recording_lets_the_page_cache_go_and_reads_back_whole(tmp_path: Path) -> None:
-    """Past `LET_GO_EVERY` bytes the written part is handed back to the kernel (written back, not
-    cached): nothing of it may be lost.  On a pipe the call fails once and is not tried again."""
-    from proto_probe.recording.chunked import KEEP_CACHED, LET_GO_EVERY, McapFile
+def long_payloads() -> list[bytes]:
+    """Incompressible payloads, enough for the writer to let go of the page cache three times."""
+    from proto_probe.recording.chunked import KEEP_CACHED, LET_GO_EVERY
 
     rng = random.Random(5)
-    payloads = [rng.randbytes(60_000) for _ in range((KEEP_CACHED + 3 * LET_GO_EVERY) // 60_000)]  # incompressible
+    return [rng.randbytes(60_000) for _ in range((KEEP_CACHED + 3 * LET_GO_EVERY) // 60_000)]
+
+
+def write_raw(stream: IO[bytes], payloads: list[bytes]) -> int:
+    """``payloads`` as one raw channel's messages; how many times the file let go of what it wrote."""
+    from proto_probe.recording.chunked import McapFile
+
+    mcap = McapFile(stream, library="test")
+    channel = mcap.register_channel("/raw/c2s", "application/octet-stream")
+    for i, p in enumerate(payloads):
+        mcap.add_message(channel, i, p, i)
+    mcap.finish()
+    return mcap.let_go
+
+
+def raw_messages(stream: IO[bytes]) -> list[bytes]:
+    return [m.data for _, _, m in make_reader(stream, validate_crcs=True).iter_messages(log_time_order=False)]
+
+
+def test_a_long_recording_lets_the_page_cache_go_and_reads_back_whole(tmp_path: Path) -> None:
+    """Past `LET_GO_EVERY` bytes the written part is handed back to the kernel (written back, not
+    cached): nothing of it may be lost."""
+    payloads = long_payloads()
     path = tmp_path / "long.mcap"
     with path.open("wb") as f:
-        mcap = McapFile(f, library="test")
-        channel = mcap.register_channel("/raw/c2s", "application/octet-stream")
-        for i, p in enumerate(payloads):
-            mcap.add_message(channel, i, p, i)
-        mcap.finish()
-    assert mcap.let_go >= 3  # let go of at least twice
+        let_go = write_raw(f, payloads)
+    assert let_go >= 3
     with path.open("rb") as f:
-        reader = make_reader(f, validate_crcs=True)
-        assert [m.data for _, _, m in reader.iter_messages(log_time_order=False)] == payloads
+        assert raw_messages(f) == payloads
+
+
+def test_a_recording_to_a_pipe_does_not_try_to_let_go_and_reads_back_whole() -> None:
+    """On a pipe the page cache cannot be let go of: the call fails once and is not tried again."""
+    payloads = long_payloads()
     read_end, write_end = os.pipe()
-    with os.fdopen(write_end, "wb") as w, os.fdopen(read_end, "rb") as r:
-        got = bytearray()
-        drain = threading.Thread(target=lambda: got.extend(r.read()))
-        drain.start()
-        mcap = McapFile(w, library="test")
-        channel = mcap.register_channel("/raw/c2s", "application/octet-stream")
-        for i, p in enumerate(payloads):
-            mcap.add_message(channel, i, p, i)
-        mcap.finish()
-        assert mcap.let_go == 0
-        w.close()
-        drain.join(30)
-    assert bytes(got) == path.read_bytes()
+    with ThreadPoolExecutor(1) as pool, os.fdopen(read_end, "rb") as r:
+        drained = pool.submit(r.read)  # its error, if any, is raised by result()
+        with os.fdopen(write_end, "wb") as w:
+            let_go = write_raw(w, payloads)
+        data = drained.result(timeout=30)
+    assert let_go == 0
+    assert raw_messages(io.BytesIO(data)) == payloads
 
 
 def test_a_cut_recording_reads_a_prefix_with_a_warning(tmp_path: Path, caplog: pytest.LogCaptureFixture) -> None:

@@ -16,6 +16,7 @@ import struct
 import threading
 import time
 from collections.abc import Iterator
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -310,26 +311,18 @@ def test_a_frame_fed_byte_by_byte_is_answered(client: SimClient) -> None:
 
 
 def test_many_clients_at_once(sim: RunningSim) -> None:
-    failures: list[BaseException] = []
-
     def work(n: int) -> None:
-        try:
-            with SimClient(sim.address) as c:
-                for i in range(15):
-                    conveyor = n % 9 + 1
-                    c.send(0x4811, {**ids(n % 4 + 1, conveyor), "posNum": i % 3 + 1})
-                    got = c.request(0x4812, {**ids(n % 4 + 1, conveyor), "posNum": i % 3 + 1}, 0x4813)
-                    assert got["posNum"] == i % 3 + 1
-                    c.probe()
-        except BaseException as exc:
-            failures.append(exc)
+        with SimClient(sim.address) as c:
+            for i in range(15):
+                conveyor = n % 9 + 1
+                c.send(0x4811, {**ids(n % 4 + 1, conveyor), "posNum": i % 3 + 1})
+                got = c.request(0x4812, {**ids(n % 4 + 1, conveyor), "posNum": i % 3 + 1}, 0x4813)
+                assert got["posNum"] == i % 3 + 1
+                c.probe()
 
-    threads = [threading.Thread(target=work, args=(n,)) for n in range(16)]
-    for t in threads:
-        t.start()
-    for t in threads:
-        t.join(60)
-    assert not failures, failures[0]
+    with ThreadPoolExecutor(16) as pool:  # a client's failure is raised by result()
+        for client in [pool.submit(work, n) for n in range(16)]:
+            client.result(timeout=60)
 
 
 def test_a_client_that_does_not_read_holds_up_nobody(sim: RunningSim) -> None:
