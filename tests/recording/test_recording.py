@@ -18,6 +18,9 @@ from typing import IO, Any
 import jsonschema
 import pytest
 from mcap.reader import make_reader
+from mcap.records import Channel, Schema
+from mcap.records import Message as McapMessage
+from mcap.summary import Summary
 
 from proto_probe.protocol.catalog import load_profile
 from proto_probe.proxy.thread import running_proxy
@@ -96,51 +99,103 @@ def test_records_written_are_the_records_read_back(tmp_path: Path) -> None:
     assert [r.t for r in back] == [r.t for r in records]
 
 
-def test_the_mcap_library_reads_our_layout(tmp_path: Path) -> None:
-    records = sample_records()
-    path = write(tmp_path / "x.mcap", records)
+@pytest.fixture
+def sample_file(tmp_path: Path) -> Path:
+    """`sample_records` written by the recorder's writer."""
+    return write(tmp_path / "x.mcap", sample_records())
+
+
+def summary_of(path: Path) -> Summary:
     with path.open("rb") as f:
-        reader = make_reader(f, validate_crcs=True)
-        summary = reader.get_summary()
-        assert summary is not None and summary.statistics is not None
-        frames = [r for r in records if isinstance(r.item, Frame)]
-        errors = [r for r in records if not isinstance(r.item, Frame | ConnEvent)]
-        events = [r for r in records if isinstance(r.item, ConnEvent)]
-        # a frame is a JSON message and its raw bytes, an error an /errors message and its raw bytes
-        assert summary.statistics.message_count == 2 * len(frames) + 2 * len(errors) + len(events)
-        topics: dict[str, int] = {}
-        for channel in summary.channels.values():
-            count = summary.statistics.channel_message_counts.get(channel.id, 0)
-            topics[channel.topic] = topics.get(channel.topic, 0) + count
-        assert topics == {"/c2s": 3, "/s2c": 2, "/raw/c2s": 9, "/raw/s2c": 2, "/errors": 6, "/connections": 9}
-        by_topic = {c.topic: c for c in summary.channels.values()}
-        assert (
-            by_topic["/c2s"].message_encoding == "json"
-            and by_topic["/raw/c2s"].message_encoding == "application/octet-stream"
-        )
-        schemas = {s.name: s for s in summary.schemas.values()}
-        inquire = schemas["TRACK_CONVEYOR_CONVEYORPARAM_INQUIRE"]
-        assert inquire.encoding == "jsonschema"
-        assert json.loads(inquire.data) == PROFILE.messages[0x4802].schema
-        unknown = next(c for c in summary.channels.values() if c.metadata.get("command") == "0x9999")
-        assert unknown.schema_id == 0 and unknown.topic == "/s2c"
-        (meta,) = list(reader.iter_metadata())
-        assert meta.name == "proto-probe" and meta.metadata["profile"] == "rtl-22.07"
-        assert meta.metadata["listen"] == "127.0.0.1:6001" and meta.metadata["version"]
-        seen = 0
-        for schema, channel, message in reader.iter_messages():
-            assert message.log_time == message.publish_time == to_ns(records[message.sequence].t)
-            if channel.message_encoding == "json":
-                doc = json.loads(message.data)  # every JSON channel message is JSON (Foxglove reads them)
-                if schema is not None and schema.encoding == "jsonschema" and channel.topic in ("/c2s", "/s2c"):
-                    item = records[message.sequence].item
-                    assert isinstance(item, Frame) and doc == (json.loads(item.payload) if item.payload else {})
-                    seen += 1
-                if channel.topic == "/errors":
-                    assert schema is not None
-                    jsonschema.validate(doc, json.loads(schema.data))
-        assert seen == sum(1 for r in frames if isinstance(r.item, Frame) and r.item.command in PROFILE)
-    assert mcap_metadata(path)["upstream"] == "10.0.0.2:6001"
+        summary = make_reader(f, validate_crcs=True).get_summary()
+    assert summary is not None and summary.statistics is not None
+    return summary
+
+
+def messages_of(path: Path) -> list[tuple[Schema | None, Channel, McapMessage]]:
+    with path.open("rb") as f:
+        return list(make_reader(f, validate_crcs=True).iter_messages())
+
+
+def test_a_frame_or_error_is_a_message_and_its_raw_bytes_an_event_one_message(sample_file: Path) -> None:
+    records = sample_records()
+    frames = [r for r in records if isinstance(r.item, Frame)]
+    errors = [r for r in records if not isinstance(r.item, Frame | ConnEvent)]
+    events = [r for r in records if isinstance(r.item, ConnEvent)]
+    statistics = summary_of(sample_file).statistics
+    assert statistics is not None
+    assert statistics.message_count == 2 * len(frames) + 2 * len(errors) + len(events)
+
+
+def test_messages_are_on_their_topics(sample_file: Path) -> None:
+    summary = summary_of(sample_file)
+    assert summary.statistics is not None
+    topics: dict[str, int] = {}
+    for channel in summary.channels.values():
+        count = summary.statistics.channel_message_counts.get(channel.id, 0)
+        topics[channel.topic] = topics.get(channel.topic, 0) + count
+    assert topics == {"/c2s": 3, "/s2c": 2, "/raw/c2s": 9, "/raw/s2c": 2, "/errors": 6, "/connections": 9}
+
+
+def test_frame_topics_are_json_and_raw_topics_octet_streams(sample_file: Path) -> None:
+    by_topic = {c.topic: c for c in summary_of(sample_file).channels.values()}
+    assert by_topic["/c2s"].message_encoding == "json"
+    assert by_topic["/raw/c2s"].message_encoding == "application/octet-stream"
+
+
+def test_a_commands_channel_has_its_catalog_json_schema(sample_file: Path) -> None:
+    schemas = {s.name: s for s in summary_of(sample_file).schemas.values()}
+    inquire = schemas["TRACK_CONVEYOR_CONVEYORPARAM_INQUIRE"]
+    assert inquire.encoding == "jsonschema"
+    assert json.loads(inquire.data) == PROFILE.messages[0x4802].schema
+
+
+def test_a_command_not_in_the_catalog_has_a_channel_without_schema(sample_file: Path) -> None:
+    channels = summary_of(sample_file).channels.values()
+    unknown = next(c for c in channels if c.metadata.get("command") == "0x9999")
+    assert unknown.schema_id == 0 and unknown.topic == "/s2c"
+
+
+def test_the_metadata_record_names_the_tool_profile_and_addresses(sample_file: Path) -> None:
+    with sample_file.open("rb") as f:
+        (meta,) = list(make_reader(f, validate_crcs=True).iter_metadata())
+    assert meta.name == "proto-probe" and meta.metadata["profile"] == "rtl-22.07" and meta.metadata["version"]
+    assert meta.metadata["listen"] == "127.0.0.1:6001"
+    assert mcap_metadata(sample_file)["upstream"] == "10.0.0.2:6001"
+
+
+def test_a_message_is_logged_and_published_at_its_records_time(sample_file: Path) -> None:
+    records = sample_records()
+    for _, _, message in messages_of(sample_file):
+        assert message.log_time == message.publish_time == to_ns(records[message.sequence].t)
+
+
+def test_frame_messages_are_their_payloads_as_json(sample_file: Path) -> None:
+    """Foxglove shows them as JSON; an empty payload is ``{}``."""
+    records = sample_records()
+    seen = 0
+    for schema, channel, message in messages_of(sample_file):
+        if schema is not None and schema.encoding == "jsonschema" and channel.topic in ("/c2s", "/s2c"):
+            item = records[message.sequence].item
+            assert isinstance(item, Frame)
+            assert json.loads(message.data) == (json.loads(item.payload) if item.payload else {})
+            seen += 1
+    assert seen == sum(1 for r in records if isinstance(r.item, Frame) and r.item.command in PROFILE)
+
+
+def test_every_message_on_a_json_topic_is_json(sample_file: Path) -> None:
+    json_topics = [(c.topic, m.data) for _, c, m in messages_of(sample_file) if c.message_encoding == "json"]
+    assert {topic for topic, _ in json_topics} == {"/c2s", "/s2c", "/errors", "/connections"}
+    for _, data in json_topics:
+        json.loads(data)
+
+
+def test_error_messages_follow_their_schema(sample_file: Path) -> None:
+    errors = [(s, m) for s, c, m in messages_of(sample_file) if c.topic == "/errors"]
+    assert errors
+    for schema, message in errors:
+        assert schema is not None
+        jsonschema.validate(json.loads(message.data), json.loads(schema.data))
 
 
 @pytest.mark.parametrize("payload_size", [40, 20_000])
