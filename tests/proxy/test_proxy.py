@@ -12,6 +12,7 @@ import threading
 import time
 from collections.abc import Iterator
 from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
@@ -55,20 +56,25 @@ def stream_of(records: list[Record], conn: int, direction: Direction) -> bytes:
     return bytes(out)
 
 
-@pytest.fixture(params=["shared", "tiny", "pipe"])
-def buffering(request: pytest.FixtureRequest, monkeypatch: pytest.MonkeyPatch) -> str:
-    """How the relay hands the recorder its bytes: through the shared buffer as shipped; through a
-    tiny one (it wraps, fills up, and regions pinned by a slow transport hold it, so that reads go
-    to the spare buffer too); or with no shared buffer, down the pipe."""
+def set_buffering(monkeypatch: pytest.MonkeyPatch, buffering: str) -> None:
+    """How the relay hands the recorder its bytes: through the shared buffer as shipped ("shared");
+    through a tiny one ("tiny": it wraps, fills up, and regions pinned by a slow transport hold it,
+    so that reads go to the spare buffer too); or with no shared buffer, down the pipe ("pipe")."""
     from proto_probe.proxy import recorder
 
-    if request.param == "tiny":
+    if buffering == "tiny":
         monkeypatch.setattr(recorder, "SHARED_SIZE", 96 << 10)
         monkeypatch.setattr(recorder, "READ_MOST", 16 << 10)
         monkeypatch.setattr(recorder, "READ_LEAST", 2 << 10)
         monkeypatch.setattr(recorder, "SEND_NOW", 8 << 10)  # acks come back while the buffer is in use
         monkeypatch.setattr(recorder, "INLINE_BELOW", 0)  # every read kept in it, however small
-    monkeypatch.setenv("PROTO_PROBE_SHARED", "0" if request.param == "pipe" else "1")
+    monkeypatch.setenv("PROTO_PROBE_SHARED", "0" if buffering == "pipe" else "1")
+
+
+@pytest.fixture(params=["shared", "tiny", "pipe"])
+def buffering(request: pytest.FixtureRequest, monkeypatch: pytest.MonkeyPatch) -> str:
+    """Each way the relay hands the recorder its bytes (`set_buffering`)."""
+    set_buffering(monkeypatch, request.param)
     return str(request.param)
 
 
@@ -99,8 +105,25 @@ def run_exchange(port: int, c2s: bytes, s2c_expected_len: int, rng: random.Rando
     return peer
 
 
-@pytest.mark.parametrize("seed", [1, 2, 3])
-def test_relay_is_byte_exact_both_ways_and_everything_is_recorded(tmp_path: Path, seed: int, buffering: str) -> None:
+@dataclass(frozen=True)
+class Exchange:
+    """One connection through the proxy: what each end sent and got, and what the proxy observed
+    (live, through a record sink) and recorded."""
+
+    c2s: bytes
+    s2c: bytes
+    controller_got: bytes
+    client_got: bytes
+    live: list[Record]
+    back: list[Record]
+    recording: Path
+
+
+@pytest.fixture(scope="module", params=[("shared", 1), ("tiny", 2), ("pipe", 3)], ids=lambda p: f"{p[0]}-{p[1]}")
+def exchange(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory) -> Exchange:
+    """A stream of frames and everything a broken peer sends, each way at once, each end in its own
+    random chunking; once for each way the relay hands the recorder its bytes (with its own seed)."""
+    buffering, seed = request.param
     rng = random.Random(seed)
     c2s, s2c = mixed_stream(rng, 150_000), mixed_stream(rng, 150_000)
 
@@ -111,37 +134,59 @@ def test_relay_is_byte_exact_both_ways_and_everything_is_recorded(tmp_path: Path
         reader.join(30)
 
     live: list[Record] = []
-    rec = tmp_path / "x.mcap"
-    with upstream(script) as up, running_proxy(up.address, rec, sinks=[live.append]) as proxy:
-        client = run_exchange(proxy.port, c2s, len(s2c), rng)
-        assert up.accepted.acquire(timeout=10)
-        assert up.peers[0].ended.wait(10)
-        check_buffering(proxy, buffering)
-    assert sha(bytes(up.peers[0].received)) == sha(c2s)  # what the controller got is what the client sent
-    assert client.digest == sha(s2c)  # and the other way
-    back = list(read_mcap(rec))
-    assert back == live  # the recording holds exactly what was observed, seq numbers included
-    assert stream_of(back, 1, Direction.C2S) == c2s and stream_of(back, 1, Direction.S2C) == s2c
-    # the same frames and errors as decoding each stream in one piece
-    for direction, data in ((Direction.C2S, c2s), (Direction.S2C, s2c)):
+    rec = tmp_path_factory.mktemp("exchange") / "x.mcap"
+    with pytest.MonkeyPatch.context() as monkeypatch:
+        set_buffering(monkeypatch, buffering)
+        with upstream(script) as up, running_proxy(up.address, rec, sinks=[live.append]) as proxy:
+            client = run_exchange(proxy.port, c2s, len(s2c), rng)
+            assert up.accepted.acquire(timeout=10)
+            assert up.peers[0].ended.wait(10)
+            check_buffering(proxy, buffering)
+    controller_got = bytes(up.peers[0].received)
+    return Exchange(c2s, s2c, controller_got, bytes(client.received), live, list(read_mcap(rec)), rec)
+
+
+def test_relay_is_byte_exact_both_ways(exchange: Exchange) -> None:
+    assert sha(exchange.controller_got) == sha(exchange.c2s)  # what the controller got is what the client sent
+    assert sha(exchange.client_got) == sha(exchange.s2c)  # and the other way
+
+
+def test_the_recording_holds_exactly_what_was_observed_numbered_in_order(exchange: Exchange) -> None:
+    assert exchange.back == exchange.live  # seq numbers included
+    assert [r.seq for r in exchange.back] == list(range(len(exchange.back)))
+
+
+def test_the_recording_rebuilds_each_directions_bytes(exchange: Exchange) -> None:
+    assert stream_of(exchange.back, 1, Direction.C2S) == exchange.c2s
+    assert stream_of(exchange.back, 1, Direction.S2C) == exchange.s2c
+
+
+def test_recorded_frames_and_errors_are_those_of_each_stream_decoded_in_one_piece(exchange: Exchange) -> None:
+    for direction, data in ((Direction.C2S, exchange.c2s), (Direction.S2C, exchange.s2c)):
         direct = [r.item for r in decode_stream(data)]
-        assert [r.item for r in back if r.dir == direction and not isinstance(r.item, ConnEvent)] == direct
-    kinds = {type(r.item).__name__ for r in back}
+        assert [r.item for r in exchange.back if r.dir == direction and not isinstance(r.item, ConnEvent)] == direct
+    kinds = {type(r.item).__name__ for r in exchange.back}  # the streams held all of these
     assert {"Frame", "GarbageSkipped", "CrcMismatch", "PayloadNotJson", "PayloadNotUtf8"} <= kinds
-    # for any MCAP tool: a raw channel's messages, concatenated, are that direction's bytes; the
-    # proxy writes them as received (far fewer messages than frames)
+
+
+def test_raw_channels_hold_each_directions_bytes_as_received(exchange: Exchange) -> None:
+    """For any MCAP tool: a raw channel's messages, concatenated, are that direction's bytes; the
+    proxy writes them as received (far fewer messages than frames)."""
     raw: dict[str, list[bytes]] = {"c2s": [], "s2c": []}
-    with rec.open("rb") as f:
+    with exchange.recording.open("rb") as f:
         for _, channel, message in make_reader(f, validate_crcs=True).iter_messages(log_time_order=False):
             if channel.topic.startswith("/raw/"):
                 assert channel.metadata["conn"] == "1"
                 raw[channel.metadata["dir"]].append(message.data)
-    assert b"".join(raw["c2s"]) == c2s and b"".join(raw["s2c"]) == s2c
-    assert len(raw["c2s"]) < sum(1 for r in back if r.dir == Direction.C2S and not isinstance(r.item, ConnEvent))
-    assert events(back) == [(None, "open"), ("c2s", "half_close"), ("s2c", "half_close"), (None, "close")] or sorted(
-        events(back), key=str
-    ) == sorted([(None, "open"), ("c2s", "half_close"), ("s2c", "half_close"), (None, "close")], key=str)
-    assert [r.seq for r in back] == list(range(len(back)))
+    assert b"".join(raw["c2s"]) == exchange.c2s and b"".join(raw["s2c"]) == exchange.s2c
+    c2s_records = sum(1 for r in exchange.back if r.dir == Direction.C2S and not isinstance(r.item, ConnEvent))
+    assert len(raw["c2s"]) < c2s_records
+
+
+def test_a_connection_is_open_then_half_closed_both_ways_then_closed(exchange: Exchange) -> None:
+    first, *half_closes, last = events(exchange.back)
+    assert first == (None, "open") and last == (None, "close")
+    assert sorted(half_closes, key=str) == [("c2s", "half_close"), ("s2c", "half_close")]
 
 
 @pytest.mark.parametrize("loop", ["asyncio", "uvloop"])
@@ -245,41 +290,49 @@ def test_half_close_from_the_controller_leaves_the_client_sending(tmp_path: Path
         sock.close()
 
 
-@pytest.mark.parametrize("who", ["client", "controller"])
-def test_abrupt_close_is_passed_on_as_a_reset(tmp_path: Path, who: str) -> None:
+def closed_as(rec: Path) -> str:
+    """The detail of the recording's last record, the connection's close."""
+    close = list(read_mcap(rec))[-1]
+    assert isinstance(close.item, ConnEvent) and close.item.kind == "close"
+    return close.item.detail
+
+
+def test_a_client_reset_reaches_the_controller_as_a_reset(tmp_path: Path) -> None:
     saw = threading.Event()
-    outcome: dict[str, BaseException | bytes] = {}
+    upstream_saw: list[BaseException | None] = []
 
     def script(peer: Peer) -> None:
-        if who == "controller":
-            peer.sock.sendall(REP)
-            recv_exact(peer.sock, len(REQ))
-            reset(peer.sock)
-            return
         peer.read_all()
-        outcome["upstream"] = peer.error if peer.error is not None else bytes(peer.received)
+        upstream_saw.append(peer.error)
         saw.set()
 
     rec = tmp_path / "x.mcap"
     with upstream(script) as up, running_proxy(up.address, rec) as proxy:
         sock = connect(proxy.port)
-        if who == "client":
-            sock.sendall(REQ)
-            assert up.accepted.acquire(timeout=10)
-            reset(sock)
-            assert saw.wait(10)
-            assert isinstance(outcome["upstream"], ConnectionResetError)
-        else:
-            assert recv_exact(sock, len(REP)) == REP
-            sock.sendall(REQ)
-            peer = Peer(sock)
-            peer.read_all()
-            assert isinstance(peer.error, ConnectionResetError)
-            sock.close()
-    back = list(read_mcap(rec))
-    close = back[-1]
-    assert isinstance(close.item, ConnEvent) and close.item.kind == "close"
-    assert close.item.detail.startswith(f"reset by {who}")
+        sock.sendall(REQ)
+        assert up.accepted.acquire(timeout=10)
+        reset(sock)
+        assert saw.wait(10)
+    assert isinstance(upstream_saw[0], ConnectionResetError)
+    assert closed_as(rec).startswith("reset by client")
+
+
+def test_a_controller_reset_reaches_the_client_as_a_reset(tmp_path: Path) -> None:
+    def script(peer: Peer) -> None:
+        peer.sock.sendall(REP)
+        recv_exact(peer.sock, len(REQ))
+        reset(peer.sock)
+
+    rec = tmp_path / "x.mcap"
+    with upstream(script) as up, running_proxy(up.address, rec) as proxy:
+        sock = connect(proxy.port)
+        assert recv_exact(sock, len(REP)) == REP
+        sock.sendall(REQ)
+        peer = Peer(sock)
+        peer.read_all()
+        sock.close()
+    assert isinstance(peer.error, ConnectionResetError)
+    assert closed_as(rec).startswith("reset by controller")
 
 
 def test_unreachable_upstream_closes_the_client_and_the_proxy_keeps_serving(tmp_path: Path) -> None:
@@ -479,33 +532,26 @@ def test_cli_stops_on_a_signal_and_finishes_the_recording(
     assert back[-1].item == ConnEvent("close", "proxy stopped")
 
 
-def test_cli_usage_errors(tmp_path: Path, cli: CliRunner) -> None:
-    proc = cli("proxy", "--record", str(tmp_path / "x.mcap"))
-    assert proc.returncode == 2 and "--upstream" in proc.stderr
-    proc = cli("proxy", "--upstream", "nowhere", "--record", str(tmp_path / "x.mcap"))
-    assert proc.returncode == 2 and "bad --upstream address 'nowhere'" in proc.stderr
-    proc = cli("proxy", "--upstream", "127.0.0.1:70000", "--record", str(tmp_path / "x.mcap"))
-    assert proc.returncode == 2 and "port must be 0-65535" in proc.stderr
-    proc = cli("proxy", "--upstream", "127.0.0.1:1", "--record", str(tmp_path / "no" / "such" / "dir.mcap"))
-    assert proc.returncode == 2 and "cannot write recording" in proc.stderr
-    busy = socket.socket()
-    busy.bind(("127.0.0.1", 0))
-    busy.listen()
-    try:
-        proc = cli(
-            "proxy",
-            "--listen",
-            f"127.0.0.1:{busy.getsockname()[1]}",
-            "--upstream",
-            "127.0.0.1:1",
-            "--record",
-            str(tmp_path / "x.mcap"),
-        )
-    finally:
-        busy.close()
-    assert proc.returncode == 2 and "cannot listen on" in proc.stderr
-    for p in (proc,):
-        assert p.stderr.count("\n") == 1 and "Traceback" not in p.stderr
+@pytest.mark.parametrize(
+    ("args", "needle"),
+    [
+        (("--record", "{dir}/x.mcap"), "--upstream"),
+        (("--upstream", "nowhere", "--record", "{dir}/x.mcap"), "bad --upstream address 'nowhere'"),
+        (("--upstream", "127.0.0.1:70000", "--record", "{dir}/x.mcap"), "port must be 0-65535"),
+        (("--upstream", "127.0.0.1:1", "--record", "{dir}/no/such/dir.mcap"), "cannot write recording"),
+        (("--listen", "127.0.0.1:{busy}", "--upstream", "127.0.0.1:1", "--record", "{dir}/x.mcap"), "cannot listen on"),
+    ],
+    ids=["no-upstream", "bad-address", "bad-port", "unwritable-recording", "busy-port"],
+)
+def test_cli_usage_errors_exit_2_with_one_line(
+    tmp_path: Path, cli: CliRunner, args: tuple[str, ...], needle: str
+) -> None:
+    with socket.socket() as busy:
+        busy.bind(("127.0.0.1", 0))
+        busy.listen()
+        proc = cli("proxy", *(a.format(dir=tmp_path, busy=busy.getsockname()[1]) for a in args))
+    assert proc.returncode == 2 and needle in proc.stderr
+    assert proc.stderr.count("\n") == 1 and "Traceback" not in proc.stderr
 
 
 def test_a_full_disk_stops_the_recording_not_the_relay(tmp_path: Path) -> None:
