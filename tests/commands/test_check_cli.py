@@ -86,22 +86,31 @@ def test_pcap_gives_the_same_findings(cli: CliRunner, files: dict[str, Path], tm
     assert fb[0]["evidence"]["recording"] == str(files["broken_pcap"])
 
 
-def test_reports_are_written(cli: CliRunner, files: dict[str, Path], tmp_path: Path) -> None:
-    js, md, xml = tmp_path / "r.json", tmp_path / "r.md", tmp_path / "j.xml"
-    proc = cli("check", str(files["broken"]), str(files["warning"]), "--report", str(js), "--junit", str(xml))
+def test_a_json_report_covers_every_recording_checked(cli: CliRunner, files: dict[str, Path], tmp_path: Path) -> None:
+    js = tmp_path / "r.json"
+    proc = cli("check", str(files["broken"]), str(files["warning"]), "--report", str(js))
     assert proc.returncode == 1, proc.stderr
     doc = json.loads(js.read_text())
     assert doc["command"] == "check" and doc["verdict"] == "fail"
     assert doc["target"] == f"{files['broken']}, {files['warning']}"
     assert {f["evidence"]["recording"] for f in doc["findings"]} == {str(files["broken"]), str(files["warning"])}
     assert doc["coverage"]["commands"]["0x4808"] == {"seen": 1}
-    root = ET.parse(xml).getroot()
-    assert root.get("failures") == "2"
-    assert cli("check", str(files["broken"]), "--report", str(md)).returncode == 1
-    assert md.read_text().startswith("# proto-probe check: FAIL")
-    page = tmp_path / "r.html"
-    assert cli("check", str(files["broken"]), "--report", str(page)).returncode == 1
-    assert page.read_text().startswith("<!DOCTYPE html>")
+
+
+def test_junit_counts_a_failure_per_error_finding(cli: CliRunner, files: dict[str, Path], tmp_path: Path) -> None:
+    xml = tmp_path / "j.xml"
+    proc = cli("check", str(files["broken"]), str(files["warning"]), "--junit", str(xml))
+    assert proc.returncode == 1, proc.stderr
+    assert ET.parse(xml).getroot().get("failures") == "2"
+
+
+@pytest.mark.parametrize(("name", "start"), [("r.md", "# proto-probe check: FAIL"), ("r.html", "<!DOCTYPE html>")])
+def test_the_report_format_is_the_files_extension(
+    cli: CliRunner, files: dict[str, Path], tmp_path: Path, name: str, start: str
+) -> None:
+    report = tmp_path / name
+    assert cli("check", str(files["broken"]), "--report", str(report)).returncode == 1
+    assert report.read_text().startswith(start)
 
 
 def test_quiet_prints_only_the_verdict(cli: CliRunner, files: dict[str, Path]) -> None:
@@ -121,7 +130,8 @@ def test_timeout_option(cli: CliRunner, tmp_path: Path) -> None:
     assert proc.returncode == 1 and "no 0x4832 reply to 0x4831 within 0.5 s" in proc.stdout
 
 
-def test_custom_rules_file(cli: CliRunner, files: dict[str, Path], tmp_path: Path) -> None:
+def test_a_rules_file_replaces_the_profiles_rules(cli: CliRunner, files: dict[str, Path], tmp_path: Path) -> None:
+    """The broken recording breaks other rules, not the one reply-schema rule given."""
     rules = tmp_path / "rules.yaml"
     rules.write_text(
         "rules:\n  - {id: ONLY-SCHEMA, kind: reply-schema, severity: error, side: controller, "
@@ -129,15 +139,31 @@ def test_custom_rules_file(cli: CliRunner, files: dict[str, Path], tmp_path: Pat
     )
     proc = cli("check", str(files["broken"]), "--rules", str(rules))
     assert proc.returncode == 0, proc.stdout + proc.stderr
-    rules.write_text("rules:\n  - {id: NO-SIDE, kind: reply-schema, severity: error, section: s, description: d}\n")
-    proc = cli("check", str(files["broken"]), "--rules", str(rules))  # whose fault a finding is: never guessed
-    assert proc.returncode == 2 and "rule NO-SIDE: side must be controller, client or sender" in proc.stderr
-    assert proc.stderr.count("\n") == 1
-    rules.write_text(
-        "rules:\n  - {id: X, kind: no-such-kind, severity: error, side: client, section: s, description: d}\n"
-    )
+
+
+@pytest.mark.parametrize(
+    ("rule", "needle"),
+    [
+        # whose fault a finding is: never guessed
+        (
+            "{id: NO-SIDE, kind: reply-schema, severity: error, section: s, description: d}",
+            "rule NO-SIDE: side must be controller, client or sender",
+        ),
+        (
+            "{id: X, kind: no-such-kind, severity: error, side: client, section: s, description: d}",
+            "unknown kind 'no-such-kind'",
+        ),
+    ],
+    ids=["no-side", "unknown-kind"],
+)
+def test_a_bad_rule_is_a_usage_error_in_one_line(
+    cli: CliRunner, files: dict[str, Path], tmp_path: Path, rule: str, needle: str
+) -> None:
+    rules = tmp_path / "rules.yaml"
+    rules.write_text(f"rules:\n  - {rule}\n")
     proc = cli("check", str(files["broken"]), "--rules", str(rules))
-    assert proc.returncode == 2 and "unknown kind 'no-such-kind'" in proc.stderr
+    assert proc.returncode == 2 and needle in proc.stderr
+    assert proc.stderr.count("\n") == 1
 
 
 @pytest.mark.parametrize(
