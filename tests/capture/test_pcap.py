@@ -21,7 +21,7 @@ from proto_probe.errors import UsageError
 from proto_probe.protocol.catalog import load_profile
 from proto_probe.trace.records import ConnEvent, Direction, Record
 from proto_probe.wire.frame import CrcMismatch, Frame, GarbageSkipped, encode
-from tests.helpers.cli import CliRunner
+from tests.helpers.cli import CliRunner, run_cli
 from tests.helpers.pcapbuild import LINKS, T0, Capture, Session, write
 
 PROFILE = load_profile()
@@ -93,12 +93,23 @@ def test_every_link_type_and_ip_version(tmp_path: Path, link: str, ipv6: bool, p
     assert [r.t for r in recs] == sorted(r.t for r in recs)
 
 
-def test_decode_jsonl_field_by_field(tmp_path: Path, cli: CliRunner) -> None:
-    path = write(tmp_path / "session.pcapng", request_reply_session(server=("10.0.0.2", 23456)).packets, pcapng=True)
-    proc = cli("decode", str(path), "--format", "jsonl")
+@pytest.fixture(scope="module")
+def session_pcapng(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A request/reply session on a port not the protocol's, as pcapng."""
+    path = tmp_path_factory.mktemp("pcapng") / "session.pcapng"
+    return write(path, request_reply_session(server=("10.0.0.2", 23456)).packets, pcapng=True)
+
+
+@pytest.fixture(scope="module")
+def jsonl_rows(session_pcapng: Path) -> list[dict[str, Any]]:
+    """``decode --format jsonl`` of `session_pcapng`, one dict a line."""
+    proc = run_cli("decode", str(session_pcapng), "--format", "jsonl")
     assert proc.returncode == 0, proc.stderr
-    rows = [json.loads(line) for line in proc.stdout.splitlines()]
-    assert rows[0] == {
+    return [json.loads(line) for line in proc.stdout.splitlines()]
+
+
+def test_decode_jsonl_a_connection_event_row_field_by_field(jsonl_rows: list[dict[str, Any]]) -> None:
+    assert jsonl_rows[0] == {
         "t": pytest.approx(T0 + 0.001),
         "conn": 1,
         "dir": None,
@@ -110,7 +121,10 @@ def test_decode_jsonl_field_by_field(tmp_path: Path, cli: CliRunner) -> None:
         "detail": "10.0.0.1:40000 -> 10.0.0.2:23456",
         "seq": 0,
     }
-    assert rows[1] == {
+
+
+def test_decode_jsonl_a_frame_row_field_by_field(jsonl_rows: list[dict[str, Any]]) -> None:
+    assert jsonl_rows[1] == {
         "t": pytest.approx(T0 + 0.004),
         "conn": 1,
         "dir": "c2s",
@@ -120,10 +134,23 @@ def test_decode_jsonl_field_by_field(tmp_path: Path, cli: CliRunner) -> None:
         "error": None,
         "seq": 1,
     }
-    assert rows[2]["payload"] == {"robot": 1, "conveyorID": 1, "conveyor": {"encoderValue": 72361.0}}
-    assert rows[4]["command"] == "0x4815" and rows[4]["payload"] is None and rows[4]["error"] is None
-    assert [r["seq"] for r in rows] == list(range(len(rows)))
-    text = cli("decode", str(path))
+
+
+def test_decode_jsonl_keeps_a_payloads_numbers_as_sent(jsonl_rows: list[dict[str, Any]]) -> None:
+    assert jsonl_rows[2]["payload"] == {"robot": 1, "conveyorID": 1, "conveyor": {"encoderValue": 72361.0}}
+
+
+def test_decode_jsonl_an_empty_payload_is_null_and_no_error(jsonl_rows: list[dict[str, Any]]) -> None:
+    row = jsonl_rows[4]
+    assert row["command"] == "0x4815" and row["payload"] is None and row["error"] is None
+
+
+def test_decode_jsonl_rows_are_numbered_in_order(jsonl_rows: list[dict[str, Any]]) -> None:
+    assert [r["seq"] for r in jsonl_rows] == list(range(len(jsonl_rows)))
+
+
+def test_decode_text_line_is_utc_time_conn_seq_dir_command_name_payload(session_pcapng: Path, cli: CliRunner) -> None:
+    text = cli("decode", str(session_pcapng))
     assert text.returncode == 0
     line = text.stdout.splitlines()[1]
     when, *rest = line.split()
@@ -263,20 +290,34 @@ def test_streams_that_are_not_ours_are_skipped_with_a_note(tmp_path: Path, caplo
     assert len(notes) == 1 and "10.0.0.1:41000 <-> 10.0.0.3:80" in notes[0] and "no frame of the protocol" in notes[0]
 
 
-def test_connections_numbered_by_first_appearance_and_records_in_time_order(tmp_path: Path) -> None:
+def interleaved_connections(tmp_path: Path) -> list[Record]:
+    """Two connections whose packets interleave; the second shows a frame first, the first only
+    after some garbage."""
     cap = Capture()
     first = cap.session(client=("10.0.0.1", 41000), server=("10.0.0.2", 7777), step=0.01).handshake()
     second = cap.session(client=("10.0.0.1", 42000), server=("10.0.0.2", 7777), t=T0 + 0.001, step=0.01).handshake()
-    second.send(second.c, REQ)  # the second connection shows a frame first ...
-    first.send(first.c, b"\x00" * 5 + HB)  # ... the first only after some garbage
+    second.send(second.c, REQ)
+    first.send(first.c, b"\x00" * 5 + HB)
     first.send(first.s, HB_REPLY)
     second.send(second.s, REP)
     cap.packets.sort(key=lambda p: float(p.time))
-    recs = records(cap.write(tmp_path / "x.pcap"))
+    return records(cap.write(tmp_path / "x.pcap"))
+
+
+def test_records_of_interleaved_connections_come_in_time_order(tmp_path: Path) -> None:
+    recs = interleaved_connections(tmp_path)
     assert [r.t for r in recs] == sorted(r.t for r in recs)
+
+
+def test_connections_are_numbered_by_first_appearance(tmp_path: Path) -> None:
+    recs = interleaved_connections(tmp_path)
     assert [r.conn for r in recs if isinstance(r.item, ConnEvent) and r.item.kind == "open"] == [1, 2]
     assert isinstance(recs[0].item, ConnEvent)
     assert recs[0].item.detail.startswith("10.0.0.1:41000")
+
+
+def test_each_connection_keeps_its_own_records(tmp_path: Path) -> None:
+    recs = interleaved_connections(tmp_path)
     assert sorted(summary(recs), key=str) == sorted(
         [
             (1, None, "!open"),
@@ -291,21 +332,34 @@ def test_connections_numbered_by_first_appearance_and_records_in_time_order(tmp_
     )
 
 
-def test_bad_crc_and_reset(tmp_path: Path, cli: CliRunner) -> None:
+BAD_CRC = REQ[:-1] + bytes([REQ[-1] ^ 0xFF])
+
+
+def bad_crc_then_reset(tmp_path: Path) -> Path:
+    """A frame with a bad CRC and a good one after it, then the controller resets the connection."""
     s = Session().handshake()
-    bad = bytearray(REQ)
-    bad[-1] ^= 0xFF
-    s.send(s.c, bytes(bad) + CANCEL)
+    s.send(s.c, BAD_CRC + CANCEL)
     s.rst(s.s)
-    path = write(tmp_path / "x.pcap", s.packets)
-    recs = records(path)
+    return write(tmp_path / "x.pcap", s.packets)
+
+
+def test_a_bad_crc_is_an_error_record_and_decoding_goes_on(tmp_path: Path) -> None:
+    recs = records(bad_crc_then_reset(tmp_path))
     assert summary(recs) == [(1, None, "!open"), (1, "c2s", "?crc"), (1, "c2s", "0x4815"), (1, None, "!close")]
-    assert isinstance(recs[1].item, CrcMismatch) and recs[1].item.raw == bytes(bad)
-    assert recs[3].item == ConnEvent("close", "reset by controller")
-    proc = cli("decode", str(path), "--format", "jsonl")
-    assert proc.returncode == 1  # the capture held a bad frame
+    assert isinstance(recs[1].item, CrcMismatch) and recs[1].item.raw == BAD_CRC
+
+
+def test_a_reset_closes_the_connection_as_reset_by_its_sender(tmp_path: Path) -> None:
+    recs = records(bad_crc_then_reset(tmp_path))
+    assert summary(recs)[-1] == (1, None, "!close")
+    assert recs[-1].item == ConnEvent("close", "reset by controller")
+
+
+def test_decode_of_a_capture_with_a_bad_frame_exits_1_and_shows_it(tmp_path: Path, cli: CliRunner) -> None:
+    proc = cli("decode", str(bad_crc_then_reset(tmp_path)), "--format", "jsonl")
+    assert proc.returncode == 1
     row = json.loads(proc.stdout.splitlines()[1])
-    assert row["command"] is None and row["raw"] == bytes(bad).hex() and row["error"].startswith("CRC mismatch")
+    assert row["command"] is None and row["raw"] == BAD_CRC.hex() and row["error"].startswith("CRC mismatch")
 
 
 def test_refused_connection_on_a_controller_port(tmp_path: Path) -> None:
