@@ -161,24 +161,40 @@ def test_sensor_calibration_over_the_wire(client: SimClient) -> None:
     assert client.request(0x4816, R1C1, 0x4817)["sensorPos"] == example(0x4823)["sensorPos"]
 
 
-def test_tracking_range_teaching_over_the_wire(client: SimClient) -> None:
+#: the tracking range's fields, in the order of 0x4833's ``type`` (1-7), and the axis each is taught on
+RANGE_FIELDS = (
+    "trackStartXPoint",
+    "trackRangeXMax",
+    "trackRangeYMin",
+    "trackRangeYMax",
+    "trackRangeZMin",
+    "trackRangeZMax",
+    "receLatestPos",
+)
+RANGE_AXES = (0, 0, 1, 1, 2, 2, 0)
+
+
+def teach_range(client: SimClient) -> list[float]:
+    """Each point of the tracking range taught (0x4833 types 1-7): the values the sim replies."""
+    return [client.request(0x4833, {**R1C1, "type": t}, 0x4834)["value"] for t in range(1, 8)]
+
+
+def test_teaching_tracking_range_points_stores_nothing(client: SimClient) -> None:
     before = client.request(0x4831, R1C1, 0x4832)
-    values = [client.request(0x4833, {**R1C1, "type": t}, 0x4834)["value"] for t in range(1, 8)]
+    teach_range(client)
     assert client.request(0x4831, R1C1, 0x4832) == before
-    fields = (
-        "trackStartXPoint",
-        "trackRangeXMax",
-        "trackRangeYMin",
-        "trackRangeYMax",
-        "trackRangeZMin",
-        "trackRangeZMax",
-        "receLatestPos",
-    )
-    client.send(0x4830, {**R1C1, "position": dict(zip(fields, values, strict=True))})
+
+
+def test_taught_range_values_set_back_are_stored_with_their_poses(client: SimClient) -> None:
+    values = teach_range(client)
+    client.send(0x4830, {**R1C1, "position": dict(zip(RANGE_FIELDS, values, strict=True))})
     position = client.request(0x4831, R1C1, 0x4832)["position"]
-    axis = (0, 0, 1, 1, 2, 2, 0)
-    for t, field in enumerate(fields):
-        assert position[field] == position["posToMove"][t][axis[t]] == values[t]
+    for t, field in enumerate(RANGE_FIELDS):
+        assert position[field] == position["posToMove"][t][RANGE_AXES[t]] == values[t]
+
+
+def test_moving_to_a_taught_range_point_is_not_answered(client: SimClient) -> None:
+    teach_range(client)
     client.assert_unanswered(0x4837, {**R1C1, "type": 4})
 
 
@@ -419,9 +435,12 @@ def test_leaving_running_sim_while_a_client_hammers_it_is_prompt(read: bool) -> 
         assert not client.is_alive(), "the client's connection was left open"
 
 
-def test_running_sim_reports_a_busy_port_and_an_unknown_fault() -> None:
-    with running_sim() as sim, pytest.raises(UsageError, match="cannot listen on"), running_sim(port=sim.port):
+def test_running_sim_on_a_busy_port_is_a_usage_error(sim: RunningSim) -> None:
+    with pytest.raises(UsageError, match="cannot listen on"), running_sim(port=sim.port):
         pass
+
+
+def test_running_sim_with_an_unknown_fault_is_a_usage_error() -> None:
     with pytest.raises(UsageError, match="unknown fault 'oops'"), running_sim(faults=["oops"]):
         pass
 
