@@ -10,8 +10,10 @@ import random
 import select
 import signal
 import socket
+import subprocess
 import time
 from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
 from pathlib import Path
 from typing import IO, Any
 
@@ -37,7 +39,7 @@ from proto_probe.wire.frame import (
     Truncated,
     encode,
 )
-from tests.helpers.cli import CliRunner
+from tests.helpers.cli import CliRunner, run_cli
 from tests.helpers.simclient import SimClient, ids
 from tests.helpers.tcppeers import echo, recv_exact, start_proxy_cli, upstream
 
@@ -323,8 +325,20 @@ def test_a_cut_recording_reads_a_prefix_with_a_warning(tmp_path: Path, caplog: p
         assert any("truncated" in r.getMessage() for r in caplog.records)
 
 
-def test_live_sim_session_through_the_proxy(tmp_path: Path, cli: CliRunner) -> None:
-    rec = tmp_path / "session.mcap"
+@dataclass(frozen=True)
+class LiveSession:
+    """A session of the simulated HMI with the sim through the recording proxy, and its decode."""
+
+    recording: Path
+    live: list[Record]  #: what the proxy observed, through a record sink
+    params: dict[str, Any]  #: the 0x4803 reply the client got
+    rows: list[dict[str, Any]]  #: ``decode --format jsonl``
+    decode: subprocess.CompletedProcess[str]  #: the jsonl decode's process
+
+
+@pytest.fixture(scope="module")
+def live_session(tmp_path_factory: pytest.TempPathFactory) -> LiveSession:
+    rec = tmp_path_factory.mktemp("live") / "session.mcap"
     live: list[Record] = []
     with (
         running_sim() as sim,
@@ -339,10 +353,12 @@ def test_live_sim_session_through_the_proxy(tmp_path: Path, cli: CliRunner) -> N
         client.send_raw(b"\xde\xad")  # garbage on the way to the controller: relayed and recorded
         client.probe()
     assert calc["result"] is True
-    proc = cli("decode", str(rec), "--format", "jsonl")
-    assert proc.returncode == 1  # the session held garbage
-    rows = [json.loads(line) for line in proc.stdout.splitlines()]
-    frames = [(r["dir"], r["command"]) for r in rows if r["command"] is not None]
+    proc = run_cli("decode", str(rec), "--format", "jsonl")
+    return LiveSession(rec, live, params, [json.loads(line) for line in proc.stdout.splitlines()], proc)
+
+
+def test_a_live_session_through_the_proxy_is_recorded_frame_by_frame(live_session: LiveSession) -> None:
+    frames = [(r["dir"], r["command"]) for r in live_session.rows if r["command"] is not None]
     assert frames == [
         ("c2s", "0x4802"),
         ("s2c", "0x4803"),
@@ -356,12 +372,29 @@ def test_live_sim_session_through_the_proxy(tmp_path: Path, cli: CliRunner) -> N
         ("c2s", "0x7266"),
         ("s2c", "0x7267"),
     ]
-    assert rows[2]["payload"] == params and rows[2]["name"] == "TRACK_CONVEYOR_CONVEYORPARAM_RESPOND"
-    garbage = next(r for r in rows if r["command"] is None and r.get("raw"))
+
+
+def test_a_recorded_reply_is_what_the_client_got_named_by_the_catalog(live_session: LiveSession) -> None:
+    reply = live_session.rows[2]
+    assert reply["payload"] == live_session.params and reply["name"] == "TRACK_CONVEYOR_CONVEYORPARAM_RESPOND"
+
+
+def test_garbage_on_the_wire_is_recorded_and_decode_exits_1(live_session: LiveSession) -> None:
+    assert live_session.decode.returncode == 1
+    garbage = next(r for r in live_session.rows if r["command"] is None and r.get("raw"))
     assert garbage["raw"] == "dead" and garbage["dir"] == "c2s"
-    assert [r["seq"] for r in rows] == list(range(len(rows)))
-    assert list(read_mcap(rec)) == live
-    text = cli("decode", str(rec))
+
+
+def test_a_live_sessions_records_are_numbered_in_order(live_session: LiveSession) -> None:
+    assert [r["seq"] for r in live_session.rows] == list(range(len(live_session.rows)))
+
+
+def test_a_live_session_reads_back_as_the_proxy_observed_it(live_session: LiveSession) -> None:
+    assert list(read_mcap(live_session.recording)) == live_session.live
+
+
+def test_decode_text_names_a_command_by_the_catalog(live_session: LiveSession, cli: CliRunner) -> None:
+    text = cli("decode", str(live_session.recording))
     assert f"0x3C02 {PROFILE.name_of(0x3C02)} " in text.stdout
 
 
