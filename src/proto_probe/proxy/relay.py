@@ -160,8 +160,14 @@ class _Link:
             transport.write(data)
             self.relay.recorder.data(t, self.conn, C2S, data)
         self.release(C2S, CONNECTING)
-        if self.eof[C2S]:  # the client's FIN came with its first bytes
-            self.relay_eof(C2S)
+        # FINs that came before the upstream was connected, passed on now: the client's, with its
+        # first bytes; the upstream's, when uvloop delivers its bytes and FIN before create_connection
+        # returns.  Both are passed on before a connection with both ends closed is finished.
+        held = [d for d in (C2S, S2C) if self.eof[d]]
+        for direction in held:
+            self.eof[direction] = False
+        for direction in held:
+            self.relay_eof(direction)
 
     def relay_eof(self, direction: Direction) -> None:
         if self.upstream is None and self.holds[C2S] & CONNECTING:
