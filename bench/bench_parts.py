@@ -8,8 +8,8 @@
 - CRC-32: the native module's (carry-less multiplication) against ``zlib.crc32``; skipped when
   the native module is not built.
 - Chunk compression: zstd at the level for chunks of small messages and at the coarser one for
-  chunks of large messages, on a 1 MiB chunk of distinct 60 kB number arrays, each payload in it
-  twice (its raw bytes and its JSON message), as the recorder's chunks hold them.
+  chunks of large messages, and lz4, on a 1 MiB chunk of distinct 60 kB number arrays, each payload in it
+  twice (in the raw bytes of a read and as its JSON message), as the recorder's chunks hold them.
 
 docs/performance.md keeps the figures and which code rests on them.
 
@@ -27,6 +27,7 @@ import time
 import zlib
 from collections.abc import Callable
 
+import lz4.frame
 import zstandard
 from mcap.writer import CompressionType, Writer
 from scapy.layers.inet import IP, TCP
@@ -120,27 +121,33 @@ def crc32(repeat: int, rounds: int = 64) -> None:
 
 
 def large_chunk() -> bytes:
-    """About 1 MiB: distinct 60 kB arrays of positions, each as raw bytes and as a JSON message."""
+    """About 1 MiB as the proxy's chunks hold 60 kB frames: a raw message of what one read brought
+    (four frames), then the four frames' JSON messages, so that a payload repeats some 240 kB on."""
     rng = random.Random(2)
     out = bytearray()
     while len(out) < 1 << 20:
-        numbers = ",".join(f"{rng.uniform(-2000, 2000):.3f}" for _ in range(6500))
-        payload = f'{{"positions":[{numbers}]}}'.encode()
-        out += struct.pack("<I", len(payload)) + encode(0x4832, payload)  # its raw bytes ...
-        out += struct.pack("<I", len(payload)) + payload  # ... and its JSON message
+        payloads = [
+            f'{{"positions":[{",".join(f"{rng.uniform(-2000, 2000):.3f}" for _ in range(6500))}]}}'.encode()
+            for _ in range(4)
+        ]
+        raw = b"".join(encode(0x4832, p) for p in payloads)
+        out += struct.pack("<I", len(raw)) + raw
+        for p in payloads:
+            out += struct.pack("<I", len(p)) + p
     return bytes(out)
 
 
 def chunk_compression(repeat: int) -> None:
     chunk = large_chunk()
-    for label, level in (("small-message level", ZSTD_LEVEL), ("large-message level", ZSTD_LEVEL_LARGE)):
-        compress = zstandard.ZstdCompressor(level=level).compress
+    compressors: list[tuple[str, Callable[[bytes], bytes]]] = [
+        (f"zstd {ZSTD_LEVEL} (small-message level)", zstandard.ZstdCompressor(level=ZSTD_LEVEL).compress),
+        (f"zstd {ZSTD_LEVEL_LARGE} (large-message level)", zstandard.ZstdCompressor(level=ZSTD_LEVEL_LARGE).compress),
+        ("lz4 fast (McapFile's other choice)", functools.partial(lz4.frame.compress, compression_level=-8)),
+    ]
+    for label, compress in compressors:
         took = best_of(functools.partial(compress, chunk), repeat)
         ratio = len(compress(chunk)) / len(chunk)
-        print(
-            f"zstd {level} ({label}) on a chunk of 60 kB messages: {len(chunk) / took / 1e9:.1f} GB/s, "
-            f"compressed to {ratio:.2f}"
-        )
+        print(f"{label} on a chunk of 60 kB messages: {len(chunk) / took / 1e9:.1f} GB/s, compressed to {ratio:.2f}")
 
 
 def main() -> int:
