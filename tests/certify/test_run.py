@@ -12,7 +12,7 @@ from proto_probe.certify.run import hypothesis_storage
 def home() -> Path:
     """Where Hypothesis keeps its caches now (a Path, or an object holding one in newer releases)."""
     found = storage_directory()
-    return Path(getattr(found, "path", found))
+    return Path(str(getattr(found, "path", found)))
 
 
 def test_hypothesis_caches_go_to_a_temporary_folder_unless_the_environment_says_where(tmp_path: Path) -> None:

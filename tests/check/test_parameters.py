@@ -44,7 +44,7 @@ def test_check_and_certify_follow_the_same_groups_copy_clear_and_tolerance() -> 
 
 
 def test_what_each_follower_compares_of_a_reply() -> None:
-    reply = {
+    reply: dict[str, Any] = {
         "robot": 1,
         "conveyorID": 8,
         "position": {"trackRangeXMax": 500.0, "posToMove": [[1, 2, 3]]},
@@ -126,7 +126,7 @@ def test_a_rules_file_declaring_parameters_is_refused(tmp_path: Path) -> None:
 
 
 def test_the_workflow_rules_read_the_requests_of_the_group_they_name() -> None:
-    rules = {r.id: r for r in RuleEngine(PROFILE).rules}
+    rules: dict[str, Any] = {r.id: r for r in RuleEngine(PROFILE).rules}  # each rule kind has its own fields
     ranges, ident = GROUPS.groups["range"], GROUPS.groups["identification"]
     persist, sensor = rules["WF-POSITION-PERSIST"], rules["WF-SENSOR-IDENT"]
     assert (persist.write, persist.inquire, persist.reply, persist.field) == (0x4830, 0x4831, 0x4832, ranges.taught[0])
@@ -140,7 +140,14 @@ def test_the_workflow_rules_read_the_requests_of_the_group_they_name() -> None:
 
 def test_a_rule_naming_no_parameter_group_is_a_usage_error(tmp_path: Path) -> None:
     rules = tmp_path / "rules.yaml"
-    entry = {"id": "X", "kind": "requires-setting", "severity": "warning", "side": "client", "section": "s"}
+    entry: dict[str, Any] = {"id": "X", "kind": "requires-setting", "severity": "warning", "side": "client"}
+    entry["section"] = "s"
+        "id": "X",
+        "kind": "requires-setting",
+        "severity": "warning",
+        "side": "client",
+        "section": "s",
+    }
     entry |= {"description": "d", "messages": "all", "params": {"steps": [0x4818], "group": "sensorz"}}
     rules.write_text(yaml.safe_dump({"rules": [entry]}))
     with pytest.raises(UsageError, match="group must name one of the profile's parameter groups, got 'sensorz'"):

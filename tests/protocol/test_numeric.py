@@ -18,6 +18,7 @@ from proto_probe.protocol.numeric import (
     EXACT,
     MODULO_LIMIT,
     Difference,
+    FieldPath,
     Tolerance,
     as_int,
     degrees_agree,
@@ -199,9 +200,8 @@ def test_a_path_reads_as_data_spells_it_and_shows_as_a_difference_does(text: str
 def test_values_are_found_replaced_and_masked_by_path_without_touching_the_document() -> None:
     before = copy.deepcopy(DOC)
     assert value_at(DOC, ("pos", 1, "x"), "absent") is None  # None is a value
-    assert [value_at(DOC, p, "absent") for p in [("pos", 2), ("pos", "1"), ("conveyor", 0), ("nope",)]] == [
-        "absent"
-    ] * 4
+    absent: list[FieldPath] = [("pos", 2), ("pos", "1"), ("conveyor", 0), ("nope",)]
+    assert [value_at(DOC, p, "absent") for p in absent] == ["absent"] * 4
     assert replaced(DOC, ("pos", 1, "x"), 3) == {**DOC, "pos": [1, {"x": 3}]}
     assert replaced(DOC, ("track", "a"), 3) == {**DOC, "track": {"a": 3}}  # objects missing on the way are made
     assert replaced(None, ("a",), 1) == {"a": 1}

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import io
 import json
 import logging
 import os
@@ -9,13 +10,19 @@ import random
 import select
 import signal
 import socket
-import threading
+import subprocess
 import time
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
 from pathlib import Path
+from typing import IO, Any
 
 import jsonschema
 import pytest
 from mcap.reader import make_reader
+from mcap.records import Channel, Schema
+from mcap.records import Message as McapMessage
+from mcap.summary import Summary
 
 from proto_probe.protocol.catalog import load_profile
 from proto_probe.proxy.thread import running_proxy
@@ -23,7 +30,7 @@ from proto_probe.recording.layout import to_ns
 from proto_probe.recording.reader import mcap_metadata, read_mcap
 from proto_probe.recording.writer import McapWriter
 from proto_probe.sim.server import running_sim
-from proto_probe.trace.records import ConnEvent, Direction, Record, decode_stream
+from proto_probe.trace.records import ConnEvent, Direction, Item, Record, decode_stream
 from proto_probe.wire.frame import (
     CrcMismatch,
     Frame,
@@ -34,7 +41,7 @@ from proto_probe.wire.frame import (
     Truncated,
     encode,
 )
-from tests.helpers.cli import CliRunner
+from tests.helpers.cli import CliRunner, run_cli
 from tests.helpers.simclient import SimClient, ids
 from tests.helpers.tcppeers import echo, recv_exact, start_proxy_cli, upstream
 
@@ -49,9 +56,7 @@ def sample_records() -> list[Record]:
     stream = b"\x00\x01" + req + encode(0x4815) + encode(0x4802, b"{oops") + encode(0x4805, b"\xff") + b"Nf\x00"
     bad = bytearray(req)
     bad[-2] ^= 1
-    items: list[tuple[int, Direction | None, object]] = [
-        (1, None, ConnEvent("open", "127.0.0.1:5000 -> 10.0.0.2:6001"))
-    ]
+    items: list[tuple[int, Direction | None, Item]] = [(1, None, ConnEvent("open", "127.0.0.1:5000 -> 10.0.0.2:6001"))]
     items += [(1, C2S, r.item) for r in decode_stream(stream)]
     items += [
         (2, None, ConnEvent("open", "127.0.0.1:5001 -> 10.0.0.2:6001")),
@@ -68,11 +73,11 @@ def sample_records() -> list[Record]:
         (3, None, ConnEvent("open", "x")),
         (3, None, ConnEvent("refused", "upstream unreachable")),
     ]
-    return [Record(seq, T0 + seq * 0.000_731, conn, d, item) for seq, (conn, d, item) in enumerate(items)]  # type: ignore[arg-type]
+    return [Record(seq, T0 + seq * 0.000_731, conn, d, item) for seq, (conn, d, item) in enumerate(items)]
 
 
-def write(path: Path, records: list[Record], **kw: object) -> Path:
-    with McapWriter(path, PROFILE, {"listen": "127.0.0.1:6001", "upstream": "10.0.0.2:6001"}, **kw) as w:  # type: ignore[arg-type]
+def write(path: Path, records: list[Record], **kw: Any) -> Path:
+    with McapWriter(path, PROFILE, {"listen": "127.0.0.1:6001", "upstream": "10.0.0.2:6001"}, **kw) as w:
         for r in records:
             w.add(r)
     return path
@@ -98,50 +103,103 @@ def test_records_written_are_the_records_read_back(tmp_path: Path) -> None:
     assert [r.t for r in back] == [r.t for r in records]
 
 
-def test_the_mcap_library_reads_our_layout(tmp_path: Path) -> None:
-    records = sample_records()
-    path = write(tmp_path / "x.mcap", records)
+@pytest.fixture
+def sample_file(tmp_path: Path) -> Path:
+    """`sample_records` written by the recorder's writer."""
+    return write(tmp_path / "x.mcap", sample_records())
+
+
+def summary_of(path: Path) -> Summary:
     with path.open("rb") as f:
-        reader = make_reader(f, validate_crcs=True)
-        summary = reader.get_summary()
-        assert summary is not None and summary.statistics is not None
-        frames = [r for r in records if isinstance(r.item, Frame)]
-        errors = [r for r in records if not isinstance(r.item, Frame | ConnEvent)]
-        events = [r for r in records if isinstance(r.item, ConnEvent)]
-        # a frame is a JSON message and its raw bytes, an error an /errors message and its raw bytes
-        assert summary.statistics.message_count == 2 * len(frames) + 2 * len(errors) + len(events)
-        topics: dict[str, int] = {}
-        for channel in summary.channels.values():
-            count = summary.statistics.channel_message_counts.get(channel.id, 0)
-            topics[channel.topic] = topics.get(channel.topic, 0) + count
-        assert topics == {"/c2s": 3, "/s2c": 2, "/raw/c2s": 9, "/raw/s2c": 2, "/errors": 6, "/connections": 9}
-        by_topic = {c.topic: c for c in summary.channels.values()}
-        assert (
-            by_topic["/c2s"].message_encoding == "json"
-            and by_topic["/raw/c2s"].message_encoding == "application/octet-stream"
-        )
-        schemas = {s.name: s for s in summary.schemas.values()}
-        inquire = schemas["TRACK_CONVEYOR_CONVEYORPARAM_INQUIRE"]
-        assert inquire.encoding == "jsonschema"
-        assert json.loads(inquire.data) == PROFILE.messages[0x4802].schema
-        unknown = next(c for c in summary.channels.values() if c.metadata.get("command") == "0x9999")
-        assert unknown.schema_id == 0 and unknown.topic == "/s2c"
-        (meta,) = list(reader.iter_metadata())
-        assert meta.name == "proto-probe" and meta.metadata["profile"] == "rtl-22.07"
-        assert meta.metadata["listen"] == "127.0.0.1:6001" and meta.metadata["version"]
-        seen = 0
-        for schema, channel, message in reader.iter_messages():
-            assert message.log_time == message.publish_time == to_ns(records[message.sequence].t)
-            if channel.message_encoding == "json":
-                doc = json.loads(message.data)  # every JSON channel message is JSON (Foxglove reads them)
-                if schema is not None and schema.encoding == "jsonschema" and channel.topic in ("/c2s", "/s2c"):
-                    item = records[message.sequence].item
-                    assert isinstance(item, Frame) and doc == (json.loads(item.payload) if item.payload else {})
-                    seen += 1
-                if channel.topic == "/errors":
-                    jsonschema.validate(doc, json.loads(schema.data))
-        assert seen == sum(1 for r in frames if isinstance(r.item, Frame) and r.item.command in PROFILE)
-    assert mcap_metadata(path)["upstream"] == "10.0.0.2:6001"
+        summary = make_reader(f, validate_crcs=True).get_summary()
+    assert summary is not None and summary.statistics is not None
+    return summary
+
+
+def messages_of(path: Path) -> list[tuple[Schema | None, Channel, McapMessage]]:
+    with path.open("rb") as f:
+        return list(make_reader(f, validate_crcs=True).iter_messages())
+
+
+def test_a_frame_or_error_is_a_message_and_its_raw_bytes_an_event_one_message(sample_file: Path) -> None:
+    records = sample_records()
+    frames = [r for r in records if isinstance(r.item, Frame)]
+    errors = [r for r in records if not isinstance(r.item, Frame | ConnEvent)]
+    events = [r for r in records if isinstance(r.item, ConnEvent)]
+    statistics = summary_of(sample_file).statistics
+    assert statistics is not None
+    assert statistics.message_count == 2 * len(frames) + 2 * len(errors) + len(events)
+
+
+def test_messages_are_on_their_topics(sample_file: Path) -> None:
+    summary = summary_of(sample_file)
+    assert summary.statistics is not None
+    topics: dict[str, int] = {}
+    for channel in summary.channels.values():
+        count = summary.statistics.channel_message_counts.get(channel.id, 0)
+        topics[channel.topic] = topics.get(channel.topic, 0) + count
+    assert topics == {"/c2s": 3, "/s2c": 2, "/raw/c2s": 9, "/raw/s2c": 2, "/errors": 6, "/connections": 9}
+
+
+def test_frame_topics_are_json_and_raw_topics_octet_streams(sample_file: Path) -> None:
+    by_topic = {c.topic: c for c in summary_of(sample_file).channels.values()}
+    assert by_topic["/c2s"].message_encoding == "json"
+    assert by_topic["/raw/c2s"].message_encoding == "application/octet-stream"
+
+
+def test_a_commands_channel_has_its_catalog_json_schema(sample_file: Path) -> None:
+    schemas = {s.name: s for s in summary_of(sample_file).schemas.values()}
+    inquire = schemas["TRACK_CONVEYOR_CONVEYORPARAM_INQUIRE"]
+    assert inquire.encoding == "jsonschema"
+    assert json.loads(inquire.data) == PROFILE.messages[0x4802].schema
+
+
+def test_a_command_not_in_the_catalog_has_a_channel_without_schema(sample_file: Path) -> None:
+    channels = summary_of(sample_file).channels.values()
+    unknown = next(c for c in channels if c.metadata.get("command") == "0x9999")
+    assert unknown.schema_id == 0 and unknown.topic == "/s2c"
+
+
+def test_the_metadata_record_names_the_tool_profile_and_addresses(sample_file: Path) -> None:
+    with sample_file.open("rb") as f:
+        (meta,) = list(make_reader(f, validate_crcs=True).iter_metadata())
+    assert meta.name == "proto-probe" and meta.metadata["profile"] == "rtl-22.07" and meta.metadata["version"]
+    assert meta.metadata["listen"] == "127.0.0.1:6001"
+    assert mcap_metadata(sample_file)["upstream"] == "10.0.0.2:6001"
+
+
+def test_a_message_is_logged_and_published_at_its_records_time(sample_file: Path) -> None:
+    records = sample_records()
+    for _, _, message in messages_of(sample_file):
+        assert message.log_time == message.publish_time == to_ns(records[message.sequence].t)
+
+
+def test_frame_messages_are_their_payloads_as_json(sample_file: Path) -> None:
+    """Foxglove shows them as JSON; an empty payload is ``{}``."""
+    records = sample_records()
+    seen = 0
+    for schema, channel, message in messages_of(sample_file):
+        if schema is not None and schema.encoding == "jsonschema" and channel.topic in ("/c2s", "/s2c"):
+            item = records[message.sequence].item
+            assert isinstance(item, Frame)
+            assert json.loads(message.data) == (json.loads(item.payload) if item.payload else {})
+            seen += 1
+    assert seen == sum(1 for r in records if isinstance(r.item, Frame) and r.item.command in PROFILE)
+
+
+def test_every_message_on_a_json_topic_is_json(sample_file: Path) -> None:
+    json_topics = [(c.topic, m.data) for _, c, m in messages_of(sample_file) if c.message_encoding == "json"]
+    assert {topic for topic, _ in json_topics} == {"/c2s", "/s2c", "/errors", "/connections"}
+    for _, data in json_topics:
+        json.loads(data)
+
+
+def test_error_messages_follow_their_schema(sample_file: Path) -> None:
+    errors = [(s, m) for s, c, m in messages_of(sample_file) if c.topic == "/errors"]
+    assert errors
+    for schema, message in errors:
+        assert schema is not None
+        jsonschema.validate(json.loads(message.data), json.loads(schema.data))
 
 
 @pytest.mark.parametrize("payload_size", [40, 20_000])
@@ -193,38 +251,53 @@ def test_zstd_finds_the_payload_repeated_beyond_lz4s_window(tmp_path: Path) -> N
     assert sizes["zstd"] < 0.75 * sizes["lz4"]
 
 
-def test_a_long_recording_lets_the_page_cache_go_and_reads_back_whole(tmp_path: Path) -> None:
-    """Past `LET_GO_EVERY` bytes the written part is handed back to the kernel (written back, not
-    cached): nothing of it may be lost.  On a pipe the call fails once and is not tried again."""
-    from proto_probe.recording.chunked import KEEP_CACHED, LET_GO_EVERY, McapFile
+def long_payloads() -> list[bytes]:
+    """Incompressible payloads, enough for the writer to let go of the page cache three times."""
+    from proto_probe.recording.chunked import KEEP_CACHED, LET_GO_EVERY
 
     rng = random.Random(5)
-    payloads = [rng.randbytes(60_000) for _ in range((KEEP_CACHED + 3 * LET_GO_EVERY) // 60_000)]  # incompressible
+    return [rng.randbytes(60_000) for _ in range((KEEP_CACHED + 3 * LET_GO_EVERY) // 60_000)]
+
+
+def write_raw(stream: IO[bytes], payloads: list[bytes]) -> int:
+    """``payloads`` as one raw channel's messages; how many times the file let go of what it wrote."""
+    from proto_probe.recording.chunked import McapFile
+
+    mcap = McapFile(stream, library="test")
+    channel = mcap.register_channel("/raw/c2s", "application/octet-stream")
+    for i, p in enumerate(payloads):
+        mcap.add_message(channel, i, p, i)
+    mcap.finish()
+    return mcap.let_go
+
+
+def raw_messages(stream: IO[bytes]) -> list[bytes]:
+    return [m.data for _, _, m in make_reader(stream, validate_crcs=True).iter_messages(log_time_order=False)]
+
+
+def test_a_long_recording_lets_the_page_cache_go_and_reads_back_whole(tmp_path: Path) -> None:
+    """Past `LET_GO_EVERY` bytes the written part is handed back to the kernel (written back, not
+    cached): nothing of it may be lost."""
+    payloads = long_payloads()
     path = tmp_path / "long.mcap"
     with path.open("wb") as f:
-        mcap = McapFile(f, library="test")
-        channel = mcap.register_channel("/raw/c2s", "application/octet-stream")
-        for i, p in enumerate(payloads):
-            mcap.add_message(channel, i, p, i)
-        mcap.finish()
-    assert mcap.let_go >= 3  # let go of at least twice
+        let_go = write_raw(f, payloads)
+    assert let_go >= 3
     with path.open("rb") as f:
-        reader = make_reader(f, validate_crcs=True)
-        assert [m.data for _, _, m in reader.iter_messages(log_time_order=False)] == payloads
+        assert raw_messages(f) == payloads
+
+
+def test_a_recording_to_a_pipe_does_not_try_to_let_go_and_reads_back_whole() -> None:
+    """On a pipe the page cache cannot be let go of: the call fails once and is not tried again."""
+    payloads = long_payloads()
     read_end, write_end = os.pipe()
-    with os.fdopen(write_end, "wb") as w, os.fdopen(read_end, "rb") as r:
-        got = bytearray()
-        reader = threading.Thread(target=lambda: got.extend(r.read()))
-        reader.start()
-        mcap = McapFile(w, library="test")
-        channel = mcap.register_channel("/raw/c2s", "application/octet-stream")
-        for i, p in enumerate(payloads):
-            mcap.add_message(channel, i, p, i)
-        mcap.finish()
-        assert mcap.let_go == 0
-        w.close()
-        reader.join(30)
-    assert bytes(got) == path.read_bytes()
+    with ThreadPoolExecutor(1) as pool, os.fdopen(read_end, "rb") as r:
+        drained = pool.submit(r.read)  # its error, if any, is raised by result()
+        with os.fdopen(write_end, "wb") as w:
+            let_go = write_raw(w, payloads)
+        data = drained.result(timeout=30)
+    assert let_go == 0
+    assert raw_messages(io.BytesIO(data)) == payloads
 
 
 def test_a_cut_recording_reads_a_prefix_with_a_warning(tmp_path: Path, caplog: pytest.LogCaptureFixture) -> None:
@@ -254,8 +327,20 @@ def test_a_cut_recording_reads_a_prefix_with_a_warning(tmp_path: Path, caplog: p
         assert any("truncated" in r.getMessage() for r in caplog.records)
 
 
-def test_live_sim_session_through_the_proxy(tmp_path: Path, cli: CliRunner) -> None:
-    rec = tmp_path / "session.mcap"
+@dataclass(frozen=True)
+class LiveSession:
+    """A session of the simulated HMI with the sim through the recording proxy, and its decode."""
+
+    recording: Path
+    live: list[Record]  #: what the proxy observed, through a record sink
+    params: dict[str, Any]  #: the 0x4803 reply the client got
+    rows: list[dict[str, Any]]  #: ``decode --format jsonl``
+    decode: subprocess.CompletedProcess[str]  #: the jsonl decode's process
+
+
+@pytest.fixture(scope="module")
+def live_session(tmp_path_factory: pytest.TempPathFactory) -> LiveSession:
+    rec = tmp_path_factory.mktemp("live") / "session.mcap"
     live: list[Record] = []
     with (
         running_sim() as sim,
@@ -270,10 +355,12 @@ def test_live_sim_session_through_the_proxy(tmp_path: Path, cli: CliRunner) -> N
         client.send_raw(b"\xde\xad")  # garbage on the way to the controller: relayed and recorded
         client.probe()
     assert calc["result"] is True
-    proc = cli("decode", str(rec), "--format", "jsonl")
-    assert proc.returncode == 1  # the session held garbage
-    rows = [json.loads(line) for line in proc.stdout.splitlines()]
-    frames = [(r["dir"], r["command"]) for r in rows if r["command"] is not None]
+    proc = run_cli("decode", str(rec), "--format", "jsonl")
+    return LiveSession(rec, live, params, [json.loads(line) for line in proc.stdout.splitlines()], proc)
+
+
+def test_a_live_session_through_the_proxy_is_recorded_frame_by_frame(live_session: LiveSession) -> None:
+    frames = [(r["dir"], r["command"]) for r in live_session.rows if r["command"] is not None]
     assert frames == [
         ("c2s", "0x4802"),
         ("s2c", "0x4803"),
@@ -287,12 +374,29 @@ def test_live_sim_session_through_the_proxy(tmp_path: Path, cli: CliRunner) -> N
         ("c2s", "0x7266"),
         ("s2c", "0x7267"),
     ]
-    assert rows[2]["payload"] == params and rows[2]["name"] == "TRACK_CONVEYOR_CONVEYORPARAM_RESPOND"
-    garbage = next(r for r in rows if r["command"] is None and r.get("raw"))
+
+
+def test_a_recorded_reply_is_what_the_client_got_named_by_the_catalog(live_session: LiveSession) -> None:
+    reply = live_session.rows[2]
+    assert reply["payload"] == live_session.params and reply["name"] == "TRACK_CONVEYOR_CONVEYORPARAM_RESPOND"
+
+
+def test_garbage_on_the_wire_is_recorded_and_decode_exits_1(live_session: LiveSession) -> None:
+    assert live_session.decode.returncode == 1
+    garbage = next(r for r in live_session.rows if r["command"] is None and r.get("raw"))
     assert garbage["raw"] == "dead" and garbage["dir"] == "c2s"
-    assert [r["seq"] for r in rows] == list(range(len(rows)))
-    assert list(read_mcap(rec)) == live
-    text = cli("decode", str(rec))
+
+
+def test_a_live_sessions_records_are_numbered_in_order(live_session: LiveSession) -> None:
+    assert [r["seq"] for r in live_session.rows] == list(range(len(live_session.rows)))
+
+
+def test_a_live_session_reads_back_as_the_proxy_observed_it(live_session: LiveSession) -> None:
+    assert list(read_mcap(live_session.recording)) == live_session.live
+
+
+def test_decode_text_names_a_command_by_the_catalog(live_session: LiveSession, cli: CliRunner) -> None:
+    text = cli("decode", str(live_session.recording))
     assert f"0x3C02 {PROFILE.name_of(0x3C02)} " in text.stdout
 
 
