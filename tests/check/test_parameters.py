@@ -140,8 +140,7 @@ def test_the_workflow_rules_read_the_requests_of_the_group_they_name() -> None:
 
 def test_a_rule_naming_no_parameter_group_is_a_usage_error(tmp_path: Path) -> None:
     rules = tmp_path / "rules.yaml"
-    entry: dict[str, Any] = {"id": "X", "kind": "requires-setting", "severity": "warning", "side": "client"}
-    entry["section"] = "s"
+    entry: dict[str, Any] = {
         "id": "X",
         "kind": "requires-setting",
         "severity": "warning",
