@@ -235,6 +235,10 @@ class SchemaChecker:
         self._accepted = Draft202012Validator(accepted)
         self._accepted_fast = compile_fast(accepted) if self._request else self._fast
 
+    @property
+    def spec(self) -> MessageSpec:
+        return self._spec
+
     def accepts(self, payload: Any) -> bool:
         """The fast verdict: True when the payload is valid against the schema as written."""
         return self._fast_ok(self._fast, payload, self._spec.validator)

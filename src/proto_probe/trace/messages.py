@@ -112,6 +112,11 @@ def identity(payload: Any, conveyor_field: str = "conveyorID") -> tuple[int, int
     return robot, conveyor
 
 
+#: (command, schema file) -> its checker, compiled once per process for every reader (engine,
+#: client, replay); a spec that differs (another profile's, a test's) gets its own
+_COMPILED: dict[tuple[int, str], SchemaChecker] = {}
+
+
 class MessageReader:
     """Parses and validates frames of one profile, with caches keyed by payload bytes."""
 
@@ -125,7 +130,12 @@ class MessageReader:
     def checker(self, spec: MessageSpec) -> SchemaChecker:
         checker = self._checkers.get(spec.command)
         if checker is None:
-            checker = self._checkers[spec.command] = SchemaChecker(spec)
+            # compiled once per process and spec: every reader (engine, client, replay) shares it
+            key = (spec.command, spec.schema_file)
+            checker = _COMPILED.get(key)
+            if checker is None or (checker.spec is not spec and checker.spec != spec):
+                checker = _COMPILED[key] = SchemaChecker(spec)
+            self._checkers[spec.command] = checker
         return checker
 
     def read(self, record: Record, item: Frame | PayloadError) -> Message:
