@@ -1,0 +1,134 @@
+"""The replay data of a profile (``conformance/<profile>/replay.yaml``): rules and masks (pure).
+
+Masks say which reply fields are live (filled from the controller's clock, encoder or belt, so
+they differ between any two runs): the file's ``live`` list per reply command word, plus the
+``masked`` fields of rules.yaml's parameter groups (one source for what check already masks).
+``derived`` fields are masked only while their group's last change came from a command that
+computes them from live samples (0x4822's sensor position).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from functools import cache
+from typing import Any, Final
+
+import yaml
+
+from ..check.findings import SIDES, Severity, Side
+from ..check.registry import load_rules_file, rules_path
+from ..errors import UsageError
+from ..protocol.catalog import Profile, load_profile
+from ..protocol.numeric import Path, Tolerance, tolerance
+
+REPLAY_FILE: Final = "replay.yaml"
+DIFF_RULE: Final = "REPLAY-DIFF"
+CONN_RULE: Final = "REPLAY-CONN"
+
+
+@dataclass(frozen=True, slots=True)
+class ReplayRule:
+    """One of replay's own rules, as the renderers show it (`report.RuleInfo`)."""
+
+    id: str
+    severity: Severity
+    section: str
+    description: str
+    side: Side = field(kw_only=True)
+
+
+@dataclass(frozen=True, slots=True)
+class Derived:
+    """Reply fields computed from live samples by ``after``; stored again after ``reset_by``."""
+
+    reply: int
+    fields: tuple[Path, ...]
+    after: frozenset[int]
+    reset_by: frozenset[int]
+
+
+@dataclass(frozen=True, slots=True)
+class ReplayData:
+    profile: Profile
+    rules: tuple[ReplayRule, ...]
+    live: dict[int, tuple[Path, ...]]  #: reply command word -> masked paths
+    derived: tuple[Derived, ...]
+    tolerance: Tolerance  #: rules.yaml's tolerance of stored numbers
+
+    def rule(self, rule_id: str) -> ReplayRule:
+        return next(r for r in self.rules if r.id == rule_id)
+
+
+def dotted(text: str) -> Path:
+    """``conveyor.encoderValue`` -> ('conveyor', 'encoderValue'); ``pos[3]`` -> ('pos', 3)."""
+    out: list[str | int] = []
+    for part in text.split("."):
+        name, _, rest = part.partition("[")
+        if name:
+            out.append(name)
+        while rest:
+            index, _, rest = rest.partition("]")
+            out.append(int(index))
+            rest = rest.removeprefix("[")
+    return tuple(out)
+
+
+def load_replay_data(profile: Profile) -> ReplayData:
+    """The replay data of ``profile``; UsageError when missing or malformed."""
+    return _load(profile.name)
+
+
+@cache
+def _load(name: str) -> ReplayData:
+    profile = load_profile(name)
+    path = profile.data_file(REPLAY_FILE)
+    try:
+        data = yaml.safe_load(path.read_text(encoding="utf-8"))
+        shared = load_rules_file(rules_path(profile))[1].get("parameters") or {}
+        return _parse(profile, data, shared)
+    except OSError as exc:
+        raise UsageError(f"profile {name!r} has no replay data ({path}): {exc.strerror or exc}") from None
+    except (yaml.YAMLError, KeyError, TypeError, ValueError) as exc:
+        raise UsageError(f"replay data of {name!r} is malformed ({path}): {exc}") from None
+
+
+def _parse(profile: Profile, data: dict[str, Any], shared: dict[str, Any]) -> ReplayData:
+    rules = []
+    for r in data["rules"]:
+        if r["severity"] not in ("error", "warning") or r.get("side") not in SIDES:
+            raise ValueError(f"rule {r['id']}: severity must be error or warning, side controller or client")
+        rules.append(ReplayRule(r["id"], r["severity"], r["section"], r["description"], side=r["side"]))
+    live: dict[int, list[Path]] = {}
+    for command, paths in (data.get("live") or {}).items():
+        _known(profile, command)
+        live.setdefault(int(command), []).extend(dotted(p) for p in paths)
+    for group in (shared.get("groups") or {}).values():
+        for p in group.get("masked") or ():
+            path = dotted(p)
+            entry = live.setdefault(int(group["reply"]), [])
+            if path not in entry:
+                entry.append(path)
+    derived = []
+    for d in data.get("derived") or ():
+        _known(profile, d["reply"])
+        derived.append(
+            Derived(
+                int(d["reply"]),
+                tuple(dotted(p) for p in d["fields"]),
+                frozenset(int(_known(profile, c)) for c in d["after"]),
+                frozenset(int(_known(profile, c)) for c in d.get("reset_by") or ()),
+            )
+        )
+    return ReplayData(
+        profile,
+        tuple(rules),
+        {k: tuple(v) for k, v in live.items()},
+        tuple(derived),
+        tolerance(shared.get("tolerance")),
+    )
+
+
+def _known(profile: Profile, command: Any) -> int:
+    if not isinstance(command, int) or command not in profile.messages:
+        raise ValueError(f"unknown command word {command!r}")
+    return command

@@ -1,0 +1,285 @@
+"""What a replay sends and expects, from a recording's records (pure: no IO, no clock).
+
+Per recorded connection, in order: every client frame as recorded (byte for byte; malformed
+ones too unless skipped), with the reply the recorded controller gave it.  Requests and replies
+are paired by `trace.pairing.Session`, the one pairing policy, exactly as `check` pairs them.
+``--map-conveyor`` / ``--map-robot`` re-address the identity fields of the requests and of the
+expected replies alike (a re-addressed request is re-encoded as compact JSON, keys in the
+recorded order); nothing else is changed.  Requests that move the robot are kept in the plan,
+marked skipped, unless motion is allowed.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+from ..check.kinds.framing import header_command
+from ..protocol.catalog import Profile
+from ..protocol.numeric import Path, as_int
+from ..trace.messages import MessageReader
+from ..trace.pairing import Answered, Corrupted, PairEvent, Session, TimedOut, Unanswered, Unsolicited, WrongReply
+from ..trace.records import ConnEvent, Direction, Record
+from ..wire.frame import DecodeError, Frame, PayloadError, encode
+from .data import ReplayData
+
+SeenKind = Literal["reply", "none", "corrupt", "unknown"]
+
+
+@dataclass(frozen=True, slots=True)
+class Seen:
+    """What a controller did with one request: replied (``command``, ``payload``), nothing
+    (timed out, or closed first), a reply with a bad CRC, or unknown (the capture ended first)."""
+
+    kind: SeenKind
+    command: int | None = None
+    payload: Any = None
+    seq: int | None = None  #: the reply's record number, in its own session
+    raw: bytes = b""
+
+
+UNKNOWN = Seen("unknown")
+
+
+@dataclass(frozen=True, slots=True)
+class Step:
+    """One client frame to re-send, and what the recorded controller did with it."""
+
+    record: Record  #: the recorded c2s record
+    data: bytes  #: the bytes to send (the recorded ones, or re-addressed)
+    command: int | None  #: None for bytes that form no frame header
+    expects: tuple[int, ...]  #: the documented reply command words (() = none documented)
+    offset: float  #: seconds after the connection opened in the recording (--timing recorded)
+    recorded: Seen = UNKNOWN
+    #: replies the recorded controller sent that answered no request, after this frame
+    extra: tuple[Seen, ...] = ()
+    masked: tuple[Path, ...] = ()  #: live and derived fields of the expected reply (type still compared)
+    ignored: tuple[Path, ...] = ()  #: ``--ignore``: not compared at all
+    skipped: str | None = None  #: why the frame is not sent (motion without --allow-motion)
+    malformed: bool = False
+
+    @property
+    def seq(self) -> int:
+        return self.record.seq
+
+
+@dataclass(frozen=True, slots=True)
+class ConnPlan:
+    conn: int
+    steps: tuple[Step, ...]
+    #: the recorded controller closed the connection (before the client ended its side)
+    closed_by_controller: bool = False
+    #: the recording holds the connection from its opening (not joined mid-stream)
+    opened: bool = True
+
+
+@dataclass(frozen=True, slots=True)
+class PlanOptions:
+    map_conveyor: Mapping[int, int] = field(default_factory=dict)
+    map_robot: Mapping[int, int] = field(default_factory=dict)
+    allow_motion: bool = False
+    skip_malformed: bool = False
+    ignore: tuple[Path, ...] = ()
+
+
+# -- pairing a recorded or new session -------------------------------------------------------------
+
+
+class Pairer:
+    """Feeds records to a `Session` as the rule engine does; keeps what each request got."""
+
+    def __init__(self, profile: Profile, timeout: float, reader: MessageReader | None = None) -> None:
+        self.reader = reader if reader is not None else MessageReader(profile)
+        self.session = Session(timeout)
+        self.seen: dict[int, Seen] = {}  #: request seq -> its outcome
+        self.extra: dict[int, list[Seen]] = {}  #: last request seq before -> unsolicited replies
+        self.awaited: set[int] = set()
+        self._last: dict[int, int] = {}
+
+    def feed(self, record: Record, timeout: float | None = None) -> None:
+        session = self.session
+        events = session.advance(record.t)
+        item = record.item
+        if isinstance(item, Frame | PayloadError):
+            msg = self.reader.read(record, item)
+            if record.dir == Direction.C2S:
+                self._last[record.conn] = record.seq
+                spec = msg.spec
+                expects = spec.replies_for(msg.payload) if spec is not None and spec.kind == "request" else ()
+                if expects:
+                    session.sent(msg, expects, timeout)
+                    self.awaited.add(record.seq)
+            else:
+                events += session.received(msg)
+        elif isinstance(item, DecodeError):
+            if record.dir == Direction.C2S:
+                self._last[record.conn] = record.seq
+            command = header_command(item) if record.dir == Direction.S2C and item.kind == "crc" else None
+            broken = None if command is None else session.corrupted(record, item, command)
+            if broken is not None:
+                events.append(broken)
+        elif isinstance(item, ConnEvent):
+            events += session.connection(record, item)
+        self.take(events)
+
+    def finish(self, now: float | None = None) -> None:
+        self.take(self.session.finish(now))
+
+    def advance(self, now: float) -> None:
+        self.take(self.session.advance(now))
+
+    def take(self, events: Iterable[PairEvent]) -> None:
+        for e in events:
+            if isinstance(e, Answered | WrongReply):
+                r = e.reply
+                raw = r.record.item.raw if isinstance(r.record.item, Frame | DecodeError) else b""
+                self.seen[e.request.seq] = Seen("reply", r.command, r.payload, r.seq, raw)
+            elif isinstance(e, Corrupted):
+                self.seen[e.request.seq] = Seen("corrupt", header_command(e.error), None, e.record.seq, e.error.raw)
+            elif isinstance(e, TimedOut):
+                self.seen[e.request.seq] = Seen("none")
+            elif isinstance(e, Unanswered):
+                self.seen[e.request.seq] = UNKNOWN if e.reason == "end" else Seen("none")
+            elif isinstance(e, Unsolicited):
+                r = e.reply
+                raw = r.record.item.raw if isinstance(r.record.item, Frame | DecodeError) else b""
+                before = self._last.get(r.conn, -1)
+                self.extra.setdefault(before, []).append(Seen("reply", r.command, r.payload, r.seq, raw))
+
+
+# -- re-addressing -------------------------------------------------------------------------------
+
+
+def parse_map(items: Sequence[str], what: str) -> dict[int, int]:
+    """``["3=8", "4=9"]`` -> {3: 8, 4: 9}; ValueError with a one-line reason when malformed."""
+    out: dict[int, int] = {}
+    for item in items:
+        a, sep, b = item.partition("=")
+        try:
+            if not sep:
+                raise ValueError
+            src, dst = int(a.strip()), int(b.strip())
+        except ValueError:
+            raise ValueError(f"--map-{what} {item!r}: expected A=B with integer ids, e.g. 3=8") from None
+        if src in out and out[src] != dst:
+            raise ValueError(f"--map-{what} {src} given twice ({out[src]} and {dst})")
+        out[src] = dst
+    return out
+
+
+def _readdress(payload: Any, id_fields: Iterable[str], robot_fields: Iterable[str], opts: PlanOptions) -> Any:
+    """The payload with its top-level robot and conveyor ids mapped (a copy when anything changed)."""
+    if not isinstance(payload, dict) or not (opts.map_conveyor or opts.map_robot):
+        return payload
+    out = payload
+    for fields, mapping in ((id_fields, opts.map_conveyor), (robot_fields, opts.map_robot)):
+        for key in fields:
+            n = as_int(payload.get(key))
+            if n is not None and n in mapping:
+                if out is payload:
+                    out = dict(payload)
+                out[key] = mapping[n]
+    return out
+
+
+# -- the plan ------------------------------------------------------------------------------------
+
+
+def build_plan(
+    records: Sequence[Record],
+    data: ReplayData,
+    opts: PlanOptions,
+    timeout: float | None = None,
+    reader: MessageReader | None = None,
+) -> list[ConnPlan]:
+    """The connections of one recording, in order of first appearance, each with its steps."""
+    profile = data.profile
+    pairer = Pairer(profile, profile.reply_timeout if timeout is None else timeout, reader)
+    for r in records:
+        pairer.feed(r)
+    pairer.finish()
+    conveyor_fields = sorted({f for m in profile for f in m.conveyor_fields})
+    derived_state: dict[tuple[int, int, int], bool] = {}  #: (reply, robot, conveyor) -> computed
+    conns: dict[int, list[Step]] = {}
+    opened: dict[int, bool] = {}
+    starts: dict[int, float] = {}
+    client_ended: set[int] = set()
+    closed: set[int] = set()
+    for r in records:
+        conns.setdefault(r.conn, [])
+        starts.setdefault(r.conn, r.t)
+        if isinstance(r.item, ConnEvent):
+            if r.item.kind == "open":
+                opened.setdefault(r.conn, True)
+            elif r.item.kind == "half_close" and r.dir == Direction.C2S:
+                client_ended.add(r.conn)
+            elif r.item.kind in ("close", "half_close") and r.conn not in client_ended:
+                closed.add(r.conn)
+            continue
+        opened.setdefault(r.conn, False)
+        if r.dir != Direction.C2S:
+            continue
+        conns[r.conn].append(
+            _step(r, r.t - starts[r.conn], pairer, profile, conveyor_fields, data, opts, derived_state)
+        )
+    return [ConnPlan(n, tuple(steps), n in closed, opened.get(n, False)) for n, steps in conns.items()]
+
+
+def _step(
+    r: Record,
+    offset: float,
+    pairer: Pairer,
+    profile: Profile,
+    conveyor_fields: list[str],
+    data: ReplayData,
+    opts: PlanOptions,
+    derived_state: dict[tuple[int, int, int], bool],
+) -> Step:
+    item = r.item
+    assert isinstance(item, Frame | DecodeError)
+    extra = tuple(_map_seen(s, conveyor_fields, opts) for s in pairer.extra.get(r.seq, ()))
+    if not isinstance(item, Frame) or isinstance(item, PayloadError):
+        command = item.command if isinstance(item, PayloadError) else header_command(item)
+        skipped = "--skip-malformed" if opts.skip_malformed else None
+        spec = profile.messages.get(command) if command is not None else None
+        if spec is not None and spec.moves_robot and not opts.allow_motion:
+            skipped = "moves the robot (give --allow-motion)"
+        recorded = pairer.seen.get(r.seq, UNKNOWN)
+        return Step(r, item.raw, command, (), offset, recorded, extra, (), opts.ignore, skipped, True)
+    msg = pairer.reader.read(r, item)
+    spec = msg.spec
+    payload = msg.payload
+    expects = spec.replies_for(payload) if spec is not None and spec.kind == "request" else ()
+    raw = item.raw
+    fields = spec.conveyor_fields if spec is not None else ("conveyorID",)
+    mapped = _readdress(payload, fields, ("robot",), opts)
+    if mapped is not payload:
+        raw = encode(item.command, json.dumps(mapped, separators=(",", ":"), ensure_ascii=False).encode())
+    skipped = None
+    if spec is not None and spec.moves_robot and not opts.allow_motion:
+        skipped = "moves the robot (give --allow-motion)"
+    recorded = _map_seen(pairer.seen.get(r.seq, Seen("none") if not expects else UNKNOWN), conveyor_fields, opts)
+    masked: list[Path] = []
+    for reply in expects:
+        masked += data.live.get(reply, ())
+    key = msg.key
+    for d in data.derived:
+        if key is None:
+            continue
+        state = (d.reply, *key)
+        if item.command in d.after:
+            derived_state[state] = True
+        elif item.command in d.reset_by:
+            derived_state[state] = False
+        if d.reply in expects and derived_state.get(state, False):
+            masked += d.fields
+    return Step(r, raw, item.command, expects, offset, recorded, extra, tuple(masked), opts.ignore, skipped)
+
+
+def _map_seen(seen: Seen, conveyor_fields: list[str], opts: PlanOptions) -> Seen:
+    if seen.kind != "reply":
+        return seen
+    payload = _readdress(seen.payload, conveyor_fields, ("robot",), opts)
+    return seen if payload is seen.payload else Seen(seen.kind, seen.command, payload, seen.seq, seen.raw)
