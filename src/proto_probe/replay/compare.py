@@ -2,9 +2,10 @@
 
 The policy (docs/replay.md):
 
-- numbers compare by the one numeric policy (`protocol.numeric`): ``8`` is ``8.0``, stored
-  numbers within the profile's tolerance (so the two standard degree formulas agree), a bool is
-  never a number; key order and spelling never matter (payloads are compared parsed);
+- numbers compare by the one numeric policy (`protocol.numeric`): ``8`` is ``8.0``, a bool is
+  never a number; two integral numbers (ids, times in ms, counts) compare exactly, any other
+  pair within the profile's tolerance of stored numbers (so the two standard degree formulas
+  agree); key order and spelling never matter (payloads are compared parsed);
 - a masked path (live fields, ``--ignore``) is not compared by value, but it must still be there
   with the same JSON type (an encoder value sent as a string is a difference);
 - a field the recorded reply had and the new one lacks, another JSON type, another value, a
@@ -25,7 +26,7 @@ from typing import Any, Literal
 
 from ..check.findings import Finding
 from ..protocol.catalog import hexword
-from ..protocol.numeric import Path, Tolerance, format_path, json_type, render, same
+from ..protocol.numeric import EXACT, Path, Tolerance, as_int, format_path, json_type, render, same
 from .plan import Seen, Step
 
 ChangeKind = Literal["changed", "missing", "type", "added"]
@@ -89,6 +90,8 @@ def diff(
         for i, (a, b) in enumerate(zip(recorded, now, strict=True)):
             out += diff(a, b, tol, masks, ignored, (*path, i))
         return out
+    if tr == "number" and as_int(recorded) is not None and as_int(now) is not None:
+        tol = EXACT  # integral on both sides (ids, times, counts): exact, though 8 is still 8.0
     return [] if same(recorded, now, tol) else [Change(path, "changed", recorded, now)]
 
 

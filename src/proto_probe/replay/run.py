@@ -146,6 +146,9 @@ def run_replay(options: ReplayOptions, profile: Profile, progress: Progress | No
                 step, result.seen.get(step.seq, UNKNOWN), result.extra.get(step.seq, ()), data.tolerance
             ):
                 if d.severity == "warning" and d.changes and all(c.kind == "added" for c in d.changes):
+                    frames = fixed_frames.get(outcome.file, {})
+                    if step.seq in frames or step.recorded.seq in frames:
+                        continue  # the recorded reply lacked a required field: that is the fix
                     for c in d.changes:
                         key = (hexword(d.command) if d.command is not None else "-", _path(c.path))
                         additions.setdefault(key, []).append(step.seq)
