@@ -269,27 +269,15 @@ def _conn_findings(data: ReplayData, o: ConnOutcome) -> list[Finding]:
     r, plan = o.result, o.plan
     assert r is not None
     rule = data.rule(CONN_RULE)
-    if r.closed_after is not None and r.not_sent and not plan.closed_by_controller:
-        return [
-            _finding(
-                rule,
-                None,
-                f"connection {plan.conn}: the target closed it after frame #{r.closed_after}; "
-                f"{r.not_sent} recorded frame(s) not sent",
-                o,
-                (r.closed_after,),
-            )
-        ]
     if r.closed_after is not None and not plan.closed_by_controller:
         return [
             _finding(
                 rule,
                 None,
-                f"connection {plan.conn}: the target closed it after the last frame, before the client "
-                "ended its side; the recorded controller did not",
+                f"connection {plan.conn}: the target closed it after frame #{r.closed_after}, before the client "
+                f"ended its side (the recorded controller did not); {r.not_sent} recorded frame(s) not sent",
                 o,
                 (r.closed_after,),
-                severity="warning",
             )
         ]
     if plan.closed_by_controller and r.closed_after is None:
