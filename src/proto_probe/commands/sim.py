@@ -32,6 +32,14 @@ def configure(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--list-faults", action="store_true", help="print the known faults, one per line")
     parser.add_argument(
+        "--from",
+        dest="from_files",
+        nargs="+",
+        default=None,
+        metavar="FILE",
+        help="a mock controller answering as these recordings (.mcap, .pcap, .pcapng) did (docs/replay.md)",
+    )
+    parser.add_argument(
         "--vary",
         action="append",
         default=[],
@@ -90,7 +98,15 @@ def run(args: argparse.Namespace) -> int:
     from ..sim.server import make_controller
 
     jog = load_scenario(args.poses) if args.poses else DEFAULT_JOG
-    controller = make_controller(faults, jog, args.profile, variation)
+    if args.from_files:
+        if faults:
+            raise UsageError("--fault cannot be combined with --from: the mock answers as recorded")
+        from ..protocol.catalog import load_profile
+        from ..sim.recorded import load_recorded
+
+        controller: Controller = load_recorded(args.from_files, load_profile(args.profile), variation)
+    else:
+        controller = make_controller(faults, jog, args.profile, variation)
     if args.idle_timeout is None:
         args.idle_timeout = float(controller.profile.heartbeat.get("idle_timeout_s", 6.0))
     handler = logging.StreamHandler(sys.stderr)
@@ -118,4 +134,7 @@ async def _serve(controller: Controller, args: argparse.Namespace) -> int:
         await stop.wait()
     finally:
         await server.close()
+        summary = getattr(controller, "summary", None)
+        if summary is not None:  # the mock of --from: what it answered, and what not
+            print(f"sim --from: {summary()}", file=sys.stderr, flush=True)
     return 0
