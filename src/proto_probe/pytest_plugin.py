@@ -64,16 +64,37 @@ def pytest_addoption(parser: pytest.Parser) -> None:
         default=None,
         help="the certification's time budget (default certify's; 0: no limit)",
     )
+    group.addoption(
+        "--proto-probe-replay",
+        metavar="FILE",
+        action="append",
+        default=None,
+        help="replay this recording against --proto-probe-target instead of certifying: one item per "
+        "recorded connection (repeatable)",
+    )
+    group.addoption(
+        "--proto-probe-ignore", metavar="PATH", action="append", default=None, help="replay: a reply field not compared"
+    )
+    group.addoption(
+        "--proto-probe-map-conveyor", metavar="A=B", action="append", default=None, help="replay: send conveyor A as B"
+    )
 
 
 def pytest_report_header(config: pytest.Config) -> list[str]:
     target = config.getoption("proto_probe_target")
+    if target is not None and config.getoption("proto_probe_replay"):
+        return [f"proto-probe: replaying {', '.join(config.getoption('proto_probe_replay'))} against {target}"]
     return [] if target is None else [f"proto-probe: certifying {target}"]
 
 
 def pytest_collection_modifyitems(session: pytest.Session, config: pytest.Config, items: list[pytest.Item]) -> None:
     target = config.getoption("proto_probe_target")
     if target is None:
+        return
+    if config.getoption("proto_probe_replay"):
+        from .pytest_replay import ReplayRun, replay_items
+
+        items.extend(replay_items(session, ReplayRun(config)))
         return
     run = _Run(config)
     config.stash[_RUN] = run
