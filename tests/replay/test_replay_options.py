@@ -7,6 +7,7 @@ from __future__ import annotations
 import json
 import socket
 import threading
+import xml.etree.ElementTree as ET
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
@@ -224,3 +225,18 @@ def test_an_unreadable_file_or_unreachable_target_is_exit_2(recording: Path, tmp
     closed.close()
     code, _, err = main("replay", str(recording), "--target", f"127.0.0.1:{port}")
     assert code == 2 and "cannot connect" in err and err.count("\n") == 1
+
+
+def test_reports_junit_markdown_and_html(recording: Path, tmp_path: Path) -> None:
+    junit, md, html = tmp_path / "r.xml", tmp_path / "r.md", tmp_path / "r.html"
+    with running_sim(faults=["deg-mismatch"]) as sim:
+        code, out, err = main(
+            "replay", str(recording), "--target", sim.address, *TIMEOUT, "--junit", str(junit), "--report", str(md)
+        )
+        assert code == 1, out + err
+        assert main("replay", str(recording), "--target", sim.address, *TIMEOUT, "--report", str(html))[0] == 1
+    cases = {c.get("name"): c for c in ET.parse(junit).getroot().iter("testcase")}
+    assert cases["clean.mcap#1"].find("failure") is not None  # a case per recorded connection
+    assert cases["0x480F"].find("failure") is not None and cases["0x4803"].find("failure") is None  # per command
+    assert "REPLAY-DIFF" in md.read_text() and "userFrameDeg" in html.read_text()
+    assert "verdict: FAIL" in out and "new: STATE-DEG-RAD 0x480F" in out
