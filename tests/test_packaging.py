@@ -73,6 +73,9 @@ CORE = [
     "certify/plan.py",
     "certify/strategies.py",
     "sim/*.py",
+    "replay/data.py",
+    "replay/plan.py",
+    "replay/compare.py",
 ]
 SHELL_FILES = {"check/files.py", "sim/server.py", "protocol/resources.py"}
 FORBIDDEN = {

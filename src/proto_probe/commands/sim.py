@@ -12,6 +12,7 @@ from ._common import add_profile_option
 
 if TYPE_CHECKING:
     from ..sim.state import Controller
+    from ..sim.variation import Variation
 
 HELP = (
     "run the reference controller simulator (default 127.0.0.1:6001) until interrupted; "
@@ -101,10 +102,7 @@ def run(args: argparse.Namespace) -> int:
     if args.from_files:
         if faults:
             raise UsageError("--fault cannot be combined with --from: the mock answers as recorded")
-        from ..protocol.catalog import load_profile
-        from ..sim.recorded import load_recorded
-
-        controller: Controller = load_recorded(args.from_files, load_profile(args.profile), variation)
+        controller: Controller = _recorded(args.from_files, args.profile, variation)
     else:
         controller = make_controller(faults, jog, args.profile, variation)
     if args.idle_timeout is None:
@@ -115,6 +113,23 @@ def run(args: argparse.Namespace) -> int:
     logger.addHandler(handler)
     logger.setLevel(logging.DEBUG if args.verbose else logging.WARNING)
     return asyncio.run(_serve(controller, args))
+
+
+def _recorded(paths: list[str], profile_name: str, variation: Variation) -> Controller:
+    """The mock of ``sim --from``: every file's records, connections numbered apart."""
+    from ..capture.sources import read_records
+    from ..protocol.catalog import load_profile
+    from ..sim.recorded import RecordedController
+    from ..trace.records import Record
+
+    profile = load_profile(profile_name)
+    records: list[Record] = []
+    for path in paths:
+        base = max((r.conn for r in records), default=0)
+        read = list(read_records(path, profile))
+        first = len(records)
+        records += [Record(first + i, r.t, r.conn + base, r.dir, r.item) for i, r in enumerate(read)]
+    return RecordedController(profile, records, variation)
 
 
 async def _serve(controller: Controller, args: argparse.Namespace) -> int:

@@ -1,7 +1,7 @@
 """The replay's IO shell: one TCP connection per recorded connection, frames re-sent in order.
 
 Single-threaded on purpose (no reader thread, no hand-off per reply): a request is written, then
-the socket is read until the pairing (`plan.Pairer`, the one `Session` policy) settles it, the
+the socket is read until the pairing (`check/outcomes.Pairer`, the one `Session` policy) settles it, the
 reply timeout passes or the target closes.  While waiting (``--timing recorded``, or a slow
 reply) the heartbeat goes out whenever nothing was written for the profile's client interval,
 so an idle recording does not make the target drop the connection.  Every frame written or read

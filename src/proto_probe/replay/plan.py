@@ -14,33 +14,18 @@ from __future__ import annotations
 import json
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any, Literal
+from typing import Any
 
 from ..check.kinds.framing import header_command
+from ..check.outcomes import UNKNOWN, Pairer, Seen
 from ..protocol.catalog import Profile
 from ..protocol.numeric import Path, as_int
 from ..trace.messages import MessageReader
-from ..trace.pairing import Answered, Corrupted, PairEvent, Session, TimedOut, Unanswered, Unsolicited, WrongReply
 from ..trace.records import ConnEvent, Direction, Record
 from ..wire.frame import DecodeError, Frame, PayloadError, encode
 from .data import ReplayData
 
-SeenKind = Literal["reply", "none", "corrupt", "unknown"]
-
-
-@dataclass(frozen=True, slots=True)
-class Seen:
-    """What a controller did with one request: replied (``command``, ``payload``), nothing
-    (timed out, or closed first), a reply with a bad CRC, or unknown (the capture ended first)."""
-
-    kind: SeenKind
-    command: int | None = None
-    payload: Any = None
-    seq: int | None = None  #: the reply's record number, in its own session
-    raw: bytes = b""
-
-
-UNKNOWN = Seen("unknown")
+__all__ = ["UNKNOWN", "ConnPlan", "Pairer", "PlanOptions", "Seen", "Step", "build_plan", "parse_map"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -82,71 +67,6 @@ class PlanOptions:
     allow_motion: bool = False
     skip_malformed: bool = False
     ignore: tuple[Path, ...] = ()
-
-
-# -- pairing a recorded or new session -------------------------------------------------------------
-
-
-class Pairer:
-    """Feeds records to a `Session` as the rule engine does; keeps what each request got."""
-
-    def __init__(self, profile: Profile, timeout: float, reader: MessageReader | None = None) -> None:
-        self.reader = reader if reader is not None else MessageReader(profile)
-        self.session = Session(timeout)
-        self.seen: dict[int, Seen] = {}  #: request seq -> its outcome
-        self.extra: dict[int, list[Seen]] = {}  #: last request seq before -> unsolicited replies
-        self.awaited: set[int] = set()
-        self._last: dict[int, int] = {}
-
-    def feed(self, record: Record, timeout: float | None = None) -> None:
-        session = self.session
-        events = session.advance(record.t)
-        item = record.item
-        if isinstance(item, Frame | PayloadError):
-            msg = self.reader.read(record, item)
-            if record.dir == Direction.C2S:
-                self._last[record.conn] = record.seq
-                spec = msg.spec
-                expects = spec.replies_for(msg.payload) if spec is not None and spec.kind == "request" else ()
-                if expects:
-                    session.sent(msg, expects, timeout)
-                    self.awaited.add(record.seq)
-            else:
-                events += session.received(msg)
-        elif isinstance(item, DecodeError):
-            if record.dir == Direction.C2S:
-                self._last[record.conn] = record.seq
-            command = header_command(item) if record.dir == Direction.S2C and item.kind == "crc" else None
-            broken = None if command is None else session.corrupted(record, item, command)
-            if broken is not None:
-                events.append(broken)
-        elif isinstance(item, ConnEvent):
-            events += session.connection(record, item)
-        self.take(events)
-
-    def finish(self, now: float | None = None) -> None:
-        self.take(self.session.finish(now))
-
-    def advance(self, now: float) -> None:
-        self.take(self.session.advance(now))
-
-    def take(self, events: Iterable[PairEvent]) -> None:
-        for e in events:
-            if isinstance(e, Answered | WrongReply):
-                r = e.reply
-                raw = r.record.item.raw if isinstance(r.record.item, Frame | DecodeError) else b""
-                self.seen[e.request.seq] = Seen("reply", r.command, r.payload, r.seq, raw)
-            elif isinstance(e, Corrupted):
-                self.seen[e.request.seq] = Seen("corrupt", header_command(e.error), None, e.record.seq, e.error.raw)
-            elif isinstance(e, TimedOut):
-                self.seen[e.request.seq] = Seen("none")
-            elif isinstance(e, Unanswered):
-                self.seen[e.request.seq] = UNKNOWN if e.reason == "end" else Seen("none")
-            elif isinstance(e, Unsolicited):
-                r = e.reply
-                raw = r.record.item.raw if isinstance(r.record.item, Frame | DecodeError) else b""
-                before = self._last.get(r.conn, -1)
-                self.extra.setdefault(before, []).append(Seen("reply", r.command, r.payload, r.seq, raw))
 
 
 # -- re-addressing -------------------------------------------------------------------------------

@@ -21,10 +21,11 @@ from __future__ import annotations
 
 import json
 from collections import Counter
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable
 from dataclasses import dataclass
 from typing import Any
 
+from ..check.outcomes import Pairer
 from ..protocol.catalog import Profile, hexword
 from ..protocol.numeric import as_int
 from ..trace.pairing import IDENTITY_FIELDS
@@ -95,7 +96,6 @@ class RecordedController(Controller):
 
     def __init__(self, profile: Profile, records: Iterable[Record], variation: Variation | None = None) -> None:
         super().__init__(profile, variation=variation)
-        from ..replay.plan import Pairer
 
         hb = profile.heartbeat
         self.heartbeat = (int(hb.get("request", 0x7266)), int(hb.get("reply", 0x7267)), str(hb.get("field", "time")))
@@ -180,17 +180,3 @@ def _echo(reply: RecordedReply, request: Any) -> RecordedReply:
         return reply
     payload = {**reply.payload, **changes}
     return RecordedReply(reply.command, payload, json.dumps(payload, separators=(",", ":")).encode())
-
-
-def load_recorded(paths: Sequence[str], profile: Profile, variation: Variation | None = None) -> RecordedController:
-    """The mock of ``paths`` (read through `sources.read_records`; UsageError when unreadable)."""
-    from ..capture.sources import read_records
-
-    records: list[Record] = []
-    for path in paths:
-        # each file's connections are numbered apart, so that the pairing keeps them apart
-        base = max((r.conn for r in records), default=0)
-        first = len(records)
-        read = list(read_records(path, profile))
-        records += [Record(first + i, r.t, r.conn + base, r.dir, r.item) for i, r in enumerate(read)]
-    return RecordedController(profile, records, variation)
