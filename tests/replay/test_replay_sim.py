@@ -145,3 +145,17 @@ def test_mcap_and_pcap_of_the_same_session_give_the_same_result(recording: Path,
     from_mcap, from_pcap = outcome(recording), outcome(pcap)
     assert from_mcap[0] == 1 and from_mcap[1]
     assert from_mcap == from_pcap
+
+
+CAPTURES = Path(__file__).resolve().parents[2] / "captures"
+
+
+def test_the_sample_captures_replay_as_their_check_says(tmp_path: Path) -> None:
+    # certify's recording of its scenarios against the clean sim: nothing differs
+    code, doc, out = replay_cli(tmp_path, [CAPTURES / "sim-scenarios.mcap"], "--timeout", "1")
+    assert code == 0 and doc["findings"] == [], out
+    # a dumpcap capture of a sim with calc-early, against the clean sim: fixed
+    code, doc, out = replay_cli(tmp_path, [CAPTURES / "sim-calc-early.pcapng"], "--timeout", "1")
+    assert code == 0 and errors(doc) == [], out
+    assert [(f["rule"], f["command"]) for f in doc["changes"]["fixed"]] == [("WF-CALC-3POINTS", "0x4810")]
+    assert {f["command"] for f in diffs(doc, "warning")} == {"0x3C02"}
