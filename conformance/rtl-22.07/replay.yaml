@@ -7,7 +7,8 @@
 #        repeated here).
 # derived: fields computed from live samples: masked while the last command touching the
 #        conveyor's group was one of `after` (the value then depends on when the samples were
-#        taken); after one of `reset_by` they are stored values again and compared.
+#        taken); after one of `reset_by` they are stored values again and compared.  A copy
+#        (rules.yaml parameters.copy) carries the source conveyor's state to the destination.
 
 profile: rtl-22.07
 
@@ -30,3 +31,20 @@ derived:
   # 0x4822 computes the sensor position from the samples (the belt moved between them by the
   # encoder's count): not predictable; 0x4823 sets it by hand, 0x4836 resets it
   - {reply: 0x4817, fields: [sensorPos, sensorPosDeg], after: [0x4822], reset_by: [0x4823, 0x4836, 0x4820]}
+
+# Fields taken from the robot's current pose (calibration points, grab pose, taught limits, the
+# samples' positions, and what is computed from them): the same firmware gives other values when
+# the robot stands elsewhere.  Compared by default (a bench replaying its own recordings holds the
+# robot where it was); masked with `replay --mask-poses` for a recording made at another site.
+# The rule engine still judges them on the new session (WF-POSITION-PERSIST, STATE-DEG-RAD, ...).
+pose:
+  live:
+    0x4813: [posX, posY]
+    0x481D: [grabGesture, grabGestureDeg]
+    0x4834: [value]
+    0x483E: [pos, posDeg]
+    0x4819: [sensorCalibration.calib_X, sensorCalibration.calib_Y]
+  derived:
+    - {reply: 0x480F, fields: [userFrame, userFrameDeg], after: [0x4810], reset_by: [0x4836]}
+    - {reply: 0x483C, fields: [pos, posDeg], after: [0x483D], reset_by: [0x483A, 0x4836]}
+    - {reply: 0x4817, fields: [sensorPos, sensorPosDeg], after: [0x4822], reset_by: [0x4823, 0x4836, 0x4820]}

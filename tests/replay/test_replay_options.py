@@ -240,3 +240,14 @@ def test_reports_junit_markdown_and_html(recording: Path, tmp_path: Path) -> Non
     assert cases["0x480F"].find("failure") is not None and cases["0x4803"].find("failure") is None  # per command
     assert "REPLAY-DIFF" in md.read_text() and "userFrameDeg" in html.read_text()
     assert "verdict: FAIL" in out and "new: STATE-DEG-RAD 0x480F" in out
+
+
+def test_mask_poses_for_a_robot_standing_elsewhere(recording: Path, tmp_path: Path) -> None:
+    from proto_probe.sim.poses import DEFAULT_JOG, JogScript
+
+    elsewhere = JogScript.of([(p[0] + 10.0, p[1] - 5.0, *p[2:]) for p in DEFAULT_JOG.poses], repeat=True)
+    code, doc, out = replay_cli(tmp_path, [recording], *TIMEOUT, poses=elsewhere)
+    assert code == 1 and {"0x4813", "0x4834"} <= {f["command"] for f in diffs(doc)}, out
+    assert doc["changes"]["new"] == []  # the same firmware: no rule breaks, only other poses
+    code, doc, out = replay_cli(tmp_path, [recording], *TIMEOUT, "--mask-poses", poses=elsewhere)
+    assert code == 0 and doc["findings"] == [], out

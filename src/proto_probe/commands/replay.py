@@ -57,6 +57,11 @@ def configure(parser: argparse.ArgumentParser) -> None:
         help="fast: each request as soon as the previous one is answered (default); recorded: the recorded pace",
     )
     parser.add_argument("--allow-motion", action="store_true", help="also send the requests that move the robot")
+    parser.add_argument(
+        "--mask-poses",
+        action="store_true",
+        help="do not compare the fields taken from the robot's pose (a recording made where the robot stood elsewhere)",
+    )
     parser.add_argument("--skip-malformed", action="store_true", help="do not re-send recorded malformed frames")
     parser.add_argument(
         "--timeout", metavar="S", type=_seconds, default=None, help="reply timeout (default: the profile's, 2 s)"
@@ -89,6 +94,7 @@ def run(args: argparse.Namespace) -> int:
             map_robot=parse_map(args.map_robot, "robot"),
             allow_motion=args.allow_motion,
             skip_malformed=args.skip_malformed,
+            mask_poses=args.mask_poses,
             ignore=tuple(_ignore_path(p, dotted) for p in args.ignore),
         )
     except ValueError as exc:

@@ -54,6 +54,11 @@ class ReplayData:
     live: dict[int, tuple[Path, ...]]  #: reply command word -> masked paths
     derived: tuple[Derived, ...]
     tolerance: Tolerance  #: rules.yaml's tolerance of stored numbers
+    #: fields taken from the robot's pose: masked only with ``--mask-poses``
+    pose_live: dict[int, tuple[Path, ...]] = field(default_factory=dict)
+    pose_derived: tuple[Derived, ...] = ()
+    #: rules.yaml parameters.copy: (command, source field, destination field), or None
+    copy: tuple[int, str, str] | None = None
 
     def rule(self, rule_id: str) -> ReplayRule:
         return next(r for r in self.rules if r.id == rule_id)
@@ -98,33 +103,48 @@ def _parse(profile: Profile, data: dict[str, Any], shared: dict[str, Any]) -> Re
         if r["severity"] not in ("error", "warning") or r.get("side") not in SIDES:
             raise ValueError(f"rule {r['id']}: severity must be error or warning, side controller or client")
         rules.append(ReplayRule(r["id"], r["severity"], r["section"], r["description"], side=r["side"]))
-    live: dict[int, list[Path]] = {}
-    for command, paths in (data.get("live") or {}).items():
-        _known(profile, command)
-        live.setdefault(int(command), []).extend(dotted(p) for p in paths)
+    live = _live(profile, data.get("live"))
     for group in (shared.get("groups") or {}).values():
         for p in group.get("masked") or ():
             path = dotted(p)
             entry = live.setdefault(int(group["reply"]), [])
             if path not in entry:
                 entry.append(path)
-    derived = []
-    for d in data.get("derived") or ():
-        _known(profile, d["reply"])
-        derived.append(
-            Derived(
-                int(d["reply"]),
-                tuple(dotted(p) for p in d["fields"]),
-                frozenset(int(_known(profile, c)) for c in d["after"]),
-                frozenset(int(_known(profile, c)) for c in d.get("reset_by") or ()),
-            )
-        )
+    pose = data.get("pose") or {}
     return ReplayData(
         profile,
         tuple(rules),
         {k: tuple(v) for k, v in live.items()},
-        tuple(derived),
+        _derived(profile, data.get("derived")),
         tolerance(shared.get("tolerance")),
+        {k: tuple(v) for k, v in _live(profile, pose.get("live")).items()},
+        _derived(profile, pose.get("derived")),
+        _copy(profile, shared.get("copy")),
+    )
+
+
+def _copy(profile: Profile, data: Any) -> tuple[int, str, str] | None:
+    if not data:
+        return None
+    return _known(profile, data["command"]), str(data["src"]), str(data["dst"])
+
+
+def _live(profile: Profile, data: Any) -> dict[int, list[Path]]:
+    live: dict[int, list[Path]] = {}
+    for command, paths in (data or {}).items():
+        live.setdefault(_known(profile, command), []).extend(dotted(p) for p in paths)
+    return live
+
+
+def _derived(profile: Profile, data: Any) -> tuple[Derived, ...]:
+    return tuple(
+        Derived(
+            _known(profile, d["reply"]),
+            tuple(dotted(p) for p in d["fields"]),
+            frozenset(_known(profile, c) for c in d["after"]),
+            frozenset(_known(profile, c) for c in d.get("reset_by") or ()),
+        )
+        for d in data or ()
     )
 
 

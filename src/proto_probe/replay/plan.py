@@ -67,6 +67,7 @@ class PlanOptions:
     allow_motion: bool = False
     skip_malformed: bool = False
     ignore: tuple[Path, ...] = ()
+    mask_poses: bool = False  #: also mask the fields taken from the robot's pose (replay.yaml ``pose``)
 
 
 # -- re-addressing -------------------------------------------------------------------------------
@@ -184,8 +185,16 @@ def _step(
     masked: list[Path] = []
     for reply in expects:
         masked += data.live.get(reply, ())
+        if opts.mask_poses:
+            masked += data.pose_live.get(reply, ())
     key = msg.key
-    for d in data.derived:
+    derived = (*data.derived, *(data.pose_derived if opts.mask_poses else ()))
+    if data.copy is not None and item.command == data.copy[0] and isinstance(payload, dict):
+        robot, src, dst = (as_int(payload.get(f)) for f in ("robot", data.copy[1], data.copy[2]))
+        if robot is not None and src is not None and dst is not None:
+            for d in derived:  # the copied values are what they were on the source
+                derived_state[(d.reply, robot, dst)] = derived_state.get((d.reply, robot, src), False)
+    for d in derived:
         if key is None:
             continue
         state = (d.reply, *key)
