@@ -28,7 +28,7 @@ def test_one_item_per_recorded_connection(pytester: pytest.Pytester, recording: 
     junit = tmp_path / "junit.xml"
     with running_sim() as sim:
         args = [*PLUGIN, "--proto-probe-replay", str(recording), "--proto-probe-target", sim.address]
-        result = pytester.runpytest(*args, "--proto-probe-timeout", "0.5", f"--junitxml={junit}", "-v")
+        result = pytester.runpytest(*args, f"--junitxml={junit}", "-v")
     result.assert_outcomes(passed=2)
     result.stdout.fnmatch_lines(
         ["*proto-probe: replaying*", "*replay?two.mcap#1? PASSED*", "*replay?two.mcap#2? PASSED*"]
@@ -40,7 +40,7 @@ def test_one_item_per_recorded_connection(pytester: pytest.Pytester, recording: 
 def test_a_difference_fails_its_connection_with_the_evidence(pytester: pytest.Pytester, recording: Path) -> None:
     with running_sim(faults=["wrong-conveyor-id"]) as sim:
         args = [*PLUGIN, "--proto-probe-replay", str(recording), "--proto-probe-target", sim.address]
-        result = pytester.runpytest(*args, "--proto-probe-timeout", "0.5")
+        result = pytester.runpytest(*args)
     result.assert_outcomes(failed=2)
     result.stdout.fnmatch_lines(
         ["*REPLAY-DIFF (error) 0x4817: connection 1*conveyorID: recorded 1, now 2*", "*evidence:*two.mcap*"]

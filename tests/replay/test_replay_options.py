@@ -22,7 +22,7 @@ from tests.helpers.captures import write_mcap
 from tests.helpers.replay import diffs, main, record_session, records_of, replay_cli
 from tests.helpers.sim_session import RecordingClient, commissioning
 
-TIMEOUT = ("--timeout", "0.5")
+TIMEOUT: tuple[str, ...] = ()  #: the profile's 2 s: no test here waits for a missing reply
 
 
 def with_malformed(c: RecordingClient) -> None:
@@ -251,3 +251,11 @@ def test_mask_poses_for_a_robot_standing_elsewhere(recording: Path, tmp_path: Pa
     assert doc["changes"]["new"] == []  # the same firmware: no rule breaks, only other poses
     code, doc, out = replay_cli(tmp_path, [recording], *TIMEOUT, "--mask-poses", poses=elsewhere)
     assert code == 0 and doc["findings"] == [], out
+
+
+def test_replay_is_a_command_of_the_cli() -> None:
+    from proto_probe.cli import COMMANDS
+
+    assert "replay" in COMMANDS  # a restructuring that drops it from the list must put it back
+    code, out, _ = main("replay", "--help")
+    assert code == 0 and "--map-conveyor" in out and "--mask-poses" in out

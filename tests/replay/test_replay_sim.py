@@ -18,7 +18,9 @@ from tests.helpers.captures import write_pcap
 from tests.helpers.replay import diffs, record_session, records_of, replay_cli
 from tests.helpers.sim_session import RecordingClient, commissioning
 
-TIMEOUT = ("--timeout", "0.5")
+#: where a reply is meant to be missing, the test waits this long for it; elsewhere the profile's
+#: 2 s, so that a reply slowed by a busy machine is never taken for a missing one
+TIMEOUT = ("--timeout", "1")
 
 
 def with_malformed(c: RecordingClient) -> None:
@@ -36,7 +38,7 @@ def errors(doc: dict[str, Any]) -> list[dict[str, Any]]:
 
 
 def test_a_clean_session_replays_against_a_fresh_sim_with_no_difference(recording: Path, tmp_path: Path) -> None:
-    code, doc, out = replay_cli(tmp_path, [recording], *TIMEOUT)
+    code, doc, out = replay_cli(tmp_path, [recording])
     assert code == 0, out
     assert doc["findings"] == [], out
     assert doc["command"] == "replay" and doc["verdict"] == "pass"
@@ -56,7 +58,7 @@ def _switched(spec: VariationSpec) -> Any:
 @pytest.mark.parametrize("spec", VARIATIONS, ids=lambda s: s.name)
 def test_a_legitimate_variation_is_no_difference(spec: VariationSpec, recording: Path, tmp_path: Path) -> None:
     variation = dataclasses.replace(DEFAULT, **{spec.field: _switched(spec)})
-    code, doc, out = replay_cli(tmp_path, [recording], *TIMEOUT, variation=variation)
+    code, doc, out = replay_cli(tmp_path, [recording], variation=variation)
     assert code == 0, out
     assert errors(doc) == [], out
     warnings = {(f["rule"], f["command"]) for f in doc["findings"]}
@@ -99,7 +101,7 @@ SHOWS_ON: dict[str, set[str | None]] = {
 def test_each_fault_is_a_difference_on_its_command_and_nothing_else(
     fault: Fault, recording: Path, tmp_path: Path
 ) -> None:
-    code, doc, out = replay_cli(tmp_path, [recording], *TIMEOUT, faults=[fault.name], reply_delay=0.7)
+    code, doc, out = replay_cli(tmp_path, [recording], *TIMEOUT, faults=[fault.name], reply_delay=1.3)
     if fault.stress:  # not a defect: replies split or coalesced must make no difference
         assert code == 0 and doc["findings"] == [], out
         return
@@ -118,7 +120,7 @@ def test_each_fault_is_a_difference_on_its_command_and_nothing_else(
 @pytest.mark.parametrize("fault", ["wrong-conveyor-id", "reply-missing-field", "calc-early"])
 def test_a_recording_of_a_fault_replayed_against_the_clean_sim_is_fixed(fault: str, tmp_path: Path) -> None:
     faulty = record_session(tmp_path / f"{fault}.mcap", faults=[fault])
-    code, doc, out = replay_cli(tmp_path, [faulty], *TIMEOUT)
+    code, doc, out = replay_cli(tmp_path, [faulty])
     assert code == 0, out
     assert errors(doc) == [], out
     fixed = {(f["rule"], f["command"]) for f in doc["changes"]["fixed"]}
