@@ -8,6 +8,9 @@ exploration and one for robustness (run in that order, on one connection), then 
 rule group (FRAME, REQUEST, REPLY, PAIR, WF, STATE, HEARTBEAT, CONN, MODEL, ROBUST, SCENARIO),
 which judges the findings of the whole session.  A failure lists its findings with their
 evidence (the recording and its frame numbers); pytest's own ``--junitxml`` reports the items.
+
+With ``--proto-probe-replay FILE`` as well, the items are a replay instead: one per recorded
+connection (`pytest_replay`, docs/replay.md).
 """
 
 from __future__ import annotations
