@@ -123,3 +123,17 @@ def test_fixed_still_failing_and_new() -> None:
     assert [x.rule for x in changes.fixed] == ["A"]
     assert [x.rule for x in changes.still] == ["B"]
     assert [x.rule for x in changes.new] == ["C"]
+
+
+def test_missing_extra_reworded_and_corrupt_replies_are_differences() -> None:
+    records = session((C, 0x4805, IDS), (S, 0x4806, {**IDS, "x": 1}), (C, 0x4801, IDS))
+    [conn] = build_plan(records, DATA, PlanOptions())
+    asked, told = conn.steps
+    assert "answered by 0x4803, recorded 0x4806" in compare_step(asked, Seen("reply", 0x4803, {}), (), TOL)[0].message
+    assert "now reply 0x4806 with a bad CRC" in compare_step(asked, Seen("corrupt", 0x4806), (), TOL)[0].message
+    # a set the spec documents no reply to: a reply now is a difference, as is an unsolicited one
+    assert "no reply recorded, now reply 0x4803" in compare_step(told, Seen("reply", 0x4803, {}), (), TOL)[0].message
+    [extra] = compare_step(told, Seen("none"), [Seen("reply", 0x4808, {})], TOL)
+    assert "1 unsolicited 0x4808 not recorded" in extra.message
+    # the recording ended before the reply was due: nothing to compare
+    assert compare_step(asked, Seen("unknown"), (), TOL) == []
