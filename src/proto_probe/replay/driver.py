@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 from ..protocol.catalog import Profile
 from ..trace.messages import MessageReader
 from ..trace.records import ConnEvent, Direction, Item, Record
-from ..wire.frame import FrameDecoder, encode
+from ..wire.frame import Frame, FrameDecoder, encode
 from .plan import UNKNOWN, ConnPlan, Pairer, Seen
 
 _READ_SIZE = 65536
@@ -137,14 +137,22 @@ class _Conn:
                     self.result.not_sent = sum(1 for s in steps[i:] if s.skipped is None)
                     return
             self.last_step = step.seq
-            seqs = self.write(step.data, step.seq)
+            item = step.record.item
+            whole = item if type(item) is Frame and not step.malformed and step.data == item.raw else None
+            seqs = self.write(step.data, step.seq, whole)
             self.result.sent += 1
             awaited = [s for s in seqs if s in self.d.pairer.awaited]
             for seq in awaited:
                 self.wait_for(seq)
 
-    def write(self, data: bytes, step: int) -> list[int]:
-        records = [self.d._emit(Direction.C2S, item) for item in self.c2s.feed(data)]
+    def write(self, data: bytes, step: int, whole: Frame | None = None) -> list[int]:
+        """Send ``data`` (``whole``: the recorded frame it is, which spares decoding it again)."""
+        if whole is not None and self.c2s.idle:
+            frame = Frame(whole.command, whole.payload, self.c2s.offset)
+            self.c2s.skip(len(data))
+            records = [self.d._emit(Direction.C2S, frame)]
+        else:
+            records = [self.d._emit(Direction.C2S, item) for item in self.c2s.feed(data)]
         for r in records:
             self.step_of[r.seq] = step
         self.last_write = time.monotonic()
