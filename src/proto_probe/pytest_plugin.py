@@ -9,6 +9,9 @@ rule group (FRAME, REQUEST, REPLY, PAIR, WF, STATE, HEARTBEAT, CONN, MODEL, ROBU
 which judges the findings of the whole session.  A failure lists its findings with their
 evidence (the recording and its frame numbers); pytest's own ``--junitxml`` reports the items.
 
+With ``--proto-probe-replay FILE`` as well, the items are a replay instead: one per recorded
+connection (`pytest_replay`, docs/replay.md).
+
 Errors as the command line has them (`errors`): a usage or input error stops the session with
 one line, a bad option as pytest's usage error, one found on connecting (an unreachable target)
 with exit 2; a bug of ours is an error of the item, with pytest's traceback as for any test.
@@ -24,6 +27,7 @@ import pytest
 
 from .check.findings import Finding
 from .errors import InputError, NotConformant, UsageError
+from .report.terminal import render_findings
 
 _RUN = pytest.StashKey["_Run"]()
 GROUP_ORDER = ("FRAME", "REQUEST", "REPLY", "PAIR", "WF", "STATE", "HEARTBEAT", "CONN", "MODEL", "ROBUST", "SCENARIO")
@@ -68,16 +72,37 @@ def pytest_addoption(parser: pytest.Parser) -> None:
         default=None,
         help="the certification's time budget (default certify's; 0: no limit)",
     )
+    group.addoption(
+        "--proto-probe-replay",
+        metavar="FILE",
+        action="append",
+        default=None,
+        help="replay this recording against --proto-probe-target instead of certifying: one item per "
+        "recorded connection (repeatable)",
+    )
+    group.addoption(
+        "--proto-probe-ignore", metavar="PATH", action="append", default=None, help="replay: a reply field not compared"
+    )
+    group.addoption(
+        "--proto-probe-map-conveyor", metavar="A=B", action="append", default=None, help="replay: send conveyor A as B"
+    )
 
 
 def pytest_report_header(config: pytest.Config) -> list[str]:
     target = config.getoption("proto_probe_target")
+    if target is not None and config.getoption("proto_probe_replay"):
+        return [f"proto-probe: replaying {', '.join(config.getoption('proto_probe_replay'))} against {target}"]
     return [] if target is None else [f"proto-probe: certifying {target}"]
 
 
 def pytest_collection_modifyitems(session: pytest.Session, config: pytest.Config, items: list[pytest.Item]) -> None:
     target = config.getoption("proto_probe_target")
     if target is None:
+        return
+    if config.getoption("proto_probe_replay"):
+        from .pytest_replay import ReplayRun, replay_items
+
+        items.extend(replay_items(session, ReplayRun(config)))
         return
     run = _Run(config)
     config.stash[_RUN] = run
@@ -146,15 +171,6 @@ class CertifyFailure(NotConformant):
     def __init__(self, findings: list[Finding]) -> None:
         super().__init__(f"{len(findings)} finding(s)")
         self.findings = findings
-
-
-def render_findings(findings: list[Finding]) -> str:
-    lines = []
-    for f in findings:
-        frames = ", ".join(f"#{n}" for n in f.frames)
-        lines.append(f"{f.rule} ({f.severity}) {f.command or '-'}: {f.message}")
-        lines.append(f"    evidence: {f.recording or ''} {frames}".rstrip())
-    return "\n".join(lines)
 
 
 class CertifyCollector(pytest.Collector):

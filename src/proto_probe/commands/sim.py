@@ -12,6 +12,7 @@ from ._common import add_profile_option
 
 if TYPE_CHECKING:
     from ..sim.state import Controller
+    from ..sim.variation import Variation
 
 HELP = (
     "run the reference controller simulator (default 127.0.0.1:6001) until interrupted; "
@@ -31,6 +32,14 @@ def configure(parser: argparse.ArgumentParser) -> None:
         help="inject a named firmware defect (repeatable); see --list-faults",
     )
     parser.add_argument("--list-faults", action="store_true", help="print the known faults, one per line")
+    parser.add_argument(
+        "--from",
+        dest="from_files",
+        nargs="+",
+        default=None,
+        metavar="FILE",
+        help="a mock controller answering as these recordings (.mcap, .pcap, .pcapng) did (docs/replay.md)",
+    )
     parser.add_argument(
         "--vary",
         action="append",
@@ -90,7 +99,12 @@ def run(args: argparse.Namespace) -> int:
     from ..sim.server import make_controller
 
     jog = load_scenario(args.poses) if args.poses else DEFAULT_JOG
-    controller = make_controller(faults, jog, args.profile, variation)
+    if args.from_files:
+        if faults:
+            raise UsageError("--fault cannot be combined with --from: the mock answers as recorded")
+        controller: Controller = _recorded(args.from_files, args.profile, variation)
+    else:
+        controller = make_controller(faults, jog, args.profile, variation)
     if args.idle_timeout is None:
         args.idle_timeout = float(controller.profile.heartbeat.get("idle_timeout_s", 6.0))
     handler = logging.StreamHandler(sys.stderr)
@@ -100,6 +114,23 @@ def run(args: argparse.Namespace) -> int:
     logger.setLevel(logging.DEBUG if args.verbose else getattr(args, "log_level", logging.WARNING))  # or -v / -q
     logger.propagate = False  # its own timestamped lines, not the CLI's handler too
     return asyncio.run(_serve(controller, args))
+
+
+def _recorded(paths: list[str], profile_name: str, variation: Variation) -> Controller:
+    """The mock of ``sim --from``: every file's records, connections numbered apart."""
+    from ..capture.sources import read_records
+    from ..protocol.catalog import load_profile
+    from ..sim.recorded import RecordedController
+    from ..trace.records import Record
+
+    profile = load_profile(profile_name)
+    records: list[Record] = []
+    for path in paths:
+        base = max((r.conn for r in records), default=0)
+        read = list(read_records(path, profile))
+        first = len(records)
+        records += [Record(first + i, r.t, r.conn + base, r.dir, r.item) for i, r in enumerate(read)]
+    return RecordedController(profile, records, variation)
 
 
 async def _serve(controller: Controller, args: argparse.Namespace) -> int:
@@ -119,4 +150,7 @@ async def _serve(controller: Controller, args: argparse.Namespace) -> int:
         await stop.wait()
     finally:
         await server.close()
+        summary = getattr(controller, "summary", None)
+        if summary is not None:  # the mock of --from: what it answered, and what not
+            print(f"sim --from: {summary()}", file=sys.stderr, flush=True)
     return 0

@@ -244,6 +244,21 @@ def format_path(path: FieldPath) -> str:
     return out
 
 
+def read_path(text: str) -> FieldPath:
+    """``position.posToMove[2][1]`` -> ('position', 'posToMove', 2, 1): a path as `format_path` shows
+    it (and as ``--ignore`` takes it) read back."""
+    out: list[str | int] = []
+    for part in text.split("."):
+        name, _, rest = part.partition("[")
+        if name:
+            out.append(name)
+        while rest:
+            index, _, rest = rest.partition("]")
+            out.append(int(index))
+            rest = rest.removeprefix("[")
+    return tuple(out)
+
+
 def value_at(value: Any, path: FieldPath, missing: Any = None) -> Any:
     """The member of ``value`` at ``path`` (object keys, list indexes), or ``missing`` where there is none."""
     node = value

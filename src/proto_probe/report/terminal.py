@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from collections.abc import Iterable
 
-from ..check.findings import Report
+from ..check.findings import Finding, Report
 from . import (
     RuleInfo,
     by_rule,
@@ -56,3 +56,13 @@ def render_terminal(
         f"{sides_text(report)}"
     )
     return "\n".join(lines) + "\n"
+
+
+def render_findings(findings: Iterable[Finding]) -> str:
+    """Findings as a test runner's failure text: a line each, its evidence below it."""
+    lines = []
+    for f in findings:
+        frames = ", ".join(f"#{n}" for n in f.frames)
+        lines.append(f"{f.rule} ({f.severity}) {f.command or '-'}: {f.message}")
+        lines.append(f"    evidence: {f.recording or ''} {frames}".rstrip())
+    return "\n".join(lines)
