@@ -158,10 +158,12 @@ def test_no_command_prints_help_and_exits_2(cli: CliRunner) -> None:
     assert proc.returncode == 2 and "COMMAND" in proc.stderr
 
 
-def test_replay_is_not_a_command_yet(cli: CliRunner) -> None:
-    proc = cli("replay", "x.mcap")
-    assert proc.returncode == 2 and "invalid choice: 'replay'" in proc.stderr
-    assert "replay" not in cli_module.COMMANDS
+def test_every_listed_command_exists_and_shows_in_the_help(cli: CliRunner) -> None:
+    proc = cli("--help")
+    assert proc.returncode == 0
+    for name in cli_module.COMMANDS:
+        assert name in proc.stdout
+        assert cli(name, "--help").returncode == 0
 
 
 # -- internal errors: exit 3, one line, the traceback on request -----------------------------------

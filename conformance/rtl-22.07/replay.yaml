@@ -1,14 +1,14 @@
-# What `proto-probe replay` (and the mock `sim --from`) needs beyond rules.yaml, as data.
+# What `proto-probe replay` (and the mock `sim --from`) needs beyond the profile's parameter groups, as data.
 #
 # rules: replay's own rules (id, severity, side, section, description), as in certify.yaml.
 # live:  per reply command word, the fields that a controller fills from its clock, its encoder
 #        or the moving belt: they differ between any two runs and are never compared.  The
-#        parameter groups' `masked` fields of rules.yaml are masked too (read from there, not
+#        parameter groups' live and taught fields (profile.yaml) are masked too (read from there, not
 #        repeated here).
 # derived: fields computed from live samples: masked while the last command touching the
 #        conveyor's group was one of `after` (the value then depends on when the samples were
 #        taken); after one of `reset_by` they are stored values again and compared.  A copy
-#        (rules.yaml parameters.copy) carries the source conveyor's state to the destination.
+#        (profile.yaml parameters.copy) carries the source conveyor's state to the destination.
 
 profile: rtl-22.07
 

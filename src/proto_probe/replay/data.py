@@ -2,7 +2,7 @@
 
 Masks say which reply fields are live (filled from the controller's clock, encoder or belt, so
 they differ between any two runs): the file's ``live`` list per reply command word, plus the
-``masked`` fields of rules.yaml's parameter groups (one source for what check already masks).
+live and taught fields of profile.yaml's parameter groups (one source for what check already masks).
 ``derived`` fields are masked only while their group's last change came from a command that
 computes them from live samples (0x4822's sensor position).
 """
@@ -16,10 +16,10 @@ from typing import Any, Final
 import yaml
 
 from ..check.findings import SIDES, Severity, Side
-from ..check.registry import load_rules_file, rules_path
+from ..check.parameters import ParameterGroups, parameter_groups
 from ..errors import UsageError
 from ..protocol.catalog import Profile, load_profile
-from ..protocol.numeric import FieldPath, Tolerance, read_path, tolerance
+from ..protocol.numeric import FieldPath, Tolerance, read_path
 
 REPLAY_FILE: Final = "replay.yaml"
 DIFF_RULE: Final = "REPLAY-DIFF"
@@ -53,11 +53,11 @@ class ReplayData:
     rules: tuple[ReplayRule, ...]
     live: dict[int, tuple[FieldPath, ...]]  #: reply command word -> masked paths
     derived: tuple[Derived, ...]
-    tolerance: Tolerance  #: rules.yaml's tolerance of stored numbers
+    tolerance: Tolerance  #: profile.yaml parameters.tolerance: of stored numbers
     #: fields taken from the robot's pose: masked only with ``--mask-poses``
     pose_live: dict[int, tuple[FieldPath, ...]] = field(default_factory=dict)
     pose_derived: tuple[Derived, ...] = ()
-    #: rules.yaml parameters.copy: (command, source field, destination field), or None
+    #: profile.yaml parameters.copy: (command, source field, destination field), or None
     copy: tuple[int, str, str] | None = None
 
     def rule(self, rule_id: str) -> ReplayRule:
@@ -75,25 +75,23 @@ def _load(name: str) -> ReplayData:
     path = profile.data_file(REPLAY_FILE)
     try:
         data = yaml.safe_load(path.read_text(encoding="utf-8"))
-        shared = load_rules_file(rules_path(profile))[1].get("parameters") or {}
-        return _parse(profile, data, shared)
+        return _parse(profile, data, parameter_groups(profile).parameters())
     except OSError as exc:
         raise UsageError(f"profile {name!r} has no replay data ({path}): {exc.strerror or exc}") from None
     except (yaml.YAMLError, KeyError, TypeError, ValueError) as exc:
         raise UsageError(f"replay data of {name!r} is malformed ({path}): {exc}") from None
 
 
-def _parse(profile: Profile, data: dict[str, Any], shared: dict[str, Any]) -> ReplayData:
+def _parse(profile: Profile, data: dict[str, Any], groups: ParameterGroups) -> ReplayData:
     rules = []
     for r in data["rules"]:
         if r["severity"] not in ("error", "warning") or r.get("side") not in SIDES:
             raise ValueError(f"rule {r['id']}: severity must be error or warning, side controller or client")
         rules.append(ReplayRule(r["id"], r["severity"], r["section"], r["description"], side=r["side"]))
     live = _live(profile, data.get("live"))
-    for group in (shared.get("groups") or {}).values():
-        for p in group.get("masked") or ():
-            path = read_path(p)
-            entry = live.setdefault(int(group["reply"]), [])
+    for group in groups.groups.values():  # what check masks: live values and taught poses
+        entry = live.setdefault(group.reply, [])
+        for path in (*group.live, *group.taught):
             if path not in entry:
                 entry.append(path)
     pose = data.get("pose") or {}
@@ -102,17 +100,11 @@ def _parse(profile: Profile, data: dict[str, Any], shared: dict[str, Any]) -> Re
         tuple(rules),
         {k: tuple(v) for k, v in live.items()},
         _derived(profile, data.get("derived")),
-        tolerance(shared.get("tolerance")),
+        groups.tolerance,
         {k: tuple(v) for k, v in _live(profile, pose.get("live")).items()},
         _derived(profile, pose.get("derived")),
-        _copy(profile, shared.get("copy")),
+        None if groups.copy is None else (groups.copy.command, groups.copy.src, groups.copy.dst),
     )
-
-
-def _copy(profile: Profile, data: Any) -> tuple[int, str, str] | None:
-    if not data:
-        return None
-    return _known(profile, data["command"]), str(data["src"]), str(data["dst"])
 
 
 def _live(profile: Profile, data: Any) -> dict[int, list[FieldPath]]:
