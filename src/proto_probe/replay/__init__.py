@@ -7,3 +7,15 @@ through the numeric policy, and fixed / still failing / new findings) inside a t
 into a `findings.Report`).  `junit` renders a replay report with a test case per recorded
 connection and per command word.  See docs/replay.md.
 """
+
+from __future__ import annotations
+
+from .plan import build_plan
+from .run import ReplayOptions, ReplayResult, run_replay
+
+__all__ = [
+    "ReplayOptions",
+    "ReplayResult",
+    "build_plan",
+    "run_replay",
+]
