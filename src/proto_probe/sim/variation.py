@@ -4,7 +4,7 @@ A variation is not a fault.  The spec leaves these choices open (how replies are
 the order of keys, how a number is spelled, undocumented extra reply fields, how fast replies
 come, what a controller does with input it cannot meaningfully hold or with a set that carries
 only some fields, which of the two standard radian/degree conversions it uses), so a conformant
-controller may take either side, and a checker must accept both: `tests/test_variations.py`
+controller may take either side, and a checker must accept both: `tests/sim/test_variations.py`
 runs certify and check against every variation in `VARIATIONS` and expects no error finding.
 
 `Variation` is the frozen record of the switches of one sim; `VARIATIONS` is the registry the
