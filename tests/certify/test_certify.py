@@ -200,8 +200,10 @@ def test_a_failure_is_shrunk_and_its_reproduction_refinds_it(tmp_path: Path) -> 
         "--examples",
         "60",
         "--shrink-time",
-        "60",
-    )  # shrinks to its end, on a busy machine too
+        "120",
+        "--max-time",
+        "0",
+    )  # shrinking is budgeted by time: enough of it for a busy machine (idle, it ends well before)
     assert code == 1
     repro_path = Path(doc["reproduction"])
     repro = json.loads(repro_path.read_text())

@@ -214,6 +214,40 @@ def test_first_bytes_and_fin_before_the_upstream_is_connected(
         assert events(back, conn) == [(None, "open"), ("c2s", "half_close"), ("s2c", "half_close"), (None, "close")]
 
 
+@pytest.mark.parametrize("loop", ["asyncio", "uvloop"])
+def test_an_upstream_that_speaks_and_ends_at_once_has_its_end_recorded(
+    tmp_path: Path, loop: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A controller that sends and half-closes as soon as it accepts: its bytes and its FIN can reach
+    the relay before the relay has finished connecting to it; both are relayed and recorded, in order."""
+    if loop == "uvloop":
+        pytest.importorskip("uvloop")
+    monkeypatch.setenv("PROTO_PROBE_UVLOOP", "1" if loop == "uvloop" else "0")
+
+    def greet_and_end(peer: Peer) -> None:
+        peer.sock.sendall(REP)
+        peer.sock.shutdown(socket.SHUT_WR)
+        peer.read_all()
+
+    rec = tmp_path / "x.mcap"
+    with upstream(greet_and_end) as up, running_proxy(up.address, rec) as proxy:
+        for _ in range(20):
+            sock = connect(proxy.port)
+            peer = Peer(sock)
+            peer.read_all()  # the greeting, then the FIN passed on
+            sock.sendall(REQ)
+            sock.shutdown(socket.SHUT_WR)
+            sock.close()
+            assert bytes(peer.received) == REP and peer.error is None
+        for n in range(20):  # every upstream read the client's bytes to their end before the proxy stops
+            assert up.accepted.acquire(timeout=10)
+            assert up.peers[n].ended.wait(10)
+    back = list(read_mcap(rec))
+    for conn in range(1, 21):
+        assert stream_of(back, conn, Direction.S2C) == REP and stream_of(back, conn, Direction.C2S) == REQ
+        assert events(back, conn) == [(None, "open"), ("s2c", "half_close"), ("c2s", "half_close"), (None, "close")]
+
+
 def test_many_parallel_connections(tmp_path: Path, buffering: str) -> None:
     n = 40
     rng = random.Random(7)
