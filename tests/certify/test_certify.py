@@ -189,29 +189,23 @@ def test_the_same_seed_sends_the_same_requests(tmp_path: Path) -> None:
 
 
 def test_a_failure_is_shrunk_and_its_reproduction_refinds_it(tmp_path: Path) -> None:
-    code, doc, _ = run_against(
-        tmp_path,
-        "found",
-        ("copy-noop",),
-        "--seed",
-        "3",
-        "--phases",
-        "exploration",
-        "--examples",
-        "60",
-        "--shrink-time",
-        "120",
-        "--max-time",
-        "0",
-    )  # shrinking is budgeted by time: enough of it for a busy machine (idle, it ends well before)
-    assert code == 1
-    repro_path = Path(doc["reproduction"])
-    repro = json.loads(repro_path.read_text())
-    assert repro["kind"] == "certify-reproduction" and repro["seed"] == 3
+    exploration = ("--seed", "3", "--phases", "exploration", "--examples", "60", "--max-time", "0")
+
+    def reproduction(name: str, *args: str) -> tuple[dict[str, Any], Path]:
+        code, doc, _ = run_against(tmp_path, name, ("copy-noop",), *exploration, *args)
+        assert code == 1
+        path = Path(doc["reproduction"])
+        repro: dict[str, Any] = json.loads(path.read_text())
+        assert repro["kind"] == "certify-reproduction" and repro["seed"] == 3
+        return repro, path
+
+    # the same seed finds the same failing example; without time to shrink it stays as found
+    unshrunk = reproduction("unshrunk", "--shrink-time", "0")[0]["cases"][0]
+    repro, repro_path = reproduction("found", "--shrink-time", "120")
     [case] = repro["cases"]
     assert case["name"] == "exploration (shrunk)" and any(f["command"] == "0x4835" for f in case["findings"])
-    reset = 2 * 8  # the reset sequence on both conveyors
-    assert len(case["steps"]) <= reset + 25, len(case["steps"])
+    # shrinking is budgeted by time, so how far it gets depends on the machine: shorter it must be
+    assert len(case["steps"]) < len(unshrunk["steps"]), (len(case["steps"]), len(unshrunk["steps"]))
     again, redoc, _ = run_against(tmp_path, "again", ("copy-noop",), "--reproduce", str(repro_path))
     assert again == 1 and redoc["seed"] == 3
     assert any(f["command"] == "0x4835" and f["rule"] in ("STATE-COPY", "MODEL-COPY") for f in redoc["findings"])
