@@ -4,12 +4,24 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 from pathlib import Path
 from typing import Any
 
 from ..errors import UsageError
 from ..protocol.catalog import DEFAULT_PROFILE, Profile, load_profile
+
+
+def seconds(text: str) -> float:
+    """An option's positive, finite number of seconds (argparse ``type=``)."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number of seconds, got {text!r}") from None
+    if not value > 0 or math.isinf(value):
+        raise argparse.ArgumentTypeError(f"expected a positive number of seconds, got {text!r}")
+    return value
 
 
 def add_profile_option(parser: argparse.ArgumentParser) -> None:

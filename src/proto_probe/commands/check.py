@@ -3,24 +3,13 @@
 from __future__ import annotations
 
 import argparse
-import math
 from pathlib import Path
 
 from ..check.findings import JUDGES
 from ..errors import UsageError
-from ._common import add_profile_option, profile_of
+from ._common import add_profile_option, profile_of, seconds
 
 HELP = "check recorded sessions (.mcap, .pcap, .pcapng) against the profile's rules"
-
-
-def _seconds(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number of seconds, got {text!r}") from None
-    if not value > 0 or math.isinf(value):
-        raise argparse.ArgumentTypeError(f"expected a positive number of seconds, got {text!r}")
-    return value
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -41,7 +30,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--timeout",
         metavar="S",
-        type=_seconds,
+        type=seconds,
         default=None,
         help="reply timeout in seconds (default: the profile's, 2 s for rtl-22.07)",
     )

@@ -3,27 +3,16 @@
 from __future__ import annotations
 
 import argparse
-import math
 import sys
 from pathlib import Path
 
 from ..errors import UsageError
-from ._common import add_profile_option, profile_of
+from ._common import add_profile_option, profile_of, seconds
 
 HELP = (
     "re-send the recorded client requests (MCAP, pcap, pcapng) to another controller and report every "
     "reply that differs, and which old findings are fixed"
 )
-
-
-def _seconds(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number of seconds, got {text!r}") from None
-    if not value > 0 or math.isinf(value):
-        raise argparse.ArgumentTypeError(f"expected a positive number of seconds, got {text!r}")
-    return value
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -64,7 +53,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--skip-malformed", action="store_true", help="do not re-send recorded malformed frames")
     parser.add_argument(
-        "--timeout", metavar="S", type=_seconds, default=None, help="reply timeout (default: the profile's, 2 s)"
+        "--timeout", metavar="S", type=seconds, default=None, help="reply timeout (default: the profile's, 2 s)"
     )
     parser.add_argument("--strict", action="store_true", help="warnings fail too")
     parser.add_argument("--quiet", action="store_true", help="print only the verdict line")
