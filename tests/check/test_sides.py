@@ -28,39 +28,18 @@ from proto_probe.trace.marks import Deliberate
 from proto_probe.wire.frame import encode
 from tests.helpers.captures import write_mcap
 from tests.helpers.cli import REPO, SRC, CliRunner
-from tests.helpers.traces import C2S, S2C, Trace, ident, payload
+from tests.helpers.traces import (
+    C2S,
+    S2C,
+    Trace,
+    clean_session,
+    client_fault_session,
+    controller_fault_session,
+    ident,
+    payload,
+)
 
 PROFILE = load_profile()
-
-
-def client_fault() -> Trace:
-    """The client breaks a request's schema (a wrong type); the controller does nothing wrong."""
-    tr = Trace()
-    tr.open()
-    tr.request(0x4802, {"robot": "one", "conveyorID": 1})
-    tr.request(0x4807, ident())
-    tr.reply(0x4808)
-    tr.close()
-    return tr
-
-
-def controller_fault() -> Trace:
-    """The controller answers 0x4805 with 0x4803 (PAIR-REPLY); the client does nothing wrong."""
-    tr = Trace()
-    tr.open()
-    tr.request(0x4805, ident())
-    tr.reply(0x4803)
-    tr.close()
-    return tr
-
-
-def clean() -> Trace:
-    tr = Trace()
-    tr.open()
-    tr.request(0x4807, ident())
-    tr.reply(0x4808)
-    tr.close()
-    return tr
 
 
 def report_of(tr: Trace, **kw: Any) -> Report:
@@ -93,8 +72,8 @@ def test_every_rule_states_its_side_as_data() -> None:
 
 
 def test_a_client_rule_and_a_controller_rule_say_whose_fault() -> None:
-    assert {(f.rule, f.side) for f in client_fault().check()} == {("REQUEST-SCHEMA", "client")}
-    assert {(f.rule, f.side) for f in controller_fault().check()} == {("PAIR-REPLY", "controller")}
+    assert {(f.rule, f.side) for f in client_fault_session().check()} == {("REQUEST-SCHEMA", "client")}
+    assert {(f.rule, f.side) for f in controller_fault_session().check()} == {("PAIR-REPLY", "controller")}
 
 
 def test_a_frame_rule_takes_the_side_of_the_broken_bytes() -> None:
@@ -111,13 +90,13 @@ def test_a_frame_rule_takes_the_side_of_the_broken_bytes() -> None:
 
 
 def test_each_side_has_its_verdict_and_judge_picks_which_one_counts() -> None:
-    report = report_of(client_fault())
+    report = report_of(client_fault_session())
     assert report.sides == {"controller": "pass", "client": "fail"}
     assert (report.verdict, report.exit_code) == ("fail", 1)
-    assert report_of(client_fault(), judge="controller").verdict == "pass"
-    assert report_of(client_fault(), judge="client").verdict == "fail"
-    assert report_of(controller_fault(), judge="client").exit_code == 0
-    doc = report_of(client_fault(), judge="controller").to_json()
+    assert report_of(client_fault_session(), judge="controller").verdict == "pass"
+    assert report_of(client_fault_session(), judge="client").verdict == "fail"
+    assert report_of(controller_fault_session(), judge="client").exit_code == 0
+    doc = report_of(client_fault_session(), judge="controller").to_json()
     assert doc["sides"] == {"controller": "pass", "client": "fail"} and doc["verdict"] == "pass"
     assert doc["judge"] == "controller" and [f["side"] for f in doc["findings"]] == ["client"]
 
@@ -128,9 +107,9 @@ def test_each_side_has_its_verdict_and_judge_picks_which_one_counts() -> None:
 @pytest.mark.parametrize(
     ("trace", "expected"),
     [
-        (client_fault, {"both": 1, "client": 1, "controller": 0}),
-        (controller_fault, {"both": 1, "client": 0, "controller": 1}),
-        (clean, {"both": 0, "client": 0, "controller": 0}),
+        (client_fault_session, {"both": 1, "client": 1, "controller": 0}),
+        (controller_fault_session, {"both": 1, "client": 0, "controller": 1}),
+        (clean_session, {"both": 0, "client": 0, "controller": 0}),
     ],
     ids=["client-fault", "controller-fault", "clean"],
 )
@@ -147,14 +126,14 @@ def test_judge_sets_the_exit_code(trace: Any, expected: dict[str, int], cli: Cli
     sides = json.loads(report.read_text())["sides"]
     assert last.endswith(
         f"controller: {sides['controller'].upper()}"
-        + (", 1 error" if trace is controller_fault else "")
+        + (", 1 error" if trace is controller_fault_session else "")
         + f"; client: {sides['client'].upper()}"
-        + (", 1 error" if trace is client_fault else "")
+        + (", 1 error" if trace is client_fault_session else "")
     )
 
 
 def test_judge_takes_only_the_two_sides_or_both(cli: CliRunner, tmp_path: Path) -> None:
-    path = write_mcap(clean().records, tmp_path / "s.mcap")
+    path = write_mcap(clean_session().records, tmp_path / "s.mcap")
     proc = cli("check", str(path), "--judge", "robot")
     assert proc.returncode == 2 and "Traceback" not in proc.stderr and "--judge" in proc.stderr
 
@@ -163,7 +142,7 @@ def test_judge_takes_only_the_two_sides_or_both(cli: CliRunner, tmp_path: Path) 
 
 
 def test_every_report_format_shows_the_side() -> None:
-    tr = controller_fault()
+    tr = controller_fault_session()
     tr.request(0x4802, {"robot": "one", "conveyorID": 1})
     findings = tr.check()
     assert {f.side for f in findings} == {"controller", "client"}

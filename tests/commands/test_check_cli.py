@@ -10,28 +10,7 @@ import pytest
 
 from tests.helpers.captures import write_mcap, write_pcap
 from tests.helpers.cli import CliRunner
-from tests.helpers.traces import C2S, Trace, ident, payload
-
-
-def clean() -> Trace:
-    tr = Trace()
-    tr.open()
-    tr.request(0x4807, ident())
-    tr.reply(0x4808)
-    tr.request(0x7266, {"time": 1765600000000})
-    tr.reply(0x7267, {"time": 1765600000000})
-    tr.half_close(1, C2S)
-    tr.close()
-    return tr
-
-
-def broken() -> Trace:
-    tr = Trace()
-    tr.open()
-    tr.request(0x4805, ident())
-    tr.reply(0x4803)
-    tr.close()
-    return tr
+from tests.helpers.traces import Trace, clean_session, controller_fault_session, ident, payload
 
 
 def warning_only() -> Trace:
@@ -45,10 +24,10 @@ def warning_only() -> Trace:
 @pytest.fixture
 def files(tmp_path: Path) -> dict[str, Path]:
     return {
-        "clean": write_mcap(clean().records, tmp_path / "clean.mcap"),
-        "broken": write_mcap(broken().records, tmp_path / "broken.mcap"),
+        "clean": write_mcap(clean_session(heartbeat=True).records, tmp_path / "clean.mcap"),
+        "broken": write_mcap(controller_fault_session().records, tmp_path / "broken.mcap"),
         "warning": write_mcap(warning_only().records, tmp_path / "warning.mcap"),
-        "broken_pcap": write_pcap(broken().records, tmp_path / "broken.pcap"),
+        "broken_pcap": write_pcap(controller_fault_session().records, tmp_path / "broken.pcap"),
     }
 
 

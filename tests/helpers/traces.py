@@ -201,3 +201,41 @@ def waitpoint_reply(stored: dict[str, Any]) -> dict[str, Any]:
         "pos": [*pos, None],
         "posDeg": [*pos[:3], *map(math.degrees, pos[3:6]), 0.0],
     }
+
+
+# -- small sessions the report and verdict tests share ------------------------------------------
+
+
+def clean_session(heartbeat: bool = False) -> Trace:
+    """One answered inquiry (0x4807 -> 0x4808), a heartbeat if asked, and an orderly close."""
+    tr = Trace()
+    tr.open()
+    tr.request(0x4807, ident())
+    tr.reply(0x4808)
+    if heartbeat:
+        tr.request(0x7266, {"time": 1765600000000})
+        tr.reply(0x7267, {"time": 1765600000000})
+        tr.half_close(1, C2S)
+    tr.close()
+    return tr
+
+
+def controller_fault_session() -> Trace:
+    """The controller answers 0x4805 with 0x4803 (PAIR-REPLY); the client does nothing wrong."""
+    tr = Trace()
+    tr.open()
+    tr.request(0x4805, ident())
+    tr.reply(0x4803)
+    tr.close()
+    return tr
+
+
+def client_fault_session() -> Trace:
+    """The client breaks a request's schema (a wrong type); the controller does nothing wrong."""
+    tr = Trace()
+    tr.open()
+    tr.request(0x4802, {"robot": "one", "conveyorID": 1})
+    tr.request(0x4807, ident())
+    tr.reply(0x4808)
+    tr.close()
+    return tr
