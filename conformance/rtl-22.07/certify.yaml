@@ -62,26 +62,20 @@ model:
   # (profile.yaml `parameters`: which inquiry returns each group, which set command writes it,
   # its fields and masked live fields, what 0x4835 copies and 0x4836 resets, the requests that
   # change it otherwise, and the tolerance of stored numbers), the groups check's STATE-* rules
-  # follow; what the model knows beyond them:
-  #
-  # user-frame calibration: the points 0x4811 records, 0x4814 clears one, 0x4815 discards all
-  # (inferred); 0x4810's 0x3C02 result is false unless every point is recorded, and true when they
-  # are and do span a plane (their x, y as 0x4812 read them back are not on one line: a robot that
-  # did not move between the points gives no frame); status says which points are recorded
-  calibration: {record: 0x4811, clear: 0x4814, cancel: 0x4815, calculate: 0x4810, field: posNum,
-                points: [1, 2, 3], status: {O: 1, X: 2, Y: 3}, readback: calpoint, xy: [posX, posY]}
-  # tracking-range teaching: 0x4833 type t answers the taught coordinate (`value`: x for types 1, 2
-  # and 7, y for 3 and 4, z for 5 and 6); 0x4830 persists it into posToMove[t-1] (the group's
-  # `taught` path)
-  teach: {command: 0x4833, persist: 0x4830, group: range, field: type,
-          value: value, coordinate: {1: 0, 2: 0, 3: 1, 4: 1, 5: 2, 6: 2, 7: 0}}
+  # follow; beyond them, it follows the workflows of profile.yaml (`workflows`: calibration,
+  # teach), which check's workflow rules read too.  0x4810's 0x3C02 result is expected false
+  # unless every point is recorded, and true when they are and span a plane (their x, y as their
+  # read-back gives them are not on one line: a robot that did not move between the points
+  # gives no frame); a taught coordinate reaches the group's taught poses once its set persists it.
+  {}
 
 # Exploration: which requests a workflow allows when (behavior.md "Workflows the spec names").
 workflow:
-  # sensor position calibration only while workpieces are identified by a sensor
-  sensor_calibration: [0x4818, 0x481A, 0x481E, 0x4820, 0x4822, 0x4823]
-  sensor_identification: {group: identification, path: identification.type, value: 1}
-  inquire_before_move: {0x4837: 0x4831}  # 0x4837 is sent right after a 0x4831 of the same conveyor
+  # sensor calibration's steps (profile.yaml `workflows.sensor_calibration`) are sent only under
+  # sensor identification; so is this one of the spec's sensor calibration section, which clears
+  # the calibration: certify's choice, not a rule (the spec does not say a controller refuses it)
+  also_under_sensor: [0x4820]
+  # 0x4837 is sent right after a 0x4831 of the same conveyor (profile.yaml `workflows.move_after_inquire`)
 
 scenarios:
   - id: sweep

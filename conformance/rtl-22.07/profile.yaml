@@ -202,3 +202,26 @@ parameters:
                 changed_by: [0x481A, 0x4820, 0x4821, 0x4836], answered_by: {0x481A: [sensorCalibration]}}
     grab: {inquire: 0x481C, reply: 0x481D, fields: [grabGesture, grabGestureDeg], degrees: [grabGestureDeg],
            changed_by: [0x481E, 0x4820, 0x4836], answered_by: {0x481E: [grabGesture, grabGestureDeg]}}
+
+# The workflows the spec names (behavior.md "Workflows"): the one declaration of their facts, read
+# by check's workflow rules (rules.yaml: a rule's `workflow` parameter names one of these; its
+# kind takes the keys it knows) and by certify's model and exploration (certify.yaml adds only
+# what certify chooses to send).  src/proto_probe/check/workflows.py loads it.
+workflows:
+  # user-frame calibration: `record` records point `field`, `clear` clears one, `cancel` discards
+  # all (behavior.md's reading); `calculate` answers `result`, whose status flag per point says
+  # whether it is recorded; `readback` is the parameter group whose inquiry reads a point back
+  # (its `xy` fields: the point's x and y)
+  calibration: {record: 0x4811, clear: 0x4814, cancel: 0x4815, calculate: 0x4810, result: 0x3C02,
+                field: posNum, points: {1: O, 2: X, 3: Y}, readback: calpoint, xy: [posX, posY]}
+  # tracking-range teaching: `teach` of limit type `field` answers `taught_reply`, whose `value` is
+  # the taught coordinate (`axis`: its index in a pose, x for types 1, 2 and 7, y for 3 and 4, z
+  # for 5 and 6); the group's set persists it into the group's `taught` poses
+  teach: {teach: 0x4833, taught_reply: 0x4834, group: range, field: type, value: value,
+          axis: {1: 0, 2: 0, 7: 0, 3: 1, 4: 1, 5: 2, 6: 2}}
+  # sensor position calibration applies only while workpieces are identified by a sensor: the
+  # setting at `path` of parameter group `group` is `value`
+  sensor_calibration: {steps: [0x4818, 0x481A, 0x481E, 0x4822, 0x4823], group: identification,
+                       path: identification.type, value: 1, meaning: sensor identification}
+  # 0x4837 moves to a taught pose and comes after a 0x4831 of the same robot and conveyor
+  move_after_inquire: {request: 0x4837, prior: 0x4831}

@@ -226,13 +226,7 @@ rules:
       not define a frame). A parameter copy onto the conveyor or its clear makes its points
       unknown.
     params:
-      calibrate: 0x4811
-      calculate: 0x4810
-      result_reply: 0x3C02
-      clear: 0x4814
-      cancel: 0x4815
-      point_field: posNum
-      points: {1: O, 2: X, 3: Y}
+      workflow: calibration   # profile.yaml: the commands, the point field and the status flags
       forget_on: {0x4835: dstConveyorID, 0x4836: conveyorID}
 
   - id: WF-MOVE-AFTER-INQUIRE
@@ -246,7 +240,7 @@ rules:
       0x4831 was seen earlier in the capture, on any connection; fails when none was and the
       capture holds the 0x4837's whole connection (its opening seen, no gap); otherwise not
       checked (the 0x4831 may precede the capture). A failure is the client's fault.
-    params: {request: 0x4837, prior: 0x4831}
+    params: {workflow: move_after_inquire}
 
   - id: WF-POSITION-PERSIST
     kind: persist-after-write
@@ -263,11 +257,7 @@ rules:
       0x4834 value is not in the capture. A copy onto the conveyor or its clear forgets what was
       taught.
     params:
-      teach: 0x4833
-      taught_reply: 0x4834
-      group: range            # written by its set 0x4830, read by 0x4831/0x4832, poses at its `taught`
-      type_field: type
-      axis: {1: 0, 2: 0, 7: 0, 3: 1, 4: 1, 5: 2, 6: 2}
+      workflow: teach         # profile.yaml: 0x4833/0x4834, the range group (set 0x4830, poses at its `taught`), axes
       tolerance: 0.001
       forget_on: {0x4835: dstConveyorID, 0x4836: conveyorID}
 
@@ -284,11 +274,7 @@ rules:
       while it is unknown (not in the capture, or forgotten by a copy onto the conveyor or its
       clear). A failure is the client's doing.
     params:
-      steps: [0x4818, 0x481A, 0x481E, 0x4822, 0x4823]
-      group: identification   # stored by its set 0x4804, read by 0x4805/0x4806
-      path: identification.type
-      value: 1
-      meaning: sensor identification
+      workflow: sensor_calibration   # profile.yaml: the steps, and identification.type 1 (set 0x4804, read 0x4805/0x4806)
       forget_on: {0x4835: dstConveyorID, 0x4836: conveyorID}
 
   # -- state consistency ------------------------------------------------------------------------

@@ -14,6 +14,7 @@ import yaml
 from proto_probe.certify.plan import PLAN_FILE, _plan, load_plan
 from proto_probe.check.engine import RuleEngine
 from proto_probe.check.parameters import compared, parameter_groups
+from proto_probe.check.workflows import workflows
 from proto_probe.errors import UsageError
 from proto_probe.protocol.catalog import Profile, load_profile
 
@@ -151,3 +152,55 @@ def test_a_rule_naming_no_parameter_group_is_a_usage_error(tmp_path: Path) -> No
     rules.write_text(yaml.safe_dump({"rules": [entry]}))
     with pytest.raises(UsageError, match="group must name one of the profile's parameter groups, got 'sensorz'"):
         RuleEngine(PROFILE, rules=str(rules))
+
+
+def test_check_and_certify_read_the_workflows_from_the_profile_alone() -> None:
+    """One declaration: the workflow rules and certify's plan take the profile's facts."""
+    flows = workflows(PROFILE)
+    rules: dict[str, Any] = {r.id: r for r in RuleEngine(PROFILE).rules}
+    plan = load_plan(PROFILE)
+    cal, calc = flows["calibration"], rules["WF-CALC-3POINTS"]
+    assert (calc.calibrate, calc.clear, calc.cancel, calc.calculate, calc.result_reply, calc.point_field) == (
+        cal["record"],
+        cal["clear"],
+        cal["cancel"],
+        cal["calculate"],
+        cal["result"],
+        cal["field"],
+    )
+    assert calc.flags == dict(cal["points"]) == {p: f for f, p in plan.model.calibration.status.items()}
+    model = plan.model.calibration
+    assert (model.record, model.clear, model.cancel, model.calculate, model.field) == (
+        cal["record"],
+        cal["clear"],
+        cal["cancel"],
+        cal["calculate"],
+        cal["field"],
+    )
+    teach, persist = flows["teach"], rules["WF-POSITION-PERSIST"]
+    assert persist.axis == dict(teach["axis"]) == dict(plan.model.teach.coordinate)
+    assert persist.teach == plan.model.teach.command == teach["teach"]
+    assert persist.write == plan.model.teach.persist
+    sensor, ident = flows["sensor_calibration"], rules["WF-SENSOR-IDENT"]
+    assert ident.steps == frozenset(sensor["steps"]) <= plan.sensor_calibration
+    assert plan.sensor_identification[2] == ident.value == sensor["value"]
+    move, prior = flows["move_after_inquire"], rules["WF-MOVE-AFTER-INQUIRE"]
+    assert plan.inquire_before_move == {prior.request: prior.prior} == {move["request"]: move["prior"]}
+    # certify.yaml says nothing of them itself
+    certify_yaml = yaml.safe_load(PROFILE.data_file("certify.yaml").read_text("utf-8"))
+    assert not certify_yaml.get("model")
+    assert set(certify_yaml["workflow"]) == {"also_under_sensor"}
+
+
+def test_a_rule_naming_an_unknown_workflow_is_a_usage_error(tmp_path: Path) -> None:
+    rules = tmp_path / "rules.yaml"
+    entry: dict[str, Any] = {"id": "X", "kind": "requires-prior", "severity": "error", "side": "client"}
+    entry |= {"section": "s", "description": "d", "messages": "all", "params": {"workflow": "dance"}}
+    rules.write_text(yaml.safe_dump({"rules": [entry]}))
+    with pytest.raises(UsageError, match=r"workflow: unknown workflow 'dance' \(profile rtl-22.07 has: calibration, "):
+        RuleEngine(PROFILE, rules=str(rules))
+    entry["params"] = {"workflow": "move_after_inquire", "prior": 0x4802}  # a rule's own value wins
+    rules.write_text(yaml.safe_dump({"rules": [entry]}))
+    rule: Any
+    (rule,) = RuleEngine(PROFILE, rules=str(rules)).rules
+    assert (rule.request, rule.prior) == (0x4837, 0x4802)

@@ -20,6 +20,7 @@ import yaml
 
 from ..check.findings import SIDES, Severity, Side
 from ..check.parameters import Group, ParameterGroups, parameter_groups
+from ..check.workflows import workflows
 from ..errors import UsageError
 from ..protocol.catalog import Profile, hexword, load_profile
 from ..protocol.domain import Domain, load_domain
@@ -377,13 +378,15 @@ def _plan(profile: Profile, data: Mapping[str, Any], parameters: ParameterGroups
             raise ValueError(f"rule {r.id}: severity must be error or warning, got {r.severity!r}")
         if r.side not in SIDES:  # required: whose fault a finding is, never guessed
             raise ValueError(f"rule {r.id}: side must be controller or client, got {r.side!r}")
-    model = data["model"]
+    model = data.get("model") or {}
     shared = sorted({"groups", "effects", "copy", "clear", "tolerance"} & set(model))
     if shared:  # one declaration of stored state for check and certify
         raise ValueError(f"model: {', '.join(shared)} belong to profile.yaml's parameters, which check reads too")
     if parameters.copy is None or parameters.clear is None:
         raise ValueError("the model needs profile.yaml's parameters.copy and parameters.clear")
     groups = parameters.groups
+    flows = workflows(profile)  # the spec's workflows, declared once in profile.yaml (check reads them too)
+    sensor = flows["sensor_calibration"]
     workflow = data.get("workflow", {})
     rob = data["robustness"]
     plan = Plan(
@@ -392,17 +395,13 @@ def _plan(profile: Profile, data: Mapping[str, Any], parameters: ParameterGroups
         reset=tuple(_step(s) for s in data["reset"]),
         model=ModelPlan(
             parameters,
-            _calibration(model["calibration"], groups),
-            _teach(model["teach"], groups),
+            _calibration(flows["calibration"], groups),
+            _teach(flows["teach"], groups),
             load_domain(profile),
         ),
-        sensor_calibration=frozenset(int(c) for c in workflow.get("sensor_calibration", ())),
-        sensor_identification=(
-            workflow["sensor_identification"]["group"],
-            parse_path(workflow["sensor_identification"]["path"]),
-            workflow["sensor_identification"]["value"],
-        ),
-        inquire_before_move={int(k): int(v) for k, v in workflow.get("inquire_before_move", {}).items()},
+        sensor_calibration=frozenset(int(c) for c in (*sensor["steps"], *workflow.get("also_under_sensor", ()))),
+        sensor_identification=(sensor["group"], parse_path(sensor["path"]), sensor["value"]),
+        inquire_before_move={int(m["request"]): int(m["prior"]) for m in [flows["move_after_inquire"]]},
         scenarios=tuple(
             Scenario(
                 s["id"],
@@ -452,7 +451,7 @@ def _calibration(c: Mapping[str, Any], groups: Mapping[str, Group]) -> Calibrati
         int(c["calculate"]),
         c["field"],
         frozenset(int(p) for p in c["points"]),
-        {k: int(v) for k, v in c["status"].items()},
+        {str(flag): int(p) for p, flag in c["points"].items()},
         c["readback"],
         (c["xy"][0], c["xy"][1]),
     )
@@ -464,14 +463,16 @@ def _teach(t: Mapping[str, Any], groups: Mapping[str, Group]) -> Teach:
         raise ValueError(f"teach names unknown group {t['group']!r}")
     if len(group.taught) != 1:  # where the taught poses land is the group's data
         raise ValueError(f"teach: group {group.name!r} must name one taught path, where the poses land")
+    if group.set is None:  # the group's set persists what was taught
+        raise ValueError(f"teach: group {group.name!r} needs a set request, which persists the taught poses")
     return Teach(
-        int(t["command"]),
-        int(t["persist"]),
+        int(t["teach"]),
+        group.set,
         group.name,
         group.taught[0],
         t["field"],
         t["value"],
-        {int(k): int(v) for k, v in t["coordinate"].items()},
+        {int(k): int(v) for k, v in t["axis"].items()},
     )
 
 

@@ -26,6 +26,7 @@ from ..trace.pairing import PairEvent
 from ..trace.records import ConnEvent, Direction, Record
 from ..wire.frame import DecodeError
 from .findings import Finding, Severity, Side
+from .workflows import workflow
 
 Hook = Literal["on_message", "on_pair", "on_decode_error", "on_connection", "on_finish"]
 HOOKS: tuple[Hook, ...] = get_args(Hook)
@@ -147,12 +148,20 @@ class Rule:
     DIRECTIONS: ClassVar[frozenset[Direction]] = frozenset({Direction.C2S, Direction.S2C})
 
     def __init__(self, spec: RuleSpec, ctx: RuleContext) -> None:
-        unknown = sorted(set(spec.params) - set(self.PARAMS))
+        given = dict(spec.params)
+        named = given.pop("workflow", None)
+        unknown = sorted(set(given) - set(self.PARAMS))
         if unknown:
             raise RuleConfigError(f"unknown parameter(s) {', '.join(unknown)} for kind {spec.kind}")
+        facts: dict[str, Any] = {}
+        if named is not None:  # the profile's workflow facts, those this kind knows (profile.yaml)
+            try:
+                facts = {k: v for k, v in workflow(ctx.profile, str(named)).items() if k in self.PARAMS}
+            except ValueError as exc:
+                raise RuleConfigError(f"workflow: {exc}") from None
         self.spec = spec
         self.ctx = ctx
-        self.params: dict[str, Any] = {**self.PARAMS, **spec.params}
+        self.params: dict[str, Any] = {**self.PARAMS, **facts, **given}
         self.counts: dict[str, int] = {"checked": 0, "failed": 0, "not_checked": 0}
 
     # -- what the rule is (the certifier and the reports read these) --------------------------

@@ -35,12 +35,14 @@ class PersistAfterWrite(_KeyedRule):
     """
 
     DIRECTIONS: ClassVar[frozenset[Direction]] = frozenset({Direction.C2S})
+    #: the facts are the profile's (``workflow: teach``); the tolerance is the rule's
     PARAMS: ClassVar[Mapping[str, Any]] = {
         "forget_on": {},
-        "teach": 0x4833,
-        "taught_reply": 0x4834,
+        "teach": None,
+        "taught_reply": None,
         "group": None,
-        "type_field": "type",
+        "field": None,
+        "value": None,
         "axis": {},
         "tolerance": 0.001,
     }
@@ -54,7 +56,8 @@ class PersistAfterWrite(_KeyedRule):
             raise RuleConfigError(f"group {group.name} needs a set request and one taught path")
         self.write, self.inquire, self.reply = group.set, group.inquire, group.reply
         self.field = group.taught[0]
-        self.type_field = str(self.params["type_field"])
+        self.type_field = str(self.params["field"])
+        self.value_field = str(self.params["value"])
         self.axis: dict[int, int] = {int(k): int(v) for k, v in dict(self.params["axis"]).items()}
         if not self.axis:
             raise RuleConfigError("axis must map each taught type to the coordinate index its value is")
@@ -107,7 +110,7 @@ class PersistAfterWrite(_KeyedRule):
         if key is None or not event.request.valid or not reply.valid:
             return ()
         if event.request.command == self.teach and reply.command == self.taught_reply:
-            kind, value = as_int(event.request.get(self.type_field)), as_float(reply.get("value"))
+            kind, value = as_int(event.request.get(self.type_field)), as_float(reply.get(self.value_field))
             pending = self.taught.get(key, {})
             if kind in pending and value is not None:
                 pending[kind] = (value, (*pending[kind][1], reply.seq))

@@ -69,26 +69,29 @@ class CalcThreePoints(_KeyedRule):
     clear/cancel; where the reply carries ``status``, each flag says whether its point is."""
 
     DIRECTIONS: ClassVar[frozenset[Direction]] = frozenset({Direction.C2S})
+    #: the facts are the profile's (``workflow: calibration``)
     PARAMS: ClassVar[Mapping[str, Any]] = {
         "forget_on": {},
-        "calibrate": 0x4811,
-        "calculate": 0x4810,
-        "result_reply": 0x3C02,
-        "clear": 0x4814,
-        "cancel": 0x4815,
-        "point_field": "posNum",
-        "points": {1: "O", 2: "X", 3: "Y"},
+        "record": None,
+        "calculate": None,
+        "result": None,
+        "clear": None,
+        "cancel": None,
+        "field": None,
+        "points": {},
     }
 
     def __init__(self, spec: RuleSpec, ctx: RuleContext) -> None:
         super().__init__(spec, ctx)
-        self.calibrate = self.command_param("calibrate")
+        self.calibrate = self.command_param("record")
         self.calculate = self.command_param("calculate")
-        self.result_reply = self.command_param("result_reply")
+        self.result_reply = self.command_param("result")
         self.clear = self.command_param("clear")
         self.cancel = self.command_param("cancel")
-        self.point_field = str(self.params["point_field"])
+        self.point_field = str(self.params["field"])
         self.flags: dict[int, str] = {int(k): str(v) for k, v in dict(self.params["points"]).items()}
+        if not self.flags:
+            raise RuleConfigError("points must map each calibration point to its status flag")
         self.require_listed(
             (self.calibrate, self.calculate, self.result_reply, self.clear, self.cancel, *self.forget_on)
         )
@@ -193,7 +196,7 @@ class RequiresPrior(_KeyedRule):
     """
 
     DIRECTIONS: ClassVar[frozenset[Direction]] = frozenset({Direction.C2S})
-    PARAMS: ClassVar[Mapping[str, Any]] = {"forget_on": {}, "request": 0x4837, "prior": 0x4831}
+    PARAMS: ClassVar[Mapping[str, Any]] = {"forget_on": {}, "request": None, "prior": None}
 
     def __init__(self, spec: RuleSpec, ctx: RuleContext) -> None:
         super().__init__(spec, ctx)
@@ -252,8 +255,8 @@ class RequiresSetting(_KeyedRule):
         "forget_on": {},
         "steps": [],
         "group": None,
-        "path": "identification.type",
-        "value": 1,
+        "path": None,
+        "value": None,
         "meaning": "",
     }
 
@@ -264,6 +267,8 @@ class RequiresSetting(_KeyedRule):
         if group.set is None:
             raise RuleConfigError(f"group {group.name} has no set request: its setting cannot be stored")
         self.set, self.inquire, self.reply = group.set, group.inquire, group.reply
+        if self.params["path"] is None or self.params["value"] is None:
+            raise RuleConfigError("path and value must say which setting the steps need")
         self.path = parse_path(str(self.params["path"]))
         self.value = self.params["value"]
         self.require_listed((*self.steps, self.set, self.inquire, self.reply, *self.forget_on))
