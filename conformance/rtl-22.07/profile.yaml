@@ -26,6 +26,9 @@ wire:
   max_payload: 65535
   crc: crc32
 ports: {pendant: 6000, host: 6001}
+# the TCP ports the generated Wireshark dissector claims (`proto-probe dissector`): wire-format.md's
+# connections (pendant, host, status service, file transfer); it finds frames on any other port by heuristic
+wireshark_ports: [6000, 6001, 7000, 5000]
 heartbeat:
   request: 0x7266
   reply: 0x7267
