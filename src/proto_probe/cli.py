@@ -34,7 +34,7 @@ from .errors import (
 )
 
 #: the subcommands, each a module in proto_probe.commands with HELP, configure() and run()
-COMMANDS = ("catalog", "encode", "decode", "validate", "sim", "proxy", "check", "certify", "replay")
+COMMANDS = ("catalog", "encode", "decode", "validate", "sim", "proxy", "check", "certify", "replay", "dissector")
 LOGGER = "proto_probe"
 #: the kinds a log message may already name itself by (``log.warning("note: ...")``)
 LABELS = ("debug: ", "info: ", "note: ", "warning: ", "error: ")

@@ -32,7 +32,7 @@ def lua_string(text: str) -> str:
     """``text`` as a Lua string literal (UTF-8 kept as is; quotes, backslashes and controls escaped)."""
     out = []
     for ch in text:
-        if ch in "\\\"":
+        if ch in '\\"':
             out.append("\\" + ch)
         elif ord(ch) < 0x20 or ord(ch) == 0x7F:
             out.append(f"\\{ord(ch):03d}")

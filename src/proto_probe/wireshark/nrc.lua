@@ -97,7 +97,7 @@ nrc.fields = {
 local e = {
     crc_bad = ProtoExpert.new("nrc.crc.bad", "CRC mismatch", expert.group.CHECKSUM, expert.severity.ERROR),
     length = ProtoExpert.new("nrc.length.over", "Length over the limit", expert.group.MALFORMED, expert.severity.ERROR),
-    garbage = ProtoExpert.new("nrc.garbage.skipped", "Bytes skipped before a sync", expert.group.MALFORMED,
+    garbage = ProtoExpert.new("nrc.garbage.skipped", "Bytes skipped before a sync", expert.group.PROTOCOL,
         expert.severity.WARN),
     unknown = ProtoExpert.new("nrc.cmd.unknown", "Command word not in the profile", expert.group.UNDECODED,
         expert.severity.NOTE),
@@ -110,7 +110,6 @@ nrc.prefs.heuristic = Pref.bool("Detect on any TCP port", true,
     "Look for a frame (sync, plausible length, valid CRC) at the start of other TCP conversations")
 
 local json = Dissector.get("json")
-local tcp_stream = Field.new("tcp.stream")
 
 -- ---------------------------------------------------------------------------------------------
 -- Payload fields: the top-level members of a JSON object that hold numbers
@@ -161,7 +160,7 @@ end
 -- Conversations: which side is the controller, and request/reply pairing (first pass only; later
 -- passes read what it stored)
 
-local conversations = {}  -- tcp.stream -> {server = "addr:port", pending = {...}}
+local conversations = {}  -- "endpoint endpoint" -> {server = "addr:port", pending = {...}}
 local pdus = {}           -- "frame:offset" -> {dir, reply_in, request_in, reply_time}
 local port_set = {}
 
@@ -170,12 +169,13 @@ local function controller_port(port)
 end
 
 local function conversation(pinfo, command)
-    local stream = tcp_stream()
-    local key = stream and stream.value or (tostring(pinfo.src) .. tostring(pinfo.dst))
+    -- keyed by both endpoints, not tcp.stream: field values are not extracted in a first pass
+    -- that builds no tree
+    local src = tostring(pinfo.src) .. ":" .. pinfo.src_port
+    local dst = tostring(pinfo.dst) .. ":" .. pinfo.dst_port
+    local key = (src < dst) and (src .. " " .. dst) or (dst .. " " .. src)
     local conv = conversations[key]
     if conv == nil then
-        local src = tostring(pinfo.src) .. ":" .. pinfo.src_port
-        local dst = tostring(pinfo.dst) .. ":" .. pinfo.dst_port
         local server
         if controller_port(pinfo.dst_port) and not controller_port(pinfo.src_port) then server = dst
         elseif controller_port(pinfo.src_port) and not controller_port(pinfo.dst_port) then server = src
@@ -379,27 +379,47 @@ local function dissect(tvb, pinfo, tree)
         pinfo.cols.protocol:set("NRC")
         pinfo.cols.info:set(table.concat(summaries, ", "))
     end
-    return offset
+    -- all of it is ours (what TCP is to keep for later, desegment_offset says): returning less, or 0,
+    -- would have TCP offer the segment to the heuristic dissectors as well
+    return len
 end
 
 function nrc.dissector(tvb, pinfo, tree)
     return dissect(tvb, pinfo, tree)
 end
 
--- heuristic: a TCP conversation on another port is ours when a segment starts with a frame: the
--- sync, a length within the limit, and a valid CRC (or, for a frame continued in a later segment,
--- a command word of the profile)
-local function heuristic(tvb, pinfo, tree)
-    if not nrc.prefs.heuristic then return false end
+-- heuristic: a TCP conversation on another port is ours from its first frame: a sync, a length within
+-- the limit and a valid CRC, anywhere in a segment (what comes before it is shown as what it is), or a
+-- segment starting with a frame that continues in a later one and names a command word of the profile
+local HEURISTIC_SCAN = 65536 + 10  -- bytes of a segment searched for a sync
+
+local function whole_frame_at(raw, i)
+    local len = #raw
+    if i + 5 > len then return false end
+    local length = raw:byte(i + 2) * 256 + raw:byte(i + 3)
+    if length > MAX_PAYLOAD or i + 9 + length > len then return false end
+    local crc = ((raw:byte(i + 6 + length) * 256 + raw:byte(i + 7 + length)) * 256
+        + raw:byte(i + 8 + length)) * 256 + raw:byte(i + 9 + length)
+    return crc32(raw:sub(i + 2, i + 5 + length)) == crc
+end
+
+local function looks_like_ours(tvb)
     local len = tvb:len()
-    if len < 6 or tvb(0, 1):uint() ~= SYNC0 or tvb(1, 1):uint() ~= SYNC1 then return false end
-    local length = tvb(2, 2):uint()
-    if length > MAX_PAYLOAD then return false end
-    if len >= 10 + length then
-        if crc32(tvb:raw(2, 4 + length)) ~= tvb(6 + length, 4):uint() then return false end
-    elseif MESSAGES[tvb(4, 2):uint()] == nil then
-        return false
+    if len < 6 then return false end
+    local raw = tvb:raw(0, math.min(len, HEURISTIC_SCAN))
+    local sync = string.char(SYNC0, SYNC1)
+    local i = raw:find(sync, 1, true)
+    while i do
+        if whole_frame_at(raw, i) then return true end
+        i = raw:find(sync, i + 1, true)
     end
+    local length = tvb(2, 2):uint()
+    return tvb(0, 1):uint() == SYNC0 and tvb(1, 1):uint() == SYNC1 and length <= MAX_PAYLOAD
+        and len < 10 + length and MESSAGES[tvb(4, 2):uint()] ~= nil
+end
+
+local function heuristic(tvb, pinfo, tree)
+    if not nrc.prefs.heuristic or not looks_like_ours(tvb) then return false end
     pinfo.conversation = nrc
     dissect(tvb, pinfo, tree)
     return true
