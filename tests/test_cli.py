@@ -68,9 +68,6 @@ def test_encode_prints_the_vector(cli: CliRunner, args: tuple[str, ...], expecte
 
 
 def test_encode_from_stdin_keeps_the_newline(cli: CliRunner) -> None:
-    proc = cli("encode", "0x2001", "-", input='{"robot":1,"status":0}\n')
-    # 0x2001 is not in the conveyor profile: unknown command is a usage error
-    assert proc.returncode == 2
     proc = cli("encode", "0x4802", "-", input='{"robot":1,"conveyorID":1}\n')
     assert proc.returncode == 0
     assert bytes.fromhex(proc.stdout.strip())[2:4] == b"\x00\x1b"

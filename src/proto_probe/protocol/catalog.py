@@ -137,6 +137,23 @@ class Profile:
     def by_name(self) -> Mapping[str, MessageSpec]:
         return {m.name.upper(): m for m in self.messages.values()}
 
+    def lookup(self, text: str) -> tuple[int, MessageSpec | None]:
+        """A command given by its spec name or as any 16-bit word in hex (``0x2001``, ``2001``): the word, and
+        its message when the profile knows it; UsageError for an unknown name or a word outside 0x0000-0xFFFF."""
+        word = text.strip()
+        spec = self.by_name.get(word.upper())
+        if spec is not None:
+            return spec.command, spec
+        digits = word[2:] if word[:2].lower() == "0x" else word
+        if not digits or any(c not in "0123456789abcdefABCDEF" for c in digits):
+            raise UsageError(
+                f"unknown command {text!r}: expected a command word like 0x4802 or a spec name of profile {self.name}"
+            )
+        command = int(digits, 16)
+        if command > 0xFFFF:
+            raise UsageError(f"command word out of range: expected 0x0000-0xFFFF, got {text!r}")
+        return command, self.messages.get(command)
+
     def resolve(self, text: str) -> MessageSpec:
         """A command given as hex (``0x4802``, ``4802``) or by its spec name; UsageError if unknown."""
         word = text.strip()
