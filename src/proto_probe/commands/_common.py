@@ -12,6 +12,9 @@ from typing import Any
 from ..errors import UsageError
 from ..protocol.catalog import DEFAULT_PROFILE, Profile, load_profile
 
+#: ``--report F``'s help, for check, certify and replay (the formats of `report.report_format`)
+REPORT_HELP = "write the report: JSON for .json, Markdown for .md, self-contained HTML for .html"
+
 
 def seconds(text: str) -> float:
     """An option's positive, finite number of seconds (argparse ``type=``)."""

@@ -12,7 +12,7 @@ from types import FrameType
 from typing import TYPE_CHECKING, Any, TextIO
 
 from ..errors import UsageError
-from ._common import add_profile_option
+from ._common import REPORT_HELP, add_profile_option
 
 if TYPE_CHECKING:
     from ..certify.options import RunEvent
@@ -104,7 +104,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--strict", action="store_true", help="every warning is a failure too")
     parser.add_argument("--record", metavar="F.mcap", help="the recording (default certify-YYYYmmdd-HHMMSS.mcap)")
-    parser.add_argument("--report", metavar="F", help="write the report: JSON for .json, Markdown for .md")
+    parser.add_argument("--report", metavar="F", help=REPORT_HELP)
     parser.add_argument("--junit", metavar="F", help="write JUnit XML: one test case per rule")
     parser.add_argument("--reproduce", metavar="FILE", help="re-send exactly the requests of a reproduction file")
     parser.add_argument(

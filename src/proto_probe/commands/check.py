@@ -7,7 +7,7 @@ from pathlib import Path
 
 from ..check.findings import JUDGES
 from ..errors import UsageError
-from ._common import add_profile_option, profile_of, seconds
+from ._common import REPORT_HELP, add_profile_option, profile_of, seconds
 
 HELP = "check recorded sessions (.mcap, .pcap, .pcapng) against the profile's rules"
 
@@ -15,9 +15,7 @@ HELP = "check recorded sessions (.mcap, .pcap, .pcapng) against the profile's ru
 def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("files", metavar="FILE", nargs="+", help=".mcap recordings, .pcap or .pcapng captures")
     add_profile_option(parser)
-    parser.add_argument(
-        "--report", metavar="F", help="write the report: JSON for .json, Markdown for .md, HTML for .html"
-    )
+    parser.add_argument("--report", metavar="F", help=REPORT_HELP)
     parser.add_argument("--junit", metavar="F", help="write JUnit XML: one test case per rule, a failure per finding")
     parser.add_argument("--strict", action="store_true", help="warnings fail too (exit 1 on any finding)")
     parser.add_argument(

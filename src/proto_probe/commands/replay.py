@@ -7,7 +7,7 @@ import sys
 from pathlib import Path
 
 from ..errors import UsageError
-from ._common import add_profile_option, profile_of, seconds
+from ._common import REPORT_HELP, add_profile_option, profile_of, seconds
 
 HELP = (
     "re-send the recorded client requests (MCAP, pcap, pcapng) to another controller and report every "
@@ -19,9 +19,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("files", metavar="FILE", nargs="+", help=".mcap recordings, .pcap or .pcapng captures")
     parser.add_argument("--target", metavar="HOST:PORT", required=True, help="the controller to replay against")
     add_profile_option(parser)
-    parser.add_argument(
-        "--report", metavar="F", help="write the report: JSON for .json, Markdown for .md, HTML for .html"
-    )
+    parser.add_argument("--report", metavar="F", help=REPORT_HELP)
     parser.add_argument(
         "--junit", metavar="F", help="write JUnit XML: a test case per recorded connection and per command word"
     )
