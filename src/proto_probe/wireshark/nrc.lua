@@ -86,7 +86,7 @@ local f = {
     conveyor = ProtoField.uint32("nrc.conveyor", "Conveyor ID", base.DEC),
     reply_in = ProtoField.framenum("nrc.reply_in", "Reply in frame", base.NONE, frametype and frametype.RESPONSE),
     request_in = ProtoField.framenum("nrc.request_in", "Request in frame", base.NONE, frametype and frametype.REQUEST),
-    reply_time = ProtoField.double("nrc.reply_time", "Reply time (s)"),
+    reply_time = ProtoField.relative_time("nrc.reply_time", "Time since request"),
     garbage = ProtoField.bytes("nrc.garbage", "Bytes before a sync"),
 }
 nrc.fields = {
@@ -240,7 +240,9 @@ local function pair(conv, info, dir, command, numbers, pinfo)
         local p = table.remove(conv.pending, chosen)
         p.info.reply_in = pinfo.number
         info.request_in = p.frame
-        info.reply_time = pinfo.abs_ts - p.time
+        local delta = math.max(pinfo.abs_ts - p.time, 0)
+        local secs = math.floor(delta)
+        info.reply_time = NSTime(secs, math.floor((delta - secs) * 1e9 + 0.5))
     end
 end
 
