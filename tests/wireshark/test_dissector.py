@@ -8,6 +8,9 @@ command, CRC good/bad) sequence from the dissector as from proto-probe's reader.
 
 from __future__ import annotations
 
+import os
+import shutil
+import subprocess
 from collections.abc import Callable, Iterable
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
@@ -23,7 +26,7 @@ from proto_probe.wireshark import dissector_lua
 from tests.helpers.captures import write_pcap
 from tests.helpers.cli import REPO
 from tests.helpers.pcapbuild import Capture, Session, write
-from tests.helpers.tshark import Pdu, dissect
+from tests.helpers.tshark import Pdu, dissect, require_tshark
 
 PROFILE = load_profile()
 CAPTURES = REPO / "captures"
@@ -237,3 +240,21 @@ def test_display_filters_pick_the_frames_proto_probe_names(
     times = sorted({round(r.t, 6) for r in read_records(path, PROFILE) if wanted(r)})
     assert times
     assert sorted({round(p.time, 6) for p in dissect(lua, path, display_filter=display_filter)}) == times
+
+
+def test_installed_in_the_personal_plugins_folder_it_loads_without_options(lua: Path, tmp_path: Path) -> None:
+    plugins = tmp_path / ".local" / "lib" / "wireshark" / "plugins"  # the README's install step
+    plugins.mkdir(parents=True)
+    shutil.copy(lua, plugins / "nrc.lua")
+    proc = subprocess.run(
+        [require_tshark(), "-n", "-r", str(CAPTURES / "sim-calc-early.pcapng"), "-Y", "nrc.cmd == 0x4810"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        env={**os.environ, "HOME": str(tmp_path), "XDG_CONFIG_HOME": str(tmp_path / ".config")},
+    )
+    assert proc.returncode == 0, proc.stderr
+    lines = proc.stdout.splitlines()
+    assert len(lines) == 6 and all(
+        "NRC" in line and "0x4810 TRACK_CONVEYOR_USERCOORD_CALCULATE" in line for line in lines
+    )
