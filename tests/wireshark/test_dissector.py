@@ -12,7 +12,6 @@ import os
 import shutil
 import subprocess
 from collections.abc import Callable, Iterable
-from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import pytest
@@ -123,23 +122,39 @@ BUILDERS: dict[str, Callable[[Path], Path]] = {
 }
 
 
-@pytest.fixture(scope="module")
-def built(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
-    folder = tmp_path_factory.mktemp("pcaps")
-    return {name: build(folder) for name, build in BUILDERS.items()}
+class Captures(dict[str, Path]):
+    """The capture files by name: captures/'s, and the built ones, each built when first asked for (under
+    pytest-xdist each worker builds and dissects only what its own tests need)."""
+
+    def __init__(self, folder: Path) -> None:
+        super().__init__()
+        self.folder = folder
+
+    def __missing__(self, name: str) -> Path:
+        path = self[name] = BUILDERS[name](self.folder) if name in BUILDERS else CAPTURES / name
+        return path
+
+
+class Dissected(dict[str, list[Pdu]]):
+    """The dissector's output by capture name, tshark run once per capture when first asked for."""
+
+    def __init__(self, lua: Path, captures: Captures) -> None:
+        super().__init__()
+        self.lua, self.captures = lua, captures
+
+    def __missing__(self, name: str) -> list[Pdu]:
+        pdus = self[name] = dissect(self.lua, self.captures[name])
+        return pdus
 
 
 @pytest.fixture(scope="module")
-def pdus(lua: Path, built: dict[str, Path]) -> dict[str, list[Pdu]]:
-    """The dissector's output for each capture (captures/ and the built ones), read once."""
-    paths = {p.name: p for p in sorted(CAPTURES.glob("*.pcap*"))} | built
-    with ThreadPoolExecutor(max_workers=2) as pool:  # one tshark process each, two at a time
-        results = pool.map(lambda path: dissect(lua, path), paths.values())
-        return dict(zip(paths, results, strict=True))
+def built(tmp_path_factory: pytest.TempPathFactory) -> Captures:
+    return Captures(tmp_path_factory.mktemp("pcaps"))
 
 
-def _path(name: str, built: dict[str, Path]) -> Path:
-    return built.get(name, CAPTURES / name)
+@pytest.fixture(scope="module")
+def pdus(lua: Path, built: Captures) -> Dissected:
+    return Dissected(lua, built)
 
 
 def test_every_capture_of_the_project_is_tested() -> None:
@@ -147,15 +162,13 @@ def test_every_capture_of_the_project_is_tested() -> None:
 
 
 @pytest.mark.parametrize("name", ["sim-calc-early.pcapng", *BUILDERS])
-def test_the_dissector_decodes_what_proto_probe_decodes(
-    name: str, pdus: dict[str, list[Pdu]], built: dict[str, Path]
-) -> None:
-    expected = decoded(read_records(_path(name, built), PROFILE))
+def test_the_dissector_decodes_what_proto_probe_decodes(name: str, pdus: Dissected, built: Captures) -> None:
+    expected = decoded(read_records(built[name], PROFILE))
     assert len(expected) >= 6
     assert dissected(pdus[name]) == expected
 
 
-def test_bad_crcs_carry_the_expected_value_and_an_expert_info(pdus: dict[str, list[Pdu]]) -> None:
+def test_bad_crcs_carry_the_expected_value_and_an_expert_info(pdus: Dissected) -> None:
     bad = [p for p in pdus["broken"] if p.crc_status == "bad"]
     assert [(p.dir, p.cmd) for p in bad] == [("c2s", 0x4802), ("s2c", 0x4803)]
     assert bad[0].crc_expected == int.from_bytes(REQ[-4:], "big")
@@ -165,12 +178,12 @@ def test_bad_crcs_carry_the_expected_value_and_an_expert_info(pdus: dict[str, li
     assert good and not any("nrc.crc.bad" in p.experts for p in good)
 
 
-def test_bytes_that_form_no_frame_are_shown_and_flagged(pdus: dict[str, list[Pdu]]) -> None:
+def test_bytes_that_form_no_frame_are_shown_and_flagged(pdus: Dissected) -> None:
     rest = [p for p in pdus["broken"] if p.cmd is None]
     assert [(p.frame, p.experts) for p in rest] == [(5, ("nrc.garbage.skipped",)), (7, ("nrc.garbage.skipped",))]
 
 
-def test_a_non_standard_port_is_found_by_the_heuristic(pdus: dict[str, list[Pdu]]) -> None:
+def test_a_non_standard_port_is_found_by_the_heuristic(pdus: Dissected) -> None:
     # the dumpcap capture is on port 16001, the built ones on 23456 and 30001: none of them registered
     for name in ("sim-calc-early.pcapng", "other-port-ipv6", "broken-other-port"):
         assert any(p.cmd is not None for p in pdus[name]), name
@@ -188,7 +201,7 @@ def test_the_heuristic_leaves_other_tcp_alone(lua: Path, tmp_path: Path) -> None
     assert dissect(lua, capture.write(tmp_path / "x.pcap")) == []
 
 
-def test_each_request_shows_its_reply_and_each_reply_its_request(pdus: dict[str, list[Pdu]]) -> None:
+def test_each_request_shows_its_reply_and_each_reply_its_request(pdus: Dissected) -> None:
     p = [x for x in pdus["split-and-coalesced"] if x.cmd is not None]
     by_frame = {(x.frame, x.cmd): x for x in p}
     req, rep = p[0], p[1]
@@ -200,7 +213,7 @@ def test_each_request_shows_its_reply_and_each_reply_its_request(pdus: dict[str,
     assert by_frame[(hb.frame, 0x4815)].reply_in is None  # a cancel is not answered
 
 
-def test_pairing_on_a_real_capture_follows_the_catalog(pdus: dict[str, list[Pdu]]) -> None:
+def test_pairing_on_a_real_capture_follows_the_catalog(pdus: Dissected) -> None:
     frames = [p for p in pdus["sim-calc-early.pcapng"] if p.cmd is not None]
     replies_of = {(p.frame, p.cmd): p for p in frames if p.request_in is not None}
     requests = [p for p in frames if p.cmd is not None and PROFILE.messages[p.cmd].kind == "request"]
@@ -232,7 +245,7 @@ def _conveyors(record: Record) -> set[int]:
     ids=["command", "crc-status", "conveyor"],
 )
 def test_display_filters_pick_the_frames_proto_probe_names(
-    display_filter: str, wanted: Callable[[Record], bool], lua: Path, built: dict[str, Path]
+    display_filter: str, wanted: Callable[[Record], bool], lua: Path, built: Captures
 ) -> None:
     path = CAPTURES / "sim-calc-early.pcapng"
     if "crc" in display_filter:

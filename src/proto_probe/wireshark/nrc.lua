@@ -281,9 +281,7 @@ local function dissect_frame(tvb, offset, length, pinfo, tree)
     else
         cmd_item:add_proto_expert_info(e.unknown, "Command word " .. hex4(command) .. " is not in profile " .. PROFILE)
     end
-    for _, field in ipairs({"robot"}) do
-        if whole(numbers[field]) then t:add(f.robot, numbers[field]):set_generated() end
-    end
+    if whole(numbers.robot) then t:add(f.robot, numbers.robot):set_generated() end
     for _, field in ipairs(CONVEYOR_FIELDS) do
         if whole(numbers[field]) then
             t:add(f.conveyor, numbers[field]):append_text(" (" .. field .. ")"):set_generated()
