@@ -986,3 +986,27 @@ def test_engine_never_raises_and_no_rule_crashes(steps: list[_FrameStep | _RawSt
         assert all(0 <= n < len(tr.records) for n in f.frames)
     for counts in engine.coverage.rules.values():
         assert 0 <= counts["failed"] <= counts["checked"]
+
+
+def test_a_late_reply_of_an_inquiry_before_a_copy_is_not_taken_for_the_copys_read_back() -> None:
+    # a controller slow on 0x4805 but quick on the rest: the inquiry of conveyor 3 before the copy
+    # times out, other requests are answered, and its late reply (the old values) comes while the
+    # read-back after the copy waits; it may be either inquiry's, so the copy is not judged by it
+    # (as check saw a commissioning session against the slow-reply fault on a loaded machine)
+    tr = Trace()
+    src = payload(0x4806)
+    tr.request(0x4805, ident())
+    tr.reply(0x4806, src)
+    tr.request(0x4805, ident(1, 3))  # before the copy: its reply is late
+    tr.wait(1.5)
+    tr.request(0x4802, ident())
+    tr.reply(0x4803, payload(0x4803, **ident()))
+    tr.request(0x4835, {"robot": 1, "srcConveyorID": 1, "dstConveyorID": 3})
+    tr.request(0x4805, ident(1, 3))  # the read-back
+    old = copy.deepcopy(src)
+    old["conveyorID"] = 3
+    old["identification"]["sensorTrg"] = 0
+    tr.reply(0x4806, old)  # the first inquiry's late reply
+    tr.reply(0x4806, {**copy.deepcopy(src), "conveyorID": 3}, dt=0.5)  # the read-back's, late too
+    findings = tr.check(reply_timeout=1.0)
+    assert found(findings) == {("PAIR-REPLY", "0x4805")}, [str(f) for f in findings]

@@ -462,3 +462,39 @@ def test_no_doubt_once_a_newer_request_was_answered() -> None:
         ("Answered", probe, r_probe),
         ("Answered", new, r),
     ]
+
+
+def test_an_answer_while_an_older_request_of_its_command_waits_for_its_late_reply_is_doubtful() -> None:
+    # a controller slow on 0x4831 only: the first inquiry times out, others are answered, and
+    # the reply coming while the second inquiry waits may be the first one's, late
+    tr = Trace()
+    old = tr.request(0x4831, ident())
+    tr.wait(2.5)
+    probe = tr.request(0x4807, ident())
+    r_probe = tr.reply(0x4808)
+    new = tr.request(0x4831, ident())
+    r = tr.reply(0x4832)
+    events = Driver().feed(tr.records)
+    assert kinds(events) == [("TimedOut", old, None), ("Answered", probe, r_probe), ("Answered", new, r)]
+    assert [e.doubtful for e in events if isinstance(e, Answered)] == [False, True]
+    # the next reply is the old request's, late; the same request again, with no timeout before it, is not in doubt
+    tr = Trace()
+    first = tr.request(0x4831, ident())
+    r1 = tr.reply(0x4832)
+    second = tr.request(0x4831, ident())
+    r2 = tr.reply(0x4832)
+    events = Driver().feed(tr.records)
+    assert kinds(events) == [("Answered", first, r1), ("Answered", second, r2)]
+    assert not any(e.doubtful for e in events if isinstance(e, Answered))
+
+
+def test_the_newer_requests_reply_given_at_its_deadline_after_a_timeout_is_doubtful() -> None:
+    tr = Trace()
+    tr.request(0x4831, ident())
+    tr.wait(2.5)
+    tr.request(0x4831, ident())
+    tr.reply(0x4832, dt=0.3)
+    d = Driver()
+    d.feed(tr.records)
+    (event,) = d.session.advance(tr.t + 2.0)
+    assert isinstance(event, Answered) and event.doubtful

@@ -120,6 +120,12 @@ class Answer:
     event: PairEvent | None = None  #: what the Session said of the request (None: nothing to wait for)
 
     @property
+    def doubtful(self) -> bool:
+        """Answered, but maybe by an older request's late reply (`pairing.Answered.doubtful`): what
+        the reply says is not judged."""
+        return isinstance(self.event, Answered) and self.event.doubtful
+
+    @property
     def frames(self) -> tuple[int, ...]:
         return (self.request.seq,) if self.reply is None else (self.request.seq, self.reply.seq)
 

@@ -234,7 +234,8 @@ class Driver:
         self.sent.append(Sent(command, request.payload, expect=expect))
         self.steps += 1
         findings = self._reply_findings(request, answer) if not probe else []
-        reply_command = answer.reply.command if answer.outcome == "answered" and answer.reply else None
+        judged = answer.outcome == "answered" and answer.reply is not None and not answer.doubtful
+        reply_command = answer.reply.command if judged and answer.reply else None
         exchange = Exchange(command, request.payload, reply_command, answer.payload, answer.frames)
         for m in self.model.apply(exchange):
             if blame is None:
@@ -327,7 +328,7 @@ class Driver:
                     severity,
                 )
             ]
-        if expect.payload is not None and answer.outcome == "answered":
+        if expect.payload is not None and answer.outcome == "answered" and not answer.doubtful:
             diffs = differences(dict(expect.payload), answer.payload, self.plan.model.tolerance)
             if diffs:
                 shown = summarize(diffs, len(diffs))

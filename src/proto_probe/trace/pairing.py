@@ -20,7 +20,13 @@ Decisions:
   reply, if a second reply follows; the newer request's own, at its deadline or when the
   controller moves on.  A controller that answers in order but late is paired exactly; one that
   lost the old reply costs the newer request a wait until its deadline, and the old request is
-  forgotten (the controller answered past it).
+  forgotten (the controller answered past it).  Such an answer, and one given to a newer request
+  while an older valid one of its command and identity has timed out with no reply yet, is
+  ``doubtful`` (an invalid request's timeout is not: it was most likely ignored): a controller
+  may answer a slow command late while it answers others at once (the spec says nothing of the
+  order of replies), so the reply may be the older request's.  It answers the newer request all
+  the same (no timeout is reported for it), but the rules that judge what a reply says (state,
+  teaching, workflow; certify's model) do not judge a doubtful one.
 - A reply that arrives with a bad CRC but a readable header answers its request as `Corrupted`.
 - A request whose payload breaks its schema or is not JSON may be answered or not (the
   controller's reaction is undocumented): it is paired like any other, but its timeout is not a
@@ -87,6 +93,12 @@ class Answered:
     request: Message
     reply: Message
     delay: float
+    #: an older request of the same command and identity timed out and its reply never came: this
+    #: reply may be that one's, late (a controller that answers a slow command late while answering
+    #: others at once).  The pairing holds (the request was answered in time either way), but what
+    #: the reply says is not known to be the state when this request was read: rules that judge
+    #: its content leave it alone.
+    doubtful: bool = False
 
 
 @dataclass(frozen=True, slots=True)
@@ -254,7 +266,8 @@ class Session:
                 if rival is not None:  # the late reply of the timed-out request, or this one's
                     conn.doubts.append(Doubt(rival, p, reply))
                     return []
-                return [*self._settle(conn, before=p.request.seq), self._answer(conn, p, reply)]
+                doubtful = any(q.resolved and q.request.valid and q.request.seq < p.request.seq for q in candidates)
+                return [*self._settle(conn, before=p.request.seq), self._answer(conn, p, reply, doubtful=doubtful)]
             conn.expired.remove(p)
             return [Late(p.request, reply, reply.t - p.request.t)]
         spec = reply.spec
@@ -318,12 +331,12 @@ class Session:
         conn.pending.remove(p)
         return p
 
-    def _answer(self, conn: _Conn, p: Pending, reply: Message) -> Answered:
+    def _answer(self, conn: _Conn, p: Pending, reply: Message, *, doubtful: bool = False) -> Answered:
         if conn.gap_seq is not None and p.request.seq > conn.gap_seq:
             conn.gap_seq = None  # answering requests sent after the gap: all are seen again
         self._resolve(conn, p)
         conn.answered = max(conn.answered, p.request.seq)
-        return Answered(p.request, reply, reply.t - p.request.t)
+        return Answered(p.request, reply, reply.t - p.request.t, doubtful)
 
     def _doubted(self, conn: _Conn, doubt: Doubt, candidates: list[Pending], reply: Message) -> list[PairEvent]:
         """Another reply of a run in doubt: the next valid request's either way, or one too many."""
@@ -346,9 +359,10 @@ class Session:
         for p in (rival, *valid):
             p.doubt = None
         if extra is None:
-            if rival.resolved and rival in conn.expired:  # answered past: its reply will not come
+            timed_out = rival.resolved and rival.request.valid  # its late reply may be the first of these
+            if timed_out and rival in conn.expired:  # answered past: its reply will not come
                 conn.expired.remove(rival)
-            return [self._answer(conn, p, r) for p, r in zip(valid, replies, strict=True)]
+            return [self._answer(conn, p, r, doubtful=timed_out) for p, r in zip(valid, replies, strict=True)]
         first = replies[0]
         out: list[PairEvent] = []
         if rival.resolved:  # its (optional) timeout was already settled

@@ -97,7 +97,8 @@ class _ModelRule(Rule):
             return ()
         current = self.model.get(key, group.name)
         known = current if asked is _NOT_ASKED else asked
-        if not event.reply.valid:  # REPLY-SCHEMA's finding; the state is unknown from here on
+        if not event.reply.valid or event.doubtful:
+            # REPLY-SCHEMA's finding, or maybe an older inquiry's late reply: the state is unknown from here on
             if known is current:
                 self.model.unknown(key, group)
             return ()

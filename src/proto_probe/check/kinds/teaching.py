@@ -100,7 +100,7 @@ class PersistAfterWrite(_KeyedRule):
     def on_pair(self, event: PairEvent) -> Iterable[Finding]:
         request = getattr(event, "request", None)
         asked = None if request is None else self._asked.pop(request.seq, None)
-        if not isinstance(event, Answered):
+        if not isinstance(event, Answered) or event.doubtful:  # (doubtful: maybe an older request's late reply)
             return ()
         reply = event.reply
         key = event.request.key

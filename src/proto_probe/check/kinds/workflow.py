@@ -135,7 +135,7 @@ class CalcThreePoints(_KeyedRule):
         if request is None or request.command != self.calculate:
             return ()
         asked = self._asked.pop(request.seq, None)
-        if not isinstance(event, Answered):
+        if not isinstance(event, Answered) or event.doubtful:  # (doubtful: maybe an older request's late reply)
             return ()
         reply = event.reply
         key = request.key
@@ -319,7 +319,9 @@ class RequiresSetting(_KeyedRule):
             return ()
         asked = self._asked.pop(request.seq, None)
         key = request.key
-        if (
+        if isinstance(event, Answered) and event.doubtful and key is not None:
+            self.known.pop(key, None)  # maybe an older inquiry's late reply: the value is not known
+        elif (
             isinstance(event, Answered)
             and event.reply.command == self.reply
             and event.reply.valid
