@@ -6,7 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from ..errors import UsageError
+from ..errors import InputError, UsageError
 from ._common import add_profile_option, profile_of
 
 HELP = (
@@ -81,6 +81,7 @@ def run(args: argparse.Namespace) -> int:
             loop.add_signal_handler(sig, stop.set)
 
         def started(relay: Relay) -> None:
+            running.append(relay)
             _say(
                 f"proto-probe proxy: listening on {addr_text(relay.address)}, relaying to {addr_text(upstream)}, "
                 f"recording to {record} (Ctrl-C to stop)"
@@ -102,8 +103,12 @@ def run(args: argparse.Namespace) -> int:
             raise UsageError(f"cannot listen on {addr_text(listen)}: {exc.strerror or exc}") from None
         return stats.summary()
 
+    running: list[Relay] = []
     with asyncio.Runner(loop_factory=new_event_loop) as runner:
         summary = runner.run(main())
-    _say(f"proto-probe proxy: stopped: {summary}; recording {record} finished")
+    failed = running[0].recorder.failed if running else None
+    _say(f"proto-probe proxy: stopped: {summary}; recording {record} {'stopped early' if failed else 'finished'}")
     sys.stdout.flush()
+    if failed:  # relaying went on, but the recording is not whole: not a clean stop
+        raise InputError(f"recording {record} stopped early ({failed}); it holds what was recorded before")
     return 0
