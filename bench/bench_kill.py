@@ -232,8 +232,10 @@ def main() -> int:
                 print(f"disk: skipped ({exc})")
                 break
             gap = "" if o.gap is None else f", last frame recorded {o.gap * 1000:.0f} ms before the kill"
-            print(f"{kind:<6} relayed {o.relayed:>6} frames, recorded {o.recorded:>6}, lost {o.lost:>5}{gap}")
-            if kind == "disk":
+            if kind != "disk":
+                print(f"{kind:<6} relayed {o.relayed:>6} frames, recorded {o.recorded:>6}, lost {o.lost:>5}{gap}")
+            else:
+                print(f"{kind:<6} relayed {o.relayed:>6} frames, recorded {o.recorded:>6} before the disk was full")
                 stopped = [line for line in o.lines if "recording stopped" in line]
                 print(f"       {stopped[0] if stopped else 'no recording-stopped line'}; readable: {o.readable}")
                 print(f"       {o.lines[-1] if o.lines else ''} (exit status {o.returncode})")
