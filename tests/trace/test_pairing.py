@@ -498,3 +498,25 @@ def test_the_newer_requests_reply_given_at_its_deadline_after_a_timeout_is_doubt
     d.feed(tr.records)
     (event,) = d.session.advance(tr.t + 2.0)
     assert isinstance(event, Answered) and event.doubtful
+
+
+def test_answers_stay_doubtful_while_a_timed_out_requests_reply_has_not_come() -> None:
+    # a controller slow on 0x4831 answers each inquiry while the next one waits: every answer is the
+    # request before's, so none is judged (a lost reply costs the same: no content judged after it)
+    tr = Trace()
+    old = tr.request(0x4831, ident())
+    tr.wait(2.5)
+    probe = tr.request(0x4807, ident())
+    r_probe = tr.reply(0x4808)
+    first = tr.request(0x4831, ident())
+    r1 = tr.reply(0x4832)
+    second = tr.request(0x4831, ident())
+    r2 = tr.reply(0x4832)
+    events = Driver().feed(tr.records)
+    assert kinds(events) == [
+        ("TimedOut", old, None),
+        ("Answered", probe, r_probe),
+        ("Answered", first, r1),
+        ("Answered", second, r2),
+    ]
+    assert [e.doubtful for e in events if isinstance(e, Answered)] == [False, True, True]
