@@ -26,7 +26,9 @@ Decisions:
   may answer a slow command late while it answers others at once (the spec says nothing of the
   order of replies), so the reply may be the older request's.  It answers the newer request all
   the same (no timeout is reported for it), but the rules that judge what a reply says (state,
-  teaching, workflow; certify's model) do not judge a doubtful one.
+  teaching, workflow; certify's model) do not judge a doubtful one.  The doubt lasts while the
+  older reply has not come (a controller slow on one command answers each request while the next
+  one waits); where the controller lost it instead, later read-backs go unjudged, not misjudged.
 - A reply that arrives with a bad CRC but a readable header answers its request as `Corrupted`.
 - A request whose payload breaks its schema or is not JSON may be answered or not (the
   controller's reaction is undocumented): it is paired like any other, but its timeout is not a
