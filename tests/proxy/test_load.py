@@ -208,13 +208,16 @@ def test_faults_on_some_connections_leave_the_others_served_and_the_recording_re
         after = echo_client(port, b"after the faults", 99)  # and it still serves a new one
         assert bytes(after.received) == role("echo") + b"after the faults"
         reset(stuck)
+        deadline = time.monotonic() + WAIT  # (else the proxy's stop may end it first, "proxy stopped")
+        while proxy.relay.links and time.monotonic() < deadline:
+            time.sleep(0.05)  # polling for the proxy to see the reset, bounded
     assert all(bytes(p.received) == HALF and isinstance(p.error, ConnectionResetError) for p in dead), dead
     assert proxy.relay.recorder.failed is None
     check_echoes(proxy, rec, {**sent, 99: b"after the faults"}, {**got, 99: after})
     back = list(read_mcap(rec))
     closes = [r.item.detail for r in back if isinstance(r.item, ConnEvent) and r.item.kind == "close"]
     assert sum(d.startswith("reset by controller") for d in closes) == 2
-    assert sum(d.startswith("reset by client") for d in closes) >= 3  # the two resets and the stuck client
+    assert sum(d.startswith("reset by client") for d in closes) == 3, closes  # the two resets and the stuck client
     assert len(closes) == proxy.stats.connections == len(sent) + 7
     cut = [(r.dir, r.item.raw) for r in back if isinstance(r.item, DecodeError)]
     # each dead controller's half frame, each resetting client's, recorded as the truncated frames they are
