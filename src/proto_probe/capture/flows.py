@@ -138,6 +138,12 @@ class CaptureFlows:
     ) -> None:
         self._now = t
         entry = self._conns.get((src, sport, dst, dport))
+        if flags == ACK and not payload and entry is not None and not self._heap:
+            # a pure ACK on a connection of ours that acknowledges nothing new (half the packets of a
+            # link): what the full path below would do with it is nothing
+            conn, side, other = entry
+            if conn.state == _OURS and not conn.ended and side.reasm.started and other.reasm.nothing_new(ack):
+                return
         if flags & SYN and not flags & ACK and (entry is None or entry[0].ended or entry[0].syn_isn != seq):
             if entry is not None and not entry[0].ended:
                 self._end(entry[0], t, "a new connection reused the addresses")

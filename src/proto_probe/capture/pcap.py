@@ -11,18 +11,24 @@ host byte order) and OpenBSD loopback (LOOP).  IPv4 and IPv6 (extension headers 
 IP fragments are not reassembled (TCP on the protocol's links does not fragment): they are
 counted and noted.  TCP checksums are not checked: captures on the sending host carry
 unfinished checksums (offloading).
+
+With the native module, a classic (uncompressed) pcap file is read here in 1 MiB blocks and its
+records scanned in C (``pcap_scan``: Ethernet / IPv4 / TCP segments straight out, any other packet
+handed to `tcp_segment`); a record the scan does not take (cut off, or longer than it reads) hands
+the rest of the file to the scapy reader, from that record on.  Both paths give the same records
+(tests/capture/test_pcap_native.py).
 """
 
 from __future__ import annotations
 
 import logging
 import struct
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
-from typing import Any, Final
+from typing import Any, Final, Literal
 
 from ..errors import UsageError
-from ..native import json_valid
+from ..native import NATIVE, json_valid
 from ..protocol.catalog import Profile
 from ..trace.records import Record
 from .flows import CaptureFlows
@@ -52,6 +58,16 @@ _IPV6_FRAGMENT: Final = 44
 _IPV6_AH: Final = 51
 TCP: Final = 6
 MAX_PACKET: Final = 1 << 18  #: read whole packets (scapy's default cuts at 65535; loopback goes beyond)
+_BLOCK: Final = 1 << 20  #: bytes read at a time by the native scan
+_PCAP_ENDIAN: Final = {b"\xa1\xb2\xc3\xd4": (True, False), b"\xd4\xc3\xb2\xa1": (False, False)} | {
+    b"\xa1\xb2\x3c\x4d": (True, True),
+    b"\x4d\x3c\xb2\xa1": (False, True),
+}  #: classic pcap magic -> (big endian, nanoseconds)
+
+PCAP_MAX_CAPLEN: Final = 4 * 65535  #: the longest record the native scan takes (what scapy reads in one go)
+PcapScan = Callable[[bytes, int, bool, bool, int, list[tuple[Any, ...]]], int]
+#: the native record scan, None without the module (tests set it to None to compare the paths)
+pcap_scan: PcapScan | None = None if NATIVE is None else NATIVE.pcap_scan
 
 _U16 = struct.Struct(">H")
 _IPV4 = struct.Struct(">BxHxxHxB")  # version/ihl, total length, flags/fragment, protocol
@@ -150,8 +166,11 @@ def tcp_segment(linktype: int, data: bytes, stats: Stats) -> Segment | None:
     return src, sport, dst, dport, seq, ack, flags, data[off + (doff >> 4) * 4 : end]
 
 
-def _packets(path: Path) -> Iterator[tuple[float, int, bytes]]:
-    """(time, link type, bytes) of every packet; a cut-off last packet ends the file with a warning."""
+def _packets(path: Path, start: int = 0, last_t: float = 0.0) -> Iterator[tuple[float, int, bytes]]:
+    """(time, link type, bytes) of every packet; a cut-off last packet ends the file with a warning.
+
+    ``start``: the file offset of a record of a classic pcap file to begin at (``last_t``: the time of the
+    record before it), where the native scan stopped."""
     from scapy.error import Scapy_Exception
     from scapy.utils import RawPcapNgReader, RawPcapReader
 
@@ -163,7 +182,8 @@ def _packets(path: Path) -> Iterator[tuple[float, int, bytes]]:
         pcapng = isinstance(reader, RawPcapNgReader)
         scale = 1e-9 if getattr(reader, "nano", False) else 1e-6
         linktype = getattr(reader, "linktype", LINKTYPE_ETHERNET)
-        last_t = 0.0
+        if start:
+            reader.f.seek(start)
         while True:
             try:
                 data, meta = reader._read_packet(MAX_PACKET)
@@ -186,23 +206,73 @@ def _packets(path: Path) -> Iterator[tuple[float, int, bytes]]:
                 yield last_t, linktype, data
 
 
+def _scanned(path: Path) -> Iterator[list[tuple[Any, ...]]] | None:
+    """Batches of a classic pcap file's records by the native scan: segment tuples ``(t, src, ...)`` and
+    ``(t, link type, bytes)`` of other packets; None when the scan does not apply (no native module,
+    pcapng, gzip, not a whole pcap header)."""
+    if pcap_scan is None:
+        return None
+    try:
+        with path.open("rb") as f:
+            head = f.read(24)
+    except OSError:
+        return None  # the scapy reader says why
+    if len(head) < 24 or head[:4] not in _PCAP_ENDIAN:
+        return None
+    big, nano = _PCAP_ENDIAN[head[:4]]
+    linktype = int.from_bytes(head[20:24], "big" if big else "little")
+    return _scan_batches(path, pcap_scan, big, nano, linktype)
+
+
+def _scan_batches(path: Path, scan: PcapScan, big: bool, nano: bool, linktype: int) -> Iterator[list[tuple[Any, ...]]]:
+    offset = 24  # of buf in the file
+    buf = b""
+    last_t = 0.0
+    order: Literal["big", "little"] = "big" if big else "little"
+    with path.open("rb") as f:
+        f.seek(offset)
+        while True:
+            block = f.read(_BLOCK)
+            buf = buf + block if buf else block
+            out: list[tuple[Any, ...]] = []
+            pos = scan(buf, 0, big, nano, linktype, out)
+            if out:
+                last_t = out[-1][0]
+                yield out
+            offset += pos
+            buf = buf[pos:]
+            if not block or (len(buf) >= 16 and int.from_bytes(buf[8:12], order) > PCAP_MAX_CAPLEN):
+                break  # the end, or a record the scan does not take
+    if buf:  # a cut-off or over-long record: the Python reader from there on, with its warnings
+        for packet in _packets(path, offset, last_t):
+            yield [packet]
+
+
 def read_capture(path: str | Path, profile: Profile) -> Iterator[Record]:
     """Every record of the protocol's connections in a .pcap / .pcapng file, in time order."""
     path = Path(path)
     flows = CaptureFlows(profile, certainly_json=json_valid)
     stats = Stats()
     feed = flows.packet
-    for t, linktype, data in _packets(path):
-        stats.packets += 1
-        if linktype not in SUPPORTED_LINKTYPES:
-            stats.unsupported_link.add(linktype)
-            continue
-        seg = tcp_segment(linktype, data, stats)
-        if seg is None:
-            continue
-        feed(t, *seg)
-        if flows.ready:
-            yield from flows.drain()
+    batches = _scanned(path)
+    if batches is None:
+        batches = ([p] for p in _packets(path))
+    for batch in batches:
+        stats.packets += len(batch)
+        for item in batch:
+            if len(item) == 9:
+                feed(*item)
+            else:
+                t, linktype, data = item
+                if linktype not in SUPPORTED_LINKTYPES:
+                    stats.unsupported_link.add(linktype)
+                    continue
+                seg = tcp_segment(linktype, data, stats)
+                if seg is None:
+                    continue
+                feed(t, *seg)
+            if flows.ready:
+                yield from flows.drain()
     flows.finish()
     yield from flows.drain()
     for note in flows.notes:

@@ -123,6 +123,10 @@ class Reassembler:
             rel -= 1 << 32
         return self._next + rel
 
+    def nothing_new(self, ack: int) -> bool:
+        """`acked` (``ack``) would deliver nothing and change nothing (the usual pure ACK)."""
+        return self._origin is None or self.ended or self.offset_of(ack) <= self._next
+
     def segment(self, seq: int, payload: bytes, flags: int, t: float) -> list[Piece]:
         if not payload and not flags & (SYN | FIN | RST) and self._origin is not None:
             return []  # a pure ACK carries nothing for this direction (the fast path: half the packets)

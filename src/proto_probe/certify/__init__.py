@@ -4,7 +4,20 @@ controller, with its options, plan, expected state, safety gate, strategies and 
 
 from __future__ import annotations
 
-from .run import Certification
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from .run import Certification
+
+
+def __getattr__(name: str) -> Any:
+    """``Certification`` on first use: importing a submodule (the CLI's options) loads no Hypothesis."""
+    if name == "Certification":
+        from .run import Certification
+
+        return Certification
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
 
 __all__ = [
     "Certification",

@@ -4,11 +4,35 @@ findings and report they produce.
 
 from __future__ import annotations
 
-from .deliberate import judge
-from .engine import RuleEngine
-from .findings import Coverage, Finding, Report
-from .registry import Rule, rule_kind
-from .run import check_records
+from importlib import import_module
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from .deliberate import judge
+    from .engine import RuleEngine
+    from .findings import Coverage, Finding, Report
+    from .registry import Rule, rule_kind
+    from .run import check_records
+
+#: where each export lives: imported on first use, so that a submodule (``check.findings``) loads alone
+_HOMES = {
+    "judge": "deliberate",
+    "RuleEngine": "engine",
+    "Coverage": "findings",
+    "Finding": "findings",
+    "Report": "findings",
+    "Rule": "registry",
+    "rule_kind": "registry",
+    "check_records": "run",
+}
+
+
+def __getattr__(name: str) -> Any:
+    home = _HOMES.get(name)
+    if home is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    return getattr(import_module(f".{home}", __name__), name)
+
 
 __all__ = [
     "Coverage",

@@ -32,6 +32,15 @@
  * Python's strict decoder (no NaN/Infinity) accepts; False means "not certain" (invalid, or a
  * corner this validator leaves to Python: integers of more than 18 digits, nesting deeper
  * than 256 levels).  crc32(data, value=0): zlib's CRC-32.
+ *
+ * pcap_scan(data, pos, big_endian, nano, linktype, out) -> pos: the records of a classic pcap
+ * file (``data`` holds bytes of it from a record boundary ``pos``), for `capture.pcap`.  For each
+ * whole record (16-byte header and ``caplen`` bytes, ``caplen`` at most PCAP_MAX_CAPLEN) it
+ * appends to the list ``out`` either the TCP segment of an Ethernet / IPv4 / TCP packet,
+ * ``(t, src, sport, dst, dport, seq, ack, flags, payload)`` exactly as `capture.pcap.tcp_segment`
+ * makes it, or, for any other packet, ``(t, linktype, data)`` for the Python path.  It stops
+ * before a record that is not whole in ``data`` or claims more than PCAP_MAX_CAPLEN bytes (the
+ * Python reader takes it from there) and returns where it stopped.
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
@@ -688,10 +697,87 @@ static PyObject *crc32(PyObject *self, PyObject *args) {
     return PyLong_FromUnsignedLong(crc);
 }
 
+/* -- classic pcap records and their Ethernet / IPv4 / TCP headers ------------------------ */
+
+#define PCAP_MAX_CAPLEN 262140 /* what the Python reader reads of a record in one go (scapy: 4 * 65535) */
+
+static uint32_t get32(const unsigned char *p, int big) {
+    return big ? ((uint32_t)p[0] << 24) | ((uint32_t)p[1] << 16) | ((uint32_t)p[2] << 8) | p[3]
+               : ((uint32_t)p[3] << 24) | ((uint32_t)p[2] << 16) | ((uint32_t)p[1] << 8) | p[0];
+}
+
+static uint32_t be32(const unsigned char *p) { return get32(p, 1); }
+
+/* The segment tuple of an Ethernet / IPv4 / TCP packet (as tcp_segment makes it), NULL with no
+ * error set when the packet is anything else (the Python path decides), NULL with an error set
+ * when out of memory. */
+static PyObject *ipv4_tcp(double t, const unsigned char *d, Py_ssize_t n) {
+    if (n < 14 || d[12] != 0x08 || d[13] != 0x00) return NULL;
+    Py_ssize_t off = 14;
+    if (n < off + 20 || (d[off] >> 4) != 4 || d[off + 9] != 6) return NULL;
+    if ((((unsigned)d[off + 6] << 8) | d[off + 7]) & 0x3FFF) return NULL; /* a fragment */
+    Py_ssize_t total = ((Py_ssize_t)d[off + 2] << 8) | d[off + 3];
+    Py_ssize_t end = total ? off + total : n;
+    const unsigned char *src = d + off + 12, *dst = d + off + 16;
+    off += (Py_ssize_t)(d[off] & 0x0F) * 4;
+    if (n < off + 20) return NULL;
+    const unsigned char *tcp = d + off;
+    Py_ssize_t start = off + (Py_ssize_t)(tcp[12] >> 4) * 4;
+    /* data[start:end] with Python's slice bounds */
+    if (end > n) end = n;
+    if (start > n) start = n;
+    if (end < start) end = start;
+    return Py_BuildValue("(dy#Iy#IkkIy#)", t, (const char *)src, (Py_ssize_t)4,
+                         ((unsigned)tcp[0] << 8) | tcp[1], (const char *)dst, (Py_ssize_t)4,
+                         ((unsigned)tcp[2] << 8) | tcp[3], (unsigned long)be32(tcp + 4), (unsigned long)be32(tcp + 8),
+                         (unsigned)tcp[13], (const char *)(d + start), end - start);
+}
+
+static PyObject *pcap_scan(PyObject *self, PyObject *args) {
+    Py_buffer data;
+    Py_ssize_t pos;
+    int big, nano;
+    unsigned int linktype;
+    PyObject *out;
+    (void)self;
+    if (!PyArg_ParseTuple(args, "y*nppIO!", &data, &pos, &big, &nano, &linktype, &PyList_Type, &out)) return NULL;
+    PyObject *result = NULL;
+    if (pos < 0 || pos > data.len) {
+        PyErr_SetString(PyExc_ValueError, "pos out of range");
+        goto out;
+    }
+    const unsigned char *buf = (const unsigned char *)data.buf;
+    const double scale = nano ? 1e-9 : 1e-6;
+    while (data.len - pos >= 16) {
+        const unsigned char *h = buf + pos;
+        uint32_t caplen = get32(h + 8, big);
+        if (caplen > PCAP_MAX_CAPLEN || (Py_ssize_t)caplen > data.len - pos - 16) break;
+        /* the same two IEEE operations as the Python reader's sec + usec * scale */
+        volatile double frac = (double)get32(h + 4, big) * scale;
+        double t = (double)get32(h, big) + frac;
+        const unsigned char *d = h + 16;
+        PyObject *item = linktype == 1 ? ipv4_tcp(t, d, (Py_ssize_t)caplen) : NULL;
+        if (item == NULL) {
+            if (PyErr_Occurred()) goto out;
+            item = Py_BuildValue("(dIy#)", t, linktype, (const char *)d, (Py_ssize_t)caplen);
+            if (item == NULL) goto out;
+        }
+        int rc = PyList_Append(out, item);
+        Py_DECREF(item);
+        if (rc < 0) goto out;
+        pos += 16 + (Py_ssize_t)caplen;
+    }
+    result = PyLong_FromSsize_t(pos);
+out:
+    PyBuffer_Release(&data);
+    return result;
+}
+
 static PyMethodDef methods[] = {
     {"add_frames", add_frames, METH_VARARGS, "Pack a run of whole valid frames into the MCAP chunk in progress."},
     {"json_valid", json_valid, METH_O, "True when the bytes are certainly strict UTF-8 JSON text."},
     {"crc32", crc32, METH_VARARGS, "zlib's CRC-32 of the bytes."},
+    {"pcap_scan", pcap_scan, METH_VARARGS, "The TCP segments (or raw packets) of a run of whole pcap records."},
     {NULL, NULL, 0, NULL},
 };
 
@@ -709,7 +795,8 @@ PyMODINIT_FUNC PyInit__native(void) {
         PyModule_AddIntConstant(m, "SLOW", SLOW) < 0 || PyModule_AddIntConstant(m, "CHANNEL", CHANNEL) < 0 ||
         PyModule_AddIntConstant(m, "CHECK", CHECK) < 0 || PyModule_AddIntConstant(m, "FULL", FULL) < 0 ||
         PyModule_AddIntConstant(m, "MAX_DEPTH", MAX_DEPTH) < 0 ||
-        PyModule_AddIntConstant(m, "MAX_INT_DIGITS", MAX_INT_DIGITS) < 0) {
+        PyModule_AddIntConstant(m, "MAX_INT_DIGITS", MAX_INT_DIGITS) < 0 ||
+        PyModule_AddIntConstant(m, "PCAP_MAX_CAPLEN", PCAP_MAX_CAPLEN) < 0) {
         Py_DECREF(m);
         return NULL;
     }

@@ -1,3 +1,5 @@
+from typing import Any
+
 from typing_extensions import Buffer
 
 DONE: int
@@ -8,6 +10,7 @@ CHECK: int
 FULL: int
 MAX_DEPTH: int
 MAX_INT_DIGITS: int
+PCAP_MAX_CAPLEN: int
 
 def add_frames(
     data: Buffer,
@@ -24,3 +27,6 @@ def add_frames(
 ) -> tuple[int, int, int, int]: ...
 def json_valid(data: Buffer, /) -> bool: ...
 def crc32(data: Buffer, value: int = 0, /) -> int: ...
+def pcap_scan(
+    data: Buffer, pos: int, big_endian: bool, nano: bool, linktype: int, out: list[tuple[Any, ...]], /
+) -> int: ...

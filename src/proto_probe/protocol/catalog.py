@@ -11,14 +11,16 @@ from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
 from functools import cache, cached_property
 from pathlib import Path
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 import yaml
-from jsonschema import Draft202012Validator
-from jsonschema.exceptions import ValidationError
 
 from ..errors import UsageError
 from .resources import conformance_dir, schemas_dir
+
+if TYPE_CHECKING:  # jsonschema is imported when a schema is first used (not by decode)
+    from jsonschema import Draft202012Validator
+    from jsonschema.exceptions import ValidationError
 
 Kind = Literal["request", "reply", "push"]
 DEFAULT_PROFILE = "rtl-22.07"
@@ -89,6 +91,8 @@ class MessageSpec:
 
     @cached_property
     def validator(self) -> Draft202012Validator:
+        from jsonschema import Draft202012Validator
+
         return Draft202012Validator(self.schema)
 
     @cached_property

@@ -28,15 +28,17 @@ from __future__ import annotations
 
 from collections.abc import Callable, Collection, Iterable, Mapping
 from dataclasses import dataclass
-from typing import Any, Final, Literal
+from typing import TYPE_CHECKING, Any, Final, Literal
 
 import fastjsonschema
-from jsonschema import Draft202012Validator
-from jsonschema.exceptions import ValidationError
 
 from ..errors import InputError
 from .catalog import MessageSpec, SchemaIssue
 from .numeric import without_path
+
+if TYPE_CHECKING:  # jsonschema is imported when a checker is first built (decode never does)
+    from jsonschema import Draft202012Validator
+    from jsonschema.exceptions import ValidationError
 
 DRAFT7: Final = "http://json-schema.org/draft-07/schema#"
 
@@ -233,6 +235,8 @@ class SchemaChecker:
         self._fast = compile_fast(spec.schema)
         self._wants_object = spec.schema.get("type") == "object"
         self._request = spec.kind == "request"
+        from jsonschema import Draft202012Validator
+
         accepted = accepted_form(spec.schema, spec.identity_fields) if self._request else spec.schema
         self._accepted = Draft202012Validator(accepted)
         self._accepted_fast = compile_fast(accepted) if self._request else self._fast

@@ -22,6 +22,7 @@ the next sync are reported as one error, so a corrupted frame yields one finding
 from __future__ import annotations
 
 import json
+import json.encoder
 import struct
 import zlib
 from collections.abc import Mapping
@@ -258,8 +259,21 @@ NanPolicy = Literal["reject", "write"]
 
 def json_text(value: Any, *, nan: NanPolicy) -> str:
     """Compact JSON text of ``value``, keys in the order given, non-ASCII as itself: the form of every
-    payload we send, every JSON document we record and every payload we print."""
-    return json.dumps(value, separators=(",", ":"), ensure_ascii=False, allow_nan=nan == "write")
+    payload we send, every JSON document we record and every payload we print.
+
+    What ``json.dumps(value, separators=(",", ":"), ensure_ascii=False, allow_nan=...)`` writes, by the
+    same C encoder without the encoder object and closures ``json.dumps`` builds on every call (a third
+    of its time for a ``decode --format jsonl`` row)."""
+    allow_nan = nan == "write"
+    if _C_ENCODER is None or isinstance(value, str):
+        return json.dumps(value, separators=(",", ":"), ensure_ascii=False, allow_nan=allow_nan)
+    return "".join(_C_ENCODER({}, _NOT_JSON, _ENCODE_STR, None, ":", ",", False, False, allow_nan)(value, 0))
+
+
+#: the json module's C encoder factory (None where _json is not built) and its arguments
+_C_ENCODER: Any = getattr(json.encoder, "c_make_encoder", None)
+_ENCODE_STR: Any = json.encoder.encode_basestring
+_NOT_JSON: Any = json.JSONEncoder().default
 
 
 def json_bytes(value: Any, *, nan: NanPolicy) -> bytes:

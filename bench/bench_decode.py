@@ -1,0 +1,178 @@
+"""`decode` and `check` of a capture against tshark, as whole processes, side by side in one run.
+
+Targets (issue 15, "Performance"): ``proto-probe decode F --format jsonl`` at least 10 times faster
+than ``tshark -r F -T fields -e tcp.payload`` on a 200,000-packet capture; ``proto-probe check F`` within
+1.3 times decode's time; the peak RSS of ``check`` on a 1 GB capture under 300 MB.
+
+The captures are written here, record by record with `struct` (the traffic of bench/bench_pcap.py:
+``--conns`` connections doing request/reply, each frame in its own segment, every data segment
+followed by the peer's pure ACK, as on a real link), in a temporary directory deleted at the end.
+Each command runs as its own process, ``--repeat`` times in turn (decode, check, tshark, decode, ...);
+the best wall time of each is compared, and so is its best CPU time (user + system, from
+``getrusage`` of the child), which swings less on a shared machine.  The peak RSS of each process is
+its ``ru_maxrss``.  ``--big-gb 0`` skips the 1 GB capture (writing it takes about a minute, checking
+it a few).
+
+    python bench/bench_decode.py [--packets N] [--conns N] [--repeat N] [--big-gb G] [--python]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import struct
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from proto_probe.wire.frame import encode
+
+ETH = bytes.fromhex("0200000000020200000000010800")
+_TCP = struct.Struct(">HHIIBBHHH")
+_IP = struct.Struct(">BBHHHBBHII")
+_REC = struct.Struct("<IIII")
+PCAP_HEADER = struct.pack("<IHHiIII", 0xA1B2C3D4, 2, 4, 0, 0, 262144, 1)  # microseconds, Ethernet
+
+
+def _packet(src: int, dst: int, sport: int, dport: int, seq: int, ack: int, flags: int, data: bytes) -> bytes:
+    tcp = _TCP.pack(sport, dport, seq & 0xFFFFFFFF, ack & 0xFFFFFFFF, 5 << 4, flags, 65535, 0, 0)
+    ip = _IP.pack(0x45, 0, 40 + len(data), 0, 0x4000, 64, 6, 0, src, dst)
+    return ETH + ip + tcp + data
+
+
+def write_capture(path: Path, packets: int, conns: int) -> int:
+    """A classic pcap of ``packets`` (at least) packets of request/reply traffic; returns the count."""
+    req = encode(0x4807, b'{"robot":1,"conveyorID":1}')
+    rep = encode(0x4808, b'{"robot":1,"conveyorID":1,"conveyor":{"encoderValue":72361.0,"speed":120.5}}')
+    client, server = 0x0A000001, 0x0A000002
+    state = [[1000 + i * 7919, 5000 + i * 104729] for i in range(conns)]
+    usec = 1765600000 * 1_000_000
+    n = 0
+    with path.open("wb") as f:
+        f.write(PCAP_HEADER)
+        out: list[bytes] = []
+
+        def put(data: bytes) -> None:
+            nonlocal usec, n
+            usec += 100
+            n += 1
+            out.append(_REC.pack(usec // 1_000_000, usec % 1_000_000, len(data), len(data)))
+            out.append(data)
+
+        for i in range(conns):  # handshakes
+            c, s = state[i]
+            put(_packet(client, server, 40000 + i, 6001, c - 1, 0, 0x02, b""))
+            put(_packet(server, client, 6001, 40000 + i, s - 1, c, 0x12, b""))
+            put(_packet(client, server, 40000 + i, 6001, c, s, 0x10, b""))
+        while n < packets:
+            for i in range(conns):
+                c, s = state[i]
+                put(_packet(client, server, 40000 + i, 6001, c, s, 0x18, req))
+                c += len(req)
+                put(_packet(server, client, 6001, 40000 + i, s, c, 0x10, b""))
+                put(_packet(server, client, 6001, 40000 + i, s, c, 0x18, rep))
+                s += len(rep)
+                put(_packet(client, server, 40000 + i, 6001, c, s, 0x10, b""))
+                state[i] = [c, s]
+            if len(out) > 20_000:
+                f.write(b"".join(out))
+                out.clear()
+        f.write(b"".join(out))
+    return n
+
+
+_CHILD = (
+    "import json, resource, subprocess, sys, time\n"
+    "t = time.perf_counter()\n"
+    "p = subprocess.run(sys.argv[1:], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)\n"
+    "wall = time.perf_counter() - t\n"
+    "u = resource.getrusage(resource.RUSAGE_CHILDREN)\n"
+    "print(json.dumps([p.returncode, wall, u.ru_utime + u.ru_stime, u.ru_maxrss, p.stderr.decode()[-300:]]))\n"
+)
+
+
+def measure(cmd: list[str], env: dict[str, str] | None = None) -> tuple[float, float, int]:
+    """(wall s, CPU s, peak RSS in MB) of one run of ``cmd`` as a child of a fresh process (its own rusage)."""
+    out = subprocess.run([sys.executable, "-c", _CHILD, *cmd], capture_output=True, text=True, check=True, env=env)
+    rc, wall, cpu, rss_kb, err = json.loads(out.stdout)
+    if rc not in (0, 1):
+        raise SystemExit(f"{cmd[0]} failed (exit {rc}): {err}")
+    return wall, cpu, rss_kb // 1024
+
+
+def load() -> str:
+    one, five, _ = os.getloadavg()
+    return f"load average {one:.1f} (1 min), {five:.1f} (5 min) on {os.cpu_count()} CPUs"
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--packets", type=int, default=200_000)
+    ap.add_argument("--conns", type=int, default=20)
+    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--big-gb", type=float, default=1.0, help="size of the capture for check's peak RSS (0: skip)")
+    ap.add_argument("--python", action="store_true", help="also time decode with the native module off")
+    args = ap.parse_args()
+    probe = shutil.which("proto-probe") or "proto-probe"
+    tshark = shutil.which("tshark")
+    print(f"before: {load()}")
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "bench.pcap"
+        count = write_capture(path, args.packets, args.conns)
+        per_packet = path.stat().st_size / count
+        print(f"capture: {count:,} packets, {path.stat().st_size / 1e6:.1f} MB, {args.conns} connections")
+        runs: dict[str, tuple[list[str], dict[str, str] | None]] = {
+            "decode": ([probe, "decode", str(path), "--format", "jsonl"], None),
+            "check": ([probe, "check", str(path), "--quiet"], None),
+        }
+        if args.python:
+            runs["decode (no native)"] = (runs["decode"][0], {**os.environ, "PROTO_PROBE_NATIVE": "0"})
+        if tshark:
+            runs["tshark"] = ([tshark, "-r", str(path), "-T", "fields", "-e", "tcp.payload"], None)
+        else:
+            print("tshark not found: no comparison with it")
+        best: dict[str, tuple[float, float, int]] = {}
+        for _ in range(args.repeat):
+            for name, (cmd, env) in runs.items():
+                wall, cpu, rss = measure(cmd, env)
+                w0, c0, r0 = best.get(name, (float("inf"), float("inf"), 0))
+                best[name] = (min(w0, wall), min(c0, cpu), max(r0, rss))
+        print(f"{'':20} {'wall s':>8} {'CPU s':>8} {'peak RSS':>9}")
+        for name, (wall, cpu, rss) in best.items():
+            print(f"{name:20} {wall:8.2f} {cpu:8.2f} {rss:6d} MB")
+        dw, dc, _ = best["decode"]
+        cw, cc, _ = best["check"]
+        if "tshark" in best:
+            tw, tc, _ = best["tshark"]
+            print(
+                f"tshark / decode: {tw / dw:.1f}x wall, {tc / dc:.1f}x CPU (target >= 10x: "
+                f"{'meets' if tw / dw >= 10 else 'MISSES'})"
+            )
+        print(
+            f"check / decode: {cw / dw:.2f}x wall, {cc / dc:.2f}x CPU "
+            f"(target <= 1.3x: {'meets' if cw / dw <= 1.3 else 'MISSES'})"
+        )
+        print(f"after the 200k runs: {load()}")
+        path.unlink()
+        if args.big_gb > 0:
+            big = Path(tmp) / "big.pcap"
+            t0 = time.perf_counter()
+            n = write_capture(big, int(args.big_gb * 1e9 / per_packet), args.conns)
+            size = big.stat().st_size
+            print(f"big capture: {n:,} packets, {size / 1e9:.2f} GB (written in {time.perf_counter() - t0:.0f} s)")
+            wall, cpu, rss = measure([probe, "check", str(big), "--quiet"])
+            print(
+                f"check of {size / 1e9:.2f} GB: {wall:.0f} s wall, {cpu:.0f} s CPU, peak RSS {rss} MB "
+                f"(target < 300 MB: {'meets' if rss < 300 else 'MISSES'}); 200k capture: {best['check'][2]} MB"
+            )
+            big.unlink()
+            print(f"after: {load()}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
