@@ -1,0 +1,195 @@
+"""The native pcap record scan (`_native.pcap_scan`) against the Python path it stands in for.
+
+- for any packet bytes, the scan's segment tuple is `tcp_segment`'s, with the reader's time; a
+  packet it leaves to Python comes back whole;
+- a classic pcap read with the scan gives the records, and the warnings, of the scapy reader:
+  random sessions (lost, reordered and retransmitted segments, several connections, VLAN and
+  IPv6 packets among them, bytes that form no frame), a file cut inside a record, a record longer
+  than the scan takes, big- and little-endian, micro- and nanosecond files.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import random
+import struct
+from pathlib import Path
+from typing import Any
+
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from proto_probe.capture import pcap
+from proto_probe.capture.pcap import PCAP_MAX_CAPLEN, Stats, read_capture, tcp_segment
+from proto_probe.native import NATIVE
+from proto_probe.protocol.catalog import load_profile
+from proto_probe.trace.records import record_json
+from proto_probe.wire.frame import encode
+from tests.helpers.pcapbuild import Capture
+
+if os.environ.get("CI"):
+    assert NATIVE is not None, "the native fast path was not built"
+pytestmark = pytest.mark.skipif(NATIVE is None, reason="native fast path off (not built, or PROTO_PROBE_NATIVE=0)")
+
+PROFILE = load_profile()
+FRAMES = [
+    encode(0x4802, b'{"robot":1,"conveyorID":1}'),
+    encode(0x4803, b'{"robot":1,"conveyorID":1,"conveyor":{"encoderValue":72361.0}}'),
+    encode(0x7266, b'{"time":1765600000000}'),
+    encode(0x4815),
+    encode(0x4803, b'{"robot":1,"x":1e400,"s":"\\u00e9"}'),
+    b"garbage",
+]
+
+
+def _both(path: Path, monkeypatch: pytest.MonkeyPatch, caplog: pytest.LogCaptureFixture) -> tuple[Any, Any]:
+    """(rows, warnings) of ``path`` read with the native scan, then with the scapy reader."""
+    out = []
+    for scan in (pcap.pcap_scan, None):
+        monkeypatch.setattr(pcap, "pcap_scan", scan)
+        caplog.clear()
+        with caplog.at_level(logging.WARNING, logger="proto_probe"):
+            rows = [record_json(r, PROFILE) for r in read_capture(path, PROFILE)]
+        out.append((rows, [r.getMessage() for r in caplog.records if r.name == "proto_probe"]))
+    monkeypatch.undo()
+    return out[0], out[1]
+
+
+def _random_capture(rng: random.Random) -> Capture:
+    cap = Capture()
+    for i in range(rng.randint(1, 3)):
+        s = cap.session(
+            client=(f"10.0.0.{i + 1}", 40000 + i), isn_c=rng.randrange(1 << 32), isn_s=rng.randrange(1 << 32)
+        )
+        if rng.random() < 0.8:
+            s.handshake()
+        for _ in range(rng.randint(1, 12)):
+            side = s.c if rng.random() < 0.5 else s.s
+            data = b"".join(rng.choice(FRAMES) for _ in range(rng.randint(1, 3)))
+            cut = rng.randint(1, len(data))
+            lost = rng.random() < 0.1
+            pkt = s.send(side, data[:cut], lost=lost)
+            if rng.random() < 0.1:  # a retransmission
+                cap.packets.append(pkt.copy())
+            if cut < len(data):
+                s.send(side, data[cut:])
+            s.ack(s.s if side is s.c else s.c)
+        if rng.random() < 0.5:
+            s.fin(s.c)
+            s.fin(s.s)
+    if rng.random() < 0.3:  # reorder two neighbours
+        j = rng.randrange(max(1, len(cap.packets) - 1))
+        cap.packets[j : j + 2] = cap.packets[j : j + 2][::-1]
+    return cap
+
+
+@pytest.mark.parametrize("seed", range(12))
+def test_random_captures_read_the_same(
+    seed: int, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, caplog: pytest.LogCaptureFixture
+) -> None:
+    rng = random.Random(seed)
+    link = ("ethernet", "ethernet", "vlan", "raw")[seed % 4]
+    path = _random_capture(rng).write(tmp_path / "c.pcap", link)
+    native, python = _both(path, monkeypatch, caplog)
+    assert native == python
+    assert native[0]  # the capture held records
+
+
+def _rewrite(path: Path, *, big: bool, nano: bool) -> Path:
+    """The same little-endian microsecond pcap in another byte order / time resolution."""
+    data = path.read_bytes()
+    order = ">" if big else "<"
+    magic = 0xA1B23C4D if nano else 0xA1B2C3D4
+    out = [struct.pack(order + "IHHiIII", magic, *struct.unpack_from("<HHiIII", data, 4))]
+    pos = 24
+    while pos < len(data):
+        sec, usec, caplen, wirelen = struct.unpack_from("<IIII", data, pos)
+        out.append(struct.pack(order + "IIII", sec, usec * 1000 if nano else usec, caplen, wirelen))
+        out.append(data[pos + 16 : pos + 16 + caplen])
+        pos += 16 + caplen
+    path.write_bytes(b"".join(out))
+    return path
+
+
+@pytest.mark.parametrize(("big", "nano"), [(True, False), (False, True), (True, True)])
+def test_byte_orders_and_resolutions_read_the_same(
+    big: bool, nano: bool, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, caplog: pytest.LogCaptureFixture
+) -> None:
+    path = _rewrite(_random_capture(random.Random(7)).write(tmp_path / "c.pcap"), big=big, nano=nano)
+    native, python = _both(path, monkeypatch, caplog)
+    assert native == python and native[0]
+
+
+def test_a_file_cut_inside_a_record_warns_the_same(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, caplog: pytest.LogCaptureFixture
+) -> None:
+    whole = _random_capture(random.Random(3)).write(tmp_path / "c.pcap").read_bytes()
+    for cut in (len(whole) - 1, len(whole) - 20, len(whole) - 70, 24 + 8):
+        path = tmp_path / f"cut{cut}.pcap"
+        path.write_bytes(whole[:cut])
+        native, python = _both(path, monkeypatch, caplog)
+        assert native == python
+
+
+def test_a_record_longer_than_the_scan_takes_hands_over_to_the_python_reader(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, caplog: pytest.LogCaptureFixture
+) -> None:
+    path = _random_capture(random.Random(5)).write(tmp_path / "c.pcap")
+    data = path.read_bytes()
+    size = PCAP_MAX_CAPLEN + 1
+    huge = struct.pack("<IIII", 1765600100, 0, size, size) + b"\0" * size
+    first = 24 + 16 + struct.unpack_from("<I", data, 24 + 8)[0]  # after the first record
+    for where in (first, len(data)):
+        path.write_bytes(data[:where] + huge + data[where:])
+        native, python = _both(path, monkeypatch, caplog)
+        assert native == python
+        assert any("ends inside a packet" in w for w in native[1])
+
+
+packet_bytes = st.builds(
+    lambda eth, vihl, total, frag, proto, doff, flags, tail: (
+        eth
+        + bytes([vihl, 0])
+        + struct.pack(">HHHBBH", total, 0, frag, 64, proto, 0)
+        + bytes(range(10, 18))
+        + struct.pack(">HHIIBBHHH", 40000, 6001, 1 << 31, 7, doff, flags, 1, 0, 0)
+        + tail
+    ),
+    st.sampled_from([bytes(12) + b"\x08\x00", bytes(12) + b"\x86\xdd", bytes(12) + b"\x81\x00", b""]),
+    st.sampled_from([0x45, 0x46, 0x44, 0x40, 0x4F, 0x65, 0x35]),
+    st.integers(0, 0xFFFF) | st.sampled_from([0, 40, 50, 60]),
+    st.sampled_from([0, 0x4000, 0x2000, 0x0001, 0x1FFF]),
+    st.sampled_from([6, 17]),
+    st.sampled_from([0x50, 0x60, 0xF0, 0x00]),
+    st.integers(0, 255),
+    st.binary(max_size=80),
+)
+
+
+@settings(max_examples=300, deadline=None)
+@given(packet=packet_bytes, cut=st.integers(0, 200), sec=st.integers(0, 0xFFFFFFFF), usec=st.integers(0, 999_999))
+def test_the_scan_makes_tcp_segments_segment(packet: bytes, cut: int, sec: int, usec: int) -> None:
+    assert NATIVE is not None
+    packet = packet[:cut] if cut < len(packet) else packet
+    record = struct.pack("<IIII", sec, usec, len(packet), len(packet)) + packet
+    out: list[tuple[Any, ...]] = []
+    assert NATIVE.pcap_scan(record, 0, False, False, 1, out) == len(record)
+    (item,) = out
+    t = sec + usec * 1e-6
+    if len(item) == 9:
+        assert item == (t, *(tcp_segment(1, packet, Stats()) or ()))
+    else:
+        assert item == (t, 1, packet)
+
+
+def test_the_scan_stops_before_a_record_it_does_not_hold_whole() -> None:
+    assert NATIVE is not None
+    rec = struct.pack("<IIII", 1, 2, 3, 3) + b"abc"
+    out: list[tuple[Any, ...]] = []
+    assert NATIVE.pcap_scan(rec + rec[:-1], 0, False, False, 1, out) == len(rec)
+    assert out == [(1 + 2e-6, 1, b"abc")]
+    assert NATIVE.pcap_scan(rec[:15], 0, False, False, 1, out) == 0
+    with pytest.raises(ValueError, match="pos out of range"):
+        NATIVE.pcap_scan(rec, len(rec) + 1, False, False, 1, out)
