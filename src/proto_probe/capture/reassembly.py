@@ -144,7 +144,11 @@ class Reassembler:
             return self._finish(t, reset=True, out=out)
         start = self.offset_of((seq + 1) & _MASK if flags & SYN else seq)
         if payload:
-            self._insert(start, payload, t)
+            if start == self._next and not self._heap:  # in order, nothing waiting: straight out
+                self._next = start + len(payload)
+                out.append(Data(start, payload, t))
+            else:
+                self._insert(start, payload, t)
         if flags & FIN and self._fin_at is None:
             self._fin_at = start + len(payload)
         self._deliver(t, out)
