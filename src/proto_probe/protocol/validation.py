@@ -36,7 +36,7 @@ from ..errors import InputError
 from .catalog import MessageSpec, SchemaIssue
 from .numeric import without_path
 
-if TYPE_CHECKING:  # jsonschema is imported when a checker is first built (decode never does)
+if TYPE_CHECKING:  # jsonschema is imported when a payload is first rejected (or a schema has no fast path)
     from jsonschema import Draft202012Validator
     from jsonschema.exceptions import ValidationError
 
@@ -228,17 +228,16 @@ class SchemaChecker:
     `judge` splits a request's differences into issues (the accepted form's) and deviations.
     """
 
-    __slots__ = ("_accepted", "_accepted_fast", "_fast", "_request", "_spec", "_wants_object")
+    __slots__ = ("_accepted", "_accepted_fast", "_accepted_schema", "_fast", "_request", "_spec", "_wants_object")
 
     def __init__(self, spec: MessageSpec) -> None:
         self._spec = spec
         self._fast = compile_fast(spec.schema)
         self._wants_object = spec.schema.get("type") == "object"
         self._request = spec.kind == "request"
-        from jsonschema import Draft202012Validator
-
         accepted = accepted_form(spec.schema, spec.identity_fields) if self._request else spec.schema
-        self._accepted = Draft202012Validator(accepted)
+        self._accepted_schema = accepted
+        self._accepted: Draft202012Validator | None = None  #: built when a payload is first rejected
         self._accepted_fast = compile_fast(accepted) if self._request else self._fast
 
     @property
@@ -247,12 +246,13 @@ class SchemaChecker:
 
     def accepts(self, payload: Any) -> bool:
         """The fast verdict: True when the payload is valid against the schema as written."""
-        return self._fast_ok(self._fast, payload, self._spec.validator)
+        return self._fast_ok(self._fast, payload, self._spec)
 
     @staticmethod
-    def _fast_ok(fast: Callable[[Any], Any] | None, payload: Any, exact: Draft202012Validator) -> bool:
-        if fast is None:
-            return bool(exact.is_valid(payload))
+    def _fast_ok(fast: Callable[[Any], Any] | None, payload: Any, exact: MessageSpec | Draft202012Validator) -> bool:
+        if fast is None:  # jsonschema alone (``exact``: a spec, whose validator is built on first use)
+            validator = exact.validator if isinstance(exact, MessageSpec) else exact
+            return bool(validator.is_valid(payload))
         try:
             fast(payload)
         except fastjsonschema.JsonSchemaException:
@@ -282,8 +282,13 @@ class SchemaChecker:
         if not self._request or (payload is None and self._wants_object):
             return Verdict(self.explain(payload))
         issues: tuple[SchemaIssue, ...] = ()
-        if not self._fast_ok(self._accepted_fast, payload, self._accepted):
-            errors = sorted(self._accepted.iter_errors(payload), key=lambda e: (_dotted(e), e.message))
+        if self._accepted is None:
+            from jsonschema import Draft202012Validator
+
+            self._accepted = Draft202012Validator(self._accepted_schema)
+        accepted = self._accepted
+        if not self._fast_ok(self._accepted_fast, payload, accepted):
+            errors = sorted(accepted.iter_errors(payload), key=lambda e: (_dotted(e), e.message))
             issues = tuple(SchemaIssue(_dotted(e), e.message) for e in errors)
         return Verdict(issues, deviations(self._spec.validator, payload, self._spec.identity_fields))
 
