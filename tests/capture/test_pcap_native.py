@@ -193,3 +193,26 @@ def test_the_scan_stops_before_a_record_it_does_not_hold_whole() -> None:
     assert NATIVE.pcap_scan(rec[:15], 0, False, False, 1, out) == 0
     with pytest.raises(ValueError, match="pos out of range"):
         NATIVE.pcap_scan(rec, len(rec) + 1, False, False, 1, out)
+
+
+def test_the_sample_capture_as_classic_pcap_reads_the_same(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, caplog: pytest.LogCaptureFixture
+) -> None:
+    from scapy.utils import RawPcapNgReader, RawPcapWriter
+
+    sample = Path(__file__).parents[2] / "captures" / "sim-calc-early.pcapng"
+    path = tmp_path / "sample.pcap"
+    reader: Any = RawPcapNgReader(str(sample))
+    writer: Any = RawPcapWriter(str(path), linktype=1)
+    writer.write_header(None)
+    with reader, writer:
+        while True:
+            try:
+                data, meta = reader._read_packet()
+            except EOFError:
+                break
+            usec = ((meta.tshigh << 32) | meta.tslow) * 1_000_000 // meta.tsresol
+            writer.write_packet(data, sec=usec // 1_000_000, usec=usec % 1_000_000)
+    native, python = _both(path, monkeypatch, caplog)
+    assert native == python
+    assert sum(1 for row in native[0] if row["command"] is not None) > 100
