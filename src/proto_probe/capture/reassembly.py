@@ -123,6 +123,10 @@ class Reassembler:
             rel -= 1 << 32
         return self._next + rel
 
+    def nothing_new(self, ack: int) -> bool:
+        """`acked` (``ack``) would deliver nothing and change nothing (the usual pure ACK)."""
+        return self._origin is None or self.ended or self.offset_of(ack) <= self._next
+
     def segment(self, seq: int, payload: bytes, flags: int, t: float) -> list[Piece]:
         if not payload and not flags & (SYN | FIN | RST) and self._origin is not None:
             return []  # a pure ACK carries nothing for this direction (the fast path: half the packets)
@@ -140,7 +144,11 @@ class Reassembler:
             return self._finish(t, reset=True, out=out)
         start = self.offset_of((seq + 1) & _MASK if flags & SYN else seq)
         if payload:
-            self._insert(start, payload, t)
+            if start == self._next and not self._heap:  # in order, nothing waiting: straight out
+                self._next = start + len(payload)
+                out.append(Data(start, payload, t))
+            else:
+                self._insert(start, payload, t)
         if flags & FIN and self._fin_at is None:
             self._fin_at = start + len(payload)
         self._deliver(t, out)
