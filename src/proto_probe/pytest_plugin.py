@@ -1,7 +1,8 @@
 """pytest plugin: ``pytest --proto-probe-target HOST:PORT`` certifies a controller as test items.
 
 Registered as the ``pytest11`` entry point ``proto_probe``, so it is loaded into every pytest run
-where proto-probe is installed: without ``--proto-probe-target`` it does nothing at all.
+where proto-probe is installed: without ``--proto-probe-target`` or ``--proto-probe-check`` it does
+nothing at all.
 
 With it, the run gets one item per named scenario of the profile's certification plan, one for
 exploration and one for robustness (run in that order, on one connection), then one item per
@@ -9,8 +10,20 @@ rule group (FRAME, REQUEST, REPLY, PAIR, WF, STATE, HEARTBEAT, CONN, MODEL, ROBU
 which judges the findings of the whole session.  A failure lists its findings with their
 evidence (the recording and its frame numbers); pytest's own ``--junitxml`` reports the items.
 
+``--proto-probe-target`` may be given for several controllers: one certification each, its items
+under a collector of its own (``proto-probe-HOST:PORT``; with one target it stays ``proto-probe``),
+each item carrying the target, the worker and the host in its ``user_properties`` (properties of the
+JUnit test case).  Under pytest-xdist (``-n N``, ``--tx ssh=...``) the items of one controller must
+run on one worker, in order: they share one session, and a controller talks to one client at a time.
+Each is marked ``xdist_group`` by its target, and the ``load`` and ``worksteal`` distributions
+(``-n N`` alone means ``load``) become ``loadgroup``, which sends a group to one worker; ``loadscope``
+and ``loadfile`` keep a collector on one worker already; ``each`` would certify every controller from
+every worker at once and is refused.
+
 With ``--proto-probe-replay FILE`` as well, the items are a replay instead: one per recorded
-connection (`pytest_replay`, docs/replay.md).
+connection (`pytest_replay`, docs/replay.md).  ``--proto-probe-check DIR_OR_GLOB`` adds one item per
+recording or capture file, checked as ``proto-probe check`` does, with a JSON summary of the whole
+run (`pytest_check`).
 
 Errors as the command line has them (`errors`): a usage or input error stops the session with
 one line, a bad option as pytest's usage error, one found on connecting (an unreachable target)
@@ -19,18 +32,24 @@ with exit 2; a bug of ours is an error of the item, with pytest's traceback as f
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+import os
+import platform
+import re
+from collections.abc import Iterable, Iterator
 from pathlib import Path
 from typing import Any
 
 import pytest
 
-from .check.findings import Finding
+from .check.findings import JUDGES, Finding
 from .errors import InputError, NotConformant, UsageError
 from .report.terminal import render_findings
 
-_RUN = pytest.StashKey["_Run"]()
+_RUNS = pytest.StashKey[list["_Run"]]()
 GROUP_ORDER = ("FRAME", "REQUEST", "REPLY", "PAIR", "WF", "STATE", "HEARTBEAT", "CONN", "MODEL", "ROBUST", "SCENARIO")
+#: xdist distributions that keep a group of items on one worker: ``loadgroup`` by the xdist_group mark,
+#: ``loadscope`` and ``loadfile`` by collector (each target has its own); ``no``: no xdist at all
+_ONE_WORKER_PER_GROUP = ("no", "loadgroup", "loadscope", "loadfile")
 
 
 def pytest_addoption(parser: pytest.Parser) -> None:
@@ -38,8 +57,10 @@ def pytest_addoption(parser: pytest.Parser) -> None:
     group.addoption(
         "--proto-probe-target",
         metavar="HOST:PORT",
+        action="append",
         default=None,
-        help="certify the controller at HOST:PORT (nothing happens without this option)",
+        help="certify the controller at HOST:PORT (repeatable: one certification per controller, each on "
+        "one worker under xdist); nothing happens without this option or --proto-probe-check",
     )
     group.addoption("--proto-probe-profile", metavar="P", default=None, help="firmware profile (default rtl-22.07)")
     group.addoption("--proto-probe-seed", metavar="N", type=int, default=None, help="exploration seed")
@@ -86,49 +107,147 @@ def pytest_addoption(parser: pytest.Parser) -> None:
     group.addoption(
         "--proto-probe-map-conveyor", metavar="A=B", action="append", default=None, help="replay: send conveyor A as B"
     )
+    group.addoption(
+        "--proto-probe-check",
+        metavar="DIR_OR_GLOB",
+        action="append",
+        default=None,
+        help="check every recording and capture (.mcap, .pcap, .pcapng, by content) in a directory, matching a "
+        "glob or named: one item per file (repeatable)",
+    )
+    group.addoption(
+        "--proto-probe-summary",
+        metavar="F.json",
+        default=None,
+        help="check: write the verdicts per file and in total as JSON (also under xdist)",
+    )
+    group.addoption(
+        "--proto-probe-judge",
+        choices=JUDGES,
+        default="both",
+        help="check: whose findings fail a file: controller, client or both (default)",
+    )
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_configure(config: pytest.Config) -> None:
+    """Options checked once, before any worker starts; xdist told to keep a controller on one worker."""
+    config.addinivalue_line("markers", "xdist_group(name): pytest-xdist's loadgroup runs a group on one worker")
+    targets = _targets(config)
+    if config.getoption("proto_probe_check"):
+        from .pytest_check import CheckSession
+
+        try:
+            session = CheckSession(config)
+        except UsageError as exc:
+            raise pytest.UsageError(f"proto-probe: {exc}") from None
+        config.pluginmanager.register(session, "proto-probe-check")
+    if not targets:
+        return
+    if len(targets) > 1 and config.getoption("proto_probe_replay"):
+        raise pytest.UsageError("proto-probe: --proto-probe-replay takes one --proto-probe-target")
+    if hasattr(config, "workerinput"):  # an xdist worker: it names each item's group, the controller schedules
+        config.option.loadgroup = True  # (xdist sets it from the command line's --dist alone)
+        return
+    dist = getattr(config.option, "dist", "no")  # pytest-xdist's option, when it is installed
+    if dist == "each":
+        raise pytest.UsageError(
+            "proto-probe: --dist each would certify every controller from every worker at once; "
+            "use --dist loadgroup (what -n N becomes with --proto-probe-target)"
+        )
+    if dist not in _ONE_WORKER_PER_GROUP:
+        config.option.dist = "loadgroup"
+
+
+def _targets(config: pytest.Config) -> list[str]:
+    """The ``--proto-probe-target`` values, each well-formed and given once (pytest's usage error otherwise)."""
+    from .commands.certify import parse_target
+
+    targets: list[str] = config.getoption("proto_probe_target") or []
+    try:
+        for target in targets:
+            parse_target(target)
+    except UsageError as exc:
+        raise pytest.UsageError(f"proto-probe: {exc}") from None
+    twice = sorted({t for t in targets if targets.count(t) > 1})
+    if twice:
+        raise pytest.UsageError(f"proto-probe: --proto-probe-target {twice[0]} is given twice")
+    return targets
 
 
 def pytest_report_header(config: pytest.Config) -> list[str]:
-    target = config.getoption("proto_probe_target")
-    if target is not None and config.getoption("proto_probe_replay"):
-        return [f"proto-probe: replaying {', '.join(config.getoption('proto_probe_replay'))} against {target}"]
-    return [] if target is None else [f"proto-probe: certifying {target}"]
+    targets = config.getoption("proto_probe_target")
+    if not targets:
+        return []
+    if config.getoption("proto_probe_replay"):
+        return [f"proto-probe: replaying {', '.join(config.getoption('proto_probe_replay'))} against {targets[0]}"]
+    dist = getattr(config.option, "dist", "no")
+    how = "" if dist == "no" else f" (each on one worker: --dist {dist})"
+    return [f"proto-probe: certifying {', '.join(targets)}{how}"]
 
 
+@pytest.hookimpl(tryfirst=True)  # before xdist's own (before 3.9 it named the groups there)
 def pytest_collection_modifyitems(session: pytest.Session, config: pytest.Config, items: list[pytest.Item]) -> None:
-    target = config.getoption("proto_probe_target")
-    if target is None:
+    targets = config.getoption("proto_probe_target")
+    if not targets:
         return
     if config.getoption("proto_probe_replay"):
         from .pytest_replay import ReplayRun, replay_items
 
-        items.extend(replay_items(session, ReplayRun(config)))
+        items.extend(_grouped(replay_items(session, ReplayRun(config)), targets[0]))
         return
-    run = _Run(config)
-    config.stash[_RUN] = run
-    items.extend(CertifyCollector.from_parent(session, name="proto-probe", run=run).collect())
+    runs = config.stash[_RUNS] = [_Run(config, target, several=len(targets) > 1) for target in targets]
+    for run in runs:
+        name = f"proto-probe-{run.target}" if len(runs) > 1 else "proto-probe"
+        items.extend(_grouped(CertifyCollector.from_parent(session, name=name, nodeid=name, run=run).collect(), run.target))
+
+
+def _grouped(items: Iterable[pytest.Item], target: str) -> Iterator[pytest.Item]:
+    """The items of one controller, marked to run on one worker (xdist's loadgroup), with the target's properties."""
+    worker = os.environ.get("PYTEST_XDIST_WORKER", "main")  # set by xdist in its workers
+    for item in items:
+        item.add_marker(pytest.mark.xdist_group(name=target))
+        item.user_properties += [
+            ("proto-probe-target", target),
+            ("proto-probe-worker", worker),
+            ("proto-probe-host", platform.node()),
+        ]
+        yield item
+
+
+def pytest_runtest_teardown(item: pytest.Item, nextitem: pytest.Item | None) -> None:
+    """A controller's session ends with its last item, before the worker goes on to another controller."""
+    if isinstance(item, _CertifyItem) and getattr(nextitem, "run", None) is not item.run:
+        item.run.close()
 
 
 def pytest_unconfigure(config: pytest.Config) -> None:
-    run = config.stash.get(_RUN, None)
-    if run is not None:
+    for run in config.stash.get(_RUNS, []):
         run.close()
 
 
 class _Run:
-    """The one certification of a pytest session, opened by the first item that needs it."""
+    """The certification of one controller in a pytest session, opened by the first item that needs it.
 
-    def __init__(self, config: pytest.Config) -> None:
-        from .certify.options import DEFAULT_EXAMPLES, DEFAULT_MAX_TIME, CertifyOptions
+    ``several``: one of several controllers: its recording is named after it, and a controller that
+    cannot be reached fails its own items instead of stopping the session.
+    """
+
+    def __init__(self, config: pytest.Config, target: str, *, several: bool = False) -> None:
+        from .certify.options import DEFAULT_EXAMPLES, DEFAULT_MAX_TIME, CertifyOptions, default_recording
         from .certify.plan import load_plan
         from .commands.certify import parse_target
         from .protocol.catalog import DEFAULT_PROFILE, load_profile
 
         o = config.getoption
+        self.target, self.several = target, several
+        record = Path(o("proto_probe_record")) if o("proto_probe_record") else None
+        if several:  # workers start at the same second: the default name would be the same file
+            record = _per_target(record or default_recording(), target)
         try:
             profile = load_profile(o("proto_probe_profile") or DEFAULT_PROFILE)
             self.options = CertifyOptions(
-                target=parse_target(o("proto_probe_target")),
+                target=parse_target(target),
                 profile=profile.name,
                 seed=o("proto_probe_seed"),
                 examples=o("proto_probe_examples") or DEFAULT_EXAMPLES,
@@ -138,7 +257,7 @@ class _Run:
                 strict=o("proto_probe_strict"),
                 timeout=o("proto_probe_timeout"),
                 idle=o("proto_probe_idle"),
-                record=Path(o("proto_probe_record")) if o("proto_probe_record") else None,
+                record=record,
                 max_time=_max_time(o("proto_probe_max_time"), DEFAULT_MAX_TIME),
             )
             self.plan = load_plan(profile)
@@ -146,8 +265,14 @@ class _Run:
             raise pytest.UsageError(f"proto-probe: {exc}") from None
         self.cert: Any = None
         self._closer: Any = None
+        self.closed = False
+        self.failed = ""  #: why the controller could not be certified (several targets: its items fail with it)
 
     def certification(self) -> Any:
+        if self.failed:
+            raise TargetFailure(self.failed)
+        if self.closed:  # a new session would judge only what came after: a wrong verdict
+            raise TargetFailure(f"the certification of {self.target} ended before this item: its items run in order")
         if self.cert is None:
             from .certify.run import Certification
 
@@ -155,7 +280,10 @@ class _Run:
                 cert = Certification(self.options)
                 self.cert = cert.__enter__()
             except (UsageError, InputError) as exc:
-                pytest.exit(f"proto-probe: {exc}", returncode=exc.exit_code)
+                if not self.several:
+                    pytest.exit(f"proto-probe: {exc}", returncode=exc.exit_code)
+                self.failed = f"proto-probe: {exc}"
+                raise TargetFailure(self.failed) from None
             self._closer = cert
         return self.cert
 
@@ -163,6 +291,17 @@ class _Run:
         if self._closer is not None:
             self._closer.__exit__(None, None, None)
             self._closer = self.cert = None
+            self.closed = True
+
+
+def _per_target(path: Path, target: str) -> Path:
+    """``site.mcap`` for target ``10.0.0.5:6001``: ``site-10.0.0.5-6001.mcap``."""
+    name = re.sub(r"[^A-Za-z0-9.-]+", "-", target).strip("-")
+    return path.with_name(f"{path.stem}-{name}{path.suffix}")
+
+
+class TargetFailure(Exception):
+    """A controller of several that cannot be certified (unreachable, refused): each of its items fails with it."""
 
 
 class CertifyFailure(NotConformant):
@@ -195,6 +334,8 @@ class _CertifyItem(pytest.Item):
     def repr_failure(self, excinfo: pytest.ExceptionInfo[BaseException], style: Any = None) -> str:
         if isinstance(excinfo.value, CertifyFailure):
             return render_findings(excinfo.value.findings)
+        if isinstance(excinfo.value, TargetFailure):
+            return str(excinfo.value)
         return str(super().repr_failure(excinfo))
 
     def reportinfo(self) -> tuple[Path, int | None, str]:

@@ -32,7 +32,7 @@ class ReplayRun:
         o = config.getoption
         try:
             self.profile = load_profile(o("proto_probe_profile") or DEFAULT_PROFILE)
-            host, port = parse_target(o("proto_probe_target"))
+            host, port = parse_target(o("proto_probe_target")[0])
             plan = PlanOptions(
                 map_conveyor=parse_map(o("proto_probe_map_conveyor") or [], "conveyor"),
                 allow_motion=o("proto_probe_allow_motion"),

@@ -7,7 +7,7 @@ import select
 import subprocess
 import sys
 from pathlib import Path
-from typing import Any
+from typing import IO, Any
 
 from proto_probe.capture.sources import read_records
 from proto_probe.protocol.catalog import load_profile
@@ -40,12 +40,13 @@ def c2s_payloads(path: Path) -> list[tuple[int, Any]]:
     return out
 
 
-def start_sim(*args: str) -> tuple[subprocess.Popen[str], str]:
+def start_sim(*args: str, stderr: IO[str] | int = subprocess.PIPE) -> tuple[subprocess.Popen[str], str]:
+    """``proto-probe sim ARGS`` on a free port: the process and its HOST:PORT (``stderr``: where its log goes)."""
     env = {**os.environ, "PYTHONPATH": str(SRC)}
     proc = subprocess.Popen(
         [sys.executable, "-m", "proto_probe", "sim", "--port", "0", *args],
         stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
+        stderr=stderr,
         text=True,
         env=env,
     )
