@@ -114,10 +114,12 @@ def test_each_controller_is_certified_on_one_worker(pytester: pytest.Pytester, t
         return {str(c.get("name")) for c, _ in by_target[target] if c.find("failure") is not None}
 
     assert failed(clean) == set()
-    assert {"rules[STATE]", "scenario[wait-point]"} <= failed(faulty) < {str(c.get("name")) for c, _ in by_target[faulty]}
+    names = {str(c.get("name")) for c, _ in by_target[faulty]}
+    assert {"rules[STATE]", "scenario[wait-point]"} <= failed(faulty) < names  # its own defect, not all of it
     assert len(failed(unreachable)) == 23  # an unreachable one fails its own items, not the session
     failure = next(c for c, _ in by_target[unreachable]).find("failure")
-    assert failure is not None and f"cannot connect to {unreachable}" in failure.get("message", "") + (failure.text or "")
+    assert failure is not None
+    assert f"cannot connect to {unreachable}" in failure.get("message", "") + (failure.text or "")
     for log in (clean_log, faulty_log):
         connections, at_once = most_at_once(log)
         assert connections >= 1 and at_once == 1, (log.name, connections, at_once)
@@ -169,6 +171,7 @@ def test_every_file_is_an_item_checked_in_parallel_with_one_summary(
     result.assert_outcomes(passed=3, failed=3)
     result.stdout.fnmatch_lines(
         [
+            f"proto-probe: checking 6 file(s) of {field}, *",
             "*WF-CALC-3POINTS (error) 0x4810:*",
             f"*evidence: {field / 'site-a' / 'sim-calc-early.pcapng'} #*",
             "*proto-probe: cannot read *junk.mcap*",
@@ -207,7 +210,11 @@ def test_every_file_is_an_item_checked_in_parallel_with_one_summary(
     result.assert_outcomes(passed=3, failed=3)
     assert alone["total"]["workers"] == ["main"]
     kept = ("file", "kind", "verdict", "records", "errors", "warnings", "controller", "client")
-    assert [{k: e.get(k) for k in kept} for e in alone["files"]] == [{k: e.get(k) for k in kept} for e in summary["files"]]
+
+    def verdicts(doc: dict[str, Any]) -> list[dict[str, Any]]:
+        return [{k: e.get(k) for k in kept} for e in doc["files"]]
+
+    assert verdicts(alone) == verdicts(summary) and alone["total"]["verdict"] == summary["total"]["verdict"]
 
 
 def test_bad_options_stop_the_run_with_one_line(pytester: pytest.Pytester, tmp_path: Path) -> None:
@@ -221,6 +228,7 @@ def test_bad_options_stop_the_run_with_one_line(pytester: pytest.Pytester, tmp_p
     shutil.copy(REPO / "captures" / "sim-scenarios.mcap", recording)
     assert "no file matches it" in error("--proto-probe-check", str(tmp_path / "none" / "*.pcap"))
     assert "no such directory" in error("--proto-probe-check", str(tmp_path), "--proto-probe-summary", "/no/dir/s.json")
+    assert "summary of --proto-probe-check" in error("--proto-probe-summary", str(tmp_path / "s.json"))
     assert "given twice" in error("--proto-probe-target", "127.0.0.1:1", "--proto-probe-target", "127.0.0.1:1")
     assert "expected HOST:PORT" in error("--proto-probe-target", "127.0.0.1:1", "--proto-probe-target", "nohost")
     assert "every worker at once" in error("-n", "2", "--dist", "each", "--proto-probe-target", "127.0.0.1:1")

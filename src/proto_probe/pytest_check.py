@@ -72,6 +72,12 @@ def _is_capture(path: Path) -> bool:
     return True
 
 
+def worker_id(config: pytest.Config) -> str:
+    """The xdist worker running the items (``gw0``, ...), ``main`` without xdist."""
+    workerinput: dict[str, Any] = getattr(config, "workerinput", {})  # set by xdist in its workers
+    return str(workerinput.get("workerid", "main"))
+
+
 class CheckSession:
     """The check items of a pytest run and their summary (a pytest plugin object, registered for the run)."""
 
@@ -91,7 +97,11 @@ class CheckSession:
 
     # -- collection ------------------------------------------------------------------------------------
 
+    def pytest_report_header(self) -> list[str]:
+        return [f"proto-probe: checking {len(self.files)} file(s) of {', '.join(self.patterns)}"]
+
     def pytest_collection_modifyitems(self, session: pytest.Session, items: list[pytest.Item]) -> None:
+        # nodeid given: the session's own is empty, and the ids would start with "::"
         parent = CheckCollector.from_parent(session, name="proto-probe-check", nodeid="proto-probe-check")
         items.extend(CheckItem.from_parent(parent, name=f"check[{f}]", run=self, file=f) for f in self.files)
 
@@ -185,7 +195,7 @@ class CheckItem(pytest.Item):
         props = self.user_properties
         props += [
             (_PREFIX + "file", self.file),
-            (_PREFIX + "worker", os.environ.get("PYTEST_XDIST_WORKER", "main")),  # set by xdist in its workers
+            (_PREFIX + "worker", worker_id(self.config)),
             (_PREFIX + "host", platform.node()),
         ]
         try:

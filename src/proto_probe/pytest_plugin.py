@@ -32,7 +32,6 @@ with exit 2; a bug of ours is an error of the item, with pytest's traceback as f
 
 from __future__ import annotations
 
-import os
 import platform
 import re
 from collections.abc import Iterable, Iterator
@@ -134,6 +133,8 @@ def pytest_configure(config: pytest.Config) -> None:
     """Options checked once, before any worker starts; xdist told to keep a controller on one worker."""
     config.addinivalue_line("markers", "xdist_group(name): pytest-xdist's loadgroup runs a group on one worker")
     targets = _targets(config)
+    if config.getoption("proto_probe_summary") and not config.getoption("proto_probe_check"):
+        raise pytest.UsageError("proto-probe: --proto-probe-summary is the summary of --proto-probe-check's files")
     if config.getoption("proto_probe_check"):
         from .pytest_check import CheckSession
 
@@ -199,17 +200,20 @@ def pytest_collection_modifyitems(session: pytest.Session, config: pytest.Config
     runs = config.stash[_RUNS] = [_Run(config, target, several=len(targets) > 1) for target in targets]
     for run in runs:
         name = f"proto-probe-{run.target}" if len(runs) > 1 else "proto-probe"
-        items.extend(_grouped(CertifyCollector.from_parent(session, name=name, nodeid=name, run=run).collect(), run.target))
+        # nodeid given: the session's own is empty, and the ids would start with "::"
+        collector = CertifyCollector.from_parent(session, name=name, nodeid=name, run=run)
+        items.extend(_grouped(collector.collect(), run.target))
 
 
 def _grouped(items: Iterable[pytest.Item], target: str) -> Iterator[pytest.Item]:
     """The items of one controller, marked to run on one worker (xdist's loadgroup), with the target's properties."""
-    worker = os.environ.get("PYTEST_XDIST_WORKER", "main")  # set by xdist in its workers
+    from .pytest_check import worker_id
+
     for item in items:
         item.add_marker(pytest.mark.xdist_group(name=target))
         item.user_properties += [
             ("proto-probe-target", target),
-            ("proto-probe-worker", worker),
+            ("proto-probe-worker", worker_id(item.config)),
             ("proto-probe-host", platform.node()),
         ]
         yield item
