@@ -127,6 +127,15 @@ def test_each_controller_is_certified_on_one_worker(pytester: pytest.Pytester, t
         assert (tmp_path / f"run-{target.replace(':', '-')}.mcap").stat().st_size > 1000
 
 
+def test_under_xdist_one_unreachable_controller_fails_its_items(pytester: pytest.Pytester) -> None:
+    """A worker cannot stop the run (xdist would call it a crash): the items fail with the reason."""
+    target = closed_port()
+    result = pytester.runpytest_subprocess(*PLUGIN, *NO_CACHE, "-n", "2", "--proto-probe-target", target)
+    result.assert_outcomes(failed=23)
+    result.stdout.fnmatch_lines([f"*proto-probe: cannot connect to {target}*"])
+    assert "crashed" not in result.stdout.str()
+
+
 @pytest.fixture(scope="module")
 def field(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A folder of field files: recordings made here (one from a faulty controller), a pcap of one of

@@ -233,8 +233,9 @@ def pytest_unconfigure(config: pytest.Config) -> None:
 class _Run:
     """The certification of one controller in a pytest session, opened by the first item that needs it.
 
-    ``several``: one of several controllers: its recording is named after it, and a controller that
-    cannot be reached fails its own items instead of stopping the session.
+    ``several``: one of several controllers: its recording is named after it.  A controller that
+    cannot be reached stops the session (exit 2) when it is the only one and no xdist worker runs
+    it; otherwise it fails its own items (a worker cannot stop the run: xdist takes that for a crash).
     """
 
     def __init__(self, config: pytest.Config, target: str, *, several: bool = False) -> None:
@@ -245,6 +246,7 @@ class _Run:
 
         o = config.getoption
         self.target, self.several = target, several
+        self.stops_session = not several and not hasattr(config, "workerinput")
         record = Path(o("proto_probe_record")) if o("proto_probe_record") else None
         if several:  # workers start at the same second: the default name would be the same file
             record = _per_target(record or default_recording(), target)
@@ -270,7 +272,7 @@ class _Run:
         self.cert: Any = None
         self._closer: Any = None
         self.closed = False
-        self.failed = ""  #: why the controller could not be certified (several targets: its items fail with it)
+        self.failed = ""  #: why the controller could not be certified (when its items fail with it)
 
     def certification(self) -> Any:
         if self.failed:
@@ -284,7 +286,7 @@ class _Run:
                 cert = Certification(self.options)
                 self.cert = cert.__enter__()
             except (UsageError, InputError) as exc:
-                if not self.several:
+                if self.stops_session:
                     pytest.exit(f"proto-probe: {exc}", returncode=exc.exit_code)
                 self.failed = f"proto-probe: {exc}"
                 raise TargetFailure(self.failed) from None
@@ -305,7 +307,7 @@ def _per_target(path: Path, target: str) -> Path:
 
 
 class TargetFailure(Exception):
-    """A controller of several that cannot be certified (unreachable, refused): each of its items fails with it."""
+    """A controller that cannot be certified (unreachable, refused): each of its items fails with it."""
 
 
 class CertifyFailure(NotConformant):
