@@ -15,6 +15,7 @@ from proto_probe.check.run import CheckResult, check_records
 from proto_probe.errors import UsageError
 from proto_probe.protocol.catalog import load_profile
 from proto_probe.report import render, report_format, write_junit, write_report
+from proto_probe.report.page import RunContext
 from proto_probe.report.terminal import render_terminal
 from tests.helpers.traces import Trace, ident, payload
 
@@ -204,7 +205,7 @@ class _Html(HTMLParser):
         self.external: list[str] = []
 
     def handle_starttag(self, tag: str, attrs: list[tuple[str, str | None]]) -> None:
-        if tag not in ("meta", "br"):
+        if tag not in ("meta", "br", "input"):
             self.stack.append(tag)
         self.external += [v or "" for k, v in attrs if k in ("src", "href")]
 
@@ -222,11 +223,13 @@ def test_html_is_self_contained_and_escaped() -> None:
     body["conveyor"]["encoderValue"] = "<script>alert(1)</script>"
     tr.reply(0x4808, body)
     r = result(tr=tr)
-    page = render(r.report, "html", r.rules)
-    assert page.startswith("<!DOCTYPE html>") and "<script>" not in page
+    page = render(r.report, "html", r.rules, RunContext(load_profile(), {"session.mcap": tr.records}))
+    # the page's own two scripts (its data, its code) and no other: the payload's is escaped everywhere
+    assert page.startswith("<!DOCTYPE html>") and page.count("<script") == 2 and page.count("</script>") == 2
+    assert "alert(1)" in page and "<script>alert" not in page
     parser = _Html()
     parser.feed(page)
-    assert parser.stack == [] and parser.external == []
+    assert parser.stack == [] and parser.external and all(link.startswith("#") for link in parser.external)
     text = " ".join(parser.text)
     assert "REPLY-SCHEMA" in text and "'<script>alert(1)</script>' is not of type 'integer'" in text
     assert "FAIL" in text

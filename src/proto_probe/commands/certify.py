@@ -211,7 +211,17 @@ def run(args: argparse.Namespace) -> int:
             + (f"; reproduction {report.extra['reproduction']}" if "reproduction" in report.extra else "")
         )
     if args.report is not None:
-        write_report(report, args.report, rules)
+        from ._report import command_line, html_context
+
+        recording = report.extra.get("recording")
+        context = html_context(
+            args.report,
+            cert.profile,
+            [recording] if recording else [],
+            command_line=command_line("certify", configure, args, {"seed": report.seed}),
+            reply_timeout=args.timeout,
+        )
+        write_report(report, args.report, rules, context)
     if args.junit is not None:
         write_junit(report, args.junit, rules)
     if interrupted:

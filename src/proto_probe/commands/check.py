@@ -63,7 +63,16 @@ def run(args: argparse.Namespace) -> int:
     text = render_terminal(report, result.rules, records=result.records)
     print(text.splitlines()[-1] if args.quiet else text, end="\n" if args.quiet else "")
     if args.report is not None:
-        write_report(report, args.report, result.rules)
+        from ._report import command_line, html_context
+
+        context = html_context(
+            args.report,
+            profile,
+            args.files,
+            command_line=command_line("check", configure, args),
+            reply_timeout=args.timeout,
+        )
+        write_report(report, args.report, result.rules, context)
     if args.junit is not None:
         write_junit(report, args.junit, result.rules)
     return report.exit_code

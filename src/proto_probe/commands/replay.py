@@ -97,7 +97,17 @@ def run(args: argparse.Namespace) -> int:
     text = summary_text(result) + render_terminal(report, result.rules)
     print(text.rstrip().splitlines()[-1] if args.quiet else text, end="\n" if args.quiet else "")
     if args.report is not None:
-        write_report(report, args.report, result.rules)
+        from ._report import command_line, html_context
+
+        context = html_context(
+            args.report,
+            profile,
+            args.files,
+            command_line=command_line("replay", configure, args),
+            reply_timeout=args.timeout,
+            extra={"replay": result.records},
+        )
+        write_report(report, args.report, result.rules, context)
     if args.junit is not None:
         write_text(args.junit, render_replay_junit(result))
     if result.aborted is not None:

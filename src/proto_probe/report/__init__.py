@@ -9,10 +9,13 @@ from __future__ import annotations
 
 from collections.abc import Iterable, Mapping
 from pathlib import Path
-from typing import Protocol
+from typing import TYPE_CHECKING, Protocol
 
 from ..check.findings import SIDES, Finding, Report, Severity, Side
 from ..errors import UsageError
+
+if TYPE_CHECKING:
+    from .page import RunContext
 
 
 class RuleInfo(Protocol):
@@ -90,7 +93,8 @@ def details_hint(f: Finding, where: str = "--report F.json") -> str:
     return f"({hidden} of {plural(len(f.details), 'issue')} not shown in full: see {where})"
 
 
-def render(report: Report, fmt: str, rules: Iterable[RuleInfo] | None = None) -> str:
+def render(report: Report, fmt: str, rules: Iterable[RuleInfo] | None = None, context: RunContext | None = None) -> str:
+    """The report in one format; ``context`` (the session's records, the command line) is for HTML only."""
     if fmt == "json":
         from .json import render_json
 
@@ -102,7 +106,7 @@ def render(report: Report, fmt: str, rules: Iterable[RuleInfo] | None = None) ->
     if fmt == "html":
         from .html import render_html
 
-        return render_html(report, rules)
+        return render_html(report, rules, context)
     if fmt == "junit":
         from .junit import render_junit
 
@@ -135,9 +139,12 @@ def write_text(path: str | Path, text: str) -> None:
         raise UsageError(f"cannot write {path}: {exc.strerror or exc}") from None
 
 
-def write_report(report: Report, path: str | Path, rules: Iterable[RuleInfo] | None = None) -> None:
-    """``--report F``: JSON for .json, Markdown for .md, self-contained HTML for .html."""
-    write_text(path, render(report, report_format(path), rules))
+def write_report(
+    report: Report, path: str | Path, rules: Iterable[RuleInfo] | None = None, context: RunContext | None = None
+) -> None:
+    """``--report F``: JSON for .json, Markdown for .md, self-contained HTML for .html (``context``:
+    what the HTML page shows beside the report, see `page.RunContext`)."""
+    write_text(path, render(report, report_format(path), rules, context))
 
 
 def write_junit(report: Report, path: str | Path, rules: Iterable[RuleInfo] | None = None) -> None:
