@@ -40,6 +40,7 @@ def test_wheel_ships_every_schema_and_profile(wheel: Path) -> None:
         if data.is_file():
             assert f"proto_probe/_data/conformance/{data.relative_to(REPO / 'conformance').as_posix()}" in names
     assert any(n.endswith("entry_points.txt") for n in names)
+    assert {"proto_probe/report/assets/report.js", "proto_probe/report/assets/report.css"} <= names  # the HTML page's
     if os.environ.get("CI"):  # CI has a C compiler: the wheel carries the native fast path, built
         assert any(n.startswith("proto_probe/native/_native.") and n.endswith((".so", ".pyd")) for n in names), names
 

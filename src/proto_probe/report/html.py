@@ -19,6 +19,7 @@ from collections.abc import Iterable
 from functools import cache
 from html import escape
 from importlib.resources import files
+from pathlib import PurePath
 from typing import Any
 
 from .. import __version__
@@ -305,7 +306,8 @@ def _timeline(page: Page) -> str:
             "report.</p></section>"
         )
     options = "".join(
-        f'<option value="{i}">{escape(s.name)} ({plural(len(s.index), "record")})</option>'
+        f'<option value="{i}" title="{escape(s.name)}">{escape(PurePath(s.name).name)} '
+        f"({plural(len(s.index), 'record')})</option>"
         for i, s in enumerate(page.sessions)
     )
     return (
