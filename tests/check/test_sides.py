@@ -178,8 +178,8 @@ def test_every_report_format_shows_the_side() -> None:
     assert "| side | command | message | evidence |" in md and "| client | 0x4802 |" in md
     assert "| controller | 0x4805 |" in md
     html = render(report, "html", rules)
-    assert "<th>side</th>" in html and "<td>client</td><td>0x4802</td>" in html
-    assert "controller: FAIL, 1 error; client: FAIL, 1 error" in html
+    assert '<span class="side">client</span> 0x4802' in html and '<span class="side">controller</span> 0x4805' in html
+    assert all(f'<div class="side-verdict fail" data-side="{side}">' in html for side in ("controller", "client"))
     root = ET.fromstring(render(report, "junit", rules))
     props = {p.get("name"): p.get("value") for p in root.find("testsuite/properties") or ()}
     assert props["sides.controller"] == "fail" and props["sides.client"] == "fail" and props["judge"] == "both"
