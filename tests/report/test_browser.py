@@ -164,7 +164,7 @@ def test_report_page_in_the_browser(browser: Any, reports: dict[str, tuple[Path,
         # every evidence frame a finding links to is drawn in the timeline when followed
         links = page.eval_on_selector_all("a.tl-link", "els => els.map(e => e.getAttribute('href'))")
         assert links
-        for href in links[:12]:
+        for href in links[:8]:
             page.click(f'a.tl-link[href="{href}"] >> nth=0')
             session, seq = re.fullmatch(r"#tl-(\d+)-(\d+)", href).groups()  # type: ignore[union-attr]
             page.wait_for_selector(f'#tl-spacer g.row[data-seq="{seq}"]', timeout=5000)

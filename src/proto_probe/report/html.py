@@ -338,7 +338,7 @@ def latency_svg(latency: dict[str, Latency], names: dict[str, str]) -> str:
     hi = max(s["max"] for _, _, s in rows)
     lo_exp = math.floor(math.log10(max(lo, 1e-6)))
     hi_exp = max(math.ceil(math.log10(max(hi, 1e-6))), lo_exp + 1)
-    left, width, row_h, top = 270, 520, 22, 28
+    left, width, row_h, top = 300, 500, 22, 44
     height = top + row_h * len(rows) + 10
 
     def x(v: float) -> float:
@@ -355,13 +355,13 @@ def latency_svg(latency: dict[str, Latency], names: dict[str, str]) -> str:
             f'<text x="{tx:.1f}" y="{top - 10}" class="tick">{escape(_seconds(10.0**e))}</text>'
         )
     out.append(
-        f'<text x="{left + width + 40}" y="{top - 10}" class="tick" text-anchor="start">median / p95 / max (n)</text>'
+        f'<text x="{left + width + 12}" y="{top - 28}" class="tick" text-anchor="start">median / p95 / max (n)</text>'
     )
     for i, (word, lat, s) in enumerate(rows):
         y = top + i * row_h + row_h / 2
         name = names.get(word, "")
         label = f"{word} {name}".strip()
-        short = f"{word} {name[:28]}{'…' if len(name) > 28 else ''}".strip()
+        short = f"{word} {name[:26]}{'…' if len(name) > 26 else ''}".strip()
         tip = (
             f"{label}: median {_seconds(s['median'])}, p95 {_seconds(s['p95'])}, max {_seconds(s['max'])}, "
             f"{len(lat.delays)} replies" + (f", {lat.late} late" if lat.late else "")
