@@ -143,19 +143,23 @@ def reports(tmp_path_factory: pytest.TempPathFactory) -> dict[str, tuple[Path, s
     return out
 
 
-@pytest.mark.parametrize("kind", ["check", "certify", "replay"])
-def test_report_page_in_the_browser(browser: Any, reports: dict[str, tuple[Path, str]], kind: str) -> None:
-    path, stdout = reports[kind]
+def test_check_certify_and_replay_pages_in_the_browser(browser: Any, reports: dict[str, tuple[Path, str]]) -> None:
+    # one test for the three (not one each): pytest-xdist would build the reports once per worker
+    for kind, (path, stdout) in reports.items():
+        _report_page(browser, kind, path, stdout)
+
+
+def _report_page(browser: Any, kind: str, path: Path, stdout: str) -> None:
     findings, controller, client = _verdict(stdout)
     opened = Opened(browser, path)
     page = opened.page
     try:
-        assert opened.errors == [] and opened.requests == []
+        assert opened.errors == [] and opened.requests == [], (kind, opened.errors, opened.requests)
         verdicts = {
             side: page.inner_text(f'.side-verdict[data-side="{side}"] .v').strip() for side in ("controller", "client")
         }
-        assert verdicts == {"controller": controller.upper(), "client": client.upper()}
-        assert findings > 0 and page.locator("article.finding").count() == findings
+        assert verdicts == {"controller": controller.upper(), "client": client.upper()}, kind
+        assert findings > 0 and page.locator("article.finding").count() == findings, kind
         assert [page.get_attribute(f"article.finding >> nth={i}", "id") for i in range(findings)] == [
             f"f{n}" for n in range(1, findings + 1)
         ]
@@ -178,11 +182,16 @@ def test_report_page_in_the_browser(browser: Any, reports: dict[str, tuple[Path,
         total = int(page.inner_text("#tl-count").split(" of ")[1].split()[0].replace(",", ""))
         page.select_option("#tl-filter", word)
         shown = int(page.inner_text("#tl-count").split()[0].replace(",", ""))
-        assert 0 < shown < total
+        assert 0 < shown < total, (kind, word, shown, total)
         labels = page.eval_on_selector_all(
             "#tl-spacer g.row text.lbl", "els => els.map(e => e.textContent.split(' ')[0])"
         )
-        assert labels and set(labels) <= allowed, (word, set(labels))
+        assert labels and set(labels) <= allowed, (kind, word, set(labels))
+
+        # the command-word matrix opens the timeline filtered to its word
+        other = next(w for w in page.eval_on_selector_all("a.filter-link", "els => els.map(e => e.textContent)"))
+        page.click(f'a.filter-link[href="#cmd-{other}"]')
+        assert page.input_value("#tl-filter") == other, kind
 
         page.select_option("#tl-filter", "")
         page.evaluate("window.scrollTo(0, 0)")
@@ -270,6 +279,10 @@ def test_a_100000_frame_session_stays_responsive(browser: Any, tmp_path: Path) -
         page.evaluate("location.hash = '#tl-0-99997'")
         page.wait_for_selector('#tl-spacer g.row[data-seq="99997"]', timeout=5000)
         assert page.evaluate("document.getElementById('tl-view').scrollTop") > 1_000_000
+        # the first silence (3 s after the 10,000th exchange) is marked on the row after it
+        page.evaluate("location.hash = '#tl-0-20001'")
+        page.wait_for_selector('#tl-spacer g.row[data-seq="20001"] text.idle-t', timeout=5000)
+        assert "3.00 s idle" in (page.text_content('#tl-spacer g.row[data-seq="20001"] text.idle-t') or "")
         assert opened.errors == []
     finally:
         opened.close()
