@@ -195,7 +195,7 @@ def _report_page(browser: Any, kind: str, path: Path, stdout: str) -> None:
 
         page.select_option("#tl-filter", "")
         page.evaluate("window.scrollTo(0, 0)")
-        page.wait_for_timeout(100)
+        page.wait_for_function("window.scrollY === 0")
         IMG.mkdir(parents=True, exist_ok=True)
         page.screenshot(
             path=str(IMG / f"report-{kind}.png"), full_page=True, clip={"x": 0, "y": 0, "width": 1280, "height": 1500}
@@ -283,6 +283,9 @@ def test_a_100000_frame_session_stays_responsive(browser: Any, tmp_path: Path) -
         page.evaluate("location.hash = '#tl-0-20001'")
         page.wait_for_selector('#tl-spacer g.row[data-seq="20001"] text.idle-t', timeout=5000)
         assert "3.00 s idle" in (page.text_content('#tl-spacer g.row[data-seq="20001"] text.idle-t') or "")
+        # connection events are drawn across the lanes
+        page.evaluate("location.hash = '#tl-0-0'")
+        page.wait_for_selector('#tl-spacer g.row[data-seq="0"] line.ev-line', state="attached", timeout=5000)
         assert opened.errors == []
     finally:
         opened.close()

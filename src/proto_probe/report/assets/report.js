@@ -6,7 +6,7 @@
   var data = el ? JSON.parse(el.textContent) : null;
   if (!data || !data.sessions.length) return;
   var ROW = 26, OVERSCAN = 12, TICKS = 10000;
-  var X = { time: 4, seq: 120, conn: 150, client: 210, ctrl: 615, pair: 628, lat: 690, preview: 760 };
+  var X = { time: 4, seq: 120, conn: 150, client: 210, ctrl: 615, pair: 628, lat: 690, marks: 745, preview: 800 };
   var IDLE = 1.0; // seconds: a silence this long is marked between two rows
   var view = document.getElementById("tl-view");
   var spacer = document.getElementById("tl-spacer");
@@ -104,7 +104,7 @@
       var idle = (S.t[r] - S.t[visible[k - 1]]) / TICKS;
       if (idle >= IDLE) {
         out.push('<line class="idle" x1="' + X.client + '" y1="' + (y + 1) + '" x2="' + X.ctrl + '" y2="' + (y + 1) + '"/>');
-        out.push('<text class="idle-t" x="' + (X.ctrl + 8) + '" y="' + (y + 9) + '">\u22ef ' + fmtDelay(idle) + " idle</text>");
+        out.push('<text class="idle-t" x="' + (X.client - 6) + '" y="' + (y + 8) + '" text-anchor="end">\u22ef ' + fmtDelay(idle) + " idle</text>");
       }
     }
     out.push('<text class="t" x="' + X.time + '" y="' + (mid + 4) + '">+' + (S.t[r] / TICKS).toFixed(4) + " s</text>");
@@ -132,12 +132,13 @@
       out.push('<text class="lat" x="' + X.lat + '" y="' + (mid + 4) + '">' + fmtDelay(dt) + "</text>");
     }
     var fs = S.findings[r];
-    if (fs) out.push('<text class="fn" x="' + (X.lat + 48) + '" y="' + (mid + 4) + '">' + fs.map(function (n) { return "#" + n; }).join(" ") + "</text>");
+    if (fs) out.push('<text class="fn" x="' + X.marks + '" y="' + (mid + 4) + '">' + fs.map(function (n) { return "#" + n; }).join(" ") + "</text>");
     return '<g class="row" data-row="' + r + '" data-seq="' + S.seq[r] + '">' + out.join("") + "</g>";
   }
 
   function pairSvg(k, r) {
-    // a bracket from a request to its reply, drawn by whichever end is in the window first
+    // a bracket from a request to its reply, drawn by whichever end is in the window first (over the
+    // rows, whose shading would hide it)
     var p = S.peer[r];
     if (p < 0 || pos[p] < 0) return "";
     var a = Math.min(k, pos[p]), b = Math.max(k, pos[p]);
@@ -164,7 +165,7 @@
     }
     var lanes = '<line class="lane" x1="' + X.client + '" y1="' + first * ROW + '" x2="' + X.client + '" y2="' + last * ROW + '"/>' +
       '<line class="lane" x1="' + X.ctrl + '" y1="' + first * ROW + '" x2="' + X.ctrl + '" y2="' + last * ROW + '"/>';
-    spacer.innerHTML = '<svg width="1180" height="' + Math.max(visible.length * ROW, ROW) + '" style="top:0">' + lanes + pairs.join("") + rows.join("") + "</svg>";
+    spacer.innerHTML = '<svg width="1180" height="' + Math.max(visible.length * ROW, ROW) + '" style="top:0">' + lanes + rows.join("") + pairs.join("") + "</svg>";
   }
 
   function schedule() {
