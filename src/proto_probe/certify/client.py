@@ -29,15 +29,12 @@ from ..errors import UsageError
 from ..protocol.catalog import Profile
 from ..trace.messages import MessageReader
 from ..trace.observer import RecordSink
-from ..trace.pairing import Answered, Corrupted, PairEvent, Session, TimedOut, Unanswered, WrongReply
+from ..trace.pairing import Answered, Corrupted, PairEvent, Session, TimedOut, Unanswered, WrongReply, feed
 from ..trace.records import ConnEvent, Direction, Item, Record
 from ..wire.frame import (
-    DecodeError,
     Frame,
     FrameDecoder,
-    PayloadError,
     encode,
-    header_command,
     parse_payload,
     payload_bytes,
 )
@@ -376,29 +373,8 @@ class Client:
             return record
 
     def _pair(self, record: Record, timeout: float | None) -> list[PairEvent]:
-        """Feed one record to the Session as the rule engine feeds it (requests, replies, corrupt
-        replies, connection events), after the time it was made."""
-        session = self._session
-        events = session.advance(record.t)
-        item = record.item
-        if isinstance(item, Frame | PayloadError):
-            msg = self._messages.read(record, item)
-            if record.dir == Direction.C2S:
-                spec = msg.spec
-                expects = spec.replies_for(msg.payload) if spec is not None and spec.kind == "request" else ()
-                if expects:
-                    session.sent(msg, expects, timeout)
-                    self._awaited.add(record.seq)
-            else:
-                events += session.received(msg)
-        elif isinstance(item, DecodeError):
-            command = header_command(item) if record.dir == Direction.S2C and item.kind == "crc" else None
-            broken = None if command is None else session.corrupted(record, item, command)
-            if broken is not None:
-                events.append(broken)
-        elif isinstance(item, ConnEvent):
-            events += session.connection(record, item)
-        return events
+        """Feed one record to the Session as the rule engine feeds it (`pairing.feed`)."""
+        return feed(self._session, self._messages, record, timeout, self._awaited)
 
     def _settled(self, event: PairEvent) -> None:
         if isinstance(event, Answered | WrongReply | TimedOut | Corrupted | Unanswered):

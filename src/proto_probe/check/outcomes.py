@@ -14,10 +14,20 @@ from dataclasses import dataclass
 from typing import Any, Literal
 
 from ..protocol.catalog import Profile
-from ..trace.messages import MessageReader
-from ..trace.pairing import Answered, Corrupted, PairEvent, Session, TimedOut, Unanswered, Unsolicited, WrongReply
+from ..trace.messages import Message, MessageReader
+from ..trace.pairing import (
+    Answered,
+    Corrupted,
+    PairEvent,
+    Session,
+    TimedOut,
+    Unanswered,
+    Unsolicited,
+    WrongReply,
+    feed,
+)
 from ..trace.records import ConnEvent, Direction, Record
-from ..wire.frame import DecodeError, Frame, PayloadError, header_command
+from ..wire.frame import DecodeError, Frame, header_command
 
 SeenKind = Literal["reply", "none", "corrupt", "unknown"]
 
@@ -48,31 +58,11 @@ class Pairer:
         self.awaited: set[int] = set()
         self._last: dict[int, int] = {}
 
-    def feed(self, record: Record, timeout: float | None = None) -> None:
-        session = self.session
-        events = session.advance(record.t)
-        item = record.item
-        if isinstance(item, Frame | PayloadError):
-            msg = self.reader.read(record, item)
-            if record.dir == Direction.C2S:
-                self._last[record.conn] = record.seq
-                spec = msg.spec
-                expects = spec.replies_for(msg.payload) if spec is not None and spec.kind == "request" else ()
-                if expects:
-                    session.sent(msg, expects, timeout)
-                    self.awaited.add(record.seq)
-            else:
-                events += session.received(msg)
-        elif isinstance(item, DecodeError):
-            if record.dir == Direction.C2S:
-                self._last[record.conn] = record.seq
-            command = header_command(item) if record.dir == Direction.S2C and item.kind == "crc" else None
-            broken = None if command is None else session.corrupted(record, item, command)
-            if broken is not None:
-                events.append(broken)
-        elif isinstance(item, ConnEvent):
-            events += session.connection(record, item)
-        self.take(events)
+    def feed(self, record: Record, timeout: float | None = None, message: Message | None = None) -> None:
+        """One record of the session (``message``: a reply's, already read; see `pairing.feed`)."""
+        if record.dir == Direction.C2S and not isinstance(record.item, ConnEvent):
+            self._last[record.conn] = record.seq
+        self.take(feed(self.session, self.reader, record, timeout, self.awaited, message))
 
     def finish(self, now: float | None = None) -> None:
         self.take(self.session.finish(now))

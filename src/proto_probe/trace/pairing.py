@@ -45,10 +45,10 @@ from __future__ import annotations
 
 from collections import deque
 from dataclasses import dataclass
-from typing import Literal
+from typing import Final, Literal
 
-from ..wire.frame import DecodeError
-from .messages import Message
+from ..wire.frame import DecodeError, Frame, PayloadError, header_command
+from .messages import Message, MessageReader
 from .records import ConnEvent, Direction, Record
 
 #: late replies are matched against this many timed-out requests per connection
@@ -379,3 +379,47 @@ class Session:
         if not keep:
             del self._conns[number]
         return out
+
+
+#: the items that are messages (a tuple: `isinstance` with it is cheaper than with a union, per record)
+_MESSAGE_ITEMS: Final = (Frame, PayloadError)
+
+
+def feed(
+    session: Session,
+    reader: MessageReader,
+    record: Record,
+    timeout: float | None = None,
+    awaited: set[int] | None = None,
+    message: Message | None = None,
+) -> list[PairEvent]:
+    """Feed one record to ``session`` as the rule engine does, after the time it was made; the
+    events it settles.
+
+    Requests (read by ``reader``) whose profile entry documents a reply are sent to the session,
+    with ``timeout`` (default the session's); their numbers go into ``awaited`` when given.
+    Replies, controller frames with a bad CRC and connection events are handed on.  ``message``:
+    the record's message when the caller has read it already (a reply needs no schema verdict:
+    the pairing looks at a request's validity only).
+    """
+    events = session.advance(record.t)
+    item = record.item
+    if isinstance(item, _MESSAGE_ITEMS):
+        msg = reader.read(record, item) if message is None else message
+        if record.dir == Direction.C2S:
+            spec = msg.spec
+            expects = spec.replies_for(msg.payload) if spec is not None and spec.kind == "request" else ()
+            if expects:
+                session.sent(msg, expects, timeout)
+                if awaited is not None:
+                    awaited.add(record.seq)
+        else:
+            events += session.received(msg)
+    elif isinstance(item, DecodeError):
+        command = header_command(item) if record.dir == Direction.S2C and item.kind == "crc" else None
+        broken = None if command is None else session.corrupted(record, item, command)
+        if broken is not None:
+            events.append(broken)
+    elif isinstance(item, ConnEvent):
+        events += session.connection(record, item)
+    return events
