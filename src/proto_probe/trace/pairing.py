@@ -227,6 +227,10 @@ class Session:
         conn = self._conn(reply.conn)
         command = reply.command
         pending = [p for p in conn.pending if command in p.expects]
+        if len(pending) == 1 and not conn.expired and not conn.doubts:
+            # the one request that may be answered, nothing late or in doubt (a client waiting for each
+            # reply): what the general path below decides too, without its searches
+            return [self._answer(conn, pending[0], reply)]
         candidates = pending + [p for p in conn.expired if command in p.expects]
         if len(candidates) > 1:
             # several requests this reply may answer: the oldest whose identity it echoes
