@@ -62,6 +62,8 @@ def diff(
 ) -> list[Change]:
     """Every place where ``now`` differs from ``recorded`` (see the module docstring): ``masks``
     are compared by presence and JSON type only, ``ignored`` not at all."""
+    if recorded is now:  # one parse of the same bytes (the reader's cache): equal, nothing to compare
+        return []
     if ignored and _masked(path, ignored):
         return []
     tr, tn = json_type(recorded), json_type(now)
@@ -151,6 +153,8 @@ def compare_step(step: Step, now: Seen, extra: Iterable[Seen], tol: Tolerance) -
                 )
     elif rec.kind != now.kind or (rec.kind == "corrupt" and rec.command != now.command):
         out.append(Difference(step, step.command, f"{asked}: {_told(rec)} recorded, now {_told(now)}", now=now))
+    if not step.extra and not extra:
+        return out
     recorded_extra = Counter(s.command for s in step.extra)
     now_extra = Counter(s.command for s in extra)
     if recorded_extra != now_extra:
