@@ -7,27 +7,67 @@ reply) the heartbeat goes out whenever nothing was written for the profile's cli
 so an idle recording does not make the target drop the connection.  Every frame written or read
 becomes a `Record` of the new session, numbered in order (the rule engine and ``--record`` read
 them).
+
+Lean per request, since this is replay's own cost on the wire (docs/replay.md, "Performance"):
+a recorded frame is recorded as the plan's `Step.frame`, not decoded again; a read that holds
+whole frames is cut into them directly (the decoder only for the rest); each reply's payload is
+parsed once, through the reader's cache (`MessageReader.parse`: a reply the recording holds
+byte for byte is not parsed at all, and its parse is the recorded one, which `compare` then
+knows equal at once), and that parse is the pairing's and the comparison's (a reply needs no
+schema verdict to be paired; the rule engine judges it after the wire part);
+the socket is non-blocking, so a read is one ``poll`` and one ``recv`` and a write one ``send``;
+and the cyclic garbage collector is paused for the wire part (`collector_paused`).
 """
 
 from __future__ import annotations
 
 import contextlib
+import gc
 import json
 import select
 import socket
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 
 from ..protocol.catalog import Profile
-from ..trace.messages import MessageReader
+from ..trace.messages import Message, MessageReader
 from ..trace.records import ConnEvent, Direction, Item, Record
-from ..wire.frame import Frame, FrameDecoder, encode
+from ..wire.frame import (
+    CRC,
+    HEADER_SIZE,
+    OVERHEAD,
+    Decoded,
+    Frame,
+    FrameDecoder,
+    encode,
+    header_at,
+    is_whole_frame,
+    parse_payload,
+)
 from .plan import UNKNOWN, ConnPlan, Pairer, Seen
 
 _READ_SIZE = 65536
 #: after the last frame the client ends its side and reads until the target closes, at most this long
 DRAIN_S = 0.5
+
+
+@contextlib.contextmanager
+def collector_paused() -> Iterator[None]:
+    """The cyclic garbage collector off while the block runs (and on again after, if it was).
+
+    The wire part allocates records, frames and messages that all live to the end of the replay
+    and form no cycles (reference counting frees the rest): the collector's passes over that
+    growing heap find nothing and took about a quarter of the driver's CPU per request.  Its
+    first pass after the block collects whatever the block left.
+    """
+    was = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if was:
+            gc.enable()
 
 
 class TargetLost(ConnectionError):
@@ -75,6 +115,9 @@ class Driver:
         self.heartbeat_field = str(hb.get("field", "time"))
         self.records: list[Record] = []
         self.pairer = Pairer(profile, timeout, reader)
+        self.specs = profile.messages
+        #: bounds a write the target does not take (the socket is non-blocking)
+        self.write_timeout = max(timeout, 5.0)
         self._conn = 0
         self._hb_ms = 0
 
@@ -83,11 +126,25 @@ class Driver:
         return f"{self.host}:{self.port}"
 
     # -- records ----------------------------------------------------------------------------------
-    def _emit(self, direction: Direction | None, item: Item) -> Record:
+    def _emit(self, direction: Direction | None, item: Item, message: Message | None = None) -> Record:
         record = Record(len(self.records), self.clock(), self._conn, direction, item)
         self.records.append(record)
-        self.pairer.feed(record, self.timeout if direction == Direction.C2S else None)
+        self.pairer.feed(record, self.timeout if direction == Direction.C2S else None, message)
         return record
+
+    def _reply(self, item: Decoded) -> None:
+        """A controller frame (or decode error) read: recorded and paired, its payload parsed once."""
+        if type(item) is not Frame:
+            self._emit(Direction.S2C, item)
+            return
+        payload, error = self.pairer.reader.parse(item)
+        if error is not None:  # not JSON: the error as the decoder gives it (the cached one is an earlier frame's)
+            fresh = parse_payload(item)[1]
+            self._emit(Direction.S2C, error if fresh is None else fresh)
+            return
+        record = Record(len(self.records), self.clock(), self._conn, Direction.S2C, item)
+        self.records.append(record)
+        self.pairer.feed(record, None, Message(record, item.command, self.specs.get(item.command), payload))
 
     # -- one connection ---------------------------------------------------------------------------
     def replay(self, plan: ConnPlan) -> ConnResult:
@@ -96,7 +153,7 @@ class Driver:
         except OSError as exc:
             raise TargetLost(f"cannot connect to {self.address}: {exc.strerror or exc}") from None
         sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-        sock.settimeout(max(self.timeout, 5.0))  # bounds a blocked write; reads wait in select()
+        sock.setblocking(False)  # reads wait in poll(), a blocked write is bounded by write_timeout
         self._conn += 1
         conn = _Conn(self, sock, ConnResult(self._conn))
         self._emit(None, ConnEvent("open", self.address))
@@ -114,7 +171,9 @@ class _Conn:
         self.sock = sock
         self.result = result
         self.c2s = FrameDecoder(d.profile.max_payload, check_payload=True)
-        self.s2c = FrameDecoder(d.profile.max_payload, check_payload=True)
+        self.s2c = FrameDecoder(d.profile.max_payload)  #: payloads are checked as they are parsed (`_reply`)
+        self.poll = select.poll()
+        self.poll.register(sock, select.POLLIN)
         self.ended = False
         self.last_write = time.monotonic()
         self.step_of: dict[int, int] = {}  #: new c2s seq -> recorded seq (heartbeats: the last step's)
@@ -137,16 +196,15 @@ class _Conn:
                     self.result.not_sent = sum(1 for s in steps[i:] if s.skipped is None)
                     return
             self.last_step = step.seq
-            item = step.record.item
-            whole = item if type(item) is Frame and not step.malformed and step.data == item.raw else None
-            seqs = self.write(step.data, step.seq, whole)
+            seqs = self.write(step.data, step.seq, step.frame)
             self.result.sent += 1
-            awaited = [s for s in seqs if s in self.d.pairer.awaited]
-            for seq in awaited:
-                self.wait_for(seq)
+            awaited = self.d.pairer.awaited
+            for seq in seqs:
+                if seq in awaited:
+                    self.wait_for(seq)
 
     def write(self, data: bytes, step: int, whole: Frame | None = None) -> list[int]:
-        """Send ``data`` (``whole``: the recorded frame it is, which spares decoding it again)."""
+        """Send ``data`` (``whole``: the frame it is, which spares decoding it again)."""
         if whole is not None and self.c2s.idle:
             frame = Frame(whole.command, whole.payload, self.c2s.offset)
             self.c2s.skip(len(data))
@@ -157,10 +215,25 @@ class _Conn:
             self.step_of[r.seq] = step
         self.last_write = time.monotonic()
         try:
-            self.sock.sendall(data)
+            self.send(data)
         except OSError:
             self.read(0.0)  # the target is gone: its close is read and recorded
         return [r.seq for r in records]
+
+    def send(self, data: bytes) -> None:
+        """All of ``data`` on the non-blocking socket; TimeoutError when the target takes none of it
+        for ``write_timeout`` (as a blocking socket with that timeout would)."""
+        sent = self.sock.send(data)
+        if sent == len(data):
+            return
+        view = memoryview(data)
+        deadline = time.monotonic() + self.d.write_timeout
+        while sent < len(data):
+            left = deadline - time.monotonic()
+            if left <= 0 or not select.select([], [self.sock], [], left)[1]:
+                raise TimeoutError(f"the target took no data for {self.d.write_timeout:g} s")
+            with contextlib.suppress(BlockingIOError):
+                sent += self.sock.send(view[sent:])
 
     def wait_for(self, seq: int) -> None:
         """Read until request ``seq`` is settled (replied, timed out, or the connection ended)."""
@@ -186,15 +259,35 @@ class _Conn:
             self.heartbeat()
             due = self.d.heartbeat_interval
         try:
-            readable, _, _ = select.select([self.sock], [], [], max(0.0, min(limit, due)))
-            data = self.sock.recv(_READ_SIZE) if readable else None
+            ready = self.poll.poll(max(0.0, min(limit, due)) * 1000.0)
+            data = self.sock.recv(_READ_SIZE) if ready else None
+        except BlockingIOError:  # readiness without data
+            data = None
         except (OSError, ValueError):
             data = b""
         if data == b"":
             self.end("closed by the target")
         elif data:
-            for item in self.s2c.feed(data):
-                self.d._emit(Direction.S2C, item)
+            for item in self.frames(data):
+                self.d._reply(item)
+
+    def frames(self, data: bytes) -> list[Decoded]:
+        """The frames and errors of ``data`` as the decoder gives them: the whole frames it starts
+        with are cut out directly (the common case), the rest goes through the decoder."""
+        decoder = self.s2c
+        pos, n = 0, len(data)
+        out: list[Decoded] = []
+        if decoder.idle:
+            base, max_payload = decoder.offset, self.d.profile.max_payload
+            while pos < n and is_whole_frame(data, pos, max_payload):
+                length, command = header_at(data, pos)
+                end = pos + OVERHEAD + length
+                out.append(Frame(command, data[pos + HEADER_SIZE : end - CRC.size], base + pos))
+                pos = end
+            decoder.skip(pos)
+        if pos < n:
+            out += decoder.feed(data[pos:] if pos else data)
+        return out
 
     def heartbeat(self) -> None:
         ms = max(int(time.time() * 1000), self.d._hb_ms + 1)
@@ -210,7 +303,7 @@ class _Conn:
         if self.result.closed_after is None and not self.closing:
             self.result.closed_after = self.last_step
         for item in self.s2c.close():
-            self.d._emit(Direction.S2C, item)
+            self.d._reply(item)
         self.d._emit(Direction.S2C, ConnEvent("half_close", why))
 
     def finish(self) -> None:

@@ -21,7 +21,7 @@ from ..protocol.catalog import Profile
 from ..protocol.numeric import FieldPath, as_int
 from ..trace.messages import MessageReader
 from ..trace.records import ConnEvent, Direction, Record
-from ..wire.frame import DecodeError, Frame, PayloadError, encode, header_command
+from ..wire.frame import DecodeError, Frame, PayloadError, encode, header_command, parse_payload
 from .data import ReplayData
 
 __all__ = ["UNKNOWN", "ConnPlan", "Pairer", "PlanOptions", "Seen", "Step", "build_plan", "parse_map"]
@@ -43,6 +43,9 @@ class Step:
     ignored: tuple[FieldPath, ...] = ()  #: ``--ignore``: not compared at all
     skipped: str | None = None  #: why the frame is not sent (motion without --allow-motion)
     malformed: bool = False
+    #: the frame ``data`` is, when it is one whole frame with a JSON payload (the driver records it
+    #: without decoding ``data`` again); None for malformed bytes
+    frame: Frame | None = None
 
     @property
     def seq(self) -> int:
@@ -173,10 +176,13 @@ def _step(
     payload = msg.payload
     expects = spec.replies_for(payload) if spec is not None and spec.kind == "request" else ()
     raw = item.raw
+    frame: Frame | None = item
     fields = spec.conveyor_fields if spec is not None else ("conveyorID",)
     mapped = _readdress(payload, fields, ("robot",), opts)
     if mapped is not payload:
-        raw = encode(item.command, json.dumps(mapped, separators=(",", ":"), ensure_ascii=False).encode())
+        body = json.dumps(mapped, separators=(",", ":"), ensure_ascii=False).encode()
+        raw, readdressed = encode(item.command, body), Frame(item.command, body)
+        frame = readdressed if parse_payload(readdressed)[1] is None else None
     skipped = None
     if spec is not None and spec.moves_robot and not opts.allow_motion:
         skipped = "moves the robot (give --allow-motion)"
@@ -203,7 +209,9 @@ def _step(
             derived_state[state] = False
         if d.reply in expects and derived_state.get(state, False):
             masked += d.fields
-    return Step(r, raw, item.command, expects, offset, recorded, extra, tuple(masked), opts.ignore, skipped)
+    return Step(
+        r, raw, item.command, expects, offset, recorded, extra, tuple(masked), opts.ignore, skipped, frame=frame
+    )
 
 
 def _map_seen(seen: Seen, conveyor_fields: list[str], opts: PlanOptions) -> Seen:

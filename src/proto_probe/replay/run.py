@@ -1,9 +1,9 @@
 """One replay: recordings in, a `findings.Report` out (the orchestration over plan, driver, compare).
 
-Each file is planned from its own records (`plan.build_plan`) and checked by the rule engine as
-``check`` would (its *old* findings); its connections are replayed in order against the target,
-all files into one new session (one controller, like the recordings' one controller each).  The
-new session goes through the rule engine too (its *new* findings).  The report holds:
+Each file is planned from its own records (`plan.build_plan`); its connections are replayed in
+order against the target, all files into one new session (one controller, like the recordings'
+one controller each).  After the wire part, each file is checked by the rule engine as ``check``
+would (its *old* findings) and so is the new session (its *new* findings).  The report holds:
 
 - one REPLAY-DIFF finding per exchange that went otherwise than recorded (`compare`), saying
   when the new reply also breaks a rule; a difference on an exchange whose recorded reply broke
@@ -33,7 +33,7 @@ from ..trace.messages import MessageReader
 from ..trace.records import Record
 from .compare import Changes, Difference, classify, compare_step
 from .data import CONN_RULE, DIFF_RULE, ReplayData, ReplayRule, load_replay_data
-from .driver import ConnResult, Driver, TargetLost
+from .driver import ConnResult, Driver, TargetLost, collector_paused
 from .plan import UNKNOWN, ConnPlan, PlanOptions, Step, build_plan
 
 
@@ -89,40 +89,34 @@ def run_replay(options: ReplayOptions, profile: Profile, progress: Progress | No
     timeout = profile.reply_timeout if options.timeout is None else options.timeout
     reader = MessageReader(profile)  #: one parse cache for the recordings and the new session
     planned: list[tuple[str, list[Record], list[ConnPlan]]] = []
-    old: list[Finding] = []
     for path in options.files:
         records = list(read_records(path, profile))
-        plans = build_plan(records, data, options.plan, timeout, reader)
-        deliberate: tuple[Deliberate, ...] = ()
-        if file_kind(path) == "mcap":
-            from ..recording.reader import read_deliberate
-
-            deliberate = tuple(read_deliberate(path))
-        checked, _ = check_records(records, profile, recording=path, reply_timeout=timeout, deliberate=deliberate)
-        old += checked.findings
-        planned.append((path, records, plans))
+        planned.append((path, records, build_plan(records, data, options.plan, timeout, reader)))
     driver = Driver(options.host, options.port, profile, timeout=timeout, timing=options.timing, reader=reader)
     outcomes: list[ConnOutcome] = []
     aborted: str | None = None
     replayed = 0
-    for path, _, plans in planned:
-        for plan in plans:
-            outcome = ConnOutcome(path, plan)
-            outcomes.append(outcome)
-            if aborted is not None or not any(s.skipped is None for s in plan.steps):
-                continue
-            try:
-                outcome.result = driver.replay(plan)
-            except TargetLost as exc:
-                if replayed == 0:
-                    raise UsageError(str(exc)) from None  # unreachable from the start: usage, exit 2
-                aborted = f"{exc} (connection {plan.conn} of {path}); the rest of the replay was not run"
-                outcome.findings.append(_finding(data.rule(CONN_RULE), None, aborted, outcome, ()))
-                continue
-            replayed += 1
-            if progress is not None:
-                progress(outcome)
+    with collector_paused():
+        for path, _, plans in planned:
+            for plan in plans:
+                outcome = ConnOutcome(path, plan)
+                outcomes.append(outcome)
+                if aborted is not None or not any(s.skipped is None for s in plan.steps):
+                    continue
+                try:
+                    outcome.result = driver.replay(plan)
+                except TargetLost as exc:
+                    if replayed == 0:
+                        raise UsageError(str(exc)) from None  # unreachable from the start: usage, exit 2
+                    aborted = f"{exc} (connection {plan.conn} of {path}); the rest of the replay was not run"
+                    outcome.findings.append(_finding(data.rule(CONN_RULE), None, aborted, outcome, ()))
+                    continue
+                replayed += 1
+                if progress is not None:
+                    progress(outcome)
     driver.pairer.finish()
+    # the rule engine's passes come after the wire part: reporting, not replay's cost per request
+    old = [f for path, records, _ in planned for f in recorded_findings(path, records, profile, timeout)]
     recording = "replay"
     new_check, engine = check_records(driver.records, profile, recording=recording, reply_timeout=timeout)
     new = [f for f in new_check.findings if f.side == "controller"]
@@ -196,6 +190,18 @@ def run_replay(options: ReplayOptions, profile: Profile, progress: Progress | No
         report.extra["aborted"] = aborted
     rules = (*data.rules, *engine.rules)
     return ReplayResult(report, rules, outcomes, changes, driver.records, aborted)
+
+
+def recorded_findings(path: str, records: Sequence[Record], profile: Profile, timeout: float) -> list[Finding]:
+    """The recording's own findings, as ``check`` finds them (a certify recording's marks applied):
+    the *old* side of fixed / still failing / new."""
+    deliberate: tuple[Deliberate, ...] = ()
+    if file_kind(path) == "mcap":
+        from ..recording.reader import read_deliberate
+
+        deliberate = tuple(read_deliberate(path))
+    checked, _ = check_records(records, profile, recording=path, reply_timeout=timeout, deliberate=deliberate)
+    return checked.findings
 
 
 def _path(path: tuple[str | int, ...]) -> str:

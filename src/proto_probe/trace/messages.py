@@ -143,7 +143,7 @@ class MessageReader:
             return Message(record, item.command, self._profile.messages.get(item.command), None, (), item)
         command = item.command
         spec = self._profile.messages.get(command)
-        payload, error = self._parse(item)
+        payload, error = self.parse(item)
         if error is not None:
             return Message(record, command, spec, None, (), error)
         if spec is None:
@@ -168,7 +168,9 @@ class MessageReader:
             self._verdicts[key] = verdict
         return Message(record, command, spec, payload, verdict.issues, deviations=verdict.deviations)
 
-    def _parse(self, frame: Frame) -> tuple[Any, PayloadError | None]:
+    def parse(self, frame: Frame) -> tuple[Any, PayloadError | None]:
+        """The frame's payload parsed, or why it is not JSON (`parse_payload`'s verdict), cached by its
+        bytes: a payload seen before is not parsed again (the result is shared: never mutate it)."""
         data = frame.payload
         if not data:
             return None, None
