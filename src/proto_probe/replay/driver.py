@@ -221,9 +221,12 @@ class _Conn:
         return [r.seq for r in records]
 
     def send(self, data: bytes) -> None:
-        """All of ``data`` on the non-blocking socket; TimeoutError when the target takes none of it
-        for ``write_timeout`` (as a blocking socket with that timeout would)."""
-        sent = self.sock.send(data)
+        """All of ``data`` on the non-blocking socket; TimeoutError when the target has not taken it
+        all within ``write_timeout`` (as ``sendall`` on a socket with that timeout would)."""
+        try:
+            sent = self.sock.send(data)
+        except BlockingIOError:  # the target's window is full: wait for it below
+            sent = 0
         if sent == len(data):
             return
         view = memoryview(data)
@@ -231,7 +234,7 @@ class _Conn:
         while sent < len(data):
             left = deadline - time.monotonic()
             if left <= 0 or not select.select([], [self.sock], [], left)[1]:
-                raise TimeoutError(f"the target took no data for {self.d.write_timeout:g} s")
+                raise TimeoutError(f"the target did not take the data within {self.d.write_timeout:g} s")
             with contextlib.suppress(BlockingIOError):
                 sent += self.sock.send(view[sent:])
 
