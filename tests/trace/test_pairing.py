@@ -9,6 +9,7 @@ import pytest
 from proto_probe.protocol.catalog import load_profile
 from proto_probe.trace.messages import Message, MessageReader
 from proto_probe.trace.pairing import (
+    DOUBT_RUN,
     Answered,
     Corrupted,
     Late,
@@ -520,3 +521,76 @@ def test_answers_stay_doubtful_while_a_timed_out_requests_reply_has_not_come() -
         ("Answered", second, r2),
     ]
     assert [e.doubtful for e in events if isinstance(e, Answered)] == [False, True, True]
+
+
+def test_a_reply_lost_in_a_gap_of_the_controllers_stream_does_not_shift_the_pairs() -> None:
+    """The capture lost the controller's bytes while 0x4807 waited: once a reply can answer a
+    request sent after the gap, the one before it is given up (its reply was most likely in the
+    lost bytes), not paired with the next reply, which would shift every later pair by one and
+    leave the last request without a reply (a false FAIL on a field capture)."""
+    tr = Trace()
+    tr.open()
+    a = tr.request(0x4807, ident())
+    tr.gap(1, S2C)
+    pairs = []
+    for _ in range(3):
+        q = tr.request(0x4807, ident())
+        pairs.append(("Answered", q, tr.reply(0x4808)))
+    tr.wait(3)  # a silence beyond the timeout: nothing waits any more
+    tr.close()
+    events = run(tr)
+    assert events[0][:2] == ("Unanswered", a)
+    assert events[1:] == pairs
+    (given_up,) = [e for e in Driver().feed(tr.records) if isinstance(e, Unanswered)]
+    assert given_up.reason == "gap" and given_up.optional
+
+
+def test_a_reply_given_up_at_a_gap_that_comes_after_all_is_unsolicited_after_a_gap() -> None:
+    tr = Trace()
+    tr.open()
+    tr.request(0x4807, ident())
+    tr.gap(1, S2C)  # the lost bytes were something else: the old request's reply comes after all
+    b = tr.request(0x4807, ident())
+    r1 = tr.reply(0x4808)
+    r2 = tr.reply(0x4808)
+    events = Driver().feed(tr.records)
+    assert kinds(events)[1:] == [("Answered", b, r1), ("Unsolicited", None, r2)]
+    assert isinstance(events[-1], Unsolicited) and events[-1].after_gap
+
+
+def test_a_run_in_doubt_is_settled_after_doubt_run_replies() -> None:
+    """A controller that lost one reply and answers every later request at once keeps a run in
+    doubt going; it is settled (the lost reply's request ignored) after DOUBT_RUN replies, so
+    pairs do not wait for a silence and the pending requests stay few (they were all searched
+    per reply: a 100,000-frame session took minutes)."""
+    tr = Trace()
+    tr.open()
+    tr.request(0x4807, ident())
+    tr.wait(3)  # times out
+    d = Driver()
+    d.feed(tr.records)
+    most = 0
+    for _ in range(5 * DOUBT_RUN):
+        tr.request(0x4807, ident())
+        tr.reply(0x4808)
+        d.feed(tr.records[-2:])
+        most = max(most, d.session.pending)
+    assert most <= DOUBT_RUN + 1
+    answered = [e for e in d.events if isinstance(e, Answered)]
+    assert len(answered) >= 5 * DOUBT_RUN - DOUBT_RUN - 1
+
+
+def test_check_of_a_capture_that_lost_a_reply_in_a_gap_finds_nothing() -> None:
+    """The verdict: a controller that answered everything, captured with a lost segment."""
+    tr = Trace()
+    tr.open()
+    for i in range(40):
+        tr.request(0x4807, ident())
+        if i == 10:
+            tr.gap(1, S2C)
+        else:
+            tr.reply(0x4808)
+        if i == 30:
+            tr.wait(3)
+    tr.close()
+    assert [f for f in tr.check() if f.severity == "error"] == []

@@ -81,7 +81,7 @@ class Pairer:
             elif isinstance(e, TimedOut):
                 self.seen[e.request.seq] = Seen("none")
             elif isinstance(e, Unanswered):
-                self.seen[e.request.seq] = UNKNOWN if e.reason == "end" else Seen("none")
+                self.seen[e.request.seq] = UNKNOWN if e.reason in ("end", "gap") else Seen("none")
             elif isinstance(e, Unsolicited):
                 r = e.reply
                 raw = r.record.item.raw if isinstance(r.record.item, Frame | DecodeError) else b""

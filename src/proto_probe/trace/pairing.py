@@ -43,7 +43,12 @@ Decisions:
 - A request still pending when the capture ends, less than the timeout after it was sent, is
   `Unanswered("end")`: not checked.  One pending when the connection closes is
   `Unanswered("closed")`, or ``"client_closed"`` when the client had ended its side first; one
-  pending across a gap in the controller's stream becomes optional (its reply may be lost).
+  pending across a gap in the controller's stream becomes optional (its reply may be lost), and
+  once a reply could answer a request sent after the gap it is given up (`Unanswered("gap")`):
+  the controller answered past the gap, where that reply most likely was; a reply no request
+  takes then is unsolicited "after a gap" (the one given up was answered after all).
+- A run of replies in doubt is settled the controller's way once it holds `DOUBT_RUN` replies
+  (a controller answering at once extends it with every request; its pairs wait meanwhile).
 - After a gap in the client's stream, a reply matching no pending request is unsolicited only
   "after a gap" (it most likely answers a lost request) until the controller answers a request
   sent after the gap.
@@ -61,12 +66,15 @@ from .records import ConnEvent, Direction, Record
 
 #: late replies are matched against this many timed-out requests per connection
 LATE_MEMORY = 32
+#: a run of replies in doubt is settled (the rival ignored) once it holds this many: a controller
+#: answering every request at once keeps extending it, and its pairs wait while it lasts
+DOUBT_RUN = 32
 
 
 class Pending:
     """A request waiting for its reply (mutable: resolved in place, expired lazily)."""
 
-    __slots__ = ("deadline", "doubt", "expects", "optional", "request", "resolved")
+    __slots__ = ("deadline", "doubt", "expects", "gap", "optional", "request", "resolved")
 
     def __init__(self, request: Message, expects: tuple[int, ...], deadline: float, optional: bool) -> None:
         self.request = request
@@ -75,6 +83,8 @@ class Pending:
         self.optional = optional
         self.resolved = False
         self.doubt: Doubt | None = None
+        #: the capture lost controller bytes while it waited: its reply may be among them
+        self.gap = False
 
 
 class Doubt:
@@ -134,7 +144,7 @@ class Corrupted:
     error: DecodeError
 
 
-UnansweredReason = Literal["end", "closed", "client_closed"]
+UnansweredReason = Literal["end", "closed", "client_closed", "gap"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -169,7 +179,7 @@ def _same_identity(request: Message, reply: Message) -> bool:
 
 
 class _Conn:
-    __slots__ = ("answered", "client_closed", "doubts", "expired", "gap_seq", "pending")
+    __slots__ = ("answered", "client_closed", "doubts", "expired", "gap_seq", "lost", "pending")
 
     def __init__(self) -> None:
         self.pending: list[Pending] = []
@@ -179,6 +189,8 @@ class _Conn:
         self.answered = -1  #: seq of the newest request answered (the controller has moved past the older ones)
         #: seq of the last gap in the client's stream while its replies may still come
         self.gap_seq: int | None = None
+        #: requests given up at a gap in the controller's stream whose replies may yet come
+        self.lost = 0
 
 
 class Session:
@@ -251,36 +263,53 @@ class Session:
             same = [p for p in candidates if _same_identity(p.request, reply)]
             if same:
                 candidates = same
+        out: list[PairEvent] = []
+        if (
+            len(candidates) > 1
+            and any(p.gap for p in candidates)
+            and any(not p.gap and not p.resolved for p in candidates)
+        ):
+            # it may answer a request sent after a gap in the controller's stream: the controller
+            # answered past the gap, where the older ones' replies most likely were (taking it for
+            # theirs would shift every later pair by one)
+            out, candidates = self._given_up(conn, candidates, reply.t)
         if candidates:
             p = candidates[0]
             doubt = next((q.doubt for q in candidates if q.doubt is not None), None)
             if doubt is not None and (
                 p.doubt is not None or p.resolved or not p.request.valid or p.request.seq > doubt.rival.request.seq
             ):
-                return self._doubted(conn, doubt, candidates, reply)
+                return out + self._doubted(conn, doubt, candidates, reply)
             if not p.resolved and not p.request.valid:
                 valid = next((q for q in candidates if not q.resolved and q.request.valid), None)
                 if valid is not None and conn.answered > p.request.seq:
                     p = valid  # a newer request was answered: the invalid one was ignored
                 elif valid is not None:  # the invalid request's reply, or the valid one's: not known yet
                     conn.doubts.append(Doubt(p, valid, reply))
-                    return []
+                    return out
             if not p.resolved:
                 rival = next(
                     (q for q in candidates if q.resolved and conn.answered < q.request.seq < p.request.seq), None
                 )
                 if rival is not None:  # the late reply of the timed-out request, or this one's
                     conn.doubts.append(Doubt(rival, p, reply))
-                    return []
+                    return out
                 doubtful = any(q.resolved and q.request.valid and q.request.seq < p.request.seq for q in candidates)
-                return [*self._settle(conn, before=p.request.seq), self._answer(conn, p, reply, doubtful=doubtful)]
+                return [
+                    *out,
+                    *self._settle(conn, before=p.request.seq),
+                    self._answer(conn, p, reply, doubtful=doubtful),
+                ]
             conn.expired.remove(p)
-            return [Late(p.request, reply, reply.t - p.request.t)]
+            return [*out, Late(p.request, reply, reply.t - p.request.t)]
         spec = reply.spec
         if spec is not None and spec.kind == "push":
             return []
         if conn.gap_seq is not None:
             # most likely the answer to a request the capture lost
+            return [Unsolicited(reply, True)]
+        if conn.lost and spec is not None and spec.kind == "reply":
+            conn.lost -= 1  # most likely the reply of a request given up at a gap in the controller's stream
             return [Unsolicited(reply, True)]
         if conn.pending and (spec is None or spec.kind == "reply"):
             out = self._settle(conn)  # the controller moved on: what was in doubt is settled
@@ -317,7 +346,7 @@ class Session:
         if kind == "gap":
             # the reply may be in the lost bytes: waiting requests can no longer fail
             for p in conn.pending:
-                p.optional = True
+                p.optional = p.gap = True
             return []
         if kind in ("close", "half_close", "refused"):
             reason: UnansweredReason = "client_closed" if conn.client_closed else "closed"
@@ -355,6 +384,8 @@ class Session:
             after.doubt = doubt
             doubt.valid.append(after)
             doubt.replies.append(reply)
+            if len(doubt.valid) >= DOUBT_RUN:  # the controller answers on and on: the rival was ignored
+                return self._decide(conn, doubt)
             return []
         return self._decide(conn, doubt, extra=reply)
 
@@ -379,6 +410,23 @@ class Session:
             out.append(self._answer(conn, rival, first))
         out += [self._answer(conn, p, r) for p, r in zip(valid, [*replies[1:], extra], strict=True)]
         return out
+
+    def _given_up(self, conn: _Conn, candidates: list[Pending], now: float) -> tuple[list[PairEvent], list[Pending]]:
+        """The candidates that waited across a gap in the controller's stream, older than one sent
+        after it, are given up (``Unanswered("gap")``, optional); the others remain."""
+        out: list[PairEvent] = []
+        kept: list[Pending] = []
+        for p in candidates:
+            if p.gap and p.doubt is None:
+                if not p.resolved:
+                    self._resolve(conn, p)
+                    out.append(Unanswered(p.request, p.expects, "gap", now - p.request.t, True))
+                elif p in conn.expired:  # its optional timeout was reported already
+                    conn.expired.remove(p)
+                conn.lost += 1
+            else:
+                kept.append(p)
+        return out, kept
 
     def _settle(self, conn: _Conn, before: int | None = None) -> list[PairEvent]:
         """Doubts whose valid requests are all older than ``before`` (all: None): the controller
