@@ -11,10 +11,12 @@ import xml.etree.ElementTree as ET
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Any
+from types import SimpleNamespace
+from typing import Any, cast
 
 import pytest
 
+from proto_probe.replay.driver import Driver, _Conn
 from proto_probe.sim.server import running_sim
 from proto_probe.trace.records import ConnEvent, Direction, Record
 from proto_probe.wire.frame import Frame, FrameDecoder, PayloadError, encode, parse_payload
@@ -259,3 +261,44 @@ def test_replay_is_a_command_of_the_cli() -> None:
     assert "replay" in COMMANDS  # a restructuring that drops it from the list must put it back
     code, out, _ = main("replay", "--help")
     assert code == 0 and "--map-conveyor" in out and "--mask-poses" in out
+
+
+def test_a_write_into_a_full_window_waits_for_the_target_and_times_out_only_when_it_takes_nothing() -> None:
+    """The driver's socket is non-blocking: a send into a full window (a target reading slower
+    than replay writes) waits for room, bounded by the write timeout; it is no lost target."""
+    data = bytes(range(256)) * 8192  # 2 MiB: far beyond both sockets' buffers
+
+    def pair(write_timeout: float) -> tuple[Any, socket.socket]:
+        ours, theirs = socket.socketpair()
+        ours.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, 4096)
+        theirs.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
+        ours.setblocking(False)
+        conn = _Conn.__new__(_Conn)  # only its socket and the driver's write timeout take part in a send
+        conn.sock, conn.d = ours, cast(Driver, SimpleNamespace(write_timeout=write_timeout))
+        return conn, theirs
+
+    conn, theirs = pair(0.3)
+    with pytest.raises(TimeoutError, match=r"did not take the data within 0.3 s"):
+        conn.send(data)  # nobody reads
+    conn.sock.close()
+    theirs.close()
+
+    conn, theirs = pair(60.0)
+    got = bytearray()
+    reader = threading.Thread(target=lambda: got.extend(_read(theirs, len(data))))
+    reader.start()
+    conn.send(data)  # a reader that takes it all as it can: the send waits for room, does not raise
+    reader.join(60)
+    assert bytes(got) == data
+    conn.sock.close()
+    theirs.close()
+
+
+def _read(sock: socket.socket, n: int) -> bytes:
+    out = bytearray()
+    while len(out) < n:
+        chunk = sock.recv(min(65536, n - len(out)))
+        if not chunk:
+            break
+        out.extend(chunk)
+    return bytes(out)
