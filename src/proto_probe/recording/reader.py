@@ -14,13 +14,11 @@ import json
 import logging
 from collections.abc import Iterator
 from pathlib import Path
-from typing import IO, Any
+from typing import IO, Any, Final
 
-from mcap.reader import make_reader
-from mcap.records import Channel, Message, Metadata
-from mcap.stream_reader import StreamReader
+import fastjsonschema
 
-from ..errors import UsageError
+from ..errors import InputError, UsageError
 from ..native import json_valid
 from ..trace.marks import Deliberate
 from ..trace.observer import Observer
@@ -29,14 +27,16 @@ from ..wire.frame import ERROR_CLASSES, MAX_PAYLOAD, DecodeError, Frame, Payload
 from .layout import (
     CONNECTIONS_TOPIC,
     DELIBERATE_TOPIC,
+    ERROR_SCHEMA,
     ERRORS_TOPIC,
-    MCAP_MAGIC,
+    EVENT_SCHEMA,
     METADATA_NAME,
     RAW_CHUNKS,
     RAW_LAYOUT,
     RAW_PREFIX,
     from_ns,
 )
+from .parse import Channel, ChunkStart, Damaged, Message, Metadata, Scan
 
 log = logging.getLogger("proto_probe")
 
@@ -49,11 +49,14 @@ def read_mcap(path: str | Path) -> Iterator[Record]:
 def _records(path: Path) -> Iterator[Record]:
     meta = mcap_metadata(path)
     if meta.get(RAW_LAYOUT) == RAW_CHUNKS:
-        replay = _Replay(int(meta.get("max_payload", MAX_PAYLOAD)))
+        max_payload = meta.get("max_payload", str(MAX_PAYLOAD))
+        if not max_payload.isdigit() or not 0 < int(max_payload) <= MAX_PAYLOAD:
+            raise InputError(f"cannot read {path}: damaged MCAP recording: max_payload {max_payload!r} in its metadata")
+        replay = _Replay(path, int(max_payload))
         for channel, message in _messages(path):
             yield from replay.records(channel, message)
         return
-    rebuild = _Rebuild()
+    rebuild = _Rebuild(path)
     for channel, message in _messages(path):
         record = rebuild.record(channel, message)
         if record is not None:
@@ -76,16 +79,15 @@ def read_deliberate(path: str | Path) -> list[Deliberate]:
 
 
 def mcap_metadata(path: str | Path) -> dict[str, str]:
-    """The ``proto-probe`` metadata record of a recording ({} when it has none)."""
+    """The ``proto-probe`` metadata record of a recording ({} when it has none, or before a damaged part)."""
     with _open(Path(path)) as f:
         try:
-            records: Iterator[Any] = StreamReader(f, skip_magic=False).records
-            for rec in records:
-                if isinstance(rec, Metadata) and rec.name == METADATA_NAME:
-                    return dict(rec.metadata)
-                if isinstance(rec, Message):  # our writer puts the metadata before any message
+            for item in Scan(f).items():
+                if isinstance(item, Metadata) and item.name == METADATA_NAME:
+                    return dict(item.metadata)
+                if isinstance(item, ChunkStart):  # our writer puts the metadata before any chunk
                     break
-        except Exception:  # a damaged file: no metadata, the reader of the records will warn
+        except Damaged:  # the reader of the records says so
             pass
     return {}
 
@@ -98,64 +100,69 @@ def _open(path: Path) -> IO[bytes]:
 
 
 def _messages(path: Path, topics: tuple[str, ...] | None = None) -> Iterator[tuple[Channel, Message]]:
-    """Every message (of ``topics`` when given: the indexed reader skips the other chunks)."""
+    """Every message (of ``topics`` when given), front to back (`parse.Scan`: every length checked).
+    A damaged file ends in an `InputError` after what was read before the damage; a file cut off
+    (killed while recording) ends with a warning."""
     with _open(path) as f:
-        summary = None
-        if _ends_with_magic(f):
-            try:
-                reader = make_reader(f)
-                summary = reader.get_summary()
-            except Exception:  # a damaged summary: read the file front to back instead
-                summary = None
-        if summary is not None and summary.chunk_indexes:
-            count = 0
-            try:
-                for _, channel, message in reader.iter_messages(topics=topics, log_time_order=False):
-                    count += 1
-                    yield channel, message
-            except Exception as exc:
-                log.warning("warning: %s is damaged (%s): read %d messages up to there", path, exc, count)
-            return
-        f.seek(0)
-        yield from _linear(path, f)
+        scan = Scan(f)
+        channels: dict[int, Channel] = {}
+        count = 0
+        try:
+            for item in scan.items():
+                if type(item) is Message:
+                    channel = channels.get(item.channel_id)
+                    if channel is not None:
+                        count += 1
+                        yield channel, item
+                elif isinstance(item, Channel) and (topics is None or item.topic in topics):
+                    channels[item.id] = item
+        except Damaged as exc:
+            if scan.records == 0:
+                raise UsageError(f"cannot read {path}: not a readable MCAP recording ({exc})") from None
+            raise InputError(f"cannot read {path}: damaged MCAP recording {exc} (after {count} messages)") from None
+        if scan.truncated:
+            log.warning(
+                "warning: %s is truncated (recording killed?): read %d messages up to the last whole chunk",
+                path,
+                count,
+            )
 
 
-def _ends_with_magic(f: IO[bytes]) -> bool:
-    """A finished recording ends with the MCAP magic; one killed while recording does not."""
-    f.seek(0, 2)
-    if f.tell() < 2 * len(MCAP_MAGIC):
-        return False
-    f.seek(-len(MCAP_MAGIC), 2)
-    magic = f.read(len(MCAP_MAGIC))
-    f.seek(0)
-    return magic == MCAP_MAGIC
+def _unreadable(path: Path, topic: str, exc: Exception) -> InputError:
+    what = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+    return InputError(f"cannot read {path}: damaged MCAP recording: an unreadable {topic} message ({what})")
 
 
-def _linear(path: Path, f: IO[bytes]) -> Iterator[tuple[Channel, Message]]:
-    """Every whole message of a file read front to back; stops with a warning where it is cut."""
-    channels: dict[int, Channel] = {}
-    count = 0
-    started = False
+_DOCUMENTS: Final = {
+    ERRORS_TOPIC: fastjsonschema.compile(ERROR_SCHEMA),
+    CONNECTIONS_TOPIC: fastjsonschema.compile(EVENT_SCHEMA),
+}
+
+
+def _document(path: Path, topic: str, data: bytes) -> dict[str, Any]:
+    """An /errors or /connections message: JSON of its schema (`layout`), else the file is damaged."""
     try:
-        for rec in StreamReader(f, skip_magic=False).records:
-            started = True
-            if isinstance(rec, Channel):
-                channels[rec.id] = rec
-            elif isinstance(rec, Message) and rec.channel_id in channels:
-                count += 1
-                yield channels[rec.channel_id], rec
-    except Exception as exc:  # cut off or damaged: keep what was read, never a traceback
-        if not started:
-            raise UsageError(f"cannot read {path}: not a readable MCAP recording ({exc})") from None
-        log.warning(
-            "warning: %s is truncated (recording killed?): read %d messages up to the last whole chunk", path, count
-        )
+        doc = json.loads(data)
+        _DOCUMENTS[topic](doc)
+    except (ValueError, RecursionError, fastjsonschema.JsonSchemaException) as exc:
+        raise _unreadable(path, topic, exc) from None
+    out: dict[str, Any] = doc
+    return out
+
+
+def _side(path: Path, channel: Channel) -> tuple[int, Direction]:
+    """The connection and direction of a raw channel, from its metadata."""
+    try:
+        return int(channel.metadata["conn"]), Direction(channel.metadata["dir"])
+    except (KeyError, ValueError) as exc:
+        raise _unreadable(path, channel.topic, exc) from None
 
 
 class _Rebuild:
     """Turns messages back into records: errors from /errors, frames from the raw channels."""
 
-    def __init__(self) -> None:
+    def __init__(self, path: Path) -> None:
+        self._path = path
         self._last_error_seq: int | None = None
         self._offsets: dict[tuple[int, Direction], int] = {}
 
@@ -165,25 +172,29 @@ class _Rebuild:
         if topic.startswith(RAW_PREFIX):
             if self._last_error_seq is not None and message.sequence == self._last_error_seq & 0xFFFFFFFF:
                 return None  # the bytes of the error just read from /errors
-            conn, direction = int(channel.metadata["conn"]), Direction(channel.metadata["dir"])
+            conn, direction = _side(self._path, channel)
             data = message.data
             key = (conn, direction)
             offset = self._offsets.get(key, 0)
             self._offsets[key] = offset + len(data)
             return Record(message.sequence, t, conn, direction, Frame.from_wire(data, offset))
         if topic == ERRORS_TOPIC:
-            doc = json.loads(message.data)
+            doc = _document(self._path, topic, message.data)
             cls = ERROR_CLASSES.get(doc["kind"], DecodeError)
-            raw = bytes.fromhex(doc["raw"])
+            try:
+                raw = bytes.fromhex(doc["raw"])
+                command = int(doc["command"], 16) if doc.get("command") else 0
+            except ValueError as exc:
+                raise _unreadable(self._path, topic, exc) from None
             args: list[Any] = [doc["offset"], raw, doc["expected"], doc["actual"]]
             if issubclass(cls, PayloadError):
-                args.append(int(doc["command"], 16) if doc.get("command") else 0)
+                args.append(command)
             direction = Direction(doc["dir"])
             self._offsets[(doc["conn"], direction)] = doc["offset"] + len(raw)
             self._last_error_seq = doc["seq"]
             return Record(doc["seq"], t, doc["conn"], direction, cls(*args))
         if topic == CONNECTIONS_TOPIC:
-            doc = json.loads(message.data)
+            doc = _document(self._path, topic, message.data)
             side = None if doc["dir"] is None else Direction(doc["dir"])
             if doc["event"] == "gap" and side is not None:
                 key = (doc["conn"], side)
@@ -197,7 +208,8 @@ class _Replay:
     recorder's `Observer` run again over the same bytes and connection events, in the same
     order, numbers the same records the same way (it is deterministic)."""
 
-    def __init__(self, max_payload: int) -> None:
+    def __init__(self, path: Path, max_payload: int) -> None:
+        self._path = path
         self._out: list[Record] = []
         self._observer = Observer([self._out.append], max_payload, certainly_json=json_valid)
 
@@ -206,9 +218,9 @@ class _Replay:
         t = from_ns(message.log_time)
         observer = self._observer
         if topic.startswith(RAW_PREFIX):
-            observer.data(t, int(channel.metadata["conn"]), Direction(channel.metadata["dir"]), message.data)
+            observer.data(t, *_side(self._path, channel), message.data)
         elif topic == CONNECTIONS_TOPIC:
-            doc = json.loads(message.data)
+            doc = _document(self._path, topic, message.data)
             event, conn = doc["event"], doc["conn"]
             if event == "open":
                 observer.open(t, conn, doc["detail"])
