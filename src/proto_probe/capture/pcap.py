@@ -21,7 +21,7 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any, Final
 
-from ..errors import UsageError
+from ..errors import InputError, UsageError
 from ..native import json_valid
 from ..protocol.catalog import Profile
 from ..trace.records import Record
@@ -52,6 +52,8 @@ _IPV6_FRAGMENT: Final = 44
 _IPV6_AH: Final = 51
 TCP: Final = 6
 MAX_PACKET: Final = 1 << 18  #: read whole packets (scapy's default cuts at 65535; loopback goes beyond)
+MAX_BLOCK: Final = 16 << 20  #: bytes of one pcapng block (or read) believed: a longer one is damage, not read
+MAX_EMPTY_RUN: Final = 64  #: packets of no bytes in a row believed (zeros read as pcap records are such a run)
 
 _U16 = struct.Struct(">H")
 _IPV4 = struct.Struct(">BxHxxHxB")  # version/ihl, total length, flags/fragment, protocol
@@ -150,8 +152,27 @@ def tcp_segment(linktype: int, data: bytes, stats: Stats) -> Segment | None:
     return src, sport, dst, dport, seq, ack, flags, data[off + (doff >> 4) * 4 : end]
 
 
+class _Bounded:
+    """A capture's stream (scapy's reader's ``f``) whose reads are bounded: scapy reads a pcapng block
+    whole, as long as it claims (4 GiB: allocated at once, or inflated whole from a gzip bomb)."""
+
+    def __init__(self, stream: Any, path: Path) -> None:
+        self._stream, self._path = stream, path
+
+    def read(self, n: int = -1) -> bytes:
+        if n < 0 or n > MAX_BLOCK:
+            raise InputError(f"cannot read capture {self._path}: a block of {n} bytes: expected at most {MAX_BLOCK}")
+        data: bytes = self._stream.read(n)
+        return data
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._stream, name)
+
+
 def _packets(path: Path) -> Iterator[tuple[float, int, bytes]]:
-    """(time, link type, bytes) of every packet; a cut-off last packet ends the file with a warning."""
+    """(time, link type, bytes) of every packet; a cut-off last packet ends the file with a warning.
+    A block longer than `MAX_BLOCK` or a run of more than `MAX_EMPTY_RUN` empty packets is damage:
+    an `InputError` (one line, exit 2) after what was read."""
     from scapy.error import Scapy_Exception
     from scapy.utils import RawPcapNgReader, RawPcapReader
 
@@ -161,6 +182,9 @@ def _packets(path: Path) -> Iterator[tuple[float, int, bytes]]:
         raise UsageError(f"cannot read capture {path}: {exc}") from None
     with reader:
         pcapng = isinstance(reader, RawPcapNgReader)
+        if pcapng:
+            reader.f = _Bounded(reader.f, path)
+        empty = 0
         scale = 1e-9 if getattr(reader, "nano", False) else 1e-6
         linktype = getattr(reader, "linktype", LINKTYPE_ETHERNET)
         last_t = 0.0
@@ -169,9 +193,17 @@ def _packets(path: Path) -> Iterator[tuple[float, int, bytes]]:
                 data, meta = reader._read_packet(MAX_PACKET)
             except EOFError:
                 return
+            except InputError:
+                raise
             except Exception as exc:  # a malformed block in the middle: stop there, keep what was read
                 log.warning("warning: %s: capture unreadable after %.6f (%s); decoded up to there", path, last_t, exc)
                 return
+            if data:
+                empty = 0
+            else:
+                empty += 1
+                if empty > MAX_EMPTY_RUN:
+                    raise InputError(f"cannot read capture {path}: more than {MAX_EMPTY_RUN} empty packets in a row")
             if pcapng:
                 if meta.tshigh is not None:
                     last_t = ((meta.tshigh << 32) | meta.tslow) / meta.tsresol
