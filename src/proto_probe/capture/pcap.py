@@ -176,12 +176,35 @@ def _packets(path: Path) -> Iterator[tuple[float, int, bytes]]:
     from scapy.error import Scapy_Exception
     from scapy.utils import RawPcapNgReader, RawPcapReader
 
+    said: list[str] = []  # scapy's warnings, kept from its own stderr line: ours says it in one
+    scapy_log = logging.getLogger("scapy.runtime")
+    quiet = _Said(said)
+    scapy_log.addFilter(quiet)
     try:
-        reader: Any = RawPcapReader(str(path))  # picks the pcapng reader by the magic bytes
-    except (Scapy_Exception, OSError, EOFError) as exc:
-        raise UsageError(f"cannot read capture {path}: {exc}") from None
+        try:
+            reader: Any = RawPcapReader(str(path))  # picks the pcapng reader by the magic bytes
+        except (Scapy_Exception, OSError, EOFError) as exc:
+            raise UsageError(f"cannot read capture {path}: {exc}") from None
+        said.clear()
+        yield from _read(path, reader, isinstance(reader, RawPcapNgReader), said)
+    finally:
+        scapy_log.removeFilter(quiet)
+
+
+class _Said(logging.Filter):
+    """Keeps scapy's warnings in a list instead of letting them print."""
+
+    def __init__(self, said: list[str]) -> None:
+        super().__init__()
+        self.said = said
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        self.said.append(record.getMessage())
+        return False
+
+
+def _read(path: Path, reader: Any, pcapng: bool, said: list[str]) -> Iterator[tuple[float, int, bytes]]:
     with reader:
-        pcapng = isinstance(reader, RawPcapNgReader)
         if pcapng:
             reader.f = _Bounded(reader.f, path)
         empty = 0
@@ -192,6 +215,10 @@ def _packets(path: Path) -> Iterator[tuple[float, int, bytes]]:
             try:
                 data, meta = reader._read_packet(MAX_PACKET)
             except EOFError:
+                if said:  # scapy ends a file it cannot read further with an EOFError and a warning
+                    log.warning(
+                        "warning: %s: capture unreadable after %.6f (%s); decoded up to there", path, last_t, said[-1]
+                    )
                 return
             except InputError:
                 raise
@@ -204,6 +231,7 @@ def _packets(path: Path) -> Iterator[tuple[float, int, bytes]]:
                 empty += 1
                 if empty > MAX_EMPTY_RUN:
                     raise InputError(f"cannot read capture {path}: more than {MAX_EMPTY_RUN} empty packets in a row")
+            said.clear()
             if pcapng:
                 if meta.tshigh is not None:
                     last_t = ((meta.tshigh << 32) | meta.tslow) / meta.tsresol
