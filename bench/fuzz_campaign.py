@@ -1,0 +1,169 @@
+"""Fuzz campaign: N mutated recordings and captures through ``decode`` and ``check``, in process.
+
+Seeds (tests/helpers/hostile.py, shared with the fuzz tests): one short session as MCAP of frames (zstd,
+lz4), a proxy's MCAP of raw chunks, an MCAP and a pcap of payload bombs (JSON nested 32,767 deep, a
+5000-digit number, 1e400), pcap, pcapng and gzipped pcap.  Each input is a seed with 1-4 byte mutations
+(flip, set, insert, delete, splice, a length field overwritten, a cut, a duplicated range) or, for an
+MCAP seed, one chunk's records mutated and packed again with a valid CRC (so the damage reaches the
+reader's documents, past the CRC).  Each goes through ``proto-probe decode F --format jsonl`` and
+``proto-probe check F --quiet`` by `cli.main` (output to /dev/null), the rules file read once per
+worker as a long-running process would (reading it is most of a tiny check's time).
+
+Outcomes: each command's exit code (0, 1, 2 are clean: a verdict, or a one-line error), the kinds of
+one-line errors, crashes (exit 3: an internal error; or anything escaping `main`), and hangs (an input
+over ``--hang`` seconds, 5 by default: a watchdog timer interrupts it).  Crashing and hanging inputs
+are saved to ``--save`` (default ./fuzz-findings).  The bar: 0 crashes, 0 hangs.
+
+    python bench/fuzz_campaign.py 1000000 --workers 2          # the documented run
+    python bench/fuzz_campaign.py 100000 --workers 2 --seed 1  # a shorter one
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import io
+import multiprocessing
+import os
+import random
+import re
+import resource
+import signal
+import sys
+import tempfile
+import time
+from collections import Counter
+from functools import cache
+from pathlib import Path
+from typing import Any
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))  # the seeds and mutations of the fuzz tests (tests/helpers/hostile.py)
+
+from proto_probe import cli  # noqa: E402
+from proto_probe.check import engine  # noqa: E402
+from tests.helpers.hostile import mutate, remix_chunk, write_seeds  # noqa: E402
+
+
+class Hang(Exception):
+    """The watchdog's interruption of an input that ran too long."""
+
+
+_SEEDS: list[tuple[str, bytes]] = []
+_WORK: Path = Path()
+_HANG = 5.0
+_SEED = 0
+_SAVE = Path()
+
+
+def _init(seed_dir: str, work: str, hang: float, seed: int, save: str) -> None:
+    global _WORK, _HANG, _SEED, _SAVE
+    _SEEDS.extend((p.name, p.read_bytes()) for p in sorted(Path(seed_dir).iterdir()))
+    _WORK, _HANG, _SEED, _SAVE = Path(work), hang, seed, Path(save)
+    engine.load_rules_file = cache(engine.load_rules_file)  # type: ignore[assignment]
+
+    def alarm(signum: int, frame: Any) -> None:
+        raise Hang
+
+    signal.signal(signal.SIGALRM, alarm)
+
+
+def _kind(stderr: str) -> str:
+    """The kind of a one-line error: its words without paths and numbers."""
+    lines = [line for line in stderr.splitlines() if ": error: " in line or "cannot read" in line]
+    if not lines:
+        return ""
+    text = re.sub(r"/\S+", "F", lines[-1].split(": ", 1)[-1])
+    text = re.sub(r"\(.*", "", text)
+    return re.sub(r"\d+|0x[0-9a-f]+", "N", text).strip()[:90]
+
+
+def _one(index: int) -> tuple[int, list[tuple[str, int, str, float]], int]:
+    """Input ``index``: (index, [(command, exit code or -1 for a crash, kind, seconds)], max RSS in KiB)."""
+    rng = random.Random(_SEED * 1_000_000_007 + index)
+    name, data = rng.choice(_SEEDS)
+    if name.endswith(".mcap") and rng.random() < 0.3:
+        data = remix_chunk(data, rng)
+    else:
+        data = mutate(data, rng, [d for _, d in _SEEDS])
+    path = _WORK / f"input-{os.getpid()}"
+    path.write_bytes(data)
+    results = []
+    for command in (["decode", str(path), "--format", "jsonl"], ["check", str(path), "--quiet"]):
+        err = io.StringIO()
+        start = time.perf_counter()
+        signal.setitimer(signal.ITIMER_REAL, _HANG)
+        try:
+            with open(os.devnull, "w") as out, contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+                code = cli.main(command)
+        except Hang:
+            code, kind = -2, "hang"
+        except BaseException as exc:  # anything escaping main is a crash
+            code, kind = -1, f"{type(exc).__name__}: {exc}"[:90]
+        finally:
+            signal.setitimer(signal.ITIMER_REAL, 0)
+        seconds = time.perf_counter() - start
+        if code == 3:
+            kind = _kind(err.getvalue()) or err.getvalue()[:90]
+        elif code >= 0:
+            kind = _kind(err.getvalue())
+        if seconds > _HANG and code != -1:
+            code, kind = -2, "hang"
+        if code in (-1, -2, 3):
+            _SAVE.mkdir(parents=True, exist_ok=True)
+            (_SAVE / f"{command[0]}-{code}-{index}-{name}").write_bytes(data)
+        results.append((command[0], code, kind, seconds))
+    return index, results, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("n", type=int, help="mutated inputs to try")
+    parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--seed", type=int, default=0, help="the campaign's seed (input i is a function of it and i)")
+    parser.add_argument("--hang", type=float, default=5.0, help="seconds after which an input is a hang")
+    parser.add_argument("--save", default="fuzz-findings", help="where crashing and hanging inputs are saved")
+    parser.add_argument("--every", type=int, default=10_000, help="print progress every this many inputs")
+    args = parser.parse_args()
+    outcomes: Counter[tuple[str, int]] = Counter()
+    kinds: Counter[tuple[str, str]] = Counter()
+    crashes = hangs = 0
+    slowest = (0.0, -1, "")
+    peak = 0
+    started = time.monotonic()
+    with tempfile.TemporaryDirectory(prefix="fuzz-") as tmp:
+        seeds = Path(tmp) / "seeds"
+        write_seeds(seeds)
+        init = (str(seeds), tmp, args.hang, args.seed, str(Path(args.save).resolve()))
+        with multiprocessing.get_context("fork").Pool(args.workers, _init, init, maxtasksperchild=20_000) as pool:
+            for done, (index, results, rss) in enumerate(pool.imap_unordered(_one, range(args.n), chunksize=64), 1):
+                peak = max(peak, rss)
+                for command, code, kind, seconds in results:
+                    outcomes[command, code] += 1
+                    if kind:
+                        kinds[command, kind] += 1
+                    crashes += code in (-1, 3)
+                    hangs += code == -2
+                    if seconds > slowest[0]:
+                        slowest = (seconds, index, command)
+                if done % args.every == 0:
+                    rate = done / (time.monotonic() - started)
+                    print(f"{done} inputs, {rate:.0f}/s, {crashes} crashes, {hangs} hangs", flush=True)
+    wall = time.monotonic() - started
+    peak = max(peak, resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss)
+    print(f"inputs tried: {args.n} (seed {args.seed}, {args.workers} workers) in {wall:.0f} s, {args.n / wall:.0f}/s")
+    names = {0: "exit 0", 1: "exit 1", 2: "exit 2", 3: "exit 3 (crash)", -1: "crash", -2: "hang"}
+    for command in ("decode", "check"):
+        counts = ", ".join(f"{names[c]}: {n}" for (cmd, c), n in sorted(outcomes.items()) if cmd == command)
+        print(f"{command}: {counts}")
+    print("one-line errors by kind:")
+    for (command, kind), n in kinds.most_common(25):
+        print(f"  {n:8d}  {command}: {kind}")
+    print(f"crashes: {crashes}; hangs (> {args.hang:g} s): {hangs}")
+    print(f"slowest input: {slowest[0]:.2f} s (input {slowest[1]}, {slowest[2]})")
+    print(f"peak RSS of a worker: {peak / 1024:.0f} MiB")
+    return 1 if crashes or hangs else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
