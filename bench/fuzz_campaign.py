@@ -23,6 +23,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import io
+import logging
 import multiprocessing
 import os
 import random
@@ -40,9 +41,10 @@ from typing import Any
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))  # the seeds and mutations of the fuzz tests (tests/helpers/hostile.py)
 
+from tests.helpers.hostile import mutate, remix_chunk, write_seeds  # noqa: E402
+
 from proto_probe import cli  # noqa: E402
 from proto_probe.check import engine  # noqa: E402
-from tests.helpers.hostile import mutate, remix_chunk, write_seeds  # noqa: E402
 
 
 class Hang(Exception):
@@ -58,6 +60,8 @@ _SAVE = Path()
 
 def _init(seed_dir: str, work: str, hang: float, seed: int, save: str) -> None:
     global _WORK, _HANG, _SEED, _SAVE
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the campaign's process alone is interrupted
+    logging.getLogger("scapy.runtime").setLevel(logging.CRITICAL)
     _SEEDS.extend((p.name, p.read_bytes()) for p in sorted(Path(seed_dir).iterdir()))
     _WORK, _HANG, _SEED, _SAVE = Path(work), hang, seed, Path(save)
     engine.load_rules_file = cache(engine.load_rules_file)  # type: ignore[assignment]
@@ -135,8 +139,11 @@ def main() -> int:
         seeds = Path(tmp) / "seeds"
         write_seeds(seeds)
         init = (str(seeds), tmp, args.hang, args.seed, str(Path(args.save).resolve()))
-        with multiprocessing.get_context("fork").Pool(args.workers, _init, init, maxtasksperchild=20_000) as pool:
-            for done, (index, results, rss) in enumerate(pool.imap_unordered(_one, range(args.n), chunksize=64), 1):
+        done = 0
+        pool = multiprocessing.get_context("fork").Pool(args.workers, _init, init, maxtasksperchild=20_000)
+        try:
+            for index, results, rss in pool.imap_unordered(_one, range(args.n), chunksize=64):
+                done += 1
                 peak = max(peak, rss)
                 for command, code, kind, seconds in results:
                     outcomes[command, code] += 1
@@ -149,9 +156,14 @@ def main() -> int:
                 if done % args.every == 0:
                     rate = done / (time.monotonic() - started)
                     print(f"{done} inputs, {rate:.0f}/s, {crashes} crashes, {hangs} hangs", flush=True)
+            pool.close()
+        except KeyboardInterrupt:  # Ctrl-C (SIGINT to this process): the figures of the inputs done so far
+            print(f"interrupted after {done} inputs", flush=True)
+            pool.terminate()
+        pool.join()
     wall = time.monotonic() - started
     peak = max(peak, resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss)
-    print(f"inputs tried: {args.n} (seed {args.seed}, {args.workers} workers) in {wall:.0f} s, {args.n / wall:.0f}/s")
+    print(f"inputs tried: {done} (seed {args.seed}, {args.workers} workers) in {wall:.0f} s, {done / wall:.0f}/s")
     names = {0: "exit 0", 1: "exit 1", 2: "exit 2", 3: "exit 3 (crash)", -1: "crash", -2: "hang"}
     for command in ("decode", "check"):
         counts = ", ".join(f"{names[c]}: {n}" for (cmd, c), n in sorted(outcomes.items()) if cmd == command)
