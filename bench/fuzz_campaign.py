@@ -6,11 +6,14 @@ lz4), a proxy's MCAP of raw chunks, an MCAP and a pcap of payload bombs (JSON ne
 (flip, set, insert, delete, splice, a length field overwritten, a cut, a duplicated range) or, for an
 MCAP seed, one chunk's records mutated and packed again with a valid CRC (so the damage reaches the
 reader's documents, past the CRC).  Each goes through ``proto-probe decode F --format jsonl`` and
-``proto-probe check F --quiet`` by `cli.main` (output to /dev/null), the rules file read once per
-worker as a long-running process would (reading it is most of a tiny check's time).
+``proto-probe check F`` in process, as their commands run them (`commands.decode.emit` of
+`read_records`; `check_files` and the terminal report; output to /dev/null), the rules file read once
+per worker as a long-running process would (reading it is most of a tiny check's time).  An input
+decode cannot read (a one-line error, exit 2) goes through check one time in ten: check reads it the
+same way.
 
 Outcomes: each command's exit code (0, 1, 2 are clean: a verdict, or a one-line error), the kinds of
-one-line errors, crashes (exit 3: an internal error; or anything escaping `main`), and hangs (an input
+one-line errors, crashes (any other exception: the command line's exit 3, an internal error), and hangs (an input
 over ``--hang`` seconds, 5 by default: a watchdog timer interrupts it).  Crashing and hanging inputs
 are saved to ``--save`` (default ./fuzz-findings).  The bar: 0 crashes, 0 hangs.
 
@@ -22,7 +25,6 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import io
 import logging
 import multiprocessing
 import os
@@ -34,6 +36,7 @@ import sys
 import tempfile
 import time
 from collections import Counter
+from collections.abc import Callable
 from functools import cache
 from pathlib import Path
 from typing import Any
@@ -43,8 +46,13 @@ sys.path.insert(0, str(REPO))  # the seeds and mutations of the fuzz tests (test
 
 from tests.helpers.hostile import mutate, remix_chunk, write_seeds  # noqa: E402
 
-from proto_probe import cli  # noqa: E402
+from proto_probe.capture.sources import read_records  # noqa: E402
 from proto_probe.check import engine  # noqa: E402
+from proto_probe.check.files import check_files  # noqa: E402
+from proto_probe.commands import decode  # noqa: E402
+from proto_probe.errors import InputError, UsageError  # noqa: E402
+from proto_probe.protocol.catalog import load_profile  # noqa: E402
+from proto_probe.report.terminal import render_terminal  # noqa: E402
 
 
 class Hang(Exception):
@@ -56,6 +64,7 @@ _WORK: Path = Path()
 _HANG = 5.0
 _SEED = 0
 _SAVE = Path()
+_PROFILE = load_profile()
 
 
 def _init(seed_dir: str, work: str, hang: float, seed: int, save: str) -> None:
@@ -65,6 +74,9 @@ def _init(seed_dir: str, work: str, hang: float, seed: int, save: str) -> None:
     _SEEDS.extend((p.name, p.read_bytes()) for p in sorted(Path(seed_dir).iterdir()))
     _WORK, _HANG, _SEED, _SAVE = Path(work), hang, seed, Path(save)
     engine.load_rules_file = cache(engine.load_rules_file)  # type: ignore[assignment]
+    quiet = logging.getLogger("proto_probe")  # warnings are outcomes of no interest here: the exit codes are
+    quiet.addHandler(logging.NullHandler())
+    quiet.propagate = False
 
     def alarm(signum: int, frame: Any) -> None:
         raise Hang
@@ -72,12 +84,26 @@ def _init(seed_dir: str, work: str, hang: float, seed: int, save: str) -> None:
     signal.signal(signal.SIGALRM, alarm)
 
 
-def _kind(stderr: str) -> str:
+def _decode(path: Path) -> int:
+    """``proto-probe decode F --format jsonl``: its exit code (what `commands.decode.run` returns)."""
+    with open(os.devnull, "w") as out, contextlib.redirect_stdout(out):
+        return 0 if decode.emit(read_records(path, _PROFILE), _PROFILE, "jsonl") else 1
+
+
+def _check(path: Path) -> int:
+    """``proto-probe check F``: the report's exit code, its terminal rendering written (to /dev/null)."""
+    result = check_files([path], _PROFILE)
+    with open(os.devnull, "w") as out:
+        out.write(render_terminal(result.report, result.rules, records=result.records))
+    return result.report.exit_code
+
+
+_COMMANDS: dict[str, Callable[[Path], int]] = {"decode": _decode, "check": _check}
+
+
+def _kind(message: str) -> str:
     """The kind of a one-line error: its words without paths and numbers."""
-    lines = [line for line in stderr.splitlines() if ": error: " in line or "cannot read" in line]
-    if not lines:
-        return ""
-    text = re.sub(r"/\S+", "F", lines[-1].split(": ", 1)[-1])
+    text = re.sub(r"/\S+", "F", message)
     text = re.sub(r"\(.*", "", text)
     return re.sub(r"\d+|0x[0-9a-f]+", "N", text).strip()[:90]
 
@@ -93,30 +119,29 @@ def _one(index: int) -> tuple[int, list[tuple[str, int, str, float]], int]:
     path = _WORK / f"input-{os.getpid()}"
     path.write_bytes(data)
     results = []
-    for command in (["decode", str(path), "--format", "jsonl"], ["check", str(path), "--quiet"]):
-        err = io.StringIO()
+    for command in ("decode", "check"):
+        if command == "check" and results[0][1] == 2 and rng.random() < 0.9:
+            break  # an input decode cannot read, check cannot either (it reads it the same way): one in ten is tried
         start = time.perf_counter()
         signal.setitimer(signal.ITIMER_REAL, _HANG)
+        kind = ""
         try:
-            with open(os.devnull, "w") as out, contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
-                code = cli.main(command)
+            code = _COMMANDS[command](path)
         except Hang:
             code, kind = -2, "hang"
-        except BaseException as exc:  # anything escaping main is a crash
+        except (UsageError, InputError) as exc:
+            code, kind = 2, _kind(str(exc))
+        except BaseException as exc:  # anything else is a crash (the command line's exit 3)
             code, kind = -1, f"{type(exc).__name__}: {exc}"[:90]
         finally:
             signal.setitimer(signal.ITIMER_REAL, 0)
         seconds = time.perf_counter() - start
-        if code == 3:
-            kind = _kind(err.getvalue()) or err.getvalue()[:90]
-        elif code >= 0:
-            kind = _kind(err.getvalue())
         if seconds > _HANG and code != -1:
             code, kind = -2, "hang"
-        if code in (-1, -2, 3):
+        if code in (-1, -2):
             _SAVE.mkdir(parents=True, exist_ok=True)
-            (_SAVE / f"{command[0]}-{code}-{index}-{name}").write_bytes(data)
-        results.append((command[0], code, kind, seconds))
+            (_SAVE / f"{command}-{code}-{index}-{name}").write_bytes(data)
+        results.append((command, code, kind, seconds))
     return index, results, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
 
 
@@ -149,7 +174,7 @@ def main() -> int:
                     outcomes[command, code] += 1
                     if kind:
                         kinds[command, kind] += 1
-                    crashes += code in (-1, 3)
+                    crashes += code == -1
                     hangs += code == -2
                     if seconds > slowest[0]:
                         slowest = (seconds, index, command)
@@ -164,7 +189,7 @@ def main() -> int:
     wall = time.monotonic() - started
     peak = max(peak, resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss)
     print(f"inputs tried: {done} (seed {args.seed}, {args.workers} workers) in {wall:.0f} s, {done / wall:.0f}/s")
-    names = {0: "exit 0", 1: "exit 1", 2: "exit 2", 3: "exit 3 (crash)", -1: "crash", -2: "hang"}
+    names = {0: "exit 0", 1: "exit 1", 2: "exit 2", -1: "crash", -2: "hang"}
     for command in ("decode", "check"):
         counts = ", ".join(f"{names[c]}: {n}" for (cmd, c), n in sorted(outcomes.items()) if cmd == command)
         print(f"{command}: {counts}")
