@@ -13,9 +13,16 @@ from __future__ import annotations
 
 import gzip
 import json
+import os
 import random
 import struct
+import subprocess
+import sys
+import tempfile
+import threading
+import time
 import zlib
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Final
 
@@ -29,6 +36,7 @@ from proto_probe.recording.writer import McapWriter
 from proto_probe.trace.observer import Observer
 from proto_probe.trace.records import Direction
 from proto_probe.wire.frame import encode
+from tests.helpers.cli import REPO, SRC
 from tests.helpers.pcapbuild import Capture, write
 from tests.helpers.traces import ident, payload
 
@@ -272,3 +280,38 @@ def attachment(name: str, data: bytes = b"x") -> Attachment:
 
 def metadata(name: str, values: dict[str, str]) -> Metadata:
     return Metadata(name=name, metadata=values)
+
+
+# -- a bounded run of the command line ---------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Bounded:
+    """How one ``proto-probe`` process ended: exit code (-9: killed at the bound), output, seconds, peak RSS."""
+
+    returncode: int
+    stdout: str
+    stderr: str
+    seconds: float
+    max_rss_mb: float
+
+
+def run_bounded(*args: str, timeout: float = 60) -> Bounded:
+    """``proto-probe ARGS...`` as a process of its own, killed after ``timeout`` seconds (an upper bound, not a
+    pause), with its own peak RSS (`os.wait4`: this child's, not the largest of every child so far)."""
+    env = {**os.environ, "PYTHONPATH": str(SRC)}
+    env.pop("PROTO_PROBE_DEBUG", None)
+    with tempfile.TemporaryFile("w+") as out, tempfile.TemporaryFile("w+") as err:
+        start = time.monotonic()
+        proc = subprocess.Popen([sys.executable, "-m", "proto_probe", *args], stdout=out, stderr=err, env=env, cwd=REPO)
+        watchdog = threading.Timer(timeout, proc.kill)
+        watchdog.start()
+        try:
+            _, status, usage = os.wait4(proc.pid, 0)
+        finally:
+            watchdog.cancel()
+        proc.returncode = os.waitstatus_to_exitcode(status)  # reaped here: Popen must not wait again
+        seconds = time.monotonic() - start
+        out.seek(0)
+        err.seek(0)
+        return Bounded(proc.returncode, out.read(), err.read(), seconds, usage.ru_maxrss / 1024)
