@@ -15,6 +15,10 @@ Each case starts with the reset sequence, so it needs nothing before it.  ``cert
 FILE`` re-sends every step in order (with the heartbeat, through the same safety gate, which is
 built from the command line's ``--robot``/``--conveyor``/``--allow-motion``) and re-checks the
 exchanges with the shared rules and the model.
+
+A reproduction file is input like any other: it is checked against
+``schemas/certify-reproduction.schema.json`` (and read only up to `MAX_FILE` bytes) before
+anything is sent; a file that does not fit is a one-line usage error (exit 2).
 """
 
 from __future__ import annotations
@@ -22,15 +26,37 @@ from __future__ import annotations
 import json
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from functools import cache
 from pathlib import Path
-from typing import Any
+from typing import Any, Final
+
+import jsonschema
 
 from ..check.findings import Finding
 from ..errors import UsageError
+from ..protocol.resources import schemas_dir
 from .driver import Sent
 
 KIND = "certify-reproduction"
 VERSION = 1
+SCHEMA_FILE: Final = "certify-reproduction.schema.json"  #: in schemas/
+MAX_FILE: Final = 64 << 20  #: bytes of a reproduction file read at most (certify writes some KiB)
+
+
+@cache
+def _validator() -> jsonschema.Draft202012Validator:
+    schema = json.loads((schemas_dir() / SCHEMA_FILE).read_text(encoding="utf-8"))
+    return jsonschema.Draft202012Validator(schema)
+
+
+def _misfit(doc: Any) -> str | None:
+    """Where and how ``doc`` does not fit the reproduction file's schema (None when it does)."""
+    error = jsonschema.exceptions.best_match(_validator().iter_errors(doc))
+    if error is None:
+        return None
+    where = "/".join(str(p) for p in error.absolute_path) or "the top level"
+    message = error.message if len(error.message) <= 160 else error.message[:157] + "..."
+    return f"at {where}: {message}"
 
 
 @dataclass(frozen=True)
@@ -80,15 +106,26 @@ def write_reproduction(path: Path, repro: Reproduction) -> None:
 def read_reproduction(path: str | Path) -> Reproduction:
     """A reproduction file; UsageError when it cannot be read or is not one."""
     try:
-        doc = json.loads(Path(path).read_text(encoding="utf-8"))
+        with Path(path).open("rb") as f:
+            data = f.read(MAX_FILE + 1)
     except OSError as exc:
         raise UsageError(f"cannot read reproduction file {path}: {exc.strerror or exc}") from None
-    except (UnicodeDecodeError, ValueError) as exc:
-        raise UsageError(f"reproduction file {path} is not JSON: {exc}") from None
+    if len(data) > MAX_FILE:
+        raise UsageError(f"reproduction file {path} is over {MAX_FILE} bytes: not one certify wrote")
+    try:
+        doc = json.loads(data.decode("utf-8"))
+    except (UnicodeDecodeError, ValueError, RecursionError) as exc:
+        raise UsageError(f"reproduction file {path} is not JSON: {str(exc).splitlines()[0]}") from None
     if not isinstance(doc, dict) or doc.get("kind") != KIND:
         raise UsageError(f'{path} is not a certify reproduction file (no "kind": "{KIND}")')
     if doc.get("version") != VERSION:
         raise UsageError(f"reproduction file {path} has version {doc.get('version')!r}, expected {VERSION}")
+    try:
+        misfit = _misfit(doc)
+    except RecursionError:  # a payload nested too deep to validate: certify never writes one
+        misfit = "nested too deep"
+    if misfit is not None:
+        raise UsageError(f"reproduction file {path} does not fit its schema ({SCHEMA_FILE}): {misfit}")
     try:
         cases = tuple(
             ReproCase(str(c["name"]), tuple(Sent.from_json(s) for s in c["steps"]), tuple(c.get("findings", ())))
