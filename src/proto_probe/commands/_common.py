@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import argparse
+import ipaddress
 import json
+import logging
 import math
 import sys
 from pathlib import Path
@@ -11,6 +13,27 @@ from typing import Any
 
 from ..errors import UsageError
 from ..protocol.catalog import DEFAULT_PROFILE, Profile, load_profile
+
+log = logging.getLogger("proto_probe")
+
+
+def is_loopback(host: str) -> bool:
+    """Whether a bound address is the loopback interface's (127.0.0.0/8, ::1): only this host can connect."""
+    try:
+        return ipaddress.ip_address(host.split("%", 1)[0]).is_loopback
+    except ValueError:
+        return host == "localhost"
+
+
+def warn_beyond_loopback(host: str, port: int) -> None:
+    """A listener bound beyond loopback says so on stderr: nothing authenticates the clients it accepts."""
+    if not is_loopback(host):
+        log.warning(
+            "warning: listening on %s:%d, beyond the loopback interface: any host that can reach it can connect "
+            "(proto-probe authenticates no client)",
+            host,
+            port,
+        )
 
 
 def seconds(text: str) -> float:

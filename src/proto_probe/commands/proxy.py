@@ -7,7 +7,7 @@ import sys
 from pathlib import Path
 
 from ..errors import UsageError
-from ._common import add_profile_option, profile_of
+from ._common import add_profile_option, profile_of, warn_beyond_loopback
 
 HELP = (
     "passive recording proxy: relays bytes unchanged both ways between clients and the upstream "
@@ -81,6 +81,7 @@ def run(args: argparse.Namespace) -> int:
             loop.add_signal_handler(sig, stop.set)
 
         def started(relay: Relay) -> None:
+            warn_beyond_loopback(*relay.address[:2])
             _say(
                 f"proto-probe proxy: listening on {addr_text(relay.address)}, relaying to {addr_text(upstream)}, "
                 f"recording to {record} (Ctrl-C to stop)"

@@ -8,7 +8,7 @@ import sys
 from typing import TYPE_CHECKING
 
 from ..errors import UsageError
-from ._common import add_profile_option
+from ._common import add_profile_option, warn_beyond_loopback
 
 if TYPE_CHECKING:
     from ..sim.state import Controller
@@ -145,6 +145,7 @@ async def _serve(controller: Controller, args: argparse.Namespace) -> int:
     loop = asyncio.get_running_loop()
     for sig in (signal.SIGINT, signal.SIGTERM):
         loop.add_signal_handler(sig, stop.set)
+    warn_beyond_loopback(host, port)
     print(f"sim listening on {host}:{port}", flush=True)
     try:
         await stop.wait()
