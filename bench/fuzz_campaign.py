@@ -73,7 +73,7 @@ def _init(seed_dir: str, work: str, hang: float, seed: int, save: str) -> None:
     logging.getLogger("scapy.runtime").setLevel(logging.CRITICAL)
     _SEEDS.extend((p.name, p.read_bytes()) for p in sorted(Path(seed_dir).iterdir()))
     _WORK, _HANG, _SEED, _SAVE = Path(work), hang, seed, Path(save)
-    engine.load_rules_file = cache(engine.load_rules_file)  # type: ignore[assignment]
+    setattr(engine, "load_rules_file", cache(engine.load_rules_file))  # type: ignore[attr-defined]  # noqa: B010
     quiet = logging.getLogger("proto_probe")  # warnings are outcomes of no interest here: the exit codes are
     quiet.addHandler(logging.NullHandler())
     quiet.propagate = False
@@ -118,7 +118,7 @@ def _one(index: int) -> tuple[int, list[tuple[str, int, str, float]], int]:
         data = mutate(data, rng, [d for _, d in _SEEDS])
     path = _WORK / f"input-{os.getpid()}"
     path.write_bytes(data)
-    results = []
+    results: list[tuple[str, int, str, float]] = []
     for command in ("decode", "check"):
         if command == "check" and results[0][1] == 2 and rng.random() < 0.9:
             break  # an input decode cannot read, check cannot either (it reads it the same way): one in ten is tried

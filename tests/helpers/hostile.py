@@ -163,6 +163,12 @@ def mutate(data: bytes, rng: random.Random, others: list[bytes] | None = None, r
 _CHUNK_FIELDS = struct.Struct("<QQQI")
 
 
+def _built(builder: RecordBuilder) -> bytes:
+    """The bytes of the records written to ``builder`` so far (the library's ``end`` is untyped)."""
+    data: bytes = builder.end()  # type: ignore[no-untyped-call]
+    return data
+
+
 def chunks_of(data: bytes) -> list[tuple[int, int]]:
     """(offset, end) of every top-level Chunk record of an MCAP file of ours (front to back, no checks)."""
     out, pos = [], len(MAGIC)
@@ -206,7 +212,7 @@ def remix_chunk(data: bytes, rng: random.Random) -> bytes:
         compression="zstd",
         data=packed,
     ).write(b)
-    return data[:start] + b.end() + data[end:]
+    return data[:start] + _built(b) + data[end:]
 
 
 # -- crafted files -----------------------------------------------------------------------------------------
@@ -224,16 +230,16 @@ def mcap_file(*records: Any, finished: bool = False) -> bytes:
     """An MCAP file of a Header and ``records`` (mcap library records or raw bytes), with a footer if ``finished``."""
     b = RecordBuilder()
     Header(profile="", library="hostile").write(b)
-    out = MAGIC + b.end()
+    out = MAGIC + _built(b)
     for record in records:
         if isinstance(record, bytes):
             out += record
         else:
             record.write(b)
-            out += b.end()
+            out += _built(b)
     if finished:
         Footer(summary_start=0, summary_offset_start=0, summary_crc=0).write(b)
-        out += b.end() + MAGIC
+        out += _built(b) + MAGIC
     return out
 
 

@@ -19,7 +19,7 @@ from proto_probe.protocol.catalog import load_profile
 from proto_probe.recording.parse import MAX_CHUNK, MAX_EMPTY_RUN, Damaged, Scan
 from proto_probe.recording.reader import read_mcap
 from proto_probe.recording.writer import McapWriter
-from proto_probe.trace.records import Record
+from proto_probe.trace.records import Direction, Record
 from tests.helpers.hostile import (
     MAGIC,
     attachment,
@@ -176,7 +176,7 @@ def test_recordings_of_every_compression_read_back(tmp_path: Path, compression: 
     for _ in range(50):
         trace.request(0x4802, ident())
         trace.reply(0x4803)
-    trace.raw(bytes(5000), trace.records[-1].dir)  # zeros from a peer: they compress very well
+    trace.raw(bytes(5000), Direction.C2S)  # zeros from a peer: they compress very well
     path = tmp_path / "r.mcap"
     with McapWriter(path, load_profile(), chunk_size=4000, compression=compression) as w:
         for record in trace.records:

@@ -2,7 +2,7 @@
 
 The mcap library's readers believe a file's lengths: a chunk that claims 512 MiB of zeros is
 decompressed whole (the size it claims allocated at once) and its zeros read as some 60 million
-empty records of an unknown kind, for minutes.  `scan` believes nothing it cannot check:
+empty records of an unknown kind, for minutes.  `Scan` believes nothing it cannot check:
 
 - the file starts with the MCAP magic and a Header record; a record's opcode is one of the
   format's (0x01-0x0F) or a private one (0x80-0xFF): 0x00 and 0x10-0x7F are no record;
@@ -10,7 +10,8 @@ empty records of an unknown kind, for minutes.  `scan` believes nothing it canno
   its chunk), and a record read into memory at most `MAX_RECORD` bytes; every length prefix
   inside it (strings, maps, byte fields) stays inside it;
 - a chunk holds only schemas, channels and messages; it claims at most `MAX_CHUNK` bytes
-  uncompressed and at most `MAX_RATIO` times its compressed size; it is decompressed with its
+  uncompressed and at most what its compression can produce from its compressed bytes
+  (`MAX_RATIO`: zstd 32768 times, lz4 256, none 1); it is decompressed with its
   claim as the bound on output (zstd's stream reader, lz4's frame decompressor with a maximum
   length), must hold exactly what it claims and match its CRC;
 - more than `MAX_EMPTY_RUN` zero-length records in a row (only private records may be empty)
