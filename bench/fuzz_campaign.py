@@ -160,6 +160,9 @@ def main() -> int:
     slowest = (0.0, -1, "")
     peak = 0
     started = time.monotonic()
+    # Ctrl-C, or SIGINT / SIGTERM to this process (a shell starts a background job with SIGINT ignored): the figures
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    signal.signal(signal.SIGTERM, signal.default_int_handler)
     with tempfile.TemporaryDirectory(prefix="fuzz-") as tmp:
         seeds = Path(tmp) / "seeds"
         write_seeds(seeds)
@@ -182,7 +185,7 @@ def main() -> int:
                     rate = done / (time.monotonic() - started)
                     print(f"{done} inputs, {rate:.0f}/s, {crashes} crashes, {hangs} hangs", flush=True)
             pool.close()
-        except KeyboardInterrupt:  # Ctrl-C (SIGINT to this process): the figures of the inputs done so far
+        except KeyboardInterrupt:  # the figures of the inputs done so far
             print(f"interrupted after {done} inputs", flush=True)
             pool.terminate()
         pool.join()
