@@ -70,6 +70,7 @@ _PROFILE = load_profile()
 def _init(seed_dir: str, work: str, hang: float, seed: int, save: str) -> None:
     global _WORK, _HANG, _SEED, _SAVE
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the campaign's process alone is interrupted
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)  # and ends its workers with SIGTERM (Pool.terminate)
     logging.getLogger("scapy.runtime").setLevel(logging.CRITICAL)
     _SEEDS.extend((p.name, p.read_bytes()) for p in sorted(Path(seed_dir).iterdir()))
     _WORK, _HANG, _SEED, _SAVE = Path(work), hang, seed, Path(save)
