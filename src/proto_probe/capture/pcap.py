@@ -27,7 +27,7 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any, Final, Literal
 
-from ..errors import UsageError
+from ..errors import InputError, UsageError
 from ..native import NATIVE, json_valid
 from ..protocol.catalog import Profile
 from ..trace.records import Record
@@ -68,6 +68,9 @@ PCAP_MAX_CAPLEN: Final = 4 * 65535  #: the longest record the native scan takes 
 PcapScan = Callable[[bytes, int, bool, bool, int, list[tuple[Any, ...]]], int]
 #: the native record scan, None without the module (tests set it to None to compare the paths)
 pcap_scan: PcapScan | None = None if NATIVE is None else NATIVE.pcap_scan
+
+MAX_BLOCK: Final = 16 << 20  #: bytes of one pcapng block (or read) believed: a longer one is damage, not read
+MAX_EMPTY_RUN: Final = 64  #: packets of no bytes in a row believed (zeros read as pcap records are such a run)
 
 _U16 = struct.Struct(">H")
 _IPV4 = struct.Struct(">BxHxxHxB")  # version/ihl, total length, flags/fragment, protocol
@@ -166,20 +169,66 @@ def tcp_segment(linktype: int, data: bytes, stats: Stats) -> Segment | None:
     return src, sport, dst, dport, seq, ack, flags, data[off + (doff >> 4) * 4 : end]
 
 
+class _Bounded:
+    """A capture's stream (scapy's reader's ``f``) whose reads are bounded: scapy reads a pcapng block
+    whole, as long as it claims (4 GiB: allocated at once, or inflated whole from a gzip bomb)."""
+
+    def __init__(self, stream: Any, path: Path) -> None:
+        self._stream, self._path = stream, path
+
+    def read(self, n: int = -1) -> bytes:
+        if n < 0 or n > MAX_BLOCK:
+            raise InputError(f"cannot read capture {self._path}: a block of {n} bytes: expected at most {MAX_BLOCK}")
+        data: bytes = self._stream.read(n)
+        return data
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._stream, name)
+
+
 def _packets(path: Path, start: int = 0, last_t: float = 0.0) -> Iterator[tuple[float, int, bytes]]:
     """(time, link type, bytes) of every packet; a cut-off last packet ends the file with a warning.
-
     ``start``: the file offset of a record of a classic pcap file to begin at (``last_t``: the time of the
-    record before it), where the native scan stopped."""
+    record before it), where the native scan stopped.
+    A block longer than `MAX_BLOCK` or a run of more than `MAX_EMPTY_RUN` empty packets is damage:
+    an `InputError` (one line, exit 2) after what was read."""
     from scapy.error import Scapy_Exception
     from scapy.utils import RawPcapNgReader, RawPcapReader
 
+    said: list[str] = []  # scapy's warnings, kept from its own stderr line: ours says it in one
+    scapy_log = logging.getLogger("scapy.runtime")
+    quiet = _Said(said)
+    scapy_log.addFilter(quiet)
     try:
-        reader: Any = RawPcapReader(str(path))  # picks the pcapng reader by the magic bytes
-    except (Scapy_Exception, OSError, EOFError) as exc:
-        raise UsageError(f"cannot read capture {path}: {exc}") from None
+        try:
+            reader: Any = RawPcapReader(str(path))  # picks the pcapng reader by the magic bytes
+        except (Scapy_Exception, OSError, EOFError) as exc:
+            raise UsageError(f"cannot read capture {path}: {exc}") from None
+        said.clear()
+        yield from _read(path, reader, isinstance(reader, RawPcapNgReader), said, start, last_t)
+    finally:
+        scapy_log.removeFilter(quiet)
+
+
+class _Said(logging.Filter):
+    """Keeps scapy's warnings in a list instead of letting them print."""
+
+    def __init__(self, said: list[str]) -> None:
+        super().__init__()
+        self.said = said
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        self.said.append(record.getMessage())
+        return False
+
+
+def _read(
+    path: Path, reader: Any, pcapng: bool, said: list[str], start: int, last_t: float
+) -> Iterator[tuple[float, int, bytes]]:
     with reader:
-        pcapng = isinstance(reader, RawPcapNgReader)
+        if pcapng:
+            reader.f = _Bounded(reader.f, path)
+        empty = 0
         scale = 1e-9 if getattr(reader, "nano", False) else 1e-6
         linktype = getattr(reader, "linktype", LINKTYPE_ETHERNET)
         if start:
@@ -188,10 +237,23 @@ def _packets(path: Path, start: int = 0, last_t: float = 0.0) -> Iterator[tuple[
             try:
                 data, meta = reader._read_packet(MAX_PACKET)
             except EOFError:
+                if said:  # scapy ends a file it cannot read further with an EOFError and a warning
+                    log.warning(
+                        "warning: %s: capture unreadable after %.6f (%s); decoded up to there", path, last_t, said[-1]
+                    )
                 return
+            except InputError:
+                raise
             except Exception as exc:  # a malformed block in the middle: stop there, keep what was read
                 log.warning("warning: %s: capture unreadable after %.6f (%s); decoded up to there", path, last_t, exc)
                 return
+            if data:
+                empty = 0
+            else:
+                empty += 1
+                if empty > MAX_EMPTY_RUN:
+                    raise InputError(f"cannot read capture {path}: more than {MAX_EMPTY_RUN} empty packets in a row")
+            said.clear()
             if pcapng:
                 if meta.tshigh is not None:
                     last_t = ((meta.tshigh << 32) | meta.tslow) / meta.tsresol
