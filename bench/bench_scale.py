@@ -19,7 +19,7 @@ whatever the split: a CPU figure much higher in parallel would be overhead); ``-
 serial and parallel in turns N times and compares the best of each, and every round prints the
 machine's load average: on a shared machine the wall times swing with the others' work.
 
-    python bench/bench_scale.py [--files 16] [--packets 50000] [--sims 4] [--workers 2] [--examples 100]
+    python bench/bench_scale.py [--files 16] [--packets 200000] [--sims 4] [--workers 2] [--examples 100]
                                 [--rounds 1] [--cli] [--skip-check] [--skip-certify]
 """
 
@@ -157,7 +157,7 @@ def bench_certify(tmp: Path, sims: int, workers: int, examples: int, rounds: int
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--files", type=int, default=16, help="capture files to check (default 16)")
-    parser.add_argument("--packets", type=int, default=50_000, help="packets per capture file (default 50,000)")
+    parser.add_argument("--packets", type=int, default=200_000, help="packets per capture file (default 200,000)")
     parser.add_argument("--sims", type=int, default=4, help="sims to certify (default 4)")
     parser.add_argument("--workers", type=int, default=2, help="xdist workers of the parallel runs (default 2)")
     parser.add_argument("--examples", type=int, default=100, help="certify's exploration examples (default 100)")
