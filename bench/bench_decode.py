@@ -29,55 +29,25 @@ import tempfile
 import time
 from pathlib import Path
 
-from proto_probe.wire.frame import encode
+from bench_pcap import link_traffic  # a script beside this one (bench/ is on sys.path when run as a script)
 
-ETH = bytes.fromhex("0200000000020200000000010800")
-_TCP = struct.Struct(">HHIIBBHHH")
-_IP = struct.Struct(">BBHHHBBHII")
 _REC = struct.Struct("<IIII")
 PCAP_HEADER = struct.pack("<IHHiIII", 0xA1B2C3D4, 2, 4, 0, 0, 262144, 1)  # microseconds, Ethernet
 
 
-def _packet(src: int, dst: int, sport: int, dport: int, seq: int, ack: int, flags: int, data: bytes) -> bytes:
-    tcp = _TCP.pack(sport, dport, seq & 0xFFFFFFFF, ack & 0xFFFFFFFF, 5 << 4, flags, 65535, 0, 0)
-    ip = _IP.pack(0x45, 0, 40 + len(data), 0, 0x4000, 64, 6, 0, src, dst)
-    return ETH + ip + tcp + data
-
-
 def write_capture(path: Path, packets: int, conns: int) -> int:
-    """A classic pcap of ``packets`` (at least) packets of request/reply traffic; returns the count."""
-    req = encode(0x4807, b'{"robot":1,"conveyorID":1}')
-    rep = encode(0x4808, b'{"robot":1,"conveyorID":1,"conveyor":{"encoderValue":72361.0,"speed":120.5}}')
-    client, server = 0x0A000001, 0x0A000002
-    state = [[1000 + i * 7919, 5000 + i * 104729] for i in range(conns)]
+    """A classic pcap of bench_pcap's `link_traffic` (at least ``packets`` packets), written record by
+    record with `struct`; returns the count."""
     usec = 1765600000 * 1_000_000
     n = 0
     with path.open("wb") as f:
         f.write(PCAP_HEADER)
         out: list[bytes] = []
-
-        def put(data: bytes) -> None:
-            nonlocal usec, n
+        for data in link_traffic(packets, conns):
             usec += 100
             n += 1
             out.append(_REC.pack(usec // 1_000_000, usec % 1_000_000, len(data), len(data)))
             out.append(data)
-
-        for i in range(conns):  # handshakes
-            c, s = state[i]
-            put(_packet(client, server, 40000 + i, 6001, c - 1, 0, 0x02, b""))
-            put(_packet(server, client, 6001, 40000 + i, s - 1, c, 0x12, b""))
-            put(_packet(client, server, 40000 + i, 6001, c, s, 0x10, b""))
-        while n < packets:
-            for i in range(conns):
-                c, s = state[i]
-                put(_packet(client, server, 40000 + i, 6001, c, s, 0x18, req))
-                c += len(req)
-                put(_packet(server, client, 6001, 40000 + i, s, c, 0x10, b""))
-                put(_packet(server, client, 6001, 40000 + i, s, c, 0x18, rep))
-                s += len(rep)
-                put(_packet(client, server, 40000 + i, 6001, c, s, 0x10, b""))
-                state[i] = [c, s]
             if len(out) > 20_000:
                 f.write(b"".join(out))
                 out.clear()

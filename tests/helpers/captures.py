@@ -89,3 +89,13 @@ def pcap_packets(records: Iterable[Record]) -> list[Packet]:
 def write_pcap(records: Iterable[Record], path: Path) -> Path:
     wrpcap(str(path), pcap_packets(records))
     return path
+
+
+def stream_of(records: list[Record], conn: int, direction: Direction) -> bytes:
+    """One direction's bytes rebuilt from its recorded frames and errors (nothing may be missing)."""
+    out = bytearray()
+    for r in records:
+        if r.conn == conn and r.dir == direction and isinstance(r.item, Frame | DecodeError):
+            assert r.item.offset == len(out)
+            out += r.item.raw
+    return bytes(out)

@@ -18,8 +18,9 @@ from mcap.reader import make_reader
 
 from proto_probe.proxy.thread import RunningProxy, running_proxy
 from proto_probe.recording.reader import read_mcap
-from proto_probe.trace.records import ConnEvent, Direction, Record
-from proto_probe.wire.frame import DecodeError, Frame, encode
+from proto_probe.trace.records import ConnEvent, Direction
+from proto_probe.wire.frame import DecodeError, encode
+from tests.helpers.captures import stream_of
 from tests.helpers.tcppeers import Peer, mixed_stream, recv_exact, reset, send_chunked, upstream
 
 WAIT = 60.0  #: upper bound for anything to happen on a busy machine (never a synchronisation)
@@ -37,16 +38,6 @@ def role(name: str) -> bytes:
 
 
 ROLE_SIZE = len(role("echo"))
-
-
-def stream_of(records: list[Record], conn: int, direction: Direction) -> bytes:
-    """One direction's bytes rebuilt from its recorded frames and errors (nothing may be missing)."""
-    out = bytearray()
-    for r in records:
-        if r.conn == conn and r.dir == direction and isinstance(r.item, Frame | DecodeError):
-            assert r.item.offset == len(out)
-            out += r.item.raw
-    return bytes(out)
 
 
 def raw_streams(path: Path) -> dict[tuple[int, str], bytes]:

@@ -21,7 +21,8 @@ from mcap.reader import make_reader
 from proto_probe.proxy.thread import RunningProxy, running_proxy
 from proto_probe.recording.reader import read_mcap
 from proto_probe.trace.records import ConnEvent, Direction, Record, decode_stream
-from proto_probe.wire.frame import DecodeError, Frame, encode
+from proto_probe.wire.frame import Frame, encode
+from tests.helpers.captures import stream_of
 from tests.helpers.cli import CliRunner
 from tests.helpers.tcppeers import Peer, echo, mixed_stream, recv_exact, reset, send_chunked, start_proxy_cli, upstream
 
@@ -44,16 +45,6 @@ def events(records: list[Record], conn: int | None = None) -> list[tuple[str | N
         for r in records
         if isinstance(r.item, ConnEvent) and (conn is None or r.conn == conn)
     ]
-
-
-def stream_of(records: list[Record], conn: int, direction: Direction) -> bytes:
-    """The bytes of a direction, rebuilt from its frames and errors: nothing may be missing."""
-    out = bytearray()
-    for r in records:
-        if r.conn == conn and r.dir == direction and isinstance(r.item, Frame | DecodeError):
-            assert r.item.offset == len(out)
-            out += r.item.raw
-    return bytes(out)
 
 
 def set_buffering(monkeypatch: pytest.MonkeyPatch, buffering: str) -> None:
