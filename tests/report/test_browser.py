@@ -219,6 +219,9 @@ def _exchanged_with(word: int) -> set[str]:
     return out
 
 
+GAP_AT = 30_000  #: the exchange of the 100,000-frame session whose reply the capture lost
+
+
 def _big_session(frames: int) -> tuple[list[Record], list[Finding]]:
     """``frames`` records of 0x4807/0x4808 exchanges, a silence now and then, a wrong reply every 5,000."""
     profile = PROFILE
@@ -235,7 +238,10 @@ def _big_session(frames: int) -> tuple[list[Record], list[Finding]]:
         seq = len(records)
         wrong = i % 5000 == 4999
         records.append(Record(seq, t, 1, Direction.C2S, Frame(0x4807, ask)))
-        records.append(Record(seq + 1, t + 0.0004, 1, Direction.S2C, Frame(0x4808, bad if wrong else good)))
+        if i == GAP_AT:  # the capture lost this reply: a gap in the controller's stream
+            records.append(Record(seq + 1, t + 0.0004, 1, Direction.S2C, ConnEvent("gap", missing=len(good) + 10)))
+        else:
+            records.append(Record(seq + 1, t + 0.0004, 1, Direction.S2C, Frame(0x4808, bad if wrong else good)))
         if wrong:
             findings.append(
                 Finding(
@@ -273,7 +279,9 @@ def test_a_100000_frame_session_stays_responsive(browser: Any, tmp_path: Path) -
         page.select_option("#tl-filter", "0x4807")
         page.wait_for_function(f"document.getElementById('tl-count').textContent.startsWith('{flagged}')")
         page.uncheck("#tl-failing")
-        page.wait_for_function("document.getElementById('tl-count').textContent.startsWith('99,998 of')")
+        page.wait_for_function(
+            "document.getElementById('tl-count').textContent.startsWith('99,997 of')"
+        )  # all frames: the lost reply is a gap, not a 0x4808
         assert time.perf_counter() - started < FILTER_BOUND_S
         # the last exchange, 100,000 rows down: scrolled to and drawn
         page.evaluate("location.hash = '#tl-0-99997'")
@@ -283,6 +291,10 @@ def test_a_100000_frame_session_stays_responsive(browser: Any, tmp_path: Path) -
         page.evaluate("location.hash = '#tl-0-20001'")
         page.wait_for_selector('#tl-spacer g.row[data-seq="20001"] text.idle-t', timeout=5000)
         assert "3.00 s idle" in (page.text_content('#tl-spacer g.row[data-seq="20001"] text.idle-t') or "")
+        # the lost reply's gap is drawn across the lanes, as what it is
+        gap = 1 + 2 * GAP_AT + 1
+        page.evaluate(f"location.hash = '#tl-0-{gap}'")
+        page.wait_for_selector(f'#tl-spacer g.row[data-seq="{gap}"] line.gap-line', state="attached", timeout=5000)
         # connection events are drawn across the lanes
         page.evaluate("location.hash = '#tl-0-0'")
         page.wait_for_selector('#tl-spacer g.row[data-seq="0"] line.ev-line', state="attached", timeout=5000)
