@@ -302,14 +302,33 @@ class Bounded:
     max_rss_mb: float
 
 
+#: runs ``python -m proto_probe ARGS`` and, at its exit, writes the process's VmHWM (kB) to $PROTO_PROBE_TEST_HWM:
+#: the peak of its own program only (a forked child's ru_maxrss also counts the parent's pages before exec, so
+#: a big test worker would be measured instead of the command)
+_HWM_WRAPPER: Final = """
+import atexit, os, runpy, sys
+def _hwm():
+    with open("/proc/self/status") as status, open(os.environ["PROTO_PROBE_TEST_HWM"], "w") as out:
+        out.write(next(line.split()[1] for line in status if line.startswith("VmHWM:")))
+atexit.register(_hwm)
+sys.argv = ["proto-probe", *sys.argv[1:]]
+runpy.run_module("proto_probe", run_name="__main__", alter_sys=True)
+"""
+
+
 def run_bounded(*args: str, timeout: float = 60) -> Bounded:
     """``proto-probe ARGS...`` as a process of its own, killed after ``timeout`` seconds (an upper bound, not a
-    pause), with its own peak RSS (`os.wait4`: this child's, not the largest of every child so far)."""
+    pause), with its own peak RSS (its VmHWM at exit; `os.wait4`'s ru_maxrss when it was killed)."""
     env = {**os.environ, "PYTHONPATH": str(SRC)}
     env.pop("PROTO_PROBE_DEBUG", None)
-    with tempfile.TemporaryFile("w+") as out, tempfile.TemporaryFile("w+") as err:
+    with (
+        tempfile.TemporaryFile("w+") as out,
+        tempfile.TemporaryFile("w+") as err,
+        tempfile.NamedTemporaryFile("r", suffix=".hwm") as hwm,
+    ):
+        env["PROTO_PROBE_TEST_HWM"] = hwm.name
         start = time.monotonic()
-        proc = subprocess.Popen([sys.executable, "-m", "proto_probe", *args], stdout=out, stderr=err, env=env, cwd=REPO)
+        proc = subprocess.Popen([sys.executable, "-c", _HWM_WRAPPER, *args], stdout=out, stderr=err, env=env, cwd=REPO)
         watchdog = threading.Timer(timeout, proc.kill)
         watchdog.start()
         try:
@@ -320,4 +339,6 @@ def run_bounded(*args: str, timeout: float = 60) -> Bounded:
         seconds = time.monotonic() - start
         out.seek(0)
         err.seek(0)
-        return Bounded(proc.returncode, out.read(), err.read(), seconds, usage.ru_maxrss / 1024)
+        peak = hwm.read().strip()
+        rss_mb = int(peak) / 1024 if peak.isdigit() else usage.ru_maxrss / 1024
+        return Bounded(proc.returncode, out.read(), err.read(), seconds, rss_mb)
