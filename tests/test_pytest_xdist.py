@@ -178,15 +178,15 @@ def test_every_file_is_an_item_checked_in_parallel_with_one_summary(
 ) -> None:
     result, summary = summary_of(pytester, field, tmp_path, "-n", "2")
     result.assert_outcomes(passed=3, failed=3)
-    result.stdout.fnmatch_lines(
-        [
-            f"proto-probe: checking 6 file(s) of {field}, *",
-            "*WF-CALC-3POINTS (error) 0x4810:*",
-            f"*evidence: {field / 'site-a' / 'sim-calc-early.pcapng'} #*",
-            "*proto-probe: cannot read *junk.mcap*",
-            "proto-probe check: 6 file(s): 3 pass, 2 fail, 1 error; summary in *summary.json",
-        ]
-    )
+    # the failing items are reported in the order the workers finish them: each in its own order only
+    for failing in (
+        ["*WF-CALC-3POINTS (error) 0x4810:*", f"*evidence: {field / 'site-a' / 'sim-calc-early.pcapng'} #*"],
+        ["*proto-probe: cannot read *junk.mcap*"],
+    ):
+        result.stdout.fnmatch_lines([f"proto-probe: checking 6 file(s) of {field}, *", *failing])
+        result.stdout.fnmatch_lines(
+            [*failing, "proto-probe check: 6 file(s): 3 pass, 2 fail, 1 error; summary in *summary.json"]
+        )
     files = {Path(e["file"]).name: e for e in summary["files"]}
     assert set(files) == {
         "commissioning.mcap",
