@@ -210,7 +210,11 @@ class Rule:
 
     def hooks(self) -> tuple[Hook, ...]:
         """The hooks this kind overrides (the engine calls only those)."""
-        return tuple(h for h in HOOKS if getattr(type(self), h) is not getattr(Rule, h))
+        kind = type(self)
+        found = _OVERRIDDEN.get(kind)
+        if found is None:
+            found = _OVERRIDDEN[kind] = tuple(h for h in HOOKS if getattr(kind, h) is not getattr(Rule, h))
+        return found
 
     # -- outcome bookkeeping -------------------------------------------------------------------
     def passed(self, n: int = 1) -> None:
@@ -361,6 +365,10 @@ def parse_rule(entry: Any, where: str) -> RuleSpec:
         params,
         side=cast(RuleSide, entry["side"]),
     )
+
+
+#: a kind's overridden hooks, found once (`Rule.hooks`: the engine asks for each message's handlers)
+_OVERRIDDEN: dict[type[Rule], tuple[Hook, ...]] = {}
 
 
 def instantiate(specs: Sequence[RuleSpec], ctx: RuleContext, where: str = "rules") -> list[Rule]:

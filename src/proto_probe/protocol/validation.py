@@ -26,6 +26,8 @@ pushes have issues only.
 
 from __future__ import annotations
 
+import functools
+import json
 from collections.abc import Callable, Collection, Iterable, Mapping
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, Final, Literal
@@ -107,9 +109,18 @@ def to_draft7(schema: Any) -> Any:
 
 
 def compile_fast(schema: Mapping[str, Any]) -> Callable[[Any], Any] | None:
-    """A compiled draft-07 validator for ``schema``, or None when it cannot be translated."""
+    """A compiled draft-07 validator for ``schema``, or None when it cannot be translated.
+
+    Compiling costs about a millisecond a schema (most of a small check's time), so a validator is
+    compiled once per process for each distinct schema text: a long-running process checking many
+    files (``pytest --proto-probe-check``, the fuzz campaign) compiles the profile once."""
+    return _compiled(json.dumps(schema, sort_keys=True, separators=(",", ":")))
+
+
+@functools.lru_cache(maxsize=1024)
+def _compiled(text: str) -> Callable[[Any], Any] | None:
     try:
-        translated = to_draft7(schema)
+        translated = to_draft7(json.loads(text))
     except Untranslatable:
         return None
     if isinstance(translated, dict):
