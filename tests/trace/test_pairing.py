@@ -594,3 +594,50 @@ def test_check_of_a_capture_that_lost_a_reply_in_a_gap_finds_nothing() -> None:
             tr.wait(3)
     tr.close()
     assert [f for f in tr.check() if f.severity == "error"] == []
+
+
+def test_a_late_reply_of_a_forgotten_request_does_not_answer_a_newer_one_of_another_identity() -> None:
+    """A controller slow on 0x4831 of conveyor 2: the first inquiry times out, the second's reply
+    (in doubt: it may be the first one's) settles at its deadline, and the first request is taken
+    as answered past.  Its reply, coming while an inquiry of conveyor 1 waits, echoes conveyor 2:
+    the forgotten request's, late, not conveyor 1's (that pair was a false PAIR-ECHO)."""
+    tr = Trace()
+    old = tr.request(0x4831, ident(conveyor=2))
+    tr.wait(2.5)
+    again = tr.request(0x4831, ident(conveyor=2))
+    r_again = tr.reply(0x4832, payload(0x4832, **ident(conveyor=2)), dt=0.05)
+    tr.wait(2.5)
+    other = tr.request(0x4831, ident(conveyor=1))
+    late = tr.reply(0x4832, payload(0x4832, **ident(conveyor=2)), dt=0.05)
+    r_other = tr.reply(0x4832, payload(0x4832, **ident(conveyor=1)), dt=0.05)
+    assert run(tr) == [
+        ("TimedOut", old, None),
+        ("Answered", again, r_again),
+        ("Late", old, late),
+        ("Answered", other, r_other),
+    ]
+
+
+def test_a_reply_echoing_no_request_still_answers_the_one_waiting() -> None:
+    """The forgotten request's identity is matched exactly: a reply echoing neither the waiting
+    request nor a forgotten one answers the waiting one (its echo is PAIR-ECHO's to judge)."""
+    tr = Trace()
+    old = tr.request(0x4831, ident(conveyor=2))
+    tr.wait(2.5)
+    again = tr.request(0x4831, ident(conveyor=2))
+    r_again = tr.reply(0x4832, payload(0x4832, **ident(conveyor=2)), dt=0.05)
+    tr.wait(2.5)
+    other = tr.request(0x4831, ident(conveyor=1))
+    wrong = tr.reply(0x4832, payload(0x4832, **ident(conveyor=3)), dt=0.05)
+    assert run(tr) == [("TimedOut", old, None), ("Answered", again, r_again), ("Answered", other, wrong)]
+
+
+def test_a_late_reply_of_a_forgotten_request_with_nothing_waiting_is_late_not_unsolicited() -> None:
+    tr = Trace()
+    old = tr.request(0x4831, ident(conveyor=2))
+    tr.wait(2.5)
+    again = tr.request(0x4831, ident(conveyor=2))
+    r_again = tr.reply(0x4832, payload(0x4832, **ident(conveyor=2)), dt=0.05)
+    tr.wait(2.5)
+    late = tr.reply(0x4832, payload(0x4832, **ident(conveyor=2)))
+    assert run(tr) == [("TimedOut", old, None), ("Answered", again, r_again), ("Late", old, late)]

@@ -20,7 +20,9 @@ Decisions:
   reply, if a second reply follows; the newer request's own, at its deadline or when the
   controller moves on.  A controller that answers in order but late is paired exactly; one that
   lost the old reply costs the newer request a wait until its deadline, and the old request is
-  forgotten (the controller answered past it).  Such an answer, and one given to a newer request
+  forgotten (the controller answered past it) unless a reply echoing its identity, and none of the
+  requests that reply could answer, comes later: that is its reply, `Late` (the last
+  ``LATE_MEMORY`` such requests are remembered).  Such an answer, and one given to a newer request
   while an older valid one of its command and identity has timed out with no reply yet, is
   ``doubtful`` (an invalid request's timeout is not: it was most likely ignored): a controller
   may answer a slow command late while it answers others at once (the spec says nothing of the
@@ -178,13 +180,26 @@ def _same_identity(request: Message, reply: Message) -> bool:
     return all(asked[f] == told[f] for f in IDENTITY_FIELDS if f in asked and f in told)
 
 
+def _echoes(request: Message, reply: Message) -> bool:
+    """The reply carries the request's identity back, and carries some of it (not vacuously)."""
+    asked, told = request.payload, reply.payload
+    if not isinstance(asked, dict) or not isinstance(told, dict):
+        return False
+    shared = [f for f in IDENTITY_FIELDS if f in asked and f in told]
+    return bool(shared) and all(asked[f] == told[f] for f in shared)
+
+
 class _Conn:
-    __slots__ = ("answered", "client_closed", "doubts", "expired", "gap_seq", "lost", "pending")
+    __slots__ = ("answered", "client_closed", "doubts", "expired", "forgotten", "gap_seq", "lost", "pending")
 
     def __init__(self) -> None:
         self.pending: list[Pending] = []
         self.doubts: list[Doubt] = []
-        self.expired: deque[Pending] = deque(maxlen=LATE_MEMORY)
+        self.expired: deque[Pending] = deque()
+        #: timed-out requests taken as answered past (a doubt settled, or more than LATE_MEMORY
+        #: expired): a reply that echoes one of them, and none of the requests it could answer,
+        #: is that one's, late
+        self.forgotten: deque[Pending] = deque(maxlen=LATE_MEMORY)
         self.client_closed = False
         self.answered = -1  #: seq of the newest request answered (the controller has moved past the older ones)
         #: seq of the last gap in the client's stream while its replies may still come
@@ -233,6 +248,8 @@ class Session:
             p.resolved = True
             if conn is not None:
                 conn.pending.remove(p)
+                if len(conn.expired) >= LATE_MEMORY:
+                    conn.forgotten.append(conn.expired.popleft())
                 conn.expired.append(p)
             out.append(TimedOut(p.request, p.expects, self._now - p.request.t, p.optional))
         return out
@@ -253,11 +270,16 @@ class Session:
         conn = self._conn(reply.conn)
         command = reply.command
         pending = [p for p in conn.pending if command in p.expects]
-        if len(pending) == 1 and not conn.expired and not conn.doubts:
+        if len(pending) == 1 and not conn.expired and not conn.doubts and not conn.forgotten:
             # the one request that may be answered, nothing late or in doubt (a client waiting for each
             # reply): what the general path below decides too, without its searches
             return [self._answer(conn, pending[0], reply)]
         candidates = pending + [p for p in conn.expired if command in p.expects]
+        if conn.forgotten and not any(_same_identity(p.request, reply) for p in candidates):
+            old = next((q for q in conn.forgotten if command in q.expects and _echoes(q.request, reply)), None)
+            if old is not None:  # the late reply of a request taken as answered past
+                conn.forgotten.remove(old)
+                return [Late(old.request, reply, reply.t - old.request.t)]
         if len(candidates) > 1:
             # several requests this reply may answer: the oldest whose identity it echoes
             same = [p for p in candidates if _same_identity(p.request, reply)]
@@ -397,8 +419,9 @@ class Session:
             p.doubt = None
         if extra is None:
             timed_out = rival.resolved and rival.request.valid  # its late reply may be the first of these
-            if timed_out and rival in conn.expired:  # answered past: its reply will not come
+            if timed_out and rival in conn.expired:  # answered past: its reply is not expected to come
                 conn.expired.remove(rival)
+                conn.forgotten.append(rival)
             return [self._answer(conn, p, r, doubtful=timed_out) for p, r in zip(valid, replies, strict=True)]
         first = replies[0]
         out: list[PairEvent] = []
@@ -444,6 +467,7 @@ class Session:
             out.append(Unanswered(p.request, p.expects, reason, now - p.request.t, p.optional))
         conn.pending.clear()
         conn.expired.clear()
+        conn.forgotten.clear()
         if not keep:
             del self._conns[number]
         return out
