@@ -5,8 +5,9 @@ Each report kind is produced by its real command: ``check`` of a sample capture,
 console error and no network request, both sides' verdicts as the command printed them, one
 article per finding, the timeline draws the evidence frames a finding links to, the command
 filter keeps only that command's exchanges, print media hides the interactive parts.  A
-100,000-frame session loads and filters within a generous bound.  The run writes a screenshot of
-each kind to docs/img/ (the README shows them).  One browser for the module.
+100,000-frame session loads and filters within a generous bound.  The run takes a screenshot of
+each kind, beside the report (a temporary directory); with ``PROTO_PROBE_UPDATE_IMAGES=1`` into docs/img/ (the
+README shows them), so that a test run leaves the tree as it was.  One browser for the module.
 """
 
 from __future__ import annotations
@@ -45,7 +46,7 @@ FLAGS = [
     "--disable-component-update",
     "--disable-sync",
 ]
-IMG = REPO / "docs" / "img"
+IMG = REPO / "docs" / "img"  #: where the screenshots go with PROTO_PROBE_UPDATE_IMAGES=1 (else beside the report)
 PROFILE = load_profile()
 VERDICT = re.compile(r"(\d+) errors?, (\d+) warnings?.*controller: (PASS|FAIL).*client: (PASS|FAIL)")
 #: generous upper bounds on a busy machine (an unresponsive page takes far longer: it never ends)
@@ -196,9 +197,10 @@ def _report_page(browser: Any, kind: str, path: Path, stdout: str) -> None:
         page.select_option("#tl-filter", "")
         page.evaluate("window.scrollTo(0, 0)")
         page.wait_for_function("window.scrollY === 0")
-        IMG.mkdir(parents=True, exist_ok=True)
+        shots = IMG if os.environ.get("PROTO_PROBE_UPDATE_IMAGES") == "1" else path.parent
+        shots.mkdir(parents=True, exist_ok=True)
         page.screenshot(
-            path=str(IMG / f"report-{kind}.png"), full_page=True, clip={"x": 0, "y": 0, "width": 1280, "height": 1500}
+            path=str(shots / f"report-{kind}.png"), full_page=True, clip={"x": 0, "y": 0, "width": 1280, "height": 1500}
         )
 
         page.emulate_media(media="print")
