@@ -30,7 +30,7 @@ def test_importing_the_package_loads_none_of_its_layers() -> None:
     code = "import sys, proto_probe; print(sorted(m for m in sys.modules if m.startswith('proto_probe.')))"
     env = {"PYTHONPATH": str(SRC)}
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True)
-    assert proc.stdout.strip() == "[]"
+    assert proc.stdout.strip() == "['proto_probe.lazy']"  # the first-use loader, no layer
 
 
 @pytest.mark.parametrize("package", PACKAGES)

@@ -4,20 +4,16 @@ controller, with its options, plan, expected state, safety gate, strategies and 
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
+
+from ..lazy import lazy_exports
 
 if TYPE_CHECKING:
     from .run import Certification
 
 
-def __getattr__(name: str) -> Any:
-    """``Certification`` on first use: importing a submodule (the CLI's options) loads no Hypothesis."""
-    if name == "Certification":
-        from .run import Certification
-
-        return Certification
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-
+#: imported on first use: importing a submodule (the CLI's options) loads no Hypothesis
+__getattr__, __dir__ = lazy_exports(__name__, {"Certification": "run"}, globals())
 
 __all__ = [
     "Certification",
