@@ -3,12 +3,12 @@
 from __future__ import annotations
 
 import argparse
+import sys
 from collections.abc import Iterable
 
 from ..errors import UsageError
 from ..protocol.catalog import Profile
-from ..trace.records import Record, decode_stream, record_json, record_text
-from ..wire.frame import json_text
+from ..trace.records import JsonlRows, Record, decode_stream, record_json, record_text
 from ._common import add_profile_option, parse_hex, profile_of
 
 HELP = (
@@ -27,17 +27,34 @@ def configure(parser: argparse.ArgumentParser) -> None:
     add_profile_option(parser)
 
 
+#: lines written to stdout at a time by ``--format jsonl``
+BATCH = 2048
+
+
 def emit(records: Iterable[Record], profile: Profile, fmt: str) -> bool:
     """Print the records; true when every one was clean (no decode error, no gap)."""
     clean = True
+    if fmt == "jsonl":
+        from ..native import NATIVE
+
+        rows = JsonlRows(profile, None if NATIVE is None else NATIVE.frame_row)
+        out: list[str] = []
+        for record in records:
+            text, ok = rows.line(record)
+            clean &= ok
+            out.append(text)
+            if len(out) >= BATCH:
+                out.append("")
+                sys.stdout.write("\n".join(out))
+                out.clear()
+        if out:
+            out.append("")
+            sys.stdout.write("\n".join(out))
+        return clean
     for record in records:
-        doc = record_json(record, profile)
-        if doc["error"] is not None:
+        if record_json(record, profile)["error"] is not None:
             clean = False
-        if fmt == "jsonl":
-            print(json_text(doc, nan="write"))
-        else:
-            print(record_text(record, profile))
+        print(record_text(record, profile))
     return clean
 
 

@@ -773,11 +773,185 @@ out:
     return result;
 }
 
+/* -- decode --format jsonl: the row of a frame ------------------------------------------
+
+   frame_row(t, conn, dir, head, payload, seq) -> str | None: the ``decode --format jsonl``
+   line of a frame whose payload is JSON, what `trace.records.record_json` and `wire.frame.json_text`
+   write for it: {"t":T,"conn":C,"dir":"D"<head>,"payload":P,"error":null,"seq":S}, where ``head``
+   is the command's ',"command":"0x....","name":...' and P the payload as Python's json module
+   writes what it parsed (compact; a float as repr() writes it, an integer as int() reads it,
+   Infinity for what overflows a double).  None when the payload is not certainly JSON
+   (json_valid) or is one this writer leaves to Python: a string with an escape, an object with
+   a repeated key or more than ROW_KEYS keys. */
+
+#define ROW_KEYS 64
+
+typedef struct {
+    char *p;
+    Py_ssize_t n, cap;
+    char small[512];
+} Out;
+
+static int out_put(Out *o, const void *s, Py_ssize_t n) {
+    if (o->n + n > o->cap) {
+        Py_ssize_t cap = o->cap * 2;
+        while (cap < o->n + n) cap *= 2;
+        char *p = o->p == o->small ? PyMem_Malloc((size_t)cap) : PyMem_Realloc(o->p, (size_t)cap);
+        if (p == NULL) {
+            PyErr_NoMemory();
+            return -1;
+        }
+        if (o->p == o->small) memcpy(p, o->small, (size_t)o->n);
+        o->p = p;
+        o->cap = cap;
+    }
+    memcpy(o->p + o->n, s, (size_t)n);
+    o->n += n;
+    return 0;
+}
+
+static int out_double(Out *o, double d) {
+    if (Py_IS_INFINITY(d)) return d > 0 ? out_put(o, "Infinity", 8) : out_put(o, "-Infinity", 9);
+    char *text = PyOS_double_to_string(d, 'r', 0, Py_DTSF_ADD_DOT_0, NULL);
+    if (text == NULL) return -1;
+    int rc = out_put(o, text, (Py_ssize_t)strlen(text));
+    PyMem_Free(text);
+    return rc;
+}
+
+/* the value at s (valid JSON: json_valid said so), written as Python writes what it parses; returns
+   the byte after it, NULL to leave the payload to Python (``*err`` set when a Python error is set) */
+static const unsigned char *row_value(const unsigned char *s, const unsigned char *e, Out *o, int depth, int *err) {
+    s = skip_ws(s, e);
+    if (s >= e || depth > MAX_DEPTH) return NULL;
+    unsigned char c = *s;
+    if (c == '"') {
+        const unsigned char *end = json_string(s + 1, e);
+        if (end == NULL || memchr(s, '\\', (size_t)(end - s)) != NULL) return NULL;
+        if (out_put(o, s, end - s) < 0) goto fail;
+        return end;
+    }
+    if (c == '{' || c == '[') {
+        const unsigned char *keys[ROW_KEYS];
+        Py_ssize_t lens[ROW_KEYS];
+        int nkeys = 0, object = c == '{';
+        unsigned char close = object ? '}' : ']';
+        if (out_put(o, s, 1) < 0) goto fail;
+        s = skip_ws(s + 1, e);
+        if (s < e && *s == close) return out_put(o, s, 1) < 0 ? (*err = 1, NULL) : s + 1;
+        for (;;) {
+            if (object) {
+                s = skip_ws(s, e);
+                if (s >= e || *s != '"' || nkeys == ROW_KEYS) return NULL;
+                const unsigned char *end = json_string(s + 1, e);
+                if (end == NULL || memchr(s, '\\', (size_t)(end - s)) != NULL) return NULL;
+                for (int i = 0; i < nkeys; i++)
+                    if (lens[i] == end - s && memcmp(keys[i], s, (size_t)(end - s)) == 0) return NULL; /* repeated */
+                keys[nkeys] = s;
+                lens[nkeys++] = end - s;
+                if (out_put(o, s, end - s) < 0 || out_put(o, ":", 1) < 0) goto fail;
+                s = skip_ws(end, e);
+                if (s >= e || *s != ':') return NULL;
+                s++;
+            }
+            s = row_value(s, e, o, depth + 1, err);
+            if (s == NULL) return NULL;
+            s = skip_ws(s, e);
+            if (s >= e) return NULL;
+            if (*s == close) return out_put(o, s, 1) < 0 ? (*err = 1, NULL) : s + 1;
+            if (*s != ',' || out_put(o, ",", 1) < 0) {
+                if (*s == ',') goto fail;
+                return NULL;
+            }
+            s++;
+        }
+    }
+    if (c == '-' || IS_DIGIT(c)) {
+        const unsigned char *end = json_number(s, e);
+        if (end == NULL) return NULL;
+        Py_ssize_t n = end - s;
+        if (memchr(s, '.', (size_t)n) == NULL && memchr(s, 'e', (size_t)n) == NULL &&
+            memchr(s, 'E', (size_t)n) == NULL) {
+            /* an integer: int() of its digits, -0 being 0 */
+            if (n == 2 && s[0] == '-' && s[1] == '0') return out_put(o, "0", 1) < 0 ? (*err = 1, NULL) : end;
+            return out_put(o, s, n) < 0 ? (*err = 1, NULL) : end;
+        }
+        char small[64];
+        char *text = n < (Py_ssize_t)sizeof small ? small : PyMem_Malloc((size_t)n + 1);
+        if (text == NULL) {
+            PyErr_NoMemory();
+            goto fail;
+        }
+        memcpy(text, s, (size_t)n);
+        text[n] = 0;
+        double d = PyOS_string_to_double(text, NULL, NULL); /* float(): overflow is +-inf */
+        if (text != small) PyMem_Free(text);
+        if (d == -1.0 && PyErr_Occurred()) goto fail;
+        return out_double(o, d) < 0 ? (*err = 1, NULL) : end;
+    }
+    const unsigned char *end = c == 't' ? literal(s, e, "true", 4)
+                               : c == 'f' ? literal(s, e, "false", 5)
+                               : c == 'n' ? literal(s, e, "null", 4)
+                                          : NULL;
+    if (end == NULL) return NULL;
+    return out_put(o, s, end - s) < 0 ? (*err = 1, NULL) : end;
+fail:
+    *err = 1;
+    return NULL;
+}
+
+static int out_int(Out *o, long long v) {
+    char text[32];
+    int n = snprintf(text, sizeof text, "%lld", v);
+    return out_put(o, text, n);
+}
+
+static PyObject *frame_row(PyObject *self, PyObject *args) {
+    double t;
+    long long conn, seq;
+    const char *dir, *head;
+    Py_ssize_t dir_n, head_n;
+    Py_buffer payload;
+    (void)self;
+    if (!PyArg_ParseTuple(args, "dLs#s#y*L", &t, &conn, &dir, &dir_n, &head, &head_n, &payload, &seq)) return NULL;
+    const unsigned char *s = (const unsigned char *)payload.buf, *e = s + payload.len;
+    Out o;
+    o.p = o.small;
+    o.n = 0;
+    o.cap = (Py_ssize_t)sizeof o.small;
+    PyObject *result = NULL;
+    int err = 0;
+    if (out_put(&o, "{\"t\":", 5) < 0 || out_double(&o, t) < 0 || out_put(&o, ",\"conn\":", 8) < 0 ||
+        out_int(&o, conn) < 0 || out_put(&o, ",\"dir\":\"", 8) < 0 || out_put(&o, dir, dir_n) < 0 ||
+        out_put(&o, "\"", 1) < 0 || out_put(&o, head, head_n) < 0 || out_put(&o, ",\"payload\":", 11) < 0)
+        goto out;
+    if (payload.len == 0) {
+        if (out_put(&o, "null", 4) < 0) goto out;
+    } else {
+        if (!json_valid_bytes(s, e)) {
+            result = Py_NewRef(Py_None);
+            goto out;
+        }
+        const unsigned char *end = row_value(s, e, &o, 0, &err);
+        if (end == NULL || skip_ws(end, e) != e) {
+            if (!err) result = Py_NewRef(Py_None);
+            goto out;
+        }
+    }
+    if (out_put(&o, ",\"error\":null,\"seq\":", 20) < 0 || out_int(&o, seq) < 0 || out_put(&o, "}", 1) < 0) goto out;
+    result = PyUnicode_DecodeUTF8(o.p, o.n, NULL);
+out:
+    if (o.p != o.small) PyMem_Free(o.p);
+    PyBuffer_Release(&payload);
+    return result;
+}
+
 static PyMethodDef methods[] = {
     {"add_frames", add_frames, METH_VARARGS, "Pack a run of whole valid frames into the MCAP chunk in progress."},
     {"json_valid", json_valid, METH_O, "True when the bytes are certainly strict UTF-8 JSON text."},
     {"crc32", crc32, METH_VARARGS, "zlib's CRC-32 of the bytes."},
     {"pcap_scan", pcap_scan, METH_VARARGS, "The TCP segments (or raw packets) of a run of whole pcap records."},
+    {"frame_row", frame_row, METH_VARARGS, "The decode --format jsonl line of a frame with a JSON payload, or None."},
     {NULL, NULL, 0, NULL},
 };
 

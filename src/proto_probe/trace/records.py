@@ -8,7 +8,7 @@ what a finding's evidence points at.
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from enum import StrEnum
@@ -119,6 +119,37 @@ def record_json(record: Record, profile: Profile) -> dict[str, Any]:
             out["missing"] = item.missing
     out["seq"] = record.seq
     return out
+
+
+#: a native writer of a frame's jsonl line: (t, conn, dir, head, payload, seq) -> the line, or None
+#: when it leaves the frame to `record_json` (`native.frame_row`; the shell hands it in)
+FrameRow = Callable[[float, int, str, str, bytes, int], "str | None"]
+
+
+class JsonlRows:
+    """The ``decode --format jsonl`` lines of records: `record_json` written by `json_text`, or, for a
+    frame with a JSON payload and ``frame_row`` given, the same line written by ``frame_row``."""
+
+    __slots__ = ("_frame_row", "_heads", "_profile")
+
+    def __init__(self, profile: Profile, frame_row: FrameRow | None = None) -> None:
+        self._profile = profile
+        self._frame_row = frame_row
+        self._heads: dict[int, str] = {}  #: command word -> ',"command":"0x....","name":...'
+
+    def line(self, record: Record) -> tuple[str, bool]:
+        """The record's line, and whether the record is clean (no decode error, no gap)."""
+        item = record.item
+        if self._frame_row is not None and type(item) is Frame and record.dir is not None:
+            head = self._heads.get(item.command)
+            if head is None:
+                name = json_text(self._profile.name_of(item.command), nan="write")
+                head = self._heads[item.command] = f',"command":"{hexword(item.command)}","name":{name}'
+            text = self._frame_row(record.t, record.conn, record.dir.value, head, item.payload, record.seq)
+            if text is not None:
+                return text, True
+        doc = record_json(record, self._profile)
+        return json_text(doc, nan="write"), doc["error"] is None
 
 
 def when_text(t: float) -> str:

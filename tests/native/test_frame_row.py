@@ -1,0 +1,135 @@
+"""``frame_row``, the native writer of a frame's ``decode --format jsonl`` line, against the Python
+path it stands in for (`record_json` written by `json_text`): for any payload, the same line or
+None (left to Python); ``decode --format jsonl`` of every sample capture and recording the same
+with the module and without it.
+
+Payloads are JSON values written in the ways a controller may write them (spaces, exponents, -0,
+integral floats, escapes, non-ASCII, repeated keys, deep nesting, 1e400), and arbitrary bytes."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from proto_probe.native import NATIVE
+from proto_probe.protocol.catalog import load_profile
+from proto_probe.trace.records import Direction, JsonlRows, Record
+from proto_probe.wire.frame import Frame
+
+pytestmark = pytest.mark.skipif(NATIVE is None, reason="native fast path off (not built, or PROTO_PROBE_NATIVE=0)")
+
+PROFILE = load_profile()
+REPO = Path(__file__).resolve().parents[2]
+PYTHON_ROWS = JsonlRows(PROFILE)
+NATIVE_ROWS = JsonlRows(PROFILE, None if NATIVE is None else NATIVE.frame_row)
+
+_scalars = (
+    st.none()
+    | st.booleans()
+    | st.integers(-(10**20), 10**20)
+    | st.floats(allow_nan=False, allow_infinity=False)
+    | st.text(max_size=12)
+)
+values = st.recursive(
+    _scalars,
+    lambda inner: st.lists(inner, max_size=5) | st.dictionaries(st.text(max_size=6), inner, max_size=5),
+    max_leaves=25,
+)
+
+
+def _spelled(value: Any, rnd: Any) -> str:
+    """JSON text of ``value`` written one of several legitimate ways (spacing, exponents, escapes)."""
+    ws = rnd.choice(["", " ", "\n\t ", "\r\n"])
+    if isinstance(value, dict):
+        items = [f"{ws}{_spelled(k, rnd)}{ws}:{ws}{_spelled(v, rnd)}" for k, v in value.items()]
+        return "{" + ",".join(items) + ws + "}"
+    if isinstance(value, list):
+        return "[" + ",".join(ws + _spelled(v, rnd) for v in value) + ws + "]"
+    if isinstance(value, float):
+        return rnd.choice([repr(value), f"{value:.17e}", f"{value:.3E}", f"{value:.6g}".replace("inf", "1e400")])
+    if isinstance(value, str):
+        return json.dumps(value, ensure_ascii=rnd.random() < 0.3)
+    return json.dumps(value)
+
+
+def _line(rows: JsonlRows, payload: bytes, t: float = 1765600000.123456, seq: int = 7) -> tuple[str, bool]:
+    record = Record(seq, t, 3, Direction.S2C, Frame(0x4808, payload, 0))
+    return rows.line(record)
+
+
+def _same(payload: bytes) -> None:
+    assert _line(NATIVE_ROWS, payload) == _line(PYTHON_ROWS, payload), payload
+
+
+@settings(max_examples=600, deadline=None)
+@given(value=values, rnd=st.randoms(use_true_random=False))
+def test_a_json_payload_gives_the_python_line(value: Any, rnd: Any) -> None:
+    _same(_spelled(value, rnd).encode())
+
+
+@settings(max_examples=300, deadline=None)
+@given(data=st.binary(max_size=60))
+def test_any_bytes_give_the_python_line(data: bytes) -> None:
+    _same(data)
+
+
+@pytest.mark.parametrize(
+    "text",
+    [
+        "",
+        "{}",
+        "[]",
+        " {\"robot\" : 1 , \"conveyorID\":-0} ",
+        '{"a":1,"b":2,"a":3}',  # a repeated key: the last value at the first place (Python's dict)
+        '{"v":1E400,"w":-1e400,"x":1.0,"y":1e5,"z":-0.0,"q":0.1e-320}',
+        '{"s":"\\u00e9\\n\\"","t":"\u00e9\u4e2d\U0001f600","u":"\\ud83d\\ude00"}',
+        '{"n":123456789012345678,"m":1234567890123456789012}',
+        "[" * 200 + "]" * 200,
+        "[" * 300 + "]" * 300,
+        '{"k":' + ",".join(["1"] * 3) + "}",
+        "NaN",
+        "[1,2,]",
+        '"\\x"',
+        '{"' + '":1,"'.join(f"k{i}" for i in range(70)) + '":1}',
+    ],
+)
+def test_corner_payloads_give_the_python_line(text: str) -> None:
+    _same(text.encode())
+    t_line = _line(NATIVE_ROWS, text.encode(), t=0.1 + 0.2)[0]
+    assert t_line == _line(PYTHON_ROWS, text.encode(), t=0.1 + 0.2)[0]
+
+
+def test_a_frame_the_native_writer_takes_is_written_by_it() -> None:
+    """The fast path is taken (not every line left to Python): a typical reply is native's own."""
+    assert NATIVE is not None
+    head = ',"command":"0x4808","name":"X"'
+    assert NATIVE.frame_row(1.5, 1, "s2c", head, b'{"robot":1}', 2) == (
+        '{"t":1.5,"conn":1,"dir":"s2c","command":"0x4808","name":"X","payload":{"robot":1},"error":null,"seq":2}'
+    )
+    assert NATIVE.frame_row(1.5, 1, "s2c", head, b'{"s":"\\n"}', 2) is None
+
+
+SAMPLES = sorted(p.name for p in (REPO / "captures").iterdir() if p.suffix in (".mcap", ".pcapng"))
+
+
+@pytest.mark.parametrize("name", SAMPLES)
+def test_decode_of_a_sample_file_is_the_same_with_the_module_and_without(name: str) -> None:
+    outputs = []
+    for native in ("1", "0"):
+        env = {**os.environ, "PROTO_PROBE_NATIVE": native}
+        proc = subprocess.run(
+            [sys.executable, "-m", "proto_probe", "decode", str(REPO / "captures" / name), "--format", "jsonl"],
+            capture_output=True,
+            env=env,
+        )
+        outputs.append((proc.returncode, proc.stdout))
+    assert outputs[0] == outputs[1]
+    assert outputs[0][1].count(b"\n") > 10
