@@ -87,7 +87,7 @@ def test_any_bytes_give_the_python_line(data: bytes) -> None:
         "",
         "{}",
         "[]",
-        " {\"robot\" : 1 , \"conveyorID\":-0} ",
+        ' {"robot" : 1 , "conveyorID":-0} ',
         '{"a":1,"b":2,"a":3}',  # a repeated key: the last value at the first place (Python's dict)
         '{"v":1E400,"w":-1e400,"x":1.0,"y":1e5,"z":-0.0,"q":0.1e-320}',
         '{"s":"\\u00e9\\n\\"","t":"\u00e9\u4e2d\U0001f600","u":"\\ud83d\\ude00"}',

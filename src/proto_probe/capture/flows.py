@@ -37,13 +37,15 @@ from typing import Final
 from ..protocol.catalog import Profile
 from ..trace.records import ConnEvent, Direction, Item, Record
 from ..wire.frame import DecodeError, Frame, PayloadError
-from ..wire.streams import JsonCheck, StreamDecoder
+from ..wire.streams import FrameCut, JsonCheck, StreamDecoder
 from .reassembly import ACK, RST, SYN, Data, End, Gap, Piece, Reassembler
 
 EXTRA_CONTROLLER_PORTS: Final = (7000,)  #: host service, same framing (wire-format.md)
 _UNDECIDED, _OURS, _FOREIGN = 0, 1, 2
 
 Endpoint = tuple[bytes, int]
+#: the native payload check and frame cutter for the decoders (`wire.streams`), each None without them
+_Native = tuple[JsonCheck | None, FrameCut | None]
 
 
 def endpoint_text(ep: Endpoint) -> str:
@@ -54,21 +56,21 @@ def endpoint_text(ep: Endpoint) -> str:
 class _Side:
     """One direction of a connection: what the endpoint ``sender`` sent."""
 
-    __slots__ = ("certainly_json", "decoder", "got_data", "is_a", "max_payload", "payload_bytes", "reasm", "sender")
+    __slots__ = ("decoder", "got_data", "is_a", "max_payload", "native", "payload_bytes", "reasm", "sender")
 
-    def __init__(self, sender: Endpoint, is_a: bool, max_payload: int, certainly_json: JsonCheck | None) -> None:
+    def __init__(self, sender: Endpoint, is_a: bool, max_payload: int, native: _Native) -> None:
         self.sender = sender
         self.is_a = is_a
         self.max_payload = max_payload
-        self.certainly_json = certainly_json
+        self.native = native
         self.reasm = Reassembler()
-        self.decoder = StreamDecoder(max_payload, certainly_json=certainly_json)
+        self.decoder = StreamDecoder(max_payload, certainly_json=native[0], cut_frames=native[1])
         self.got_data = False
         self.payload_bytes = 0
 
     def restart(self, offset: int) -> None:
         """A new decoder after a gap, counting offsets from where the stream resumes."""
-        self.decoder = StreamDecoder(self.max_payload, offset, certainly_json=self.certainly_json)
+        self.decoder = StreamDecoder(self.max_payload, offset, certainly_json=self.native[0], cut_frames=self.native[1])
 
 
 class _Conn:
@@ -86,9 +88,9 @@ class _Conn:
         "syn_isn",
     )
 
-    def __init__(self, a: Endpoint, b: Endpoint, t: float, max_payload: int, certainly_json: JsonCheck | None) -> None:
+    def __init__(self, a: Endpoint, b: Endpoint, t: float, max_payload: int, native: _Native) -> None:
         self.a, self.b = a, b
-        self.sides = {a: _Side(a, True, max_payload, certainly_json), b: _Side(b, False, max_payload, certainly_json)}
+        self.sides = {a: _Side(a, True, max_payload, native), b: _Side(b, False, max_payload, native)}
         self.client_is_a: bool | None = None
         self.decided_by = ""
         self.state = _UNDECIDED
@@ -113,9 +115,11 @@ class CaptureFlows:
         detect_limit: int = 256 * 1024,
         max_hold: float = 10.0,
         certainly_json: JsonCheck | None = None,
+        cut_frames: FrameCut | None = None,
     ) -> None:
         self.profile = profile
-        self.certainly_json = certainly_json  #: for the decoders (`wire.streams`: the native check, from pcap)
+        #: for the decoders (`wire.streams`: the native check and frame cutter, from pcap)
+        self.native: _Native = (certainly_json, cut_frames)
         self.detect_limit = detect_limit
         self.max_hold = max_hold
         ports = profile.settings.get("ports") or {}
@@ -203,7 +207,7 @@ class CaptureFlows:
     # -- connections -----------------------------------------------------------------------
 
     def _open(self, s: Endpoint, d: Endpoint, t: float) -> tuple[_Conn, _Side, _Side]:
-        conn = _Conn(s, d, t, self.profile.max_payload, self.certainly_json)
+        conn = _Conn(s, d, t, self.profile.max_payload, self.native)
         a, b = conn.sides[s], conn.sides[d]
         entry = self._conns[(*s, *d)] = (conn, a, b)
         self._conns[(*d, *s)] = (conn, b, a)

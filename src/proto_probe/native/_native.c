@@ -773,6 +773,45 @@ out:
     return result;
 }
 
+/* -- whole valid frames of a stream, for wire.streams ----------------------------------
+
+   cut_frames(data, max_payload) -> (end, frames): from the start of ``data`` (a frame boundary),
+   while it holds a whole frame with the sync bytes, a length within ``max_payload`` and the
+   right CRC, one (offset, command, payload, certainly_json) tuple per frame; ``end`` is where
+   it stopped (the first byte that does not start such a frame, or len(data)).  What
+   `FrameDecoder` reports for those bytes is exactly these frames: it takes over from ``end``. */
+
+static PyObject *cut_frames(PyObject *self, PyObject *args) {
+    Py_buffer data;
+    int max_payload;
+    (void)self;
+    if (!PyArg_ParseTuple(args, "y*i", &data, &max_payload)) return NULL;
+    const unsigned char *buf = (const unsigned char *)data.buf;
+    Py_ssize_t n = data.len, pos = 0;
+    PyObject *frames = PyList_New(0), *result = NULL;
+    if (frames == NULL) goto out;
+    while (n - pos >= OVERHEAD && buf[pos] == 0x4E && buf[pos + 1] == 0x66) {
+        Py_ssize_t length = ((Py_ssize_t)buf[pos + 2] << 8) | buf[pos + 3];
+        if (length > max_payload || n - pos < OVERHEAD + length) break;
+        const unsigned char *body = buf + pos + 2, *payload = buf + pos + HEADER;
+        uint32_t crc = be32(payload + length);
+        if (crc32_update(0, body, (size_t)(4 + length)) != crc) break;
+        unsigned command = ((unsigned)buf[pos + 4] << 8) | buf[pos + 5];
+        int certain = length == 0 || json_valid_bytes(payload, payload + length);
+        PyObject *item = Py_BuildValue("(nIy#N)", pos, command, (const char *)payload, length, PyBool_FromLong(certain));
+        if (item == NULL) goto out;
+        int rc = PyList_Append(frames, item);
+        Py_DECREF(item);
+        if (rc < 0) goto out;
+        pos += OVERHEAD + length;
+    }
+    result = Py_BuildValue("(nO)", pos, frames);
+out:
+    Py_XDECREF(frames);
+    PyBuffer_Release(&data);
+    return result;
+}
+
 /* -- decode --format jsonl: the row of a frame ------------------------------------------
 
    frame_row(t, conn, dir, head, payload, seq) -> str | None: the ``decode --format jsonl``
@@ -951,6 +990,7 @@ static PyMethodDef methods[] = {
     {"json_valid", json_valid, METH_O, "True when the bytes are certainly strict UTF-8 JSON text."},
     {"crc32", crc32, METH_VARARGS, "zlib's CRC-32 of the bytes."},
     {"pcap_scan", pcap_scan, METH_VARARGS, "The TCP segments (or raw packets) of a run of whole pcap records."},
+    {"cut_frames", cut_frames, METH_VARARGS, "The whole valid frames at the start of a stream's bytes."},
     {"frame_row", frame_row, METH_VARARGS, "The decode --format jsonl line of a frame with a JSON payload, or None."},
     {NULL, NULL, 0, NULL},
 };

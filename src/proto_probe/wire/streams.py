@@ -9,7 +9,9 @@ offsets, for a decoder restarted after a gap in a capture.
 ``certainly_json`` is an optional quick first test of a payload (the native module's
 ``json_valid``, handed in by the shells that load it: the wire imports no native code); it
 answers True only for a payload that is certainly JSON, so it makes checking faster and never
-changes a result.
+changes a result.  ``cut_frames`` (the native module's, handed in the same way) cuts the whole
+valid frames at the start of the bytes fed to an idle decoder, with that test's answer for each;
+the decoder takes over where it stops, so the items are those the decoder alone gives.
 """
 
 from __future__ import annotations
@@ -23,6 +25,9 @@ from .frame import Decoded, Frame, FrameDecoder, PayloadNotJson, parse_payload
 
 #: True only for a payload that certainly is JSON (False: not sure, the Python checks decide)
 JsonCheck = Callable[[bytes], bool]
+#: (data, max_payload) -> (where it stopped, [(offset, command, payload, certainly JSON)]): the whole
+#: frames with sync, length within the limit and CRC right at the start of ``data``
+FrameCut = Callable[[bytes | bytearray | memoryview, int], tuple[int, list[tuple[int, int, bytes, bool]]]]
 
 
 def check_payload(frame: Frame, certainly_json: JsonCheck | None = None) -> Decoded:
@@ -53,11 +58,20 @@ def checked(items: list[Decoded], certainly_json: JsonCheck | None = None) -> li
 class StreamDecoder:
     """``feed(bytes)`` / ``close()`` -> frames and decode errors, offsets counted from ``base``."""
 
-    __slots__ = ("_certainly_json", "_decoder", "base")
+    __slots__ = ("_certainly_json", "_cut", "_decoder", "_max_payload", "base")
 
-    def __init__(self, max_payload: int, base: int = 0, *, certainly_json: JsonCheck | None = None) -> None:
+    def __init__(
+        self,
+        max_payload: int,
+        base: int = 0,
+        *,
+        certainly_json: JsonCheck | None = None,
+        cut_frames: FrameCut | None = None,
+    ) -> None:
         self._decoder = FrameDecoder(max_payload)
         self._certainly_json = certainly_json
+        self._cut = cut_frames
+        self._max_payload = max_payload
         self.base = base
 
     @property
@@ -65,7 +79,21 @@ class StreamDecoder:
         return self._decoder.pending
 
     def feed(self, data: bytes | memoryview) -> list[Decoded]:
-        items = self._decoder.feed(data)
+        decoder = self._decoder
+        if self._cut is not None and decoder.idle and data:
+            end, frames = self._cut(data, self._max_payload)
+            if frames:
+                base = decoder.offset + self.base
+                check = self._certainly_json
+                out: list[Decoded] = [
+                    Frame(c, p, base + off) if certain else check_payload(Frame(c, p, base + off), check)
+                    for off, c, p, certain in frames
+                ]
+                decoder.skip(end)
+                if end < len(data):
+                    out += self._finish(decoder.feed(data[end:]))
+                return out
+        items = decoder.feed(data)
         return self._finish(items) if items else items
 
     def close(self) -> list[Decoded]:
