@@ -57,7 +57,9 @@ def _both(path: Path, monkeypatch: pytest.MonkeyPatch, caplog: pytest.LogCapture
     return out[0], out[1]
 
 
-def _random_capture(rng: random.Random) -> Capture:
+def _random_capture(rng: random.Random, acks: float = 1.0) -> Capture:
+    """Sessions of random frames; each data segment is followed by the peer's pure ACK with
+    probability ``acks`` (else the peer's next data segment acknowledges it)."""
     cap = Capture()
     for i in range(rng.randint(1, 3)):
         s = cap.session(
@@ -75,7 +77,8 @@ def _random_capture(rng: random.Random) -> Capture:
                 cap.packets.append(pkt.copy())
             if cut < len(data):
                 s.send(side, data[cut:])
-            s.ack(s.s if side is s.c else s.c)
+            if rng.random() < acks:
+                s.ack(s.s if side is s.c else s.c)
         if rng.random() < 0.5:
             s.fin(s.c)
             s.fin(s.s)
@@ -216,3 +219,57 @@ def test_the_sample_capture_as_classic_pcap_reads_the_same(
     native, python = _both(path, monkeypatch, caplog)
     assert native == python
     assert sum(1 for row in native[0] if row["command"] is not None) > 100
+
+
+def _rows(path: Path) -> list[dict[str, Any]]:
+    return [record_json(r, PROFILE) for r in read_capture(path, PROFILE)]
+
+
+@pytest.mark.parametrize("seed", range(40))
+def test_random_captures_read_the_same_with_every_fast_path_and_without(
+    seed: int, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The native scan, frame cutter and payload check, and the flows' in-order path (the next bytes of
+    a direction handed straight to its decoder) against the plain Python path of every packet."""
+    from proto_probe.capture.reassembly import Reassembler
+
+    rng = random.Random(1000 + seed)
+    path = _random_capture(rng, acks=0.5).write(tmp_path / "c.pcap", ("ethernet", "vlan")[seed % 2])
+    fast = _rows(path)
+    monkeypatch.setattr(pcap, "pcap_scan", None)
+    monkeypatch.setattr(pcap, "NATIVE", None)
+    monkeypatch.setattr(pcap, "json_valid", None)
+    monkeypatch.setattr(Reassembler, "in_order", lambda self, seq, size: False)
+    assert fast == _rows(path)
+    assert fast
+
+
+def test_the_in_order_path_is_taken() -> None:
+    """It can fail: a session of in-order segments goes through `Reassembler.in_order`."""
+    from proto_probe.capture.flows import CaptureFlows
+    from proto_probe.capture.reassembly import ACK, SYN, Reassembler
+
+    taken: list[int] = []
+    real = Reassembler.in_order
+
+    def counting(self: Reassembler, seq: int, size: int) -> bool:
+        ok = real(self, seq, size)
+        taken.append(ok)
+        return ok
+
+    flows = CaptureFlows(PROFILE)
+    c, s = (b"\x0a\x00\x00\x01", 40000), (b"\x0a\x00\x00\x02", 6001)
+    mp = pytest.MonkeyPatch()
+    mp.setattr(Reassembler, "in_order", counting)
+    try:
+        flows.packet(0.0, *c, *s, 99, 0, SYN, b"")
+        flows.packet(0.1, *s, *c, 499, 100, SYN | ACK, b"")
+        seq = 100
+        for i in range(3):
+            flows.packet(1.0 + i, *c, *s, seq, 500, ACK | 0x08, FRAMES[0])
+            seq += len(FRAMES[0])
+    finally:
+        mp.undo()
+    flows.finish()
+    assert sum(taken) >= 2
+    assert sum(1 for r in flows.drain() if r.command == 0x4802) == 3

@@ -38,10 +38,11 @@ from ..protocol.catalog import Profile
 from ..trace.records import ConnEvent, Direction, Item, Record
 from ..wire.frame import DecodeError, Frame, PayloadError
 from ..wire.streams import FrameCut, JsonCheck, StreamDecoder
-from .reassembly import ACK, RST, SYN, Data, End, Gap, Piece, Reassembler
+from .reassembly import ACK, FIN, RST, SYN, Data, End, Gap, Piece, Reassembler
 
 EXTRA_CONTROLLER_PORTS: Final = (7000,)  #: host service, same framing (wire-format.md)
 _UNDECIDED, _OURS, _FOREIGN = 0, 1, 2
+_SYN_FIN_RST: Final = SYN | FIN | RST
 
 Endpoint = tuple[bytes, int]
 #: the native payload check and frame cutter for the decoders (`wire.streams`), each None without them
@@ -142,12 +143,26 @@ class CaptureFlows:
     ) -> None:
         self._now = t
         entry = self._conns.get((src, sport, dst, dport))
-        if flags == ACK and not payload and entry is not None and not self._heap:
-            # a pure ACK on a connection of ours that acknowledges nothing new (half the packets of a
-            # link): what the full path below would do with it is nothing
+        if entry is not None and not flags & _SYN_FIN_RST and not self._heap:
             conn, side, other = entry
-            if conn.state == _OURS and not conn.ended and side.reasm.started and other.reasm.nothing_new(ack):
-                return
+            if conn.state == _OURS and not conn.ended and side.reasm.started:
+                if not payload:
+                    if other.reasm.nothing_new(ack):
+                        # a pure ACK on a connection of ours that acknowledges nothing new (half the packets
+                        # of a link): what the full path below would do with it is nothing
+                        return
+                elif side.got_data and side.reasm.in_order(seq, len(payload)):
+                    # the next bytes in order of a direction of ours, nothing held back anywhere: what the
+                    # full path below does with them (a Data piece, decoded, its records straight out)
+                    side.payload_bytes += len(payload)
+                    items = side.decoder.feed(payload)
+                    if items:
+                        self._items(conn, side, t, items)
+                    if flags & ACK and not other.reasm.nothing_new(ack):
+                        self._pieces(conn, other, other.reasm.acked(ack, t))
+                    if self._heap:
+                        self._release()
+                    return
         if flags & SYN and not flags & ACK and (entry is None or entry[0].ended or entry[0].syn_isn != seq):
             if entry is not None and not entry[0].ended:
                 self._end(entry[0], t, "a new connection reused the addresses")

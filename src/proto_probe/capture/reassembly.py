@@ -127,6 +127,17 @@ class Reassembler:
         """`acked` (``ack``) would deliver nothing and change nothing (the usual pure ACK)."""
         return self._origin is None or self.ended or self.offset_of(ack) <= self._next
 
+    def in_order(self, seq: int, size: int) -> bool:
+        """A data segment (no SYN, FIN or RST) of ``size`` bytes at ``seq`` is the next in order, with
+        nothing waiting: `segment` would deliver it whole as one `Data` and change nothing else.
+        When true the bytes are taken as delivered (the caller hands them on itself)."""
+        if self._origin is None or self.ended or self._heap or self._fin_at is not None:
+            return False
+        if (seq - self._origin - self._next) & _MASK:
+            return False
+        self._next += size
+        return True
+
     def segment(self, seq: int, payload: bytes, flags: int, t: float) -> list[Piece]:
         if not payload and not flags & (SYN | FIN | RST) and self._origin is not None:
             return []  # a pure ACK carries nothing for this direction (the fast path: half the packets)
