@@ -35,7 +35,7 @@ from collections.abc import Iterable
 from typing import Final
 
 from ..protocol.catalog import Profile
-from ..trace.records import ConnEvent, Direction, Item, Record
+from ..trace.records import ConnEvent, Direction, Item, Record, new_record
 from ..wire.frame import DecodeError, Frame, PayloadError
 from ..wire.streams import FrameCut, JsonCheck, StreamDecoder
 from .reassembly import ACK, FIN, RST, SYN, Data, End, Gap, Piece, Reassembler
@@ -274,6 +274,15 @@ class CaptureFlows:
             first = next((i for i in items if isinstance(i, Frame | PayloadError)), None)
             if first is not None:
                 self._decide_ours(conn, side, first)
+        if conn.state == _OURS and conn.number and not self._heap and not self._undecided:
+            # nothing held back: straight out, in order (what `_push` and `_record` do, per item)
+            direction = Direction.C2S if side.is_a == conn.client_is_a else Direction.S2C
+            out, seq, number = self._out, self._seq, conn.number
+            for item in items:
+                out.append(new_record(seq, t, number, direction, item))
+                seq += 1
+            self._seq = seq
+            return
         for item in items:
             self._hold(conn, t, side.is_a, item)
 
@@ -373,4 +382,4 @@ class CaptureFlows:
             item = ConnEvent("open", detail)
         direction = None if side_is_a is None else (Direction.C2S if side_is_a == conn.client_is_a else Direction.S2C)
         self._seq += 1
-        return Record(self._seq - 1, t, conn.number, direction, item)
+        return new_record(self._seq - 1, t, conn.number, direction, item)

@@ -69,6 +69,24 @@ class Record:
         return None
 
 
+_new_object = object.__new__
+_SET_SEQ, _SET_T, _SET_CONN, _SET_DIR, _SET_ITEM = (
+    getattr(Record, name).__set__ for name in ("seq", "t", "conn", "dir", "item")
+)
+
+
+def new_record(seq: int, t: float, conn: int, direction: Direction | None, item: Item) -> Record:
+    """``Record(seq, t, conn, direction, item)``, made without the frozen ``__init__``'s five
+    ``object.__setattr__`` calls (half its cost; a capture's reader makes one per frame)."""
+    record = _new_object(Record)
+    _SET_SEQ(record, seq)
+    _SET_T(record, t)
+    _SET_CONN(record, conn)
+    _SET_DIR(record, direction)
+    _SET_ITEM(record, item)
+    return record
+
+
 def decode_stream(
     data: bytes,
     *,
