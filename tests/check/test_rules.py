@@ -1010,3 +1010,20 @@ def test_a_late_reply_of_an_inquiry_before_a_copy_is_not_taken_for_the_copys_rea
     tr.reply(0x4806, {**copy.deepcopy(src), "conveyorID": 3}, dt=0.5)  # the read-back's, late too
     findings = tr.check(reply_timeout=1.0)
     assert found(findings) == {("PAIR-REPLY", "0x4805")}, [str(f) for f in findings]
+
+
+def test_a_repeated_clean_reply_is_counted_each_time_and_an_extra_field_after_it_still_fails() -> None:
+    """REPLY-EXTRA-FIELD remembers the bytes of replies free of undocumented fields: each repeat is a
+    check passed, and a reply with an undocumented field is judged, never taken from that memory."""
+    tr = Trace()
+    for _ in range(3):
+        tr.request(0x4807, ident())
+        tr.reply(0x4808)
+    tr.request(0x4807, ident())
+    body = payload(0x4808)
+    body["conveyor"]["acceleration"] = 0.5
+    tr.reply(0x4808, body)
+    engine = RuleEngine(load_profile())
+    found = engine.run(tr.records)
+    assert [(f.rule, f.command) for f in found if f.rule == "REPLY-EXTRA-FIELD"] == [("REPLY-EXTRA-FIELD", "0x4808")]
+    assert engine.coverage.rules["REPLY-EXTRA-FIELD"] == {"checked": 4, "failed": 1, "not_checked": 0}

@@ -22,11 +22,14 @@ from ...protocol.validation import closed, compile_fast
 from ...trace.messages import Message, shorten
 from ...trace.pairing import Answered, Late, PairEvent, Unsolicited, WrongReply
 from ...trace.records import Direction
+from ...wire.frame import Frame
 from ..findings import Finding
 from ..registry import Rule, RuleConfigError, RuleContext, RuleSpec, rule_kind
 
 #: how many schema issues a finding's message lists before "and N more" (its details hold them all)
 ISSUE_LIMIT = 5
+#: payloads remembered as free of undocumented fields (the set is emptied when full)
+CLEAN_LIMIT = 4096
 
 
 def list_issues(msg: Message) -> str:
@@ -155,12 +158,19 @@ class ExtraFields(_ReplyContent):
     def __init__(self, spec: RuleSpec, ctx: RuleContext) -> None:
         super().__init__(spec, ctx)
         self._closed: dict[int, Callable[[Any], Any] | None] = {}
+        #: (command, payload bytes) of replies valid against the closed schema (a polled reply repeats)
+        self._clean: set[tuple[int, bytes]] = set()
         self._reported: set[tuple[int, tuple[str, ...]]] = set()
 
     def judge(self, msg: Message, spec: MessageSpec) -> Iterable[Finding]:
         if msg.issues:
             return ()  # REPLY-SCHEMA's
         command = msg.command
+        item = msg.record.item
+        key = (command, item.payload) if isinstance(item, Frame) else None
+        if key is not None and key in self._clean:
+            self.passed()  # the same bytes were valid against the closed schema before
+            return ()
         if command in self._closed:
             fast = self._closed[command]
         else:
@@ -169,6 +179,10 @@ class ExtraFields(_ReplyContent):
             try:
                 fast(msg.payload)
                 self.passed()  # valid against the closed schema: nothing undocumented
+                if key is not None:
+                    if len(self._clean) >= CLEAN_LIMIT:
+                        self._clean.clear()
+                    self._clean.add(key)
                 return ()
             except JsonSchemaException:
                 pass
