@@ -19,7 +19,7 @@ from typing import IO, Any, Final
 import fastjsonschema
 
 from ..errors import InputError, UsageError
-from ..native import json_valid
+from ..native import NATIVE, json_valid
 from ..trace.marks import Deliberate
 from ..trace.observer import Observer
 from ..trace.records import ConnEvent, Direction, Record
@@ -211,7 +211,8 @@ class _Replay:
     def __init__(self, path: Path, max_payload: int) -> None:
         self._path = path
         self._out: list[Record] = []
-        self._observer = Observer([self._out.append], max_payload, certainly_json=json_valid)
+        cut = None if NATIVE is None else NATIVE.cut_frames
+        self._observer = Observer([self._out.append], max_payload, certainly_json=json_valid, cut_frames=cut)
 
     def records(self, channel: Channel, message: Message) -> list[Record]:
         topic = channel.topic

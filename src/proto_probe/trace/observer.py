@@ -3,7 +3,8 @@
 `Observer` keeps one `StreamDecoder` per connection and direction, numbers the records in the
 order they are observed (the ``seq`` that evidence points at) and hands each to its sinks (the
 MCAP writer, a test's list).  It counts frames and errors for the proxy's lines and summary.
-``certainly_json`` goes to its decoders (`wire.streams`: the native check, from the shell that has it).
+``certainly_json`` and ``cut_frames`` go to its decoders (`wire.streams`: the native check and frame
+cutter, from the shell that has them; the reader of a proxy recording hands in both).
 """
 
 from __future__ import annotations
@@ -12,7 +13,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 from ..wire.frame import Decoded, Frame
-from ..wire.streams import JsonCheck, StreamDecoder
+from ..wire.streams import FrameCut, JsonCheck, StreamDecoder
 from .records import ConnEvent, Direction, Item, Record
 
 C2S, S2C = Direction.C2S, Direction.S2C
@@ -53,9 +54,17 @@ class ProxyStats:
 class Observer:
     """Decoders per connection and direction; numbers the records in order of observation."""
 
-    def __init__(self, sinks: list[RecordSink], max_payload: int, *, certainly_json: JsonCheck | None = None) -> None:
+    def __init__(
+        self,
+        sinks: list[RecordSink],
+        max_payload: int,
+        *,
+        certainly_json: JsonCheck | None = None,
+        cut_frames: FrameCut | None = None,
+    ) -> None:
         self.max_payload = max_payload
         self.certainly_json = certainly_json
+        self.cut_frames = cut_frames
         self.sinks = sinks
         self.stats = ProxyStats()
         self.per_conn: dict[int, ConnStats] = {}
@@ -79,7 +88,9 @@ class Observer:
         self.stats.connections += 1
         self.per_conn[conn] = ConnStats()
         for d in (C2S, S2C):
-            self._decoders[(conn, d)] = StreamDecoder(self.max_payload, certainly_json=self.certainly_json)
+            self._decoders[(conn, d)] = StreamDecoder(
+                self.max_payload, certainly_json=self.certainly_json, cut_frames=self.cut_frames
+            )
         self.emit(t, conn, None, ConnEvent("open", detail))
 
     def data(self, t: float, conn: int, direction: Direction, data: bytes | memoryview) -> None:
