@@ -32,7 +32,9 @@ FORBIDDEN = re.compile(
 #: the one exception, and why: the proxy's relay and its own recorder process (a child it forked) pass their
 #: replies (counts, records already decoded) as pickles through a private pipe; no byte from a peer or a file
 #: is ever unpickled (the relay's sockets go to the recorder as raw bytes in the shared buffer, feed.py)
-ALLOWED = {("proxy/feed.py", "pickle")}
+#: and the one YAML call with an explicit loader: `protocol.resources.load_yaml`, whose loader is fixed at import
+#: to PyYAML's CSafeLoader or SafeLoader (tested below)
+ALLOWED = {("proxy/feed.py", "pickle"), ("protocol/resources.py", "yaml.load(")}
 
 
 def forbidden_uses(root: Path) -> list[str]:
@@ -53,6 +55,16 @@ def test_no_module_evals_unpickles_or_shells_out() -> None:
 def test_the_pickle_exception_reads_only_the_private_pipe() -> None:
     text = (REPO / "src" / "proto_probe" / "proxy" / "feed.py").read_text(encoding="utf-8")
     assert text.count("pickle.loads(") == 1 and "class ReplyReader" in text
+
+
+def test_the_one_yaml_load_uses_a_safe_loader() -> None:
+    import yaml
+
+    from proto_probe.protocol import resources
+
+    assert resources._LOADER in (yaml.SafeLoader, getattr(yaml, "CSafeLoader", yaml.SafeLoader))
+    with pytest.raises(yaml.YAMLError):
+        resources.load_yaml("!!python/object/apply:os.system ['true']")
 
 
 def test_the_grep_finds_what_it_looks_for(tmp_path: Path) -> None:

@@ -25,6 +25,7 @@ from ..errors import UsageError
 from ..protocol.catalog import Profile, hexword, load_profile
 from ..protocol.domain import Domain, load_domain
 from ..protocol.numeric import FieldPath, Tolerance, parse_path
+from ..protocol.resources import load_yaml
 
 PLAN_FILE = "certify.yaml"
 
@@ -360,7 +361,7 @@ def _load_plan(name: str) -> Plan:
         raise UsageError(f"profile {profile.name!r} has no certification plan ({path})")
     parameters = parameter_groups(profile)  # the groups check's STATE rules follow, read once
     try:
-        data = yaml.safe_load(path.read_text(encoding="utf-8"))
+        data = load_yaml(path.read_text(encoding="utf-8"))
         return _plan(profile, data, parameters)
     except (OSError, yaml.YAMLError, KeyError, TypeError, ValueError) as exc:
         raise UsageError(f"certification plan of {profile.name!r} is malformed ({path}): {exc}") from exc

@@ -21,6 +21,7 @@ import yaml
 
 from ..errors import InputError, UsageError
 from ..protocol.catalog import Profile, hexword
+from ..protocol.resources import load_yaml
 from ..trace.messages import Message
 from ..trace.pairing import PairEvent
 from ..trace.records import ConnEvent, Direction, Record
@@ -312,7 +313,7 @@ def rules_path(profile: Profile) -> Path:
 def load_rules_file(path: Path) -> tuple[list[RuleSpec], dict[str, Any]]:
     """The rule specs of a rules file and its other top-level sections; UsageError if malformed."""
     try:
-        data = yaml.safe_load(path.read_text(encoding="utf-8"))
+        data = load_yaml(path.read_text(encoding="utf-8"))
     except (OSError, UnicodeDecodeError, yaml.YAMLError) as exc:
         raise UsageError(f"cannot read rules file {path}: {exc}") from None
     if not isinstance(data, dict) or not isinstance(data.get("rules"), list):

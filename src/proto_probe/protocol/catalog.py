@@ -16,7 +16,7 @@ from typing import TYPE_CHECKING, Any, Literal
 import yaml
 
 from ..errors import UsageError
-from .resources import conformance_dir, schemas_dir
+from .resources import conformance_dir, load_yaml, schemas_dir
 
 if TYPE_CHECKING:  # jsonschema is imported when a schema is first used (not by decode)
     from jsonschema import Draft202012Validator
@@ -206,7 +206,7 @@ def load_profile(name: str = DEFAULT_PROFILE) -> Profile:
         known = ", ".join(available_profiles()) or "none"
         raise UsageError(f"unknown profile {name!r}: known profiles are {known}")
     try:
-        data = yaml.safe_load(path.read_text(encoding="utf-8"))
+        data = load_yaml(path.read_text(encoding="utf-8"))
         messages = {m.command: m for m in (_message(entry) for entry in data["messages"])}
     except (OSError, yaml.YAMLError, KeyError, TypeError, ValueError) as exc:
         raise UsageError(f"profile {name!r} is malformed ({path}): {exc}") from exc

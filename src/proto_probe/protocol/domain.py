@@ -28,6 +28,7 @@ import yaml
 from ..errors import InputError, UsageError
 from .catalog import Profile, hexword, load_profile
 from .numeric import FieldPath, dotted, is_number, parse_path, render, replaced, value_at
+from .resources import load_yaml
 
 DOMAIN_FILE: Final = "domain.yaml"
 
@@ -295,7 +296,7 @@ def _load(profile: Profile) -> Domain:
     if not path.is_file():
         return Domain(profile)
     try:
-        data = yaml.safe_load(path.read_text(encoding="utf-8"))
+        data = load_yaml(path.read_text(encoding="utf-8"))
     except (OSError, yaml.YAMLError) as exc:
         raise UsageError(f"{path}: cannot read the domain: {exc}") from exc
     try:

@@ -4,6 +4,9 @@ from __future__ import annotations
 
 from functools import cache
 from pathlib import Path
+from typing import Any
+
+import yaml
 
 
 @cache
@@ -27,3 +30,13 @@ def schemas_dir() -> Path:
 
 def conformance_dir() -> Path:
     return data_root() / "conformance"
+
+
+def load_yaml(text: str) -> Any:
+    """``yaml.safe_load(text)``, parsed by libyaml when PyYAML has it (its wheels do: five times
+    faster on the profile and rules files, a tenth of a command's start-up); the same values, the
+    same safe constructors and resolvers (PyYAML's own), errors of the same classes."""
+    return yaml.load(text, Loader=_LOADER)  # a safe loader: CSafeLoader or SafeLoader
+
+
+_LOADER: Any = getattr(yaml, "CSafeLoader", yaml.SafeLoader)

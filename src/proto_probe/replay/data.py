@@ -20,6 +20,7 @@ from ..check.parameters import ParameterGroups, parameter_groups
 from ..errors import UsageError
 from ..protocol.catalog import Profile, load_profile
 from ..protocol.numeric import FieldPath, Tolerance, read_path
+from ..protocol.resources import load_yaml
 
 REPLAY_FILE: Final = "replay.yaml"
 DIFF_RULE: Final = "REPLAY-DIFF"
@@ -74,7 +75,7 @@ def _load(name: str) -> ReplayData:
     profile = load_profile(name)
     path = profile.data_file(REPLAY_FILE)
     try:
-        data = yaml.safe_load(path.read_text(encoding="utf-8"))
+        data = load_yaml(path.read_text(encoding="utf-8"))
         return _parse(profile, data, parameter_groups(profile).parameters())
     except OSError as exc:
         raise UsageError(f"profile {name!r} has no replay data ({path}): {exc.strerror or exc}") from None

@@ -25,6 +25,7 @@ from typing import Any
 import yaml
 
 from ..errors import UsageError
+from ..protocol.resources import load_yaml
 from .calibration import Pose, pose_of
 
 
@@ -107,7 +108,7 @@ def load_scenario(path: str | Path) -> JogScript:
     except (OSError, UnicodeDecodeError) as exc:
         raise UsageError(f"cannot read poses file {p}: {exc}") from None
     try:
-        data = json.loads(text) if p.suffix.lower() == ".json" else yaml.safe_load(text)
+        data = json.loads(text) if p.suffix.lower() == ".json" else load_yaml(text)
     except (ValueError, yaml.YAMLError) as exc:
         detail = " ".join(str(exc).split())
         raise UsageError(
