@@ -9,7 +9,9 @@ The captures are written here, record by record with `struct` (the traffic of be
 followed by the peer's pure ACK, as on a real link), in a temporary directory deleted at the end.
 Each command runs as its own process, ``--repeat`` times in turn (decode, check, tshark, decode, ...);
 the best wall time of each is compared, and so is its best CPU time (user + system, from
-``getrusage`` of the child), which swings less on a shared machine.  The peak RSS of each process is
+``getrusage`` of the child), which swings less on a shared machine; and, since a shared machine's
+speed drifts from one run to the next, the ratios of CPU times within each round and their median.
+The peak RSS of each process is
 its ``ru_maxrss``.  ``--big-gb 0`` skips the 1 GB capture (writing it takes about a minute, checking
 it a few).
 
@@ -22,6 +24,7 @@ import argparse
 import json
 import os
 import shutil
+import statistics
 import struct
 import subprocess
 import sys
@@ -106,9 +109,12 @@ def main() -> int:
         else:
             print("tshark not found: no comparison with it")
         best: dict[str, tuple[float, float, int]] = {}
+        rounds: list[dict[str, float]] = []  #: each round's CPU times, for ratios within a round
         for _ in range(args.repeat):
+            rounds.append({})
             for name, (cmd, env) in runs.items():
                 wall, cpu, rss = measure(cmd, env)
+                rounds[-1][name] = cpu
                 w0, c0, r0 = best.get(name, (float("inf"), float("inf"), 0))
                 best[name] = (min(w0, wall), min(c0, cpu), max(r0, rss))
         print(f"{'':20} {'wall s':>8} {'CPU s':>8} {'peak RSS':>9}")
@@ -126,6 +132,14 @@ def main() -> int:
             f"check / decode: {cw / dw:.2f}x wall, {cc / dc:.2f}x CPU "
             f"(target <= 1.3x: {'meets' if cw / dw <= 1.3 else 'MISSES'})"
         )
+        # a shared machine's speed drifts between runs: the ratio within each round, and their median
+        for a, b in (("tshark", "decode"), ("check", "decode")):
+            if a in best:
+                each = sorted(r[a] / r[b] for r in rounds)
+                print(
+                    f"{a} / decode in CPU time, round by round: {', '.join(f'{x:.2f}' for x in each)} "
+                    f"(median {statistics.median(each):.2f})"
+                )
         print(f"after the 200k runs: {load()}")
         path.unlink()
         if args.big_gb > 0:

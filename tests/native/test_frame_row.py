@@ -133,3 +133,21 @@ def test_decode_of_a_sample_file_is_the_same_with_the_module_and_without(name: s
         outputs.append((proc.returncode, proc.stdout))
     assert outputs[0] == outputs[1]
     assert outputs[0][1].count(b"\n") > 10
+
+
+def test_decimal_fractions_of_any_length_are_written_as_repr_writes_their_float() -> None:
+    """A fraction is copied as it is only when it is already repr()'s text (at most 15 significant
+    digits, no trailing zero, no exponent needed); every other one is converted: random decimals of
+    1 to 17 digits with the point anywhere, both signs, against json.dumps of float()."""
+    import random
+
+    rng = random.Random(15)
+    texts = ["0.0", "-0.0", "0.0001", "0.00001", "1.50", "9007199254740993.0", "0.30000000000000004", "2.675"]
+    for _ in range(20_000):
+        digits = "".join(rng.choice("0123456789") for _ in range(rng.randint(1, 17)))
+        point = rng.randint(0, len(digits))
+        whole = digits[:point].lstrip("0") or "0"
+        texts.append(("-" if rng.random() < 0.3 else "") + whole + "." + (digits[point:] or "0"))
+    for text in texts:
+        line, ok = _line(NATIVE_ROWS, f"[{text}]".encode())
+        assert ok and f'"payload":{json.dumps([float(text)], separators=(",", ":"))},' in line, text

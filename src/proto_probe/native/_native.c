@@ -858,6 +858,32 @@ static int out_double(Out *o, double d) {
     return rc;
 }
 
+/* A JSON number with a fraction and no exponent that is already what repr() writes for its double:
+   at most 15 significant digits (DBL_DIG: such a decimal comes back from its double, and no other
+   decimal of that many digits or fewer has that double, so it is the shortest, which repr() writes),
+   no trailing zero but in "N.0", and a point repr() writes without an exponent (at most three zeros
+   after "0.").  Anything else is converted (float(), then repr()). */
+static int float_is_repr(const unsigned char *s, Py_ssize_t n) {
+    const unsigned char *e = s + n;
+    if (s < e && *s == '-') s++;
+    const unsigned char *dot = memchr(s, '.', (size_t)(e - s));
+    if (dot == NULL || memchr(s, 'e', (size_t)(e - s)) != NULL || memchr(s, 'E', (size_t)(e - s)) != NULL)
+        return 0;
+    Py_ssize_t ints = dot - s, fracs = e - dot - 1;
+    if (fracs < 1 || (fracs > 1 && e[-1] == '0')) return 0;
+    Py_ssize_t sig;
+    if (ints == 1 && s[0] == '0') {
+        const unsigned char *f = dot + 1;
+        while (f < e && *f == '0') f++;
+        if (f == e) return 1; /* 0.0 (and -0.0) */
+        if (f - dot - 1 > 3) return 0; /* repr() writes 1e-05 and smaller with an exponent */
+        sig = e - f;
+    } else {
+        sig = ints + fracs;
+    }
+    return sig <= 15;
+}
+
 /* the value at s (valid JSON: json_valid said so), written as Python writes what it parses; returns
    the byte after it, NULL to leave the payload to Python (``*err`` set when a Python error is set) */
 static const unsigned char *row_value(const unsigned char *s, const unsigned char *e, Out *o, int depth, int *err) {
@@ -915,6 +941,7 @@ static const unsigned char *row_value(const unsigned char *s, const unsigned cha
             if (n == 2 && s[0] == '-' && s[1] == '0') return out_put(o, "0", 1) < 0 ? (*err = 1, NULL) : end;
             return out_put(o, s, n) < 0 ? (*err = 1, NULL) : end;
         }
+        if (float_is_repr(s, n)) return out_put(o, s, n) < 0 ? (*err = 1, NULL) : end;
         char small[64];
         char *text = n < (Py_ssize_t)sizeof small ? small : PyMem_Malloc((size_t)n + 1);
         if (text == NULL) {
