@@ -333,8 +333,8 @@ def read_capture(path: str | Path, profile: Profile) -> Iterator[Record]:
                 if seg is None:
                     continue
                 feed(t, *seg)
-            if flows.ready:
-                yield from flows.drain()
+        if flows.ready:  # a batch's records at once (a block of the file read by the native scan)
+            yield from flows.drain()
     flows.finish()
     yield from flows.drain()
     for note in flows.notes:

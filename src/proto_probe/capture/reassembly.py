@@ -125,7 +125,10 @@ class Reassembler:
 
     def nothing_new(self, ack: int) -> bool:
         """`acked` (``ack``) would deliver nothing and change nothing (the usual pure ACK)."""
-        return self._origin is None or self.ended or self.offset_of(ack) <= self._next
+        if self._origin is None or self.ended:
+            return True
+        rel = (ack - self._origin - self._next) & _MASK  # `offset_of(ack) <= self._next`, inline
+        return rel == 0 or rel >= _HALF
 
     def in_order(self, seq: int, size: int) -> bool:
         """A data segment (no SYN, FIN or RST) of ``size`` bytes at ``seq`` is the next in order, with

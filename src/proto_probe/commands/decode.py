@@ -27,30 +27,13 @@ def configure(parser: argparse.ArgumentParser) -> None:
     add_profile_option(parser)
 
 
-#: lines written to stdout at a time by ``--format jsonl``
-BATCH = 2048
-
-
 def emit(records: Iterable[Record], profile: Profile, fmt: str) -> bool:
     """Print the records; true when every one was clean (no decode error, no gap)."""
-    clean = True
     if fmt == "jsonl":
         from ..native import NATIVE
 
-        rows = JsonlRows(profile, None if NATIVE is None else NATIVE.frame_row)
-        out: list[str] = []
-        for record in records:
-            text, ok = rows.line(record)
-            clean &= ok
-            out.append(text)
-            if len(out) >= BATCH:
-                out.append("")
-                sys.stdout.write("\n".join(out))
-                out.clear()
-        if out:
-            out.append("")
-            sys.stdout.write("\n".join(out))
-        return clean
+        return JsonlRows(profile, None if NATIVE is None else NATIVE.frame_row).write(records, sys.stdout.write)
+    clean = True
     for record in records:
         if record_json(record, profile)["error"] is not None:
             clean = False

@@ -159,15 +159,49 @@ class JsonlRows:
         """The record's line, and whether the record is clean (no decode error, no gap)."""
         item = record.item
         if self._frame_row is not None and type(item) is Frame and record.dir is not None:
-            head = self._heads.get(item.command)
-            if head is None:
-                name = json_text(self._profile.name_of(item.command), nan="write")
-                head = self._heads[item.command] = f',"command":"{hexword(item.command)}","name":{name}'
+            head = self._head(item.command)
             text = self._frame_row(record.t, record.conn, record.dir.value, head, item.payload, record.seq)
             if text is not None:
                 return text, True
+        return self._python_line(record)
+
+    def _python_line(self, record: Record) -> tuple[str, bool]:
         doc = record_json(record, self._profile)
         return json_text(doc, nan="write"), doc["error"] is None
+
+    def write(self, records: Iterable[Record], write: Callable[[str], object], batch: int = 2048) -> bool:
+        """Every record's line (and a newline) to ``write``, ``batch`` lines a call; true when every
+        record was clean.  `line` for each, the loop kept local (a capture's rows are most of its run)."""
+        clean = True
+        out: list[str] = []
+        frame_row, heads = self._frame_row, self._heads
+        for record in records:
+            item = record.item
+            if frame_row is not None and type(item) is Frame and record.dir is not None:
+                head = heads.get(item.command) or self._head(item.command)
+                text = frame_row(record.t, record.conn, record.dir.value, head, item.payload, record.seq)
+                if text is None:
+                    text, ok = self._python_line(record)
+                    clean &= ok
+            else:
+                text, ok = self._python_line(record)
+                clean &= ok
+            out.append(text)
+            if len(out) >= batch:
+                out.append("")
+                write("\n".join(out))
+                out.clear()
+        if out:
+            out.append("")
+            write("\n".join(out))
+        return clean
+
+    def _head(self, command: int) -> str:
+        head = self._heads.get(command)
+        if head is None:
+            name = json_text(self._profile.name_of(command), nan="write")
+            head = self._heads[command] = f',"command":"{hexword(command)}","name":{name}'
+        return head
 
 
 def when_text(t: float) -> str:

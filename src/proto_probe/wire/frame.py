@@ -25,7 +25,7 @@ import json
 import json.encoder
 import struct
 import zlib
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any, ClassVar, Final, Literal
 
@@ -303,6 +303,11 @@ class _Run:
 _CONTINUED = _Run(GarbageSkipped, "sync 4E66", "no sync within the span limit", 0)
 
 
+#: (data, max_payload) -> (where it stopped, [(offset, command, payload, certainly JSON)]): the whole
+#: frames with sync, length within the limit and CRC right at the start of ``data`` (`FrameDecoder.cut`)
+FrameCut = Callable[[bytes | bytearray | memoryview, int], tuple[int, list[tuple[int, int, bytes, bool]]]]
+
+
 class FrameDecoder:
     """Streaming decoder: ``feed(bytes)`` and ``close()`` return frames and decode errors.
 
@@ -347,6 +352,21 @@ class FrameDecoder:
         if n < 0 or not self.idle:
             raise ValueError(f"skip({n}) of a decoder that is not idle or backwards")
         self._base += n
+
+    def cut(
+        self, data: bytes | bytearray | memoryview, cut_frames: FrameCut
+    ) -> tuple[int, list[tuple[int, int, bytes, bool]], list[Decoded]] | None:
+        """`feed` with a cutter of whole valid frames (`wire.streams`: the native one) taking them first
+        when the decoder is idle: (the offset of ``data``, the cutter's frames, the items `feed`
+        gives for the bytes after them); None when it took none (`feed` it is)."""
+        if self._buf or self._run is not None or self._closed or not data:
+            return None
+        end, frames = cut_frames(data, self._max_payload)
+        if not frames:
+            return None
+        base = self._base
+        self._base += end
+        return base, frames, self.feed(data[end:]) if end < len(data) else []
 
     def feed(self, data: bytes | bytearray | memoryview) -> list[Decoded]:
         if self._closed:

@@ -21,13 +21,13 @@ from collections.abc import Callable
 
 import orjson
 
-from .frame import Decoded, Frame, FrameDecoder, PayloadNotJson, parse_payload
+from .frame import Decoded, Frame, FrameCut, FrameDecoder, PayloadNotJson, parse_payload
 
 #: True only for a payload that certainly is JSON (False: not sure, the Python checks decide)
 JsonCheck = Callable[[bytes], bool]
+__all__ = ["FrameCut", "JsonCheck", "StreamDecoder", "check_payload", "checked"]
 #: (data, max_payload) -> (where it stopped, [(offset, command, payload, certainly JSON)]): the whole
 #: frames with sync, length within the limit and CRC right at the start of ``data``
-FrameCut = Callable[[bytes | bytearray | memoryview, int], tuple[int, list[tuple[int, int, bytes, bool]]]]
 
 
 def check_payload(frame: Frame, certainly_json: JsonCheck | None = None) -> Decoded:
@@ -80,18 +80,18 @@ class StreamDecoder:
 
     def feed(self, data: bytes | memoryview) -> list[Decoded]:
         decoder = self._decoder
-        if self._cut is not None and decoder.idle and data:
-            end, frames = self._cut(data, self._max_payload)
-            if frames:
-                base = decoder.offset + self.base
+        if self._cut is not None:
+            cut = decoder.cut(data, self._cut)
+            if cut is not None:
+                base, frames, rest = cut
+                base += self.base
                 check = self._certainly_json
                 out: list[Decoded] = [
                     Frame(c, p, base + off) if certain else check_payload(Frame(c, p, base + off), check)
                     for off, c, p, certain in frames
                 ]
-                decoder.skip(end)
-                if end < len(data):
-                    out += self._finish(decoder.feed(data[end:]))
+                if rest:
+                    out += self._finish(rest)
                 return out
         items = decoder.feed(data)
         return self._finish(items) if items else items
