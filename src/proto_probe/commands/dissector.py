@@ -8,7 +8,6 @@ from pathlib import Path
 
 from .. import __version__
 from ..errors import UsageError
-from ..wireshark import dissector_lua
 from ._common import add_profile_option, profile_of
 
 HELP = (
@@ -28,6 +27,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from ..wireshark import dissector_lua  # here: the other commands' start-up does not load it
+
     text = dissector_lua(profile_of(args), __version__)
     if args.out == "-":
         sys.stdout.write(text)

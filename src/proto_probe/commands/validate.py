@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import argparse
 
-from ..protocol.validation import SchemaChecker
 from ._common import add_profile_option, parse_json_arg, profile_of, read_text_arg
 
 HELP = (
@@ -27,6 +26,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     spec = profile_of(args).resolve(args.command_word)
     value = parse_json_arg(read_text_arg(args.payload, what="payload"), what="payload")
+    from ..protocol.validation import SchemaChecker  # here: the other commands' start-up does not load it
+
     verdict = SchemaChecker(spec).judge(value)
     issues, deviations = verdict.issues, verdict.deviations
     warned = f", {len(deviations)} warning(s)" if deviations else ""
