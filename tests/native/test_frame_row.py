@@ -151,3 +151,55 @@ def test_decimal_fractions_of_any_length_are_written_as_repr_writes_their_float(
     for text in texts:
         line, ok = _line(NATIVE_ROWS, f"[{text}]".encode())
         assert ok and f'"payload":{json.dumps([float(text)], separators=(",", ":"))},' in line, text
+
+
+@pytest.mark.parametrize(
+    "text",
+    ['{"a":-0}', '{"v":1E400,"w":-1e400}', "[0.1,72361.0,1e5,-0.0,0.00001,123456789012345678]", "[" * 256 + "]" * 256],
+)
+def test_the_native_writer_writes_these_itself(text: str) -> None:
+    """Not left to Python: the corners above are the native writer's own lines."""
+    assert NATIVE is not None
+    head = f',"command":"0x4808","name":"{PROFILE.name_of(0x4808)}"'
+    line = NATIVE.frame_row(1765600000.123456, 3, "s2c", head, text.encode(), 7)
+    assert line is not None and line == _line(PYTHON_ROWS, text.encode())[0]
+
+
+def test_deep_nesting_needs_little_stack(tmp_path: Path) -> None:
+    """A hostile payload nested as deep as the check allows, in a thread with a 128 KiB stack (musl's
+    default): the writer's recursion keeps no per-level key table on the C stack."""
+    code = (
+        "import threading\n"
+        "from proto_probe.native import NATIVE\n"
+        "threading.stack_size(131072)\n"
+        "out = []\n"
+        "def run():\n"
+        "    for p in ('[' * 256 + ']' * 256, '{\"a\":' * 256 + '1' + '}' * 256):\n"
+        "        out.append(NATIVE.frame_row(0.5, 1, 's2c', '', p.encode(), 1) is not None)\n"
+        "t = threading.Thread(target=run); t.start(); t.join()\n"
+        "print(out)\n"
+    )
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.strip() == "[True, True]"
+
+
+def test_the_lines_read_before_a_failure_are_written() -> None:
+    """A reader that fails part way (a damaged file): the lines of the records it gave are out."""
+    from proto_probe.errors import InputError
+
+    def records() -> Any:
+        for seq in range(5):
+            yield Record(seq, 1.5, 1, Direction.C2S, Frame(0x4807, b'{"robot":1,"conveyorID":1}', 0))
+        raise InputError("damaged")
+
+    written: list[str] = []
+    with pytest.raises(InputError):
+        NATIVE_ROWS.write(records(), written.append)
+    assert "".join(written).count("\n") == 5
+
+
+def test_a_time_that_is_not_a_float_is_left_to_python() -> None:
+    record = Record(0, 5, 1, Direction.C2S, Frame(0x4807, b"{}", 0))  # type: ignore[arg-type]
+    assert NATIVE_ROWS.line(record) == PYTHON_ROWS.line(record)
+    assert NATIVE_ROWS.line(record)[0].startswith('{"t":5,')

@@ -226,3 +226,12 @@ def test_without_undocumented_drops_only_the_undocumented_fields() -> None:
     ]
     assert without_undocumented(body, verdict.deviations) == {"robot": 1, "conveyorID": 1, "conveyor": {"userCoord": 2}}
     assert body["conveyor"] == {"userCoord": 2, "checkSpeed": 0}  # the payload is untouched
+
+
+def test_a_schema_json_cannot_spell_goes_around_the_compile_cache() -> None:
+    """The compile cache is keyed by the schema's JSON text (keys sorted); a schema that has none
+    (mixed key types) is judged without the cache: here untranslatable, so no fast validator."""
+    from proto_probe.protocol.validation import compile_fast
+
+    assert compile_fast({"type": "object", 1: True}) is None  # type: ignore[dict-item]
+    assert compile_fast({"type": "object"}) is not None

@@ -10,6 +10,8 @@ from proto_probe.protocol.catalog import load_profile
 from proto_probe.trace.messages import Message, MessageReader
 from proto_probe.trace.pairing import (
     DOUBT_RUN,
+    FORGET_AFTER,
+    LATE_MEMORY,
     Answered,
     Corrupted,
     Late,
@@ -641,3 +643,31 @@ def test_a_late_reply_of_a_forgotten_request_with_nothing_waiting_is_late_not_un
     tr.wait(2.5)
     late = tr.reply(0x4832, payload(0x4832, **ident(conveyor=2)))
     assert run(tr) == [("TimedOut", old, None), ("Answered", again, r_again), ("Late", old, late)]
+
+
+def test_a_forgotten_request_is_remembered_for_a_while_only() -> None:
+    """Much later (more than FORGET_AFTER timeouts past its deadline), a reply echoing the forgotten
+    request's identity answers the waiting request: a wrong echo, PAIR-ECHO's to judge, not a late reply."""
+    tr = Trace()
+    old = tr.request(0x4831, ident(conveyor=2))
+    tr.wait(2.5)
+    again = tr.request(0x4831, ident(conveyor=2))
+    r_again = tr.reply(0x4832, payload(0x4832, **ident(conveyor=2)), dt=0.05)
+    tr.wait(2.5 + FORGET_AFTER * 2.0)
+    other = tr.request(0x4831, ident(conveyor=1))
+    wrong = tr.reply(0x4832, payload(0x4832, **ident(conveyor=2)), dt=0.05)
+    assert run(tr) == [("TimedOut", old, None), ("Answered", again, r_again), ("Answered", other, wrong)]
+
+
+def test_requests_timed_out_beyond_the_late_memory_are_still_matched_by_their_late_replies() -> None:
+    """More than LATE_MEMORY inquiries time out: the oldest move from the late memory to the
+    forgotten one, and a late reply echoing one of them is still its Late reply."""
+    tr = Trace()
+    first = tr.request(0x4831, ident(conveyor=99))
+    for i in range(LATE_MEMORY):
+        tr.wait(0.5)
+        tr.request(0x4831, ident(conveyor=i))
+    tr.wait(2.5)
+    late = tr.reply(0x4832, payload(0x4832, **ident(conveyor=99)))
+    events = run(tr)
+    assert ("Late", first, late) in events

@@ -821,9 +821,22 @@ out:
    writes what it parsed (compact; a float as repr() writes it, an integer as int() reads it,
    Infinity for what overflows a double).  None when the payload is not certainly JSON
    (json_valid) or is one this writer leaves to Python: a string with an escape, an object with
-   a repeated key or more than ROW_KEYS keys. */
+   a repeated key or more than ROW_KEYS keys (or more than ROW_KEY_STACK in the objects open at once). */
 
-#define ROW_KEYS 64
+#if defined(__GNUC__)
+#define NOINLINE __attribute__((noinline))
+#else
+#define NOINLINE
+#endif
+#define ROW_KEYS 64        /* keys of one object */
+#define ROW_KEY_STACK 512  /* keys of the objects open at once (they share one stack: no key array per
+                              nesting level on the C stack, whatever a thread's stack size) */
+
+typedef struct {
+    const unsigned char *at[ROW_KEY_STACK];
+    Py_ssize_t len[ROW_KEY_STACK];
+    int top;
+} Keys;
 
 typedef struct {
     char *p;
@@ -884,9 +897,40 @@ static int float_is_repr(const unsigned char *s, Py_ssize_t n) {
     return sig <= 15;
 }
 
+/* a number at s (valid JSON), written as Python writes what it parses (its own frame: the recursion
+   of row_value stays small) */
+static NOINLINE const unsigned char *row_number(const unsigned char *s, const unsigned char *e, Out *o, int *err) {
+    const unsigned char *end = json_number(s, e);
+    if (end == NULL) return NULL;
+    Py_ssize_t n = end - s;
+    if (memchr(s, '.', (size_t)n) == NULL && memchr(s, 'e', (size_t)n) == NULL &&
+        memchr(s, 'E', (size_t)n) == NULL) {
+        /* an integer: int() of its digits, -0 being 0 */
+        if (n == 2 && s[0] == '-' && s[1] == '0') return out_put(o, "0", 1) < 0 ? (*err = 1, NULL) : end;
+        return out_put(o, s, n) < 0 ? (*err = 1, NULL) : end;
+    }
+    if (float_is_repr(s, n)) return out_put(o, s, n) < 0 ? (*err = 1, NULL) : end;
+    char small[64];
+    char *text = n < (Py_ssize_t)sizeof small ? small : PyMem_Malloc((size_t)n + 1);
+    if (text == NULL) {
+        PyErr_NoMemory();
+        goto fail;
+    }
+    memcpy(text, s, (size_t)n);
+    text[n] = 0;
+    double d = PyOS_string_to_double(text, NULL, NULL); /* float(): overflow is +-inf */
+    if (text != small) PyMem_Free(text);
+    if (d == -1.0 && PyErr_Occurred()) goto fail;
+    return out_double(o, d) < 0 ? (*err = 1, NULL) : end;
+fail:
+    *err = 1;
+    return NULL;
+}
+
 /* the value at s (valid JSON: json_valid said so), written as Python writes what it parses; returns
    the byte after it, NULL to leave the payload to Python (``*err`` set when a Python error is set) */
-static const unsigned char *row_value(const unsigned char *s, const unsigned char *e, Out *o, int depth, int *err) {
+static const unsigned char *row_value(const unsigned char *s, const unsigned char *e, Out *o, Keys *k, int depth,
+                                      int *err) {
     s = skip_ws(s, e);
     if (s >= e || depth > MAX_DEPTH) return NULL;
     unsigned char c = *s;
@@ -897,9 +941,7 @@ static const unsigned char *row_value(const unsigned char *s, const unsigned cha
         return end;
     }
     if (c == '{' || c == '[') {
-        const unsigned char *keys[ROW_KEYS];
-        Py_ssize_t lens[ROW_KEYS];
-        int nkeys = 0, object = c == '{';
+        int first = k->top, object = c == '{';
         unsigned char close = object ? '}' : ']';
         if (out_put(o, s, 1) < 0) goto fail;
         s = skip_ws(s + 1, e);
@@ -907,23 +949,26 @@ static const unsigned char *row_value(const unsigned char *s, const unsigned cha
         for (;;) {
             if (object) {
                 s = skip_ws(s, e);
-                if (s >= e || *s != '"' || nkeys == ROW_KEYS) return NULL;
+                if (s >= e || *s != '"' || k->top - first == ROW_KEYS || k->top == ROW_KEY_STACK) return NULL;
                 const unsigned char *end = json_string(s + 1, e);
                 if (end == NULL || memchr(s, '\\', (size_t)(end - s)) != NULL) return NULL;
-                for (int i = 0; i < nkeys; i++)
-                    if (lens[i] == end - s && memcmp(keys[i], s, (size_t)(end - s)) == 0) return NULL; /* repeated */
-                keys[nkeys] = s;
-                lens[nkeys++] = end - s;
+                for (int i = first; i < k->top; i++)
+                    if (k->len[i] == end - s && memcmp(k->at[i], s, (size_t)(end - s)) == 0) return NULL; /* repeated */
+                k->at[k->top] = s;
+                k->len[k->top++] = end - s;
                 if (out_put(o, s, end - s) < 0 || out_put(o, ":", 1) < 0) goto fail;
                 s = skip_ws(end, e);
                 if (s >= e || *s != ':') return NULL;
                 s++;
             }
-            s = row_value(s, e, o, depth + 1, err);
+            s = row_value(s, e, o, k, depth + 1, err);
             if (s == NULL) return NULL;
             s = skip_ws(s, e);
             if (s >= e) return NULL;
-            if (*s == close) return out_put(o, s, 1) < 0 ? (*err = 1, NULL) : s + 1;
+            if (*s == close) {
+                k->top = first; /* this object's keys are done with */
+                return out_put(o, s, 1) < 0 ? (*err = 1, NULL) : s + 1;
+            }
             if (*s != ',' || out_put(o, ",", 1) < 0) {
                 if (*s == ',') goto fail;
                 return NULL;
@@ -931,30 +976,7 @@ static const unsigned char *row_value(const unsigned char *s, const unsigned cha
             s++;
         }
     }
-    if (c == '-' || IS_DIGIT(c)) {
-        const unsigned char *end = json_number(s, e);
-        if (end == NULL) return NULL;
-        Py_ssize_t n = end - s;
-        if (memchr(s, '.', (size_t)n) == NULL && memchr(s, 'e', (size_t)n) == NULL &&
-            memchr(s, 'E', (size_t)n) == NULL) {
-            /* an integer: int() of its digits, -0 being 0 */
-            if (n == 2 && s[0] == '-' && s[1] == '0') return out_put(o, "0", 1) < 0 ? (*err = 1, NULL) : end;
-            return out_put(o, s, n) < 0 ? (*err = 1, NULL) : end;
-        }
-        if (float_is_repr(s, n)) return out_put(o, s, n) < 0 ? (*err = 1, NULL) : end;
-        char small[64];
-        char *text = n < (Py_ssize_t)sizeof small ? small : PyMem_Malloc((size_t)n + 1);
-        if (text == NULL) {
-            PyErr_NoMemory();
-            goto fail;
-        }
-        memcpy(text, s, (size_t)n);
-        text[n] = 0;
-        double d = PyOS_string_to_double(text, NULL, NULL); /* float(): overflow is +-inf */
-        if (text != small) PyMem_Free(text);
-        if (d == -1.0 && PyErr_Occurred()) goto fail;
-        return out_double(o, d) < 0 ? (*err = 1, NULL) : end;
-    }
+    if (c == '-' || IS_DIGIT(c)) return row_number(s, e, o, err);
     const unsigned char *end = c == 't' ? literal(s, e, "true", 4)
                                : c == 'f' ? literal(s, e, "false", 5)
                                : c == 'n' ? literal(s, e, "null", 4)
@@ -998,7 +1020,9 @@ static PyObject *frame_row(PyObject *self, PyObject *args) {
             result = Py_NewRef(Py_None);
             goto out;
         }
-        const unsigned char *end = row_value(s, e, &o, 0, &err);
+        Keys keys;
+        keys.top = 0;
+        const unsigned char *end = row_value(s, e, &o, &keys, 0, &err);
         if (end == NULL || skip_ws(end, e) != e) {
             if (!err) result = Py_NewRef(Py_None);
             goto out;

@@ -114,13 +114,21 @@ def compile_fast(schema: Mapping[str, Any]) -> Callable[[Any], Any] | None:
     Compiling costs about a millisecond a schema (most of a small check's time), so a validator is
     compiled once per process for each distinct schema text: a long-running process checking many
     files (``pytest --proto-probe-check``, the fuzz campaign) compiles the profile once."""
-    return _compiled(json.dumps(schema, sort_keys=True, separators=(",", ":")))
+    try:
+        text = json.dumps(schema, sort_keys=True, separators=(",", ":"))
+    except (TypeError, ValueError):  # a value JSON cannot hold (a YAML date, mixed key types): not cached
+        return _compile(schema)
+    return _compiled(text)
 
 
 @functools.lru_cache(maxsize=1024)
 def _compiled(text: str) -> Callable[[Any], Any] | None:
+    return _compile(json.loads(text))
+
+
+def _compile(schema: Mapping[str, Any]) -> Callable[[Any], Any] | None:
     try:
-        translated = to_draft7(json.loads(text))
+        translated = to_draft7(schema)
     except Untranslatable:
         return None
     if isinstance(translated, dict):

@@ -21,15 +21,16 @@ Decisions:
   controller moves on.  A controller that answers in order but late is paired exactly; one that
   lost the old reply costs the newer request a wait until its deadline, and the old request is
   forgotten (the controller answered past it) unless a reply echoing its identity, and none of the
-  requests that reply could answer, comes later: that is its reply, `Late` (the last
-  ``LATE_MEMORY`` such requests are remembered).  Such an answer, and one given to a newer request
-  while an older valid one of its command and identity has timed out with no reply yet, is
-  ``doubtful`` (an invalid request's timeout is not: it was most likely ignored): a controller
-  may answer a slow command late while it answers others at once (the spec says nothing of the
-  order of replies), so the reply may be the older request's.  It answers the newer request all
-  the same (no timeout is reported for it), but the rules that judge what a reply says (state,
-  teaching, workflow; certify's model) do not judge a doubtful one.  The doubt lasts while the
-  older reply has not come (a controller slow on one command answers each request while the next
+  requests that reply could answer, comes later: that is its reply, `Late` (the last ``LATE_MEMORY``
+  such requests are remembered, each for ``FORGET_AFTER`` timeouts after its deadline: a wrong echo
+  later than that is PAIR-ECHO's, not a late reply).  Such an answer, and one given to a newer
+  request while an older valid one of its command and identity has timed out with no reply yet, is
+  ``doubtful`` (an invalid request's timeout is not: it was most likely ignored): a controller may
+  answer a slow command late while it answers others at once (the spec says nothing of the order of
+  replies), so the reply may be the older request's.  It answers the newer request all the same (no
+  timeout is reported for it), but the rules that judge what a reply says (state, teaching,
+  workflow; certify's model) do not judge a doubtful one.  The doubt lasts while the older reply has
+  not come (a controller slow on one command answers each request while the next
   one waits); where the controller lost it instead, later read-backs go unjudged, not misjudged.
 - A reply that arrives with a bad CRC but a readable header answers its request as `Corrupted`.
 - A request whose payload breaks its schema or is not JSON may be answered or not (the
@@ -68,6 +69,9 @@ from .records import ConnEvent, Direction, Record
 
 #: late replies are matched against this many timed-out requests per connection
 LATE_MEMORY = 32
+#: a request taken as answered past is remembered (`_Conn.forgotten`) for this many of its timeouts
+#: after its deadline: a reply later than that is not taken for its late one
+FORGET_AFTER = 10
 #: a run of replies in doubt is settled (the rival ignored) once it holds this many: a controller
 #: answering every request at once keeps extending it, and its pairs wait while it lasts
 DOUBT_RUN = 32
@@ -189,6 +193,11 @@ def _echoes(request: Message, reply: Message) -> bool:
     return bool(shared) and all(asked[f] == told[f] for f in shared)
 
 
+def _remembered(p: Pending, now: float) -> bool:
+    """A request taken as answered past may still get its late reply at ``now`` (`FORGET_AFTER`)."""
+    return now <= p.deadline + FORGET_AFTER * (p.deadline - p.request.t)
+
+
 class _Conn:
     __slots__ = ("answered", "client_closed", "doubts", "expired", "forgotten", "gap_seq", "lost", "pending")
 
@@ -269,6 +278,9 @@ class Session:
         """The controller sent ``reply`` (a reply, push or unknown command): what it settles."""
         conn = self._conn(reply.conn)
         command = reply.command
+        forgotten = conn.forgotten
+        while forgotten and not _remembered(forgotten[0], reply.t):
+            forgotten.popleft()
         pending = [p for p in conn.pending if command in p.expects]
         if len(pending) == 1 and not conn.expired and not conn.doubts and not conn.forgotten:
             # the one request that may be answered, nothing late or in doubt (a client waiting for each
@@ -276,7 +288,14 @@ class Session:
             return [self._answer(conn, pending[0], reply)]
         candidates = pending + [p for p in conn.expired if command in p.expects]
         if conn.forgotten and not any(_same_identity(p.request, reply) for p in candidates):
-            old = next((q for q in conn.forgotten if command in q.expects and _echoes(q.request, reply)), None)
+            old = next(
+                (
+                    q
+                    for q in conn.forgotten
+                    if command in q.expects and _remembered(q, reply.t) and _echoes(q.request, reply)
+                ),
+                None,
+            )
             if old is not None:  # the late reply of a request taken as answered past
                 conn.forgotten.remove(old)
                 return [Late(old.request, reply, reply.t - old.request.t)]

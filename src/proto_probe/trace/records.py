@@ -158,7 +158,7 @@ class JsonlRows:
     def line(self, record: Record) -> tuple[str, bool]:
         """The record's line, and whether the record is clean (no decode error, no gap)."""
         item = record.item
-        if self._frame_row is not None and type(item) is Frame and record.dir is not None:
+        if self._frame_row is not None and type(item) is Frame and record.dir is not None and type(record.t) is float:
             head = self._head(item.command)
             text = self._frame_row(record.t, record.conn, record.dir.value, head, item.payload, record.seq)
             if text is not None:
@@ -171,13 +171,22 @@ class JsonlRows:
 
     def write(self, records: Iterable[Record], write: Callable[[str], object], batch: int = 2048) -> bool:
         """Every record's line (and a newline) to ``write``, ``batch`` lines a call; true when every
-        record was clean.  `line` for each, the loop kept local (a capture's rows are most of its run)."""
-        clean = True
+        record was clean.  `line` for each, the loop kept local (a capture's rows are most of its run).
+        The lines of the records read are written even when reading them fails on (a damaged file)."""
         out: list[str] = []
+        try:
+            return self._write(records, write, batch, out)
+        finally:
+            if out:
+                out.append("")
+                write("\n".join(out))
+
+    def _write(self, records: Iterable[Record], write: Callable[[str], object], batch: int, out: list[str]) -> bool:
+        clean = True
         frame_row, heads = self._frame_row, self._heads
         for record in records:
             item = record.item
-            if frame_row is not None and type(item) is Frame and record.dir is not None:
+            if frame_row is not None and type(item) is Frame and record.dir is not None and type(record.t) is float:
                 head = heads.get(item.command) or self._head(item.command)
                 text = frame_row(record.t, record.conn, record.dir.value, head, item.payload, record.seq)
                 if text is None:
@@ -191,9 +200,6 @@ class JsonlRows:
                 out.append("")
                 write("\n".join(out))
                 out.clear()
-        if out:
-            out.append("")
-            write("\n".join(out))
         return clean
 
     def _head(self, command: int) -> str:

@@ -358,8 +358,9 @@ class FrameDecoder:
     ) -> tuple[int, list[tuple[int, int, bytes, bool]], list[Decoded]] | None:
         """`feed` with a cutter of whole valid frames (`wire.streams`: the native one) taking them first
         when the decoder is idle: (the offset of ``data``, the cutter's frames, the items `feed`
-        gives for the bytes after them); None when it took none (`feed` it is)."""
-        if self._buf or self._run is not None or self._closed or not data:
+        gives for the bytes after them); None when it took none (`feed` it is), and always for a
+        decoder that checks payloads itself (``check_payload``: the cutter's frames are unchecked)."""
+        if self._buf or self._run is not None or self._closed or not data or self._check_payload:
             return None
         end, frames = cut_frames(data, self._max_payload)
         if not frames:

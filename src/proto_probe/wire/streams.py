@@ -25,9 +25,8 @@ from .frame import Decoded, Frame, FrameCut, FrameDecoder, PayloadNotJson, parse
 
 #: True only for a payload that certainly is JSON (False: not sure, the Python checks decide)
 JsonCheck = Callable[[bytes], bool]
-__all__ = ["FrameCut", "JsonCheck", "StreamDecoder", "check_payload", "checked"]
-#: (data, max_payload) -> (where it stopped, [(offset, command, payload, certainly JSON)]): the whole
-#: frames with sync, length within the limit and CRC right at the start of ``data``
+
+__all__ = ["FrameCut", "JsonCheck", "StreamDecoder", "check_payload", "checked"]  # FrameCut: `wire.frame`'s
 
 
 def check_payload(frame: Frame, certainly_json: JsonCheck | None = None) -> Decoded:
@@ -58,7 +57,7 @@ def checked(items: list[Decoded], certainly_json: JsonCheck | None = None) -> li
 class StreamDecoder:
     """``feed(bytes)`` / ``close()`` -> frames and decode errors, offsets counted from ``base``."""
 
-    __slots__ = ("_certainly_json", "_cut", "_decoder", "_max_payload", "base")
+    __slots__ = ("_certainly_json", "_cut", "_decoder", "base")
 
     def __init__(
         self,
@@ -71,7 +70,6 @@ class StreamDecoder:
         self._decoder = FrameDecoder(max_payload)
         self._certainly_json = certainly_json
         self._cut = cut_frames
-        self._max_payload = max_payload
         self.base = base
 
     @property
