@@ -9,7 +9,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from proto_probe.native import NATIVE
-from proto_probe.wire.frame import encode
+from proto_probe.wire.frame import Decoded, encode
 from proto_probe.wire.streams import StreamDecoder
 
 pytestmark = pytest.mark.skipif(NATIVE is None, reason="native fast path off (not built, or PROTO_PROBE_NATIVE=0)")
@@ -41,7 +41,7 @@ def _items(stream: bytes, cuts: list[int], native: bool, base: int) -> list[obje
     decoder = StreamDecoder(
         MAX_PAYLOAD, base, certainly_json=NATIVE.json_valid, cut_frames=NATIVE.cut_frames if native else None
     )
-    out: list[object] = []
+    out: list[Decoded] = []
     last = 0
     for cut in [*sorted(cuts), len(stream)]:
         out += decoder.feed(stream[last:cut])

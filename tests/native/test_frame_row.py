@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import os
+import random
 import subprocess
 import sys
 from pathlib import Path
@@ -45,16 +46,17 @@ values = st.recursive(
 )
 
 
-def _spelled(value: Any, rnd: Any) -> str:
+def _spelled(value: Any, rnd: random.Random) -> str:
     """JSON text of ``value`` written one of several legitimate ways (spacing, exponents, escapes)."""
-    ws = rnd.choice(["", " ", "\n\t ", "\r\n"])
+    ws = ["", " ", "\n\t ", "\r\n"][rnd.randrange(4)]
     if isinstance(value, dict):
         items = [f"{ws}{_spelled(k, rnd)}{ws}:{ws}{_spelled(v, rnd)}" for k, v in value.items()]
         return "{" + ",".join(items) + ws + "}"
     if isinstance(value, list):
         return "[" + ",".join(ws + _spelled(v, rnd) for v in value) + ws + "]"
     if isinstance(value, float):
-        return rnd.choice([repr(value), f"{value:.17e}", f"{value:.3E}", f"{value:.6g}".replace("inf", "1e400")])
+        ways = [repr(value), f"{value:.17e}", f"{value:.3E}", f"{value:.6g}".replace("inf", "1e400")]
+        return ways[rnd.randrange(len(ways))]
     if isinstance(value, str):
         return json.dumps(value, ensure_ascii=rnd.random() < 0.3)
     return json.dumps(value)
@@ -200,6 +202,6 @@ def test_the_lines_read_before_a_failure_are_written() -> None:
 
 
 def test_a_time_that_is_not_a_float_is_left_to_python() -> None:
-    record = Record(0, 5, 1, Direction.C2S, Frame(0x4807, b"{}", 0))  # type: ignore[arg-type]
+    record = Record(0, 5, 1, Direction.C2S, Frame(0x4807, b"{}", 0))  # an int time: no source makes one
     assert NATIVE_ROWS.line(record) == PYTHON_ROWS.line(record)
     assert NATIVE_ROWS.line(record)[0].startswith('{"t":5,')
