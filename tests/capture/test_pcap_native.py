@@ -20,6 +20,8 @@ from typing import Any
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from scapy.layers.inet import IP, TCP
+from scapy.layers.l2 import Ether
 
 from proto_probe.capture import pcap
 from proto_probe.capture.pcap import PCAP_MAX_CAPLEN, Stats, read_capture, tcp_segment
@@ -273,3 +275,109 @@ def test_the_in_order_path_is_taken() -> None:
     flows.finish()
     assert sum(taken) >= 2
     assert sum(1 for r in flows.drain() if r.command == 0x4802) == 3
+
+
+# -- pcapng: plain packet blocks scanned natively, every other block by scapy's reader --------------
+
+
+def _pcapng(blocks: list[tuple[int, bytes]], big: bool = False) -> bytes:
+    """A pcapng file of (block type, body) blocks after a section header, in either byte order."""
+    e = ">" if big else "<"
+
+    def block(kind: int, body: bytes) -> bytes:
+        body += b"\0" * (-len(body) % 4)
+        return struct.pack(e + "II", kind, len(body) + 12) + body + struct.pack(e + "I", len(body) + 12)
+
+    shb = block(0x0A0D0D0A, struct.pack(e + "IHHq", 0x1A2B3C4D, 1, 0, -1))
+    return shb + b"".join(block(k, b) for k, b in blocks)
+
+
+def _idb(linktype: int, tsresol: int | None, big: bool = False) -> tuple[int, bytes]:
+    e = ">" if big else "<"
+    options = b""
+    if tsresol is not None:
+        options = struct.pack(e + "HH", 9, 1) + bytes([tsresol]) + b"\0\0\0" + struct.pack(e + "HH", 0, 0)
+    return 1, struct.pack(e + "HxxI", linktype, 262144) + options
+
+
+def _epb(iface: int, ts: int, data: bytes, big: bool = False, comment: bytes = b"") -> tuple[int, bytes]:
+    e = ">" if big else "<"
+    body = struct.pack(e + "5I", iface, ts >> 32, ts & 0xFFFFFFFF, len(data), len(data)) + data
+    body += b"\0" * (-len(body) % 4)
+    if comment:
+        body += struct.pack(e + "HH", 1, len(comment)) + comment + b"\0" * (-len(comment) % 4)
+        body += struct.pack(e + "HH", 0, 0)
+    return 6, body
+
+
+def _rows_both(path: Path, monkeypatch: pytest.MonkeyPatch, caplog: pytest.LogCaptureFixture) -> tuple[Any, Any]:
+    out = []
+    for scan in (pcap.pcapng_scan, None):
+        monkeypatch.setattr(pcap, "pcapng_scan", scan)
+        caplog.clear()
+        with caplog.at_level(logging.WARNING, logger="proto_probe"):
+            rows = [(r.t, record_json(r, PROFILE)) for r in read_capture(path, PROFILE)]
+        out.append((rows, [r.getMessage() for r in caplog.records if r.name == "proto_probe"]))
+    monkeypatch.undo()
+    return out[0], out[1]
+
+
+@pytest.mark.parametrize("seed", range(12))
+def test_random_pcapng_captures_read_the_same_with_the_native_block_scan(
+    seed: int, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, caplog: pytest.LogCaptureFixture
+) -> None:
+    rng = random.Random(2000 + seed)
+    path = _random_capture(rng, acks=0.7).write(
+        tmp_path / "c.pcapng", ("ethernet", "vlan", "raw")[seed % 3], pcapng=True
+    )
+    native, python = _rows_both(path, monkeypatch, caplog)
+    assert native == python
+    assert native[0]
+
+
+@pytest.mark.parametrize("big", [False, True])
+def test_pcapng_blocks_the_scan_leaves_to_scapy_read_the_same(
+    big: bool, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, caplog: pytest.LogCaptureFixture
+) -> None:
+    """Four interfaces (microseconds; nanoseconds, times beyond 2**53 units; 2**-10 s; milliseconds),
+    packets with a comment option, an empty packet, an unknown interface, a block of another type, a
+    second section, and a cut-off last block: the native scan takes the plain blocks, scapy the
+    others, in order."""
+    cap = Capture()
+    s = cap.session(client=("10.0.0.1", 40000), isn_c=1000, isn_s=5000).handshake()
+    for frame in FRAMES[:3]:
+        s.send(s.c, frame)
+        s.send(s.s, frame)
+    eth = [bytes(p) for p in (Ether(src="02:00:00:00:00:01", dst="02:00:00:00:00:02") / p for p in cap.packets)]
+    ns = 1765600000_123456789
+    blocks = [_idb(1, None, big), _idb(1, 9, big), _idb(1, 0x80 | 10, big), _idb(1, 3, big)]
+    for i, data in enumerate(eth):
+        iface = i % 4
+        ts = [1765600000_000000 + i * 37, ns + i * 1_000_003, 1765600000 * 1024 + i * 7, 1765600000_123 + i][iface]
+        blocks.append(_epb(iface, ts, data, big, comment=b"note" if i == 3 else b""))
+        if i == 4:
+            blocks.append(_epb(0, ts, b"", big))  # empty
+            blocks.append(_epb(7, ts, data, big))  # no such interface
+            blocks.append((5, b"\0" * 12))  # an interface statistics block
+    raw = _pcapng(blocks, big)
+    raw += _pcapng([_idb(1, None, big), _epb(0, 1765600001_000000, eth[-1], big)], big)
+    path = tmp_path / "mixed.pcapng"
+    last = int.from_bytes(raw[-4:], "big" if big else "little")  # the length of the file's last block
+    path.write_bytes(raw + raw[-last:][: last // 2])  # and a copy of it cut off in the middle
+    native, python = _rows_both(path, monkeypatch, caplog)
+    assert native == python
+    assert sum(1 for _, row in native[0] if row["command"]) >= 5
+
+
+def test_the_pcapng_scan_takes_plain_blocks_and_stops_at_others() -> None:
+    assert NATIVE is not None
+    frame = bytes(
+        Ether() / IP(src="10.0.0.1", dst="10.0.0.2") / TCP(sport=1, dport=6001, seq=5, flags="PA") / FRAMES[0]
+    )
+    data = _pcapng([_idb(1, None), _epb(0, 1_500_000, frame), _epb(0, 2_500_000, frame), (5, b"\0" * 12)])
+    start = 28 + 20  # after the section header and the interface block
+    out: list[Any] = []
+    end = NATIVE.pcapng_scan(data, start, False, [(1, 1_000_000)], out)
+    assert [round(o[0], 6) for o in out] == [1.5, 2.5] and len(out[0]) == 9
+    assert data[end : end + 4] == struct.pack("<I", 5)  # stopped at the statistics block
+    assert NATIVE.pcapng_scan(data, start, False, [], []) == start  # no interface described: scapy's

@@ -16,11 +16,15 @@ With the native module, a classic (uncompressed) pcap file is read here in 1 MiB
 records scanned in C (``pcap_scan``: Ethernet / IPv4 / TCP segments straight out, any other packet
 handed to `tcp_segment`); a record the scan does not take (cut off, or longer than it reads) hands
 the rest of the file to the scapy reader, from that record on.  Both paths give the same records
-(tests/capture/test_pcap_native.py).
+(tests/capture/test_pcap_native.py).  In a pcapng file (not gzipped), scapy's reader reads the
+section header, interface descriptions and every other block, and the native ``pcapng_scan`` the
+runs of plain Enhanced Packet Blocks between them (no options, lengths consistent, a described
+interface: what a capture is mostly made of), 1 MiB at a time; both give the same records too.
 """
 
 from __future__ import annotations
 
+import io
 import logging
 import struct
 from collections.abc import Callable, Iterator
@@ -68,6 +72,9 @@ PCAP_MAX_CAPLEN: Final = 4 * 65535  #: the longest record the native scan takes 
 PcapScan = Callable[[bytes, int, bool, bool, int, list[tuple[Any, ...]]], int]
 #: the native record scan, None without the module (tests set it to None to compare the paths)
 pcap_scan: PcapScan | None = None if NATIVE is None else NATIVE.pcap_scan
+PcapngScan = Callable[[bytes, int, bool, list[tuple[int, int]], list[tuple[Any, ...]]], int]
+#: the native scan of plain pcapng packet blocks, None without the module (tests set it to None to compare)
+pcapng_scan: PcapngScan | None = None if NATIVE is None else NATIVE.pcapng_scan
 
 MAX_BLOCK: Final = 16 << 20  #: bytes of one pcapng block (or read) believed: a longer one is damage, not read
 MAX_EMPTY_RUN: Final = 64  #: packets of no bytes in a row believed (zeros read as pcap records are such a run)
@@ -186,8 +193,9 @@ class _Bounded:
         return getattr(self._stream, name)
 
 
-def _packets(path: Path, start: int = 0, last_t: float = 0.0) -> Iterator[tuple[float, int, bytes]]:
-    """(time, link type, bytes) of every packet; a cut-off last packet ends the file with a warning.
+def _packets(path: Path, start: int = 0, last_t: float = 0.0) -> Iterator[list[tuple[Any, ...]]]:
+    """Batches of packets: (time, link type, bytes) of each, or, for plain pcapng packet blocks read by
+    the native scan, its segment tuples; a cut-off last packet ends the file with a warning.
     ``start``: the file offset of a record of a classic pcap file to begin at (``last_t``: the time of the
     record before it), where the native scan stopped.
     A block longer than `MAX_BLOCK` or a run of more than `MAX_EMPTY_RUN` empty packets is damage:
@@ -198,7 +206,9 @@ def _packets(path: Path, start: int = 0, last_t: float = 0.0) -> Iterator[tuple[
     said: list[str] = []  # scapy's warnings, kept from its own stderr line: ours says it in one
     scapy_log = logging.getLogger("scapy.runtime")
     quiet = _Said(said)
-    scapy_log.addFilter(quiet)
+    # first, before scapy's own filter, which renames a warning repeated within 5 s ("more ...") and then
+    # drops it: the one line we write says what scapy said, however many files a process reads
+    scapy_log.filters.insert(0, quiet)
     try:
         try:
             reader: Any = RawPcapReader(str(path))  # picks the pcapng reader by the magic bytes
@@ -222,11 +232,28 @@ class _Said(logging.Filter):
         return False
 
 
+def _plain_blocks(reader: Any, scan: PcapngScan) -> list[tuple[Any, ...]]:
+    """The packets of the plain Enhanced Packet Blocks at the reader's position, scanned natively from
+    up to `_BLOCK` bytes (`pcapng_scan`: segment tuples, or (t, link type, bytes)); the stream is left
+    after them, at the first block the scan did not take (scapy's reader reads that one)."""
+    stream = reader.f._stream  # the file under `_Bounded`
+    at = stream.tell()
+    data = stream.read(_BLOCK)
+    out: list[tuple[Any, ...]] = []
+    interfaces = [(i[0], i[2]["tsresol"]) for i in reader.interfaces]
+    pos = scan(data, 0, reader.endian == ">", interfaces, out)
+    stream.seek(at + pos)
+    return out
+
+
 def _read(
     path: Path, reader: Any, pcapng: bool, said: list[str], start: int, last_t: float
-) -> Iterator[tuple[float, int, bytes]]:
+) -> Iterator[list[tuple[Any, ...]]]:
     with reader:
+        scan = None
         if pcapng:
+            if pcapng_scan is not None and isinstance(reader.f, io.BufferedReader):
+                scan = pcapng_scan  # a plain file (not gzip): its plain packet blocks are scanned natively
             reader.f = _Bounded(reader.f, path)
         empty = 0
         scale = 1e-9 if getattr(reader, "nano", False) else 1e-6
@@ -234,6 +261,13 @@ def _read(
         if start:
             reader.f.seek(start)
         while True:
+            if scan is not None:
+                batch = _plain_blocks(reader, scan)
+                if batch:
+                    empty = 0
+                    last_t = batch[-1][0]
+                    yield batch
+                    continue
             try:
                 data, meta = reader._read_packet(MAX_PACKET)
             except EOFError:
@@ -257,7 +291,7 @@ def _read(
             if pcapng:
                 if meta.tshigh is not None:
                     last_t = ((meta.tshigh << 32) | meta.tslow) / meta.tsresol
-                yield last_t, meta.linktype, data
+                yield [(last_t, meta.linktype, data)]
             else:
                 if len(data) < meta.caplen:
                     log.warning(
@@ -265,7 +299,7 @@ def _read(
                     )
                     return
                 last_t = meta.sec + meta.usec * scale
-                yield last_t, linktype, data
+                yield [(last_t, linktype, data)]
 
 
 def _scanned(path: Path) -> Iterator[list[tuple[Any, ...]]] | None:
@@ -306,8 +340,7 @@ def _scan_batches(path: Path, scan: PcapScan, big: bool, nano: bool, linktype: i
             if not block or (len(buf) >= 16 and int.from_bytes(buf[8:12], order) > PCAP_MAX_CAPLEN):
                 break  # the end, or a record the scan does not take
     if buf:  # a cut-off or over-long record: the Python reader from there on, with its warnings
-        for packet in _packets(path, offset, last_t):
-            yield [packet]
+        yield from _packets(path, offset, last_t)
 
 
 def read_capture(path: str | Path, profile: Profile) -> Iterator[Record]:
@@ -318,7 +351,7 @@ def read_capture(path: str | Path, profile: Profile) -> Iterator[Record]:
     feed = flows.packet
     batches = _scanned(path)
     if batches is None:
-        batches = ([p] for p in _packets(path))
+        batches = _packets(path)
     for batch in batches:
         stats.packets += len(batch)
         for item in batch:

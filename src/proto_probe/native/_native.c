@@ -773,6 +773,76 @@ out:
     return result;
 }
 
+/* pcapng_scan(data, pos, big_endian, interfaces, out) -> pos: the plain Enhanced Packet Blocks of a
+ * pcapng file from ``pos`` (a block boundary), for `capture.pcap`: while ``data`` holds a whole EPB
+ * with consistent lengths (a multiple of 4, the trailing copy equal), no options, a described
+ * interface (``interfaces``: (link type, tsresol) per interface id, as scapy's reader holds them) and
+ * 1 to PCAP_MAX_CAPLEN captured bytes, it appends its packet as pcap_scan does (the segment tuple of an
+ * Ethernet / IPv4 / TCP packet, else (t, linktype, data)), the time being scapy's
+ * ((tshigh << 32) | tslow) / tsresol; it stops before any other block (scapy's reader takes it). */
+static PyObject *pcapng_scan(PyObject *self, PyObject *args) {
+    Py_buffer data;
+    Py_ssize_t pos;
+    int big;
+    PyObject *interfaces, *out;
+    (void)self;
+    if (!PyArg_ParseTuple(args, "y*npO!O!", &data, &pos, &big, &PyList_Type, &interfaces, &PyList_Type, &out))
+        return NULL;
+    PyObject *result = NULL;
+    if (pos < 0 || pos > data.len) {
+        PyErr_SetString(PyExc_ValueError, "pos out of range");
+        goto out;
+    }
+    const unsigned char *buf = (const unsigned char *)data.buf;
+    while (data.len - pos >= 32) {
+        const unsigned char *b = buf + pos;
+        uint32_t blocktype = get32(b, big), blocklen = get32(b + 4, big);
+        if (blocktype != 6 || blocklen % 4 || blocklen < 32 || (Py_ssize_t)blocklen > data.len - pos) break;
+        if (get32(b + blocklen - 4, big) != blocklen) break;
+        uint32_t intid = get32(b + 8, big), tshigh = get32(b + 12, big), tslow = get32(b + 16, big);
+        uint32_t caplen = get32(b + 20, big);
+        if (caplen == 0 || caplen > PCAP_MAX_CAPLEN || 20 + caplen + ((4 - caplen % 4) % 4) != blocklen - 12) break;
+        if ((Py_ssize_t)intid >= PyList_GET_SIZE(interfaces)) break;
+        PyObject *iface = PyList_GET_ITEM(interfaces, intid);
+        if (!PyTuple_Check(iface) || PyTuple_GET_SIZE(iface) != 2) break;
+        unsigned long linktype = PyLong_AsUnsignedLong(PyTuple_GET_ITEM(iface, 0));
+        if (linktype == (unsigned long)-1 && PyErr_Occurred()) goto out;
+        PyObject *resol = PyTuple_GET_ITEM(iface, 1);
+        uint64_t ts = ((uint64_t)tshigh << 32) | tslow;
+        double t;
+        int overflow = 0;
+        long long r = PyLong_AsLongLongAndOverflow(resol, &overflow);
+        if (r == -1 && PyErr_Occurred()) goto out;
+        if (!overflow && r > 0 && r <= (1LL << 53) && ts <= (1ULL << 53)) {
+            t = (double)ts / (double)r; /* exact operands: one correctly rounded division, as Python's */
+        } else { /* Python's true division of the integers */
+            PyObject *num = PyLong_FromUnsignedLongLong(ts);
+            if (num == NULL) goto out;
+            PyObject *q = PyNumber_TrueDivide(num, resol);
+            Py_DECREF(num);
+            if (q == NULL) goto out;
+            t = PyFloat_AsDouble(q);
+            Py_DECREF(q);
+            if (t == -1.0 && PyErr_Occurred()) goto out;
+        }
+        const unsigned char *d = b + 28;
+        PyObject *item = linktype == 1 ? ipv4_tcp(t, d, (Py_ssize_t)caplen) : NULL;
+        if (item == NULL) {
+            if (PyErr_Occurred()) goto out;
+            item = Py_BuildValue("(dky#)", t, linktype, (const char *)d, (Py_ssize_t)caplen);
+            if (item == NULL) goto out;
+        }
+        int rc = PyList_Append(out, item);
+        Py_DECREF(item);
+        if (rc < 0) goto out;
+        pos += blocklen;
+    }
+    result = PyLong_FromSsize_t(pos);
+out:
+    PyBuffer_Release(&data);
+    return result;
+}
+
 /* -- whole valid frames of a stream, for wire.streams ----------------------------------
 
    cut_frames(data, max_payload) -> (end, frames): from the start of ``data`` (a frame boundary),
@@ -1041,6 +1111,7 @@ static PyMethodDef methods[] = {
     {"json_valid", json_valid, METH_O, "True when the bytes are certainly strict UTF-8 JSON text."},
     {"crc32", crc32, METH_VARARGS, "zlib's CRC-32 of the bytes."},
     {"pcap_scan", pcap_scan, METH_VARARGS, "The TCP segments (or raw packets) of a run of whole pcap records."},
+    {"pcapng_scan", pcapng_scan, METH_VARARGS, "The packets of a run of plain pcapng Enhanced Packet Blocks."},
     {"cut_frames", cut_frames, METH_VARARGS, "The whole valid frames at the start of a stream's bytes."},
     {"frame_row", frame_row, METH_VARARGS, "The decode --format jsonl line of a frame with a JSON payload, or None."},
     {NULL, NULL, 0, NULL},
