@@ -733,6 +733,20 @@ static PyObject *ipv4_tcp(double t, const unsigned char *d, Py_ssize_t n) {
                          (unsigned)tcp[13], (const char *)(d + start), end - start);
 }
 
+/* Append a captured packet to ``out``: the segment tuple of an Ethernet / IPv4 / TCP packet, else
+ * (t, linktype, data) for the Python path; -1 with an error set when out of memory. */
+static int append_packet(PyObject *out, double t, unsigned long linktype, const unsigned char *d, Py_ssize_t n) {
+    PyObject *item = linktype == 1 ? ipv4_tcp(t, d, n) : NULL;
+    if (item == NULL) {
+        if (PyErr_Occurred()) return -1;
+        item = Py_BuildValue("(dky#)", t, linktype, (const char *)d, n);
+        if (item == NULL) return -1;
+    }
+    int rc = PyList_Append(out, item);
+    Py_DECREF(item);
+    return rc;
+}
+
 static PyObject *pcap_scan(PyObject *self, PyObject *args) {
     Py_buffer data;
     Py_ssize_t pos;
@@ -755,16 +769,7 @@ static PyObject *pcap_scan(PyObject *self, PyObject *args) {
         /* the same two IEEE operations as the Python reader's sec + usec * scale */
         volatile double frac = (double)get32(h + 4, big) * scale;
         double t = (double)get32(h, big) + frac;
-        const unsigned char *d = h + 16;
-        PyObject *item = linktype == 1 ? ipv4_tcp(t, d, (Py_ssize_t)caplen) : NULL;
-        if (item == NULL) {
-            if (PyErr_Occurred()) goto out;
-            item = Py_BuildValue("(dIy#)", t, linktype, (const char *)d, (Py_ssize_t)caplen);
-            if (item == NULL) goto out;
-        }
-        int rc = PyList_Append(out, item);
-        Py_DECREF(item);
-        if (rc < 0) goto out;
+        if (append_packet(out, t, linktype, h + 16, (Py_ssize_t)caplen) < 0) goto out;
         pos += 16 + (Py_ssize_t)caplen;
     }
     result = PyLong_FromSsize_t(pos);
@@ -825,16 +830,7 @@ static PyObject *pcapng_scan(PyObject *self, PyObject *args) {
             Py_DECREF(q);
             if (t == -1.0 && PyErr_Occurred()) goto out;
         }
-        const unsigned char *d = b + 28;
-        PyObject *item = linktype == 1 ? ipv4_tcp(t, d, (Py_ssize_t)caplen) : NULL;
-        if (item == NULL) {
-            if (PyErr_Occurred()) goto out;
-            item = Py_BuildValue("(dky#)", t, linktype, (const char *)d, (Py_ssize_t)caplen);
-            if (item == NULL) goto out;
-        }
-        int rc = PyList_Append(out, item);
-        Py_DECREF(item);
-        if (rc < 0) goto out;
+        if (append_packet(out, t, linktype, b + 28, (Py_ssize_t)caplen) < 0) goto out;
         pos += blocklen;
     }
     result = PyLong_FromSsize_t(pos);
