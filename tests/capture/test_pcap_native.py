@@ -46,11 +46,14 @@ FRAMES = [
 ]
 
 
-def _both(path: Path, monkeypatch: pytest.MonkeyPatch, caplog: pytest.LogCaptureFixture) -> tuple[Any, Any]:
-    """(rows, warnings) of ``path`` read with the native scan, then with the scapy reader."""
+def _both(
+    path: Path, monkeypatch: pytest.MonkeyPatch, caplog: pytest.LogCaptureFixture, scan_name: str = "pcap_scan"
+) -> tuple[Any, Any]:
+    """(rows, warnings) of ``path`` read with the native scan (``scan_name``: the classic pcap one, or
+    ``pcapng_scan``), then with the scapy reader alone."""
     out = []
-    for scan in (pcap.pcap_scan, None):
-        monkeypatch.setattr(pcap, "pcap_scan", scan)
+    for scan in (getattr(pcap, scan_name), None):
+        monkeypatch.setattr(pcap, scan_name, scan)
         caplog.clear()
         with caplog.at_level(logging.WARNING, logger="proto_probe"):
             rows = [record_json(r, PROFILE) for r in read_capture(path, PROFILE)]
@@ -310,18 +313,6 @@ def _epb(iface: int, ts: int, data: bytes, big: bool = False, comment: bytes = b
     return 6, body
 
 
-def _rows_both(path: Path, monkeypatch: pytest.MonkeyPatch, caplog: pytest.LogCaptureFixture) -> tuple[Any, Any]:
-    out = []
-    for scan in (pcap.pcapng_scan, None):
-        monkeypatch.setattr(pcap, "pcapng_scan", scan)
-        caplog.clear()
-        with caplog.at_level(logging.WARNING, logger="proto_probe"):
-            rows = [(r.t, record_json(r, PROFILE)) for r in read_capture(path, PROFILE)]
-        out.append((rows, [r.getMessage() for r in caplog.records if r.name == "proto_probe"]))
-    monkeypatch.undo()
-    return out[0], out[1]
-
-
 @pytest.mark.parametrize("seed", range(12))
 def test_random_pcapng_captures_read_the_same_with_the_native_block_scan(
     seed: int, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, caplog: pytest.LogCaptureFixture
@@ -330,7 +321,7 @@ def test_random_pcapng_captures_read_the_same_with_the_native_block_scan(
     path = _random_capture(rng, acks=0.7).write(
         tmp_path / "c.pcapng", ("ethernet", "vlan", "raw")[seed % 3], pcapng=True
     )
-    native, python = _rows_both(path, monkeypatch, caplog)
+    native, python = _both(path, monkeypatch, caplog, "pcapng_scan")
     assert native == python
     assert native[0]
 
@@ -364,9 +355,9 @@ def test_pcapng_blocks_the_scan_leaves_to_scapy_read_the_same(
     path = tmp_path / "mixed.pcapng"
     last = int.from_bytes(raw[-4:], "big" if big else "little")  # the length of the file's last block
     path.write_bytes(raw + raw[-last:][: last // 2])  # and a copy of it cut off in the middle
-    native, python = _rows_both(path, monkeypatch, caplog)
+    native, python = _both(path, monkeypatch, caplog, "pcapng_scan")
     assert native == python
-    assert sum(1 for _, row in native[0] if row["command"]) >= 5
+    assert sum(1 for row in native[0] if row["command"]) >= 5
 
 
 def test_the_pcapng_scan_takes_plain_blocks_and_stops_at_others() -> None:

@@ -598,16 +598,24 @@ def test_check_of_a_capture_that_lost_a_reply_in_a_gap_finds_nothing() -> None:
     assert [f for f in tr.check() if f.severity == "error"] == []
 
 
-def test_a_late_reply_of_a_forgotten_request_does_not_answer_a_newer_one_of_another_identity() -> None:
-    """A controller slow on 0x4831 of conveyor 2: the first inquiry times out, the second's reply
-    (in doubt: it may be the first one's) settles at its deadline, and the first request is taken
-    as answered past.  Its reply, coming while an inquiry of conveyor 1 waits, echoes conveyor 2:
-    the forgotten request's, late, not conveyor 1's (that pair was a false PAIR-ECHO)."""
+def _forgotten_inquiry() -> tuple[Trace, int, int, int]:
+    """A controller slow on 0x4831 of conveyor 2: the first inquiry times out, the second's reply (in
+    doubt: it may be the first one's) settles at its deadline, so the first is taken as answered past.
+    (trace, first inquiry, second inquiry, its reply); the trace is still at that reply's time."""
     tr = Trace()
     old = tr.request(0x4831, ident(conveyor=2))
     tr.wait(2.5)
     again = tr.request(0x4831, ident(conveyor=2))
     r_again = tr.reply(0x4832, payload(0x4832, **ident(conveyor=2)), dt=0.05)
+    return tr, old, again, r_again
+
+
+def test_a_late_reply_of_a_forgotten_request_does_not_answer_a_newer_one_of_another_identity() -> None:
+    """A controller slow on 0x4831 of conveyor 2: the first inquiry times out, the second's reply
+    (in doubt: it may be the first one's) settles at its deadline, and the first request is taken
+    as answered past.  Its reply, coming while an inquiry of conveyor 1 waits, echoes conveyor 2:
+    the forgotten request's, late, not conveyor 1's (that pair was a false PAIR-ECHO)."""
+    tr, old, again, r_again = _forgotten_inquiry()
     tr.wait(2.5)
     other = tr.request(0x4831, ident(conveyor=1))
     late = tr.reply(0x4832, payload(0x4832, **ident(conveyor=2)), dt=0.05)
@@ -623,11 +631,7 @@ def test_a_late_reply_of_a_forgotten_request_does_not_answer_a_newer_one_of_anot
 def test_a_reply_echoing_no_request_still_answers_the_one_waiting() -> None:
     """The forgotten request's identity is matched exactly: a reply echoing neither the waiting
     request nor a forgotten one answers the waiting one (its echo is PAIR-ECHO's to judge)."""
-    tr = Trace()
-    old = tr.request(0x4831, ident(conveyor=2))
-    tr.wait(2.5)
-    again = tr.request(0x4831, ident(conveyor=2))
-    r_again = tr.reply(0x4832, payload(0x4832, **ident(conveyor=2)), dt=0.05)
+    tr, old, again, r_again = _forgotten_inquiry()
     tr.wait(2.5)
     other = tr.request(0x4831, ident(conveyor=1))
     wrong = tr.reply(0x4832, payload(0x4832, **ident(conveyor=3)), dt=0.05)
@@ -635,11 +639,7 @@ def test_a_reply_echoing_no_request_still_answers_the_one_waiting() -> None:
 
 
 def test_a_late_reply_of_a_forgotten_request_with_nothing_waiting_is_late_not_unsolicited() -> None:
-    tr = Trace()
-    old = tr.request(0x4831, ident(conveyor=2))
-    tr.wait(2.5)
-    again = tr.request(0x4831, ident(conveyor=2))
-    r_again = tr.reply(0x4832, payload(0x4832, **ident(conveyor=2)), dt=0.05)
+    tr, old, again, r_again = _forgotten_inquiry()
     tr.wait(2.5)
     late = tr.reply(0x4832, payload(0x4832, **ident(conveyor=2)))
     assert run(tr) == [("TimedOut", old, None), ("Answered", again, r_again), ("Late", old, late)]
@@ -648,11 +648,7 @@ def test_a_late_reply_of_a_forgotten_request_with_nothing_waiting_is_late_not_un
 def test_a_forgotten_request_is_remembered_for_a_while_only() -> None:
     """Much later (more than FORGET_AFTER timeouts past its deadline), a reply echoing the forgotten
     request's identity answers the waiting request: a wrong echo, PAIR-ECHO's to judge, not a late reply."""
-    tr = Trace()
-    old = tr.request(0x4831, ident(conveyor=2))
-    tr.wait(2.5)
-    again = tr.request(0x4831, ident(conveyor=2))
-    r_again = tr.reply(0x4832, payload(0x4832, **ident(conveyor=2)), dt=0.05)
+    tr, old, again, r_again = _forgotten_inquiry()
     tr.wait(2.5 + FORGET_AFTER * 2.0)
     other = tr.request(0x4831, ident(conveyor=1))
     wrong = tr.reply(0x4832, payload(0x4832, **ident(conveyor=2)), dt=0.05)
