@@ -10,6 +10,12 @@ Pure: no IO, no clock (time comes from ``record.t``).  The engine parses and val
 frame once (`messages.MessageReader`), pairs requests and replies (`session.Session`) and
 dispatches to each rule only the hooks it implements, for the messages it concerns.  A rule that
 raises is reported as an ENGINE-RULE-CRASH finding and disabled; the run goes on.
+
+Payloads repeat (a polling HMI sends the same inquiry, an idle belt gives the same answer), and
+most rules judge a message by its content alone (`Rule.PURE`): the engine calls such a rule's hook
+once per distinct content, and when it found and failed nothing, counts the same for every repeat
+without calling it again (`_Outcome`; the counts are added when the coverage is read).  Rules
+that follow the session's state are called for every message.
 """
 
 from __future__ import annotations
@@ -46,6 +52,31 @@ CRASH_RULE: Final = "ENGINE-RULE-CRASH"
 
 Handler = tuple[Rule, Callable[..., Iterable[Finding]]]
 RulesArg = str | Path | Sequence[str] | Sequence[RuleSpec] | None
+#: the distinct contents whose outcomes the engine remembers (emptied when full, counts kept)
+OUTCOME_LIMIT: Final = 65536
+
+
+class _Plan:
+    """The handlers of one hook for one kind of message: all of them in the rules' order, those
+    that are not pure (called every time), and the pure rules (called once per content)."""
+
+    __slots__ = ("every", "handlers", "pure")
+
+    def __init__(self, handlers: list[Handler], hook: str) -> None:
+        self.handlers = handlers
+        self.every = [(rule, fn) for rule, fn in handlers if hook not in rule.PURE]
+        self.pure = tuple(rule for rule, _ in handlers if hook in rule.PURE)
+
+
+class _Outcome:
+    """What the pure rules counted for one content, and how many repeats since the counts were
+    last added (`RuleEngine._settle`)."""
+
+    __slots__ = ("counts", "repeats")
+
+    def __init__(self, counts: tuple[tuple[dict[str, int], int, int], ...]) -> None:
+        self.counts = counts  #: (a rule's counts, checked, not_checked) for each pure rule
+        self.repeats = 0
 
 
 def _pair_key(event: PairEvent) -> tuple[int | None, int | None]:
@@ -95,9 +126,10 @@ class RuleEngine:
         self.streams = StreamState()
         ctx = RuleContext(profile, timeout, recording, self.streams, definitions)
         self.rules: tuple[Rule, ...] = tuple(instantiate(specs, ctx, where))
-        self.coverage = Coverage()
+        self._coverage = Coverage()
         for rule in self.rules:
-            self.coverage.rules[rule.id] = rule.counts  # live: the rule counts, the coverage shows
+            self._coverage.rules[rule.id] = rule.counts  # live: the rule counts, the coverage shows
+        self._outcomes: dict[tuple[Any, ...], _Outcome] = {}
         self._reader = MessageReader(profile)
         self._session = Session(timeout)
         self._now = float("-inf")
@@ -105,36 +137,90 @@ class RuleEngine:
         self._disabled: set[str] = set()
         self._build()
 
+    @property
+    def coverage(self) -> Coverage:
+        """Commands seen and answered, rules checked and failed (the repeats' counts added)."""
+        self._settle()
+        return self._coverage
+
+    def _settle(self) -> None:
+        """Add the counts of the repeats of remembered outcomes to their rules'."""
+        for outcome in self._outcomes.values():
+            n = outcome.repeats
+            if n:
+                outcome.repeats = 0
+                for counts, checked, not_checked in outcome.counts:
+                    counts["checked"] += checked * n
+                    counts["not_checked"] += not_checked * n
+
+    def _forget(self) -> None:
+        self._settle()
+        self._outcomes = {}
+
     # -- dispatch tables -------------------------------------------------------------------------
     def _build(self) -> None:
+        self._forget()  # the outcomes were those of the rules active until now
         active = [r for r in self.rules if r.id not in self._disabled]
         self._active = active
         self._by_hook: dict[str, list[Handler]] = {
             hook: [(r, getattr(r, hook)) for r in active if hook in r.hooks()]
             for hook in ("on_decode_error", "on_connection", "on_finish")
         }
-        self._msg_handlers: dict[tuple[Direction | None, int], list[Handler]] = {}
-        self._pair_handlers: dict[tuple[int | None, int | None], list[Handler]] = {}
+        self._msg_handlers: dict[tuple[Direction | None, int], _Plan] = {}
+        self._pair_handlers: dict[tuple[int | None, int | None], _Plan] = {}
         self._sent: dict[int, dict[str, int]] = {}
         self._seen: dict[int, dict[str, int]] = {}
 
-    def _message_handlers(self, d: Direction | None, command: int) -> list[Handler]:
+    def _message_handlers(self, d: Direction | None, command: int) -> _Plan:
         handlers = [
             (r, r.on_message)
             for r in self._active
             if "on_message" in r.hooks() and d in r.DIRECTIONS and (not r.messages or command in r.messages)
         ]
-        self._msg_handlers[(d, command)] = handlers
-        return handlers
+        plan = self._msg_handlers[(d, command)] = _Plan(handlers, "on_message")
+        return plan
 
-    def _pairing_handlers(self, key: tuple[int | None, int | None]) -> list[Handler]:
+    def _pairing_handlers(self, key: tuple[int | None, int | None]) -> _Plan:
         handlers = [
             (r, r.on_pair)
             for r in self._active
             if "on_pair" in r.hooks() and (not r.messages or key[0] in r.messages or key[1] in r.messages)
         ]
-        self._pair_handlers[key] = handlers
-        return handlers
+        plan = self._pair_handlers[key] = _Plan(handlers, "on_pair")
+        return plan
+
+    def _judge(
+        self, plan: _Plan, key: tuple[Any, ...] | None, args: tuple[Any, ...], record: Record | None, out: list[Finding]
+    ) -> None:
+        """Run a plan's handlers; with a content ``key``, its pure rules only once per content."""
+        if key is None or not plan.pure:
+            self._run(plan.handlers, args, record, out)
+            return
+        outcome = self._outcomes.get(key)
+        if outcome is not None:
+            outcome.repeats += 1
+            if plan.every:
+                self._run(plan.every, args, record, out)
+            return
+        outcomes = self._outcomes
+        pure = plan.pure
+        before = [(r.counts["checked"], r.counts["not_checked"], r.counts["failed"]) for r in pure]
+        clean = True
+        for handler in plan.handlers:
+            start = len(out)
+            self._run([handler], args, record, out)
+            if len(out) > start and handler[0] in pure:
+                clean = False
+        if not clean or outcomes is not self._outcomes:  # a finding, or a rule crashed meanwhile
+            return
+        counted = []
+        for rule, (checked, not_checked, failed) in zip(pure, before, strict=True):
+            if rule.counts["failed"] != failed:
+                return  # failed without a finding (reported once already): called every time
+            counted.append((rule.counts, rule.counts["checked"] - checked, rule.counts["not_checked"] - not_checked))
+        if len(outcomes) >= OUTCOME_LIMIT:
+            self._forget()
+        self._outcomes[key] = _Outcome(tuple(counted))
 
     def _run(self, handlers: list[Handler], args: tuple[Any, ...], record: Record | None, out: list[Finding]) -> None:
         for rule, fn in handlers:
@@ -148,7 +234,7 @@ class RuleEngine:
     def _crash(self, rule: Rule, exc: Exception, record: Record | None) -> Finding:
         self._disabled.add(rule.id)
         self._build()
-        self.coverage.count_rule(CRASH_RULE, failed=True)
+        self._coverage.count_rule(CRASH_RULE, failed=True)
         command = None if record is None else record.command
         where = "at the end of the session" if record is None else f"on record {record.seq}"
         # the side the crashed rule judges: that side's verdict cannot be trusted without it
@@ -168,12 +254,15 @@ class RuleEngine:
     def feed(self, record: Record) -> list[Finding]:
         """One record (frame, decode error or connection event); the findings it settles."""
         out: list[Finding] = []
-        if record.t > self._now:
-            self._now = record.t
-            for expired in self._session.advance(record.t):
-                self._pair(expired, record, out)
+        t = record.t
+        if t > self._now:
+            self._now = t
+            expired = self._session.advance(t)
+            if expired:
+                for event in expired:
+                    self._pair(event, record, out)
         item = record.item
-        if isinstance(item, Frame | PayloadError):
+        if type(item) is Frame or isinstance(item, PayloadError):
             self._message(self._reader.read(record, item), out)
         elif isinstance(item, DecodeError):
             self._run(self._by_hook["on_decode_error"], (record, item), record, out)
@@ -197,16 +286,18 @@ class RuleEngine:
             self.streams.framed(record.conn, d, record.t)
         if msg.error is not None:
             self._run(self._by_hook["on_decode_error"], (record, msg.error), record, out)
-        handlers = self._msg_handlers.get((d, command))
-        if handlers is None:
-            handlers = self._message_handlers(d, command)
-        if handlers:
-            self._run(handlers, (msg,), record, out)
+        plan = self._msg_handlers.get((d, command))
+        if plan is None:
+            plan = self._message_handlers(d, command)
+        if plan.handlers:
+            item = record.item
+            key = (d, command, item.payload) if msg.error is None and type(item) is Frame else None
+            self._judge(plan, key, (msg,), record, out)
         if d == Direction.C2S:
             counts = self._sent.get(command)
             spec = msg.spec
             if counts is None:
-                counts = self._sent[command] = self.coverage.commands.setdefault(hexword(command), {})
+                counts = self._sent[command] = self._coverage.commands.setdefault(hexword(command), {})
                 counts.setdefault("sent", 0)
                 if spec is not None and spec.answered:
                     counts.setdefault("answered", 0)
@@ -218,23 +309,30 @@ class RuleEngine:
         else:
             counts = self._seen.get(command)
             if counts is None:
-                counts = self._seen[command] = self.coverage.commands.setdefault(hexword(command), {})
+                counts = self._seen[command] = self._coverage.commands.setdefault(hexword(command), {})
                 counts.setdefault("seen", 0)
             counts["seen"] += 1
             for answer in self._session.received(msg):
                 self._pair(answer, record, out)
 
     def _pair(self, event: PairEvent, record: Record | None, out: list[Finding]) -> None:
+        content: tuple[Any, ...] | None = None
         if isinstance(event, Answered):
-            counts = self._sent.get(event.request.command)
+            request, reply = event.request, event.reply
+            counts = self._sent.get(request.command)
             if counts is not None:
                 counts["answered"] = counts.get("answered", 0) + 1
-        key = _pair_key(event)
-        handlers = self._pair_handlers.get(key)
-        if handlers is None:
-            handlers = self._pairing_handlers(key)
-        if handlers:
-            self._run(handlers, (event,), record, out)
+            key: tuple[int | None, int | None] = (request.command, reply.command)
+            sent, got = request.record.item, reply.record.item
+            if type(sent) is Frame and type(got) is Frame and request.error is None and reply.error is None:
+                content = (sent.command, sent.payload, got.command, got.payload, event.doubtful)
+        else:
+            key = _pair_key(event)
+        plan = self._pair_handlers.get(key)
+        if plan is None:
+            plan = self._pairing_handlers(key)
+        if plan.handlers:
+            self._judge(plan, content, (event,), record, out)
 
     def finish(self, now: float | None = None) -> list[Finding]:
         """End of the session (at ``now``, default the last record's time): settle what is pending."""
@@ -248,6 +346,7 @@ class RuleEngine:
         for event in self._session.finish(now):
             self._pair(event, None, out)
         self._run(self._by_hook["on_finish"], (end,), None, out)
+        self._settle()
         return out
 
     def run(self, records: Iterable[Record], now: float | None = None) -> list[Finding]:

@@ -147,6 +147,14 @@ class Rule:
     PARAMS: ClassVar[Mapping[str, Any]] = {}
     #: the directions whose messages `on_message` is called for
     DIRECTIONS: ClassVar[frozenset[Direction]] = frozenset({Direction.C2S, Direction.S2C})
+    #: the hooks whose outcome is a function of content alone (the engine's verdict memo): when
+    #: the hook finds and fails nothing, what it counted and that it found nothing follow from
+    #: the message's direction, command word and payload bytes (``on_message``), or from an
+    #: `Answered` event's two messages and its ``doubtful`` flag (``on_pair``): not from times,
+    #: sequence numbers, connections, the streams or what came before, and the call changes no
+    #: state of the rule but its counts (a cache of its own outcomes aside).  The engine then
+    #: calls the hook once per distinct content and repeats its counts for the rest.
+    PURE: ClassVar[frozenset[Hook]] = frozenset()
 
     def __init__(self, spec: RuleSpec, ctx: RuleContext) -> None:
         given = dict(spec.params)

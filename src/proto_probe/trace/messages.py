@@ -96,6 +96,33 @@ class Message:
         return identity(self.payload)
 
 
+_new_object = object.__new__
+_SET_RECORD, _SET_COMMAND, _SET_SPEC, _SET_PAYLOAD, _SET_ISSUES, _SET_ERROR, _SET_DEVIATIONS = (
+    getattr(Message, name).__set__ for name in ("record", "command", "spec", "payload", "issues", "error", "deviations")
+)
+
+
+def new_message(
+    record: Record,
+    command: int,
+    spec: MessageSpec | None,
+    payload: Any,
+    issues: tuple[SchemaIssue, ...],
+    deviations: tuple[Deviation, ...],
+) -> Message:
+    """``Message(record, command, spec, payload, issues, None, deviations)`` without the frozen
+    ``__init__``'s ``object.__setattr__`` calls (the reader makes one per frame)."""
+    msg = _new_object(Message)
+    _SET_RECORD(msg, record)
+    _SET_COMMAND(msg, command)
+    _SET_SPEC(msg, spec)
+    _SET_PAYLOAD(msg, payload)
+    _SET_ISSUES(msg, issues)
+    _SET_ERROR(msg, None)
+    _SET_DEVIATIONS(msg, deviations)
+    return msg
+
+
 def is_int(value: Any) -> bool:
     """Strictly an int (not a bool, not ``1.0``); identifiers are read with `numeric.as_int`."""
     return isinstance(value, int) and not isinstance(value, bool)
@@ -117,6 +144,10 @@ def identity(payload: Any, conveyor_field: str = "conveyorID") -> tuple[int, int
 _COMPILED: dict[tuple[int, str], SchemaChecker] = {}
 
 
+#: what a message holds besides its record and command: spec, payload, issues, deviations
+_Content = tuple[MessageSpec | None, Any, tuple[SchemaIssue, ...], tuple[Deviation, ...]]
+
+
 class MessageReader:
     """Parses and validates frames of one profile, with caches keyed by payload bytes."""
 
@@ -125,6 +156,8 @@ class MessageReader:
         self._checkers: dict[int, SchemaChecker] = {}
         self._parsed: dict[bytes, tuple[Any, PayloadError | None]] = {}
         self._verdicts: dict[tuple[int, bytes], Verdict] = {}
+        #: (command, payload bytes) -> what a message of them holds besides its record
+        self._read: dict[tuple[int, bytes], _Content] = {}
         self._limit = cache_limit
 
     def checker(self, spec: MessageSpec) -> SchemaChecker:
@@ -139,6 +172,19 @@ class MessageReader:
         return checker
 
     def read(self, record: Record, item: Frame | PayloadError) -> Message:
+        if type(item) is Frame:
+            hit = self._read.get((item.command, item.payload))
+            if hit is not None:  # the same bytes read before: the same message but for its record
+                return new_message(record, item.command, *hit)
+            msg = self._message(record, item)
+            if msg.error is None:
+                if len(self._read) >= self._limit:
+                    self._read.clear()
+                self._read[(item.command, item.payload)] = (msg.spec, msg.payload, msg.issues, msg.deviations)
+            return msg
+        return self._message(record, item)
+
+    def _message(self, record: Record, item: Frame | PayloadError) -> Message:
         if isinstance(item, PayloadError):
             return Message(record, item.command, self._profile.messages.get(item.command), None, (), item)
         command = item.command

@@ -242,8 +242,10 @@ class Session:
         """Time moved to ``now``: every request whose deadline has passed times out."""
         if now > self._now:
             self._now = now
-        out: list[PairEvent] = []
         deadlines = self._deadlines
+        if not deadlines or deadlines[0].deadline >= self._now:
+            return []  # nothing due (the common case: called for every record)
+        out: list[PairEvent] = []
         while deadlines and deadlines[0].deadline < self._now:
             p = deadlines.popleft()
             if p.resolved:
@@ -266,7 +268,7 @@ class Session:
     def sent(self, request: Message, expects: tuple[int, ...], timeout: float | None = None) -> None:
         """The client sent a request documented to be answered by one of ``expects`` (within
         ``timeout``, default the session's)."""
-        conn = self._conn(request.conn)
+        conn = self._conns.get(request.record.conn) or self._conn(request.record.conn)
         # whether a controller answers a request that breaks its schema, or deviates from its
         # documented shape (fields left out or added), is undocumented: its reply is optional
         optional = not request.valid or bool(request.deviations)
@@ -276,7 +278,7 @@ class Session:
 
     def received(self, reply: Message) -> list[PairEvent]:
         """The controller sent ``reply`` (a reply, push or unknown command): what it settles."""
-        conn = self._conn(reply.conn)
+        conn = self._conns.get(reply.record.conn) or self._conn(reply.record.conn)
         command = reply.command
         forgotten = conn.forgotten
         while forgotten and not _remembered(forgotten[0], reply.t):

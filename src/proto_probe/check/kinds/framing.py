@@ -19,7 +19,7 @@ from ...trace.messages import Message
 from ...trace.records import ConnEvent, Direction, Record
 from ...wire.frame import ERROR_CLASSES, DecodeError, Truncated, header_command
 from ..findings import Finding
-from ..registry import Rule, RuleConfigError, RuleContext, RuleSpec, rule_kind
+from ..registry import Hook, Rule, RuleConfigError, RuleContext, RuleSpec, rule_kind
 
 #: decode error kinds (DecodeError.kind) a rule's ``errors`` may name: every kind there is
 RULE_ERROR_KINDS = frozenset(ERROR_CLASSES)
@@ -48,6 +48,7 @@ class DecodeErrorRule(Rule):
     """Every decode error of the named kinds is a finding."""
 
     PARAMS: ClassVar[Mapping[str, Any]] = {"errors": []}
+    PURE: ClassVar[frozenset[Hook]] = frozenset({"on_message"})  # a whole frame's count
 
     def __init__(self, spec: RuleSpec, ctx: RuleContext) -> None:
         super().__init__(spec, ctx)

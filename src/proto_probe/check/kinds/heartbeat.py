@@ -11,13 +11,14 @@ from typing import Any, ClassVar
 
 from ...trace.pairing import Answered, Late, PairEvent, Unsolicited
 from ..findings import Finding
-from ..registry import Rule, RuleContext, RuleSpec, rule_kind
+from ..registry import Hook, Rule, RuleContext, RuleSpec, rule_kind
 from .replies import evidence, judge_reply
 
 
 @rule_kind("heartbeat-echo")
 class HeartbeatEcho(Rule):
     PARAMS: ClassVar[Mapping[str, Any]] = {"request": 0x7266, "reply": 0x7267, "field": "time"}
+    PURE: ClassVar[frozenset[Hook]] = frozenset({"on_pair"})
 
     def __init__(self, spec: RuleSpec, ctx: RuleContext) -> None:
         super().__init__(spec, ctx)

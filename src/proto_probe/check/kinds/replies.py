@@ -15,7 +15,7 @@ from ...protocol.catalog import hexword
 from ...protocol.numeric import as_int
 from ...trace.pairing import Answered, Corrupted, Late, PairEvent, TimedOut, Unanswered, Unsolicited, WrongReply
 from ..findings import Finding
-from ..registry import Rule, RuleContext, RuleSpec, _command, rule_kind
+from ..registry import Hook, Rule, RuleContext, RuleSpec, _command, rule_kind
 
 
 def expected_words(expected: tuple[int, ...]) -> str:
@@ -64,6 +64,7 @@ def evidence(event: PairEvent) -> tuple[int, ...]:
 
 class _PairRule(Rule):
     PARAMS: ClassVar[Mapping[str, Any]] = {"exclude": []}
+    PURE: ClassVar[frozenset[Hook]] = frozenset({"on_pair"})
 
     def __init__(self, spec: RuleSpec, ctx: RuleContext) -> None:
         super().__init__(spec, ctx)
@@ -134,6 +135,8 @@ class Echo(_PairRule):
 @rule_kind("unsolicited")
 class UnsolicitedFrames(Rule):
     """The controller sends replies only to pending requests (pushes excepted)."""
+
+    PURE: ClassVar[frozenset[Hook]] = frozenset({"on_pair"})
 
     def on_pair(self, event: PairEvent) -> Iterable[Finding]:
         if isinstance(event, Answered):

@@ -24,7 +24,7 @@ from ...trace.pairing import Answered, Late, PairEvent, Unsolicited, WrongReply
 from ...trace.records import Direction
 from ...wire.frame import Frame
 from ..findings import Finding
-from ..registry import Rule, RuleConfigError, RuleContext, RuleSpec, rule_kind
+from ..registry import Hook, Rule, RuleConfigError, RuleContext, RuleSpec, rule_kind
 
 #: how many schema issues a finding's message lists before "and N more" (its details hold them all)
 ISSUE_LIMIT = 5
@@ -51,6 +51,7 @@ class RequestSchema(Rule):
     """Every request the client sent matches its command's schema."""
 
     DIRECTIONS: ClassVar[frozenset[Direction]] = frozenset({Direction.C2S})
+    PURE: ClassVar[frozenset[Hook]] = frozenset({"on_message"})
 
     def on_message(self, msg: Message) -> Iterable[Finding]:
         spec = msg.spec
@@ -86,6 +87,8 @@ class _ReplyContent(Rule):
     """A check of what the controller sent: replies through the pairing, pushes as they come."""
 
     DIRECTIONS: ClassVar[frozenset[Direction]] = frozenset({Direction.S2C})
+    #: `judge` sees the message alone (ExtraFields' memo of clean payloads is a cache of its outcomes)
+    PURE: ClassVar[frozenset[Hook]] = frozenset({"on_message", "on_pair"})
 
     def on_message(self, msg: Message) -> Iterable[Finding]:
         spec = msg.spec
@@ -218,6 +221,7 @@ class RequestDeviation(Rule):
 
     DIRECTIONS: ClassVar[frozenset[Direction]] = frozenset({Direction.C2S})
     PARAMS: ClassVar[Mapping[str, Any]] = {"kind": "missing", "once": True}
+    PURE: ClassVar[frozenset[Hook]] = frozenset({"on_message"})  # what it reported: only when it fails
 
     def __init__(self, spec: RuleSpec, ctx: RuleContext) -> None:
         super().__init__(spec, ctx)
@@ -257,6 +261,7 @@ class UnknownRequest(Rule):
     """The client sends only the profile's requests (not replies, not unknown command words)."""
 
     DIRECTIONS: ClassVar[frozenset[Direction]] = frozenset({Direction.C2S})
+    PURE: ClassVar[frozenset[Hook]] = frozenset({"on_message"})
 
     def on_message(self, msg: Message) -> Iterable[Finding]:
         spec = msg.spec

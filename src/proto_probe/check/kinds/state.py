@@ -34,7 +34,7 @@ from ...trace.pairing import Answered, PairEvent
 from ...trace.records import ConnEvent, Direction, Record
 from ..findings import Finding
 from ..parameters import Group, Key, Known, ParameterModel, compared, parameter_groups
-from ..registry import Rule, RuleConfigError, RuleContext, RuleSpec, _command, rule_kind
+from ..registry import Hook, Rule, RuleConfigError, RuleContext, RuleSpec, _command, rule_kind
 
 _NOT_ASKED: Any = object()
 
@@ -282,6 +282,7 @@ class DegRadTwins(Rule):
 
     DIRECTIONS: ClassVar[frozenset[Direction]] = frozenset({Direction.S2C})
     PARAMS: ClassVar[Mapping[str, Any]] = {"twins": {}, "angle_deg": 0.01, "linear": 0.001, "rel": 1e-6}
+    PURE: ClassVar[frozenset[Hook]] = frozenset({"on_message"})
 
     def __init__(self, spec: RuleSpec, ctx: RuleContext) -> None:
         super().__init__(spec, ctx)
