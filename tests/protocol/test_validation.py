@@ -7,11 +7,11 @@ import json
 from typing import Any
 
 import pytest
-from hypothesis import given
+from hypothesis import given, settings
 from hypothesis import strategies as st
 from jsonschema import Draft202012Validator
 
-from proto_probe.protocol.catalog import load_profile
+from proto_probe.protocol.catalog import MessageSpec, load_profile
 from proto_probe.protocol.validation import (
     SchemaChecker,
     Untranslatable,
@@ -169,6 +169,28 @@ def test_reader_caches_by_payload_bytes() -> None:
     reader = MessageReader(PROFILE)
     first, *rest = [reader.read(r, r.item) for r in tr.records if isinstance(r.item, Frame)]
     assert all(m.payload is first.payload for m in rest)
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.sampled_from(SPECS), json_values | st.binary(max_size=12).map(lambda b: b.decode("latin-1")))
+def test_bytes_read_again_make_the_message_a_fresh_reader_makes(spec: MessageSpec, value: Any) -> None:
+    """The reader's memo of messages by (command, payload bytes): only the record differs."""
+    data = value.encode("utf-8", "surrogatepass") if isinstance(value, str) else json.dumps(value).encode()
+    reader = MessageReader(PROFILE)
+    frame = Frame(spec.command, data)
+    first = reader.read(Record(0, 0.0, 1, Direction.S2C, frame), frame)
+    again = reader.read(Record(7, 2.0, 2, Direction.C2S, Frame(spec.command, data)), Frame(spec.command, data))
+    fresh = MessageReader(PROFILE).read(Record(7, 2.0, 2, Direction.C2S, frame), frame)
+    for msg in (first, again):
+        assert (msg.command, msg.spec, msg.payload, msg.issues, msg.error, msg.deviations) == (
+            fresh.command,
+            fresh.spec,
+            fresh.payload,
+            fresh.issues,
+            fresh.error,
+            fresh.deviations,
+        )
+    assert again.record.seq == 7 and again.record.conn == 2 and again == fresh
 
 
 @pytest.mark.parametrize(("depth", "rule"), [(500, "REPLY-SCHEMA"), (1100, "FRAME-JSON"), (20000, "FRAME-JSON")])
