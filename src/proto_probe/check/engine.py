@@ -291,8 +291,17 @@ class RuleEngine:
             plan = self._message_handlers(d, command)
         if plan.handlers:
             item = record.item
-            key = (d, command, item.payload) if msg.error is None and type(item) is Frame else None
-            self._judge(plan, key, (msg,), record, out)
+            if plan.pure and msg.error is None and type(item) is Frame:
+                key = (d, command, item.payload)
+                outcome = self._outcomes.get(key)
+                if outcome is not None:  # `_judge`'s first step, inline: a repeat (most messages)
+                    outcome.repeats += 1
+                    if plan.every:
+                        self._run(plan.every, (msg,), record, out)
+                else:
+                    self._judge(plan, key, (msg,), record, out)
+            else:
+                self._run(plan.handlers, (msg,), record, out)
         if d == Direction.C2S:
             counts = self._sent.get(command)
             spec = msg.spec
