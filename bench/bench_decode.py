@@ -21,6 +21,7 @@ it a few).
 from __future__ import annotations
 
 import argparse
+import compileall
 import json
 import os
 import shutil
@@ -77,6 +78,17 @@ def measure(cmd: list[str], env: dict[str, str] | None = None) -> tuple[float, f
     return wall, cpu, rss_kb // 1024
 
 
+def compile_package() -> str:
+    """The package's modules compiled to bytecode, as ``pip install`` leaves them: with
+    PYTHONDONTWRITEBYTECODE set (this machine sets it) an editable install would compile its
+    sources again in every process, and more of them for check than for decode."""
+    import proto_probe
+
+    where = Path(proto_probe.__file__).parent
+    ok = compileall.compile_dir(where, quiet=2, force=False)
+    return f"bytecode of {where}: {'up to date' if ok else 'NOT all written (timings include compiling)'}"
+
+
 def load() -> str:
     one, five, _ = os.getloadavg()
     return f"load average {one:.1f} (1 min), {five:.1f} (5 min) on {os.cpu_count()} CPUs"
@@ -93,6 +105,7 @@ def main() -> int:
     probe = shutil.which("proto-probe") or "proto-probe"
     tshark = shutil.which("tshark")
     print(f"before: {load()}")
+    print(compile_package())
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "bench.pcap"
         count = write_capture(path, args.packets, args.conns)

@@ -10,7 +10,7 @@ from pathlib import Path
 
 from ..capture.sources import file_kind, read_records
 from ..protocol.catalog import Profile
-from ..recording.reader import read_deliberate
+from ..trace.marks import Deliberate
 from .engine import RulesArg
 from .findings import Judge, Report
 from .registry import Rule
@@ -32,7 +32,7 @@ def check_files(
     recordings: list[Recording] = []
     applied: Sequence[Rule] = ()
     for path, kind in zip(paths, kinds, strict=True):
-        marks = read_deliberate(path) if kind == "mcap" else []
+        marks = _deliberate(path) if kind == "mcap" else []
         recording, engine = check_records(
             read_records(path, profile),
             profile,
@@ -49,3 +49,11 @@ def check_files(
     if summaries:
         report.extra["deliberate"] = summaries
     return CheckResult(report, recordings, applied)
+
+
+def _deliberate(path: str | Path) -> list[Deliberate]:
+    """Certify's marks in a recording (the MCAP reader loaded only for recordings: a capture's
+    check does without it)."""
+    from ..recording.reader import read_deliberate
+
+    return read_deliberate(path)
