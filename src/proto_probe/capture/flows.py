@@ -43,6 +43,8 @@ from .reassembly import ACK, FIN, RST, SYN, Data, End, Gap, Piece, Reassembler
 EXTRA_CONTROLLER_PORTS: Final = (7000,)  #: host service, same framing (wire-format.md)
 _UNDECIDED, _OURS, _FOREIGN = 0, 1, 2
 _SYN_FIN_RST: Final = SYN | FIN | RST
+_C2S: Final = Direction.C2S  #: (an enum member read through its class costs ~0.1 us a time)
+_S2C: Final = Direction.S2C
 
 Endpoint = tuple[bytes, int]
 #: the native payload check and frame cutter for the decoders (`wire.streams`), each None without them
@@ -276,7 +278,7 @@ class CaptureFlows:
                 self._decide_ours(conn, side, first)
         if conn.state == _OURS and conn.number and not self._heap and not self._undecided:
             # nothing held back: straight out, in order (what `_push` and `_record` do, per item)
-            direction = Direction.C2S if side.is_a == conn.client_is_a else Direction.S2C
+            direction = _C2S if side.is_a == conn.client_is_a else _S2C
             out, seq, number = self._out, self._seq, conn.number
             for item in items:
                 out.append(new_record(seq, t, number, direction, item))

@@ -52,6 +52,7 @@ CRASH_RULE: Final = "ENGINE-RULE-CRASH"
 
 Handler = tuple[Rule, Callable[..., Iterable[Finding]]]
 RulesArg = str | Path | Sequence[str] | Sequence[RuleSpec] | None
+_C2S: Final = Direction.C2S  #: (an enum member read through its class costs ~0.1 us a time)
 #: the distinct contents whose outcomes the engine remembers (emptied when full, counts kept)
 OUTCOME_LIMIT: Final = 65536
 
@@ -189,19 +190,11 @@ class RuleEngine:
         plan = self._pair_handlers[key] = _Plan(handlers, "on_pair")
         return plan
 
-    def _judge(
-        self, plan: _Plan, key: tuple[Any, ...] | None, args: tuple[Any, ...], record: Record | None, out: list[Finding]
+    def _learn(
+        self, plan: _Plan, key: tuple[Any, ...], args: tuple[Any, ...], record: Record | None, out: list[Finding]
     ) -> None:
-        """Run a plan's handlers; with a content ``key``, its pure rules only once per content."""
-        if key is None or not plan.pure:
-            self._run(plan.handlers, args, record, out)
-            return
-        outcome = self._outcomes.get(key)
-        if outcome is not None:
-            outcome.repeats += 1
-            if plan.every:
-                self._run(plan.every, args, record, out)
-            return
+        """Run a plan's handlers on a content not remembered (``key``): when its pure rules found
+        and failed nothing, remember what they counted (their callers look the key up first)."""
         outcomes = self._outcomes
         pure = plan.pure
         before = [(r.counts["checked"], r.counts["not_checked"], r.counts["failed"]) for r in pure]
@@ -294,15 +287,15 @@ class RuleEngine:
             if plan.pure and msg.error is None and type(item) is Frame:
                 key = (d, command, item.payload)
                 outcome = self._outcomes.get(key)
-                if outcome is not None:  # `_judge`'s first step, inline: a repeat (most messages)
+                if outcome is None:
+                    self._learn(plan, key, (msg,), record, out)
+                else:  # a repeat (most messages of a polling session)
                     outcome.repeats += 1
                     if plan.every:
                         self._run(plan.every, (msg,), record, out)
-                else:
-                    self._judge(plan, key, (msg,), record, out)
             else:
                 self._run(plan.handlers, (msg,), record, out)
-        if d == Direction.C2S:
+        if d is _C2S:
             counts = self._sent.get(command)
             spec = msg.spec
             if counts is None:
@@ -340,8 +333,18 @@ class RuleEngine:
         plan = self._pair_handlers.get(key)
         if plan is None:
             plan = self._pairing_handlers(key)
-        if plan.handlers:
-            self._judge(plan, content, (event,), record, out)
+        if not plan.handlers:
+            return
+        if content is None or not plan.pure:
+            self._run(plan.handlers, (event,), record, out)
+            return
+        outcome = self._outcomes.get(content)
+        if outcome is None:
+            self._learn(plan, content, (event,), record, out)
+        else:  # the same request answered the same way as before
+            outcome.repeats += 1
+            if plan.every:
+                self._run(plan.every, (event,), record, out)
 
     def finish(self, now: float | None = None) -> list[Finding]:
         """End of the session (at ``now``, default the last record's time): settle what is pending."""

@@ -283,7 +283,10 @@ class Session:
         forgotten = conn.forgotten
         while forgotten and not _remembered(forgotten[0], reply.t):
             forgotten.popleft()
-        pending = [p for p in conn.pending if command in p.expects]
+        waiting = conn.pending
+        if len(waiting) == 1 and command in waiting[0].expects and not (conn.expired or conn.doubts or forgotten):
+            return [self._answer(conn, waiting[0], reply)]  # the case below, without building its list
+        pending = [p for p in waiting if command in p.expects]
         if len(pending) == 1 and not conn.expired and not conn.doubts and not conn.forgotten:
             # the one request that may be answered, nothing late or in doubt (a client waiting for each
             # reply): what the general path below decides too, without its searches
@@ -413,8 +416,10 @@ class Session:
         if conn.gap_seq is not None and p.request.seq > conn.gap_seq:
             conn.gap_seq = None  # answering requests sent after the gap: all are seen again
         self._resolve(conn, p)
-        conn.answered = max(conn.answered, p.request.seq)
-        return Answered(p.request, reply, reply.t - p.request.t, doubtful)
+        request = p.request
+        if request.record.seq > conn.answered:
+            conn.answered = request.record.seq
+        return Answered(request, reply, reply.record.t - request.record.t, doubtful)
 
     def _doubted(self, conn: _Conn, doubt: Doubt, candidates: list[Pending], reply: Message) -> list[PairEvent]:
         """Another reply of a run in doubt: the next valid request's either way, or one too many."""
