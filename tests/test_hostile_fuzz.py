@@ -57,6 +57,16 @@ def bounded_read(read: object, path: Path) -> list[Record]:
     return records
 
 
+def test_the_seeds_are_the_same_bytes_in_every_run(tmp_path: Path) -> None:
+    """A campaign's input i is a function of its seed and i only if the seed files are too (the MCAP
+    writer's start time fixed, its chunks cut by size alone)."""
+    first = {name: path.read_bytes() for name, path in write_seeds(tmp_path / "a").items()}
+    again = {name: path.read_bytes() for name, path in write_seeds(tmp_path / "b").items()}
+    assert first.keys() == again.keys() and all(first[name] == again[name] for name in first), [
+        name for name in first if first[name] != again[name]
+    ]
+
+
 MCAP_SEEDS = ("frames", "frames-lz4", "proxy", "payloads")
 CAPTURE_SEEDS = ("pcap", "pcapng", "pcap.gz", "payloads.pcap")
 

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import gzip
 import json
+import math
 import os
 import random
 import struct
@@ -87,7 +88,17 @@ def write_seeds(directory: Path) -> dict[str, Path]:
         ("payloads", "zstd", True, payload_bombs()),
     ):
         path = directory / f"{name}.mcap"
-        with McapWriter(path, profile, chunk_size=700, compression=compression, raw_chunks=raw) as w:
+        # a fixed start and chunks cut by size alone: the same bytes in every run (a campaign is reproducible)
+        writer = McapWriter(
+            path,
+            profile,
+            chunk_size=700,
+            compression=compression,
+            raw_chunks=raw,
+            start_time=T0,
+            flush_interval=math.inf,
+        )
+        with writer as w:
             observer = Observer([w.add], profile.max_payload, certainly_json=json_valid)
             observer.open(T0, 1, "127.0.0.1:40000")
             for i, (direction, data) in enumerate(pieces):

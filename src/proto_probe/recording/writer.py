@@ -67,7 +67,11 @@ class McapWriter:
         compression: str = "zstd",
         stream: IO[bytes] | None = None,
         raw_chunks: bool = False,
+        start_time: float | None = None,
     ) -> None:
+        """``start_time``: the recording's start in seconds since the epoch (its metadata), default now;
+        with a fixed one and ``flush_interval=math.inf`` (chunks cut by size alone) the file's bytes
+        are a function of what is written (the fuzz seeds, reproducible from run to run)."""
         self.path = Path(path)
         self.profile = profile
         self.flush_interval = flush_interval
@@ -78,13 +82,14 @@ class McapWriter:
         self._writer = McapFile(
             self._file, library=f"proto-probe {__version__}", chunk_size=chunk_size, compression=compression
         )
-        self.started = time.time()
+        start_ns = time.time_ns() if start_time is None else round(start_time * 1e9)
+        self.started = start_ns / 1e9
         self.metadata = {
             "tool": "proto-probe",
             "version": __version__,
             "profile": profile.name,
             "start_time": datetime.fromtimestamp(self.started, UTC).isoformat(),
-            "start_time_ns": str(time.time_ns()),
+            "start_time_ns": str(start_ns),
             **(metadata or {}),
         }
         if raw_chunks:
