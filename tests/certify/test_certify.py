@@ -74,6 +74,10 @@ def test_the_default_run_passes_the_built_in_sim(tmp_path: Path) -> None:
     assert {p: v["status"] for p, v in doc["phases"].items()} == dict.fromkeys(
         ("scenarios", "exploration", "robustness"), "done"
     )
+    # each phase's first record in the recording (the HTML timeline marks it), in the phases' order
+    firsts = [v["first_record"] for v in doc["phases"].values()]
+    seqs = {r.seq for r in read_records(recording, PROFILE)}
+    assert firsts == sorted(set(firsts)) and all(n in seqs for n in firsts), firsts
     assert doc["budget"]["cut"] == {} and doc["exploration"]["examples"] >= 100  # the time budget cuts nothing
     sent = {k for k, v in doc["coverage"]["commands"].items() if v.get("sent")}
     requests = {m.hex for m in PROFILE if m.kind == "request" and not m.moves_robot}

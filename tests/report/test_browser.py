@@ -195,6 +195,12 @@ def _report_page(browser: Any, kind: str, path: Path, stdout: str) -> None:
         assert page.input_value("#tl-filter") == other, kind
 
         page.select_option("#tl-filter", "")
+        if kind == "certify":  # each phase's first record is marked where the timeline draws it
+            phases = json.loads(page.text_content("#tl-data") or "{}")["sessions"][0]["phases"]
+            assert sorted(phases.values()) == ["exploration", "scenarios"], phases
+            for row, name in phases.items():
+                page.evaluate(f"document.getElementById('tl-view').scrollTop = {int(row)} * 26")
+                page.wait_for_selector(f'#tl-spacer text.phase-t:text("phase: {name}")', timeout=5000)
         page.evaluate("window.scrollTo(0, 0)")
         page.wait_for_function("window.scrollY === 0")
         shots = IMG if os.environ.get("PROTO_PROBE_UPDATE_IMAGES") == "1" else path.parent

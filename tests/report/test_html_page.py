@@ -74,6 +74,35 @@ def test_timeline_rows_join_requests_and_replies_and_flag_the_failing_exchange()
     assert data["sessions"][0]["findings"][str(at[wrong])]
 
 
+def test_certify_phases_are_marked_at_their_first_record_in_the_recording_only() -> None:
+    tr = Trace()
+    tr.open()
+    first = [tr.request(0x4807, ident()), tr.reply(0x4808)]
+    second = [tr.request(0x4805, ident()), tr.reply(0x4806)]
+    report, context = _checked(tr)
+    certify = Report("certify", "127.0.0.1:6001", PROFILE.name)
+    certify.extra = {
+        "recording": "s.mcap",
+        "phases": {
+            "scenarios": {"status": "done", "first_record": first[0]},
+            "exploration": {"status": "done", "first_record": second[0]},
+            "robustness": {"status": "cut"},  # recorded nothing: no mark
+        },
+    }
+    [rows] = build_page(certify, None, context).sessions
+    assert rows.phases == {rows.index[first[0]]: "scenarios", rows.index[second[0]]: "exploration"}
+    assert json.loads(json.dumps(rows.to_json()))["phases"] == {
+        str(rows.index[first[0]]): "scenarios",
+        str(rows.index[second[0]]): "exploration",
+    }
+    # a phase whose first record is past the session's end (a recording cut short): no mark
+    late = session_rows("s", tr.records[: second[0]], PROFILE, Tables(), phases={first[0]: "a", second[0]: "b"})
+    assert late.phases == {late.index[first[0]]: "a"}
+    # check's pages have no phases, and their data no key for them (the goldens stay as they were)
+    [plain] = build_page(report, None, context).sessions
+    assert plain.phases == {} and "phases" not in plain.to_json()
+
+
 def test_latency_quantiles_are_delays_that_occurred() -> None:
     d = sorted([0.001 * i for i in range(1, 101)])
     assert (quantile(d, 0.5), quantile(d, 0.95), quantile(d, 1.0)) == (d[49], d[94], d[99])

@@ -99,7 +99,7 @@ class Certification:
         self.robustness: list[CaseLog] = []
         self.phase_status: dict[str, str] = {}
         self.phase_times: dict[str, dict[str, float]] = {}
-        self._phase_start: tuple[float, int] | None = None
+        self._phase_start: tuple[float, int, int] | None = None  #: its clock, requests, records
         self.interrupted = False
         self.lost = ""
         self.reproduction_path: Path | None = None
@@ -178,7 +178,7 @@ class Certification:
             self.profile, o.robot, o.conveyors, allow_motion=o.allow_motion, read_only=self.plan.robustness.read_only
         )
         self.log = FindingLog(self.plan.rules)
-        sink = TraceSink()
+        sink = self._sink = TraceSink()
         self.client = Client(
             host,
             port,
@@ -445,16 +445,18 @@ class Certification:
         self._end_phase()
         self._phase = name
         self.phase_status[name] = "running"
-        self._phase_start = (time.monotonic(), self.driver.steps)
+        self._phase_start = (time.monotonic(), self.driver.steps, self._sink.count)
         self._emit("phase", name)
 
     def _end_phase(self) -> None:
         if self._phase_start is not None and self._phase in self.phase_status:
-            t0, n0 = self._phase_start
+            t0, n0, r0 = self._phase_start
             self.phase_times[self._phase] = {
                 "seconds": round(time.monotonic() - t0, 3),
                 "requests": self.driver.steps - n0,
             }
+            if self._sink.count > r0:  # the recording's first frame of the phase (the timeline marks it)
+                self.phase_times[self._phase]["first_record"] = r0
         self._phase_start = None
 
     def _ours(self, f: Finding) -> bool:

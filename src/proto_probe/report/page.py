@@ -131,6 +131,17 @@ def highlights(f: Finding, message: Message | None) -> frozenset[str]:
     return frozenset(out)
 
 
+def _phase_starts(report: Report) -> dict[int, str]:
+    """certify's phases by the seq of their first record in its recording (``first_record``)."""
+    phases = report.extra.get("phases")
+    out: dict[int, str] = {}
+    for name, entry in phases.items() if isinstance(phases, dict) else ():
+        first = entry.get("first_record") if isinstance(entry, dict) else None
+        if isinstance(first, int) and not isinstance(first, bool):
+            out[first] = str(name)
+    return out
+
+
 def build_page(report: Report, rules: Iterable[RuleInfo] | None, context: RunContext | None) -> Page:
     """The page's data: see the module docstring."""
     names = list(context.sessions) if context is not None else []
@@ -163,6 +174,7 @@ def build_page(report: Report, rules: Iterable[RuleInfo] | None, context: RunCon
                 tables,
                 reply_timeout=context.reply_timeout,
                 flags=flags[i],
+                phases=_phase_starts(report) if name == report.extra.get("recording") else None,
             )
             sessions.append(rows)
             for word, lat in rows.latency.items():

@@ -13,13 +13,15 @@ integers (compact JSON for 100,000-frame sessions; the page's script renders a w
     flag  1 evidence of an error finding, 2 of a warning (the exchange of a flagged frame is flagged too)
     pl    index into the page's payload texts, -1 for no payload, -2 for one not embedded (budget)
 
+and, for a certify session, ``phases``: row -> the name of the phase whose first record it is.
+
 Pairing is the rule engine's (`trace.pairing.Session`, fed as the engine feeds it), so the joined
 pairs and latencies are those the rules judged.
 """
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Final
 
@@ -102,9 +104,13 @@ class SessionRows:
     latency: dict[str, Latency]
     index: dict[int, int]  #: seq -> row
     duration: float
+    phases: dict[int, str] = field(default_factory=dict)  #: row -> the phase that starts there
 
     def to_json(self) -> dict[str, Any]:
-        return {"name": self.name, "t0": self.t0, **self.columns, "notes": {str(k): v for k, v in self.notes.items()}}
+        out = {"name": self.name, "t0": self.t0, **self.columns, "notes": {str(k): v for k, v in self.notes.items()}}
+        if self.phases:
+            out["phases"] = {str(k): v for k, v in self.phases.items()}
+        return out
 
 
 def _note(item: DecodeError | ConnEvent) -> str:
@@ -124,8 +130,10 @@ def session_rows(
     *,
     reply_timeout: float | None = None,
     flags: dict[int, int] | None = None,
+    phases: Mapping[int, str] | None = None,
 ) -> SessionRows:
-    """The timeline rows of one session; ``flags``: seq -> flag bits of the findings' evidence."""
+    """The timeline rows of one session; ``flags``: seq -> flag bits of the findings' evidence;
+    ``phases``: seq of a phase's first record -> its name (marked at the first row from that seq on)."""
     timeout = profile.reply_timeout if reply_timeout is None else reply_timeout
     reader = MessageReader(profile)
     pairing = Session(timeout)
@@ -219,6 +227,12 @@ def session_rows(
             if peer[r] >= 0:
                 flag[peer[r]] |= bits
     cols["flag"] = flag
+    starts: dict[int, str] = {}
+    for first, phase in sorted((phases or {}).items()):
+        at = next((r for r, seq in enumerate(seq_col) if seq >= first), None)
+        if at is not None:
+            starts[at] = f"{starts[at]}, {phase}" if at in starts else phase
     start = 0.0 if t0 is None else t0
     by_word = {lat.command: lat for lat in latency.values()}
-    return SessionRows(name, start, cols, notes, by_word, index, last - start if t0 is not None else 0.0)
+    duration = last - start if t0 is not None else 0.0
+    return SessionRows(name, start, cols, notes, by_word, index, duration, starts)

@@ -107,6 +107,11 @@
         out.push('<text class="idle-t" x="' + (X.client - 6) + '" y="' + (y + 8) + '" text-anchor="end">\u22ef ' + fmtDelay(idle) + " idle</text>");
       }
     }
+    var phase = S.phases && S.phases[r];
+    if (phase) { // certify: the first record of a phase
+      out.push('<line class="phase" x1="0" y1="' + (y + 1) + '" x2="1180" y2="' + (y + 1) + '"/>');
+      out.push('<text class="phase-t" x="' + X.preview + '" y="' + (y + 10) + '">phase: ' + esc(phase) + "</text>");
+    }
     out.push('<text class="t" x="' + X.time + '" y="' + (mid + 4) + '">+' + (S.t[r] / TICKS).toFixed(4) + " s</text>");
     out.push('<text class="t" x="' + (X.seq + 24) + '" y="' + (mid + 4) + '" text-anchor="end">#' + S.seq[r] + "</text>");
     out.push('<text class="t" x="' + X.conn + '" y="' + (mid + 4) + '">c' + S.conn[r] + "</text>");
