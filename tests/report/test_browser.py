@@ -188,6 +188,19 @@ def _report_page(browser: Any, kind: str, path: Path, stdout: str) -> None:
             "#tl-spacer g.row text.lbl", "els => els.map(e => e.textContent.split(' ')[0])"
         )
         assert labels and set(labels) <= allowed, (kind, word, set(labels))
+        # filtered while scrolled far down: drawn at once, not blank until the browser clamps the offset
+        page.select_option("#tl-filter", "")
+        drawn = page.evaluate(
+            """word => {
+                const view = document.getElementById("tl-view"), filter = document.getElementById("tl-filter");
+                view.scrollTop = 1e7;
+                filter.value = word;
+                filter.dispatchEvent(new Event("change"));
+                return document.querySelectorAll("#tl-spacer g.row text.lbl").length;
+            }""",
+            word,
+        )
+        assert drawn > 0, (kind, word)
 
         # the command-word matrix opens the timeline filtered to its word
         other = next(w for w in page.eval_on_selector_all("a.filter-link", "els => els.map(e => e.textContent)"))

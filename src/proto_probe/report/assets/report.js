@@ -154,8 +154,11 @@
 
   function draw() {
     pending = false;
-    var first = Math.max(0, Math.floor(view.scrollTop / ROW) - OVERSCAN);
-    var last = Math.min(visible.length, Math.ceil((view.scrollTop + view.clientHeight) / ROW) + OVERSCAN);
+    // the offset as the browser will clamp it: a filter that shrank the rows may leave scrollTop past
+    // their end until the next layout (the window would be drawn empty)
+    var top = Math.min(view.scrollTop, Math.max(0, visible.length * ROW - view.clientHeight));
+    var first = Math.max(0, Math.floor(top / ROW) - OVERSCAN);
+    var last = Math.min(visible.length, Math.ceil((top + view.clientHeight) / ROW) + OVERSCAN);
     if (first === drawn[0] && last === drawn[1]) return;
     drawn = [first, last];
     var rows = [], pairs = [], seen = {};
