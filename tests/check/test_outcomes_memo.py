@@ -20,7 +20,7 @@ from hypothesis import strategies as st
 
 from proto_probe.capture.sources import read_records
 from proto_probe.check import engine as engine_module
-from proto_probe.check.engine import KINDS, RuleEngine
+from proto_probe.check.engine import KINDS, Rule, RuleEngine
 from proto_probe.check.findings import Finding
 from proto_probe.check.kinds.schema import ReplySchema
 from proto_probe.protocol.catalog import load_profile
@@ -206,3 +206,22 @@ def test_a_content_that_failed_is_judged_every_time(monkeypatch: pytest.MonkeyPa
     assert [f.rule for f in findings] == ["PAIR-ECHO"] * 5
     assert engine.coverage.rules["PAIR-ECHO"] == {"checked": 5, "failed": 5, "not_checked": 0}
     _both(tr.records, monkeypatch)
+
+
+def test_purity_is_declared_by_concrete_kinds_only() -> None:
+    """A base class's PURE would be inherited by a later kind unawares (one reading a reply's delay)."""
+    declared = {cls for kind in KINDS.values() for cls in kind.__mro__ if "PURE" in vars(cls)} - {Rule}
+    assert declared <= set(KINDS.values()), sorted(c.__name__ for c in declared - set(KINDS.values()))
+    assert {name for name, kind in KINDS.items() if kind.PURE} == {
+        "decode-error",
+        "request-schema",
+        "request-deviation",
+        "unknown-request",
+        "reply-schema",
+        "extra-fields",
+        "reply-pairing",
+        "echo",
+        "unsolicited",
+        "heartbeat-echo",
+        "deg-rad-twins",
+    }

@@ -129,7 +129,9 @@ class RuleEngine:
         self.rules: tuple[Rule, ...] = tuple(instantiate(specs, ctx, where))
         self._coverage = Coverage()
         for rule in self.rules:
-            self._coverage.rules[rule.id] = rule.counts  # live: the rule counts, the coverage shows
+            # the rule counts, the coverage shows; the repeats of remembered outcomes are added when
+            # `coverage` is read (hold the property, not the object, for counts up to date)
+            self._coverage.rules[rule.id] = rule.counts
         self._outcomes: dict[tuple[Any, ...], _Outcome] = {}
         self._reader = MessageReader(profile)
         self._session = Session(timeout)

@@ -153,7 +153,8 @@ class Rule:
     #: `Answered` event's two messages and its ``doubtful`` flag (``on_pair``): not from times,
     #: sequence numbers, connections, the streams or what came before, and the call changes no
     #: state of the rule but its counts (a cache of its own outcomes aside).  The engine then
-    #: calls the hook once per distinct content and repeats its counts for the rest.
+    #: calls the hook once per distinct content and repeats its counts for the rest.  Declared on
+    #: each concrete kind, never on a base class (a subclass must not inherit the claim unawares).
     PURE: ClassVar[frozenset[Hook]] = frozenset()
 
     def __init__(self, spec: RuleSpec, ctx: RuleContext) -> None:

@@ -64,7 +64,6 @@ def evidence(event: PairEvent) -> tuple[int, ...]:
 
 class _PairRule(Rule):
     PARAMS: ClassVar[Mapping[str, Any]] = {"exclude": []}
-    PURE: ClassVar[frozenset[Hook]] = frozenset({"on_pair"})
 
     def __init__(self, spec: RuleSpec, ctx: RuleContext) -> None:
         super().__init__(spec, ctx)
@@ -74,6 +73,8 @@ class _PairRule(Rule):
 @rule_kind("reply-pairing")
 class ReplyPairing(_PairRule):
     """Every request the profile says is answered gets exactly its paired reply in time."""
+
+    PURE: ClassVar[frozenset[Hook]] = frozenset({"on_pair"})  # an answer is a pass, whatever it says
 
     def on_pair(self, event: PairEvent) -> Iterable[Finding]:
         if isinstance(event, Late | Unsolicited) or event.request.command in self.exclude:
@@ -93,6 +94,7 @@ class Echo(_PairRule):
     """Replies carry the request's identity fields back, where the reply has them."""
 
     PARAMS: ClassVar[Mapping[str, Any]] = {"exclude": [], "fields": ["robot", "conveyorID"], "also": {}}
+    PURE: ClassVar[frozenset[Hook]] = frozenset({"on_pair"})  # the request's and the reply's payloads
 
     def __init__(self, spec: RuleSpec, ctx: RuleContext) -> None:
         super().__init__(spec, ctx)

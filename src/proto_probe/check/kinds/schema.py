@@ -87,8 +87,6 @@ class _ReplyContent(Rule):
     """A check of what the controller sent: replies through the pairing, pushes as they come."""
 
     DIRECTIONS: ClassVar[frozenset[Direction]] = frozenset({Direction.S2C})
-    #: `judge` sees the message alone (ExtraFields' memo of clean payloads is a cache of its outcomes)
-    PURE: ClassVar[frozenset[Hook]] = frozenset({"on_message", "on_pair"})
 
     def on_message(self, msg: Message) -> Iterable[Finding]:
         spec = msg.spec
@@ -112,6 +110,8 @@ class _ReplyContent(Rule):
 @rule_kind("reply-schema")
 class ReplySchema(_ReplyContent):
     """Every reply and push the controller sent matches its command's schema."""
+
+    PURE: ClassVar[frozenset[Hook]] = frozenset({"on_message", "on_pair"})  # `judge` sees the message alone
 
     def judge(self, msg: Message, spec: MessageSpec) -> Iterable[Finding]:
         if not msg.issues:
@@ -157,6 +157,9 @@ class ExtraFields(_ReplyContent):
     """
 
     PARAMS: ClassVar[Mapping[str, Any]] = {"once": True}
+    #: `judge` sees the message alone; its memo of clean payloads is a cache of its own outcomes, and
+    #: what it reported changes only when it fails
+    PURE: ClassVar[frozenset[Hook]] = frozenset({"on_message", "on_pair"})
 
     def __init__(self, spec: RuleSpec, ctx: RuleContext) -> None:
         super().__init__(spec, ctx)
