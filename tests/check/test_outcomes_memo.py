@@ -1,7 +1,8 @@
 """The engine's memo of pure rules' outcomes (`Rule.PURE`, `engine._Outcome`) changes no verdict.
 
 The plain path is the same engine with no rule declared pure: every hook called for every
-message.  Sessions drawn from a small pool of payloads (so that contents repeat: valid, partial,
+message (and its messages and pairing events made by their constructors, not the native
+``fill``).  Sessions drawn from a small pool of payloads (so that contents repeat: valid, partial,
 with undocumented fields, with a wrong identity, breaking their schema, not JSON objects), with
 timeouts, connection events and bytes that are not frames, and the sample captures, must give the
 same findings in the same order and the same coverage both ways.
@@ -42,6 +43,7 @@ def _both(records: list[Record], monkeypatch: pytest.MonkeyPatch, **options: Any
         for cls in {base for kind in KINDS.values() for base in kind.__mro__}:
             if "PURE" in vars(cls):
                 m.setattr(cls, "PURE", frozenset())
+        m.setattr(engine_module, "NATIVE", None)  # and messages and events made by their constructors
         every_time = _judged(records, **options)
     assert remembered[0] == every_time[0]
     assert remembered[1] == every_time[1]

@@ -31,13 +31,14 @@ from __future__ import annotations
 
 import heapq
 import ipaddress
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
+from functools import partial
 from typing import Final
 
 from ..protocol.catalog import Profile
 from ..trace.records import ConnEvent, Direction, Item, Record, new_record
 from ..wire.frame import DecodeError, Frame, PayloadError
-from ..wire.streams import FrameCut, JsonCheck, StreamDecoder
+from ..wire.streams import Fill, FrameCut, JsonCheck, StreamDecoder
 from .reassembly import ACK, FIN, RST, SYN, Data, End, Gap, Piece, Reassembler
 
 EXTRA_CONTROLLER_PORTS: Final = (7000,)  #: host service, same framing (wire-format.md)
@@ -47,8 +48,9 @@ _C2S: Final = Direction.C2S  #: (an enum member read through its class costs ~0.
 _S2C: Final = Direction.S2C
 
 Endpoint = tuple[bytes, int]
-#: the native payload check and frame cutter for the decoders (`wire.streams`), each None without them
-_Native = tuple[JsonCheck | None, FrameCut | None]
+#: the native payload check, frame cutter and slot filler for the decoders (`wire.streams`), each None
+#: without them
+_Native = tuple[JsonCheck | None, FrameCut | None, Fill | None]
 
 
 def endpoint_text(ep: Endpoint) -> str:
@@ -67,13 +69,14 @@ class _Side:
         self.max_payload = max_payload
         self.native = native
         self.reasm = Reassembler()
-        self.decoder = StreamDecoder(max_payload, certainly_json=native[0], cut_frames=native[1])
+        self.decoder = StreamDecoder(max_payload, certainly_json=native[0], cut_frames=native[1], fill=native[2])
         self.got_data = False
         self.payload_bytes = 0
 
     def restart(self, offset: int) -> None:
         """A new decoder after a gap, counting offsets from where the stream resumes."""
-        self.decoder = StreamDecoder(self.max_payload, offset, certainly_json=self.native[0], cut_frames=self.native[1])
+        json_check, cut, fill = self.native
+        self.decoder = StreamDecoder(self.max_payload, offset, certainly_json=json_check, cut_frames=cut, fill=fill)
 
 
 class _Conn:
@@ -119,10 +122,15 @@ class CaptureFlows:
         max_hold: float = 10.0,
         certainly_json: JsonCheck | None = None,
         cut_frames: FrameCut | None = None,
+        fill: Fill | None = None,
     ) -> None:
         self.profile = profile
-        #: for the decoders (`wire.streams`: the native check and frame cutter, from pcap)
-        self.native: _Native = (certainly_json, cut_frames)
+        #: for the decoders (`wire.streams`: the native check, frame cutter and slot filler, from pcap)
+        self.native: _Native = (certainly_json, cut_frames, fill)
+        #: makes the records handed straight out (the native ``fill``: the same records, faster)
+        self._new_record: Callable[[int, float, int, Direction | None, Item], Record] = (
+            new_record if fill is None else partial(fill, Record)
+        )
         self.detect_limit = detect_limit
         self.max_hold = max_hold
         ports = profile.settings.get("ports") or {}
@@ -279,9 +287,9 @@ class CaptureFlows:
         if conn.state == _OURS and conn.number and not self._heap and not self._undecided:
             # nothing held back: straight out, in order (what `_push` and `_record` do, per item)
             direction = _C2S if side.is_a == conn.client_is_a else _S2C
-            out, seq, number = self._out, self._seq, conn.number
+            out, seq, number, make = self._out, self._seq, conn.number, self._new_record
             for item in items:
-                out.append(new_record(seq, t, number, direction, item))
+                out.append(make(seq, t, number, direction, item))
                 seq += 1
             self._seq = seq
             return

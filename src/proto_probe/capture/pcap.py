@@ -346,7 +346,12 @@ def _scan_batches(path: Path, scan: PcapScan, big: bool, nano: bool, linktype: i
 def read_capture(path: str | Path, profile: Profile) -> Iterator[Record]:
     """Every record of the protocol's connections in a .pcap / .pcapng file, in time order."""
     path = Path(path)
-    flows = CaptureFlows(profile, certainly_json=json_valid, cut_frames=None if NATIVE is None else NATIVE.cut_frames)
+    flows = CaptureFlows(
+        profile,
+        certainly_json=json_valid,
+        cut_frames=None if NATIVE is None else NATIVE.cut_frames,
+        fill=None if NATIVE is None else NATIVE.fill,
+    )
     stats = Stats()
     feed = flows.packet
     batches = _scanned(path)

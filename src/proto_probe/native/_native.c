@@ -41,9 +41,16 @@
  * makes it, or, for any other packet, ``(t, linktype, data)`` for the Python path.  It stops
  * before a record that is not whole in ``data`` or claims more than PCAP_MAX_CAPLEN bytes (the
  * Python reader takes it from there) and returns where it stopped.
+ *
+ * fill(cls, *values) -> an instance of ``cls`` whose slots hold ``values`` in order, made
+ * without calling ``__init__`` (a frozen dataclass's sets every field through
+ * ``object.__setattr__``: most of the cost of a record, a frame or a message).  ``cls`` must
+ * derive from object directly and hold nothing but object slots (a ``dataclass(slots=True)``
+ * without defaults to fill in): its layout is checked once and its slot offsets remembered.
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
+#include <structmember.h>
 #include <stdint.h>
 #include <string.h>
 #if defined(__SSE2__) && defined(__GNUC__)
@@ -1102,6 +1109,67 @@ out:
     return result;
 }
 
+/* -- fill: an instance of a slotted class from its slot values ------------------------------- */
+
+static PyObject *fill_layouts = NULL; /* type -> bytes: the Py_ssize_t offsets of its slots, in order */
+
+static PyObject *fill_layout(PyTypeObject *tp) {
+    PyObject *found = PyDict_GetItemWithError(fill_layouts, (PyObject *)tp);
+    if (found != NULL || PyErr_Occurred()) return found;
+    PyObject *slots = PyDict_GetItemString(tp->tp_dict, "__slots__");
+    if (tp->tp_base != &PyBaseObject_Type || tp->tp_dictoffset != 0 || tp->tp_weaklistoffset != 0 ||
+        tp->tp_itemsize != 0 || slots == NULL ||
+        !PyTuple_Check(slots) || tp->tp_alloc == NULL) {
+        PyErr_Format(PyExc_TypeError, "fill: %s is not a class of object slots only", tp->tp_name);
+        return NULL;
+    }
+    Py_ssize_t n = PyTuple_GET_SIZE(slots);
+    if ((size_t)tp->tp_basicsize != sizeof(PyObject) + (size_t)n * sizeof(PyObject *)) {
+        PyErr_Format(PyExc_TypeError, "fill: %s holds more than its __slots__", tp->tp_name);
+        return NULL;
+    }
+    PyObject *layout = PyBytes_FromStringAndSize(NULL, n * (Py_ssize_t)sizeof(Py_ssize_t));
+    if (layout == NULL) return NULL;
+    Py_ssize_t *offsets = (Py_ssize_t *)PyBytes_AS_STRING(layout);
+    for (Py_ssize_t i = 0; i < n; i++) {
+        PyObject *name = PyTuple_GET_ITEM(slots, i);
+        PyObject *descr = PyUnicode_Check(name) ? PyDict_GetItemWithError(tp->tp_dict, name) : NULL;
+        if (descr == NULL || !Py_IS_TYPE(descr, &PyMemberDescr_Type) ||
+            ((PyMemberDescrObject *)descr)->d_member->type != T_OBJECT_EX ||
+            (((PyMemberDescrObject *)descr)->d_member->flags & READONLY)) {
+            Py_DECREF(layout);
+            if (!PyErr_Occurred())
+                PyErr_Format(PyExc_TypeError, "fill: slot %zd of %s is not an object slot", i, tp->tp_name);
+            return NULL;
+        }
+        offsets[i] = ((PyMemberDescrObject *)descr)->d_member->offset;
+    }
+    int failed = PyDict_SetItem(fill_layouts, (PyObject *)tp, layout);
+    Py_DECREF(layout); /* the dict holds it */
+    return failed < 0 ? NULL : layout;
+}
+
+static PyObject *fill(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
+    (void)self;
+    if (nargs < 1 || !PyType_Check(args[0])) {
+        PyErr_SetString(PyExc_TypeError, "fill(cls, *values): cls must be a class");
+        return NULL;
+    }
+    PyTypeObject *tp = (PyTypeObject *)args[0];
+    PyObject *layout = fill_layout(tp);
+    if (layout == NULL) return NULL;
+    Py_ssize_t n = PyBytes_GET_SIZE(layout) / (Py_ssize_t)sizeof(Py_ssize_t);
+    if (nargs - 1 != n) {
+        PyErr_Format(PyExc_TypeError, "fill: %s has %zd slots, got %zd values", tp->tp_name, n, nargs - 1);
+        return NULL;
+    }
+    const Py_ssize_t *offsets = (const Py_ssize_t *)PyBytes_AS_STRING(layout);
+    PyObject *obj = tp->tp_alloc(tp, 0);
+    if (obj == NULL) return NULL;
+    for (Py_ssize_t i = 0; i < n; i++) *(PyObject **)((char *)obj + offsets[i]) = Py_NewRef(args[i + 1]);
+    return obj;
+}
+
 static PyMethodDef methods[] = {
     {"add_frames", add_frames, METH_VARARGS, "Pack a run of whole valid frames into the MCAP chunk in progress."},
     {"json_valid", json_valid, METH_O, "True when the bytes are certainly strict UTF-8 JSON text."},
@@ -1110,6 +1178,7 @@ static PyMethodDef methods[] = {
     {"pcapng_scan", pcapng_scan, METH_VARARGS, "The packets of a run of plain pcapng Enhanced Packet Blocks."},
     {"cut_frames", cut_frames, METH_VARARGS, "The whole valid frames at the start of a stream's bytes."},
     {"frame_row", frame_row, METH_VARARGS, "The decode --format jsonl line of a frame with a JSON payload, or None."},
+    {"fill", (PyCFunction)(void (*)(void))fill, METH_FASTCALL, "An instance of a slotted class holding the values, without __init__."},
     {NULL, NULL, 0, NULL},
 };
 
@@ -1121,6 +1190,8 @@ PyMODINIT_FUNC PyInit__native(void) {
 #ifdef HAVE_RUN
     kind_init();
 #endif
+    fill_layouts = PyDict_New();
+    if (fill_layouts == NULL) return NULL;
     PyObject *m = PyModule_Create(&module);
     if (m == NULL) return NULL;
     if (PyModule_AddIntConstant(m, "DONE", DONE) < 0 || PyModule_AddIntConstant(m, "MORE", MORE) < 0 ||

@@ -1,4 +1,4 @@
-from typing import Any
+from typing import Any, TypeVar
 
 from typing_extensions import Buffer
 
@@ -8,6 +8,8 @@ SLOW: int
 CHANNEL: int
 CHECK: int
 FULL: int
+_T = TypeVar("_T")
+
 MAX_DEPTH: int
 MAX_INT_DIGITS: int
 PCAP_MAX_CAPLEN: int
@@ -35,3 +37,4 @@ def cut_frames(data: Buffer, max_payload: int, /) -> tuple[int, list[tuple[int, 
 def pcapng_scan(
     data: Buffer, pos: int, big_endian: bool, interfaces: list[tuple[int, int]], out: list[tuple[Any, ...]], /
 ) -> int: ...
+def fill(cls: type[_T], /, *values: object) -> _T: ...

@@ -11,7 +11,9 @@ them.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
+from functools import partial
 from typing import Any, Final
 
 import orjson
@@ -19,7 +21,7 @@ import orjson
 from ..protocol.catalog import MessageSpec, Profile, SchemaIssue, hexword
 from ..protocol.numeric import as_int
 from ..protocol.validation import VALID, Deviation, SchemaChecker, Verdict, without_undocumented
-from ..wire.frame import Frame, PayloadError, PayloadNotJson, parse_payload
+from ..wire.frame import Fill, Frame, PayloadError, PayloadNotJson, parse_payload
 from .records import Direction, Record
 
 #: bounded caches: a recording of unique payloads must not grow memory without limit
@@ -108,9 +110,10 @@ def new_message(
     spec: MessageSpec | None,
     payload: Any,
     issues: tuple[SchemaIssue, ...],
+    error: PayloadError | None,
     deviations: tuple[Deviation, ...],
 ) -> Message:
-    """``Message(record, command, spec, payload, issues, None, deviations)`` without the frozen
+    """``Message(record, command, spec, payload, issues, error, deviations)`` without the frozen
     ``__init__``'s ``object.__setattr__`` calls (the reader makes one per frame)."""
     msg = _new_object(Message)
     _SET_RECORD(msg, record)
@@ -118,7 +121,7 @@ def new_message(
     _SET_SPEC(msg, spec)
     _SET_PAYLOAD(msg, payload)
     _SET_ISSUES(msg, issues)
-    _SET_ERROR(msg, None)
+    _SET_ERROR(msg, error)
     _SET_DEVIATIONS(msg, deviations)
     return msg
 
@@ -144,20 +147,22 @@ def identity(payload: Any, conveyor_field: str = "conveyorID") -> tuple[int, int
 _COMPILED: dict[tuple[int, str], SchemaChecker] = {}
 
 
-#: what a message holds besides its record and command: spec, payload, issues, deviations
-_Content = tuple[MessageSpec | None, Any, tuple[SchemaIssue, ...], tuple[Deviation, ...]]
+#: what a message holds besides its record and command: spec, payload, issues, error (None), deviations
+_Content = tuple[MessageSpec | None, Any, tuple[SchemaIssue, ...], None, tuple[Deviation, ...]]
 
 
 class MessageReader:
     """Parses and validates frames of one profile, with caches keyed by payload bytes."""
 
-    def __init__(self, profile: Profile, *, cache_limit: int = CACHE_LIMIT) -> None:
+    def __init__(self, profile: Profile, *, cache_limit: int = CACHE_LIMIT, fill: Fill | None = None) -> None:
+        """``fill``: the native module's (`wire.frame.Fill`), to make messages of bytes read before."""
         self._profile = profile
         self._checkers: dict[int, SchemaChecker] = {}
         self._parsed: dict[bytes, tuple[Any, PayloadError | None]] = {}
         self._verdicts: dict[tuple[int, bytes], Verdict] = {}
         #: (command, payload bytes) -> what a message of them holds besides its record
         self._read: dict[tuple[int, bytes], _Content] = {}
+        self._new: Callable[..., Message] = new_message if fill is None else partial(fill, Message)
         self._limit = cache_limit
 
     def checker(self, spec: MessageSpec) -> SchemaChecker:
@@ -175,12 +180,12 @@ class MessageReader:
         if type(item) is Frame:
             hit = self._read.get((item.command, item.payload))
             if hit is not None:  # the same bytes read before: the same message but for its record
-                return new_message(record, item.command, *hit)
+                return self._new(record, item.command, *hit)
             msg = self._message(record, item)
             if msg.error is None:
                 if len(self._read) >= self._limit:
                     self._read.clear()
-                self._read[(item.command, item.payload)] = (msg.spec, msg.payload, msg.issues, msg.deviations)
+                self._read[(item.command, item.payload)] = (msg.spec, msg.payload, msg.issues, None, msg.deviations)
             return msg
         return self._message(record, item)
 

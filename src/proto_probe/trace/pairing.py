@@ -60,10 +60,12 @@ Decisions:
 from __future__ import annotations
 
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass
+from functools import partial
 from typing import Final, Literal
 
-from ..wire.frame import DecodeError, Frame, PayloadError, header_command
+from ..wire.frame import DecodeError, Fill, Frame, PayloadError, header_command
 from .messages import Message, MessageReader
 from .records import ConnEvent, Direction, Record
 
@@ -220,10 +222,14 @@ class _Conn:
 class Session:
     """Pairs the requests and replies of every connection of one capture."""
 
-    def __init__(self, timeout: float) -> None:
+    def __init__(self, timeout: float, *, fill: Fill | None = None) -> None:
+        """``fill``: the native module's (`wire.frame.Fill`), to make the events of answered requests."""
         if timeout <= 0:
             raise ValueError(f"reply timeout must be positive, got {timeout}")
         self.timeout = timeout
+        self._answered: Callable[[Message, Message, float, bool], Answered] = (
+            Answered if fill is None else partial(fill, Answered)
+        )
         self._conns: dict[int, _Conn] = {}
         self._deadlines: deque[Pending] = deque()
         self._now = float("-inf")
@@ -419,7 +425,7 @@ class Session:
         request = p.request
         if request.record.seq > conn.answered:
             conn.answered = request.record.seq
-        return Answered(request, reply, reply.record.t - request.record.t, doubtful)
+        return self._answered(request, reply, reply.record.t - request.record.t, doubtful)
 
     def _doubted(self, conn: _Conn, doubt: Doubt, candidates: list[Pending], reply: Message) -> list[PairEvent]:
         """Another reply of a run in doubt: the next valid request's either way, or one too many."""

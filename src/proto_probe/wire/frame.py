@@ -306,6 +306,10 @@ _CONTINUED = _Run(GarbageSkipped, "sync 4E66", "no sync within the span limit", 
 #: (data, max_payload) -> (where it stopped, [(offset, command, payload, certainly JSON)]): the whole
 #: frames with sync, length within the limit and CRC right at the start of ``data`` (`FrameDecoder.cut`)
 FrameCut = Callable[[bytes | bytearray | memoryview, int], tuple[int, list[tuple[int, int, bytes, bool]]]]
+#: the native module's ``fill(cls, *values)``: an instance of a slotted class holding ``values`` in its
+#: slots' order, made without ``__init__`` (a frozen dataclass's is most of the cost of a frame, a
+#: record or a message); handed in by the shells that load it, like ``FrameCut``
+Fill = Callable[..., Any]
 
 
 class FrameDecoder:

@@ -11,22 +11,25 @@ offsets, for a decoder restarted after a gap in a capture.
 answers True only for a payload that is certainly JSON, so it makes checking faster and never
 changes a result.  ``cut_frames`` (the native module's, handed in the same way) cuts the whole
 valid frames at the start of the bytes fed to an idle decoder, with that test's answer for each;
-the decoder takes over where it stops, so the items are those the decoder alone gives.
+the decoder takes over where it stops, so the items are those the decoder alone gives; ``fill``
+(the same module's) makes those frames without the frozen constructor.
 """
 
 from __future__ import annotations
 
 import dataclasses
 from collections.abc import Callable
+from functools import partial
 
 import orjson
 
-from .frame import Decoded, Frame, FrameCut, FrameDecoder, PayloadNotJson, parse_payload
+from .frame import Decoded, Fill, Frame, FrameCut, FrameDecoder, PayloadNotJson, parse_payload
 
 #: True only for a payload that certainly is JSON (False: not sure, the Python checks decide)
 JsonCheck = Callable[[bytes], bool]
 
-__all__ = ["FrameCut", "JsonCheck", "StreamDecoder", "check_payload", "checked"]  # FrameCut: `wire.frame`'s
+#: (Fill and FrameCut are `wire.frame`'s)
+__all__ = ["Fill", "FrameCut", "JsonCheck", "StreamDecoder", "check_payload", "checked"]
 
 
 def check_payload(frame: Frame, certainly_json: JsonCheck | None = None) -> Decoded:
@@ -57,7 +60,7 @@ def checked(items: list[Decoded], certainly_json: JsonCheck | None = None) -> li
 class StreamDecoder:
     """``feed(bytes)`` / ``close()`` -> frames and decode errors, offsets counted from ``base``."""
 
-    __slots__ = ("_certainly_json", "_cut", "_decoder", "base")
+    __slots__ = ("_certainly_json", "_cut", "_decoder", "_frame", "base")
 
     def __init__(
         self,
@@ -66,10 +69,13 @@ class StreamDecoder:
         *,
         certainly_json: JsonCheck | None = None,
         cut_frames: FrameCut | None = None,
+        fill: Fill | None = None,
     ) -> None:
         self._decoder = FrameDecoder(max_payload)
         self._certainly_json = certainly_json
         self._cut = cut_frames
+        #: makes the frames `cut_frames` cuts (the native ``fill``, when handed in: the same frames)
+        self._frame: Callable[[int, bytes, int], Frame] = Frame if fill is None else partial(fill, Frame)
         self.base = base
 
     @property
@@ -83,9 +89,9 @@ class StreamDecoder:
             if cut is not None:
                 base, frames, rest = cut
                 base += self.base
-                check = self._certainly_json
+                check, make = self._certainly_json, self._frame
                 out: list[Decoded] = [
-                    Frame(c, p, base + off) if certain else check_payload(Frame(c, p, base + off), check)
+                    make(c, p, base + off) if certain else check_payload(make(c, p, base + off), check)
                     for off, c, p, certain in frames
                 ]
                 if rest:

@@ -1,0 +1,125 @@
+"""``fill``, the native maker of slotted instances: for the classes it makes (records, frames, messages,
+answered requests) the same object its constructor makes (equal, hashed alike, still frozen), every
+value referenced once more and released with it; any other class refused with a TypeError."""
+
+from __future__ import annotations
+
+import dataclasses
+import gc
+import sys
+from typing import Any
+
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from proto_probe.native import NATIVE
+from proto_probe.protocol.catalog import load_profile
+from proto_probe.trace.messages import Message
+from proto_probe.trace.pairing import Answered
+from proto_probe.trace.records import ConnEvent, Direction, Record
+from proto_probe.wire.frame import Frame, GarbageSkipped
+
+pytestmark = pytest.mark.skipif(NATIVE is None, reason="native fast path off (not built, or PROTO_PROBE_NATIVE=0)")
+
+PROFILE = load_profile()
+_values = st.one_of(st.none(), st.integers(), st.floats(allow_nan=False), st.binary(max_size=8), st.text(max_size=4))
+
+
+def _fill(cls: Any, *values: object) -> Any:
+    assert NATIVE is not None
+    return NATIVE.fill(cls, *values)
+
+
+@given(st.integers(0, 0xFFFF), st.binary(max_size=64), st.integers(-1, 2**40), st.floats(allow_nan=False))
+def test_records_and_frames_are_those_their_constructors_make(command: int, data: bytes, offset: int, t: float) -> None:
+    frame = _fill(Frame, command, data, offset)
+    assert frame == Frame(command, data, offset) and hash(frame) == hash(Frame(command, data, offset))
+    assert (frame.command, frame.payload, frame.offset, frame.raw) == (command, data, offset, Frame(command, data).raw)
+    for direction in (Direction.C2S, Direction.S2C, None):
+        record = _fill(Record, 3, t, 2, direction, frame)
+        assert record == Record(3, t, 2, direction, frame) and hash(record) == hash(Record(3, t, 2, direction, frame))
+        assert repr(record) == repr(Record(3, t, 2, direction, frame))
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        record.seq = 4
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        frame.payload = b""
+
+
+@given(_values, _values, st.booleans())
+def test_messages_and_answered_requests_are_as_constructed(payload: Any, other: Any, doubt: bool) -> None:
+    record = Record(1, 0.5, 1, Direction.C2S, Frame(0x4807, b"{}"))
+    spec = PROFILE.messages[0x4807]
+    fields = (record, 0x4807, spec, payload, (), None, ())
+    msg = _fill(Message, *fields)
+    assert msg == Message(*fields) and msg.valid == Message(*fields).valid and msg.seq == 1
+    reply = _fill(Message, record, 0x4808, PROFILE.messages[0x4808], other, (), None, ())
+    answered = _fill(Answered, msg, reply, 0.25, doubt)
+    assert answered == Answered(msg, reply, 0.25, doubt) and repr(answered) == repr(Answered(msg, reply, 0.25, doubt))
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        answered.delay = 0.0
+
+
+def test_each_value_is_referenced_once_more_and_released_with_the_object() -> None:
+    payload = b"unique payload bytes " * 3
+    item = object()
+    before = sys.getrefcount(payload), sys.getrefcount(item)
+    made = [_fill(Record, 1, 2.0, 3, None, item) for _ in range(1000)]
+    made += [_fill(Frame, 1, payload, 0) for _ in range(1000)]
+    assert (sys.getrefcount(payload), sys.getrefcount(item)) == (before[0] + 1000, before[1] + 1000)
+    del made
+    gc.collect()
+    assert (sys.getrefcount(payload), sys.getrefcount(item)) == before
+
+
+class _Plain:
+    pass
+
+
+class _WithDict:
+    __slots__ = ("__dict__", "a")
+
+
+class _WithWeakref:
+    __slots__ = ("__weakref__", "a")
+
+
+@dataclasses.dataclass(slots=True)
+class _Base:
+    a: int
+
+
+@dataclasses.dataclass(slots=True)
+class _Derived(_Base):
+    b: int
+
+
+@pytest.mark.parametrize(
+    ("cls", "values", "says"),
+    [
+        (_Plain, (), "object slots only"),
+        (_WithDict, (1,), "object slots only"),
+        (_WithWeakref, (1,), "object slots only"),
+        (_Derived, (1, 2), "object slots only"),  # inherited slots would be left empty
+        (GarbageSkipped, (0, b"", 1), "object slots only"),
+        (int, (1,), "object slots only"),
+        (Frame, (1, b""), "has 3 slots, got 2 values"),
+        (Record, (1, 2.0, 3, None, None, None), "has 5 slots, got 6 values"),
+    ],
+)
+def test_a_class_it_cannot_fill_whole_is_refused(cls: type, values: tuple[object, ...], says: str) -> None:
+    with pytest.raises(TypeError, match=says):
+        _fill(cls, *values)
+
+
+def test_not_a_class_is_refused() -> None:
+    assert NATIVE is not None
+    with pytest.raises(TypeError, match="cls must be a class"):
+        NATIVE.fill(3)
+    with pytest.raises(TypeError, match="cls must be a class"):
+        NATIVE.fill()
+
+
+def test_connection_events_are_filled_too() -> None:
+    event = _fill(ConnEvent, "gap", "", 12)
+    assert event == ConnEvent("gap", "", 12) and hash(event) == hash(ConnEvent("gap", "", 12))
