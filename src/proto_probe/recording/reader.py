@@ -211,8 +211,8 @@ class _Replay:
     def __init__(self, path: Path, max_payload: int) -> None:
         self._path = path
         self._out: list[Record] = []
-        cut = None if NATIVE is None else NATIVE.cut_frames
-        self._observer = Observer([self._out.append], max_payload, certainly_json=json_valid, cut_frames=cut)
+        cut, fill = (None, None) if NATIVE is None else (NATIVE.cut_frames, NATIVE.fill)
+        self._observer = Observer([self._out.append], max_payload, certainly_json=json_valid, cut_frames=cut, fill=fill)
 
     def records(self, channel: Channel, message: Message) -> list[Record]:
         topic = channel.topic

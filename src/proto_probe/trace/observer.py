@@ -3,17 +3,19 @@
 `Observer` keeps one `StreamDecoder` per connection and direction, numbers the records in the
 order they are observed (the ``seq`` that evidence points at) and hands each to its sinks (the
 MCAP writer, a test's list).  It counts frames and errors for the proxy's lines and summary.
-``certainly_json`` and ``cut_frames`` go to its decoders (`wire.streams`: the native check and frame
-cutter, from the shell that has them; the reader of a proxy recording hands in both).
+``certainly_json``, ``cut_frames`` and ``fill`` go to its decoders (`wire.streams`: the native check,
+frame cutter and slot filler, from the shell that has them; the reader of a proxy recording hands
+in all three), ``fill`` makes its records too.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from functools import partial
 
 from ..wire.frame import Decoded, Frame
-from ..wire.streams import FrameCut, JsonCheck, StreamDecoder
+from ..wire.streams import Fill, FrameCut, JsonCheck, StreamDecoder
 from .records import ConnEvent, Direction, Item, Record
 
 C2S, S2C = Direction.C2S, Direction.S2C
@@ -61,10 +63,16 @@ class Observer:
         *,
         certainly_json: JsonCheck | None = None,
         cut_frames: FrameCut | None = None,
+        fill: Fill | None = None,
     ) -> None:
         self.max_payload = max_payload
         self.certainly_json = certainly_json
         self.cut_frames = cut_frames
+        self.fill = fill
+        #: makes the records (the native ``fill``, when handed in: the same records, faster)
+        self._record: Callable[[int, float, int, Direction | None, Item], Record] = (
+            Record if fill is None else partial(fill, Record)
+        )
         self.sinks = sinks
         self.stats = ProxyStats()
         self.per_conn: dict[int, ConnStats] = {}
@@ -89,7 +97,7 @@ class Observer:
         self.per_conn[conn] = ConnStats()
         for d in (C2S, S2C):
             self._decoders[(conn, d)] = StreamDecoder(
-                self.max_payload, certainly_json=self.certainly_json, cut_frames=self.cut_frames
+                self.max_payload, certainly_json=self.certainly_json, cut_frames=self.cut_frames, fill=self.fill
             )
         self.emit(t, conn, None, ConnEvent("open", detail))
 
@@ -120,6 +128,7 @@ class Observer:
         stats = self.stats
         sinks = self.sinks
         seq = self._seq
+        make = self._record
         for item in items:  # emit() inlined: this loop runs for every frame the proxy sees
             if type(item) is Frame:
                 stats.frames[direction] += 1
@@ -129,7 +138,7 @@ class Observer:
                 stats.errors += 1
                 if per is not None:
                     per.errors += 1
-            record = Record(seq, t, conn, direction, item)
+            record = make(seq, t, conn, direction, item)
             seq += 1
             self._seq = seq
             stats.records += 1
