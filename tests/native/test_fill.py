@@ -123,3 +123,55 @@ def test_not_a_class_is_refused() -> None:
 def test_connection_events_are_filled_too() -> None:
     event = _fill(ConnEvent, "gap", "", 12)
     assert event == ConnEvent("gap", "", 12) and hash(event) == hash(ConnEvent("gap", "", 12))
+
+
+def test_the_classes_filled_list_their_slots_in_their_fields_order() -> None:
+    """``fill`` takes the values in ``__slots__`` order, the callers in the constructor's: the same here."""
+    for cls in (Record, Frame, Message, Answered, ConnEvent):
+        assert cls.__slots__ == tuple(f.name for f in dataclasses.fields(cls)), cls
+
+
+class _Big:
+    __slots__ = tuple("abcdefghijklmnopqrstuvwxyz")
+
+
+class _Small:
+    __slots__ = ("a",)
+
+
+class _Twice:
+    __slots__ = ("a", "b")
+
+
+class _Meta(type):
+    def __eq__(cls, other: object) -> bool:
+        return isinstance(other, _Meta)
+
+    def __hash__(cls) -> int:
+        return 1
+
+
+class _BigAlike(metaclass=_Meta):
+    __slots__ = tuple("abcdefghijklmnopqrstuvwxyz")
+
+
+class _SmallAlike(metaclass=_Meta):
+    __slots__ = ("A",)
+
+
+def test_a_slot_that_is_not_the_class_own_storage_is_refused() -> None:
+    """A name re-pointed at another class's member (an offset beyond the instance) or at another slot of
+    the same class (two values in one slot) is refused, not written."""
+    _Small.a = _Big.__dict__["z"]  # type: ignore[attr-defined]
+    with pytest.raises(TypeError, match="not one of its own object slots"):
+        _fill(_Small, object())
+    _Twice.a = _Twice.__dict__["b"]  # type: ignore[attr-defined]
+    with pytest.raises(TypeError, match="not one of its own object slots"):
+        _fill(_Twice, object(), object())
+
+
+def test_classes_equal_by_their_metaclass_do_not_share_a_layout() -> None:
+    assert _fill(_BigAlike, *range(26)).z == 25
+    with pytest.raises(TypeError, match="has 1 slots, got 26 values"):
+        _fill(_SmallAlike, *range(26))
+    assert _fill(_SmallAlike, 7).A == 7

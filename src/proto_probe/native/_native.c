@@ -44,9 +44,10 @@
  *
  * fill(cls, *values) -> an instance of ``cls`` whose slots hold ``values`` in order, made
  * without calling ``__init__`` (a frozen dataclass's sets every field through
- * ``object.__setattr__``: most of the cost of a record, a frame or a message).  ``cls`` must
- * derive from object directly and hold nothing but object slots (a ``dataclass(slots=True)``
- * without defaults to fill in): its layout is checked once and its slot offsets remembered.
+ * ``object.__setattr__``: most of the cost of a record, a frame or a message).  ``cls`` must be a
+ * class of a class statement deriving from object directly whose storage is exactly the object
+ * slots ``__slots__`` names, each its own member (a ``dataclass(slots=True)``: values in its
+ * fields' order); the layout is checked once and remembered by the class's identity.
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
@@ -1111,42 +1112,75 @@ out:
 
 /* -- fill: an instance of a slotted class from its slot values ------------------------------- */
 
-static PyObject *fill_layouts = NULL; /* type -> bytes: the Py_ssize_t offsets of its slots, in order */
+/* id(type) -> (type, bytes): the Py_ssize_t offsets of its slots in __slots__ order.  Keyed by identity (a
+ * metaclass's __eq__ must not make two classes share a layout); the entry holds the type, so its address
+ * stays its own. */
+static PyObject *fill_layouts = NULL;
 
-static PyObject *fill_layout(PyTypeObject *tp) {
-    PyObject *found = PyDict_GetItemWithError(fill_layouts, (PyObject *)tp);
-    if (found != NULL || PyErr_Occurred()) return found;
+static PyObject *fill_refuse(PyTypeObject *tp, const char *why) {
+    PyErr_Format(PyExc_TypeError, "fill: %s %s", tp->tp_name, why);
+    return NULL;
+}
+
+/* The offsets of the object slots __slots__ names, in its order, checked to be exactly the instance's
+ * storage: each a member descriptor of this class, a writable object slot, inside the instance, none
+ * twice.  Anything else (static types, bases, __dict__, __weakref__, other descriptors) is refused. */
+static PyObject *fill_new_layout(PyTypeObject *tp) {
+    if (!(tp->tp_flags & Py_TPFLAGS_HEAPTYPE) || tp->tp_dict == NULL || tp->tp_base != &PyBaseObject_Type ||
+        tp->tp_dictoffset != 0 || tp->tp_weaklistoffset != 0 || tp->tp_itemsize != 0 || tp->tp_alloc == NULL)
+        return fill_refuse(tp, "is not a class of object slots only");
     PyObject *slots = PyDict_GetItemString(tp->tp_dict, "__slots__");
-    if (tp->tp_base != &PyBaseObject_Type || tp->tp_dictoffset != 0 || tp->tp_weaklistoffset != 0 ||
-        tp->tp_itemsize != 0 || slots == NULL ||
-        !PyTuple_Check(slots) || tp->tp_alloc == NULL) {
-        PyErr_Format(PyExc_TypeError, "fill: %s is not a class of object slots only", tp->tp_name);
-        return NULL;
-    }
+    if (slots == NULL || !PyTuple_Check(slots)) return fill_refuse(tp, "is not a class of object slots only");
     Py_ssize_t n = PyTuple_GET_SIZE(slots);
-    if ((size_t)tp->tp_basicsize != sizeof(PyObject) + (size_t)n * sizeof(PyObject *)) {
-        PyErr_Format(PyExc_TypeError, "fill: %s holds more than its __slots__", tp->tp_name);
-        return NULL;
-    }
+    if ((size_t)tp->tp_basicsize != sizeof(PyObject) + (size_t)n * sizeof(PyObject *))
+        return fill_refuse(tp, "holds more than its __slots__");
     PyObject *layout = PyBytes_FromStringAndSize(NULL, n * (Py_ssize_t)sizeof(Py_ssize_t));
     if (layout == NULL) return NULL;
     Py_ssize_t *offsets = (Py_ssize_t *)PyBytes_AS_STRING(layout);
+    unsigned char *taken = PyMem_Calloc((size_t)n + 1, 1);
+    if (taken == NULL) {
+        Py_DECREF(layout);
+        return PyErr_NoMemory();
+    }
     for (Py_ssize_t i = 0; i < n; i++) {
         PyObject *name = PyTuple_GET_ITEM(slots, i);
         PyObject *descr = PyUnicode_Check(name) ? PyDict_GetItemWithError(tp->tp_dict, name) : NULL;
-        if (descr == NULL || !Py_IS_TYPE(descr, &PyMemberDescr_Type) ||
-            ((PyMemberDescrObject *)descr)->d_member->type != T_OBJECT_EX ||
-            (((PyMemberDescrObject *)descr)->d_member->flags & READONLY)) {
+        PyMemberDef *member = NULL;
+        if (descr != NULL && Py_IS_TYPE(descr, &PyMemberDescr_Type) && PyDescr_TYPE(descr) == tp)
+            member = ((PyMemberDescrObject *)descr)->d_member;
+        Py_ssize_t off = member == NULL ? -1 : member->offset;
+        Py_ssize_t index = (off - (Py_ssize_t)sizeof(PyObject)) / (Py_ssize_t)sizeof(PyObject *);
+        if (member == NULL || member->type != T_OBJECT_EX || (member->flags & READONLY) ||
+            off < (Py_ssize_t)sizeof(PyObject) || (off - (Py_ssize_t)sizeof(PyObject)) % (Py_ssize_t)sizeof(PyObject *) ||
+            index >= n || taken[index]) {
+            PyMem_Free(taken);
             Py_DECREF(layout);
-            if (!PyErr_Occurred())
-                PyErr_Format(PyExc_TypeError, "fill: slot %zd of %s is not an object slot", i, tp->tp_name);
+            if (PyErr_Occurred()) return NULL;
+            PyErr_Format(PyExc_TypeError, "fill: slot %zd of %s is not one of its own object slots", i, tp->tp_name);
             return NULL;
         }
-        offsets[i] = ((PyMemberDescrObject *)descr)->d_member->offset;
+        taken[index] = 1;
+        offsets[i] = off;
     }
-    int failed = PyDict_SetItem(fill_layouts, (PyObject *)tp, layout);
-    Py_DECREF(layout); /* the dict holds it */
-    return failed < 0 ? NULL : layout;
+    PyMem_Free(taken);
+    return layout;
+}
+
+static PyObject *fill_layout(PyTypeObject *tp) {
+    PyObject *key = PyLong_FromVoidPtr(tp);
+    if (key == NULL) return NULL;
+    PyObject *found = PyDict_GetItemWithError(fill_layouts, key);
+    if (found != NULL) {
+        Py_DECREF(key);
+        return PyTuple_GET_ITEM(found, 1); /* borrowed: the cache keeps it */
+    }
+    PyObject *layout = PyErr_Occurred() ? NULL : fill_new_layout(tp);
+    PyObject *entry = layout == NULL ? NULL : PyTuple_Pack(2, (PyObject *)tp, layout);
+    Py_XDECREF(layout);
+    int failed = entry == NULL || PyDict_SetItem(fill_layouts, key, entry) < 0;
+    Py_DECREF(key);
+    Py_XDECREF(entry); /* the cache holds it */
+    return failed ? NULL : PyTuple_GET_ITEM(entry, 1);
 }
 
 static PyObject *fill(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
