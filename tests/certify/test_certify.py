@@ -208,8 +208,14 @@ def test_a_failure_is_shrunk_and_its_reproduction_refinds_it(tmp_path: Path) -> 
     repro, repro_path = reproduction("found", "--shrink-time", "120")
     [case] = repro["cases"]
     assert case["name"] == "exploration (shrunk)" and any(f["command"] == "0x4835" for f in case["findings"])
-    # shrinking is budgeted by time, so how far it gets depends on the machine: shorter it must be
-    assert len(case["steps"]) < len(unshrunk["steps"]), (len(case["steps"]), len(unshrunk["steps"]))
+
+    # shrinking is budgeted by time, so how far it gets depends on the machine: shorter it must be, in the
+    # requests the example chose (the keep-alive's heartbeats among its steps come with the clock: a
+    # loaded machine's slower run holds more of them)
+    def chosen(steps: list[dict[str, Any]]) -> int:
+        return sum(s["command"] != "0x7266" for s in steps)
+
+    assert chosen(case["steps"]) < chosen(unshrunk["steps"]), (len(case["steps"]), len(unshrunk["steps"]))
     again, redoc, _ = run_against(tmp_path, "again", ("copy-noop",), "--reproduce", str(repro_path))
     assert again == 1 and redoc["seed"] == 3
     assert any(f["command"] == "0x4835" and f["rule"] in ("STATE-COPY", "MODEL-COPY") for f in redoc["findings"])
