@@ -4,7 +4,9 @@ Targets (issue 15, "Performance"): ``proto-probe decode F --format jsonl`` at le
 than ``tshark -r F -T fields -e tcp.payload`` on a 200,000-packet capture; ``proto-probe check F`` within
 1.3 times decode's time; the peak RSS of ``check`` on a 1 GB capture under 300 MB.
 
-The captures are written here, record by record with `struct` (the traffic of bench/bench_pcap.py:
+The package is compiled to bytecode first (as ``pip install`` leaves it; an editable install under
+PYTHONDONTWRITEBYTECODE would compile its sources in every process).  The captures are written here,
+record by record with `struct` (the traffic of bench/bench_pcap.py:
 ``--conns`` connections doing request/reply, each frame in its own segment, every data segment
 followed by the peer's pure ACK, as on a real link), in a temporary directory deleted at the end.
 Each command runs as its own process, ``--repeat`` times in turn (decode, check, tshark, decode, ...);
