@@ -4,8 +4,8 @@ A `Message` is what the rules and the session pairing look at: the record it cam
 command's entry in the profile, the parsed payload, its schema issues (errors) and, for a
 request, its deviations from the documented shape (a partial set, an undocumented field:
 warnings; such a request is still valid).  Payloads repeat (an
-idle belt answers the same 0x4808 thousands of times), so parse results and schema verdicts are
-cached by payload bytes.  Cached payloads are shared between messages: consumers never mutate
+idle belt answers the same 0x4808 thousands of times), so a message's parse and schema verdict
+are cached by its command and payload bytes (parse results by the bytes alone).  Cached payloads are shared between messages: consumers never mutate
 them.
 """
 
@@ -159,7 +159,6 @@ class MessageReader:
         self._profile = profile
         self._checkers: dict[int, SchemaChecker] = {}
         self._parsed: dict[bytes, tuple[Any, PayloadError | None]] = {}
-        self._verdicts: dict[tuple[int, bytes], Verdict] = {}
         #: (command, payload bytes) -> what a message of them holds besides its record
         self._read: dict[tuple[int, bytes], _Content] = {}
         self._new: Callable[..., Message] = new_message if fill is None else partial(fill, Message)
@@ -199,24 +198,16 @@ class MessageReader:
             return Message(record, command, spec, None, (), error)
         if spec is None:
             return Message(record, command, None, payload)
-        key = (command, item.payload)
-        verdict = self._verdicts.get(key)
         try:
-            if verdict is None and self.checker(spec).accepts(payload):
+            if self.checker(spec).accepts(payload):
                 verdict = VALID
-            if verdict is not VALID:
+            else:
                 # a rejected payload is read again with the json module (exact integers beyond
                 # 64 bits) and explained by jsonschema
                 payload = parse_payload(item)[0]
-                if verdict is None:
-                    judged = self.checker(spec).judge_rejected(payload)
-                    verdict = Verdict(judged.issues, judged.deviations)
+                verdict = self.checker(spec).judge_rejected(payload)
         except RecursionError:  # validators recurse with the payload's nesting
             verdict = Verdict((TOO_DEEP,))
-        if key not in self._verdicts:
-            if len(self._verdicts) >= self._limit:
-                self._verdicts.clear()
-            self._verdicts[key] = verdict
         return Message(record, command, spec, payload, verdict.issues, deviations=verdict.deviations)
 
     def parse(self, frame: Frame) -> tuple[Any, PayloadError | None]:
