@@ -3,10 +3,10 @@
 A `Message` is what the rules and the session pairing look at: the record it came from, the
 command's entry in the profile, the parsed payload, its schema issues (errors) and, for a
 request, its deviations from the documented shape (a partial set, an undocumented field:
-warnings; such a request is still valid).  Payloads repeat (an
-idle belt answers the same 0x4808 thousands of times), so a message's parse and schema verdict
-are cached by its command and payload bytes (parse results by the bytes alone).  Cached payloads are shared between messages: consumers never mutate
-them.
+warnings; such a request is still valid).  Payloads repeat (an idle belt answers the same
+0x4808 thousands of times), so a message's parse and schema verdict are cached by its command and
+payload bytes (parse results by the bytes alone).  Cached payloads are shared between messages:
+consumers never mutate them.
 """
 
 from __future__ import annotations
