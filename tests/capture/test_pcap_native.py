@@ -242,8 +242,8 @@ def test_random_captures_read_the_same_with_every_fast_path_and_without(
     path = _random_capture(rng, acks=0.5).write(tmp_path / "c.pcap", ("ethernet", "vlan")[seed % 2])
     fast = _rows(path)
     monkeypatch.setattr(pcap, "pcap_scan", None)
-    monkeypatch.setattr(pcap, "NATIVE", None)
-    monkeypatch.setattr(pcap, "json_valid", None)
+    for name in ("json_valid", "cut_frames", "fill"):
+        monkeypatch.setattr(pcap, name, None)
     monkeypatch.setattr(Reassembler, "in_order", lambda self, seq, size: False)
     assert fast == _rows(path)
     assert fast

@@ -43,7 +43,7 @@ def _both(records: list[Record], monkeypatch: pytest.MonkeyPatch, **options: Any
         for cls in {base for kind in KINDS.values() for base in kind.__mro__}:
             if "PURE" in vars(cls):
                 m.setattr(cls, "PURE", frozenset())
-        m.setattr(engine_module, "NATIVE", None)  # and messages and events made by their constructors
+        m.setattr(engine_module, "fill", None)  # and messages and events made by their constructors
         every_time = _judged(records, **options)
     assert remembered[0] == every_time[0]
     assert remembered[1] == every_time[1]

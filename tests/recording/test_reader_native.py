@@ -25,7 +25,7 @@ def test_a_proxy_recording_reads_the_same_with_and_without_the_native_module(
 ) -> None:
     path = write_seeds(tmp_path)[name]
     fast = _rows(path)
-    monkeypatch.setattr(reader, "NATIVE", None)
-    monkeypatch.setattr(reader, "json_valid", None)
+    for name in ("json_valid", "cut_frames", "fill"):
+        monkeypatch.setattr(reader, name, None)
     assert fast == _rows(path)
     assert len(fast) >= 10 and any(type(r[4]).__name__ == "Frame" for r in fast)

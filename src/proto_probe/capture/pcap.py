@@ -32,7 +32,7 @@ from pathlib import Path
 from typing import Any, Final, Literal
 
 from ..errors import InputError, UsageError
-from ..native import NATIVE, json_valid
+from ..native import NATIVE, cut_frames, fill, json_valid
 from ..protocol.catalog import Profile
 from ..trace.records import Record
 from .flows import CaptureFlows
@@ -349,8 +349,8 @@ def read_capture(path: str | Path, profile: Profile) -> Iterator[Record]:
     flows = CaptureFlows(
         profile,
         certainly_json=json_valid,
-        cut_frames=None if NATIVE is None else NATIVE.cut_frames,
-        fill=None if NATIVE is None else NATIVE.fill,
+        cut_frames=cut_frames,
+        fill=fill,
     )
     stats = Stats()
     feed = flows.packet

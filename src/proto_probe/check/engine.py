@@ -25,7 +25,7 @@ from pathlib import Path
 from typing import Any, Final
 
 from ..errors import UsageError
-from ..native import NATIVE
+from ..native import fill
 from ..protocol.catalog import Profile, hexword
 from ..trace.messages import Message, MessageReader
 from ..trace.pairing import Answered, Corrupted, Late, PairEvent, Session, TimedOut, Unanswered, WrongReply
@@ -134,7 +134,7 @@ class RuleEngine:
             # `coverage` is read (hold the property, not the object, for counts up to date)
             self._coverage.rules[rule.id] = rule.counts
         self._outcomes: dict[tuple[Any, ...], _Outcome] = {}
-        fill = None if NATIVE is None else NATIVE.fill  # the same messages and events, made faster
+        # the native fill, when built: the same messages and events, made faster
         self._reader = MessageReader(profile, fill=fill)
         self._session = Session(timeout, fill=fill)
         self._now = float("-inf")

@@ -11,6 +11,8 @@ import os
 from collections.abc import Callable
 from types import ModuleType
 
+from ..wire.frame import Fill, FrameCut
+
 
 def _load() -> ModuleType | None:
     if os.environ.get("PROTO_PROBE_NATIVE", "1") == "0":
@@ -27,3 +29,7 @@ NATIVE = _load()
 #: the native JSON check for `wire.streams`' decoders (True only for a payload that certainly is JSON),
 #: None without the module; the shells that decode hand it in (`certainly_json`)
 json_valid: Callable[[bytes], bool] | None = None if NATIVE is None else NATIVE.json_valid
+#: the native frame cutter (`wire.frame.FrameCut`) and slot filler (`wire.frame.Fill`), None without the
+#: module; handed in the same way (`cut_frames`, `fill`)
+cut_frames: FrameCut | None = None if NATIVE is None else NATIVE.cut_frames
+fill: Fill | None = None if NATIVE is None else NATIVE.fill

@@ -19,7 +19,7 @@ from typing import IO, Any, Final
 import fastjsonschema
 
 from ..errors import InputError, UsageError
-from ..native import NATIVE, json_valid
+from ..native import cut_frames, fill, json_valid
 from ..trace.marks import Deliberate
 from ..trace.observer import Observer
 from ..trace.records import ConnEvent, Direction, Record
@@ -211,8 +211,9 @@ class _Replay:
     def __init__(self, path: Path, max_payload: int) -> None:
         self._path = path
         self._out: list[Record] = []
-        cut, fill = (None, None) if NATIVE is None else (NATIVE.cut_frames, NATIVE.fill)
-        self._observer = Observer([self._out.append], max_payload, certainly_json=json_valid, cut_frames=cut, fill=fill)
+        self._observer = Observer(
+            [self._out.append], max_payload, certainly_json=json_valid, cut_frames=cut_frames, fill=fill
+        )
 
     def records(self, channel: Channel, message: Message) -> list[Record]:
         topic = channel.topic
