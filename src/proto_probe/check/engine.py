@@ -194,11 +194,27 @@ class RuleEngine:
         plan = self._pair_handlers[key] = _Plan(handlers, "on_pair")
         return plan
 
+    def _judge(
+        self, plan: _Plan, key: tuple[Any, ...] | None, args: tuple[Any, ...], record: Record | None, out: list[Finding]
+    ) -> None:
+        """Run a plan's handlers; with a content ``key``, its pure rules only on a content not judged
+        before (`_learn`), a repeat counting what they counted then."""
+        if key is None or not plan.pure:
+            self._run(plan.handlers, args, record, out)
+            return
+        outcome = self._outcomes.get(key)
+        if outcome is None:
+            self._learn(plan, key, args, record, out)
+            return
+        outcome.repeats += 1  # a repeat (most messages of a polling session)
+        if plan.every:
+            self._run(plan.every, args, record, out)
+
     def _learn(
         self, plan: _Plan, key: tuple[Any, ...], args: tuple[Any, ...], record: Record | None, out: list[Finding]
     ) -> None:
         """Run a plan's handlers on a content not remembered (``key``): when its pure rules found
-        and failed nothing, remember what they counted (their callers look the key up first)."""
+        and failed nothing, remember what they counted."""
         outcomes = self._outcomes
         pure = plan.pure
         before = [(r.counts["checked"], r.counts["not_checked"], r.counts["failed"]) for r in pure]
@@ -288,17 +304,8 @@ class RuleEngine:
             plan = self._message_handlers(d, command)
         if plan.handlers:
             item = record.item
-            if plan.pure and msg.error is None and type(item) is Frame:
-                key = (d, command, item.payload)
-                outcome = self._outcomes.get(key)
-                if outcome is None:
-                    self._learn(plan, key, (msg,), record, out)
-                else:  # a repeat (most messages of a polling session)
-                    outcome.repeats += 1
-                    if plan.every:
-                        self._run(plan.every, (msg,), record, out)
-            else:
-                self._run(plan.handlers, (msg,), record, out)
+            key = (d, command, item.payload) if msg.error is None and type(item) is Frame else None
+            self._judge(plan, key, (msg,), record, out)
         if d is _C2S:
             counts = self._sent.get(command)
             spec = msg.spec
@@ -328,7 +335,7 @@ class RuleEngine:
             counts = self._sent.get(request.command)
             if counts is not None:
                 counts["answered"] = counts.get("answered", 0) + 1
-            key: tuple[int | None, int | None] = (request.command, reply.command)
+            key: tuple[int | None, int | None] = (request.command, reply.command)  # `_pair_key`'s, at once
             sent, got = request.record.item, reply.record.item
             if type(sent) is Frame and type(got) is Frame and request.error is None and reply.error is None:
                 content = (sent.command, sent.payload, got.command, got.payload, event.doubtful)
@@ -337,18 +344,8 @@ class RuleEngine:
         plan = self._pair_handlers.get(key)
         if plan is None:
             plan = self._pairing_handlers(key)
-        if not plan.handlers:
-            return
-        if content is None or not plan.pure:
-            self._run(plan.handlers, (event,), record, out)
-            return
-        outcome = self._outcomes.get(content)
-        if outcome is None:
-            self._learn(plan, content, (event,), record, out)
-        else:  # the same request answered the same way as before
-            outcome.repeats += 1
-            if plan.every:
-                self._run(plan.every, (event,), record, out)
+        if plan.handlers:
+            self._judge(plan, content, (event,), record, out)
 
     def finish(self, now: float | None = None) -> list[Finding]:
         """End of the session (at ``now``, default the last record's time): settle what is pending."""
