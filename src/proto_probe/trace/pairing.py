@@ -290,9 +290,10 @@ class Session:
         while forgotten and not _remembered(forgotten[0], reply.t):
             forgotten.popleft()
         waiting = conn.pending
-        if len(waiting) == 1 and command in waiting[0].expects and not (conn.expired or conn.doubts or forgotten):
-            return [self._answer(conn, waiting[0], reply)]  # the case below, without building its list
-        pending = [p for p in waiting if command in p.expects]
+        if len(waiting) == 1:  # a client waiting for each reply: no comprehension to run
+            pending = [waiting[0]] if command in waiting[0].expects else []
+        else:
+            pending = [p for p in waiting if command in p.expects]
         if len(pending) == 1 and not conn.expired and not conn.doubts and not conn.forgotten:
             # the one request that may be answered, nothing late or in doubt (a client waiting for each
             # reply): what the general path below decides too, without its searches
