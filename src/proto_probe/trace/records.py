@@ -170,9 +170,9 @@ class JsonlRows:
         return json_text(doc, nan="write"), doc["error"] is None
 
     def write(self, records: Iterable[Record], write: Callable[[str], object], batch: int = 2048) -> bool:
-        """Every record's line (and a newline) to ``write``, ``batch`` lines a call; true when every
-        record was clean.  `line` for each, the loop kept local (a capture's rows are most of its run).
-        The lines of the records read are written even when reading them fails on (a damaged file)."""
+        """Every record's line (`line`, and a newline) to ``write``, ``batch`` lines a call; true when
+        every record was clean.  The lines of the records read are written even when reading them
+        fails on (a damaged file)."""
         out: list[str] = []
         try:
             return self._write(records, write, batch, out)
@@ -183,18 +183,10 @@ class JsonlRows:
 
     def _write(self, records: Iterable[Record], write: Callable[[str], object], batch: int, out: list[str]) -> bool:
         clean = True
-        frame_row, heads = self._frame_row, self._heads
+        line = self.line
         for record in records:
-            item = record.item
-            if frame_row is not None and type(item) is Frame and record.dir is not None and type(record.t) is float:
-                head = heads.get(item.command) or self._head(item.command)
-                text = frame_row(record.t, record.conn, record.dir.value, head, item.payload, record.seq)
-                if text is None:
-                    text, ok = self._python_line(record)
-                    clean &= ok
-            else:
-                text, ok = self._python_line(record)
-                clean &= ok
+            text, ok = line(record)
+            clean &= ok
             out.append(text)
             if len(out) >= batch:
                 out.append("")
