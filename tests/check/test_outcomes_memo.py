@@ -151,22 +151,16 @@ def test_a_full_memory_is_emptied_and_counts_stay_exact(limit: int, monkeypatch:
     _both(tr.records, monkeypatch)
 
 
-def _samples() -> list[Path]:
-    return sorted(
-        p
-        for p in [*(ROOT / "captures").iterdir(), *(ROOT / "tests").rglob("*")]
-        if p.is_file() and p.suffix in (".pcap", ".pcapng", ".mcap")
-    )
+SAMPLES = sorted(p for p in (ROOT / "captures").iterdir() if p.suffix in (".pcap", ".pcapng", ".mcap"))
 
 
-@pytest.mark.parametrize("path", _samples(), ids=lambda p: p.name)
+def test_there_are_samples() -> None:
+    assert len(SAMPLES) >= 2, SAMPLES
+
+
+@pytest.mark.parametrize("path", SAMPLES, ids=lambda p: p.name)
 def test_sample_files_are_judged_the_same_remembered_or_not(path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    profile = load_profile()
-    try:
-        records = list(read_records(path, profile))
-    except Exception as exc:  # a deliberately broken sample: its reader's error is tested elsewhere
-        pytest.skip(f"unreadable sample: {exc}")
-    _both(records, monkeypatch)
+    _both(list(read_records(path, load_profile())), monkeypatch)
 
 
 def test_a_pure_rule_is_called_once_per_content_and_counts_every_repeat(monkeypatch: pytest.MonkeyPatch) -> None:
