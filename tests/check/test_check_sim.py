@@ -46,9 +46,18 @@ def found(findings: list[Finding]) -> set[tuple[str, str | None]]:
     return {(f.rule, f.command) for f in findings}
 
 
+_SECONDS = re.compile(r"\d+\.\d+ s\b")
+
+
 def comparable(findings: list[Finding]) -> list[tuple[str, str | None, str]]:
-    # frame numbers differ between a recording and a capture's own numbering; times are rounded
-    return [(f.rule, f.command, re.sub(r"frame \d+", "frame N", f.message)) for f in findings]
+    # frame numbers differ between a recording and a capture's own numbering; measured seconds are
+    # compared by `seconds` (a pcap holds microseconds, an MCAP nanoseconds: 1.2015 s shows as 1.201 or 1.202)
+    return [(f.rule, f.command, _SECONDS.sub("T s", re.sub(r"frame \d+", "frame N", f.message))) for f in findings]
+
+
+def seconds(findings: list[Finding]) -> list[float]:
+    """The measured seconds the findings' messages state, in order."""
+    return [float(m.group()[:-2]) for f in findings for m in _SECONDS.finditer(f.message)]
 
 
 @pytest.fixture(scope="module")
@@ -84,6 +93,7 @@ def test_each_fault_fires_exactly_its_rule_from_mcap_and_pcap(fault: str, tmp_pa
     assert found(from_mcap) == EXPECTED[fault], [str(f) for f in from_mcap]
     from_pcap = check(pcap)
     assert comparable(from_pcap) == comparable(from_mcap)
+    assert seconds(from_pcap) == pytest.approx(seconds(from_mcap), abs=0.0011)  # a shown ms, and a us of rounding
     for f in from_mcap:
         assert f.recording == str(mcap) and f.frames
 
