@@ -16,7 +16,7 @@ from hypothesis import strategies as st
 from proto_probe.native import NATIVE
 from proto_probe.protocol.catalog import load_profile
 from proto_probe.trace.messages import Message
-from proto_probe.trace.pairing import Answered
+from proto_probe.trace.pairing import Answered, Pending
 from proto_probe.trace.records import ConnEvent, Direction, Record
 from proto_probe.wire.frame import Frame, GarbageSkipped
 
@@ -118,6 +118,18 @@ def test_not_a_class_is_refused() -> None:
         NATIVE.fill(3)
     with pytest.raises(TypeError, match="cls must be a class"):
         NATIVE.fill()
+
+
+def test_a_pending_request_is_the_one_its_constructor_makes_and_stays_mutable() -> None:
+    """The session fills `Pending` in its slots' order (`Session.sent`): the names here are that order."""
+    assert Pending.__slots__ == ("deadline", "doubt", "expects", "gap", "optional", "request", "resolved")
+    record = Record(1, 0.5, 1, Direction.C2S, Frame(0x4807, b"{}"))
+    msg = Message(record, 0x4807, PROFILE.messages[0x4807], {}, (), None, ())
+    made = _fill(Pending, 3.5, None, (0x4808,), False, True, msg, False)
+    built = Pending(msg, (0x4808,), 3.5, True)
+    assert {n: getattr(made, n) for n in Pending.__slots__} == {n: getattr(built, n) for n in Pending.__slots__}
+    made.resolved = True
+    assert made.resolved
 
 
 def test_connection_events_are_filled_too() -> None:

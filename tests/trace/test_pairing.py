@@ -6,6 +6,7 @@ from typing import Any
 
 import pytest
 
+from proto_probe.native import fill as native_fill
 from proto_probe.protocol.catalog import load_profile
 from proto_probe.trace.messages import Message, MessageReader
 from proto_probe.trace.pairing import (
@@ -27,13 +28,25 @@ from proto_probe.wire.frame import CrcMismatch, Frame, PayloadError, encode
 from tests.helpers.traces import C2S, S2C, Trace, ident, payload
 
 PROFILE = load_profile()
+#: the slot filler the Driver's sessions make their pending requests and answers with (both ways: `fill`)
+FILL: list[Any] = [None]
+
+
+@pytest.fixture(autouse=True, params=["constructors", "native fill"])
+def fill(request: pytest.FixtureRequest) -> Any:
+    """Every test twice: the session's objects made by their constructors, and by the native ``fill``."""
+    if request.param == "native fill" and native_fill is None:
+        pytest.skip("the native module is not built")
+    FILL[0] = None if request.param == "constructors" else native_fill
+    yield FILL[0]
+    FILL[0] = None
 
 
 class Driver:
     """Feeds a Trace's records to a bare Session, as the engine does."""
 
     def __init__(self, timeout: float = 2.0) -> None:
-        self.session = Session(timeout)
+        self.session = Session(timeout, fill=FILL[0])
         self.reader = MessageReader(PROFILE)
         self.events: list[PairEvent] = []
 

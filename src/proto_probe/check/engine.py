@@ -198,7 +198,8 @@ class RuleEngine:
         self, plan: _Plan, key: tuple[Any, ...] | None, args: tuple[Any, ...], record: Record | None, out: list[Finding]
     ) -> None:
         """Run a plan's handlers; with a content ``key``, its pure rules only on a content not judged
-        before (`_learn`), a repeat counting what they counted then."""
+        before (`_learn`), a repeat counting what they counted then.  (The callers test for a
+        repeat themselves first, the common case, and come here for the rest.)"""
         if key is None or not plan.pure:
             self._run(plan.handlers, args, record, out)
             return
@@ -305,7 +306,11 @@ class RuleEngine:
         if plan.handlers:
             item = record.item
             key = (d, command, item.payload) if msg.error is None and type(item) is Frame else None
-            self._judge(plan, key, (msg,), record, out)
+            outcome = self._outcomes.get(key) if key is not None and plan.pure else None
+            if outcome is not None and not plan.every:
+                outcome.repeats += 1  # a repeat judged by pure rules alone (`_judge`, its common case at once)
+            else:
+                self._judge(plan, key, (msg,), record, out)
         if d is _C2S:
             counts = self._sent.get(command)
             spec = msg.spec
@@ -345,7 +350,11 @@ class RuleEngine:
         if plan is None:
             plan = self._pairing_handlers(key)
         if plan.handlers:
-            self._judge(plan, content, (event,), record, out)
+            outcome = self._outcomes.get(content) if content is not None and plan.pure else None
+            if outcome is not None and not plan.every:
+                outcome.repeats += 1  # (`_judge`'s common case at once, as in `_message`)
+            else:
+                self._judge(plan, content, (event,), record, out)
 
     def finish(self, now: float | None = None) -> list[Finding]:
         """End of the session (at ``now``, default the last record's time): settle what is pending."""

@@ -70,12 +70,12 @@ class StreamState:
     artifact (it started or resumed mid-frame), not the peer's fault.
     """
 
-    __slots__ = ("_closed", "_framed", "_gap", "_last", "_opened")
+    __slots__ = ("_closed", "_gap", "_last", "_opened")
 
     def __init__(self) -> None:
+        #: the time of each stream's last whole frame (its keys: the streams that have had one)
         self._last: dict[tuple[int, Direction], float] = {}
         self._opened: set[int] = set()
-        self._framed: set[tuple[int, Direction]] = set()
         self._gap: set[tuple[int, Direction]] = set()
         self._closed: set[tuple[int, Direction]] = set()
 
@@ -97,8 +97,6 @@ class StreamState:
         """A whole frame arrived on this stream (called by the engine for every frame)."""
         key = (conn, d)
         self._last[key] = t
-        if key not in self._framed:
-            self._framed.add(key)
         if self._gap:
             self._gap.discard(key)
 
@@ -110,13 +108,13 @@ class StreamState:
 
     def resyncing(self, conn: int, d: Direction) -> bool:
         key = (conn, d)
-        return key in self._gap or (conn not in self._opened and key not in self._framed)
+        return key in self._gap or (conn not in self._opened and key not in self._last)
 
     def closed(self, conn: int, d: Direction) -> bool:
         return (conn, d) in self._closed
 
     def has_frames(self, conn: int, d: Direction) -> bool:
-        return (conn, d) in self._framed
+        return (conn, d) in self._last
 
     def lost_client_bytes(self, record: Record, event: ConnEvent) -> bool:
         """A gap in the client's stream after its first frame: requests may be missing.
@@ -125,7 +123,7 @@ class StreamState:
         only bytes sent before the capture started, which cannot hide a change after anything
         the capture shows.
         """
-        return event.kind == "gap" and record.dir == Direction.C2S and (record.conn, Direction.C2S) in self._framed
+        return event.kind == "gap" and record.dir == Direction.C2S and (record.conn, Direction.C2S) in self._last
 
 
 @dataclass(frozen=True)

@@ -230,6 +230,7 @@ class Session:
         self._answered: Callable[[Message, Message, float, bool], Answered] = (
             Answered if fill is None else partial(fill, Answered)
         )
+        self._fill = fill
         self._conns: dict[int, _Conn] = {}
         self._deadlines: deque[Pending] = deque()
         self._now = float("-inf")
@@ -274,11 +275,17 @@ class Session:
     def sent(self, request: Message, expects: tuple[int, ...], timeout: float | None = None) -> None:
         """The client sent a request documented to be answered by one of ``expects`` (within
         ``timeout``, default the session's)."""
-        conn = self._conns.get(request.record.conn) or self._conn(request.record.conn)
+        record = request.record
+        conn = self._conns.get(record.conn) or self._conn(record.conn)
         # whether a controller answers a request that breaks its schema, or deviates from its
         # documented shape (fields left out or added), is undocumented: its reply is optional
         optional = not request.valid or bool(request.deviations)
-        p = Pending(request, expects, request.t + (self.timeout if timeout is None else timeout), optional)
+        deadline = record.t + (self.timeout if timeout is None else timeout)
+        fill = self._fill
+        if fill is None:
+            p = Pending(request, expects, deadline, optional)
+        else:  # the same object in its slots' order (`Pending.__slots__`), without the constructor's code
+            p = fill(Pending, deadline, None, expects, False, optional, request, False)
         conn.pending.append(p)
         self._deadlines.append(p)
 
@@ -290,14 +297,21 @@ class Session:
         while forgotten and not _remembered(forgotten[0], reply.t):
             forgotten.popleft()
         waiting = conn.pending
-        if len(waiting) == 1:  # a client waiting for each reply: no comprehension to run
-            pending = [waiting[0]] if command in waiting[0].expects else []
-        else:
-            pending = [p for p in waiting if command in p.expects]
-        if len(pending) == 1 and not conn.expired and not conn.doubts and not conn.forgotten:
-            # the one request that may be answered, nothing late or in doubt (a client waiting for each
-            # reply): what the general path below decides too, without its searches
-            return [self._answer(conn, pending[0], reply)]
+        if len(waiting) == 1 and not conn.expired and not conn.doubts and not forgotten:
+            p = waiting[0]
+            if command in p.expects:
+                # the one request waiting, answered, nothing late or in doubt (a client waiting for each
+                # reply): what the general path below and `_answer` decide, without their searches
+                request = p.request
+                seq = request.record.seq
+                if conn.gap_seq is not None and seq > conn.gap_seq:
+                    conn.gap_seq = None
+                p.resolved = True
+                waiting.clear()
+                if seq > conn.answered:
+                    conn.answered = seq
+                return [self._answered(request, reply, reply.record.t - request.record.t, False)]
+        pending = [p for p in waiting if command in p.expects]
         candidates = pending + [p for p in conn.expired if command in p.expects]
         if conn.forgotten and not any(_same_identity(p.request, reply) for p in candidates):
             old = next(
