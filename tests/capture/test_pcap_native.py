@@ -234,9 +234,10 @@ def _rows(path: Path) -> list[dict[str, Any]]:
 def test_random_captures_read_the_same_with_every_fast_path_and_without(
     seed: int, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    """The native scan, frame cutter and payload check, and the flows' in-order path (the next bytes of
-    a direction handed straight to its decoder) against the plain Python path of every packet."""
-    from proto_probe.capture.reassembly import Reassembler
+    """The native scan, frame cutter and payload check, and the flows' shortcuts (`CaptureFlows.packets`:
+    a pure ACK acknowledging nothing new, the next bytes of a direction handed straight to its decoder)
+    against the plain Python path of every packet (`CaptureFlows.packet`)."""
+    from proto_probe.capture.flows import CaptureFlows
 
     rng = random.Random(1000 + seed)
     path = _random_capture(rng, acks=0.5).write(tmp_path / "c.pcap", ("ethernet", "vlan")[seed % 2])
@@ -244,7 +245,14 @@ def test_random_captures_read_the_same_with_every_fast_path_and_without(
     monkeypatch.setattr(pcap, "pcap_scan", None)
     for name in ("json_valid", "cut_frames", "fill"):
         monkeypatch.setattr(pcap, name, None)
-    monkeypatch.setattr(Reassembler, "in_order", lambda self, seq, size: False)
+
+    def general(flows: CaptureFlows, batch: Any, other: Any = None) -> None:
+        for item in batch:  # every packet through `CaptureFlows.packet`, none of `packets`' shortcuts
+            segment = item if len(item) == 9 else other(item)
+            if segment is not None:
+                flows.packet(*segment)
+
+    monkeypatch.setattr(CaptureFlows, "packets", general)
     assert fast == _rows(path)
     assert fast
 
@@ -267,12 +275,12 @@ def test_the_in_order_path_is_taken() -> None:
     mp = pytest.MonkeyPatch()
     mp.setattr(Reassembler, "in_order", counting)
     try:
-        flows.packet(0.0, *c, *s, 99, 0, SYN, b"")
-        flows.packet(0.1, *s, *c, 499, 100, SYN | ACK, b"")
+        batch = [(0.0, *c, *s, 99, 0, SYN, b""), (0.1, *s, *c, 499, 100, SYN | ACK, b"")]
         seq = 100
         for i in range(3):
-            flows.packet(1.0 + i, *c, *s, seq, 500, ACK | 0x08, FRAMES[0])
+            batch.append((1.0 + i, *c, *s, seq, 500, ACK | 0x08, FRAMES[0]))
             seq += len(FRAMES[0])
+        flows.packets(batch)
     finally:
         mp.undo()
     flows.finish()

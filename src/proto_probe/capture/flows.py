@@ -33,7 +33,7 @@ import heapq
 import ipaddress
 from collections.abc import Callable, Iterable
 from functools import partial
-from typing import Final
+from typing import Any, Final
 
 from ..protocol.catalog import Profile
 from ..trace.records import ConnEvent, Direction, Item, Record, new_record
@@ -48,6 +48,8 @@ _C2S: Final = Direction.C2S  #: (an enum member read through its class costs ~0.
 _S2C: Final = Direction.S2C
 
 Endpoint = tuple[bytes, int]
+#: (t, src, sport, dst, dport, seq, ack, flags, payload): a TCP segment as the capture reader hands it in
+TimedSegment = tuple[float, bytes, int, bytes, int, int, int, int, bytes]
 #: the native payload check, frame cutter and slot filler for the decoders (`wire.streams`), each None
 #: without them
 _Native = tuple[JsonCheck | None, FrameCut | None, Fill | None]
@@ -148,31 +150,50 @@ class CaptureFlows:
 
     # -- input -----------------------------------------------------------------------------
 
+    def packets(
+        self, batch: Iterable[TimedSegment | Any], other: Callable[[Any], TimedSegment | None] | None = None
+    ) -> None:
+        """`packet` for each segment of ``batch`` in order (a block of the file read by the capture
+        reader), the common cases at once; an item that is not a segment (not 9 long) goes through
+        ``other`` first (None: skip it)."""
+        conns, general = self._conns, self.packet
+        for segment in batch:
+            if len(segment) != 9:
+                segment = None if other is None else other(segment)
+                if segment is None:
+                    continue
+            t, src, sport, dst, dport, seq, ack, flags, payload = segment
+            entry = conns.get((src, sport, dst, dport))
+            if entry is not None and not flags & _SYN_FIN_RST and not self._heap:
+                conn, side, peer = entry
+                if conn.state == _OURS and not conn.ended and side.reasm.started:
+                    if not payload:
+                        if peer.reasm.nothing_new(ack):
+                            # a pure ACK on a connection of ours that acknowledges nothing new (half the
+                            # packets of a link): what `packet` would do with it is nothing
+                            self._now = t
+                            continue
+                    elif side.got_data and side.reasm.in_order(seq, len(payload)):
+                        # the next bytes in order of a direction of ours, nothing held back anywhere: what
+                        # `packet` does with them (a Data piece, decoded, its records straight out)
+                        self._now = t
+                        side.payload_bytes += len(payload)
+                        items = side.decoder.feed(payload)
+                        if items:
+                            self._items(conn, side, t, items)
+                        if flags & ACK and not peer.reasm.nothing_new(ack):
+                            self._pieces(conn, peer, peer.reasm.acked(ack, t))
+                        if self._heap:
+                            self._release()
+                        continue
+            general(*segment)
+
     def packet(
         self, t: float, src: bytes, sport: int, dst: bytes, dport: int, seq: int, ack: int, flags: int, payload: bytes
     ) -> None:
+        """One segment, the general path (`packets` takes the common cases at once, deciding the same)."""
         self._now = t
         entry = self._conns.get((src, sport, dst, dport))
-        if entry is not None and not flags & _SYN_FIN_RST and not self._heap:
-            conn, side, other = entry
-            if conn.state == _OURS and not conn.ended and side.reasm.started:
-                if not payload:
-                    if other.reasm.nothing_new(ack):
-                        # a pure ACK on a connection of ours that acknowledges nothing new (half the packets
-                        # of a link): what the full path below would do with it is nothing
-                        return
-                elif side.got_data and side.reasm.in_order(seq, len(payload)):
-                    # the next bytes in order of a direction of ours, nothing held back anywhere: what the
-                    # full path below does with them (a Data piece, decoded, its records straight out)
-                    side.payload_bytes += len(payload)
-                    items = side.decoder.feed(payload)
-                    if items:
-                        self._items(conn, side, t, items)
-                    if flags & ACK and not other.reasm.nothing_new(ack):
-                        self._pieces(conn, other, other.reasm.acked(ack, t))
-                    if self._heap:
-                        self._release()
-                    return
         if flags & SYN and not flags & ACK and (entry is None or entry[0].ended or entry[0].syn_isn != seq):
             if entry is not None and not entry[0].ended:
                 self._end(entry[0], t, "a new connection reused the addresses")

@@ -35,7 +35,7 @@ from ..errors import InputError, UsageError
 from ..native import NATIVE, cut_frames, fill, json_valid
 from ..protocol.catalog import Profile
 from ..trace.records import Record
-from .flows import CaptureFlows
+from .flows import CaptureFlows, TimedSegment
 
 log = logging.getLogger("proto_probe")
 
@@ -353,24 +353,22 @@ def read_capture(path: str | Path, profile: Profile) -> Iterator[Record]:
         fill=fill,
     )
     stats = Stats()
-    feed = flows.packet
+
+    def segment(item: tuple[float, int, bytes]) -> TimedSegment | None:
+        """A packet the native scan left whole (t, link type, bytes): its TCP segment, if it is one."""
+        t, linktype, data = item
+        if linktype not in SUPPORTED_LINKTYPES:
+            stats.unsupported_link.add(linktype)
+            return None
+        seg = tcp_segment(linktype, data, stats)
+        return None if seg is None else (t, *seg)
+
     batches = _scanned(path)
     if batches is None:
         batches = _packets(path)
     for batch in batches:
         stats.packets += len(batch)
-        for item in batch:
-            if len(item) == 9:
-                feed(*item)
-            else:
-                t, linktype, data = item
-                if linktype not in SUPPORTED_LINKTYPES:
-                    stats.unsupported_link.add(linktype)
-                    continue
-                seg = tcp_segment(linktype, data, stats)
-                if seg is None:
-                    continue
-                feed(t, *seg)
+        flows.packets(batch, segment)  # the native scan's segments (9 long) as they are, the others parsed
         if flows.ready:  # a batch's records at once (a block of the file read by the native scan)
             yield from flows.drain()
     flows.finish()
