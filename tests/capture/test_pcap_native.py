@@ -257,23 +257,39 @@ def test_random_captures_read_the_same_with_every_fast_path_and_without(
     assert fast
 
 
-def test_the_in_order_path_is_taken() -> None:
-    """It can fail: a session of in-order segments goes through `Reassembler.in_order`."""
+@pytest.mark.parametrize("native", [False, True])
+def test_the_in_order_path_is_taken(native: bool) -> None:
+    """It can fail: a session of in-order segments goes through `Reassembler.in_order`, and with the
+    native cutter and ``fill`` its records are made by the cutter (`StreamDecoder.feed_into`)."""
     from proto_probe.capture.flows import CaptureFlows
     from proto_probe.capture.reassembly import ACK, SYN, Reassembler
+    from proto_probe.wire.streams import StreamDecoder
 
+    assert NATIVE is not None
     taken: list[int] = []
-    real = Reassembler.in_order
+    made: list[int] = []
+    real, real_into = Reassembler.in_order, StreamDecoder.feed_into
 
     def counting(self: Reassembler, seq: int, size: int) -> bool:
         ok = real(self, seq, size)
         taken.append(ok)
         return ok
 
-    flows = CaptureFlows(PROFILE)
+    def counting_into(self: StreamDecoder, data: bytes, out: list[Any], record: Any) -> Any:
+        before = len(out)
+        rest = real_into(self, data, out, record)
+        made.append(len(out) - before)
+        return rest
+
+    flows = (
+        CaptureFlows(PROFILE, certainly_json=NATIVE.json_valid, cut_frames=NATIVE.cut_frames, fill=NATIVE.fill)
+        if native
+        else CaptureFlows(PROFILE)
+    )
     c, s = (b"\x0a\x00\x00\x01", 40000), (b"\x0a\x00\x00\x02", 6001)
     mp = pytest.MonkeyPatch()
     mp.setattr(Reassembler, "in_order", counting)
+    mp.setattr(StreamDecoder, "feed_into", counting_into)
     try:
         batch = [(0.0, *c, *s, 99, 0, SYN, b""), (0.1, *s, *c, 499, 100, SYN | ACK, b"")]
         seq = 100
@@ -285,6 +301,7 @@ def test_the_in_order_path_is_taken() -> None:
         mp.undo()
     flows.finish()
     assert sum(taken) >= 2
+    assert sum(made) == (2 if native else 0)  # the first frame comes before the connection is known as ours
     assert sum(1 for r in flows.drain() if r.command == 0x4802) == 3
 
 

@@ -133,6 +133,8 @@ class CaptureFlows:
         self._new_record: Callable[[int, float, int, Direction | None, Item], Record] = (
             new_record if fill is None else partial(fill, Record)
         )
+        #: the record class the native cutter makes records of (`StreamDecoder.feed_into`), with ``fill``
+        self._made: type[Record] | None = None if fill is None or cut_frames is None else Record
         self.detect_limit = detect_limit
         self.max_hold = max_hold
         ports = profile.settings.get("ports") or {}
@@ -178,7 +180,18 @@ class CaptureFlows:
                         # `packet` does with them (a Data piece, decoded, its records straight out)
                         self._now = t
                         side.payload_bytes += len(payload)
-                        items = side.decoder.feed(payload)
+                        if conn.number and not self._undecided and self._made is not None:
+                            # nothing held back: the records go straight out (`_items`), the first of
+                            # them made by the native cutter
+                            direction = _C2S if side.is_a == conn.client_is_a else _S2C
+                            out = self._out
+                            before = len(out)
+                            items = side.decoder.feed_into(
+                                payload, out, (self._made, self._seq, t, conn.number, direction)
+                            )
+                            self._seq += len(out) - before
+                        else:
+                            items = side.decoder.feed(payload)
                         if items:
                             self._items(conn, side, t, items)
                         if flags & ACK and not peer.reasm.nothing_new(ack):

@@ -853,16 +853,115 @@ out:
    while it holds a whole frame with the sync bytes, a length within ``max_payload`` and the
    right CRC, one (offset, command, payload, certainly_json) tuple per frame; ``end`` is where
    it stopped (the first byte that does not start such a frame, or len(data)).  What
-   `FrameDecoder` reports for those bytes is exactly these frames: it takes over from ``end``. */
+   `FrameDecoder` reports for those bytes is exactly these frames: it takes over from ``end``.
+
+   cut_frames(data, max_payload, frame_cls, base, out, record) -> (end, count): the same frames
+   made as objects and appended to the list ``out``: each ``frame_cls(command, payload, base +
+   offset)`` (made as `fill` makes it: its three slots in that order), and, with ``record`` a tuple
+   (record_cls, seq, t, conn, dir), wrapped as ``record_cls(seq + i, t, conn, dir, frame)``.  It
+   stops before the first frame whose payload is not certainly JSON too (the caller's decoder
+   judges that one), so that every object made is a checked frame; ``count`` is how many. */
+
+static PyObject *fill_layout(PyTypeObject *tp);
+
+static PyObject *cut_make(const unsigned char *buf, Py_ssize_t n, int max_payload, PyObject *frame_cls,
+                          Py_ssize_t base, PyObject *out, PyObject *record) {
+    if (!PyType_Check(frame_cls) || !PyList_Check(out)) {
+        PyErr_SetString(PyExc_TypeError, "cut_frames: frame_cls must be a class and out a list");
+        return NULL;
+    }
+    PyTypeObject *ftp = (PyTypeObject *)frame_cls, *rtp = NULL;
+    PyObject *flayout = fill_layout(ftp), *rlayout = NULL, *rt = NULL, *rconn = NULL, *rdir = NULL;
+    if (flayout == NULL) return NULL;
+    if (PyBytes_GET_SIZE(flayout) != 3 * (Py_ssize_t)sizeof(Py_ssize_t)) {
+        PyErr_Format(PyExc_TypeError, "cut_frames: %s does not have 3 slots", ftp->tp_name);
+        return NULL;
+    }
+    Py_ssize_t seq = 0;
+    if (record != Py_None) {
+        if (!PyTuple_Check(record) || PyTuple_GET_SIZE(record) != 5 || !PyType_Check(PyTuple_GET_ITEM(record, 0))) {
+            PyErr_SetString(PyExc_TypeError, "cut_frames: record must be (record_cls, seq, t, conn, dir)");
+            return NULL;
+        }
+        rtp = (PyTypeObject *)PyTuple_GET_ITEM(record, 0);
+        rlayout = fill_layout(rtp);
+        if (rlayout == NULL) return NULL;
+        if (PyBytes_GET_SIZE(rlayout) != 5 * (Py_ssize_t)sizeof(Py_ssize_t)) {
+            PyErr_Format(PyExc_TypeError, "cut_frames: %s does not have 5 slots", rtp->tp_name);
+            return NULL;
+        }
+        seq = PyLong_AsSsize_t(PyTuple_GET_ITEM(record, 1));
+        if (seq == -1 && PyErr_Occurred()) return NULL;
+        rt = PyTuple_GET_ITEM(record, 2);
+        rconn = PyTuple_GET_ITEM(record, 3);
+        rdir = PyTuple_GET_ITEM(record, 4);
+    }
+    const Py_ssize_t *fo = (const Py_ssize_t *)PyBytes_AS_STRING(flayout);
+    const Py_ssize_t *ro = rlayout == NULL ? NULL : (const Py_ssize_t *)PyBytes_AS_STRING(rlayout);
+    Py_ssize_t pos = 0, count = 0;
+    while (n - pos >= OVERHEAD && buf[pos] == 0x4E && buf[pos + 1] == 0x66) {
+        Py_ssize_t length = ((Py_ssize_t)buf[pos + 2] << 8) | buf[pos + 3];
+        if (length > max_payload || n - pos < OVERHEAD + length) break;
+        const unsigned char *body = buf + pos + 2, *payload = buf + pos + HEADER;
+        if (crc32_update(0, body, (size_t)(4 + length)) != be32(payload + length)) break;
+        if (length != 0 && !json_valid_bytes(payload, payload + length)) break;
+        unsigned command = ((unsigned)buf[pos + 4] << 8) | buf[pos + 5];
+        PyObject *cmd = PyLong_FromUnsignedLong(command);
+        PyObject *data = PyBytes_FromStringAndSize((const char *)payload, length);
+        PyObject *offset = PyLong_FromSsize_t(base + pos);
+        PyObject *frame = cmd == NULL || data == NULL || offset == NULL ? NULL : ftp->tp_alloc(ftp, 0);
+        if (frame == NULL) {
+            Py_XDECREF(cmd);
+            Py_XDECREF(data);
+            Py_XDECREF(offset);
+            return NULL;
+        }
+        *(PyObject **)((char *)frame + fo[0]) = cmd; /* the references made above, given to the frame */
+        *(PyObject **)((char *)frame + fo[1]) = data;
+        *(PyObject **)((char *)frame + fo[2]) = offset;
+        PyObject *item = frame;
+        if (rtp != NULL) {
+            PyObject *number = PyLong_FromSsize_t(seq + count);
+            item = number == NULL ? NULL : rtp->tp_alloc(rtp, 0);
+            if (item == NULL) {
+                Py_XDECREF(number);
+                Py_DECREF(frame);
+                return NULL;
+            }
+            *(PyObject **)((char *)item + ro[0]) = number;
+            *(PyObject **)((char *)item + ro[1]) = Py_NewRef(rt);
+            *(PyObject **)((char *)item + ro[2]) = Py_NewRef(rconn);
+            *(PyObject **)((char *)item + ro[3]) = Py_NewRef(rdir);
+            *(PyObject **)((char *)item + ro[4]) = frame;
+        }
+        int rc = PyList_Append(out, item);
+        Py_DECREF(item);
+        if (rc < 0) return NULL;
+        count++;
+        pos += OVERHEAD + length;
+    }
+    return Py_BuildValue("(nn)", pos, count);
+}
 
 static PyObject *cut_frames(PyObject *self, PyObject *args) {
     Py_buffer data;
     int max_payload;
+    PyObject *frame_cls = NULL, *out = NULL, *record = Py_None;
+    Py_ssize_t base = 0;
     (void)self;
-    if (!PyArg_ParseTuple(args, "y*i", &data, &max_payload)) return NULL;
+    if (!PyArg_ParseTuple(args, "y*i|OnOO", &data, &max_payload, &frame_cls, &base, &out, &record)) return NULL;
     const unsigned char *buf = (const unsigned char *)data.buf;
     Py_ssize_t n = data.len, pos = 0;
-    PyObject *frames = PyList_New(0), *result = NULL;
+    PyObject *frames = NULL, *result = NULL;
+    if (frame_cls != NULL) {
+        if (out == NULL) {
+            PyErr_SetString(PyExc_TypeError, "cut_frames: frame_cls given without base and out");
+        } else {
+            result = cut_make(buf, n, max_payload, frame_cls, base, out, record);
+        }
+        goto out;
+    }
+    frames = PyList_New(0);
     if (frames == NULL) goto out;
     while (n - pos >= OVERHEAD && buf[pos] == 0x4E && buf[pos + 1] == 0x66) {
         Py_ssize_t length = ((Py_ssize_t)buf[pos + 2] << 8) | buf[pos + 3];

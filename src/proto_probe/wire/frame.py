@@ -27,7 +27,7 @@ import struct
 import zlib
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
-from typing import Any, ClassVar, Final, Literal
+from typing import Any, ClassVar, Final, Literal, Protocol, overload
 
 SYNC: Final = b"Nf"
 HEADER: Final = struct.Struct(">2sHH")  #: sync, length, command
@@ -303,9 +303,32 @@ class _Run:
 _CONTINUED = _Run(GarbageSkipped, "sync 4E66", "no sync within the span limit", 0)
 
 
-#: (data, max_payload) -> (where it stopped, [(offset, command, payload, certainly JSON)]): the whole
-#: frames with sync, length within the limit and CRC right at the start of ``data`` (`FrameDecoder.cut`)
-FrameCut = Callable[[bytes | bytearray | memoryview, int], tuple[int, list[tuple[int, int, bytes, bool]]]]
+Bytes = bytes | bytearray | memoryview
+
+
+class FrameCut(Protocol):
+    """The native frame cutter: ``(data, max_payload)`` -> (where it stopped, [(offset, command, payload,
+    certainly JSON)]): the whole frames with sync, length within the limit and CRC right at the start of
+    ``data`` (`FrameDecoder.cut`); ``(data, max_payload, frame_cls, base, out, record)`` -> (where it
+    stopped, how many): those frames up to the first one not certainly JSON, made as ``frame_cls(command,
+    payload, base + offset)`` and appended to ``out``, each wrapped as ``record_cls(seq + i, t, conn, dir,
+    frame)`` when ``record`` is (record_cls, seq, t, conn, dir) (`FrameDecoder.cut_into`)."""
+
+    @overload
+    def __call__(self, data: Bytes, max_payload: int, /) -> tuple[int, list[tuple[int, int, bytes, bool]]]: ...
+    @overload
+    def __call__(
+        self,
+        data: Bytes,
+        max_payload: int,
+        frame_cls: type,
+        base: int,
+        out: list[Any],
+        record: tuple[Any, ...] | None,
+        /,
+    ) -> tuple[int, int]: ...
+
+
 #: the native module's ``fill(cls, *values)``: an instance of a slotted class holding ``values`` in its
 #: slots' order, made without ``__init__`` (a frozen dataclass's is most of the cost of a frame, a
 #: record or a message); handed in by the shells that load it, like ``FrameCut``
@@ -372,6 +395,21 @@ class FrameDecoder:
         base = self._base
         self._base += end
         return base, frames, self.feed(data[end:]) if end < len(data) else []
+
+    def cut_into(
+        self, data: Bytes, cut_frames: FrameCut, base: int, out: list[Any], record: tuple[Any, ...] | None
+    ) -> list[Decoded] | None:
+        """`cut`, the frames the cutter takes made by it as `Frame`s (offsets shifted by ``base``) and
+        appended to ``out`` (wrapped per ``record``: `FrameCut`), up to the first one not certainly
+        JSON; returns the items `feed` gives for the bytes after them, or None when it took none
+        (nothing appended: `feed` it is)."""
+        if self._buf or self._run is not None or self._closed or not data or self._check_payload:
+            return None
+        end, count = cut_frames(data, self._max_payload, Frame, base + self._base, out, record)
+        if not count:
+            return None
+        self._base += end
+        return self.feed(data[end:]) if end < len(data) else []
 
     def feed(self, data: bytes | bytearray | memoryview) -> list[Decoded]:
         if self._closed:

@@ -20,6 +20,7 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Callable
 from functools import partial
+from typing import Any
 
 import orjson
 
@@ -60,7 +61,7 @@ def checked(items: list[Decoded], certainly_json: JsonCheck | None = None) -> li
 class StreamDecoder:
     """``feed(bytes)`` / ``close()`` -> frames and decode errors, offsets counted from ``base``."""
 
-    __slots__ = ("_certainly_json", "_cut", "_decoder", "_frame", "base")
+    __slots__ = ("_certainly_json", "_cut", "_decoder", "_frame", "_makes", "base")
 
     def __init__(
         self,
@@ -76,15 +77,37 @@ class StreamDecoder:
         self._cut = cut_frames
         #: makes the frames `cut_frames` cuts (the native ``fill``, when handed in: the same frames)
         self._frame: Callable[[int, bytes, int], Frame] = Frame if fill is None else partial(fill, Frame)
+        #: with the native ``fill`` too, the native cutter makes the frames itself (`feed_into`)
+        self._makes = cut_frames is not None and fill is not None
         self.base = base
 
     @property
     def pending(self) -> int:
         return self._decoder.pending
 
+    def feed_into(self, data: bytes | memoryview, out: list[Any], record: tuple[Any, ...] | None) -> list[Decoded]:
+        """`feed`, its first frames (those the native cutter makes: whole, valid, certainly JSON) appended
+        to ``out`` (each wrapped as ``record`` says: `wire.frame.FrameCut`), the items after them
+        returned; without the native cutter and ``fill`` every item is returned."""
+        if self._makes:
+            assert self._cut is not None
+            rest = self._decoder.cut_into(data, self._cut, self.base, out, record)
+            if rest is None:  # it took none: the Python decoder reads them all
+                rest = self._decoder.feed(data)
+            return self._finish(rest) if rest else rest
+        return self.feed(data)
+
     def feed(self, data: bytes | memoryview) -> list[Decoded]:
         decoder = self._decoder
-        if self._cut is not None:
+        if self._makes:
+            assert self._cut is not None
+            made: list[Decoded] = []
+            rest = decoder.cut_into(data, self._cut, self.base, made, None)
+            if rest is not None:
+                if rest:
+                    made += self._finish(rest)
+                return made
+        elif self._cut is not None:
             cut = decoder.cut(data, self._cut)
             if cut is not None:
                 base, frames, rest = cut
