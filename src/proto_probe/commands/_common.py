@@ -3,13 +3,16 @@
 from __future__ import annotations
 
 import argparse
+import gc
 import ipaddress
 import json
 import logging
 import math
 import sys
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
-from typing import Any
+from typing import Any, Final
 
 from ..errors import UsageError
 from ..protocol.catalog import DEFAULT_PROFILE, Profile, load_profile
@@ -18,6 +21,30 @@ from ..protocol.catalog import DEFAULT_PROFILE, Profile, load_profile
 REPORT_HELP = "write the report: JSON for .json, Markdown for .md, self-contained HTML for .html"
 
 log = logging.getLogger("proto_probe")
+
+#: allocations between two passes of the cyclic collector over its youngest generation while a
+#: capture or recording is read (`collector_spaced`; Python's default is 700)
+YOUNG_COLLECTION: Final = 50_000
+
+
+@contextmanager
+def collector_spaced(young: int = YOUNG_COLLECTION) -> Iterator[None]:
+    """The cyclic garbage collector's youngest generation collected every ``young`` allocations
+    instead of every 700 while the block runs (its thresholds restored after).
+
+    Reading a capture makes a few objects per packet (segments, frames, records, messages) that
+    form no cycles and are freed by reference counting as they pass; the batches in flight survive
+    the collector's frequent young passes, and what survives triggers the older generations' and
+    then full passes over every object of the process, finding nothing: about a tenth of `check`'s
+    time and of `decode`'s (docs/performance.md).  Spaced passes still collect what cycles there
+    are: memory stays bounded.
+    """
+    was = gc.get_threshold()
+    gc.set_threshold(young, *was[1:])
+    try:
+        yield
+    finally:
+        gc.set_threshold(*was)
 
 
 def is_loopback(host: str) -> bool:

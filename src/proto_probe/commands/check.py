@@ -7,7 +7,7 @@ from pathlib import Path
 
 from ..check.findings import JUDGES
 from ..errors import UsageError
-from ._common import REPORT_HELP, add_profile_option, profile_of, seconds
+from ._common import REPORT_HELP, add_profile_option, collector_spaced, profile_of, seconds
 
 HELP = "check recorded sessions (.mcap, .pcap, .pcapng) against the profile's rules"
 
@@ -54,9 +54,10 @@ def run(args: argparse.Namespace) -> int:
             raise UsageError(f"cannot write {out}: no such directory")
     if args.rules is not None and not _is_file(args.rules):
         raise UsageError(f"cannot read rules file {args.rules}: no such file")
-    result = check_files(
-        args.files, profile, reply_timeout=args.timeout, rules=args.rules, strict=args.strict, judge=args.judge
-    )
+    with collector_spaced():
+        result = check_files(
+            args.files, profile, reply_timeout=args.timeout, rules=args.rules, strict=args.strict, judge=args.judge
+        )
     report = result.report
     text = render_terminal(report, result.rules, records=result.records)
     print(text.splitlines()[-1] if args.quiet else text, end="\n" if args.quiet else "")

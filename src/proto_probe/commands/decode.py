@@ -9,7 +9,7 @@ from collections.abc import Iterable
 from ..errors import UsageError
 from ..protocol.catalog import Profile
 from ..trace.records import JsonlRows, Record, decode_stream, record_json, record_text
-from ._common import add_profile_option, parse_hex, profile_of
+from ._common import add_profile_option, collector_spaced, parse_hex, profile_of
 
 HELP = (
     "decode .mcap, .pcap and .pcapng files, or one hex string with --hex; exit 1 when the input "
@@ -58,6 +58,7 @@ def run(args: argparse.Namespace) -> int:
     for path in args.files:  # every file is checked before anything is printed
         file_kind(path)
     clean = True
-    for path in args.files:
-        clean &= emit(read_records(path, profile), profile, args.format)
+    with collector_spaced():
+        for path in args.files:
+            clean &= emit(read_records(path, profile), profile, args.format)
     return 0 if clean else 1
