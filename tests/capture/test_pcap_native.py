@@ -105,6 +105,23 @@ def test_random_captures_read_the_same(
     assert native[0]  # the capture held records
 
 
+@pytest.mark.parametrize("block", [1, 97, 1500])
+@pytest.mark.parametrize("kind", ["pcap", "pcapng"])
+def test_records_across_the_scans_blocks_read_the_same(
+    block: int, kind: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, caplog: pytest.LogCaptureFixture
+) -> None:
+    """The scan reads `pcap._BLOCK` bytes at a time: records cut by a block's end (every one, with
+    blocks this small) read as with one block of the whole file, and as the scapy reader reads them."""
+    rng = random.Random(block)
+    cap = _random_capture(rng)
+    path = cap.write(tmp_path / f"c.{kind}", "ethernet", pcapng=kind == "pcapng")
+    whole = [record_json(r, PROFILE) for r in read_capture(path, PROFILE)]
+    monkeypatch.setattr(pcap, "_BLOCK", block)
+    native, python = _both(path, monkeypatch, caplog, "pcap_scan" if kind == "pcap" else "pcapng_scan")
+    assert native == python
+    assert native[0] == whole and whole
+
+
 def _rewrite(path: Path, *, big: bool, nano: bool) -> Path:
     """The same little-endian microsecond pcap in another byte order / time resolution."""
     data = path.read_bytes()

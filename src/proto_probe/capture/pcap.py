@@ -62,7 +62,10 @@ _IPV6_FRAGMENT: Final = 44
 _IPV6_AH: Final = 51
 TCP: Final = 6
 MAX_PACKET: Final = 1 << 18  #: read whole packets (scapy's default cuts at 65535; loopback goes beyond)
-_BLOCK: Final = 1 << 20  #: bytes read at a time by the native scan
+#: bytes read at a time by the native scan: a block's records (a few thousand) are checked or written
+#: while the objects the scan and the flows made of them are still in the CPU's cache (1 MiB blocks
+#: cost `check` ~13 % more, `decode` ~4 %: docs/performance.md)
+_BLOCK: Final = 1 << 17
 _PCAP_ENDIAN: Final = {b"\xa1\xb2\xc3\xd4": (True, False), b"\xd4\xc3\xb2\xa1": (False, False)} | {
     b"\xa1\xb2\x3c\x4d": (True, True),
     b"\x4d\x3c\xb2\xa1": (False, True),
