@@ -32,7 +32,10 @@ def emit(records: Iterable[Record], profile: Profile, fmt: str) -> bool:
     if fmt == "jsonl":
         from ..native import NATIVE
 
-        return JsonlRows(profile, None if NATIVE is None else NATIVE.frame_row).write(records, sys.stdout.write)
+        rows = JsonlRows(
+            profile, None if NATIVE is None else NATIVE.frame_row, None if NATIVE is None else NATIVE.frame_rows
+        )
+        return rows.write(records, sys.stdout.write)
     clean = True
     for record in records:
         if record_json(record, profile)["error"] is not None:

@@ -1167,6 +1167,37 @@ static int out_int(Out *o, long long v) {
     return out_put(o, text, n);
 }
 
+/* One frame's row appended to ``o`` (no newline): 1 written, 0 when the payload is one this writer leaves
+   to Python (``o`` as it was), -1 on an error (set). */
+static int put_row(Out *o, double t, long long conn, const char *dir, Py_ssize_t dir_n, const char *head,
+                   Py_ssize_t head_n, const unsigned char *s, Py_ssize_t len, long long seq) {
+    Py_ssize_t start = o->n;
+    const unsigned char *e = s + len;
+    int err = 0;
+    if (out_put(o, "{\"t\":", 5) < 0 || out_double(o, t) < 0 || out_put(o, ",\"conn\":", 8) < 0 ||
+        out_int(o, conn) < 0 || out_put(o, ",\"dir\":\"", 8) < 0 || out_put(o, dir, dir_n) < 0 ||
+        out_put(o, "\"", 1) < 0 || out_put(o, head, head_n) < 0 || out_put(o, ",\"payload\":", 11) < 0)
+        return -1;
+    if (len == 0) {
+        if (out_put(o, "null", 4) < 0) return -1;
+    } else {
+        if (!json_valid_bytes(s, e)) {
+            o->n = start;
+            return 0;
+        }
+        Keys keys;
+        keys.top = 0;
+        const unsigned char *end = row_value(s, e, o, &keys, 0, &err);
+        if (err) return -1;
+        if (end == NULL || skip_ws(end, e) != e) {
+            o->n = start;
+            return 0;
+        }
+    }
+    if (out_put(o, ",\"error\":null,\"seq\":", 20) < 0 || out_int(o, seq) < 0 || out_put(o, "}", 1) < 0) return -1;
+    return 1;
+}
+
 static PyObject *frame_row(PyObject *self, PyObject *args) {
     double t;
     long long conn, seq;
@@ -1175,37 +1206,103 @@ static PyObject *frame_row(PyObject *self, PyObject *args) {
     Py_buffer payload;
     (void)self;
     if (!PyArg_ParseTuple(args, "dLs#s#y*L", &t, &conn, &dir, &dir_n, &head, &head_n, &payload, &seq)) return NULL;
-    const unsigned char *s = (const unsigned char *)payload.buf, *e = s + payload.len;
     Out o;
     o.p = o.small;
     o.n = 0;
     o.cap = (Py_ssize_t)sizeof o.small;
     PyObject *result = NULL;
-    int err = 0;
-    if (out_put(&o, "{\"t\":", 5) < 0 || out_double(&o, t) < 0 || out_put(&o, ",\"conn\":", 8) < 0 ||
-        out_int(&o, conn) < 0 || out_put(&o, ",\"dir\":\"", 8) < 0 || out_put(&o, dir, dir_n) < 0 ||
-        out_put(&o, "\"", 1) < 0 || out_put(&o, head, head_n) < 0 || out_put(&o, ",\"payload\":", 11) < 0)
-        goto out;
-    if (payload.len == 0) {
-        if (out_put(&o, "null", 4) < 0) goto out;
-    } else {
-        if (!json_valid_bytes(s, e)) {
-            result = Py_NewRef(Py_None);
-            goto out;
-        }
-        Keys keys;
-        keys.top = 0;
-        const unsigned char *end = row_value(s, e, &o, &keys, 0, &err);
-        if (end == NULL || skip_ws(end, e) != e) {
-            if (!err) result = Py_NewRef(Py_None);
-            goto out;
-        }
-    }
-    if (out_put(&o, ",\"error\":null,\"seq\":", 20) < 0 || out_int(&o, seq) < 0 || out_put(&o, "}", 1) < 0) goto out;
-    result = PyUnicode_DecodeUTF8(o.p, o.n, NULL);
-out:
+    int rc = put_row(&o, t, conn, dir, dir_n, head, head_n, (const unsigned char *)payload.buf, payload.len, seq);
+    if (rc == 0)
+        result = Py_NewRef(Py_None);
+    else if (rc > 0)
+        result = PyUnicode_DecodeUTF8(o.p, o.n, NULL);
     if (o.p != o.small) PyMem_Free(o.p);
     PyBuffer_Release(&payload);
+    return result;
+}
+
+/* frame_rows(records, start, record_cls, frame_cls, dirs, heads) -> (end, text): the rows of
+   records[start:end], each ended by a newline, as frame_row writes them; it stops at the first record
+   it does not write: not exactly a ``record_cls`` holding exactly a ``frame_cls`` (their slots in the
+   orders seq, t, conn, dir, item and command, payload, offset), a time not a float, a number not an
+   int within 64 bits, a direction not one of ``dirs`` ((direction, text) pairs, by identity), a command
+   word without its head in the dict ``heads``, or a payload frame_row leaves to Python. */
+static PyObject *frame_rows(PyObject *self, PyObject *args) {
+    PyObject *records, *record_cls, *frame_cls, *dirs, *heads;
+    Py_ssize_t i;
+    (void)self;
+    if (!PyArg_ParseTuple(args, "O!nO!O!O!O!", &PyList_Type, &records, &i, &PyType_Type, &record_cls, &PyType_Type,
+                          &frame_cls, &PyTuple_Type, &dirs, &PyDict_Type, &heads))
+        return NULL;
+    PyObject *rlayout = fill_layout((PyTypeObject *)record_cls);
+    if (rlayout == NULL) return NULL;
+    PyObject *flayout = fill_layout((PyTypeObject *)frame_cls);
+    if (flayout == NULL) return NULL;
+    if (PyBytes_GET_SIZE(rlayout) != 5 * (Py_ssize_t)sizeof(Py_ssize_t) ||
+        PyBytes_GET_SIZE(flayout) != 3 * (Py_ssize_t)sizeof(Py_ssize_t)) {
+        PyErr_SetString(PyExc_TypeError, "frame_rows: a record of 5 slots holding a frame of 3 expected");
+        return NULL;
+    }
+    Py_ssize_t ndirs = PyTuple_GET_SIZE(dirs);
+    for (Py_ssize_t d = 0; d < ndirs; d++) {
+        PyObject *pair = PyTuple_GET_ITEM(dirs, d);
+        if (!PyTuple_Check(pair) || PyTuple_GET_SIZE(pair) != 2 || !PyUnicode_Check(PyTuple_GET_ITEM(pair, 1))) {
+            PyErr_SetString(PyExc_TypeError, "frame_rows: dirs must hold (direction, text) pairs");
+            return NULL;
+        }
+    }
+    const Py_ssize_t *ro = (const Py_ssize_t *)PyBytes_AS_STRING(rlayout);
+    const Py_ssize_t *fo = (const Py_ssize_t *)PyBytes_AS_STRING(flayout);
+    if (i < 0) i = 0;
+    Out o;
+    o.p = o.small;
+    o.n = 0;
+    o.cap = (Py_ssize_t)sizeof o.small;
+    PyObject *result = NULL;
+    for (; i < PyList_GET_SIZE(records); i++) {
+        PyObject *rec = PyList_GET_ITEM(records, i);
+        if ((PyObject *)Py_TYPE(rec) != record_cls) break;
+        PyObject *seq_o = *(PyObject **)((char *)rec + ro[0]), *t_o = *(PyObject **)((char *)rec + ro[1]);
+        PyObject *conn_o = *(PyObject **)((char *)rec + ro[2]), *dir_o = *(PyObject **)((char *)rec + ro[3]);
+        PyObject *item = *(PyObject **)((char *)rec + ro[4]);
+        if (item == NULL || seq_o == NULL || t_o == NULL || conn_o == NULL || dir_o == NULL) break;
+        if ((PyObject *)Py_TYPE(item) != frame_cls || !PyFloat_CheckExact(t_o) || !PyLong_CheckExact(seq_o) ||
+            !PyLong_CheckExact(conn_o))
+            break;
+        PyObject *dir_text = NULL;
+        for (Py_ssize_t d = 0; d < ndirs; d++) {
+            PyObject *pair = PyTuple_GET_ITEM(dirs, d);
+            if (PyTuple_GET_ITEM(pair, 0) == dir_o) dir_text = PyTuple_GET_ITEM(pair, 1);
+        }
+        PyObject *command = *(PyObject **)((char *)item + fo[0]), *payload = *(PyObject **)((char *)item + fo[1]);
+        if (dir_text == NULL || command == NULL || payload == NULL || !PyBytes_CheckExact(payload)) break;
+        PyObject *head = PyDict_GetItemWithError(heads, command);
+        if (head == NULL) {
+            if (PyErr_Occurred()) goto out;
+            break;
+        }
+        if (!PyUnicode_Check(head)) break;
+        int overflow = 0;
+        long long seq = PyLong_AsLongLongAndOverflow(seq_o, &overflow), conn = 0;
+        if (!overflow) conn = PyLong_AsLongLongAndOverflow(conn_o, &overflow);
+        if (overflow) break;
+        Py_ssize_t dir_n, head_n;
+        const char *dir = PyUnicode_AsUTF8AndSize(dir_text, &dir_n), *head_s = PyUnicode_AsUTF8AndSize(head, &head_n);
+        if (dir == NULL || head_s == NULL) goto out;
+        int rc = put_row(&o, PyFloat_AS_DOUBLE(t_o), conn, dir, dir_n, head_s, head_n,
+                         (const unsigned char *)PyBytes_AS_STRING(payload), PyBytes_GET_SIZE(payload), seq);
+        if (rc < 0) goto out;
+        if (rc == 0) break;
+        if (out_put(&o, "\n", 1) < 0) goto out;
+    }
+    {
+        PyObject *text = PyUnicode_DecodeUTF8(o.p, o.n, NULL);
+        if (text != NULL) {
+            result = Py_BuildValue("(nN)", i, text);
+        }
+    }
+out:
+    if (o.p != o.small) PyMem_Free(o.p);
     return result;
 }
 
@@ -1311,6 +1408,7 @@ static PyMethodDef methods[] = {
     {"pcapng_scan", pcapng_scan, METH_VARARGS, "The packets of a run of plain pcapng Enhanced Packet Blocks."},
     {"cut_frames", cut_frames, METH_VARARGS, "The whole valid frames at the start of a stream's bytes."},
     {"frame_row", frame_row, METH_VARARGS, "The decode --format jsonl line of a frame with a JSON payload, or None."},
+    {"frame_rows", frame_rows, METH_VARARGS, "The decode --format jsonl lines of a run of frame records."},
     {"fill", (PyCFunction)(void (*)(void))fill, METH_FASTCALL, "An instance of a slotted class holding the values, without __init__."},
     {NULL, NULL, 0, NULL},
 };

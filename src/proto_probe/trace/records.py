@@ -142,18 +142,29 @@ def record_json(record: Record, profile: Profile) -> dict[str, Any]:
 #: a native writer of a frame's jsonl line: (t, conn, dir, head, payload, seq) -> the line, or None
 #: when it leaves the frame to `record_json` (`native.frame_row`; the shell hands it in)
 FrameRow = Callable[[float, int, str, str, bytes, int], "str | None"]
+#: a native writer of a run of frame records' lines: (records, start, Record, Frame, directions' texts,
+#: heads) -> (where it stopped, the lines of records[start:there], each with its newline)
+#: (`native.frame_rows`; it stops at a record it leaves to `JsonlRows.line`)
+FrameRows = Callable[
+    [list["Record"], int, type, type, tuple[tuple["Direction", str], ...], dict[int, str]], tuple[int, str]
+]
 
 
 class JsonlRows:
     """The ``decode --format jsonl`` lines of records: `record_json` written by `json_text`, or, for a
-    frame with a JSON payload and ``frame_row`` given, the same line written by ``frame_row``."""
+    frame with a JSON payload and ``frame_row`` given, the same line written by ``frame_row`` (and by
+    ``frame_rows`` for runs of such records, when given)."""
 
-    __slots__ = ("_frame_row", "_heads", "_profile")
+    __slots__ = ("_dirs", "_frame_row", "_frame_rows", "_heads", "_profile")
 
-    def __init__(self, profile: Profile, frame_row: FrameRow | None = None) -> None:
+    def __init__(
+        self, profile: Profile, frame_row: FrameRow | None = None, frame_rows: FrameRows | None = None
+    ) -> None:
         self._profile = profile
         self._frame_row = frame_row
+        self._frame_rows = frame_rows if frame_row is not None else None
         self._heads: dict[int, str] = {}  #: command word -> ',"command":"0x....","name":...'
+        self._dirs = tuple((d, d.value) for d in Direction)
 
     def line(self, record: Record) -> tuple[str, bool]:
         """The record's line, and whether the record is clean (no decode error, no gap)."""
@@ -173,25 +184,34 @@ class JsonlRows:
         """Every record's line (`line`, and a newline) to ``write``, ``batch`` lines a call; true when
         every record was clean.  The lines of the records read are written even when reading them
         fails on (a damaged file)."""
-        out: list[str] = []
-        try:
-            return self._write(records, write, batch, out)
-        finally:
-            if out:
-                out.append("")
-                write("\n".join(out))
-
-    def _write(self, records: Iterable[Record], write: Callable[[str], object], batch: int, out: list[str]) -> bool:
         clean = True
-        line = self.line
-        for record in records:
-            text, ok = line(record)
+        pending: list[Record] = []
+        try:
+            for record in records:
+                pending.append(record)
+                if len(pending) >= batch:
+                    clean &= self._put(pending, write)
+                    pending = []
+        finally:
+            if pending:
+                clean &= self._put(pending, write)
+        return clean
+
+    def _put(self, records: list[Record], write: Callable[[str], object]) -> bool:
+        """The lines of ``records`` in one ``write``; true when all were clean."""
+        rows, parts, clean = self._frame_rows, [], True
+        i, n = 0, len(records)
+        while i < n:
+            if rows is not None:  # the run of frames from i on, at once (clean: their payloads are JSON)
+                i, text = rows(records, i, Record, Frame, self._dirs, self._heads)
+                parts.append(text)
+                if i >= n:
+                    break
+            text, ok = self.line(records[i])  # the one it left (a new command word's head is made here)
             clean &= ok
-            out.append(text)
-            if len(out) >= batch:
-                out.append("")
-                write("\n".join(out))
-                out.clear()
+            parts.append(text + "\n")
+            i += 1
+        write("".join(parts))
         return clean
 
     def _head(self, command: int) -> str:
