@@ -22,8 +22,8 @@ from hypothesis import strategies as st
 
 from proto_probe.native import NATIVE
 from proto_probe.protocol.catalog import load_profile
-from proto_probe.trace.records import Direction, JsonlRows, Record
-from proto_probe.wire.frame import Frame
+from proto_probe.trace.records import ConnEvent, Direction, JsonlRows, Record
+from proto_probe.wire.frame import CrcMismatch, Frame, GarbageSkipped, PayloadNotJson, encode
 
 pytestmark = pytest.mark.skipif(NATIVE is None, reason="native fast path off (not built, or PROTO_PROBE_NATIVE=0)")
 
@@ -31,6 +31,10 @@ PROFILE = load_profile()
 REPO = Path(__file__).resolve().parents[2]
 PYTHON_ROWS = JsonlRows(PROFILE)
 NATIVE_ROWS = JsonlRows(PROFILE, None if NATIVE is None else NATIVE.frame_row)
+#: with the writer of runs of frame records too (what ``decode --format jsonl`` uses)
+BATCH_ROWS = JsonlRows(
+    PROFILE, None if NATIVE is None else NATIVE.frame_row, None if NATIVE is None else NATIVE.frame_rows
+)
 
 _scalars = (
     st.none()
@@ -186,7 +190,8 @@ def test_deep_nesting_needs_little_stack(tmp_path: Path) -> None:
     assert proc.stdout.strip() == "[True, True]"
 
 
-def test_the_lines_read_before_a_failure_are_written() -> None:
+@pytest.mark.parametrize("rows", [NATIVE_ROWS, BATCH_ROWS], ids=["frame_row", "frame_rows"])
+def test_the_lines_read_before_a_failure_are_written(rows: JsonlRows) -> None:
     """A reader that fails part way (a damaged file): the lines of the records it gave are out."""
     from proto_probe.errors import InputError
 
@@ -197,8 +202,68 @@ def test_the_lines_read_before_a_failure_are_written() -> None:
 
     written: list[str] = []
     with pytest.raises(InputError):
-        NATIVE_ROWS.write(records(), written.append)
+        rows.write(records(), written.append)
     assert "".join(written).count("\n") == 5
+
+
+_items = st.one_of(
+    st.builds(
+        Frame,
+        st.sampled_from([0x4807, 0x4808, 0x4811, 0x1234, 0x7266]),
+        st.sampled_from([b"", b"{}", b'{"robot":1,"conveyorID":1}', b'{"s":"\\n"}', b"[1,", b"\xff", b"1e400"])
+        | st.binary(max_size=12),
+        st.integers(0, 1000),
+    ),
+    st.just(PayloadNotJson(0, encode(0x4808, b"[1,"), "JSON text", "cut", 0x4808)),
+    st.just(CrcMismatch(5, encode(0x4808, b"{}")[:-1] + b"\x00", "CRC 0x1", "0x2")),
+    st.just(GarbageSkipped(0, b"xyz", "sync 4E66", "xyz")),
+    st.just(ConnEvent("open", "SYN")),
+)
+
+
+@st.composite
+def _records(draw: st.DrawFn) -> list[Record]:
+    out = []
+    for seq, item in enumerate(draw(st.lists(_items, max_size=40))):
+        d = None if isinstance(item, ConnEvent) and draw(st.booleans()) else draw(st.sampled_from(list(Direction)))
+        t = draw(st.sampled_from([1765600000.25, 0.1 + 0.2, 3.0])) if draw(st.integers(0, 9)) else 5  # an int: rare
+        conn = draw(st.sampled_from([1, 2, 2**70])) if draw(st.integers(0, 9)) else 1
+        out.append(Record(seq if draw(st.integers(0, 19)) else 2**64 + seq, t, conn, d, item))
+    return out
+
+
+@settings(max_examples=300, deadline=None)
+@given(records=_records(), batch=st.integers(1, 7))
+def test_runs_of_records_give_the_python_lines(records: list[Record], batch: int) -> None:
+    """``frame_rows`` over runs of frames, errors, events, odd times and numbers: the lines and the
+    verdict the Python path gives, in any batching."""
+    python: list[str] = []
+    native: list[str] = []
+    clean = JsonlRows(PROFILE).write(records, python.append)
+    assert (
+        JsonlRows(PROFILE, BATCH_ROWS._frame_row, BATCH_ROWS._frame_rows).write(records, native.append, batch) == clean
+    )
+    assert "".join(native) == "".join(python)
+
+
+def test_the_run_writer_stops_at_the_first_record_it_leaves() -> None:
+    """It can fail: frame_rows writes the run itself and stops where Python must write one."""
+    assert NATIVE is not None
+    frame = Frame(0x4808, b'{"robot":1}', 0)
+    records = [Record(i, 1.5, 1, Direction.S2C, frame) for i in range(3)]
+    records.insert(2, Record(9, 1.5, 1, Direction.S2C, Frame(0x4808, b'{"s":"\\n"}', 0)))
+    heads = {0x4808: ',"command":"0x4808","name":"X"'}
+    dirs = tuple((d, d.value) for d in Direction)
+    end, text = NATIVE.frame_rows(records, 0, Record, Frame, dirs, heads)
+    row = '{"t":1.5,"conn":1,"dir":"s2c","command":"0x4808","name":"X","payload":{"robot":1},"error":null,"seq":%d}\n'
+    assert (end, text) == (2, row % 0 + row % 1)
+    assert NATIVE.frame_rows(records, 3, Record, Frame, dirs, heads) == (4, row % 2)
+    assert NATIVE.frame_rows(records, 0, Record, Frame, dirs, {}) == (0, "")  # a command without its head
+    assert NATIVE.frame_rows(records, 0, Record, Frame, dirs[:1], heads) == (0, "")  # a direction not given
+    with pytest.raises(TypeError):
+        NATIVE.frame_rows(records, 0, Frame, Frame, dirs, heads)
+    with pytest.raises(TypeError):
+        NATIVE.frame_rows(records, 0, Record, Frame, ((Direction.C2S,),), heads)
 
 
 def test_a_time_that_is_not_a_float_is_left_to_python() -> None:

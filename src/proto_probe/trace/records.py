@@ -171,7 +171,10 @@ class JsonlRows:
         item = record.item
         if self._frame_row is not None and type(item) is Frame and record.dir is not None and type(record.t) is float:
             head = self._head(item.command)
-            text = self._frame_row(record.t, record.conn, record.dir.value, head, item.payload, record.seq)
+            try:
+                text = self._frame_row(record.t, record.conn, record.dir.value, head, item.payload, record.seq)
+            except OverflowError:  # a number beyond 64 bits (no reader makes one): Python writes it
+                text = None
             if text is not None:
                 return text, True
         return self._python_line(record)
