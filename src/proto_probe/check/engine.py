@@ -25,10 +25,10 @@ from pathlib import Path
 from typing import Any, Final
 
 from ..errors import UsageError
-from ..native import fill
+from ..native import engine_lane, fill
 from ..protocol.catalog import Profile, hexword
 from ..trace.messages import Message, MessageReader
-from ..trace.pairing import Answered, Corrupted, Late, PairEvent, Session, TimedOut, Unanswered, WrongReply
+from ..trace.pairing import Answered, Corrupted, Late, PairEvent, Pending, Session, TimedOut, Unanswered, WrongReply
 from ..trace.records import ConnEvent, Direction, Record
 from ..wire.frame import DecodeError, Frame, PayloadError, header_command
 from .findings import Coverage, Finding
@@ -54,8 +54,11 @@ CRASH_RULE: Final = "ENGINE-RULE-CRASH"
 Handler = tuple[Rule, Callable[..., Iterable[Finding]]]
 RulesArg = str | Path | Sequence[str] | Sequence[RuleSpec] | None
 _C2S: Final = Direction.C2S  #: (an enum member read through its class costs ~0.1 us a time)
+_S2C: Final = Direction.S2C
 #: the distinct contents whose outcomes the engine remembers (emptied when full, counts kept)
 OUTCOME_LIMIT: Final = 65536
+#: records handed to `RuleEngine.feed_many` at a time by `RuleEngine.run`
+BATCH: Final = 2048
 
 
 class _Plan:
@@ -137,6 +140,9 @@ class RuleEngine:
         # the native fill, when built: the same messages and events, made faster
         self._reader = MessageReader(profile, fill=fill)
         self._session = Session(timeout, fill=fill)
+        #: the native lane for the records `feed_many` can do without calling a rule (None: every
+        #: record through `feed`)
+        self._lane = engine_lane if fill is not None else None
         self._now = float("-inf")
         self._finished = False
         self._disabled: set[str] = set()
@@ -292,6 +298,59 @@ class RuleEngine:
             self._run(self._by_hook["on_connection"], (record, item), record, out)
         return out
 
+    def feed_many(self, records: list[Record]) -> list[Finding]:
+        """`feed` for each record of the list, in order: the findings they settle.
+
+        With the native module the records whose contents the engine judged before and which settle
+        nothing new (a polling session's repeats: no rule to call, no timeout due, a request waiting
+        alone for its reply) are done by its lane (`native.engine_lane`: the same counts, the same
+        pairing), the others here, one by one."""
+        out: list[Finding] = []
+        lane = self._lane
+        i, n = 0, len(records)
+        while i < n:
+            if lane is not None:
+                now = [self._now]
+                i = lane(records, i, self._lane_view(now))
+                if now[0] > self._now:
+                    self._now = now[0]
+                    for event in self._session.advance(now[0]):  # none: the lane stops before a deadline
+                        self._pair(event, records[i - 1], out)
+                if i >= n:
+                    break
+            found = self.feed(records[i])
+            if found:
+                out.extend(found)
+            i += 1
+        return out
+
+    def _lane_view(self, now: list[float]) -> tuple[Any, ...]:
+        """What the lane reads and changes (`native.engine_lane` says what it does with each): the
+        engine's time, its plans, outcomes and counts, the reader's contents, the streams' frame times
+        and the pairing's connections and deadlines; the classes of what it reads and makes."""
+        conns, deadlines, timeout = self._session.lane_state()
+        last, gaps = self.streams.frame_times()
+        return (
+            now,
+            self._reader.contents,
+            self._msg_handlers,
+            self._pair_handlers,
+            self._outcomes,
+            self._sent,
+            self._seen,
+            last,
+            gaps,
+            conns,
+            deadlines,
+            timeout,
+            _C2S,
+            _S2C,
+            Record,
+            Frame,
+            Message,
+            Pending,
+        )
+
     def _message(self, msg: Message, out: list[Finding]) -> None:
         record = msg.record
         d = record.dir
@@ -374,7 +433,12 @@ class RuleEngine:
     def run(self, records: Iterable[Record], now: float | None = None) -> list[Finding]:
         """Feed every record, then finish: all findings of a whole recording."""
         out: list[Finding] = []
+        batch: list[Record] = []
         for record in records:
-            out.extend(self.feed(record))
+            batch.append(record)
+            if len(batch) >= BATCH:
+                out.extend(self.feed_many(batch))
+                batch = []
+        out.extend(self.feed_many(batch))
         out.extend(self.finish(now))
         return out

@@ -100,6 +100,11 @@ class StreamState:
         if self._gap:
             self._gap.discard(key)
 
+    def frame_times(self) -> tuple[dict[tuple[int, Direction], float], set[tuple[int, Direction]]]:
+        """The streams' last whole frame times and the streams resyncing after a gap, as `framed`
+        keeps them (the check engine's lane does what `framed` does)."""
+        return self._last, self._gap
+
     def last_frame_time(self, conn: int, d: Direction) -> float | None:
         return self._last.get((conn, d))
 

@@ -19,7 +19,7 @@ from ..protocol.catalog import Profile
 from ..trace.marks import Deliberate
 from ..trace.records import Record
 from .deliberate import judge as judge_deliberate
-from .engine import RuleEngine, RulesArg
+from .engine import BATCH, RuleEngine, RulesArg
 from .findings import Coverage, Finding, Report
 from .registry import Rule
 
@@ -63,13 +63,17 @@ def check_records(
     """
     engine = RuleEngine(profile, recording=recording, reply_timeout=reply_timeout, rules=rules)
     result = Recording(recording or "")
-    feed = engine.feed
+    feed = engine.feed_many
     findings = result.findings
+    batch: list[Record] = []
     for record in records:
-        result.records += 1
-        found = feed(record)
-        if found:
-            findings.extend(found)
+        batch.append(record)
+        if len(batch) >= BATCH:
+            result.records += len(batch)
+            findings.extend(feed(batch))
+            batch = []
+    result.records += len(batch)
+    findings.extend(feed(batch))
     findings.extend(engine.finish())
     result.coverage = engine.coverage
     if deliberate:

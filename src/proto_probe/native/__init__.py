@@ -10,6 +10,7 @@ from __future__ import annotations
 import os
 from collections.abc import Callable
 from types import ModuleType
+from typing import Any
 
 from ..wire.frame import Fill, FrameCut
 
@@ -33,3 +34,6 @@ json_valid: Callable[[bytes], bool] | None = None if NATIVE is None else NATIVE.
 #: module; handed in the same way (`cut_frames`, `fill`)
 cut_frames: FrameCut | None = None if NATIVE is None else NATIVE.cut_frames
 fill: Fill | None = None if NATIVE is None else NATIVE.fill
+#: the check engine's lane for contents it judged before (`check.engine.RuleEngine.feed_many`), None
+#: without the module
+engine_lane: Callable[[list[Any], int, tuple[Any, ...]], int] | None = None if NATIVE is None else NATIVE.engine_lane

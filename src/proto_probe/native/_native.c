@@ -1400,6 +1400,379 @@ static PyObject *fill(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
     return obj;
 }
 
+/* -- check: the rule engine's lane for contents judged before --------------------------------
+
+   engine_lane(records, start, view) -> end: what `check.engine.RuleEngine.feed` does for each of
+   records[start:end], a run of frames whose contents the engine has judged before and which settle
+   nothing new: the engine hands in its state (``view``, built by `RuleEngine._lane_view`) and takes
+   back the records from ``end`` on, the first one this lane does not do whole.  It does a record
+   only when every condition below holds, checked before anything is changed:
+
+   - exactly a Record holding exactly a Frame, a float time, a direction C2S or S2C;
+   - no reply deadline of a request still waiting passes at its time (`Session.advance` would return
+     nothing; the deadlines of requests answered already that pass are dropped, as it drops them);
+   - the message reader holds its content (command, payload), the engine its plan for (direction,
+     command), a plan whose every rule is pure with an outcome remembered for (direction, command,
+     payload), or a plan of no rules; the coverage counts of the command exist;
+   - a request: its spec's replies do not depend on its payload, and its connection is known to the
+     pairing; a reply: its connection has exactly one request waiting, of a command it answers,
+     nothing expired, forgotten or in doubt, the request a Frame without error, and the pair's plan
+     pure with an outcome remembered for (request command, payload, reply command, payload, False)
+     (or a plan of no rules).
+
+   Then, as the Python path: the stream's last frame time, the outcomes' repeats, the time, the
+   counts ("sent", "seen", "answered"); a request that expects a reply becomes a Pending (its slots:
+   deadline, doubt, expects, gap, optional, request, resolved) of a Message (record, command, and
+   the reader's content) on its connection and in the deadlines; an answered request is resolved
+   (`Session.received`'s lone fast path).  Nothing found, so nothing returned but where it stopped;
+   the times reach the engine through view[0] (a list: [now]). */
+
+static PyObject *s_handlers, *s_pure, *s_every, *s_repeats, *s_kind, *s_replies_by, *s_replies, *s_forgotten,
+    *s_pending, *s_expired, *s_doubts, *s_expects, *s_request, *s_record, *s_error, *s_command, *s_gap_seq,
+    *s_answered, *s_resolved, *s_deadline, *s_seq, *s_t, *s_sent, *s_seen, *s_request_kind, *s_append,
+    *s_discard, *s_popleft;
+
+static PyObject *lane_one = NULL;
+
+static PyObject *one_int(void) { return lane_one; }
+
+static int lane_names(void) {
+    if (s_handlers != NULL) return 0;
+#define NAME(var, text)                                  \
+    if ((var = PyUnicode_InternFromString(text)) == NULL) \
+        return -1;
+    NAME(s_handlers, "handlers") NAME(s_pure, "pure") NAME(s_every, "every") NAME(s_repeats, "repeats")
+    NAME(s_kind, "kind") NAME(s_replies_by, "replies_by") NAME(s_replies, "replies") NAME(s_forgotten, "forgotten")
+    NAME(s_pending, "pending") NAME(s_expired, "expired") NAME(s_doubts, "doubts") NAME(s_expects, "expects")
+    NAME(s_request, "request") NAME(s_record, "record") NAME(s_error, "error") NAME(s_command, "command")
+    NAME(s_gap_seq, "gap_seq") NAME(s_answered, "answered") NAME(s_resolved, "resolved") NAME(s_deadline, "deadline")
+    NAME(s_seq, "seq") NAME(s_t, "t") NAME(s_sent, "sent") NAME(s_seen, "seen") NAME(s_request_kind, "request")
+    NAME(s_append, "append") NAME(s_discard, "discard") NAME(s_popleft, "popleft")
+#undef NAME
+    if ((lane_one = PyLong_FromLong(1)) == NULL) return -1;
+    return 0;
+}
+
+/* len(obj) == 0 for a sized object, -1 on an error */
+static int lane_empty(PyObject *obj) {
+    Py_ssize_t n = PyObject_Length(obj);
+    return n < 0 ? -1 : n == 0;
+}
+
+/* A plan's state: 1 no rules, 2 pure rules only, 0 rules that must be called, -1 an error */
+static int lane_plan(PyObject *plan) {
+    PyObject *handlers = PyObject_GetAttr(plan, s_handlers);
+    if (handlers == NULL) return -1;
+    int none = lane_empty(handlers);
+    Py_DECREF(handlers);
+    if (none != 0) return none; /* 1 or -1 */
+    PyObject *every = PyObject_GetAttr(plan, s_every);
+    if (every == NULL) return -1;
+    int no_every = lane_empty(every);
+    Py_DECREF(every);
+    if (no_every < 0) return -1;
+    return no_every ? 2 : 0;
+}
+
+/* obj.name += 1 for an int attribute, -1 on an error */
+static int lane_incr_attr(PyObject *obj, PyObject *name) {
+    PyObject *v = PyObject_GetAttr(obj, name);
+    if (v == NULL) return -1;
+    PyObject *w = PyNumber_Add(v, one_int());
+    Py_DECREF(v);
+    if (w == NULL) return -1;
+    int rc = PyObject_SetAttr(obj, name, w);
+    Py_DECREF(w);
+    return rc;
+}
+
+/* counts[key] += 1 (counts.get(key, 0) + 1), -1 on an error */
+static int lane_incr_item(PyObject *counts, PyObject *key) {
+    PyObject *v = PyDict_GetItemWithError(counts, key);
+    if (v == NULL && PyErr_Occurred()) return -1;
+    PyObject *w = v == NULL ? PyLong_FromLong(1) : PyNumber_Add(v, one_int());
+    if (w == NULL) return -1;
+    int rc = PyDict_SetItem(counts, key, w);
+    Py_DECREF(w);
+    return rc;
+}
+
+#define LANE_MAX_HELD 24
+
+typedef struct {
+    PyObject *held[LANE_MAX_HELD];
+    int n;
+} Held;
+
+static PyObject *hold(Held *h, PyObject *obj) { /* keeps a new reference until the record is done */
+    if (obj != NULL) h->held[h->n++] = obj;
+    return obj;
+}
+
+static void release(Held *h) {
+    while (h->n > 0) Py_DECREF(h->held[--h->n]);
+}
+
+static PyObject *engine_lane(PyObject *self, PyObject *args) {
+    PyObject *records, *view;
+    Py_ssize_t i;
+    (void)self;
+    if (!PyArg_ParseTuple(args, "O!nO!", &PyList_Type, &records, &i, &PyTuple_Type, &view)) return NULL;
+    if (lane_names() < 0) return NULL;
+    if (PyTuple_GET_SIZE(view) != 18) {
+        PyErr_SetString(PyExc_TypeError, "engine_lane: a view of 18 parts expected");
+        return NULL;
+    }
+    PyObject *nowbox = PyTuple_GET_ITEM(view, 0), *read = PyTuple_GET_ITEM(view, 1),
+             *plans = PyTuple_GET_ITEM(view, 2), *pair_plans = PyTuple_GET_ITEM(view, 3),
+             *outcomes = PyTuple_GET_ITEM(view, 4), *sent = PyTuple_GET_ITEM(view, 5),
+             *seen = PyTuple_GET_ITEM(view, 6), *last = PyTuple_GET_ITEM(view, 7), *gaps = PyTuple_GET_ITEM(view, 8),
+             *conns = PyTuple_GET_ITEM(view, 9), *deadlines = PyTuple_GET_ITEM(view, 10),
+             *timeout_o = PyTuple_GET_ITEM(view, 11), *c2s = PyTuple_GET_ITEM(view, 12),
+             *s2c = PyTuple_GET_ITEM(view, 13), *record_cls = PyTuple_GET_ITEM(view, 14),
+             *frame_cls = PyTuple_GET_ITEM(view, 15), *message_cls = PyTuple_GET_ITEM(view, 16),
+             *pending_cls = PyTuple_GET_ITEM(view, 17);
+    if (!PyList_Check(nowbox) || PyList_GET_SIZE(nowbox) != 1 || !PyDict_Check(read) || !PyDict_Check(plans) ||
+        !PyDict_Check(pair_plans) || !PyDict_Check(outcomes) || !PyDict_Check(sent) || !PyDict_Check(seen) ||
+        !PyDict_Check(last) || !PyAnySet_Check(gaps) || !PyDict_Check(conns) || !PyType_Check(record_cls) ||
+        !PyType_Check(frame_cls) || !PyType_Check(message_cls) || !PyType_Check(pending_cls) ||
+        !PyFloat_Check(timeout_o)) {
+        PyErr_SetString(PyExc_TypeError, "engine_lane: a view of the engine's state expected");
+        return NULL;
+    }
+    PyObject *rl = fill_layout((PyTypeObject *)record_cls), *fl = fill_layout((PyTypeObject *)frame_cls);
+    if (rl == NULL || fl == NULL) return NULL;
+    PyObject *ml = fill_layout((PyTypeObject *)message_cls), *pl = fill_layout((PyTypeObject *)pending_cls);
+    if (ml == NULL || pl == NULL) return NULL;
+    if (PyBytes_GET_SIZE(rl) != 5 * (Py_ssize_t)sizeof(Py_ssize_t) ||
+        PyBytes_GET_SIZE(fl) != 3 * (Py_ssize_t)sizeof(Py_ssize_t) ||
+        PyBytes_GET_SIZE(ml) != 7 * (Py_ssize_t)sizeof(Py_ssize_t) ||
+        PyBytes_GET_SIZE(pl) != 7 * (Py_ssize_t)sizeof(Py_ssize_t)) {
+        PyErr_SetString(PyExc_TypeError, "engine_lane: records, frames, messages and pendings of 5, 3, 7 and 7 slots");
+        return NULL;
+    }
+    const Py_ssize_t *ro = (const Py_ssize_t *)PyBytes_AS_STRING(rl), *fo = (const Py_ssize_t *)PyBytes_AS_STRING(fl);
+    const Py_ssize_t *mo = (const Py_ssize_t *)PyBytes_AS_STRING(ml), *po = (const Py_ssize_t *)PyBytes_AS_STRING(pl);
+    double timeout = PyFloat_AS_DOUBLE(timeout_o);
+    PyObject *now_o = PyList_GET_ITEM(nowbox, 0);
+    double now = PyFloat_AsDouble(now_o);
+    if (now == -1.0 && PyErr_Occurred()) return NULL;
+    Held h;
+    h.n = 0;
+    if (i < 0) i = 0;
+    for (; i < PyList_GET_SIZE(records); i++) {
+        release(&h);
+        PyObject *rec = PyList_GET_ITEM(records, i);
+        if ((PyObject *)Py_TYPE(rec) != record_cls) break;
+        PyObject *t_o = *(PyObject **)((char *)rec + ro[1]), *conn = *(PyObject **)((char *)rec + ro[2]);
+        PyObject *d = *(PyObject **)((char *)rec + ro[3]), *item = *(PyObject **)((char *)rec + ro[4]);
+        if (t_o == NULL || conn == NULL || d == NULL || item == NULL || (PyObject *)Py_TYPE(item) != frame_cls ||
+            !PyFloat_CheckExact(t_o) || (d != c2s && d != s2c))
+            break;
+        double t = PyFloat_AS_DOUBLE(t_o);
+        PyObject *command = *(PyObject **)((char *)item + fo[0]), *payload = *(PyObject **)((char *)item + fo[1]);
+        if (command == NULL || payload == NULL) break;
+        /* the deadlines due at this time: those of requests answered already are dropped, as
+           `Session.advance` drops them; one still waiting times out: the Python path */
+        int due_waiting = 0;
+        while (t > now && PyObject_Length(deadlines) > 0) {
+            PyObject *first = PySequence_GetItem(deadlines, 0);
+            if (first == NULL) goto error;
+            PyObject *dl = PyObject_GetAttr(first, s_deadline);
+            PyObject *resolved = dl == NULL ? NULL : PyObject_GetAttr(first, s_resolved);
+            Py_DECREF(first);
+            if (dl == NULL || resolved == NULL) {
+                Py_XDECREF(dl);
+                goto error;
+            }
+            double due = PyFloat_AsDouble(dl);
+            Py_DECREF(dl);
+            int done = PyObject_IsTrue(resolved);
+            Py_DECREF(resolved);
+            if ((due == -1.0 && PyErr_Occurred()) || done < 0) goto error;
+            if (!(due < t)) break;
+            if (!done) {
+                due_waiting = 1;
+                break;
+            }
+            PyObject *gone = PyObject_CallMethodNoArgs(deadlines, s_popleft);
+            if (gone == NULL) goto error;
+            Py_DECREF(gone);
+        }
+        if (due_waiting) break;
+        PyObject *rkey = hold(&h, PyTuple_Pack(2, command, payload));
+        if (rkey == NULL) goto error;
+        PyObject *content = PyDict_GetItemWithError(read, rkey); /* (spec, payload, issues, None, deviations) */
+        if (content == NULL) {
+            if (PyErr_Occurred()) goto error;
+            break;
+        }
+        if (!PyTuple_Check(content) || PyTuple_GET_SIZE(content) != 5) break;
+        PyObject *pkey = hold(&h, PyTuple_Pack(2, d, command));
+        if (pkey == NULL) goto error;
+        PyObject *plan = PyDict_GetItemWithError(plans, pkey);
+        if (plan == NULL) {
+            if (PyErr_Occurred()) goto error;
+            break;
+        }
+        int state = lane_plan(plan);
+        if (state < 0) goto error;
+        if (state == 0) break;
+        PyObject *outcome = NULL;
+        if (state == 2) {
+            PyObject *okey = hold(&h, PyTuple_Pack(3, d, command, payload));
+            if (okey == NULL) goto error;
+            outcome = PyDict_GetItemWithError(outcomes, okey);
+            if (outcome == NULL) {
+                if (PyErr_Occurred()) goto error;
+                break;
+            }
+        }
+        PyObject *spec = PyTuple_GET_ITEM(content, 0);
+        PyObject *counts = PyDict_GetItemWithError(d == c2s ? sent : seen, command);
+        if (counts == NULL) {
+            if (PyErr_Occurred()) goto error;
+            break;
+        }
+        /* the pairing's part, checked first */
+        PyObject *cstate = NULL, *expects = NULL, *p = NULL, *request = NULL, *req_rec = NULL, *pair_outcome = NULL;
+        PyObject *req_counts = NULL, *waiting = NULL;
+        int asks = 0, pair_state = 1;
+        if (d == c2s) {
+            if (spec != Py_None) {
+                PyObject *kind = hold(&h, PyObject_GetAttr(spec, s_kind));
+                if (kind == NULL) goto error;
+                int is_request = PyObject_RichCompareBool(kind, s_request_kind, Py_EQ);
+                if (is_request < 0) goto error;
+                if (is_request) {
+                    PyObject *by = hold(&h, PyObject_GetAttr(spec, s_replies_by));
+                    if (by == NULL) goto error;
+                    if (by != Py_None) break; /* the replies depend on the payload: Python */
+                    expects = hold(&h, PyObject_GetAttr(spec, s_replies));
+                    if (expects == NULL) goto error;
+                    int none = lane_empty(expects);
+                    if (none < 0) goto error;
+                    asks = !none;
+                }
+            }
+            if (asks) {
+                cstate = PyDict_GetItemWithError(conns, conn);
+                if (cstate == NULL) {
+                    if (PyErr_Occurred()) goto error;
+                    break;
+                }
+            }
+        } else {
+            cstate = PyDict_GetItemWithError(conns, conn);
+            if (cstate == NULL) {
+                if (PyErr_Occurred()) goto error;
+                break;
+            }
+            PyObject *forgotten = hold(&h, PyObject_GetAttr(cstate, s_forgotten));
+            PyObject *expired = hold(&h, PyObject_GetAttr(cstate, s_expired));
+            PyObject *doubts = hold(&h, PyObject_GetAttr(cstate, s_doubts));
+            waiting = hold(&h, PyObject_GetAttr(cstate, s_pending));
+            if (forgotten == NULL || expired == NULL || doubts == NULL || waiting == NULL) goto error;
+            int a = lane_empty(forgotten), b = lane_empty(expired), c = lane_empty(doubts);
+            if (a < 0 || b < 0 || c < 0) goto error;
+            if (!a || !b || !c || !PyList_Check(waiting) || PyList_GET_SIZE(waiting) != 1) break;
+            p = PyList_GET_ITEM(waiting, 0);
+            PyObject *p_expects = hold(&h, PyObject_GetAttr(p, s_expects));
+            if (p_expects == NULL) goto error;
+            int answers = PySequence_Contains(p_expects, command);
+            if (answers < 0) goto error;
+            if (!answers) break;
+            request = hold(&h, PyObject_GetAttr(p, s_request));
+            if (request == NULL) goto error;
+            PyObject *req_error = hold(&h, PyObject_GetAttr(request, s_error));
+            req_rec = hold(&h, PyObject_GetAttr(request, s_record));
+            if (req_error == NULL || req_rec == NULL) goto error;
+            if (req_error != Py_None || (PyObject *)Py_TYPE(req_rec) != record_cls) break;
+            PyObject *req_item = *(PyObject **)((char *)req_rec + ro[4]);
+            if (req_item == NULL || (PyObject *)Py_TYPE(req_item) != frame_cls) break;
+            PyObject *req_command = *(PyObject **)((char *)req_item + fo[0]);
+            PyObject *req_payload = *(PyObject **)((char *)req_item + fo[1]);
+            PyObject *msg_command = hold(&h, PyObject_GetAttr(request, s_command));
+            if (msg_command == NULL) goto error;
+            PyObject *ppkey = hold(&h, PyTuple_Pack(2, msg_command, command));
+            if (ppkey == NULL) goto error;
+            PyObject *pair_plan = PyDict_GetItemWithError(pair_plans, ppkey);
+            if (pair_plan == NULL) {
+                if (PyErr_Occurred()) goto error;
+                break;
+            }
+            pair_state = lane_plan(pair_plan);
+            if (pair_state < 0) goto error;
+            if (pair_state == 0) break;
+            if (pair_state == 2) {
+                PyObject *ckey = hold(&h, PyTuple_Pack(5, req_command, req_payload, command, payload, Py_False));
+                if (ckey == NULL) goto error;
+                pair_outcome = PyDict_GetItemWithError(outcomes, ckey);
+                if (pair_outcome == NULL) {
+                    if (PyErr_Occurred()) goto error;
+                    break;
+                }
+            }
+            req_counts = PyDict_GetItemWithError(sent, msg_command);
+            if (req_counts == NULL && PyErr_Occurred()) goto error;
+        }
+        /* every condition holds: the record, as the Python path does it */
+        PyObject *skey = hold(&h, PyTuple_Pack(2, conn, d));
+        if (skey == NULL || PyDict_SetItem(last, skey, t_o) < 0) goto error;
+        if (PySet_GET_SIZE(gaps) > 0 && PySet_Discard(gaps, skey) < 0) goto error;
+        if (outcome != NULL && lane_incr_attr(outcome, s_repeats) < 0) goto error;
+        if (t > now) now = t;
+        if (lane_incr_item(counts, d == c2s ? s_sent : s_seen) < 0) goto error;
+        if (d == c2s) {
+            if (asks) {
+                PyObject *issues = PyTuple_GET_ITEM(content, 2), *deviations = PyTuple_GET_ITEM(content, 4);
+                int has_issues = PyObject_IsTrue(issues), deviates = PyObject_IsTrue(deviations);
+                if (has_issues < 0 || deviates < 0) goto error;
+                int optional = spec == Py_None || has_issues || deviates; /* `not request.valid or deviations` */
+                PyObject *msg = hold(&h, ((PyTypeObject *)message_cls)->tp_alloc((PyTypeObject *)message_cls, 0));
+                if (msg == NULL) goto error;
+                PyObject *mvals[7] = {rec, command, spec, PyTuple_GET_ITEM(content, 1), issues, PyTuple_GET_ITEM(content, 3),
+                                      deviations};
+                for (int k = 0; k < 7; k++) *(PyObject **)((char *)msg + mo[k]) = Py_NewRef(mvals[k]);
+                PyObject *deadline = hold(&h, PyFloat_FromDouble(t + timeout));
+                PyObject *pend = hold(&h, ((PyTypeObject *)pending_cls)->tp_alloc((PyTypeObject *)pending_cls, 0));
+                if (deadline == NULL || pend == NULL) goto error;
+                /* slots in order: deadline, doubt, expects, gap, optional, request, resolved */
+                PyObject *pvals[7] = {deadline, Py_None, expects, Py_False, optional ? Py_True : Py_False, msg, Py_False};
+                for (int k = 0; k < 7; k++) *(PyObject **)((char *)pend + po[k]) = Py_NewRef(pvals[k]);
+                PyObject *list = hold(&h, PyObject_GetAttr(cstate, s_pending));
+                if (list == NULL || !PyList_Check(list) || PyList_Append(list, pend) < 0) goto error;
+                PyObject *r = hold(&h, PyObject_CallMethodOneArg(deadlines, s_append, pend));
+                if (r == NULL) goto error;
+            }
+        } else {
+            PyObject *req_seq = *(PyObject **)((char *)req_rec + ro[0]);
+            PyObject *gap_seq = hold(&h, PyObject_GetAttr(cstate, s_gap_seq));
+            if (gap_seq == NULL || req_seq == NULL) goto error;
+            if (gap_seq != Py_None) {
+                int after = PyObject_RichCompareBool(req_seq, gap_seq, Py_GT);
+                if (after < 0 || (after && PyObject_SetAttr(cstate, s_gap_seq, Py_None) < 0)) goto error;
+            }
+            if (PyObject_SetAttr(p, s_resolved, Py_True) < 0 || PyList_SetSlice(waiting, 0, 1, NULL) < 0) goto error;
+            PyObject *answered = hold(&h, PyObject_GetAttr(cstate, s_answered));
+            if (answered == NULL) goto error;
+            int newer = PyObject_RichCompareBool(req_seq, answered, Py_GT);
+            if (newer < 0 || (newer && PyObject_SetAttr(cstate, s_answered, req_seq) < 0)) goto error;
+            if (req_counts != NULL && lane_incr_item(req_counts, s_answered) < 0) goto error;
+            if (pair_outcome != NULL && lane_incr_attr(pair_outcome, s_repeats) < 0) goto error;
+        }
+    }
+    release(&h);
+    {
+        PyObject *new_now = PyFloat_FromDouble(now);
+        if (new_now == NULL || PyList_SetItem(nowbox, 0, new_now) < 0) return NULL;
+    }
+    return PyLong_FromSsize_t(i);
+error:
+    release(&h);
+    return NULL;
+}
+
 static PyMethodDef methods[] = {
     {"add_frames", add_frames, METH_VARARGS, "Pack a run of whole valid frames into the MCAP chunk in progress."},
     {"json_valid", json_valid, METH_O, "True when the bytes are certainly strict UTF-8 JSON text."},
@@ -1409,6 +1782,7 @@ static PyMethodDef methods[] = {
     {"cut_frames", cut_frames, METH_VARARGS, "The whole valid frames at the start of a stream's bytes."},
     {"frame_row", frame_row, METH_VARARGS, "The decode --format jsonl line of a frame with a JSON payload, or None."},
     {"frame_rows", frame_rows, METH_VARARGS, "The decode --format jsonl lines of a run of frame records."},
+    {"engine_lane", engine_lane, METH_VARARGS, "The check engine's records whose contents it judged before."},
     {"fill", (PyCFunction)(void (*)(void))fill, METH_FASTCALL, "An instance of a slotted class holding the values, without __init__."},
     {NULL, NULL, 0, NULL},
 };

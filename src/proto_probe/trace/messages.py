@@ -164,6 +164,13 @@ class MessageReader:
         self._new: Callable[..., Message] = new_message if fill is None else partial(fill, Message)
         self._limit = cache_limit
 
+    @property
+    def contents(self) -> dict[tuple[int, bytes], _Content]:
+        """(command, payload bytes) -> what a message of them holds besides its record and command
+        (spec, payload, issues, None, deviations): the messages read before (the check engine's lane
+        reads it; never changed but by `read`)."""
+        return self._read
+
     def checker(self, spec: MessageSpec) -> SchemaChecker:
         checker = self._checkers.get(spec.command)
         if checker is None:

@@ -241,6 +241,11 @@ class Session:
             c = self._conns[conn] = _Conn()
         return c
 
+    def lane_state(self) -> tuple[dict[int, _Conn], deque[Pending], float]:
+        """The connections' states, the deadlines in order and the reply timeout: what the check
+        engine's native lane reads and changes as `sent` and `received`'s lone fast path do."""
+        return self._conns, self._deadlines, float(self.timeout)
+
     @property
     def pending(self) -> int:
         return sum(len(c.pending) for c in self._conns.values())
