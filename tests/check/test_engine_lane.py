@@ -22,8 +22,8 @@ from proto_probe.check import engine as engine_module
 from proto_probe.check.engine import RuleEngine
 from proto_probe.native import NATIVE
 from proto_probe.protocol.catalog import load_profile
-from proto_probe.trace.records import Record
-from tests.check.test_outcomes_memo import SAMPLES, _steps, _trace
+from proto_probe.trace.records import Direction, Record
+from tests.check.test_outcomes_memo import _PAIRS, SAMPLES, _Step, _steps, _trace
 from tests.helpers.traces import Trace, ident
 
 pytestmark = pytest.mark.skipif(NATIVE is None, reason="native fast path off (not built, or PROTO_PROBE_NATIVE=0)")
@@ -65,6 +65,47 @@ def test_sessions_are_judged_the_same_with_the_lane_and_without(steps: list[Any]
     with pytest.MonkeyPatch.context() as m:
         m.setattr(engine_module, "BATCH", batch)
         _same(_trace(steps).records, reply_timeout=1.0)
+
+
+def _steps_any_time() -> st.SearchStrategy[_Step]:
+    """Steps whose times may also go back (the records of a connection a capture decided late come
+    after later ones: capture.flows), or stay."""
+    return st.builds(
+        lambda what, p, body, reply_body, conn, dt: _Step(what, p[0], body, reply_body, conn, dt, "gap"),
+        st.sampled_from(["pair"] * 6 + ["request", "reply", "raw"]),
+        st.sampled_from(_PAIRS),
+        st.integers(0, 11),
+        st.integers(0, 11),
+        st.integers(1, 3),
+        st.sampled_from([0.001, 0.0, 0.3, 1.0, 2.5, -0.5, -50.0]),
+    )
+
+
+@settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
+@given(st.lists(_steps_any_time(), min_size=1, max_size=60), st.sampled_from([1, 3, 2048]))
+def test_sessions_whose_times_go_back_are_judged_the_same_with_the_lane_and_without(
+    steps: list[Any], batch: int
+) -> None:
+    with pytest.MonkeyPatch.context() as m:
+        m.setattr(engine_module, "BATCH", batch)
+        _same(_trace(steps).records, reply_timeout=1.0)
+
+
+def test_a_request_sent_at_an_earlier_time_is_answered_in_its_time_with_the_lane_too() -> None:
+    """A request whose time is before the engine's clock (a connection decided late) waits for the next
+    later record to time out, not for the lane's end: its reply in time answers it."""
+    tr = Trace()
+    for _ in range(3):
+        for conn in (1, 2):
+            tr.request(0x4807, ident(), conn=conn)
+            tr.reply(0x4808, conn=conn)
+        tr.request(0x4821, conn=1)  # a request documented without a reply
+    tr.request(0x4821, conn=1, dt=100.0)
+    tr.request(0x4807, ident(), conn=2, dt=-50.0)  # its deadline is before the clock already
+    tr.raw(b"\x00garbage", Direction.C2S, conn=3, dt=0.01)  # the lane stops here
+    tr.reply(0x4808, conn=2, dt=0.01)
+    assert _judged(tr.records, True, reply_timeout=1.0)[0] == []
+    _same(tr.records, reply_timeout=1.0)
 
 
 @pytest.mark.parametrize("path", SAMPLES, ids=lambda p: p.name)

@@ -314,8 +314,7 @@ class RuleEngine:
                 i = lane(records, i, self._lane_view(now))
                 if now[0] > self._now:
                     self._now = now[0]
-                    for event in self._session.advance(now[0]):  # none: the lane stops before a deadline
-                        self._pair(event, records[i - 1], out)
+                    self._session.moved(now[0])  # (the lane did each time's deadlines, as `feed` does)
                 if i >= n:
                     break
             found = self.feed(records[i])

@@ -1436,8 +1436,10 @@ static PyObject *lane_one = NULL;
 
 static PyObject *one_int(void) { return lane_one; }
 
+static int lane_ready = 0;
+
 static int lane_names(void) {
-    if (s_handlers != NULL) return 0;
+    if (lane_ready) return 0;
 #define NAME(var, text)                                  \
     if ((var = PyUnicode_InternFromString(text)) == NULL) \
         return -1;
@@ -1449,7 +1451,8 @@ static int lane_names(void) {
     NAME(s_seq, "seq") NAME(s_t, "t") NAME(s_sent, "sent") NAME(s_seen, "seen") NAME(s_request_kind, "request")
     NAME(s_append, "append") NAME(s_discard, "discard") NAME(s_popleft, "popleft")
 #undef NAME
-    if ((lane_one = PyLong_FromLong(1)) == NULL) return -1;
+    if (lane_one == NULL && (lane_one = PyLong_FromLong(1)) == NULL) return -1;
+    lane_ready = 1; /* only once every name is made (a failure part way makes them again next time) */
     return 0;
 }
 
@@ -1505,7 +1508,14 @@ typedef struct {
 } Held;
 
 static PyObject *hold(Held *h, PyObject *obj) { /* keeps a new reference until the record is done */
-    if (obj != NULL) h->held[h->n++] = obj;
+    if (obj != NULL) {
+        if (h->n >= LANE_MAX_HELD) { /* a path holding more than it was counted for: an error, not an overflow */
+            Py_DECREF(obj);
+            PyErr_SetString(PyExc_SystemError, "engine_lane: more references held than counted for");
+            return NULL;
+        }
+        h->held[h->n++] = obj;
+    }
     return obj;
 }
 
@@ -1575,7 +1585,10 @@ static PyObject *engine_lane(PyObject *self, PyObject *args) {
         /* the deadlines due at this time: those of requests answered already are dropped, as
            `Session.advance` drops them; one still waiting times out: the Python path */
         int due_waiting = 0;
-        while (t > now && PyObject_Length(deadlines) > 0) {
+        while (t > now) {
+            Py_ssize_t waiting_n = PyObject_Length(deadlines);
+            if (waiting_n < 0) goto error;
+            if (waiting_n == 0) break;
             PyObject *first = PySequence_GetItem(deadlines, 0);
             if (first == NULL) goto error;
             PyObject *dl = PyObject_GetAttr(first, s_deadline);
@@ -1636,7 +1649,7 @@ static PyObject *engine_lane(PyObject *self, PyObject *args) {
         }
         /* the pairing's part, checked first */
         PyObject *cstate = NULL, *expects = NULL, *p = NULL, *request = NULL, *req_rec = NULL, *pair_outcome = NULL;
-        PyObject *req_counts = NULL, *waiting = NULL;
+        PyObject *req_counts = NULL, *waiting = NULL, *req_seq = NULL;
         int asks = 0, pair_state = 1;
         if (d == c2s) {
             if (spec != Py_None) {
@@ -1661,6 +1674,9 @@ static PyObject *engine_lane(PyObject *self, PyObject *args) {
                     if (PyErr_Occurred()) goto error;
                     break;
                 }
+                waiting = hold(&h, PyObject_GetAttr(cstate, s_pending));
+                if (waiting == NULL) goto error;
+                if (!PyList_Check(waiting)) break;
             }
         } else {
             cstate = PyDict_GetItemWithError(conns, conn);
@@ -1715,6 +1731,8 @@ static PyObject *engine_lane(PyObject *self, PyObject *args) {
             }
             req_counts = PyDict_GetItemWithError(sent, msg_command);
             if (req_counts == NULL && PyErr_Occurred()) goto error;
+            req_seq = *(PyObject **)((char *)req_rec + ro[0]);
+            if (req_seq == NULL) break;
         }
         /* every condition holds: the record, as the Python path does it */
         PyObject *skey = hold(&h, PyTuple_Pack(2, conn, d));
@@ -1740,15 +1758,13 @@ static PyObject *engine_lane(PyObject *self, PyObject *args) {
                 /* slots in order: deadline, doubt, expects, gap, optional, request, resolved */
                 PyObject *pvals[7] = {deadline, Py_None, expects, Py_False, optional ? Py_True : Py_False, msg, Py_False};
                 for (int k = 0; k < 7; k++) *(PyObject **)((char *)pend + po[k]) = Py_NewRef(pvals[k]);
-                PyObject *list = hold(&h, PyObject_GetAttr(cstate, s_pending));
-                if (list == NULL || !PyList_Check(list) || PyList_Append(list, pend) < 0) goto error;
+                if (PyList_Append(waiting, pend) < 0) goto error;
                 PyObject *r = hold(&h, PyObject_CallMethodOneArg(deadlines, s_append, pend));
                 if (r == NULL) goto error;
             }
         } else {
-            PyObject *req_seq = *(PyObject **)((char *)req_rec + ro[0]);
             PyObject *gap_seq = hold(&h, PyObject_GetAttr(cstate, s_gap_seq));
-            if (gap_seq == NULL || req_seq == NULL) goto error;
+            if (gap_seq == NULL) goto error;
             if (gap_seq != Py_None) {
                 int after = PyObject_RichCompareBool(req_seq, gap_seq, Py_GT);
                 if (after < 0 || (after && PyObject_SetAttr(cstate, s_gap_seq, Py_None) < 0)) goto error;
@@ -1770,6 +1786,21 @@ static PyObject *engine_lane(PyObject *self, PyObject *args) {
     return PyLong_FromSsize_t(i);
 error:
     release(&h);
+    { /* the records done before the error moved the time: the engine's clock follows them */
+#if PY_VERSION_HEX >= 0x030C0000
+        PyObject *exc = PyErr_GetRaisedException();
+#else
+        PyObject *type, *value, *tb;
+        PyErr_Fetch(&type, &value, &tb);
+#endif
+        PyObject *new_now = PyFloat_FromDouble(now);
+        if (new_now == NULL || PyList_SetItem(nowbox, 0, new_now) < 0) PyErr_Clear();
+#if PY_VERSION_HEX >= 0x030C0000
+        PyErr_SetRaisedException(exc);
+#else
+        PyErr_Restore(type, value, tb);
+#endif
+    }
     return NULL;
 }
 

@@ -241,6 +241,14 @@ class Session:
             c = self._conns[conn] = _Conn()
         return c
 
+    def moved(self, now: float) -> None:
+        """Time moved to ``now`` with every deadline that passed on the way settled already (the
+        check engine's lane, which drops the answered ones as `advance` does and stops before one
+        still waiting): only the clock moves.  (`advance` here would time out a request sent at a
+        time before ``now``, as records of a connection decided late are, before its time came.)"""
+        if now > self._now:
+            self._now = now
+
     def lane_state(self) -> tuple[dict[int, _Conn], deque[Pending], float]:
         """The connections' states, the deadlines in order and the reply timeout: what the check
         engine's native lane reads and changes as `sent` and `received`'s lone fast path do."""
