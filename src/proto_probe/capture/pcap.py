@@ -12,14 +12,14 @@ IP fragments are not reassembled (TCP on the protocol's links does not fragment)
 counted and noted.  TCP checksums are not checked: captures on the sending host carry
 unfinished checksums (offloading).
 
-With the native module, a classic (uncompressed) pcap file is read here in 1 MiB blocks and its
+With the native module, a classic (uncompressed) pcap file is read here in 128 KiB blocks (`_BLOCK`) and its
 records scanned in C (``pcap_scan``: Ethernet / IPv4 / TCP segments straight out, any other packet
 handed to `tcp_segment`); a record the scan does not take (cut off, or longer than it reads) hands
 the rest of the file to the scapy reader, from that record on.  Both paths give the same records
 (tests/capture/test_pcap_native.py).  In a pcapng file (not gzipped), scapy's reader reads the
 section header, interface descriptions and every other block, and the native ``pcapng_scan`` the
 runs of plain Enhanced Packet Blocks between them (no options, lengths consistent, a described
-interface: what a capture is mostly made of), 1 MiB at a time; both give the same records too.
+interface: what a capture is mostly made of), 128 KiB at a time; both give the same records too.
 """
 
 from __future__ import annotations
