@@ -122,6 +122,30 @@ def test_records_across_the_scans_blocks_read_the_same(
     assert native[0] == whole and whole
 
 
+@pytest.mark.parametrize("empties", [3, 65, 200])
+def test_empty_records_are_read_as_the_python_reader_reads_them(
+    empties: int, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """An empty record is left to the Python reader, which counts a run of more than 64 as damage:
+    both paths give the same records, or the same one-line error (the native scan once took any run)."""
+    from proto_probe.errors import InputError
+
+    path = _random_capture(random.Random(empties)).write(tmp_path / "c.pcap", "ethernet")
+    data = path.read_bytes()
+    first_end = 24 + 16 + struct.unpack_from("<I", data, 24 + 8)[0]
+    empty = struct.pack("<IIII", *struct.unpack_from("<II", data, 24), 0, 0)
+    path.write_bytes(data[:first_end] + empty * empties + data[first_end:])
+    results: list[Any] = []
+    for scan in (pcap.pcap_scan, None):
+        monkeypatch.setattr(pcap, "pcap_scan", scan)
+        try:
+            results.append([record_json(r, PROFILE) for r in read_capture(path, PROFILE)])
+        except InputError as exc:
+            results.append(str(exc))
+    assert results[0] == results[1]
+    assert (empties > 64) == isinstance(results[0], str)
+
+
 def _rewrite(path: Path, *, big: bool, nano: bool) -> Path:
     """The same little-endian microsecond pcap in another byte order / time resolution."""
     data = path.read_bytes()
@@ -200,6 +224,9 @@ def test_the_scan_makes_tcp_segments_segment(packet: bytes, cut: int, sec: int, 
     packet = packet[:cut] if cut < len(packet) else packet
     record = struct.pack("<IIII", sec, usec, len(packet), len(packet)) + packet
     out: list[tuple[Any, ...]] = []
+    if not packet:  # an empty record is left to the Python reader (it counts a run of them as damage)
+        assert NATIVE.pcap_scan(record, 0, False, False, 1, out) == 0 and out == []
+        return
     assert NATIVE.pcap_scan(record, 0, False, False, 1, out) == len(record)
     (item,) = out
     t = sec + usec * 1e-6

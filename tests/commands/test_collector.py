@@ -26,6 +26,17 @@ def test_the_young_threshold_is_spaced_inside_and_restored_after_even_on_an_erro
     assert gc.get_threshold() == before
 
 
+def test_a_collector_turned_off_is_left_off() -> None:
+    before = gc.get_threshold()
+    gc.set_threshold(0, *before[1:])
+    try:
+        with _common.collector_spaced():
+            assert gc.get_threshold()[0] == 0
+        assert gc.get_threshold()[0] == 0
+    finally:
+        gc.set_threshold(*before)
+
+
 @pytest.mark.parametrize(
     ("command", "module", "name"), [("decode", "decode", "emit"), ("check", "files", "check_files")]
 )

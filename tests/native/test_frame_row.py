@@ -206,6 +206,45 @@ def test_the_lines_read_before_a_failure_are_written(rows: JsonlRows) -> None:
     assert "".join(written).count("\n") == 5
 
 
+@pytest.mark.parametrize("with_runs", [False, True])
+def test_the_lines_before_a_record_whose_own_line_fails_are_written(with_runs: bool) -> None:
+    class Failing(JsonlRows):
+        __slots__ = ()
+
+        def line(self, record: Record) -> tuple[str, bool]:
+            if record.seq == 2:
+                raise TypeError("a record no reader makes")
+            return super().line(record)
+
+    assert NATIVE is not None
+    rows = Failing(PROFILE, NATIVE.frame_row, NATIVE.frame_rows if with_runs else None)
+    records = [Record(seq, 1.5, 1, Direction.C2S, Frame(0x4807, b'{"robot":1}', 0)) for seq in range(2)]
+    records.append(Record(2, 1.5, 1, Direction.C2S, Frame(0x4807, b'{"s":"\\n"}', 0)))  # left to line()
+    written: list[str] = []
+    with pytest.raises(TypeError):
+        rows.write(records, written.append)
+    assert "".join(written).count("\n") == 2
+
+
+@pytest.mark.parametrize(
+    "record",
+    [
+        Record(0, float("nan"), 1, Direction.C2S, Frame(0x4807, b"{}", 0)),
+        Record(0, float("inf"), 1, Direction.C2S, Frame(0x4807, b"{}", 0)),
+        Record(0, 1.5, True, Direction.C2S, Frame(0x4807, b"{}", 0)),
+        Record(True, 1.5, 1, Direction.C2S, Frame(0x4807, b"{}", 0)),
+    ],
+    ids=["nan time", "inf time", "bool conn", "bool seq"],
+)
+def test_odd_values_no_reader_makes_give_the_python_line(record: Record) -> None:
+    python: list[str] = []
+    PYTHON_ROWS.write([record], python.append)
+    for rows in (NATIVE_ROWS, BATCH_ROWS):
+        native: list[str] = []
+        rows.write([record], native.append)
+        assert native == python
+
+
 _items = st.one_of(
     st.builds(
         Frame,

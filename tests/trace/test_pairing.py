@@ -301,6 +301,26 @@ def test_reply_with_bad_crc_answers_as_corrupted() -> None:
     assert isinstance(events[0], Corrupted) and events[0].record.seq == r
 
 
+def test_a_broken_reply_leaves_a_request_held_in_a_doubt_to_the_doubt() -> None:
+    """A request timed out, the same request again, a reply held in doubt between the two, then a
+    reply with a bad CRC: it answers neither while the doubt holds; the doubt settles at the end
+    (the pairing once removed the held request twice and crashed at the end)."""
+    tr = Trace()
+    first = tr.request(0x4814, ident(posNum=1))
+    tr.wait(7)
+    second = tr.request(0x4814, ident(posNum=1))
+    reply = tr.reply(0x4813, {"posNum": 1, "posX": 1.0, "posY": 1.0, "encodorValue": 72329}, dt=0.01)
+    bad = bytearray(encode(0x4813, b"{}"))
+    bad[-1] ^= 0xFF
+    tr.raw(bytes(bad), S2C, dt=0.01)
+    d = Driver()
+    d.feed(tr.records)
+    events = kinds(d.events + d.session.finish())
+    assert ("TimedOut", first, None) in events
+    assert ("Answered", second, reply) in events
+    assert not any(kind == "Corrupted" for kind, _, _ in events)
+
+
 def test_timeout_must_be_positive() -> None:
     with pytest.raises(ValueError, match="positive"):
         Session(0)

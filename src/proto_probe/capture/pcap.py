@@ -14,8 +14,8 @@ unfinished checksums (offloading).
 
 With the native module, a classic (uncompressed) pcap file is read here in 128 KiB blocks (`_BLOCK`) and its
 records scanned in C (``pcap_scan``: Ethernet / IPv4 / TCP segments straight out, any other packet
-handed to `tcp_segment`); a record the scan does not take (cut off, or longer than it reads) hands
-the rest of the file to the scapy reader, from that record on.  Both paths give the same records
+handed to `tcp_segment`); a record the scan does not take (cut off, empty, or longer than it reads)
+hands the rest of the file to the scapy reader, from that record on.  Both paths give the same records
 (tests/capture/test_pcap_native.py).  In a pcapng file (not gzipped), scapy's reader reads the
 section header, interface descriptions and every other block, and the native ``pcapng_scan`` the
 runs of plain Enhanced Packet Blocks between them (no options, lengths consistent, a described
@@ -340,8 +340,8 @@ def _scan_batches(path: Path, scan: PcapScan, big: bool, nano: bool, linktype: i
                 yield out
             offset += pos
             buf = buf[pos:]
-            if not block or (len(buf) >= 16 and int.from_bytes(buf[8:12], order) > PCAP_MAX_CAPLEN):
-                break  # the end, or a record the scan does not take
+            if not block or (len(buf) >= 16 and not 0 < int.from_bytes(buf[8:12], order) <= PCAP_MAX_CAPLEN):
+                break  # the end, or a record the scan does not take (empty, or too long)
     if buf:  # a cut-off or over-long record: the Python reader from there on, with its warnings
         yield from _packets(path, offset, last_t)
 

@@ -40,6 +40,9 @@ def collector_spaced(young: int = YOUNG_COLLECTION) -> Iterator[None]:
     are: memory stays bounded.
     """
     was = gc.get_threshold()
+    if was[0] == 0:  # collection turned off by whoever runs us: left off
+        yield
+        return
     gc.set_threshold(young, *was[1:])
     try:
         yield

@@ -773,7 +773,8 @@ static PyObject *pcap_scan(PyObject *self, PyObject *args) {
     while (data.len - pos >= 16) {
         const unsigned char *h = buf + pos;
         uint32_t caplen = get32(h + 8, big);
-        if (caplen > PCAP_MAX_CAPLEN || (Py_ssize_t)caplen > data.len - pos - 16) break;
+        /* an empty record is left to the Python reader, which counts a run of them as damage */
+        if (caplen == 0 || caplen > PCAP_MAX_CAPLEN || (Py_ssize_t)caplen > data.len - pos - 16) break;
         /* the same two IEEE operations as the Python reader's sec + usec * scale */
         volatile double frac = (double)get32(h + 4, big) * scale;
         double t = (double)get32(h, big) + frac;
@@ -1206,6 +1207,10 @@ static PyObject *frame_row(PyObject *self, PyObject *args) {
     Py_buffer payload;
     (void)self;
     if (!PyArg_ParseTuple(args, "dLs#s#y*L", &t, &conn, &dir, &dir_n, &head, &head_n, &payload, &seq)) return NULL;
+    if (Py_IS_NAN(t)) { /* Python writes NaN */
+        PyBuffer_Release(&payload);
+        Py_RETURN_NONE;
+    }
     Out o;
     o.p = o.small;
     o.n = 0;
@@ -1275,7 +1280,9 @@ static PyObject *frame_rows(PyObject *self, PyObject *args) {
             if (PyTuple_GET_ITEM(pair, 0) == dir_o) dir_text = PyTuple_GET_ITEM(pair, 1);
         }
         PyObject *command = *(PyObject **)((char *)item + fo[0]), *payload = *(PyObject **)((char *)item + fo[1]);
-        if (dir_text == NULL || command == NULL || payload == NULL || !PyBytes_CheckExact(payload)) break;
+        if (dir_text == NULL || command == NULL || payload == NULL || !PyBytes_CheckExact(payload) ||
+            !PyLong_CheckExact(command) || Py_IS_NAN(PyFloat_AS_DOUBLE(t_o)))
+            break;
         PyObject *head = PyDict_GetItemWithError(heads, command);
         if (head == NULL) {
             if (PyErr_Occurred()) goto out;

@@ -402,12 +402,14 @@ class Session:
         return [Unsolicited(reply, False)]
 
     def corrupted(self, record: Record, error: DecodeError, command: int) -> PairEvent | None:
-        """A controller frame with a readable header but a bad CRC: it answers its request."""
+        """A controller frame with a readable header but a bad CRC: it answers its request (not one
+        held in a doubt: which request it answers depends on how the doubt settles, as for
+        `_given_up`; the broken frame is the controller's error either way)."""
         conn = self._conns.get(record.conn)
         if conn is None:
             return None
         for p in conn.pending:
-            if command in p.expects:
+            if command in p.expects and p.doubt is None:
                 return Corrupted(self._resolve(conn, p).request, record, p.expects, error)
         return None
 

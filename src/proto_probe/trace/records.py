@@ -169,7 +169,14 @@ class JsonlRows:
     def line(self, record: Record) -> tuple[str, bool]:
         """The record's line, and whether the record is clean (no decode error, no gap)."""
         item = record.item
-        if self._frame_row is not None and type(item) is Frame and record.dir is not None and type(record.t) is float:
+        if (
+            self._frame_row is not None
+            and type(item) is Frame
+            and record.dir is not None
+            and type(record.t) is float
+            and type(record.conn) is int
+            and type(record.seq) is int
+        ):
             head = self._head(item.command)
             try:
                 text = self._frame_row(record.t, record.conn, record.dir.value, head, item.payload, record.seq)
@@ -193,28 +200,31 @@ class JsonlRows:
             for record in records:
                 pending.append(record)
                 if len(pending) >= batch:
-                    clean &= self._put(pending, write)
-                    pending = []
+                    full, pending = pending, []
+                    clean &= self._put(full, write)
         finally:
             if pending:
-                clean &= self._put(pending, write)
+                full, pending = pending, []
+                clean &= self._put(full, write)
         return clean
 
     def _put(self, records: list[Record], write: Callable[[str], object]) -> bool:
         """The lines of ``records`` in one ``write``; true when all were clean."""
         rows, parts, clean = self._frame_rows, [], True
         i, n = 0, len(records)
-        while i < n:
-            if rows is not None:  # the run of frames from i on, at once (clean: their payloads are JSON)
-                i, text = rows(records, i, Record, Frame, self._dirs, self._heads)
-                parts.append(text)
-                if i >= n:
-                    break
-            text, ok = self.line(records[i])  # the one it left (a new command word's head is made here)
-            clean &= ok
-            parts.append(text + "\n")
-            i += 1
-        write("".join(parts))
+        try:
+            while i < n:
+                if rows is not None:  # the run of frames from i on, at once (clean: their payloads are JSON)
+                    i, text = rows(records, i, Record, Frame, self._dirs, self._heads)
+                    parts.append(text)
+                    if i >= n:
+                        break
+                text, ok = self.line(records[i])  # the one it left (a new command word's head is made here)
+                clean &= ok
+                parts.append(text + "\n")
+                i += 1
+        finally:  # the lines made before a record whose own line fails are written too
+            write("".join(parts))
         return clean
 
     def _head(self, command: int) -> str:
