@@ -65,12 +65,13 @@ class _Plan:
     """The handlers of one hook for one kind of message: all of them in the rules' order, those
     that are not pure (called every time), and the pure rules (called once per content)."""
 
-    __slots__ = ("every", "handlers", "pure")
+    __slots__ = ("every", "handlers", "pure", "pure_counts")
 
     def __init__(self, handlers: list[Handler], hook: str) -> None:
         self.handlers = handlers
         self.every = [(rule, fn) for rule, fn in handlers if hook not in rule.PURE]
         self.pure = tuple(rule for rule, _ in handlers if hook in rule.PURE)
+        self.pure_counts = tuple(rule.counts for rule in self.pure)  #: each pure rule's counts (its own dict)
 
 
 class _Outcome:
@@ -220,24 +221,20 @@ class RuleEngine:
     def _learn(
         self, plan: _Plan, key: tuple[Any, ...], args: tuple[Any, ...], record: Record | None, out: list[Finding]
     ) -> None:
-        """Run a plan's handlers on a content not remembered (``key``): when its pure rules found
-        and failed nothing, remember what they counted."""
+        """Run a plan's handlers on a content not remembered (``key``): when they found nothing and
+        its pure rules failed nothing, remember what the pure rules counted.  (A content that gave
+        any finding is judged every time: each finding keeps its own frames.)"""
         outcomes = self._outcomes
-        pure = plan.pure
-        before = [(r.counts["checked"], r.counts["not_checked"], r.counts["failed"]) for r in pure]
-        clean = True
-        for handler in plan.handlers:
-            start = len(out)
-            self._run([handler], args, record, out)
-            if len(out) > start and handler[0] in pure:
-                clean = False
-        if not clean or outcomes is not self._outcomes:  # a finding, or a rule crashed meanwhile
+        before = [(c["checked"], c["not_checked"], c["failed"]) for c in plan.pure_counts]
+        start = len(out)
+        self._run(plan.handlers, args, record, out)
+        if len(out) > start or outcomes is not self._outcomes:  # a finding, or a rule crashed meanwhile
             return
         counted = []
-        for rule, (checked, not_checked, failed) in zip(pure, before, strict=True):
-            if rule.counts["failed"] != failed:
+        for counts, (checked, not_checked, failed) in zip(plan.pure_counts, before, strict=True):
+            if counts["failed"] != failed:
                 return  # failed without a finding (reported once already): called every time
-            counted.append((rule.counts, rule.counts["checked"] - checked, rule.counts["not_checked"] - not_checked))
+            counted.append((counts, counts["checked"] - checked, counts["not_checked"] - not_checked))
         if len(outcomes) >= OUTCOME_LIMIT:
             self._forget()
         self._outcomes[key] = _Outcome(tuple(counted))
