@@ -10,8 +10,8 @@ Three measurements:
 
 - engine: records already in memory (the rule engine alone, as certify feeds it);
 - decode + engine: the same bytes decoded by `FrameDecoder` first;
-- MCAP: the recording written with the recorder's `McapWriter`, then `check_files` on it (read,
-  decode, check): the figure a user sees.
+- MCAP: the recording written with the recorder's `McapWriter`, then ``proto-probe check`` of it as
+  its own process (read, decode, check): the figure a user sees.
 
     python bench/bench_check.py [--frames N] [--mcap PATH] [--keep]
 """
@@ -21,12 +21,13 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import subprocess
+import sys
 import tempfile
 import time
 from collections.abc import Iterator
 from pathlib import Path
 
-from proto_probe.check.files import check_files
 from proto_probe.check.run import check_records
 from proto_probe.protocol.catalog import load_profile
 from proto_probe.trace.records import ConnEvent, Direction, Record
@@ -180,12 +181,20 @@ def main() -> int:
             for r in records:
                 writer.add(r)
         print(f"wrote {path} ({path.stat().st_size / 1e6:.1f} MB) in {time.perf_counter() - t0:.1f} s")
+        # as a user runs it: its own process (not beside this one's million records in memory, whose
+        # heap the cyclic collector's passes would cross), its verdict line read back
         t0 = time.perf_counter()
-        report = check_files([path], profile).report
+        proc = subprocess.run(
+            [sys.executable, "-m", "proto_probe", "check", str(path), "--quiet"], capture_output=True, text=True
+        )
         elapsed = time.perf_counter() - t0
-        mcap_fps = measure("MCAP check", frames, elapsed, len(report.findings))
-        print(f"{'':>16}  total {elapsed:.1f} s for {frames:,} frames (target: under {frames / TARGET_FPS:.0f} s)")
-        ok = ok and mcap_fps >= TARGET_FPS and not report.findings
+        clean = proc.returncode == 0 and proc.stdout.startswith("verdict: PASS: 0 errors, 0 warnings")
+        mcap_fps = measure("MCAP check", frames, elapsed, 0 if clean else 1)
+        print(
+            f"{'':>16}  `proto-probe check` of it: {elapsed:.1f} s for {frames:,} frames (target: under "
+            f"{frames / TARGET_FPS:.0f} s); {proc.stdout.strip() or proc.stderr.strip()}"
+        )
+        ok = ok and mcap_fps >= TARGET_FPS and clean
         if tmp is not None and not args.keep:
             tmp.cleanup()
     print(f"target >= {TARGET_FPS:,} frames/s with schema validation: {'met' if ok else 'NOT met'}")

@@ -79,11 +79,10 @@ class FieldDomain:
             return self._string_issue(value) if isinstance(value, str) else None
         if not is_number(value):
             return None
-        shown = render(value)
         if isinstance(value, float) and not math.isfinite(value):
-            return f"{shown} is not a finite number"
+            return f"{render(value)} is not a finite number"
         if self.degrees and not degrees_finite(value):
-            return f"{shown} rad has no finite degree twin (a JSON reply cannot carry it)"
+            return f"{render(value)} rad has no finite degree twin (a JSON reply cannot carry it)"
         checks: tuple[tuple[float | None, Callable[[float], bool], str], ...] = (
             (self.minimum, lambda b: value >= b, "below the minimum"),
             (self.maximum, lambda b: value <= b, "above the maximum"),
@@ -92,10 +91,10 @@ class FieldDomain:
         )
         for bound, ok, words in checks:
             if bound is not None and not ok(bound):
-                return f"{shown} is {words} {render(bound)} for {self.what}"
+                return f"{render(value)} is {words} {render(bound)} for {self.what}"
         if self.integral and not float(value).is_integer():
-            return f"{shown} is not a whole number, as {self.what} is"
-        return None
+            return f"{render(value)} is not a whole number, as {self.what} is"
+        return None  # (the value is written only for an issue: most values are inside)
 
     def _string_issue(self, value: str) -> str | None:
         if self.max_length is not None and len(value) > self.max_length:
