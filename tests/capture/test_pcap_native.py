@@ -322,7 +322,8 @@ def test_the_in_order_path_is_taken(native: bool) -> None:
     def counting_into(self: StreamDecoder, data: bytes, out: list[Any], record: Any) -> Any:
         before = len(out)
         rest = real_into(self, data, out, record)
-        made.append(len(out) - before)
+        if record is not None:  # records made (`feed` makes its frames through it too, with none)
+            made.append(len(out) - before)
         return rest
 
     flows = (

@@ -20,7 +20,7 @@ that follow the session's state are called for every message.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from pathlib import Path
 from typing import Any, Final
 
@@ -205,8 +205,7 @@ class RuleEngine:
         self, plan: _Plan, key: tuple[Any, ...] | None, args: tuple[Any, ...], record: Record | None, out: list[Finding]
     ) -> None:
         """Run a plan's handlers; with a content ``key``, its pure rules only on a content not judged
-        before (`_learn`), a repeat counting what they counted then.  (The callers test for a
-        repeat themselves first, the common case, and come here for the rest.)"""
+        before (`_learn`), a repeat counting what they counted then."""
         if key is None or not plan.pure:
             self._run(plan.handlers, args, record, out)
             return
@@ -361,11 +360,7 @@ class RuleEngine:
         if plan.handlers:
             item = record.item
             key = (d, command, item.payload) if msg.error is None and type(item) is Frame else None
-            outcome = self._outcomes.get(key) if key is not None and plan.pure else None
-            if outcome is not None and not plan.every:
-                outcome.repeats += 1  # a repeat judged by pure rules alone (`_judge`, its common case at once)
-            else:
-                self._judge(plan, key, (msg,), record, out)
+            self._judge(plan, key, (msg,), record, out)
         if d is _C2S:
             counts = self._sent.get(command)
             spec = msg.spec
@@ -405,11 +400,7 @@ class RuleEngine:
         if plan is None:
             plan = self._pairing_handlers(key)
         if plan.handlers:
-            outcome = self._outcomes.get(content) if content is not None and plan.pure else None
-            if outcome is not None and not plan.every:
-                outcome.repeats += 1  # (`_judge`'s common case at once, as in `_message`)
-            else:
-                self._judge(plan, content, (event,), record, out)
+            self._judge(plan, content, (event,), record, out)
 
     def finish(self, now: float | None = None) -> list[Finding]:
         """End of the session (at ``now``, default the last record's time): settle what is pending."""
@@ -429,12 +420,21 @@ class RuleEngine:
     def run(self, records: Iterable[Record], now: float | None = None) -> list[Finding]:
         """Feed every record, then finish: all findings of a whole recording."""
         out: list[Finding] = []
-        batch: list[Record] = []
-        for record in records:
-            batch.append(record)
-            if len(batch) >= BATCH:
-                out.extend(self.feed_many(batch))
-                batch = []
-        out.extend(self.feed_many(batch))
+        for batch in batches(records):
+            out.extend(self.feed_many(batch))
         out.extend(self.finish(now))
         return out
+
+
+def batches(records: Iterable[Record], size: int | None = None) -> Iterator[list[Record]]:
+    """The records in lists of ``size`` (default `BATCH`), the last one shorter, none empty: what
+    `RuleEngine.feed_many` takes."""
+    size = BATCH if size is None else size
+    batch: list[Record] = []
+    for record in records:
+        batch.append(record)
+        if len(batch) >= size:
+            yield batch
+            batch = []
+    if batch:
+        yield batch

@@ -19,7 +19,7 @@ from ..protocol.catalog import Profile
 from ..trace.marks import Deliberate
 from ..trace.records import Record
 from .deliberate import judge as judge_deliberate
-from .engine import BATCH, RuleEngine, RulesArg
+from .engine import RuleEngine, RulesArg, batches
 from .findings import Coverage, Finding, Report
 from .registry import Rule
 
@@ -63,17 +63,10 @@ def check_records(
     """
     engine = RuleEngine(profile, recording=recording, reply_timeout=reply_timeout, rules=rules)
     result = Recording(recording or "")
-    feed = engine.feed_many
     findings = result.findings
-    batch: list[Record] = []
-    for record in records:
-        batch.append(record)
-        if len(batch) >= BATCH:
-            result.records += len(batch)
-            findings.extend(feed(batch))
-            batch = []
-    result.records += len(batch)
-    findings.extend(feed(batch))
+    for batch in batches(records):
+        result.records += len(batch)
+        findings.extend(engine.feed_many(batch))
     findings.extend(engine.finish())
     result.coverage = engine.coverage
     if deliberate:

@@ -310,20 +310,10 @@ class Session:
         while forgotten and not _remembered(forgotten[0], reply.t):
             forgotten.popleft()
         waiting = conn.pending
-        if len(waiting) == 1 and not conn.expired and not conn.doubts and not forgotten:
-            p = waiting[0]
-            if command in p.expects:
-                # the one request waiting, answered, nothing late or in doubt (a client waiting for each
-                # reply): what the general path below and `_answer` decide, without their searches
-                request = p.request
-                seq = request.record.seq
-                if conn.gap_seq is not None and seq > conn.gap_seq:
-                    conn.gap_seq = None
-                p.resolved = True
-                waiting.clear()
-                if seq > conn.answered:
-                    conn.answered = seq
-                return [self._answered(request, reply, reply.record.t - request.record.t, False)]
+        if len(waiting) == 1 and command in waiting[0].expects and not (conn.expired or conn.doubts or forgotten):
+            # the one request waiting, answered, nothing late or in doubt (a client waiting for each
+            # reply): what the general path below decides, without its searches
+            return [self._answer(conn, waiting[0], reply)]
         pending = [p for p in waiting if command in p.expects]
         candidates = pending + [p for p in conn.expired if command in p.expects]
         if conn.forgotten and not any(_same_identity(p.request, reply) for p in candidates):

@@ -99,15 +99,11 @@ class StreamDecoder:
 
     def feed(self, data: bytes | memoryview) -> list[Decoded]:
         decoder = self._decoder
-        if self._makes:
-            assert self._cut is not None
+        if self._makes:  # the frames the cutter makes, then the items after them
             made: list[Decoded] = []
-            rest = decoder.cut_into(data, self._cut, self.base, made, None)
-            if rest is not None:
-                if rest:
-                    made += self._finish(rest)
-                return made
-        elif self._cut is not None:
+            made += self.feed_into(data, made, None)
+            return made
+        if self._cut is not None:
             cut = decoder.cut(data, self._cut)
             if cut is not None:
                 base, frames, rest = cut
